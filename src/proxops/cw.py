@@ -1,0 +1,100 @@
+"""The Clohessy-Wiltshire (Hill) model of relative motion: pure batched functions.
+
+Frame: LVLH/Hill with x radial (away from Earth), y along-track, z cross-track,
+as in the paper's eq. (1) (whose first line has a typo; the correct form is
+``x'' = 3 n^2 x + 2 n y'``). State ``[x, y, z, vx, vy, vz]`` in metres and m/s.
+
+This is model knowledge, shared by the truth side (which propagates with it)
+and the GNC side (which plans with it); it imports nothing from either.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+MU_EARTH_M3PS2 = 3.986004418e14
+"""Earth's standard gravitational parameter (m^3/s^2)."""
+
+
+def mean_motion(a_m: float, mu_m3ps2: float = MU_EARTH_M3PS2) -> float:
+    """Mean motion n = sqrt(mu / a^3) of the target's circular orbit (paper eq. 3), rad/s."""
+    if not a_m > 0:
+        raise ValueError(f"semi-major axis must be positive, got {a_m}")
+    return float(np.sqrt(mu_m3ps2 / a_m**3))
+
+
+def stm(n_radps: float, t_s) -> np.ndarray:
+    """CW state transition matrix Phi(t), exact for any t (paper eq. 2 with its velocity rows).
+
+    Parameters
+    ----------
+    n_radps : float
+        Mean motion.
+    t_s : float or array of shape (...)
+        Elapsed time(s).
+
+    Returns
+    -------
+    (..., 6, 6) array such that ``x(t) = Phi(t) @ x(0)``.
+    """
+    t = np.asarray(t_s, dtype=np.float64)
+    nt = n_radps * t
+    s, c = np.sin(nt), np.cos(nt)
+    n = n_radps
+    phi = np.zeros(t.shape + (6, 6))
+    # position rows
+    phi[..., 0, 0] = 4.0 - 3.0 * c
+    phi[..., 0, 3] = s / n
+    phi[..., 0, 4] = 2.0 / n * (1.0 - c)
+    phi[..., 1, 0] = 6.0 * (s - nt)
+    phi[..., 1, 1] = 1.0
+    phi[..., 1, 3] = -2.0 / n * (1.0 - c)
+    phi[..., 1, 4] = (4.0 * s - 3.0 * nt) / n
+    phi[..., 2, 2] = c
+    phi[..., 2, 5] = s / n
+    # velocity rows (time derivatives of the position rows)
+    phi[..., 3, 0] = 3.0 * n * s
+    phi[..., 3, 3] = c
+    phi[..., 3, 4] = 2.0 * s
+    phi[..., 4, 0] = -6.0 * n * (1.0 - c)
+    phi[..., 4, 3] = -2.0 * s
+    phi[..., 4, 4] = 4.0 * c - 3.0
+    phi[..., 5, 2] = -n * s
+    phi[..., 5, 5] = c
+    return phi
+
+
+def cw_rhs(n_radps: float, state: np.ndarray) -> np.ndarray:
+    """Time derivative of CW states, shape (..., 6) -> (..., 6) (paper eq. 1, corrected)."""
+    x, vx, vy, z = state[..., 0], state[..., 3], state[..., 4], state[..., 2]
+    out = np.empty_like(state)
+    out[..., :3] = state[..., 3:]
+    out[..., 3] = 3.0 * n_radps**2 * x + 2.0 * n_radps * vy
+    out[..., 4] = -2.0 * n_radps * vx
+    out[..., 5] = -(n_radps**2) * z
+    return out
+
+
+def targeting_velocity(n_radps: float, t_s, r0_m: np.ndarray, r_target_m: np.ndarray) -> np.ndarray:
+    """Velocity that carries a CW coast from r0 to r_target in time t (the first impulse
+    of the two-impulse transfer).
+
+    Solves ``Phi_rr(t) r0 + Phi_rv(t) v0 = r_target`` for v0.
+
+    Parameters
+    ----------
+    t_s : float or (n_trials,) array
+        Transfer time(s), > 0.
+    r0_m, r_target_m : (n_trials, 3) arrays (r_target may also be (3,)).
+
+    Returns
+    -------
+    (n_trials, 3) array, m/s.
+    """
+    r0 = np.asarray(r0_m, dtype=np.float64)
+    if r0.ndim != 2 or r0.shape[1] != 3:
+        raise ValueError(f"r0_m must have shape (n_trials, 3), got {r0.shape}")
+    phi = stm(n_radps, t_s)
+    rhs = np.broadcast_to(r_target_m, r0.shape) - np.einsum("...ij,...j->...i", phi[..., :3, :3], r0)
+    phi_rv = np.broadcast_to(phi[..., :3, 3:], r0.shape[:1] + (3, 3))
+    return np.linalg.solve(phi_rv, rhs[..., None])[..., 0]

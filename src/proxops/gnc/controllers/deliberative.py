@@ -1,0 +1,110 @@
+"""The deliberative Sense-Plan-Act architecture (paper section VI-A).
+
+Plan picks a trajectory type from the sensed distance to the CW origin
+(final approach, closing, homing), each with its burn time; the burn's desired
+velocity is the first impulse of the CW two-impulse transfer to the docking
+port; Act then coasts for the burn's duration before sensing again.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from proxops.cw import stm, targeting_velocity
+from proxops.gnc.controllers import ControllerContext, coast, register
+from proxops.gnc.records import Command
+from proxops.units import IN_M
+
+HOMING, CLOSING, FINAL_APPROACH = 0, 1, 2
+MODE_NAMES = {HOMING: "homing", CLOSING: "closing", FINAL_APPROACH: "final approach"}
+
+
+def float_loop_steps(burn_time_s: float, dt_s: float) -> int:
+    """Steps the paper's ``while t < T: t += dt`` loop takes (2, 11, 51 for 0.2, 1, 5 s at 0.1 s)."""
+    t, k = 0.0, 0
+    while t < burn_time_s:
+        t += dt_s
+        k += 1
+    return k
+
+
+@dataclass(frozen=True)
+class DeliberativeParams:
+    """Mode thresholds on distance to the CW origin and burn times per mode (paper VI-A2)."""
+
+    final_approach_m: float = 50 * IN_M
+    closing_m: float = 500 * IN_M
+    burn_time_s: tuple[float, float, float] = (5.0, 1.0, 0.2)  # homing, closing, final approach
+    plan_from_fix: bool = False
+    """Paper profile: solve from the exact planning fix (SPEC.md), the sensed state only picks the mode."""
+    paper_step_count: bool = False
+    """Paper profile: a burn lasts as many steps as the float loop takes; else round(T / dt)."""
+    approach_speed_mps: float | None = None
+    """Physical profile: plan over max(burn time, distance / approach speed) and cap the speed there."""
+
+    @classmethod
+    def for_profile(cls, profile: str) -> "DeliberativeParams":
+        if profile == "paper":
+            return cls(plan_from_fix=True, paper_step_count=True)
+        # Physical: re-plan from the estimate each cycle, and plan over a horizon that
+        # gives the paper's 1 in/s approach instead of relying on thruster clipping.
+        return cls(approach_speed_mps=1.0 * IN_M)
+
+
+@dataclass(frozen=True)
+class Deliberative:
+    ctx: ControllerContext
+    params: DeliberativeParams
+    name: str = "deliberative"
+
+    def init_memory(self, n_trials):
+        return {}
+
+    @property
+    def hold_steps(self) -> np.ndarray:
+        p, dt = self.params, self.ctx.dt_s
+        if p.paper_step_count:
+            return np.array([float_loop_steps(t, dt) for t in p.burn_time_s])
+        return np.array([max(1, round(t / dt)) for t in p.burn_time_s])
+
+    def command(self, nav, memory) -> Command:
+        p = self.params
+        n = nav.r_lvlh_m.shape[0]
+        if not nav.valid.all():  # no estimate yet for some: coast those one step
+            out = coast(n)
+            ok = nav.valid
+            if ok.any():
+                sub = self.command(_subset(nav, ok), {})
+                for f in ("v_des_lvlh_mps", "fire", "hold_steps", "mode"):
+                    getattr(out, f)[ok] = getattr(sub, f)
+            return out
+        d = np.linalg.norm(nav.r_lvlh_m, axis=1)
+        # Inclusive thresholds, with a relative tolerance so that round values converted
+        # between units (1270 cm = 500 in) land on the inclusive side as in the paper.
+        tol = 1.0 + 1e-9
+        mode = np.where(d <= p.final_approach_m * tol, FINAL_APPROACH, np.where(d <= p.closing_m * tol, CLOSING, HOMING))
+        burn_t = np.asarray(p.burn_time_s)[mode]
+        port = np.asarray(self.ctx.port_lvlh_m)
+        if p.plan_from_fix:
+            v_des = targeting_velocity(self.ctx.n_radps, burn_t, nav.r_plan_lvlh_m, port)
+        else:
+            dist = np.linalg.norm(nav.r_lvlh_m - port, axis=1)
+            horizon = np.maximum(burn_t, dist / p.approach_speed_mps)
+            v_des = targeting_velocity(self.ctx.n_radps, horizon, nav.r_lvlh_m, port)
+            speed = np.linalg.norm(v_des, axis=1, keepdims=True)
+            v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(speed, 1e-300))
+        return Command(v_des, np.ones(n, bool), self.hold_steps[mode], mode.astype(np.int8))
+
+
+def _subset(nav, ok):
+    from proxops.gnc.records import NavState
+
+    plan = None if nav.r_plan_lvlh_m is None else nav.r_plan_lvlh_m[ok]
+    return NavState(nav.t_s, nav.step, nav.r_lvlh_m[ok], nav.v_lvlh_mps[ok], nav.valid[ok], plan)
+
+
+@register("deliberative")
+def _make(ctx: ControllerContext) -> Deliberative:
+    return Deliberative(ctx, DeliberativeParams.for_profile(ctx.profile))

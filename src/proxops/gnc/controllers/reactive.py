@@ -1,0 +1,91 @@
+"""The reactive architecture: five weighted behaviours combined by eq. (4) (paper section VI-B).
+
+Each behaviour proposes a unit speed along one axis; the desired velocity is
+the weight-averaged proposal ``T = sum(T_i w_i) / sum(w_i)``. Lengths in the
+weights are in inches, as the paper's constants assume.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from proxops.gnc.controllers import ControllerContext, coast, register
+from proxops.gnc.records import Command
+from proxops.units import IN_M
+
+BEHAVIOURS = ("move closer", "don't hit", "station keeping", "stay on orbit", "stay in plane")
+
+
+@dataclass(frozen=True)
+class ReactiveParams:
+    a: float = 39.0 / 40.0  # eq. (6) base
+    b: float = 10.0  # eq. (7) amplitude
+    sigma_in: float = 2.0  # eq. (7) width
+    unit_speed_mps: float = 1.0 * IN_M
+    gaussian_as_coded: bool = False
+    """Paper profile: the authors' ``exp(-d^2 / 2 * sigma^2)`` (= exp(-2 d^2) for sigma = 2)
+    instead of eq. (7)'s ``exp(-d^2 / (2 sigma^2))``."""
+
+    @classmethod
+    def for_profile(cls, profile: str) -> "ReactiveParams":
+        return cls(gaussian_as_coded=(profile == "paper"))
+
+
+@dataclass(frozen=True)
+class Reactive:
+    """Behaviours act on the approach axis (the port's dominant axis: x for R-bar,
+    y for V-bar) and the two lateral axes ("stay on orbit", "stay in plane")."""
+
+    ctx: ControllerContext
+    params: ReactiveParams
+    name: str = "reactive"
+
+    def init_memory(self, n_trials):
+        return {}
+
+    @property
+    def axes(self) -> tuple[int, int, int]:
+        """(approach, first lateral, second lateral) axis indices."""
+        a = int(np.argmax(np.abs(self.ctx.port_lvlh_m)))
+        return (a,) + tuple(i for i in range(3) if i != a)
+
+    def weights(self, r_lvlh_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Behaviour weights (n, 5) and each behaviour's signed unit proposal along its axis (n, 5)."""
+        p = self.params
+        ax, lat1, lat2 = self.axes
+        d = (r_lvlh_m - np.asarray(self.ctx.port_lvlh_m)) / IN_M  # offset from the port, inches
+        dx = d[:, ax]
+        w = np.empty((d.shape[0], 5))
+        s = np.zeros_like(w)
+        w[:, 0] = np.abs(dx) + 1.0  # eq. (5) move closer
+        s[:, 0] = -np.sign(dx)
+        w[:, 1] = p.a ** np.maximum(dx, -700.0)  # eq. (6) don't hit (exponent capped against overflow)
+        s[:, 1] = np.sign(dx)
+        g = dx**2 / 2.0 * p.sigma_in**2 if p.gaussian_as_coded else dx**2 / (2.0 * p.sigma_in**2)
+        w[:, 2] = p.b * np.exp(-g)  # eq. (7) station keeping: proposes zero
+        for j, axis in ((3, lat1), (4, lat2)):  # eqs. (8), (9)
+            e = -d[:, axis]
+            w[:, j] = e**2 + np.abs(e)
+            s[:, j] = np.sign(e)
+        return w, s
+
+    def command(self, nav, memory) -> Command:
+        n = nav.r_lvlh_m.shape[0]
+        ok = nav.valid
+        w, s = self.weights(np.where(ok[:, None], nav.r_lvlh_m, 0.0))
+        ax, lat1, lat2 = self.axes
+        total = w.sum(axis=1)
+        v = np.zeros((n, 3))
+        v[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / total
+        v[:, lat1] = w[:, 3] * s[:, 3] / total
+        v[:, lat2] = w[:, 4] * s[:, 4] / total
+        mode = np.argmax(w, axis=1).astype(np.int8)
+        out = Command(v * self.params.unit_speed_mps, ok.copy(), np.ones(n, np.int64), mode)
+        return out if ok.all() else Command(out.v_des_lvlh_mps, ok, out.hold_steps, np.where(ok, mode, 0))
+
+
+@register("reactive")
+def _make(ctx: ControllerContext) -> Reactive:
+    return Reactive(ctx, ReactiveParams.for_profile(ctx.profile))

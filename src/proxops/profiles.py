@@ -1,0 +1,84 @@
+"""The named model profiles: `paper` reproduces the published tables, `physical` does the study right.
+
+Each default lives here once; SPEC.md gives the reasons for the `paper` reading.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+from proxops.cw import mean_motion
+from proxops.gnc.estimators import RandomWalkKalman
+from proxops.truth.sensors import ExactSensor, LaserSensor
+from proxops.truth.thrusters import PaperThruster, PhysicalThruster
+from proxops.units import CM_M, IN_M
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A complete set of model choices and constants (SI)."""
+
+    name: str
+    n_radps: float
+    dt_s: float
+    port_lvlh_m: tuple[float, float, float]
+    frozen_velocity: bool
+    """True: the position is mapped with the CW closed form but the velocity changes only at burns."""
+    thruster: PaperThruster | PhysicalThruster
+    laser: LaserSensor = field(default_factory=LaserSensor)
+    kalman: RandomWalkKalman = field(default_factory=RandomWalkKalman)
+    max_time_s: float = 1500.0
+    capture_every_step: bool = True
+    """False: capture is tested only when the controller is called (after each Sense-Plan-Act cycle)."""
+    capture_l1_m: float | None = None
+    """Paper capture: L1 distance to the port below this, no speed condition."""
+    capture_radius_m: float = 1.0 * CM_M
+    contact_speed_max_mps: float = 3.0 * CM_M
+    keepout_radius_m: float | None = None
+    """Penetrating this sphere around the CW origin (the target body) is a collision."""
+
+    def with_dt(self, dt_s: float | None) -> "Profile":
+        return self if dt_s is None else replace(self, dt_s=dt_s)
+
+    def sensor(self, name: str):
+        if name == "exact":
+            return ExactSensor()
+        if name == "laser":
+            return self.laser
+        raise KeyError(f"unknown sensor {name!r}; available: exact, laser")
+
+
+PORT_RBAR_M = (5.0 * IN_M, 0.0, 0.0)
+"""The docking port: 5 in from the CW origin on x (SPEC.md)."""
+
+PAPER = Profile(
+    name="paper",
+    n_radps=0.0011596575,
+    dt_s=0.1,
+    port_lvlh_m=PORT_RBAR_M,
+    frozen_velocity=True,
+    thruster=PaperThruster(),
+    capture_every_step=False,
+    capture_l1_m=0.5 * IN_M,
+)
+
+PAPER_TARGET_SMA_M = 6_667_445.0
+"""Semi-major axis whose mean motion (eq. 3) is the paper's n = 0.0011596575 rad/s."""
+
+PHYSICAL = Profile(
+    name="physical",
+    n_radps=mean_motion(PAPER_TARGET_SMA_M),
+    dt_s=0.1,
+    port_lvlh_m=PORT_RBAR_M,
+    frozen_velocity=False,
+    thruster=PhysicalThruster(),
+    keepout_radius_m=4.5 * IN_M,  # the port plate stands 0.5 in proud of a 4.5 in target body
+)
+
+PROFILES = {p.name: p for p in (PAPER, PHYSICAL)}
+
+
+def get(name: str) -> Profile:
+    if name not in PROFILES:
+        raise KeyError(f"unknown profile {name!r}; available: {', '.join(PROFILES)}")
+    return PROFILES[name]

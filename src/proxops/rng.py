@@ -1,0 +1,85 @@
+"""Addressable, counter-based random numbers: one stream per trial and subsystem.
+
+Each trial's randomness comes from ``SeedSequence([study_seed, trial_id])``; that
+sequence yields one 64-bit key per subsystem (sensor, thruster, ...). A draw is
+a pure function of (key, step, draw index), computed with the SplitMix64
+finaliser, so the numbers a trial sees do not depend on which other trials share
+its batch, on chunk sizes, worker counts or order. This is why a batched run
+equals the same trials run one at a time, and why any trial can be re-run alone.
+
+Hand-written (rather than numpy Generators) because a Generator per trial would
+need a Python loop over trials at every step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+SUBSYSTEMS = ("sensor", "thruster", "dispersion")
+"""Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
+
+_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
+_M1 = np.uint64(0xBF58476D1CE4E5B9)
+_M2 = np.uint64(0x94D049BB133111EB)
+_S30, _S27, _S31, _S11 = (np.uint64(s) for s in (30, 27, 31, 11))
+_TWO_M53 = 2.0**-53
+
+
+def _splitmix64(z: np.ndarray) -> np.ndarray:
+    """SplitMix64 output function of an unsigned 64-bit array (wrapping arithmetic)."""
+    z = (z ^ (z >> _S30)) * _M1
+    z = (z ^ (z >> _S27)) * _M2
+    return z ^ (z >> _S31)
+
+
+def trial_keys(seed: int, trial_ids: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-subsystem 64-bit keys for each trial.
+
+    Parameters
+    ----------
+    seed : int
+        The study seed (non-negative).
+    trial_ids : (n_trials,) int array
+        Global trial identities.
+
+    Returns
+    -------
+    dict name -> (n_trials,) uint64, one entry per name in `SUBSYSTEMS`.
+    """
+    trial_ids = np.asarray(trial_ids, dtype=np.int64)
+    if trial_ids.ndim != 1:
+        raise ValueError(f"trial_ids must be 1-D, got shape {trial_ids.shape}")
+    words = np.empty((trial_ids.size, len(SUBSYSTEMS)), dtype=np.uint64)
+    for i, tid in enumerate(trial_ids.tolist()):
+        words[i] = np.random.SeedSequence([int(seed), int(tid)]).generate_state(len(SUBSYSTEMS), np.uint64)
+    return {name: words[:, j].copy() for j, name in enumerate(SUBSYSTEMS)}
+
+
+@dataclass(frozen=True)
+class Stream:
+    """The random stream of one subsystem for a batch of trials.
+
+    ``uniform(step, k)`` gives draws in [0, 1) of shape (n_trials, k) that depend
+    only on each trial's key, the integer step and the draw index 0..k-1 (at most
+    `max_draws` per step).
+    """
+
+    keys: np.ndarray  # (n_trials,) uint64
+    max_draws: int = 16
+
+    def uniform(self, step: int, k: int) -> np.ndarray:
+        if k > self.max_draws:
+            raise ValueError(f"at most {self.max_draws} draws per step, asked for {k}")
+        counter = np.uint64(step) * np.uint64(self.max_draws) + np.arange(1, k + 1, dtype=np.uint64)
+        z = self.keys[:, None] + counter[None, :] * _GOLDEN
+        return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
+
+    def symmetric(self, step: int, k: int, offset: int = 0) -> np.ndarray:
+        """Draws from U(-1, 1), shape (n_trials, k); `offset` skips the first draws of the step."""
+        return 2.0 * self.uniform(step, k + offset)[:, offset:] - 1.0
+
+    def take(self, index: np.ndarray) -> "Stream":
+        """The stream restricted to a subset of trials (index or boolean mask)."""
+        return Stream(self.keys[index], self.max_draws)

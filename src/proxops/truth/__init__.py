@@ -1,0 +1,1 @@
+"""The truth side: dynamics, thrusters and sensors. Never imported by gnc/."""

@@ -1,0 +1,104 @@
+"""Position sensors and the measurement batch they emit.
+
+A sensor sees the truth and returns a `MeasurementBatch`: values, a validity
+mask (dropouts, each with a reason code) and the sensor's stated noise. This is
+the only thing about the truth the GNC side ever receives. The camera sensor and
+fused sensors implement the same `measure` signature.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Protocol
+
+import numpy as np
+
+from proxops.rng import Stream
+from proxops.units import IN_M
+
+
+class Dropout(IntEnum):
+    """Why a measurement is missing (0 = valid)."""
+
+    NONE = 0
+    RANDOM = 1
+    NO_MARKERS = 2
+    WRONG_COUNT = 3
+    OUT_OF_VIEW = 4
+    TOO_CLOSE = 5
+    TOO_FAR = 6
+
+
+@dataclass(frozen=True)
+class MeasurementBatch:
+    """A batch of position measurements in LVLH.
+
+    Attributes
+    ----------
+    r_lvlh_m : (n_trials, 3) measured position (NaN where invalid).
+    valid : (n_trials,) bool.
+    sigma_m : (n_trials, 3) the sensor's stated 1-sigma noise per axis.
+    reason : (n_trials,) int8 `Dropout` code, 0 where valid.
+    """
+
+    r_lvlh_m: np.ndarray
+    valid: np.ndarray
+    sigma_m: np.ndarray
+    reason: np.ndarray
+
+
+class Sensor(Protocol):
+    """A position sensor: ``measure(r_lvlh_m, v_lvlh_mps, stream, step) -> MeasurementBatch``."""
+
+    name: str
+
+    def measure(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, stream: Stream, step: int) -> MeasurementBatch: ...
+
+
+def _batch(r: np.ndarray, sigma: np.ndarray, dropped: np.ndarray | None = None, reason: int = Dropout.RANDOM):
+    n = r.shape[0]
+    if dropped is None:
+        return MeasurementBatch(r, np.ones(n, bool), sigma, np.zeros(n, np.int8))
+    r = np.where(dropped[:, None], np.nan, r)
+    return MeasurementBatch(r, ~dropped, sigma, np.where(dropped, np.int8(reason), np.int8(0)))
+
+
+@dataclass(frozen=True)
+class ExactSensor:
+    """Perfect position knowledge: no error, no dropouts (the paper's "exact laser")."""
+
+    name: str = "exact"
+
+    def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        return _batch(r_lvlh_m.copy(), np.zeros_like(r_lvlh_m))
+
+
+@dataclass(frozen=True)
+class LaserSensor:
+    """The paper's laser range finder with its two-step uniform noise (section V-B2).
+
+    Per axis independently: ``(p + U(-abs_error, abs_error)) * U(1 - rel_error, 1 + rel_error)``.
+    The paper's code uses one number, ``error = 0.1``, for both steps with
+    positions in inches: 0.1 in additive and 10 % multiplicative; `from_paper_error`
+    builds that. `dropout_prob` drops a measurement at random (0 in the paper).
+    """
+
+    abs_error_m: float = 0.1 * IN_M
+    rel_error: float = 0.1
+    dropout_prob: float = 0.0
+    name: str = "laser"
+
+    @classmethod
+    def from_paper_error(cls, error: float, dropout_prob: float = 0.0) -> "LaserSensor":
+        """The paper's single error level `error` (additive in inches, multiplicative as a fraction)."""
+        return cls(abs_error_m=error * IN_M, rel_error=error, dropout_prob=dropout_prob)
+
+    def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        u = stream.symmetric(step, 7)
+        r = (r_lvlh_m + self.abs_error_m * u[:, :3]) * (1.0 + self.rel_error * u[:, 3:6])
+        # variance of the product of the two uniform steps, to first order
+        sigma = np.sqrt(self.abs_error_m**2 / 3.0 + (r_lvlh_m * self.rel_error) ** 2 / 3.0)
+        if self.dropout_prob > 0.0:
+            return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < self.dropout_prob)
+        return _batch(r, sigma)

@@ -1,0 +1,72 @@
+"""Thruster models: impulsive velocity changes with the paper's and physical limits.
+
+Translation thrusters act on each LVLH axis without cross-coupling (the paper's
+section V-C: perfect constant attitude).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from proxops.rng import Stream
+from proxops.units import IN_M
+
+
+@dataclass(frozen=True)
+class PaperThruster:
+    """The `paper` profile's thruster, exactly as SPEC.md states it.
+
+    A command is a desired velocity. If its L1 norm exceeds `max_speed_l1_mps` it
+    is scaled down to that norm. Per axis, with min thrust m and errors e:
+    a desired component below m gives a velocity drawn from U(-e_abs, e_abs);
+    otherwise a change from the current velocity below m holds the velocity,
+    except that a change between m/2 and m gives one pulse of m (times
+    U(1-e, 1+e)); otherwise the new velocity is desired x U(1-e, 1+e).
+    """
+
+    min_speed_mps: float = 1e-4 * IN_M
+    rel_error: float = 1e-5
+    abs_error_mps: float = 1e-5 * IN_M
+    max_speed_l1_mps: float = 1.0 * IN_M
+
+    def apply(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, stream: Stream, step: int) -> np.ndarray:
+        """New velocity (n_trials, 3) of trials that fire; the current velocity enters (paper semantics)."""
+        v_des = v_des_lvlh_mps
+        l1 = np.abs(v_des).sum(axis=1, keepdims=True)
+        scale = np.where(l1 > self.max_speed_l1_mps, self.max_speed_l1_mps / np.where(l1 > 0, l1, 1.0), 1.0)
+        v_des = v_des * scale
+        u = stream.symmetric(step, 6)
+        gain = 1.0 + self.rel_error * u[:, :3]
+        m = self.min_speed_mps
+        change = v_des - v_lvlh_mps
+        small_change = np.abs(change) < m
+        pulse = small_change & (np.abs(change) >= 0.5 * m)
+        v_new = np.where(small_change, v_lvlh_mps, v_des * gain)
+        v_new = np.where(pulse, v_lvlh_mps + np.sign(change) * m * gain, v_new)
+        return np.where(np.abs(v_des) < m, self.abs_error_mps * u[:, 3:], v_new)
+
+
+@dataclass(frozen=True)
+class PhysicalThruster:
+    """Impulsive thrusters with a minimum impulse bit, magnitude error and saturation.
+
+    A command is a velocity change per axis. Per axis: a request below
+    `min_impulse_mps` fires nothing; otherwise the delivered change is the request
+    clipped to +-`max_dv_per_burn_mps` times U(1-e, 1+e), plus U(-e_abs, e_abs).
+    Defaults are the paper's thruster figures in SI.
+    """
+
+    min_impulse_mps: float = 1e-4 * IN_M
+    rel_error: float = 1e-5
+    abs_error_mps: float = 1e-5 * IN_M
+    max_dv_per_burn_mps: float = 1.0 * IN_M
+
+    def apply(self, dv_cmd_lvlh_mps: np.ndarray, stream: Stream, step: int) -> np.ndarray:
+        """Delivered velocity change (n_trials, 3) for the commanded change."""
+        u = stream.symmetric(step, 6)
+        fire = np.abs(dv_cmd_lvlh_mps) >= self.min_impulse_mps
+        dv = np.clip(dv_cmd_lvlh_mps, -self.max_dv_per_burn_mps, self.max_dv_per_burn_mps)
+        dv = dv * (1.0 + self.rel_error * u[:, :3]) + self.abs_error_mps * u[:, 3:]
+        return np.where(fire, dv, 0.0)
