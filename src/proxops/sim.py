@@ -97,6 +97,7 @@ def simulate(
     trial_ids: np.ndarray | None = None,
     record: bool = False,
     progress=None,
+    sensor=None,
 ) -> TrialResults:
     """Run a batch of trials to their outcomes.
 
@@ -111,6 +112,8 @@ def simulate(
     record : bool
         Keep the truth and estimated state of every trial at every step.
     progress : callable(steps_done, max_steps, n_active) or None
+    sensor : Sensor or None
+        A sensor object to use instead of the one `cfg.sensor` names (your own model).
 
     Returns
     -------
@@ -130,7 +133,7 @@ def simulate(
     max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
     max_steps = int(round(max_time / dt))
     port = np.asarray(prof.port_lvlh_m)
-    sensor = prof.sensor(cfg.sensor)
+    sensor = prof.sensor(cfg.sensor) if sensor is None else sensor
     estimator = prof.kalman if cfg.filter == "kalman" else PassThrough()
     ctx = controllers.ControllerContext(prof.name, prof.n_radps, dt, prof.port_lvlh_m)
     ctrl = controllers.make(cfg.arch, ctx)

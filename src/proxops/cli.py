@@ -1,0 +1,147 @@
+"""The `proxops` command: parses and validates options, calls the engine, prints. No physics here."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from proxops.units import UNIT_M
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
+err = Console(stderr=True)
+
+
+@app.callback()
+def _root() -> None:
+    """proxops: batched rendezvous, proximity operations and docking testbed."""
+
+
+class ProfileName(str, Enum):
+    paper = "paper"
+    physical = "physical"
+
+
+class SensorName(str, Enum):
+    exact = "exact"
+    laser = "laser"
+
+
+class FilterName(str, Enum):
+    none = "none"
+    kalman = "kalman"
+
+
+class Units(str, Enum):
+    cm = "cm"
+    m = "m"
+    inch = "in"
+
+
+def _parse_ic(text: str, units: str) -> np.ndarray:
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
+    # divide by the per-metre count for round values (1270 cm -> exactly 12.7 m)
+    per_m = {"cm": 100.0, "m": 1.0}.get(units)
+    return np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
+
+
+def _positive_finite(value: float | None, name: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"must be a positive finite number, got {value}", param_hint=f"'{name}'")
+
+
+def _progress_callback(enabled: bool):
+    if not enabled:
+        return None, None
+    prog = Progress(
+        TextColumn("[bold]simulating"), BarColumn(), TextColumn("step {task.completed}/{task.total}"),
+        TextColumn("{task.fields[active]} active"), TimeRemainingColumn(), console=err, transient=True,
+    )
+    task = prog.add_task("sim", total=1, active=0)
+
+    def cb(step, max_steps, n_active):
+        prog.update(task, completed=step, total=max_steps, active=n_active)
+
+    return prog, cb
+
+
+@app.command()
+def run(
+    profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
+    arch: str = typer.Option("deliberative", help="Controller architecture (deliberative, reactive, none, or a registered name)."),
+    sensor: SensorName = typer.Option(SensorName.exact, help="Position sensor."),
+    filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
+    ic: str = typer.Option("254,127,94", help="Initial offset X,Y,Z from the CW origin (LVLH)."),
+    units: Units = typer.Option(Units.cm, help="Units of --ic."),
+    trials: int = typer.Option(1, min=1, help="Number of trials."),
+    seed: int = typer.Option(0, min=0, help="Seed; with the trial number it fixes every draw."),
+    dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
+    max_time: float | None = typer.Option(None, help="Time limit per trial in s (default: the profile's)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
+    trajectory: Path | None = typer.Option(None, help="Write every step of every trial (Parquet, or CSV if *.csv)."),
+) -> None:
+    """Run N trials of one configuration from one initial condition and summarise them."""
+    from proxops.gnc import controllers
+    from proxops.sim import RunConfig, simulate
+    from proxops.summary import summarize
+
+    if arch not in controllers.available():
+        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
+    _positive_finite(dt, "--dt")
+    _positive_finite(max_time, "--max-time")
+    r0 = _parse_ic(ic, units.value)
+    if trajectory is not None and trajectory.suffix.lower() not in (".parquet", ".csv"):
+        raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
+    cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time)
+    prog, cb = _progress_callback(not as_json and sys.stderr.isatty())
+    if prog:
+        prog.start()
+    try:
+        res = simulate(cfg, np.tile(r0, (trials, 1)), seed=seed, record=trajectory is not None, progress=cb)
+    finally:
+        if prog:
+            prog.stop()
+    out = {"profile": cfg.profile, "arch": arch, "sensor": cfg.sensor, "filter": cfg.filter}
+    out.update(summarize(res.outcome, res.metrics))
+    if trajectory is not None:
+        from proxops.io import write_table
+
+        write_table(res.trajectory, trajectory)
+    if as_json:
+        typer.echo(json.dumps(out))
+        return
+    _print_summary(out, r0, trajectory)
+
+
+def _print_summary(out: dict, r0: np.ndarray, trajectory: Path | None) -> None:
+    con = Console()
+    ic_cm = ", ".join(f"{v * 100:g}" for v in r0)
+    con.print(f"[bold]{out['arch']}[/] | sensor {out['sensor']} | filter {out['filter']} | profile {out['profile']} | IC ({ic_cm}) cm")
+    oc = ", ".join(f"{k} {v}" for k, v in out["outcomes"].items() if v)
+    con.print(f"{out['n_captured']}/{out['n_trials']} captured ({oc})")
+    if out["n_captured"]:
+        t = Table("metric (means over captured trials)", "mean", "std. error")
+        for key, val in out["summary"].items():
+            se = out["stderr"][key]
+            t.add_row(key, f"{val:.4f}", "" if se is None else f"{se:.4f}")
+        con.print(t)
+    if trajectory is not None:
+        con.print(f"trajectory written to {trajectory}")
+
+
+def main() -> None:  # pragma: no cover
+    app()

@@ -1,0 +1,1 @@
+"""Data files shipped with proxops (the default target model)."""

@@ -1,0 +1,1 @@
+"""The scene: the scene tree and the target model, read by the camera renderer and the viewer."""
