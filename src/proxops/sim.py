@@ -16,6 +16,7 @@ from enum import IntEnum
 import numpy as np
 
 from proxops import profiles
+from proxops._rows import l1, l2
 from proxops.gnc import controllers
 from proxops.gnc.estimators import ESTIMATORS, PassThrough
 from proxops.gnc.navigation import Navigator
@@ -175,10 +176,10 @@ def simulate(
         res["n_steps"][idx] = step
         res["fuel_l1_mps"][idx] = work["fuel_l1"][mask]
         res["fuel_l2_mps"][idx] = work["fuel_l2"][mask]
-        res["miss_l2_m"][idx] = np.linalg.norm(d, axis=1)
+        res["miss_l2_m"][idx] = l2(d)
         res["miss_yz_l1_m"][idx] = np.abs(d[:, 1]) + np.abs(d[:, 2])
-        res["contact_speed_l2_mps"][idx] = np.linalg.norm(vv, axis=1)
-        res["contact_speed_l1_mps"][idx] = np.abs(vv).sum(axis=1)
+        res["contact_speed_l2_mps"][idx] = l2(vv)
+        res["contact_speed_l1_mps"][idx] = l1(vv)
         res["n_burns"][idx] = work["n_burns"][mask]
         res["n_dropouts"][idx] = work["n_dropouts"][mask]
         r_final[idx], v_final[idx] = rr, vv
@@ -197,13 +198,13 @@ def simulate(
         check = np.ones(n, bool) if prof.capture_every_step else due
         d = work["r"] - port
         if prof.capture_l1_m is not None:
-            docked = check & (np.abs(d).sum(axis=1) < prof.capture_l1_m)
+            docked = check & (l1(d) < prof.capture_l1_m)
             hit = np.zeros(n, bool)
         else:
-            near = check & (np.linalg.norm(d, axis=1) <= prof.capture_radius_m)
-            fast = np.linalg.norm(work["v"], axis=1) > prof.contact_speed_max_mps
+            near = check & (l2(d) <= prof.capture_radius_m)
+            fast = l2(work["v"]) > prof.contact_speed_max_mps
             docked = near & ~fast
-            hit = (near & fast) | (np.linalg.norm(work["r"], axis=1) < prof.keepout_radius_m)
+            hit = (near & fast) | (l2(work["r"]) < prof.keepout_radius_m)
         if docked.any() or hit.any():
             if docked.any():
                 finish(docked, Outcome.DOCKED, k)
@@ -242,10 +243,10 @@ def simulate(
                 v_new = v_due + dv
                 mem["v_mps"] = mem["v_mps"] + dv  # the thrusters' report (IMU) reaches navigation
             work["v"][sel] = v_new
-            burned = np.any(dv != 0.0, axis=1)
-            work["n_burns"][sel] += burned
-            work["fuel_l1"][sel] += np.abs(dv).sum(axis=1)
-            work["fuel_l2"][sel] += np.linalg.norm(dv, axis=1)
+            dv_l1 = l1(dv)
+            work["n_burns"][sel] += dv_l1 > 0.0
+            work["fuel_l1"][sel] += dv_l1
+            work["fuel_l2"][sel] += l2(dv)
             work["next_due"][sel] = k + np.maximum(cmd.hold_steps, 1)
             if not all_due:
                 for key, a in mem.items():
@@ -257,7 +258,7 @@ def simulate(
         work["r"], work["v"] = prop.step(work["r"], work["v"])
         if not prof.frozen_velocity:
             nav.propagate(gnc_mem)
-        bad = ~(np.isfinite(work["r"]).all(axis=1) & np.isfinite(work["v"]).all(axis=1))
+        bad = ~np.isfinite(l1(work["r"]) + l1(work["v"]))
         if bad.any():
             finish(bad, Outcome.DIVERGED, k + 1)
 

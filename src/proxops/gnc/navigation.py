@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from proxops._rows import rowmap
 from proxops.cw import stm
 from proxops.gnc.records import NavState
 
@@ -42,4 +43,4 @@ class Navigator:
     def propagate(self, mem: dict) -> None:
         """Dead-reckon the velocity over one dt (position terms from the current estimate)."""
         r = np.nan_to_num(mem["x_m"])
-        mem["v_mps"] = r @ self._vr_t + mem["v_mps"] @ self._vv_t
+        mem["v_mps"] = rowmap(r, self._vr_t) + rowmap(mem["v_mps"], self._vv_t)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from proxops._rows import rowmap
 from proxops.cw import MU_EARTH_M3PS2, stm
 
 
@@ -26,10 +27,10 @@ class CWPropagator:
     def step(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance (n_trials, 3) position and velocity by one dt; returns new arrays."""
         p = self._phi_t
-        r_new = r_lvlh_m @ p[:3, :3] + v_lvlh_mps @ p[3:, :3]
+        r_new = rowmap(r_lvlh_m, p[:3, :3]) + rowmap(v_lvlh_mps, p[3:, :3])
         if self.frozen_velocity:
             return r_new, v_lvlh_mps
-        v_new = r_lvlh_m @ p[:3, 3:] + v_lvlh_mps @ p[3:, 3:]
+        v_new = rowmap(r_lvlh_m, p[:3, 3:]) + rowmap(v_lvlh_mps, p[3:, 3:])
         return r_new, v_new
 
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops._rows import l1
 from proxops.rng import Stream
 from proxops.units import IN_M
 
@@ -34,8 +35,8 @@ class PaperThruster:
     def apply(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, stream: Stream, step: int) -> np.ndarray:
         """New velocity (n_trials, 3) of trials that fire; the current velocity enters (paper semantics)."""
         v_des = v_des_lvlh_mps
-        l1 = np.abs(v_des).sum(axis=1, keepdims=True)
-        scale = np.where(l1 > self.max_speed_l1_mps, self.max_speed_l1_mps / np.where(l1 > 0, l1, 1.0), 1.0)
+        norm = l1(v_des)[:, None]
+        scale = np.where(norm > self.max_speed_l1_mps, self.max_speed_l1_mps / np.where(norm > 0, norm, 1.0), 1.0)
         v_des = v_des * scale
         u = stream.symmetric(step, 6)
         gain = 1.0 + self.rel_error * u[:, :3]

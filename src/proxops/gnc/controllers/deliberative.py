@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from proxops.cw import stm, targeting_velocity
+from proxops._rows import l2
+from proxops.cw import targeting_velocity
 from proxops.gnc.controllers import ControllerContext, coast, register
 from proxops.gnc.records import Command
 from proxops.units import IN_M
@@ -80,7 +81,7 @@ class Deliberative:
                 for f in ("v_des_lvlh_mps", "fire", "hold_steps", "mode"):
                     getattr(out, f)[ok] = getattr(sub, f)
             return out
-        d = np.linalg.norm(nav.r_lvlh_m, axis=1)
+        d = l2(nav.r_lvlh_m)
         # Inclusive thresholds, with a relative tolerance so that round values converted
         # between units (1270 cm = 500 in) land on the inclusive side as in the paper.
         tol = 1.0 + 1e-9
@@ -90,10 +91,10 @@ class Deliberative:
         if p.plan_from_fix:
             v_des = targeting_velocity(self.ctx.n_radps, burn_t, nav.r_plan_lvlh_m, port)
         else:
-            dist = np.linalg.norm(nav.r_lvlh_m - port, axis=1)
+            dist = l2(nav.r_lvlh_m - port)
             horizon = np.maximum(burn_t, dist / p.approach_speed_mps)
             v_des = targeting_velocity(self.ctx.n_radps, horizon, nav.r_lvlh_m, port)
-            speed = np.linalg.norm(v_des, axis=1, keepdims=True)
+            speed = l2(v_des)[:, None]
             v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(speed, 1e-300))
         return Command(v_des, np.ones(n, bool), self.hold_steps[mode], mode.astype(np.int8))
 

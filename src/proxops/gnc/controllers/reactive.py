@@ -76,7 +76,7 @@ class Reactive:
         ok = nav.valid
         w, s = self.weights(np.where(ok[:, None], nav.r_lvlh_m, 0.0))
         ax, lat1, lat2 = self.axes
-        total = w.sum(axis=1)
+        total = w[:, 0] + w[:, 1] + w[:, 2] + w[:, 3] + w[:, 4]
         v = np.zeros((n, 3))
         v[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / total
         v[:, lat1] = w[:, 3] * s[:, 3] / total

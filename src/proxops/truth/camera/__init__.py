@@ -1,0 +1,1 @@
+"""The camera-in-the-loop sensor: render the target, detect its markers, measure the position."""

@@ -1,0 +1,221 @@
+"""The camera sensors in the loop: `CameraSensor` (paper's size + offset method) and `CameraPnPSensor`.
+
+Each sense renders the target twice from the true inspector position (LED on,
+LED off), runs the detection pipeline and returns a `MeasurementBatch`. The
+measurement error comes only from the images (no added noise, as in the paper).
+
+Before rendering, `plan_views` decides from the true geometry (a truth model
+may look at the truth) whether the camera can see all five markers; if not the
+measurement is a dropout with the reason (TOO_CLOSE, TOO_FAR, OUT_OF_VIEW) and
+nothing is rendered. Otherwise only the pixel window holding the markers (plus
+a margin) is rendered: the markers' pixels are exactly those of a full frame,
+so the detection is unchanged (tests check it) while a sense step costs a
+fraction of a full-frame render.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from proxops.scene.target import TargetModel, load_target
+from proxops.truth.camera.detect import (
+    Detection,
+    RangeCalibration,
+    colour_classes,
+    detect_markers,
+    estimate_pnp,
+    estimate_position,
+)
+from proxops.truth.camera.geometry import Intrinsics, project
+from proxops.truth.sensors import Dropout, MeasurementBatch
+
+
+def min_visible_range_m(model: TargetModel, k: Intrinsics, margin_px: float) -> float:
+    """The closest range (camera to marker plane, m) at which the centred marker pattern still fits the image."""
+    extent = model.marker_extent_m
+    return extent * max(k.fx_px / (k.cx_px - margin_px), k.fy_px / (k.cy_px - margin_px))
+
+
+def plan_views(
+    r_lvlh_m: np.ndarray, model: TargetModel, k: Intrinsics, min_range_m: float, max_range_m: float, margin_px: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Visibility and render window per trial (pure, batched).
+
+    Parameters
+    ----------
+    r_lvlh_m : (n, 3) camera (inspector) positions, m.
+
+    Returns
+    -------
+    reason : (n,) int8 `Dropout` code (NONE where all five markers are in view).
+    roi : (n, 4) int64 pixel window (col0, row0, width, height) holding every marker plus `margin_px`.
+    """
+    centers = model.marker_centers_m
+    radii = 0.5 * np.array([model.central.diameter_m] + [m.diameter_m for m in model.outer])
+    range_m = r_lvlh_m[:, 0] - centers[0, 0]  # camera to marker plane, along the optical axis
+    reason = np.zeros(r_lvlh_m.shape[0], np.int8)
+    reason[range_m > max_range_m] = Dropout.TOO_FAR
+    reason[range_m < min_range_m] = Dropout.TOO_CLOSE
+    safe = np.where(range_m > 0, range_m, np.nan)
+    uv = project(centers, r_lvlh_m, k)  # (n, 5, 2)
+    rx = k.fx_px * radii[None, :] / safe[:, None]
+    ry = k.fy_px * radii[None, :] / safe[:, None]
+    with np.errstate(invalid="ignore"):
+        lo_c = np.nanmin(uv[..., 0] - rx, axis=1) - margin_px
+        hi_c = np.nanmax(uv[..., 0] + rx, axis=1) + margin_px
+        lo_r = np.nanmin(uv[..., 1] - ry, axis=1) - margin_px
+        hi_r = np.nanmax(uv[..., 1] + ry, axis=1) + margin_px
+        # a marker must lie wholly inside the frame (its edge at least one pixel in)
+        edge_c = np.stack([np.min(uv[..., 0] - rx, axis=1), np.max(uv[..., 0] + rx, axis=1)], axis=1)
+        edge_r = np.stack([np.min(uv[..., 1] - ry, axis=1), np.max(uv[..., 1] + ry, axis=1)], axis=1)
+        inside = (edge_c[:, 0] >= 1) & (edge_c[:, 1] <= k.width_px - 2) & (edge_r[:, 0] >= 1) & (edge_r[:, 1] <= k.height_px - 2)
+    reason[(reason == 0) & ~inside] = Dropout.OUT_OF_VIEW
+    ok = reason == 0
+    c0 = np.clip(np.floor(np.where(ok, lo_c, 0)), 0, k.width_px - 1).astype(np.int64)
+    r0 = np.clip(np.floor(np.where(ok, lo_r, 0)), 0, k.height_px - 1).astype(np.int64)
+    c1 = np.clip(np.ceil(np.where(ok, hi_c, k.width_px - 1)), 0, k.width_px - 1).astype(np.int64)
+    r1 = np.clip(np.ceil(np.where(ok, hi_r, k.height_px - 1)), 0, k.height_px - 1).astype(np.int64)
+    return reason, np.stack([c0, r0, c1 - c0 + 1, r1 - r0 + 1], axis=1)
+
+
+@dataclass(frozen=True)
+class CameraOptions:
+    """Camera sensor settings (SI; pixels where named). Defaults are the paper's camera (SPEC.md)."""
+
+    intrinsics: Intrinsics = field(default_factory=Intrinsics)
+    model_path: str | None = None
+    """Target description file; None = the shipped default (`proxops/data/target_default.json`)."""
+    max_range_m: float = 15.0
+    """Past this range (camera to marker plane) the outer markers are under ~2 px: TOO_FAR."""
+    min_range_m: float | None = None
+    """Closer than this: TOO_CLOSE. None = where the centred pattern stops fitting the image."""
+    margin_px: int = 6
+    samples: int = 4
+    sun_dir_lvlh: tuple[float, float, float] = (0.3, 0.6, 0.75)
+    sun_intensity: float = 0.25
+    led_intensity: float = 0.9
+    size_ratio_max: float = 3.0
+    calibration: RangeCalibration = field(default_factory=RangeCalibration)
+    centroid_sigma_px: float = 0.3
+    """Stated 1-sigma centroid error, only for the `sigma_m` the batch reports to the estimator."""
+    region_only: bool = True
+    """Render only the window around the markers (same result, faster); False renders full frames."""
+
+
+class CameraSensor:
+    """The paper's camera sensor: range from the outer markers' apparent size, offsets from the central marker.
+
+    Implements the `Sensor` protocol. The GL context is made on first use (so a
+    profile can build the sensor cheaply) and is not pickled (a Dask worker
+    makes its own).
+    """
+
+    name = "camera"
+
+    def __init__(self, options: CameraOptions | None = None, **kwargs):
+        if options is not None and kwargs:
+            raise TypeError("pass either options or keyword settings, not both")
+        self.options = CameraOptions(**kwargs) if options is None else options
+        o = self.options
+        self.model = load_target(o.model_path)
+        self.k = o.intrinsics
+        self.min_range_m = min_visible_range_m(self.model, self.k, o.margin_px) if o.min_range_m is None else o.min_range_m
+        self.classes = colour_classes(self.model)
+        self._renderer = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_renderer"] = None
+        return state
+
+    @property
+    def renderer(self):
+        if self._renderer is None:
+            from proxops.truth.camera.render import Renderer
+
+            o = self.options
+            self._renderer = Renderer(
+                self.model, self.k, o.sun_dir_lvlh, o.sun_intensity, o.led_intensity, samples=o.samples
+            )
+        return self._renderer
+
+    # ---- one view
+    def render_pair(self, r_lvlh_m: np.ndarray, roi=None) -> tuple[np.ndarray, np.ndarray]:
+        """Lights-on and lights-off images (views into reused buffers) of camera position (3,)."""
+        rnd = self.renderer
+        return rnd.render(r_lvlh_m, True, roi, slot=0), rnd.render(r_lvlh_m, False, roi, slot=1)
+
+    def detect(self, r_lvlh_m: np.ndarray) -> Detection:
+        """Plan, render and detect for one camera position (3,); failures are a `Detection` with a reason."""
+        r = np.asarray(r_lvlh_m, float).reshape(1, 3)
+        o = self.options
+        reason, roi = plan_views(r, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
+        if reason[0] != Dropout.NONE:
+            return Detection(int(reason[0]), np.full((5, 2), np.nan), np.full(5, np.nan), 0)
+        window = tuple(int(v) for v in roi[0]) if o.region_only else None
+        on, off = self.render_pair(r[0], window)
+        origin = (window[0], window[1]) if window else (0, 0)
+        return detect_markers(on, off, self.classes, self.k, origin, o.size_ratio_max)
+
+    def estimate(self, det: Detection) -> np.ndarray:
+        return estimate_position(det, self.model, self.k, self.options.calibration)
+
+    # ---- the Sensor protocol
+    def measure(self, r_lvlh_m, v_lvlh_mps, stream, step) -> MeasurementBatch:
+        """Measure each trial's inspector position.
+
+        Parameters
+        ----------
+        r_lvlh_m : (n_trials, 3) true inspector positions, m.
+        v_lvlh_mps, stream, step : unused (the camera adds no noise).
+
+        Returns
+        -------
+        MeasurementBatch with positions (n_trials, 3) m (NaN at dropouts), the
+        validity mask, `Dropout` reasons and the stated sigma (n_trials, 3) m.
+        """
+        r_lvlh_m = np.asarray(r_lvlh_m, float)
+        if r_lvlh_m.ndim != 2 or r_lvlh_m.shape[1] != 3:
+            raise ValueError(f"r_lvlh_m must have shape (n_trials, 3), got {r_lvlh_m.shape}")
+        n = r_lvlh_m.shape[0]
+        o = self.options
+        reason, roi = plan_views(r_lvlh_m, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
+        r_meas = np.full((n, 3), np.nan)
+        for i in np.flatnonzero(reason == Dropout.NONE):
+            window = tuple(int(v) for v in roi[i]) if o.region_only else None
+            on, off = self.render_pair(r_lvlh_m[i], window)
+            origin = (window[0], window[1]) if window else (0, 0)
+            det = detect_markers(on, off, self.classes, self.k, origin, o.size_ratio_max)
+            if det.reason != Dropout.NONE:
+                reason[i] = det.reason
+                continue
+            est = self.estimate(det)
+            if not np.isfinite(est).all():
+                reason[i] = Dropout.WRONG_COUNT
+            elif est[0] - self.model.central.center_m[0] > o.max_range_m:
+                reason[i] = Dropout.TOO_FAR
+            else:
+                r_meas[i] = est
+        valid = reason == Dropout.NONE
+        return MeasurementBatch(r_meas, valid, self._sigma(r_lvlh_m), reason.astype(np.int8))
+
+    def _sigma(self, r_lvlh_m: np.ndarray) -> np.ndarray:
+        """Stated 1-sigma (n, 3) m from the centroid precision: lateral z s/f, range z^2 s / (f spread)."""
+        z = np.maximum(r_lvlh_m[:, 0] - self.model.central.center_m[0], self.min_range_m)
+        s = self.options.centroid_sigma_px
+        f = min(self.k.fx_px, self.k.fy_px)
+        lateral = z * s / f
+        rng = z**2 * s / (f * self.model.outer_spread_m * 2.0)  # 4 markers x 2 axes average the noise
+        return np.stack([rng, lateral, lateral], axis=1)
+
+
+class CameraPnPSensor(CameraSensor):
+    """The variant: full relative pose from `cv2.solvePnP` on the five marker centres; reports the position."""
+
+    name = "camera-pnp"
+
+    def estimate(self, det: Detection) -> np.ndarray:
+        return estimate_pnp(det, self.model, self.k)

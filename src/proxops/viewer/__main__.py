@@ -1,0 +1,3 @@
+from proxops.viewer.cli import main
+
+main()

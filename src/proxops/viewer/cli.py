@@ -1,0 +1,80 @@
+"""`proxops view`: the live view of one trial, or the replay of a stored one.
+
+Register on the main app with ``app.command("view")(view)``; also runs alone as
+``python -m proxops.viewer``. Options and their defaults are the `run` command's.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+from pathlib import Path
+
+import typer
+
+from proxops.cli import FilterName, ProfileName, SensorName, Units, _parse_ic, _positive_finite
+
+
+def view(
+    trajectory: Path | None = typer.Argument(None, help="Replay this trajectory file (Parquet or CSV, from `proxops run --trajectory`); omit for a live trial."),
+    trial: int = typer.Option(0, min=0, help="Trial to replay (its `trial` column) or the live trial's number."),
+    profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
+    arch: str = typer.Option("deliberative", help="Controller architecture."),
+    sensor: SensorName = typer.Option(SensorName.exact, help="Position sensor."),
+    filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
+    ic: str = typer.Option("254,127,94", help="Live: initial offset X,Y,Z from the CW origin (LVLH)."),
+    units: Units = typer.Option(Units.cm, help="Units of --ic."),
+    seed: int = typer.Option(0, min=0, help="Seed (replay: re-runs the trial from it to recover its outcome)."),
+    dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
+    max_time: float | None = typer.Option(None, help="Time limit in s (default: the profile's)."),
+    host: str = typer.Option("127.0.0.1", help="Interface to listen on. Anything but loopback exposes the viewer: do it deliberately."),
+    port: int = typer.Option(0, min=0, max=65535, help="TCP port (0: a free one)."),
+    speed: float = typer.Option(1.0, help="Playback speed factor (1 = real time)."),
+    step: int = typer.Option(0, min=0, help="Step shown first."),
+    camera: str = typer.Option("overview", help="Initial camera: overview, port (close-up of the docking port) or follow (inspector and port)."),
+    paused: bool = typer.Option(False, help="Live: start paused at --step instead of playing."),
+    state_file: Path | None = typer.Option(None, help="Rewrite this JSON file with the served scene tree at every shown step."),
+) -> None:
+    """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
+    from proxops.gnc import controllers
+    from proxops.sim import RunConfig
+    from proxops.viewer.track import from_table, load_trajectory, run_trial
+
+    if arch not in controllers.available():
+        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
+    _positive_finite(dt, "--dt")
+    _positive_finite(max_time, "--max-time")
+    _positive_finite(speed, "--speed")
+    from proxops.viewer.app import CAMERAS
+
+    if camera not in CAMERAS:
+        raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
+    cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time)
+    if trajectory is None:
+        track = run_trial(cfg, _parse_ic(ic, units.value), seed=seed, trial=trial)
+        live = not paused
+    else:
+        if not trajectory.is_file():
+            raise typer.BadParameter(f"no such file: {trajectory}", param_hint="'TRAJECTORY'")
+        try:
+            track = from_table(load_trajectory(trajectory), trial, cfg, seed=seed)
+        except (KeyError, ValueError) as e:
+            raise typer.BadParameter(str(e).strip("'\""), param_hint="'TRAJECTORY'") from None
+        live = False
+    from proxops.viewer.app import SceneViewer
+
+    viewer = SceneViewer(track, host=host, port=port, live=live, speed=speed, start_step=step, camera=camera, state_file=state_file)
+    typer.echo(f"proxops view: serving http://{host}:{viewer.port}/ ({'replay' if trajectory is not None else 'live'}, {len(track)} steps, outcome {track.outcome})")
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    try:
+        while not done.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        viewer.close()
+
+
+def main() -> None:  # pragma: no cover
+    typer.run(view)
