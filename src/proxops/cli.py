@@ -33,6 +33,8 @@ class ProfileName(str, Enum):
 class SensorName(str, Enum):
     exact = "exact"
     laser = "laser"
+    camera = "camera"
+    camera_pnp = "camera-pnp"
 
 
 class FilterName(str, Enum):
@@ -145,3 +147,115 @@ def _print_summary(out: dict, r0: np.ndarray, trajectory: Path | None) -> None:
 
 def main() -> None:  # pragma: no cover
     app()
+
+
+def _fail(message: str) -> None:
+    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    raise typer.Exit(2)
+
+
+@app.command()
+def study(
+    name: str = typer.Argument(..., help="A built-in study (paper, paper-vbar, quick, ...) or a TOML study file."),
+    out: Path = typer.Option(..., "--out", help="Results folder (created; an existing one of the same study resumes)."),
+    profile: str | None = typer.Option(None, help="Model profile(s), comma-separated: paper, physical (default: the study's, physical for built-ins)."),
+    workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: all cores)."),
+    scheduler: str | None = typer.Option(None, help="Dask scheduler address, e.g. tcp://HOST:8786."),
+    scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file (e.g. from dask-jobqueue or dask-mpi)."),
+    chunk_trials: int | None = typer.Option(None, min=1, help="Trials per chunk (results do not depend on it)."),
+    report: bool = typer.Option(True, help="Write the report when the study is complete."),
+) -> None:
+    """Run a Monte Carlo study into a results folder (resumable), then write its report."""
+    from proxops.study import executors, runner
+    from proxops.study.spec import SpecError, resolve
+
+    try:
+        spec = resolve(name)
+        if profile is not None:
+            names = [p.strip() for p in profile.split(",") if p.strip()]
+            bad = [p for p in names if p not in ("paper", "physical")]
+            if bad or not names:
+                _fail(f"option '--profile': unknown profile(s) {bad or profile!r}; available: paper, physical.")
+            spec = spec.with_profiles(names)
+        if chunk_trials is not None:
+            spec = spec.model_copy(update={"chunk_trials": chunk_trials})
+        if scheduler_file is not None and not scheduler_file.is_file():
+            _fail(f"option '--scheduler-file': cannot read {scheduler_file}.")
+        runner.prepare(spec, out)  # validates the folder before anything is written
+    except SpecError as e:
+        _fail(str(e))
+    executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    where = f"Dask cluster ({executor.workers} threads)" if scheduler or scheduler_file else f"{executor.workers} local worker(s)"
+    err.print(f"study [bold]{spec.name}[/]: {spec.n_trials:,} trials, profiles {', '.join(spec.profiles)}, on {where} -> {out}")
+    prog = Progress(
+        TextColumn("[bold]trials"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f}"),
+        TextColumn("{task.fields[rate]}"), TimeRemainingColumn(), console=err,
+    )
+    t0, start_done = [None], [0]
+
+    def cb(done, total):
+        import time
+
+        if t0[0] is None:
+            t0[0], start_done[0] = time.perf_counter(), done
+        dt = time.perf_counter() - t0[0]
+        rate = (done - start_done[0]) / dt if dt > 0 else 0.0
+        prog.update(task, completed=done, total=total, rate=f"{rate:,.0f} trials/s")
+
+    task = prog.add_task("study", total=spec.n_trials, rate="")
+    import time as _time
+
+    wall = _time.perf_counter()
+    try:
+        with prog:
+            runner.run_study(spec, out, executor, progress=cb)
+    finally:
+        executor.close()
+    err.print(f"done in {_time.perf_counter() - wall:.1f} s; results in {out}/trials (query with DuckDB: proxops.study.store.connect)")
+    if report:
+        _write_report(out)
+
+
+def _write_report(out: Path) -> None:
+    from proxops.report.build import build_report
+
+    html, js = build_report(out)
+    err.print(f"report: {html}\n        {js}")
+
+
+@app.command("report")
+def report_cmd(out: Path = typer.Argument(..., help="A study results folder.")) -> None:
+    """Write DIR/report.html (self-contained) and DIR/report.json from a study folder."""
+    from proxops.study import store
+
+    if not out.is_dir() or store.read_manifest(out) is None:
+        _fail(f"{out} is not a study results folder (no {store.MANIFEST}).")
+    if not store.completed_chunks(out):
+        _fail(f"{out} holds no completed chunks yet.")
+    _write_report(out)
+
+
+@app.command()
+def rerun(
+    out: Path = typer.Argument(..., help="A study results folder."),
+    trial: int = typer.Option(..., "--trial", min=0, help="Trial id to re-run alone."),
+) -> None:
+    """Re-run one trial alone from its stored row and show that it matches."""
+    from proxops.study import runner, store
+
+    if not out.is_dir() or store.read_manifest(out) is None:
+        _fail(f"{out} is not a study results folder (no {store.MANIFEST}).")
+    try:
+        stored, fresh = runner.rerun_trial(out, trial)
+    except KeyError as e:
+        _fail(f"option '--trial': {e.args[0]}.")
+    t = Table("column", "stored", "re-run", "match")
+    ok = True
+    for k, v in stored.items():
+        same = v == fresh[k]
+        ok &= bool(same)
+        t.add_row(k, str(v), str(fresh[k]), "[green]yes[/]" if same else "[red]NO[/]")
+    Console().print(t)
+    Console().print("[bold green]identical[/]" if ok else "[bold red]differs[/]")
+    if not ok:
+        raise typer.Exit(1)

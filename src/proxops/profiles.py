@@ -40,16 +40,30 @@ class Profile:
     def with_dt(self, dt_s: float | None) -> "Profile":
         return self if dt_s is None else replace(self, dt_s=dt_s)
 
+    def with_approach(self, approach: str) -> "Profile":
+        """The same profile with the docking port facing +x ("rbar") or +y ("vbar")."""
+        if approach not in APPROACH_PORTS_M:
+            raise KeyError(f"unknown approach {approach!r}; available: {', '.join(APPROACH_PORTS_M)}")
+        return replace(self, port_lvlh_m=APPROACH_PORTS_M[approach])
+
     def sensor(self, name: str):
         if name == "exact":
             return ExactSensor()
         if name == "laser":
             return self.laser
-        raise KeyError(f"unknown sensor {name!r}; available: exact, laser")
+        if name in ("camera", "camera-pnp"):
+            if self.port_lvlh_m != PORT_RBAR_M:
+                raise ValueError(f"the {name} sensor supports the R-bar approach only (its camera looks along -x)")
+            from proxops.truth.camera import make_sensor  # imported here: OpenCV and GL load only when used
+
+            return make_sensor(name)
+        raise KeyError(f"unknown sensor {name!r}; available: exact, laser, camera, camera-pnp")
 
 
 PORT_RBAR_M = (5.0 * IN_M, 0.0, 0.0)
 """The docking port: 5 in from the CW origin on x (SPEC.md)."""
+
+APPROACH_PORTS_M = {"rbar": PORT_RBAR_M, "vbar": (0.0, 5.0 * IN_M, 0.0)}
 
 PAPER = Profile(
     name="paper",

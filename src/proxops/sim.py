@@ -49,7 +49,12 @@ METRICS = (
     "n_dropouts",
     "n_steps",
 )
-"""Per-trial metrics, all evaluated at the end of the trial (capture for docked trials)."""
+"""Per-trial metrics, all evaluated at the end of the trial (capture for docked trials).
+``miss_yz_l1_m`` is the paper's "distance": the L1 miss across the approach axis
+(|y|+|z| for the R-bar approach, |x|+|z| for V-bar)."""
+
+COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps")
+"""The integer-valued metrics."""
 
 
 @dataclass(frozen=True)
@@ -62,9 +67,11 @@ class RunConfig:
     filter: str = "none"
     dt_s: float | None = None
     max_time_s: float | None = None
+    approach: str = "rbar"
+    """"rbar": the port faces +x (radial), as the authors' code ran the grid; "vbar": +y (along-track)."""
 
     def resolved_profile(self) -> profiles.Profile:
-        return profiles.get(self.profile).with_dt(self.dt_s)
+        return profiles.get(self.profile).with_dt(self.dt_s).with_approach(self.approach)
 
 
 @dataclass
@@ -96,7 +103,7 @@ def simulate(
     *,
     seed: int = 0,
     trial_ids: np.ndarray | None = None,
-    record: bool = False,
+    record: bool | np.ndarray = False,
     progress=None,
     sensor=None,
 ) -> TrialResults:
@@ -110,8 +117,9 @@ def simulate(
     seed : int
         Study seed; with `trial_ids` it fixes every random draw of every trial.
     trial_ids : (n_trials,) int, default 0..n-1
-    record : bool
-        Keep the truth and estimated state of every trial at every step.
+    record : bool or (n_trials,) bool mask
+        Keep the truth and estimated state at every step of every trial (True) or
+        of the trials the mask selects.
     progress : callable(steps_done, max_steps, n_active) or None
     sensor : Sensor or None
         A sensor object to use instead of the one `cfg.sensor` names (your own model).
@@ -134,6 +142,7 @@ def simulate(
     max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
     max_steps = int(round(max_time / dt))
     port = np.asarray(prof.port_lvlh_m)
+    approach_axis = int(np.argmax(np.abs(port)))  # the paper's "distance" is the lateral miss: |y|+|z| on R-bar
     sensor = prof.sensor(cfg.sensor) if sensor is None else sensor
     estimator = prof.kalman if cfg.filter == "kalman" else PassThrough()
     ctx = controllers.ControllerContext(prof.name, prof.n_radps, dt, prof.port_lvlh_m)
@@ -145,7 +154,7 @@ def simulate(
 
     # ---- final results, indexed by position in the input batch
     outcome = np.zeros(n_total, np.int8)
-    res = {m: np.zeros(n_total) for m in METRICS}
+    res = {m: np.zeros(n_total, np.int64 if m in COUNT_METRICS else np.float64) for m in METRICS}
     r_final = np.zeros((n_total, 3))
     v_final = np.zeros((n_total, 3))
 
@@ -157,14 +166,15 @@ def simulate(
         "next_due": np.zeros(n_total, np.int64),
         "fuel_l1": np.zeros(n_total),
         "fuel_l2": np.zeros(n_total),
-        "n_burns": np.zeros(n_total),
-        "n_dropouts": np.zeros(n_total),
+        "n_burns": np.zeros(n_total, np.int64),
+        "n_dropouts": np.zeros(n_total, np.int64),
         "key_sensor": keys["sensor"],
         "key_thruster": keys["thruster"],
     }
-    gnc_mem = nav.init_memory(v)  # GNC side: navigation ...
+    gnc_mem = nav.init_memory(r, v)  # GNC side: navigation ...
     gnc_mem.update({"ctrl_" + k: a for k, a in ctrl.init_memory(n_total).items()})  # ... and controller memory
-    rec = [] if record else None
+    record_mask = np.broadcast_to(np.asarray(record, bool), (n_total,))
+    rec = [] if record_mask.any() else None
 
     def finish(mask, code, step):
         nonlocal work, gnc_mem
@@ -177,7 +187,7 @@ def simulate(
         res["fuel_l1_mps"][idx] = work["fuel_l1"][mask]
         res["fuel_l2_mps"][idx] = work["fuel_l2"][mask]
         res["miss_l2_m"][idx] = l2(d)
-        res["miss_yz_l1_m"][idx] = np.abs(d[:, 1]) + np.abs(d[:, 2])
+        res["miss_yz_l1_m"][idx] = l1(d) - np.abs(d[:, approach_axis])
         res["contact_speed_l2_mps"][idx] = l2(vv)
         res["contact_speed_l1_mps"][idx] = l1(vv)
         res["n_burns"][idx] = work["n_burns"][mask]
@@ -252,7 +262,9 @@ def simulate(
                 for key, a in mem.items():
                     gnc_mem[key][sel] = a
         if rec is not None:
-            rec.append((k, work["pos"].copy(), work["r"].copy(), work["v"].copy(), gnc_mem["x_m"].copy(), gnc_mem["v_mps"].copy()))
+            sel_rec = record_mask[work["pos"]]
+            if sel_rec.any():
+                rec.append((k, work["pos"][sel_rec], work["r"][sel_rec], work["v"][sel_rec], gnc_mem["x_m"][sel_rec], gnc_mem["v_mps"][sel_rec]))
 
         # ---- truth: propagate; GNC: dead-reckon the velocity
         work["r"], work["v"] = prop.step(work["r"], work["v"])

@@ -16,20 +16,27 @@ class Navigator:
     the thrusters report it, propagated each step with the CW transition from
     the current position estimate. Controllers that ignore dynamics (reactive)
     still get a velocity, as an IMU-aided navigation system would give them.
+    Between measurements (and through dropouts) the position estimate is
+    predicted with the same transition, so a controller never plans from a
+    stale fix (`physical` profile; the `paper` profile does not propagate).
+    Navigation is given the deployment state (as ground tracking would give
+    it) and uses its position only to dead-reckon the velocity until the first
+    fix; controllers never see it.
 
     Memory (per trial): the estimator's arrays (``x_m`` is the position
-    estimate, ``started`` its validity) plus ``v_mps``.
+    estimate, ``started`` its validity) plus ``v_mps`` and ``prior_m``.
     """
 
     def __init__(self, estimator, n_radps: float, dt_s: float):
         self.estimator = estimator
-        phi = stm(n_radps, dt_s)
-        self._vr_t = phi[3:, :3].T.copy()
-        self._vv_t = phi[3:, 3:].T.copy()
+        phi_t = stm(n_radps, dt_s).T.copy()  # transposed: rowmap(a, m) = a @ m
+        self._r_from_r, self._r_from_v = phi_t[:3, :3].copy(), phi_t[3:, :3].copy()
+        self._v_from_r, self._v_from_v = phi_t[:3, 3:].copy(), phi_t[3:, 3:].copy()
 
-    def init_memory(self, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
+    def init_memory(self, r0_lvlh_m: np.ndarray, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
         mem = self.estimator.init_memory(v0_lvlh_mps.shape[0])
         mem["v_mps"] = np.array(v0_lvlh_mps, dtype=np.float64, copy=True)
+        mem["prior_m"] = np.array(r0_lvlh_m, dtype=np.float64, copy=True)
         return mem
 
     def sense(self, mem: dict, meas) -> None:
@@ -41,6 +48,9 @@ class Navigator:
         return NavState(t_s, step, mem["x_m"], mem["v_mps"], mem["started"], r_plan)
 
     def propagate(self, mem: dict) -> None:
-        """Dead-reckon the velocity over one dt (position terms from the current estimate)."""
-        r = np.nan_to_num(mem["x_m"])
-        mem["v_mps"] = rowmap(r, self._vr_t) + rowmap(mem["v_mps"], self._vv_t)
+        """Predict the position estimate and dead-reckon the velocity over one dt (CW transition)."""
+        v = mem["v_mps"]
+        r = np.where(mem["started"][:, None], mem["x_m"], mem["prior_m"])
+        mem["v_mps"] = rowmap(r, self._v_from_r) + rowmap(v, self._v_from_v)
+        mem["x_m"] = rowmap(mem["x_m"], self._r_from_r) + rowmap(v, self._r_from_v)  # NaN until the first fix
+        mem["prior_m"] = rowmap(mem["prior_m"], self._r_from_r) + rowmap(v, self._r_from_v)

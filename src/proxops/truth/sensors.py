@@ -18,6 +18,10 @@ from proxops.rng import Stream
 from proxops.units import IN_M
 
 
+SENSOR_NAMES = ("exact", "laser", "camera", "camera-pnp")
+"""Sensors available by name in runs and studies."""
+
+
 class Dropout(IntEnum):
     """Why a measurement is missing (0 = valid)."""
 

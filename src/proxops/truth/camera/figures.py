@@ -70,14 +70,14 @@ def camera_errors(
     for ax, key, title in ((axes[0], "r_size_m", "size + offset (paper)"), (axes[1], "r_pnp_m", "solvePnP")):
         err = sw[key] - sw["r_true_m"]
         for j, deg in enumerate(sw["lateral_deg"]):
-            ax.plot(rng, 100 * np.abs(err[j, :, 0]), "o-", ms=3, label=f"range error, {deg:g} deg off axis")
-            ax.plot(rng, 100 * np.linalg.norm(err[j, :, 1:], axis=1), "s--", ms=3, label=f"lateral error, {deg:g} deg off axis")
+            ax.plot(rng, np.maximum(100 * np.abs(err[j, :, 0]), 1e-4), "o-", ms=3, label=f"range error, {deg:g} deg off axis")
+            ax.plot(rng, np.maximum(100 * np.linalg.norm(err[j, :, 1:], axis=1), 1e-4), "s--", ms=3, label=f"lateral error, {deg:g} deg off axis")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("range, camera to marker plane (m)")
         ax.set_title(f"camera estimate error: {title}")
         ax.grid(True, which="both", alpha=0.3)
-    axes[0].set_ylabel("absolute error (cm)")
+    axes[0].set_ylabel("absolute error (cm; exact zeros drawn at 1e-4)")
     axes[1].legend(fontsize=7)
     fig.tight_layout()
     png = out / "camera_errors.png"

@@ -9,7 +9,7 @@ Exposure is taken to track the LED's inverse-square fall-off (auto exposure),
 so the LED term carries no 1/r^2: a marker is equally bright at 2.5 m and 12.7 m.
 
 Speed: one context, shader and vertex array for the renderer's life;
-framebuffers are kept per size bucket (multiples of 64 px) and reused; only the
+framebuffers are kept per size bucket (~1.5x steps, a few cached) and reused; only the
 pixel window around the predicted port is rasterized and read back, into a
 reused numpy buffer (`render` returns a view of it: copy it if you keep it).
 """
@@ -75,6 +75,17 @@ void main() {
 """
 
 
+_BUCKETS_PX = (64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 3072, 4096)
+_MAX_CACHED = 12
+
+
+def _bucket(n: int) -> int:
+    for b in _BUCKETS_PX:
+        if n <= b:
+            return b
+    return -(-n // 1024) * 1024
+
+
 def create_context():
     """A headless moderngl context on EGL. Raises RuntimeError with the reason when none can be made."""
     import moderngl
@@ -137,9 +148,20 @@ class Renderer:
         self._buf = np.empty(intrinsics.width_px * intrinsics.height_px * 3 * 2, np.uint8)
 
     def _targets(self, w: int, h: int):
-        """(draw fbo, resolve fbo or None) for a window of w x h pixels, cached by 64 px bucket."""
-        key = (-(-w // 64) * 64, -(-h // 64) * 64)
-        if key not in self._fbos:
+        """(draw fbo, resolve fbo or None) for a window of w x h pixels, cached by size bucket.
+
+        Buckets grow by ~1.5x per step (`_BUCKETS_PX`), so a trial's shrinking or growing
+        window touches only a few; at most `_MAX_CACHED` are kept (least recently used go).
+        """
+        key = (_bucket(w), _bucket(h))
+        if key in self._fbos:
+            self._fbos[key] = self._fbos.pop(key)  # most recently used last
+        else:
+            while len(self._fbos) >= _MAX_CACHED:
+                draw, resolve = self._fbos.pop(next(iter(self._fbos)))
+                draw.release()
+                if resolve is not None:
+                    resolve.release()
             ctx = self.ctx
             depth = ctx.depth_renderbuffer(key, samples=self.samples)
             if self.samples:

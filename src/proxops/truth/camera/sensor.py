@@ -16,7 +16,6 @@ fraction of a full-frame render.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -59,19 +58,15 @@ def plan_views(
     reason = np.zeros(r_lvlh_m.shape[0], np.int8)
     reason[range_m > max_range_m] = Dropout.TOO_FAR
     reason[range_m < min_range_m] = Dropout.TOO_CLOSE
-    safe = np.where(range_m > 0, range_m, np.nan)
-    uv = project(centers, r_lvlh_m, k)  # (n, 5, 2)
+    safe = np.where(range_m > 0, range_m, np.inf)  # behind the plane: already TOO_CLOSE, keep the numbers finite
+    uv = np.nan_to_num(project(centers, r_lvlh_m, k))  # (n, 5, 2)
     rx = k.fx_px * radii[None, :] / safe[:, None]
     ry = k.fy_px * radii[None, :] / safe[:, None]
-    with np.errstate(invalid="ignore"):
-        lo_c = np.nanmin(uv[..., 0] - rx, axis=1) - margin_px
-        hi_c = np.nanmax(uv[..., 0] + rx, axis=1) + margin_px
-        lo_r = np.nanmin(uv[..., 1] - ry, axis=1) - margin_px
-        hi_r = np.nanmax(uv[..., 1] + ry, axis=1) + margin_px
-        # a marker must lie wholly inside the frame (its edge at least one pixel in)
-        edge_c = np.stack([np.min(uv[..., 0] - rx, axis=1), np.max(uv[..., 0] + rx, axis=1)], axis=1)
-        edge_r = np.stack([np.min(uv[..., 1] - ry, axis=1), np.max(uv[..., 1] + ry, axis=1)], axis=1)
-        inside = (edge_c[:, 0] >= 1) & (edge_c[:, 1] <= k.width_px - 2) & (edge_r[:, 0] >= 1) & (edge_r[:, 1] <= k.height_px - 2)
+    lo_c, hi_c = np.min(uv[..., 0] - rx, axis=1), np.max(uv[..., 0] + rx, axis=1)
+    lo_r, hi_r = np.min(uv[..., 1] - ry, axis=1), np.max(uv[..., 1] + ry, axis=1)
+    # every marker must lie wholly inside the frame (its edge at least one pixel in)
+    inside = (lo_c >= 1) & (hi_c <= k.width_px - 2) & (lo_r >= 1) & (hi_r <= k.height_px - 2)
+    lo_c, hi_c, lo_r, hi_r = lo_c - margin_px, hi_c + margin_px, lo_r - margin_px, hi_r + margin_px
     reason[(reason == 0) & ~inside] = Dropout.OUT_OF_VIEW
     ok = reason == 0
     c0 = np.clip(np.floor(np.where(ok, lo_c, 0)), 0, k.width_px - 1).astype(np.int64)

@@ -1,0 +1,3 @@
+from proxops.cli import app
+
+app(prog_name="proxops")

@@ -1,0 +1,1 @@
+"""Study reports: the paper's tables beside our numbers, capture rates, and its figures."""

@@ -1,0 +1,85 @@
+"""Executors: run chunk tasks in-process, on a local process pool, or on a Dask cluster.
+
+All three expose ``map_unordered(fn, tasks)``, yielding results as chunks finish;
+the study runner does not know which one it has.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+
+class InlineExecutor:
+    """Runs chunks one after another in this process (one worker)."""
+
+    workers = 1
+
+    def map_unordered(self, fn, tasks):
+        for t in tasks:
+            yield fn(t)
+
+    def close(self):
+        pass
+
+
+class ProcessExecutor:
+    """A local process pool (forkserver where available, else spawn) using `workers` cores."""
+
+    def __init__(self, workers: int):
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        self.workers = workers
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+
+    def map_unordered(self, fn, tasks):
+        futures = [self._pool.submit(fn, t) for t in tasks]
+        try:
+            for f in as_completed(futures):
+                yield f.result()
+        finally:
+            for f in futures:
+                f.cancel()
+
+    def close(self):
+        self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+class DaskExecutor:
+    """Chunks on a Dask distributed cluster: a scheduler address, a scheduler file, or a cluster object.
+
+    proxops must be importable on every worker (install the same version there).
+    """
+
+    def __init__(self, address: str | None = None, scheduler_file: str | None = None, cluster=None):
+        from distributed import Client
+
+        if cluster is not None:
+            self._client = Client(cluster)
+        elif scheduler_file is not None:
+            self._client = Client(scheduler_file=scheduler_file)
+        else:
+            self._client = Client(address)
+        self.workers = max(1, sum(self._client.nthreads().values()))
+
+    def map_unordered(self, fn, tasks):
+        from distributed import as_completed as dask_completed
+
+        futures = [self._client.submit(fn, t, pure=False) for t in tasks]
+        try:
+            for f in dask_completed(futures):
+                yield f.result()
+        finally:
+            self._client.cancel(futures)
+
+    def close(self):
+        self._client.close()
+
+
+def make_executor(workers: int | None = None, scheduler: str | None = None, scheduler_file: str | None = None):
+    """The executor for the CLI options: Dask if a scheduler is given, else local processes."""
+    import os
+
+    if scheduler or scheduler_file:
+        return DaskExecutor(address=scheduler, scheduler_file=scheduler_file)
+    n = workers or os.cpu_count() or 1
+    return InlineExecutor() if n == 1 else ProcessExecutor(n)

@@ -1,0 +1,196 @@
+"""Run a study: plan its chunks, execute the missing ones, store each as it finishes.
+
+Trial identities are fixed by the spec alone: trials are numbered through the
+cells in the order profile, architecture, sensor configuration, initial
+condition, repetition. Each trial's randomness comes from
+``SeedSequence([seed, trial_id])``, so results do not depend on chunk size,
+worker count or order, and a killed study resumes to the same rows.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from proxops.sim import OUTCOME_NAMES, RunConfig, simulate
+from proxops.study import store
+from proxops.study.spec import SpecError, StudySpec
+
+
+@dataclass(frozen=True)
+class Group:
+    """Trials sharing one configuration: batched together."""
+
+    index: int
+    cfg: RunConfig
+    ics_cm: np.ndarray  # (n_ics, 3)
+    trials_per_ic: int
+    first_trial: int
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.ics_cm) * self.trials_per_ic
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """A picklable unit of work for an executor."""
+
+    name: str
+    cfg: RunConfig
+    seed: int
+    trial_ids: np.ndarray
+    ic_index: np.ndarray
+    r0_cm: np.ndarray
+    record: np.ndarray
+
+
+def groups(spec: StudySpec) -> list[Group]:
+    ics = spec.initial_conditions_cm()
+    out, first = [], 0
+    for profile in spec.profiles:
+        for arch in spec.archs:
+            for cell in spec.sensors:
+                cfg = RunConfig(profile=profile, arch=arch, sensor=cell.sensor, filter=cell.filter,
+                                dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=spec.approach)
+                g = Group(len(out), cfg, ics, cell.trials, first)
+                out.append(g)
+                first += g.n_trials
+    return out
+
+
+def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
+    """Every chunk of the study, in order."""
+    size = chunk_trials or spec.chunk_trials
+    record_ics = {tuple(ic) for ic in spec.trajectory_ics_cm}
+    tasks = []
+    for g in groups(spec):
+        ic_index = np.repeat(np.arange(len(g.ics_cm)), g.trials_per_ic)
+        rep = np.tile(np.arange(g.trials_per_ic), len(g.ics_cm))
+        ids = g.first_trial + np.arange(g.n_trials)
+        is_rec_ic = np.array([tuple(ic) in record_ics for ic in g.ics_cm.tolist()])
+        record = is_rec_ic[ic_index] & (rep < spec.trajectories_per_cell)
+        for start in range(0, g.n_trials, size):
+            sl = slice(start, min(start + size, g.n_trials))
+            name = f"chunk-{ids[sl][0]:09d}-{ids[sl][-1]:09d}"
+            tasks.append(ChunkTask(name, g.cfg, spec.seed, ids[sl], ic_index[sl], g.ics_cm[ic_index[sl]], record[sl]))
+    return tasks
+
+
+def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
+    """Simulate one chunk; returns (name, trial rows, trajectory rows or None). Runs on workers."""
+    cfg = task.cfg
+    res = simulate(cfg, task.r0_cm / 100.0, seed=task.seed, trial_ids=task.trial_ids, record=task.record)
+    n = len(res)
+    rows = {
+        "trial_id": task.trial_ids.astype(np.int64),
+        "profile": np.full(n, cfg.profile),
+        "arch": np.full(n, cfg.arch),
+        "sensor": np.full(n, cfg.sensor),
+        "filter": np.full(n, cfg.filter),
+        "approach": np.full(n, cfg.approach),
+        "ic_index": task.ic_index.astype(np.int64),
+        "x0_cm": task.r0_cm[:, 0],
+        "y0_cm": task.r0_cm[:, 1],
+        "z0_cm": task.r0_cm[:, 2],
+        "seed": np.full(n, task.seed, np.int64),
+        "outcome": res.outcome.astype(np.int8),
+        "outcome_name": np.array([OUTCOME_NAMES[int(o)] for o in res.outcome]),
+    }
+    for m, vals in res.metrics.items():
+        rows[m] = vals
+    for j, a in enumerate("xyz"):
+        rows[f"{a}f_m"] = res.r_final_lvlh_m[:, j]
+    for j, a in enumerate("xyz"):
+        rows[f"v{a}f_mps"] = res.v_final_lvlh_mps[:, j]
+    traj = res.trajectory if task.record.any() else None
+    return task.name, rows, traj
+
+
+class StudyFolderError(SpecError):
+    """The output folder cannot hold this study."""
+
+
+def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask]]:
+    """Check the folder against the spec (refusing a different study) and return (manifest, missing chunks).
+
+    Writes nothing; `run_study` creates the folder.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise StudyFolderError(f"output {out} exists and is not a folder.")
+    manifest = store.read_manifest(out) if out.is_dir() else None
+    if manifest is None and out.is_dir() and any(out.iterdir()):
+        raise StudyFolderError(f"output folder {out} is not empty and holds no study manifest; choose another folder.")
+    chunk_trials = spec.chunk_trials
+    if manifest is not None:
+        if manifest.get("digest") != spec.digest():
+            raise StudyFolderError(
+                f"output folder {out} holds a different study ({manifest.get('study', {}).get('name')!r}, "
+                f"digest {manifest.get('digest')}) than {spec.name!r} (digest {spec.digest()}); "
+                "use another folder or remove it."
+            )
+        chunk_trials = manifest["chunk_trials"]  # resume with the chunking the folder was started with
+    else:
+        manifest = {
+            "digest": spec.digest(),
+            "study": json.loads(spec.canonical_json()),
+            "seed": spec.seed,
+            "n_trials": spec.n_trials,
+            "chunk_trials": chunk_trials,
+            "environment": store.environment(),
+            "created_unix_s": time.time(),
+        }
+    tasks = plan(spec, chunk_trials)
+    done = store.completed_chunks(out) if out.is_dir() else set()
+    return manifest, [t for t in tasks if t.name not in done]
+
+
+def run_study(spec: StudySpec, out: Path, executor, progress=None) -> dict:
+    """Run the study's missing chunks into `out`; returns the manifest.
+
+    `progress(trials_done, trials_total)` is called as chunks finish.
+    """
+    out = Path(out)
+    manifest, missing = prepare(spec, out)
+    (out / store.TRIALS).mkdir(parents=True, exist_ok=True)
+    (out / store.TRAJECTORIES).mkdir(exist_ok=True)
+    store.remove_stale_temps(out)
+    if store.read_manifest(out) is None:
+        store.write_json_atomic(out / store.MANIFEST, manifest)
+    total = spec.n_trials
+    done = total - sum(t.trial_ids.size for t in missing)
+    if progress:
+        progress(done, total)
+    for name, rows, traj in executor.map_unordered(run_chunk, missing):
+        if traj is not None:
+            store.write_parquet_atomic(out / store.TRAJECTORIES / f"{name}.parquet", traj)
+        store.write_parquet_atomic(out / store.TRIALS / f"{name}.parquet", rows)
+        done += rows["trial_id"].size
+        if progress:
+            progress(done, total)
+    return manifest
+
+
+def rerun_trial(out: Path, trial_id: int) -> tuple[dict, dict]:
+    """Re-run one stored trial alone from its row; returns (stored row, fresh row)."""
+    con = store.connect(out)
+    rel = con.execute("SELECT * FROM trials WHERE trial_id = ?", [trial_id])
+    cols = [d[0] for d in rel.description]
+    rec = rel.fetchone()
+    if rec is None:
+        raise KeyError(f"no trial {trial_id} in {out}")
+    stored = dict(zip(cols, rec))
+    manifest = store.read_manifest(out)
+    st = manifest["study"]
+    cfg = RunConfig(profile=stored["profile"], arch=stored["arch"], sensor=stored["sensor"], filter=stored["filter"],
+                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=stored["approach"])
+    task = ChunkTask("rerun", cfg, int(stored["seed"]), np.array([trial_id]), np.array([stored["ic_index"]]),
+                     np.array([[stored["x0_cm"], stored["y0_cm"], stored["z0_cm"]]]), np.array([False]))
+    _, rows, _ = run_chunk(task)
+    fresh = {k: (v[0].item() if hasattr(v[0], "item") else v[0]) for k, v in rows.items()}
+    return stored, fresh

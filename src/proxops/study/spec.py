@@ -1,0 +1,223 @@
+"""Study definitions: a TOML file (or a built-in name) validated into frozen models.
+
+A study is the grid initial conditions x architectures x sensor configurations x
+profiles, with a number of trials per cell. Unknown keys, wrong types and
+impossible values are errors that name the field and the file.
+
+Example (``my-study.toml``)::
+
+    name = "my-study"
+    seed = 7
+    profiles = ["physical"]
+    archs = ["deliberative", "reactive"]
+    approach = "rbar"              # or "vbar": offsets along y, port facing +y
+    chunk_trials = 1000            # trials per chunk (does not change results)
+
+    [grid]                         # initial offsets from the CW origin, cm
+    approach_cm = [254, 762, 1270] # along the approach axis (x for rbar, y for vbar)
+    lateral_cm = [0, 127, -127]    # the other in-plane axis
+    cross_cm = [0, 94, -94]        # z
+
+    [[sensors]]
+    sensor = "laser"
+    filter = "kalman"
+    trials = 100
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import tomllib
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from proxops.paper_data import GRID_X_CM, GRID_Y_CM, GRID_Z_CM
+
+
+class SpecError(ValueError):
+    """A study file or name that cannot be used; the message names the field and the file."""
+
+
+class _Frozen(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+def _finite_list(v: list[float], what: str) -> list[float]:
+    if not v:
+        raise ValueError(f"{what} must not be empty")
+    if not all(np.isfinite(x) for x in v):
+        raise ValueError(f"{what} must hold finite numbers")
+    return v
+
+
+class Grid(_Frozen):
+    approach_cm: list[float] = Field(min_length=1)
+    lateral_cm: list[float] = Field(min_length=1)
+    cross_cm: list[float] = Field(min_length=1)
+
+    @field_validator("approach_cm", "lateral_cm", "cross_cm")
+    @classmethod
+    def _finite(cls, v, info):
+        return _finite_list(v, info.field_name)
+
+
+class SensorCell(_Frozen):
+    sensor: str
+    filter: Literal["none", "kalman"] = "none"
+    trials: int = Field(gt=0, le=10_000_000)
+
+
+class StudySpec(_Frozen):
+    name: str = Field(min_length=1)
+    seed: int = Field(default=2015, ge=0)
+    profiles: list[Literal["paper", "physical"]] = Field(default=["physical"], min_length=1)
+    archs: list[str] = Field(min_length=1)
+    approach: Literal["rbar", "vbar"] = "rbar"
+    grid: Grid
+    sensors: list[SensorCell] = Field(min_length=1)
+    dt_s: float | None = Field(default=None, gt=0, le=10.0)
+    max_time_s: float | None = Field(default=None, gt=0)
+    chunk_trials: int = Field(default=1350, gt=0)
+    trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
+    """Initial conditions (x, y, z cm) whose first `trajectories_per_cell` trials store every step."""
+    trajectories_per_cell: int = Field(default=1, ge=0)
+
+    @field_validator("archs")
+    @classmethod
+    def _known_archs(cls, v):
+        from proxops.gnc import controllers
+
+        known = controllers.available()
+        bad = [a for a in v if a not in known]
+        if bad:
+            raise ValueError(f"unknown architecture(s) {bad}; available: {', '.join(known)}")
+        return v
+
+    @field_validator("sensors")
+    @classmethod
+    def _known_sensors(cls, v):
+        from proxops.truth.sensors import SENSOR_NAMES
+
+        bad = [c.sensor for c in v if c.sensor not in SENSOR_NAMES]
+        if bad:
+            raise ValueError(f"unknown sensor(s) {bad}; available: {', '.join(SENSOR_NAMES)}")
+        return v
+
+    @field_validator("trajectory_ics_cm")
+    @classmethod
+    def _ic_triples(cls, v):
+        for ic in v:
+            if len(ic) != 3:
+                raise ValueError(f"each initial condition needs three numbers (x, y, z cm), got {ic}")
+        return v
+
+    @model_validator(mode="after")
+    def _finite_time(self):
+        if self.max_time_s is not None and not np.isfinite(self.max_time_s):
+            raise ValueError("max_time_s must be finite")
+        return self
+
+    # ---- derived
+    def initial_conditions_cm(self) -> np.ndarray:
+        """(n_ics, 3) initial offsets (x, y, z cm), in grid order."""
+        g = self.grid
+        rows = []
+        for a, lat, cross in itertools.product(g.approach_cm, g.lateral_cm, g.cross_cm):
+            rows.append((a, lat, cross) if self.approach == "rbar" else (lat, a, cross))
+        return np.array(rows, dtype=np.float64)
+
+    def with_profiles(self, profiles: list[str]) -> "StudySpec":
+        return self.model_copy(update={"profiles": list(profiles)})
+
+    def canonical_json(self) -> str:
+        return json.dumps(self.model_dump(mode="json"), sort_keys=True)
+
+    def digest(self) -> str:
+        """Hash of everything that determines the study's results (the chunk size does not)."""
+        d = self.model_dump(mode="json")
+        d.pop("chunk_trials")
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+    @property
+    def n_trials(self) -> int:
+        return len(self.profiles) * len(self.archs) * len(self.initial_conditions_cm()) * sum(c.trials for c in self.sensors)
+
+
+def _format_error(e: ValidationError, source: str) -> str:
+    parts = []
+    for err in e.errors():
+        loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        parts.append(f"field '{loc}': {msg}")
+    return f"invalid study {source}: " + "; ".join(parts) + "."
+
+
+def from_dict(data: dict, source: str = "<dict>") -> StudySpec:
+    try:
+        return StudySpec.model_validate(data)
+    except ValidationError as e:
+        raise SpecError(_format_error(e, source)) from None
+
+
+def load(path: Path) -> StudySpec:
+    """Read and validate a TOML study file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SpecError(f"cannot read study file {path}: {e.strerror or e}.") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SpecError(f"study file {path} is not valid TOML: {e}.") from None
+    return from_dict(data, f"file {path}")
+
+
+_PAPER_GRID = Grid(approach_cm=list(GRID_X_CM), lateral_cm=list(GRID_Y_CM), cross_cm=list(GRID_Z_CM))
+_NONCAMERA = [SensorCell(sensor="exact", trials=100), SensorCell(sensor="laser", trials=100), SensorCell(sensor="laser", filter="kalman", trials=100)]
+_CAMERA = [SensorCell(sensor="camera", trials=10), SensorCell(sensor="camera", filter="kalman", trials=10)]
+_ARCHS = ["deliberative", "reactive"]
+
+
+def builtin(name: str) -> StudySpec:
+    """The built-in studies by name (see `BUILTIN`)."""
+    from proxops.truth.sensors import SENSOR_NAMES
+
+    def spec(**kw):
+        return StudySpec(archs=_ARCHS, grid=_PAPER_GRID, **kw)
+
+    studies = {
+        "paper": lambda: spec(name="paper", sensors=_NONCAMERA),
+        "paper-vbar": lambda: spec(name="paper-vbar", sensors=_NONCAMERA, approach="vbar"),
+        "quick": lambda: StudySpec(
+            name="quick",
+            archs=_ARCHS,
+            grid=Grid(approach_cm=[254.0], lateral_cm=[0.0, 127.0], cross_cm=[94.0]),
+            sensors=[SensorCell(sensor="exact", trials=4), SensorCell(sensor="laser", filter="kalman", trials=6)],
+            chunk_trials=7,
+        ),
+    }
+    if "camera" in SENSOR_NAMES:
+        studies["paper-camera"] = lambda: spec(name="paper-camera", sensors=_CAMERA, chunk_trials=10)
+        studies["paper-full"] = lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA)
+    if name not in studies:
+        raise SpecError(f"unknown study {name!r}: not a file, and not a built-in study ({', '.join(studies)}).")
+    return studies[name]()
+
+
+BUILTIN = ("paper", "paper-vbar", "quick", "paper-camera", "paper-full")
+
+
+def resolve(name_or_file: str) -> StudySpec:
+    """A built-in study name, or the path of a TOML study file."""
+    p = Path(name_or_file)
+    if p.suffix == ".toml" or p.exists():
+        return load(p)
+    return builtin(name_or_file)

@@ -1,0 +1,187 @@
+"""The camera sensor: rendered geometry against the analytic pinhole model, the detection pipeline, dropouts.
+
+Why these hold: the markers are flat discs facing +x and the camera looks
+along -x with a fixed attitude, so each disc projects to an ellipse centred
+exactly on the pinhole projection of its centre (fronto-parallel plane). The
+rendered, multisampled centroid must therefore match `project` to well under
+a pixel (issue 4 asks 1.5 px), and range from the outer markers' spread must
+follow the pinhole law size_px = f size_m / range.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from proxops.scene.target import TargetModel, load_target
+from proxops.sim import Outcome, RunConfig, simulate
+from proxops.truth.camera.detect import colour_classes, detect_markers, fit_range_calibration
+from proxops.truth.camera.geometry import Intrinsics, project
+from proxops.truth.camera.sensor import CameraPnPSensor, CameraSensor
+from proxops.truth.sensors import Dropout
+
+RANGES_M = (2.5, 7.6, 12.7)
+"""Camera to marker plane; the issue's 100, 300 and 500 in."""
+
+
+@pytest.fixture(scope="module")
+def sensor():
+    s = CameraSensor()
+    try:
+        s.renderer
+    except RuntimeError as exc:
+        pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
+    return s
+
+
+@pytest.fixture(scope="module")
+def pnp(sensor):
+    p = CameraPnPSensor()
+    p._renderer = sensor.renderer  # same options: share the context
+    return p
+
+
+def _pose(range_m: float, off_axis: bool) -> np.ndarray:
+    plane_x = 0.128
+    lat = (0.12 * range_m, -0.08 * range_m) if off_axis else (0.0, 0.0)
+    return np.array([plane_x + range_m, *lat])
+
+
+def test_intrinsics_from_the_lens_data():
+    k = Intrinsics.from_fov()
+    assert k == Intrinsics()
+    assert k.fx_px == pytest.approx(800 / np.tan(np.radians(48)))  # SPEC.md: ~720.3 px
+    assert k.fy_px == pytest.approx(630.9, abs=0.05)
+
+
+@pytest.mark.parametrize("range_m", RANGES_M)
+@pytest.mark.parametrize("off_axis", [False, True])
+def test_rendered_centroids_match_pinhole_projection(sensor, range_m, off_axis):
+    r = _pose(range_m, off_axis)
+    det = sensor.detect(r)
+    assert det.reason == Dropout.NONE
+    assert det.n_blobs == 5
+    expected = project(sensor.model.marker_centers_m, r[None], sensor.k)[0]
+    assert np.abs(det.centroids_px - expected).max() < 1.5
+
+
+@pytest.mark.parametrize("range_m, tol", [(2.5, 0.02), (7.6, 0.05), (12.7, 0.05)])
+@pytest.mark.parametrize("off_axis", [False, True])
+def test_range_and_lateral_error(sensor, range_m, tol, off_axis):
+    r = _pose(range_m, off_axis)
+    m = sensor.measure(r[None], None, None, 0)
+    assert m.valid[0] and m.reason[0] == Dropout.NONE
+    est = m.r_lvlh_m[0]
+    assert abs((est[0] - r[0]) / range_m) < tol
+    # lateral error: centroid error (<0.2 px) times range over f, plus range error times the offset
+    assert np.abs(est[1:] - r[1:]).max() < 0.01 * range_m
+
+
+@pytest.mark.parametrize("range_m, bound", [(2.5, 0.10), (7.6, 0.40), (12.7, 0.40)])
+def test_pnp_position_error_is_bounded(pnp, range_m, bound):
+    """The full-pose variant trades tilt against position (planar ambiguity): much worse than size + offset at range."""
+    errs = []
+    for off_axis in (False, True):
+        r = _pose(range_m, off_axis)
+        m = pnp.measure(r[None], None, None, 0)
+        assert m.valid[0]
+        errs.append(np.linalg.norm(m.r_lvlh_m[0] - r))
+    print(f"PnP position error at {range_m} m: {np.round(errs, 4)} m")
+    assert max(errs) < bound * range_m
+
+
+def test_region_rendering_gives_the_full_frame_result(sensor):
+    full = CameraSensor(region_only=False)
+    full._renderer = sensor.renderer
+    for range_m in (0.6, 2.5, 12.7):
+        r = _pose(range_m, True)
+        a, b = sensor.detect(r), full.detect(r)
+        assert a.reason == b.reason == Dropout.NONE
+        assert np.abs(a.centroids_px - b.centroids_px).max() < 0.02
+
+
+@pytest.mark.parametrize(
+    "r, reason",
+    [
+        ((0.128 + 2.5, 3.5, 0.0), Dropout.OUT_OF_VIEW),  # far outside the 96 deg field
+        ((0.128 + 2.5, 0.0, 1.8), Dropout.OUT_OF_VIEW),  # the upper markers leave the top edge
+        ((0.128 + 20.0, 0.0, 0.0), Dropout.TOO_FAR),  # past the detection range
+        ((0.128 + 0.1, 0.0, 0.0), Dropout.TOO_CLOSE),  # pattern larger than the image
+        ((0.05, 0.0, 0.0), Dropout.TOO_CLOSE),  # behind the marker plane
+    ],
+)
+def test_unseeable_poses_are_dropouts_with_a_reason(sensor, r, reason):
+    m = sensor.measure(np.array([r]), None, None, 0)
+    assert not m.valid[0]
+    assert m.reason[0] == reason
+    assert np.isnan(m.r_lvlh_m[0]).all()
+
+
+def test_batch_equals_single_trials(sensor):
+    r = np.array([_pose(2.5, True), (0.128 + 2.5, 3.5, 0.0), _pose(7.6, False)])
+    batch = sensor.measure(r, None, None, 0)
+    assert batch.r_lvlh_m.shape == (3, 3) and batch.sigma_m.shape == (3, 3)
+    for i in range(3):
+        one = sensor.measure(r[i : i + 1], None, None, 0)
+        np.testing.assert_array_equal(one.reason, batch.reason[i : i + 1])
+        np.testing.assert_allclose(one.r_lvlh_m, batch.r_lvlh_m[i : i + 1], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError):
+        sensor.measure(r[0], None, None, 0)
+
+
+def test_camera_trials_from_254_cm_dock(sensor, pnp):
+    """Issue 4: a short camera trial (deliberative, both camera variants) from 254 cm on the axis docks (physical profile)."""
+    r0 = np.array([[2.54, 0.0, 0.0]])
+    for s in (sensor, pnp):
+        res = simulate(RunConfig(profile="physical", arch="deliberative"), r0, sensor=s)
+        assert res.outcome[0] == Outcome.DOCKED, s.name
+        assert res.metrics["n_dropouts"][0] > 0  # the last centimetres are flown blind (TOO_CLOSE)
+
+
+def test_detection_failures_are_reasons_not_exceptions(sensor):
+    classes = colour_classes(sensor.model)
+    black = np.zeros((120, 160, 3), np.uint8)
+    assert detect_markers(black, black, classes, sensor.k).reason == Dropout.NO_MARKERS
+    r = _pose(2.5, False)
+    on, off = (a.copy() for a in sensor.render_pair(r))
+    u, v = project(sensor.model.marker_centers_m, r[None], sensor.k)[0, 1].round().astype(int)
+    on[v - 12 : v + 13, u - 12 : u + 13] = off[v - 12 : v + 13, u - 12 : u + 13]  # hide one outer marker
+    assert detect_markers(on, off, classes, sensor.k).reason == Dropout.WRONG_COUNT
+
+
+def test_range_calibration_fit_recovers_a_line():
+    rng = np.array([1.0, 2.0, 5.0, 10.0])
+    cal = fit_range_calibration(rng, 1.03 * rng - 0.02)
+    assert cal.gain == pytest.approx(1.03) and cal.offset_m == pytest.approx(-0.02)
+
+
+def test_target_model_round_trips_and_rejects_mistakes(tmp_path):
+    model = load_target()
+    assert TargetModel.from_dict(model.to_dict()) == model
+    assert model.port_m == (0.127, 0.0, 0.0)
+    path = tmp_path / "t.json"
+    d = model.to_dict()
+    path.write_text(json.dumps(d))
+    assert load_target(path) == model
+    bad = json.loads(json.dumps(d))
+    bad["markers"][0]["diameter"] = 0.1  # misspelt key
+    with pytest.raises(ValueError, match="diameter"):
+        TargetModel.from_dict(bad, "bad.json")
+    bad = json.loads(json.dumps(d))
+    bad["markers"][0]["role"] = "outer"
+    with pytest.raises(ValueError, match="central"):
+        TargetModel.from_dict(bad)
+
+
+def test_trial_starting_out_of_view_runs_to_an_outcome(sensor):
+    """Issue 4: a trial that starts with dropouts coasts through them and runs to an outcome.
+
+    It starts with the markers outside the field of view, drifts blind, and docks once
+    they come into view (navigation dead-reckons through the dropouts).
+    """
+    r0 = np.array([[2.54, 3.0, 0.0]])  # 3 m to the side at 2.4 m range: the markers are outside the 96 deg field
+    res = simulate(RunConfig(profile="physical", arch="deliberative"), r0, sensor=sensor)
+    assert res.metrics["n_dropouts"][0] > 100
+    assert res.outcome[0] == Outcome.DOCKED

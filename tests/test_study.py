@@ -1,0 +1,236 @@
+"""Studies: chunk/worker invariance (process pool and Dask), crash safety, bad files, the report."""
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from proxops.cli import app
+from proxops.paper_data import TABLE_I
+from proxops.study import executors, runner, store
+from proxops.study.spec import SpecError, builtin, from_dict, load
+
+runner_cli = CliRunner()
+
+SMALL = {
+    "name": "small",
+    "seed": 11,
+    "archs": ["deliberative", "reactive"],
+    "grid": {"approach_cm": [254.0], "lateral_cm": [0.0, 127.0], "cross_cm": [94.0]},
+    "sensors": [{"sensor": "exact", "trials": 3}, {"sensor": "laser", "filter": "kalman", "trials": 4}],
+    "max_time_s": 400.0,
+    "chunk_trials": 5,
+}
+
+
+def rows_of(out: Path) -> list[dict]:
+    t = store.read_trials(out).to_pylist()
+    return sorted(t, key=lambda r: r["trial_id"])
+
+
+def content_hash(out: Path) -> str:
+    return hashlib.sha256(json.dumps(rows_of(out), sort_keys=True, default=str).encode()).hexdigest()
+
+
+def test_chunk_size_and_executor_invariance(tmp_path):
+    spec = from_dict(SMALL)
+    runner.run_study(spec, tmp_path / "a", executors.InlineExecutor())
+    runner.run_study(spec.model_copy(update={"chunk_trials": 2}), tmp_path / "b", executors.InlineExecutor())
+    pool = executors.ProcessExecutor(2)
+    try:
+        runner.run_study(spec.model_copy(update={"chunk_trials": 3}), tmp_path / "c", pool)
+    finally:
+        pool.close()
+    ref = rows_of(tmp_path / "a")
+    assert len(ref) == spec.n_trials == 28
+    assert rows_of(tmp_path / "b") == ref
+    assert rows_of(tmp_path / "c") == ref
+    assert len(store.completed_chunks(tmp_path / "b")) > len(store.completed_chunks(tmp_path / "a"))
+
+
+def test_dask_local_cluster_matches_process_pool(tmp_path):
+    from distributed import LocalCluster
+
+    spec = from_dict(SMALL)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        ex = executors.DaskExecutor(cluster=cluster)
+        try:
+            runner.run_study(spec, tmp_path / "dask", ex)
+        finally:
+            ex.close()
+    runner.run_study(spec, tmp_path / "local", executors.InlineExecutor())
+    assert rows_of(tmp_path / "dask") == rows_of(tmp_path / "local")
+
+
+def test_resume_runs_only_missing_chunks(tmp_path):
+    spec = from_dict(SMALL)
+    out = tmp_path / "s"
+    runner.run_study(spec, out, executors.InlineExecutor())
+    first = sorted((out / "trials").iterdir())
+    victim = first[1]
+    victim.unlink()
+    _, missing = runner.prepare(spec, out)
+    assert [t.name + ".parquet" for t in missing] == [victim.name]
+    runner.run_study(spec, out, executors.InlineExecutor())
+    assert len(rows_of(out)) == spec.n_trials
+
+
+def test_sigkill_mid_study_then_resume_loses_nothing(tmp_path):
+    study = dict(SMALL, name="crash", chunk_trials=1)
+    study["sensors"] = [{"sensor": "laser", "filter": "kalman", "trials": 10}]
+    toml = tmp_path / "crash.toml"
+    toml.write_text(_toml(study))
+    killed, clean = tmp_path / "killed", tmp_path / "clean"
+    cmd = [sys.executable, "-m", "proxops", "study", str(toml), "--out", str(killed), "--workers", "1", "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(store.completed_chunks(killed)) < 3:
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    n_before = len(store.completed_chunks(killed))
+    assert 3 <= n_before < 40, "the kill must land mid-study"
+    # a torn temp file, as a crash inside a write leaves: never read, removed on resume
+    torn = killed / "trials" / ".chunk-000000999-000000999.parquet.12345.tmp"
+    torn.write_bytes(b"PAR1 torn")
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert not torn.exists()
+    subprocess.run([sys.executable, "-m", "proxops", "study", str(toml), "--out", str(clean), "--workers", "1", "--no-report"], check=True,
+                   stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert len(rows_of(killed)) == 40
+    assert len({r["trial_id"] for r in rows_of(killed)}) == 40
+    assert content_hash(killed) == content_hash(clean)
+
+
+def _toml(d: dict) -> str:
+    lines = []
+    tables = []
+    for k, v in d.items():
+        if isinstance(v, dict):
+            tables.append(f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items()))
+        elif isinstance(v, list) and v and isinstance(v[0], dict):
+            for item in v:
+                tables.append(f"[[{k}]]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in item.items()))
+        else:
+            lines.append(f"{k} = {json.dumps(v)}")
+    return "\n".join(lines) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+def test_toml_round_trip(tmp_path):
+    p = tmp_path / "s.toml"
+    p.write_text(_toml(SMALL))
+    assert load(p) == from_dict(SMALL)
+
+
+BAD = [
+    ({"bogus": 1}, "bogus"),
+    ({"seed": "abc"}, "seed"),
+    ({"sensors": [{"sensor": "exact", "trials": -5}]}, "sensors.0.trials"),
+    ({"grid": {"approach_cm": [], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "grid.approach_cm"),
+    ({"archs": ["teleport"]}, "archs"),
+    ({"sensors": [{"sensor": "exact", "trials": 3, "colour": "red"}]}, "sensors.0.colour"),
+]
+
+
+@pytest.mark.parametrize("change,field", BAD)
+def test_bad_study_file_exits_2_naming_field(tmp_path, change, field):
+    p = tmp_path / "bad.toml"
+    p.write_text(_toml({**SMALL, **change}))
+    out = tmp_path / "out"
+    res = runner_cli.invoke(app, ["study", str(p), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert field in res.output and "bad.toml" in res.output
+    assert not out.exists()
+
+
+def test_unreadable_and_invalid_toml(tmp_path):
+    out = tmp_path / "out"
+    p = tmp_path / "broken.toml"
+    p.write_text("name = [unclosed\n")
+    res = runner_cli.invoke(app, ["study", str(p), "--out", str(out)])
+    assert res.exit_code == 2 and "not valid TOML" in res.output
+    q = tmp_path / "locked.toml"
+    q.write_text(_toml(SMALL))
+    q.chmod(0)
+    if os.access(q, os.R_OK):  # root reads anything: use a folder in its place instead
+        q.chmod(0o644)
+        q = tmp_path / "adir.toml"
+        q.mkdir()
+    res = runner_cli.invoke(app, ["study", str(q), "--out", str(out)])
+    assert res.exit_code == 2 and "cannot read" in res.output
+    res = runner_cli.invoke(app, ["study", "no-such-study", "--out", str(out)])
+    assert res.exit_code == 2 and "unknown study" in res.output
+    assert not out.exists()
+
+
+def test_folder_with_a_different_study_is_refused(tmp_path):
+    out = tmp_path / "out"
+    runner.run_study(from_dict(SMALL), out, executors.InlineExecutor())
+    before = sorted(p.name for p in (out / "trials").iterdir())
+    p = tmp_path / "other.toml"
+    p.write_text(_toml({**SMALL, "seed": 12}))
+    res = runner_cli.invoke(app, ["study", str(p), "--out", str(out)])
+    assert res.exit_code == 2 and "different study" in res.output
+    assert sorted(p.name for p in (out / "trials").iterdir()) == before
+    with pytest.raises(SpecError):
+        runner.prepare(from_dict({**SMALL, "seed": 12}), out)
+
+
+def test_builtin_studies():
+    paper = builtin("paper")
+    assert paper.n_trials == 16_200 and paper.profiles == ["physical"]
+    vbar = builtin("paper-vbar")
+    ics = vbar.initial_conditions_cm()
+    assert set(ics[:, 1]) == {254.0, 762.0, 1270.0} and set(ics[:, 0]) == {0.0, 127.0, -127.0}
+
+
+def test_rerun_matches_stored_row(tmp_path):
+    out = tmp_path / "r"
+    runner.run_study(from_dict(SMALL), out, executors.InlineExecutor())
+    res = runner_cli.invoke(app, ["rerun", str(out), "--trial", "17"])
+    assert res.exit_code == 0, res.output
+    assert "identical" in res.output
+    res = runner_cli.invoke(app, ["rerun", str(out), "--trial", "9999"])
+    assert res.exit_code == 2
+
+
+def test_report_paper_profile_table_i(tmp_path):
+    # The paper profile on the Table I initial conditions: the report must show Table I
+    # within the core tolerances (0.15 s, 0.015 cm/s beyond the printed digit).
+    study = {
+        "name": "table-i",
+        "profiles": ["paper"],
+        "archs": ["deliberative", "reactive"],
+        "grid": {"approach_cm": [254.0, 762.0, 1270.0], "lateral_cm": [0.0, 127.0], "cross_cm": [0.0, 94.0]},
+        "sensors": [{"sensor": "exact", "trials": 100}],
+        "chunk_trials": 1200,
+    }
+    p = tmp_path / "t1.toml"
+    p.write_text(_toml(study))
+    out = tmp_path / "rep"
+    res = runner_cli.invoke(app, ["study", str(p), "--out", str(out), "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["complete"] and rep["outcomes"] == {"docked": 2400}
+    t1 = rep["tables"]["paper"]["table_I"]
+    assert len(t1) == 6
+    for (x, y, z), (dt, df, rt, rf) in TABLE_I.items():
+        row = t1[f"{x:g},{y:g},{z:g}"]
+        for key, pub in (("deliberative_time_s", dt), ("reactive_time_s", rt)):
+            assert row[key]["paper"] == pub and abs(row[key]["value"] - pub) <= 0.15
+        for key, pub in (("deliberative_fuel_l1_cm_s", df), ("reactive_fuel_l1_cm_s", rf)):
+            assert pub - 0.005 <= row[key]["value"] <= pub + 0.015
+            assert row[key]["diff"] == pytest.approx(row[key]["value"] - pub)
+    html = (out / "report.html").read_text()
+    assert "Table I" in html and "data:image/png;base64," in html
+    assert "http://" not in html and "https://" not in html  # self-contained
+    assert f"{t1['254,0,0']['deliberative_time_s']['value']:.2f}" in html
+    cells = rep["cells"]
+    assert all(c["capture_rate"] == 1.0 for c in cells) and len(cells) == 24
