@@ -24,3 +24,53 @@ def l2(a: np.ndarray) -> np.ndarray:
 def rowmap(a: np.ndarray, m: np.ndarray) -> np.ndarray:
     """``a @ m`` for a (n, 3) batch and a (3, k) matrix, deterministic per row."""
     return a[:, 0:1] * m[0] + a[:, 1:2] * m[1] + a[:, 2:3] * m[2]
+
+
+def _cw6_numpy(r: np.ndarray, v: np.ndarray, phi_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``[r v] @ phi_t`` for a (6, 6) transposed transition: the plain numpy path."""
+    r_new = rowmap(r, phi_t[:3, :3]) + rowmap(v, phi_t[3:, :3])
+    v_new = rowmap(r, phi_t[:3, 3:]) + rowmap(v, phi_t[3:, 3:])
+    return r_new, v_new
+
+
+def _make_cw6_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(r, v, p, r_new, v_new):  # pragma: no cover - compiled
+        for i in range(r.shape[0]):
+            r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+            for k in range(3):
+                # the same operation order as the numpy path, so both give identical bits
+                r_new[i, k] = (r0 * p[0, k] + r1 * p[1, k] + r2 * p[2, k]) + (v0 * p[3, k] + v1 * p[4, k] + v2 * p[5, k])
+                v_new[i, k] = (r0 * p[0, k + 3] + r1 * p[1, k + 3] + r2 * p[2, k + 3]) + (
+                    v0 * p[3, k + 3] + v1 * p[4, k + 3] + v2 * p[5, k + 3]
+                )
+
+    def cw6(r, v, phi_t):
+        r = np.ascontiguousarray(r, dtype=np.float64)
+        v = np.ascontiguousarray(v, dtype=np.float64)
+        r_new, v_new = np.empty_like(r), np.empty_like(v)
+        kernel(r, v, phi_t, r_new, v_new)
+        return r_new, v_new
+
+    return cw6
+
+
+def _select_cw6():
+    import os
+
+    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
+        return _cw6_numpy
+    try:
+        return _make_cw6_numba()
+    except ImportError:  # numba missing: the numpy path gives the same results, slower
+        return _cw6_numpy
+
+
+cw6 = _select_cw6()
+"""``(r_new, v_new)`` = rows of ``[r v] @ phi_t``: the CW step of a batch, (n, 3) each.
+
+numba-compiled (cached) when available: ten small numpy temporaries per step were the
+largest cost of the `physical` profile (BENCHMARKS.md); set PROXOPS_NUMBA=0 for the
+plain numpy path, which the tests compare against bit for bit."""

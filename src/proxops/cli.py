@@ -259,3 +259,42 @@ def rerun(
     Console().print("[bold green]identical[/]" if ok else "[bold red]differs[/]")
     if not ok:
         raise typer.Exit(1)
+
+
+@app.command("camera-errors")
+def camera_errors_cmd(
+    out: Path = typer.Option(Path("camera-errors"), "--out", help="Folder for the figure (PNG) and the sweep (CSV)."),
+) -> None:
+    """Render a sweep over range and lateral offset and plot the camera's estimate error (paper Fig. 7)."""
+    from proxops.truth.camera.figures import camera_errors
+
+    if out.exists() and not out.is_dir():
+        _fail(f"option '--out': {out} exists and is not a folder.")
+    try:
+        paths = camera_errors(out)
+    except RuntimeError as e:  # no EGL context on this machine
+        _fail(str(e))
+    err.print(f"wrote {paths['png']} and {paths['csv']}")
+
+
+@app.command()
+def snapshot(
+    ic: str = typer.Option("254,0,0", help="Inspector position X,Y,Z from the CW origin (LVLH)."),
+    units: Units = typer.Option(Units.cm, help="Units of --ic."),
+    out: Path = typer.Option(Path("snapshot"), "--out", help="Folder for the PNG images."),
+) -> None:
+    """Write what the camera sees at one pose: lights-on, lights-off, difference, mask and detection PNGs."""
+    from proxops.truth.camera.figures import snapshot as take
+    from proxops.truth.sensors import Dropout
+
+    r = _parse_ic(ic, units.value)
+    if out.exists() and not out.is_dir():
+        _fail(f"option '--out': {out} exists and is not a folder.")
+    try:
+        paths = take(r, out)
+    except RuntimeError as e:
+        _fail(str(e))
+    reason = Dropout(paths.pop("reason"))
+    for p in paths.values():
+        err.print(f"wrote {p}")
+    err.print("markers detected" if reason == Dropout.NONE else f"no measurement: {reason.name.lower().replace('_', ' ')}")

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from proxops._rows import rowmap
+
 MU_EARTH_M3PS2 = 3.986004418e14
 """Earth's standard gravitational parameter (m^3/s^2)."""
 
@@ -94,7 +96,18 @@ def targeting_velocity(n_radps: float, t_s, r0_m: np.ndarray, r_target_m: np.nda
     r0 = np.asarray(r0_m, dtype=np.float64)
     if r0.ndim != 2 or r0.shape[1] != 3:
         raise ValueError(f"r0_m must have shape (n_trials, 3), got {r0.shape}")
-    phi = stm(n_radps, t_s)
-    rhs = np.broadcast_to(r_target_m, r0.shape) - np.einsum("...ij,...j->...i", phi[..., :3, :3], r0)
-    phi_rv = np.broadcast_to(phi[..., :3, 3:], r0.shape[:1] + (3, 3))
-    return np.linalg.solve(phi_rv, rhs[..., None])[..., 0]
+    target = np.broadcast_to(np.asarray(r_target_m, dtype=np.float64), r0.shape)
+    t = np.broadcast_to(np.asarray(t_s, dtype=np.float64), r0.shape[:1])
+    times = np.unique(t)
+    if times.size <= 8:
+        # few distinct transfer times (a Sense-Plan-Act cycle has one per mode): one 3x3 inverse each
+        v0 = np.empty_like(r0)
+        for ti in times:
+            sel = t == ti
+            phi = stm(n_radps, ti)
+            inv_rv_t = np.linalg.inv(phi[:3, 3:]).T
+            v0[sel] = rowmap(target[sel] - rowmap(r0[sel], phi[:3, :3].T), inv_rv_t)
+        return v0
+    phi = stm(n_radps, t)
+    rhs = target - np.einsum("...ij,...j->...i", phi[..., :3, :3], r0)
+    return np.linalg.solve(phi[..., :3, 3:], rhs[..., None])[..., 0]

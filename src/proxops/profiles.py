@@ -30,6 +30,8 @@ class Profile:
     max_time_s: float = 1500.0
     capture_every_step: bool = True
     """False: capture is tested only when the controller is called (after each Sense-Plan-Act cycle)."""
+    exact_planning_fix: bool = False
+    """Paper: the deliberative planner solves from the true position (an exact fix), SPEC.md."""
     capture_l1_m: float | None = None
     """Paper capture: L1 distance to the port below this, no speed condition."""
     capture_radius_m: float = 1.0 * CM_M
@@ -73,6 +75,7 @@ PAPER = Profile(
     frozen_velocity=True,
     thruster=PaperThruster(),
     capture_every_step=False,
+    exact_planning_fix=True,
     capture_l1_m=0.5 * IN_M,
 )
 

@@ -8,7 +8,8 @@ its batch, on chunk sizes, worker counts or order. This is why a batched run
 equals the same trials run one at a time, and why any trial can be re-run alone.
 
 Hand-written (rather than numpy Generators) because a Generator per trial would
-need a Python loop over trials at every step.
+need a Python loop over trials at every step. The draws are numba-compiled when
+numba is present (set PROXOPS_NUMBA=0 for the numpy path); both give the same bits.
 """
 
 from __future__ import annotations
@@ -57,6 +58,48 @@ def trial_keys(seed: int, trial_ids: np.ndarray) -> dict[str, np.ndarray]:
     return {name: words[:, j].copy() for j, name in enumerate(SUBSYSTEMS)}
 
 
+def _uniform_numpy(keys: np.ndarray, step: int, k: int, max_draws: int) -> np.ndarray:
+    counter = np.uint64(step) * np.uint64(max_draws) + np.arange(1, k + 1, dtype=np.uint64)
+    z = keys[:, None] + counter[None, :] * _GOLDEN
+    return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
+
+
+def _make_uniform_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(keys, step, k, max_draws, out):  # pragma: no cover - compiled
+        base = np.uint64(step) * np.uint64(max_draws)
+        for i in range(keys.shape[0]):
+            for j in range(k):
+                z = keys[i] + (base + np.uint64(j + 1)) * np.uint64(0x9E3779B97F4A7C15)
+                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+                z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+                z = z ^ (z >> np.uint64(31))
+                out[i, j] = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16  # 2**-53
+
+    def uniform(keys, step, k, max_draws):
+        out = np.empty((keys.shape[0], k))
+        kernel(np.ascontiguousarray(keys), int(step), int(k), int(max_draws), out)
+        return out
+
+    return uniform
+
+
+def _select_uniform():
+    import os
+
+    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
+        return _uniform_numpy
+    try:
+        return _make_uniform_numba()
+    except ImportError:  # numba missing: the numpy path draws the same numbers, slower
+        return _uniform_numpy
+
+
+_uniform = _select_uniform()
+
+
 @dataclass(frozen=True)
 class Stream:
     """The random stream of one subsystem for a batch of trials.
@@ -72,9 +115,7 @@ class Stream:
     def uniform(self, step: int, k: int) -> np.ndarray:
         if k > self.max_draws:
             raise ValueError(f"at most {self.max_draws} draws per step, asked for {k}")
-        counter = np.uint64(step) * np.uint64(self.max_draws) + np.arange(1, k + 1, dtype=np.uint64)
-        z = self.keys[:, None] + counter[None, :] * _GOLDEN
-        return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
+        return _uniform(self.keys, step, k, self.max_draws)
 
     def symmetric(self, step: int, k: int, offset: int = 0) -> np.ndarray:
         """Draws from U(-1, 1), shape (n_trials, k); `offset` skips the first draws of the step."""

@@ -204,17 +204,14 @@ def simulate(
         if progress is not None and k % 100 == 0:
             progress(k, max_steps, n)
         due = work["next_due"] == k
-        # ---- capture and collision, on the truth
-        check = np.ones(n, bool) if prof.capture_every_step else due
-        d = work["r"] - port
-        if prof.capture_l1_m is not None:
-            docked = check & (l1(d) < prof.capture_l1_m)
-            hit = np.zeros(n, bool)
+        # ---- capture and collision, on the truth (paper: only when the controller is due)
+        if prof.capture_every_step or due.all():
+            docked, hit = _contact(prof, work["r"], work["v"], port)
         else:
-            near = check & (l2(d) <= prof.capture_radius_m)
-            fast = l2(work["v"]) > prof.contact_speed_max_mps
-            docked = near & ~fast
-            hit = (near & fast) | (l2(work["r"]) < prof.keepout_radius_m)
+            docked, hit = np.zeros(n, bool), np.zeros(n, bool)
+            if due.any():
+                idx = np.flatnonzero(due)
+                docked[idx], hit[idx] = _contact(prof, work["r"][idx], work["v"][idx], port)
         if docked.any() or hit.any():
             if docked.any():
                 finish(docked, Outcome.DOCKED, k)
@@ -239,7 +236,7 @@ def simulate(
             work["n_dropouts"][sel] += ~meas.valid
             mem = gnc_mem if all_due else {key: a[sel] for key, a in gnc_mem.items()}
             nav.sense(mem, meas)
-            r_plan = r_due.copy() if prof.name == "paper" else None  # the paper planner's exact fix
+            r_plan = r_due.copy() if prof.exact_planning_fix else None
             cmd = ctrl.command(nav.state(mem, k * dt, k, r_plan), _ctrl_view(mem))
             # ---- truth: thrusters
             fire = cmd.fire
@@ -270,14 +267,23 @@ def simulate(
         work["r"], work["v"] = prop.step(work["r"], work["v"])
         if not prof.frozen_velocity:
             nav.propagate(gnc_mem)
-        bad = ~np.isfinite(l1(work["r"]) + l1(work["v"]))
-        if bad.any():
-            finish(bad, Outcome.DIVERGED, k + 1)
+        if not (np.isfinite(work["r"]).all() and np.isfinite(work["v"]).all()):
+            finish(~np.isfinite(l1(work["r"]) + l1(work["v"])), Outcome.DIVERGED, k + 1)
 
     if progress is not None:
         progress(max_steps, max_steps, 0)
     traj = _stack_record(rec, dt, ids) if rec is not None else None
     return TrialResults(ids, outcome, res, r_final, v_final, traj)
+
+
+def _contact(prof, r, v, port):
+    """(docked, collision) masks for truth positions and velocities (n, 3)."""
+    d = r - port
+    if prof.capture_l1_m is not None:  # paper: L1 distance, no speed condition, no collisions
+        return l1(d) < prof.capture_l1_m, np.zeros(r.shape[0], bool)
+    near = l2(d) <= prof.capture_radius_m
+    fast = l2(v) > prof.contact_speed_max_mps
+    return near & ~fast, (near & fast) | (l2(r) < prof.keepout_radius_m)
 
 
 def _ctrl_view(mem):

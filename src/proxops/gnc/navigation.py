@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from proxops._rows import rowmap
+from proxops._rows import cw6
 from proxops.cw import stm
 from proxops.gnc.records import NavState
 
@@ -29,9 +29,7 @@ class Navigator:
 
     def __init__(self, estimator, n_radps: float, dt_s: float):
         self.estimator = estimator
-        phi_t = stm(n_radps, dt_s).T.copy()  # transposed: rowmap(a, m) = a @ m
-        self._r_from_r, self._r_from_v = phi_t[:3, :3].copy(), phi_t[3:, :3].copy()
-        self._v_from_r, self._v_from_v = phi_t[:3, 3:].copy(), phi_t[3:, 3:].copy()
+        self._phi_t = stm(n_radps, dt_s).T.copy()  # transposed for row batches
 
     def init_memory(self, r0_lvlh_m: np.ndarray, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
         mem = self.estimator.init_memory(v0_lvlh_mps.shape[0])
@@ -49,8 +47,9 @@ class Navigator:
 
     def propagate(self, mem: dict) -> None:
         """Predict the position estimate and dead-reckon the velocity over one dt (CW transition)."""
+        started = mem["started"][:, None]
         v = mem["v_mps"]
-        r = np.where(mem["started"][:, None], mem["x_m"], mem["prior_m"])
-        mem["v_mps"] = rowmap(r, self._v_from_r) + rowmap(v, self._v_from_v)
-        mem["x_m"] = rowmap(mem["x_m"], self._r_from_r) + rowmap(v, self._r_from_v)  # NaN until the first fix
-        mem["prior_m"] = rowmap(mem["prior_m"], self._r_from_r) + rowmap(v, self._r_from_v)
+        r = np.where(started, mem["x_m"], mem["prior_m"])  # the estimate once there is one, else the prior
+        r_new, mem["v_mps"] = cw6(r, v, self._phi_t)
+        mem["x_m"] = np.where(started, r_new, mem["x_m"])  # NaN until the first fix
+        mem["prior_m"] = np.where(started, mem["prior_m"], r_new)

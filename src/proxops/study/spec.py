@@ -82,7 +82,7 @@ class StudySpec(_Frozen):
     sensors: list[SensorCell] = Field(min_length=1)
     dt_s: float | None = Field(default=None, gt=0, le=10.0)
     max_time_s: float | None = Field(default=None, gt=0)
-    chunk_trials: int = Field(default=1350, gt=0)
+    chunk_trials: int = Field(default=2700, gt=0)
     trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
     """Initial conditions (x, y, z cm) whose first `trajectories_per_cell` trials store every step."""
     trajectories_per_cell: int = Field(default=1, ge=0)

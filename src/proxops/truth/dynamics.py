@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from proxops._rows import rowmap
+from proxops._rows import cw6
 from proxops.cw import MU_EARTH_M3PS2, stm
 
 
@@ -26,12 +26,8 @@ class CWPropagator:
 
     def step(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Advance (n_trials, 3) position and velocity by one dt; returns new arrays."""
-        p = self._phi_t
-        r_new = rowmap(r_lvlh_m, p[:3, :3]) + rowmap(v_lvlh_mps, p[3:, :3])
-        if self.frozen_velocity:
-            return r_new, v_lvlh_mps
-        v_new = rowmap(r_lvlh_m, p[:3, 3:]) + rowmap(v_lvlh_mps, p[3:, 3:])
-        return r_new, v_new
+        r_new, v_new = cw6(r_lvlh_m, v_lvlh_mps, self._phi_t)
+        return (r_new, v_lvlh_mps) if self.frozen_velocity else (r_new, v_new)
 
 
 def two_body_relative(

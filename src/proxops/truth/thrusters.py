@@ -34,11 +34,15 @@ class PaperThruster:
 
     def apply(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, stream: Stream, step: int) -> np.ndarray:
         """New velocity (n_trials, 3) of trials that fire; the current velocity enters (paper semantics)."""
+        u = stream.symmetric(step, 6)
+        return _paper_thruster(self, v_lvlh_mps, v_des_lvlh_mps, u)
+
+    def apply_numpy(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The plain numpy path of `apply`, given the step's six U(-1, 1) draws per trial."""
         v_des = v_des_lvlh_mps
         norm = l1(v_des)[:, None]
         scale = np.where(norm > self.max_speed_l1_mps, self.max_speed_l1_mps / np.where(norm > 0, norm, 1.0), 1.0)
         v_des = v_des * scale
-        u = stream.symmetric(step, 6)
         gain = 1.0 + self.rel_error * u[:, :3]
         m = self.min_speed_mps
         change = v_des - v_lvlh_mps
@@ -47,6 +51,52 @@ class PaperThruster:
         v_new = np.where(small_change, v_lvlh_mps, v_des * gain)
         v_new = np.where(pulse, v_lvlh_mps + np.sign(change) * m * gain, v_new)
         return np.where(np.abs(v_des) < m, self.abs_error_mps * u[:, 3:], v_new)
+
+
+def _make_paper_thruster_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(v, v_des, u, m, rel, abs_err, vmax, out):  # pragma: no cover - compiled
+        # the numpy path's arithmetic in the same order, so both give identical bits
+        for i in range(v.shape[0]):
+            norm = abs(v_des[i, 0]) + abs(v_des[i, 1]) + abs(v_des[i, 2])
+            scale = vmax / norm if norm > vmax else 1.0
+            for a in range(3):
+                d = v_des[i, a] * scale
+                gain = 1.0 + rel * u[i, a]
+                change = d - v[i, a]
+                if abs(d) < m:
+                    out[i, a] = abs_err * u[i, 3 + a]
+                elif abs(change) < m:
+                    if abs(change) >= 0.5 * m:
+                        out[i, a] = v[i, a] + (np.sign(change) * m) * gain
+                    else:
+                        out[i, a] = v[i, a]
+                else:
+                    out[i, a] = d * gain
+
+    def apply(th, v, v_des, u):
+        out = np.empty_like(v)
+        kernel(np.ascontiguousarray(v), np.ascontiguousarray(v_des), u, th.min_speed_mps, th.rel_error,
+               th.abs_error_mps, th.max_speed_l1_mps, out)
+        return out
+
+    return apply
+
+
+def _select_paper_thruster():
+    import os
+
+    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
+        return PaperThruster.apply_numpy
+    try:
+        return _make_paper_thruster_numba()
+    except ImportError:  # numba missing: same results from the numpy path
+        return PaperThruster.apply_numpy
+
+
+_paper_thruster = _select_paper_thruster()
 
 
 @dataclass(frozen=True)

@@ -22,7 +22,6 @@ from proxops.scene.tree import IN_M, SceneTree, drive_rpo, rpo_scene
 from proxops.viewer.track import TrialTrack
 
 CM = 100.0  # panels and plots show the paper's centimetres
-_CAM_FROM_BODY_WXYZ = None  # set below: rotates viser's camera (+z forward, -y up) onto the body's +x boresight
 _PLOT_POINTS = 400
 CAMERAS = ("overview", "port", "follow")
 """Camera presets: the whole approach, a close-up of the docking port, the inspector and the port together."""
@@ -111,7 +110,7 @@ class SceneViewer:
         self.target_model = target_model
 
         self.server = viser.ViserServer(host=host, port=port or free_port(host), label="proxops viewer", verbose=False)
-        self.server.gui.configure_theme(control_layout="collapsible", control_width="large", show_logo=False, show_share_button=False,
+        self.server.gui.configure_theme(control_width="large", show_logo=False, show_share_button=False,
                                         brand_color=(45, 110, 200))
         self.server.scene.set_up_direction("+x")  # radial (R-bar) up: the approach comes down onto the port
         self._build_scene()
@@ -120,6 +119,7 @@ class SceneViewer:
             raise ValueError(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}")
         self._camera = camera
         self.server.on_client_connect(self._on_connect)
+        self.server.on_client_disconnect(self._on_connect)
         self.show(int(np.clip(start_step, 0, len(track) - 1)))
         self._frame_camera(camera)
         self._player = threading.Thread(target=self._play_loop, name="proxops-viewer-player", daemon=True)
@@ -167,7 +167,7 @@ class SceneViewer:
         sc.add_icosphere("/start", radius=0.01, color=(90, 90, 90), position=tuple(tr.r_lvlh_m[0]))
         r0_cm = tr.r_lvlh_m[0] * CM
         sc.add_label("/start/label", f"start ({r0_cm[0]:.0f}, {r0_cm[1]:.0f}, {r0_cm[2]:.0f}) cm",
-                     position=tuple(tr.r_lvlh_m[0] + [0.03, 0, 0]), anchor="bottom-center", font_screen_scale=0.9)
+                     position=(0.03, 0.0, 0.0), anchor="bottom-center", font_screen_scale=0.9)
         prof = tr.cfg.resolved_profile()
         capture_m = prof.capture_l1_m if prof.capture_l1_m is not None else prof.capture_radius_m
         sc.add_icosphere("/target/port/capture", radius=capture_m, color=(214, 137, 16), opacity=0.35, subdivisions=3)
@@ -184,7 +184,7 @@ class SceneViewer:
         dt = tr.cfg.resolved_profile().dt_s
         every = max(1, int(round(10.0 / dt)))
         pts = tr.r_lvlh_m[::every]
-        self.server.scene.add_point_cloud("/paths/ticks_10s", pts.astype(np.float32), colors=(30, 60, 120), point_size=0.015,
+        self.server.scene.add_point_cloud("/paths/ticks_10s", pts.astype(np.float32), colors=(30, 60, 120), point_size=0.008,
                                           point_shape="circle")
 
     def _add_target_geometry(self) -> None:
@@ -236,6 +236,10 @@ class SceneViewer:
                 f"trial {tr.trial}, start ({r0[0]:.0f}, {r0[1]:.0f}, {r0[2]:.0f}) cm"
             )
             self._outcome_md = gui.add_markdown(self._outcome_text())
+            gui.add_markdown(
+                "<small>blue: truth path, dots every 10 s · red: navigation estimate · "
+                "orange sphere at the port: capture region · ruler at the port: 10 cm, ticks 1 cm · grid: 10 cm cells, 1 m sections</small>"
+            )
         with gui.add_folder("Now"):
             self._now_md = gui.add_markdown("")
         with gui.add_folder("Playback"):
@@ -253,12 +257,11 @@ class SceneViewer:
             self._slider.on_update(self._on_slider)
         with gui.add_folder("Camera"):
             for name in CAMERAS:
-                btn = gui.add_button({"overview": "Overview", "port": "Port close-up", "follow": "Follow inspector"}[name])
+                btn = gui.add_button({"overview": "Overview", "port": "Port close-up", "follow": "Inspector and port"}[name])
                 btn.on_click(lambda ev, n=name: self._frame_camera(n, ev.client))
             self._port_labels = gui.add_checkbox("Labels at the port", initial_value=False, hint="Docking port and ruler labels (on with the port close-up)")
             self._port_labels.on_update(lambda _: self._set_port_labels(self._port_labels.value))
         with gui.add_folder("Plots"):
-            axes = ({"label": "t (s)"}, {})
             common = dict(scales={"x": {"time": False}}, aspect=2.0)
             self._plots = {
                 "range": gui.add_uplot(self._plot_data(0, "range"), ({"label": "t (s)"}, {"label": "range to port (cm)", "stroke": "#2d6ec8", "width": 2}),
@@ -268,7 +271,6 @@ class SceneViewer:
                 "dv": gui.add_uplot(self._plot_data(0, "dv"), ({"label": "t (s)"}, {"label": "ΔV Σ|Δv|₂ (cm/s)", "stroke": "#c0392b", "width": 2}),
                                     title="Cumulative ΔV", **common),
             }
-            del axes
 
     def _outcome_text(self) -> str:
         tr = self.track
@@ -405,7 +407,7 @@ class SceneViewer:
         os.replace(tmp, self.state_file)
 
     # ------------------------------------------------------------------ controls
-    def _on_connect(self, client) -> None:
+    def _on_connect(self, client) -> None:  # and on disconnect: keep the client count in the state file current
         with self._lock:
             self._write_state()
 

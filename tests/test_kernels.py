@@ -1,0 +1,66 @@
+"""The numba kernels give the same bits as the plain numpy paths they replace."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from proxops import _rows, rng
+from proxops.cw import stm
+from proxops.truth import thrusters
+
+numba = pytest.importorskip("numba")
+
+
+def test_cw6_kernel_equals_numpy():
+    g = np.random.default_rng(0)
+    r, v = g.normal(size=(5000, 3)) * 10, g.normal(size=(5000, 3)) * 0.05
+    phi_t = stm(0.0011, 0.1).T.copy()
+    a = _rows._cw6_numpy(r, v, phi_t)
+    b = _rows.cw6(r, v, phi_t)
+    assert _rows.cw6 is not _rows._cw6_numpy
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+
+
+def test_uniform_kernel_equals_numpy():
+    keys = rng.trial_keys(7, np.arange(3000))["thruster"]
+    for step in (0, 1, 123456789):
+        np.testing.assert_array_equal(rng._uniform_numpy(keys, step, 6, 16), rng._uniform(keys, step, 6, 16))
+
+
+def test_paper_thruster_kernel_equals_numpy():
+    th = thrusters.PaperThruster()
+    m = th.min_speed_mps
+    g = np.random.default_rng(1)
+    n = 30000
+    v = g.choice([0.0, 1e-3, 0.01, -0.02], (n, 3)) + g.choice([0.0, 0.3 * m, 0.7 * m, 2 * m, -0.7 * m], (n, 3))
+    v_des = v + g.choice([0.0, 0.3 * m, 0.7 * m, -0.6 * m, 5 * m, 0.05], (n, 3))  # every branch of the rules
+    v_des[::7] = g.normal(size=v_des[::7].shape) * 0.05
+    u = g.uniform(-1, 1, (n, 6))
+    np.testing.assert_array_equal(th.apply_numpy(v, v_des, u), thrusters._paper_thruster(th, v, v_des, u))
+
+
+SCRIPT = """
+import json, numpy as np
+from proxops.sim import RunConfig, simulate
+out = {}
+for profile in ("paper", "physical"):
+    for arch in ("deliberative", "reactive"):
+        res = simulate(RunConfig(profile=profile, arch=arch, sensor="laser", filter="kalman", max_time_s=120.0),
+                       np.array([[2.54, 1.27, 0.94], [2.54, 0.0, 0.0]]), seed=3)
+        out[profile + arch] = {k: v.tolist() for k, v in res.metrics.items()}
+print(json.dumps(out))
+"""
+
+
+def test_whole_trials_identical_with_and_without_numba():
+    runs = []
+    for flag in ("1", "0"):
+        env = dict(os.environ, PROXOPS_NUMBA=flag)
+        out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
+        runs.append(json.loads(out.stdout))
+    assert runs[0] == runs[1]
