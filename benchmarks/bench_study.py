@@ -49,7 +49,6 @@ def main() -> None:
         from distributed import LocalCluster
 
         with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:
-            t0 = time.perf_counter()
             s = timed(spec, executors.DaskExecutor(cluster=cluster))
             print(f"Dask LocalCluster, 2 workers: {s:6.2f} s (cluster already started)", flush=True)
     # memory: a large, cheap study streamed in chunks (short trials: 30 s of free drift + control)

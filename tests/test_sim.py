@@ -8,7 +8,7 @@ import pytest
 from proxops.gnc import controllers
 from proxops.gnc.records import NavState
 from proxops.sim import METRICS, Outcome, RunConfig, simulate
-from proxops.truth.sensors import ExactSensor, LaserSensor, MeasurementBatch
+from proxops.truth.sensors import LaserSensor, MeasurementBatch
 
 R0 = np.array([[2.54, 1.27, 0.94], [2.54, -1.27, 0.0], [7.62, 0.0, -0.94], [2.54, 0.0, 0.0]])
 SHORT = dict(max_time_s=250.0)

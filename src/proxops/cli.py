@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import json
-import math
 import sys
-from enum import Enum
 from pathlib import Path
 
 import numpy as np
@@ -14,7 +12,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from proxops.units import UNIT_M
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, positive_finite
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
 err = Console(stderr=True)
@@ -23,47 +21,6 @@ err = Console(stderr=True)
 @app.callback()
 def _root() -> None:
     """proxops: batched rendezvous, proximity operations and docking testbed."""
-
-
-class ProfileName(str, Enum):
-    paper = "paper"
-    physical = "physical"
-
-
-class SensorName(str, Enum):
-    exact = "exact"
-    laser = "laser"
-    camera = "camera"
-    camera_pnp = "camera-pnp"
-
-
-class FilterName(str, Enum):
-    none = "none"
-    kalman = "kalman"
-
-
-class Units(str, Enum):
-    cm = "cm"
-    m = "m"
-    inch = "in"
-
-
-def _parse_ic(text: str, units: str) -> np.ndarray:
-    parts = text.split(",")
-    try:
-        vals = [float(p) for p in parts]
-    except ValueError:
-        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
-    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
-    # divide by the per-metre count for round values (1270 cm -> exactly 12.7 m)
-    per_m = {"cm": 100.0, "m": 1.0}.get(units)
-    return np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
-
-
-def _positive_finite(value: float | None, name: str) -> None:
-    if value is not None and not (math.isfinite(value) and value > 0):
-        raise typer.BadParameter(f"must be a positive finite number, got {value}", param_hint=f"'{name}'")
 
 
 def _progress_callback(enabled: bool):
@@ -103,9 +60,9 @@ def run(
 
     if arch not in controllers.available():
         raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
-    _positive_finite(dt, "--dt")
-    _positive_finite(max_time, "--max-time")
-    r0 = _parse_ic(ic, units.value)
+    positive_finite(dt, "--dt")
+    positive_finite(max_time, "--max-time")
+    r0 = parse_ic(ic, units.value)
     if trajectory is not None and trajectory.suffix.lower() not in (".parquet", ".csv"):
         raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
     cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time)
@@ -145,8 +102,6 @@ def _print_summary(out: dict, r0: np.ndarray, trajectory: Path | None) -> None:
         con.print(f"trajectory written to {trajectory}")
 
 
-def main() -> None:  # pragma: no cover
-    app()
 
 
 def _fail(message: str) -> None:
@@ -287,7 +242,7 @@ def snapshot(
     from proxops.truth.camera.figures import snapshot as take
     from proxops.truth.sensors import Dropout
 
-    r = _parse_ic(ic, units.value)
+    r = parse_ic(ic, units.value)
     if out.exists() and not out.is_dir():
         _fail(f"option '--out': {out} exists and is not a folder.")
     try:
@@ -298,3 +253,10 @@ def snapshot(
     for p in paths.values():
         err.print(f"wrote {p}")
     err.print("markers detected" if reason == Dropout.NONE else f"no measurement: {reason.name.lower().replace('_', ' ')}")
+
+
+# `proxops view` lives in the viewer package (it imports this module's option types, so it comes last);
+# viser itself loads only when the command runs.
+from proxops.viewer.cli import view as _view  # noqa: E402
+
+app.command("view")(_view)

@@ -12,11 +12,11 @@ from pathlib import Path
 
 import typer
 
-from proxops.cli import FilterName, ProfileName, SensorName, Units, _parse_ic, _positive_finite
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, positive_finite
 
 
 def view(
-    trajectory: Path | None = typer.Argument(None, help="Replay this trajectory file (Parquet or CSV, from `proxops run --trajectory`); omit for a live trial."),
+    trajectory: Path | None = typer.Argument(None, help="Replay a study folder's trial (with --trial), or a trajectory file (Parquet or CSV, from `proxops run --trajectory`); omit for a live trial."),
     trial: int = typer.Option(0, min=0, help="Trial to replay (its `trial` column) or the live trial's number."),
     profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
     arch: str = typer.Option("deliberative", help="Controller architecture."),
@@ -38,21 +38,27 @@ def view(
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
     from proxops.gnc import controllers
     from proxops.sim import RunConfig
-    from proxops.viewer.track import from_table, load_trajectory, run_trial
+    from proxops.viewer.track import from_study, from_table, load_trajectory, run_trial
 
     if arch not in controllers.available():
         raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
-    _positive_finite(dt, "--dt")
-    _positive_finite(max_time, "--max-time")
-    _positive_finite(speed, "--speed")
+    positive_finite(dt, "--dt")
+    positive_finite(max_time, "--max-time")
+    positive_finite(speed, "--speed")
     from proxops.viewer.app import CAMERAS
 
     if camera not in CAMERAS:
         raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
     cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time)
     if trajectory is None:
-        track = run_trial(cfg, _parse_ic(ic, units.value), seed=seed, trial=trial)
+        track = run_trial(cfg, parse_ic(ic, units.value), seed=seed, trial=trial)
         live = not paused
+    elif trajectory.is_dir():
+        try:
+            track = from_study(trajectory, trial)
+        except (KeyError, ValueError) as e:
+            raise typer.BadParameter(str(e).strip("'\""), param_hint="'TRAJECTORY'") from None
+        live = False
     else:
         if not trajectory.is_file():
             raise typer.BadParameter(f"no such file: {trajectory}", param_hint="'TRAJECTORY'")

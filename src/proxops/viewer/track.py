@@ -186,3 +186,32 @@ def from_table(cols: dict[str, np.ndarray], trial: int, cfg: RunConfig, *, seed:
         if len(again) == len(t) and np.allclose(again.r_lvlh_m, r, rtol=0, atol=1e-9):
             outcome, end = again.outcome, again.end_time_s
     return _track(cfg, trial, t, r, v, est, outcome, end)
+
+
+def from_study(root: str | Path, trial: int) -> TrialTrack:
+    """A trial of a study folder: its stored trajectory if the study kept one, else re-run
+    alone from its seed (trials are addressable, so the re-run is the stored trial)."""
+    from proxops.study import store
+
+    root = Path(root)
+    manifest = store.read_manifest(root)
+    if manifest is None:
+        raise ValueError(f"{root} is not a study results folder (no {store.MANIFEST})")
+    con = store.connect(root)
+    rel = con.execute("SELECT * FROM trials WHERE trial_id = ?", [int(trial)])
+    names = [d[0] for d in rel.description]
+    rec = rel.fetchone()
+    if rec is None:
+        raise KeyError(f"trial {trial} is not in {root}")
+    row = dict(zip(names, rec))
+    st = manifest["study"]
+    cfg = RunConfig(profile=row["profile"], arch=row["arch"], sensor=row["sensor"], filter=row["filter"],
+                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"])
+    stored = None
+    if (root / store.TRAJECTORIES).is_dir() and any((root / store.TRAJECTORIES).glob("*.parquet")):
+        stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
+    if stored is not None and len(stored["t_s"]):
+        t, r, v, est = _columns(stored, trial)
+        return _track(cfg, trial, t, r, v, est, row["outcome_name"], row["time_s"])
+    r0 = np.array([row["x0_cm"], row["y0_cm"], row["z0_cm"]]) / 100.0
+    return run_trial(cfg, r0, seed=int(row["seed"]), trial=int(trial))

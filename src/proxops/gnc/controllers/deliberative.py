@@ -15,7 +15,7 @@ import numpy as np
 from proxops._rows import l2
 from proxops.cw import targeting_velocity
 from proxops.gnc.controllers import ControllerContext, coast, register
-from proxops.gnc.records import Command
+from proxops.gnc.records import Command, NavState
 from proxops.units import IN_M
 
 HOMING, CLOSING, FINAL_APPROACH = 0, 1, 2
@@ -100,8 +100,6 @@ class Deliberative:
 
 
 def _subset(nav, ok):
-    from proxops.gnc.records import NavState
-
     plan = None if nav.r_plan_lvlh_m is None else nav.r_plan_lvlh_m[ok]
     return NavState(nav.t_s, nav.step, nav.r_lvlh_m[ok], nav.v_lvlh_mps[ok], nav.valid[ok], plan)
 

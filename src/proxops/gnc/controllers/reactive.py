@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from proxops.gnc.controllers import ControllerContext, coast, register
+from proxops.gnc.controllers import ControllerContext, register
 from proxops.gnc.records import Command
 from proxops.units import IN_M
 

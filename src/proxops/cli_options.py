@@ -1,0 +1,52 @@
+"""Option types and parsers shared by the `proxops` commands (the main CLI and the viewer's)."""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+
+import numpy as np
+import typer
+
+from proxops.units import UNIT_M
+
+
+class ProfileName(str, Enum):
+    paper = "paper"
+    physical = "physical"
+
+
+class SensorName(str, Enum):
+    exact = "exact"
+    laser = "laser"
+    camera = "camera"
+    camera_pnp = "camera-pnp"
+
+
+class FilterName(str, Enum):
+    none = "none"
+    kalman = "kalman"
+
+
+class Units(str, Enum):
+    cm = "cm"
+    m = "m"
+    inch = "in"
+
+
+def parse_ic(text: str, units: str) -> np.ndarray:
+    parts = text.split(",")
+    try:
+        vals = [float(p) for p in parts]
+    except ValueError:
+        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
+    # divide by the per-metre count for round values (1270 cm -> exactly 12.7 m)
+    per_m = {"cm": 100.0, "m": 1.0}.get(units)
+    return np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
+
+
+def positive_finite(value: float | None, name: str) -> None:
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise typer.BadParameter(f"must be a positive finite number, got {value}", param_hint=f"'{name}'")

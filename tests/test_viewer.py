@@ -1,0 +1,231 @@
+"""The web viewer: derived series, the served scene tree, loopback binding, 404s and a real browser.
+
+The browser test opens the page in headless Debian Chromium (WebGL through
+SwiftShader), checks the picture is not blank and that the scene tree the server
+holds at the shown step is the simulation's truth at that step.
+"""
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from proxops.sim import RunConfig, simulate
+from proxops.viewer.track import from_table, load_trajectory, run_trial
+
+R0_M = np.array([2.54, 1.27, 0.94])  # the paper's (254, 127, 94) cm condition
+STEP = 600
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--headless"]
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _truth(cfg, seed=0):
+    res = simulate(cfg, R0_M[None, :], seed=seed, record=True)
+    return res, res.trajectory
+
+
+def _assert_tree_matches_truth(state, traj, k, port_m):
+    nodes = state["tree"]["nodes"]
+    truth = np.array([traj["x_m"][k], traj["y_m"][k], traj["z_m"][k]])
+    est = np.array([traj["est_x_m"][k], traj["est_y_m"][k], traj["est_z_m"][k]])
+    assert state["step"] == k
+    assert np.allclose(nodes["/inspector"]["world_position_m"], truth, rtol=0, atol=1e-12)
+    assert np.allclose(nodes["/estimate"]["world_position_m"], est, rtol=0, atol=1e-12)
+    assert np.allclose(nodes["/target/port"]["world_position_m"], port_m, rtol=0, atol=1e-12)
+    # the inspector's boresight (+x body) points at the port
+    w, x, y, z = nodes["/inspector"]["world_wxyz"]
+    boresight = np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
+    to_port = np.asarray(port_m) - truth
+    assert np.allclose(boresight, to_port / np.linalg.norm(to_port), atol=1e-9)
+
+
+# ---------------------------------------------------------------- series (no server)
+@pytest.mark.parametrize("cfg", [RunConfig(), RunConfig(profile="paper", arch="reactive", sensor="laser", filter="kalman")])
+def test_track_reconstructs_the_burns_and_keeps_the_truth(cfg):
+    res, traj = _truth(cfg, seed=3)
+    tr = run_trial(cfg, R0_M, seed=3)
+    assert tr.outcome == "docked" and np.isclose(tr.end_time_s, res.metrics["time_s"][0])
+    assert np.array_equal(tr.r_lvlh_m[:, 0], traj["x_m"])
+    # delta-v recovered from the recorded velocities equals the engine's fuel metrics
+    assert np.isclose(tr.dv_cum_l2_mps[-1], res.metrics["fuel_l2_mps"][0], rtol=1e-12)
+    assert np.isclose(tr.dv_cum_l1_mps[-1], res.metrics["fuel_l1_mps"][0], rtol=1e-12)
+    assert np.isclose(np.count_nonzero(np.linalg.norm(tr.dv_mps, axis=1)), res.metrics["n_burns"][0])
+    assert set(np.unique(tr.mode)) <= set(range(len(tr.mode_names)))
+
+
+def test_replay_from_a_file_matches_the_live_trial(tmp_path):
+    from proxops.io import write_table
+
+    cfg = RunConfig()
+    res, traj = _truth(cfg)
+    path = tmp_path / "traj.csv"
+    write_table(traj, path)
+    tr = from_table(load_trajectory(path), 0, cfg, seed=0)
+    live = run_trial(cfg, R0_M)
+    assert tr.outcome == "docked"
+    assert np.allclose(tr.r_lvlh_m, live.r_lvlh_m, rtol=0, atol=1e-12)
+    assert np.allclose(tr.dv_cum_l2_mps, live.dv_cum_l2_mps, rtol=0, atol=1e-12)
+    assert from_table(load_trajectory(path), 0, cfg).outcome == "unknown"  # no seed: no re-run
+    with pytest.raises(KeyError, match="trial 7"):
+        from_table(load_trajectory(path), 7, cfg)
+
+
+def test_in_process_replay_serves_the_tree_of_the_shown_step(tmp_path):
+    from proxops.viewer.app import SceneViewer
+
+    cfg = RunConfig(profile="paper")
+    _, traj = _truth(cfg)
+    viewer = SceneViewer(run_trial(cfg, R0_M), state_file=tmp_path / "state.json")
+    try:
+        for k in (0, 17, len(viewer.track) - 1):
+            viewer.show(k)
+            state = json.loads((tmp_path / "state.json").read_text())
+            _assert_tree_matches_truth(state, traj, k, cfg.resolved_profile().port_lvlh_m)
+    finally:
+        viewer.close()
+
+
+# ---------------------------------------------------------------- the served page (subprocess)
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """`python -m proxops.viewer` (live trial, paused at STEP) on a free loopback port; stopped by its pid."""
+    state = tmp_path_factory.mktemp("viewer") / "state.json"
+    port = _free_port()
+    cmd = [sys.executable, "-m", "proxops.viewer", "--port", str(port), "--paused", "--step", str(STEP), "--state-file", str(state)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while not state.exists():
+            if proc.poll() is not None:
+                pytest.fail(f"viewer exited with {proc.returncode}: {proc.stdout.read()}")
+            if time.monotonic() > deadline:
+                pytest.fail("viewer did not start within 60 s")
+            time.sleep(0.1)
+        yield {"url": f"http://127.0.0.1:{port}/", "port": port, "state": state, "pid": proc.pid}
+    finally:
+        os.kill(proc.pid, signal.SIGTERM)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def _status(url):
+    try:
+        with urllib.request.urlopen(url, timeout=10) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+
+
+def test_serves_the_page_and_404s_outside_the_assets(served):
+    base = served["url"].rstrip("/")
+    assert _status(base + "/") == 200
+    for path in ("/no-such-file.js", "/../../../../etc/passwd", "/%2e%2e/%2e%2e/%2e%2e/etc/passwd", "/assets/", "/..%2f..%2fpyproject.toml"):
+        assert _status(base + path) == 404, path
+
+
+def test_binds_loopback_only(served):
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(("10.255.255.255", 1))  # no packet is sent: this only picks the outward interface
+            ip = s.getsockname()[0]
+        except OSError:
+            ip = None
+    if not ip or ip.startswith("127."):
+        pytest.skip("no non-loopback interface to probe")
+    with pytest.raises(OSError):
+        socket.create_connection((ip, served["port"]), timeout=2).close()
+
+
+def _chromium_or_skip():
+    pw = pytest.importorskip("playwright.sync_api")
+    if not Path(CHROMIUM).exists():
+        pytest.skip("Debian chromium is not installed (apt-get install -y chromium)")
+    return pw
+
+
+def test_browser_shows_a_scene_that_matches_the_truth(served, tmp_path):
+    pw = _chromium_or_skip()
+    with pw.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 720})
+            page.goto(served["url"])
+            page.wait_for_selector("canvas", timeout=60_000)
+            deadline = time.monotonic() + 60
+            while json.loads(served["state"].read_text())["clients"] < 1:
+                assert time.monotonic() < deadline, "the page never connected to the server"
+                time.sleep(0.2)
+            page.wait_for_timeout(4000)  # let the scene messages arrive and a few frames render
+            shot = tmp_path / "viewer.png"
+            page.screenshot(path=str(shot))
+            canvas = page.locator("canvas").first.bounding_box()
+        finally:
+            browser.close()
+    out_dir = os.environ.get("PROXOPS_SCREENSHOT_DIR")
+    if out_dir:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        (Path(out_dir) / "viewer.png").write_bytes(shot.read_bytes())
+    from PIL import Image
+
+    img = np.asarray(Image.open(shot).convert("L"), dtype=np.float64)
+    x0, y0 = int(canvas["x"]), int(canvas["y"])
+    region = img[y0 : y0 + int(canvas["height"]), x0 : x0 + int(canvas["width"])]
+    assert region.size > 0 and region.std() > 10.0, f"blank scene (std {region.std():.2f})"
+    # The tree the server holds at the shown step is the simulation's truth at that step.
+    state = json.loads(served["state"].read_text())
+    cfg = RunConfig()
+    _, traj = _truth(cfg)
+    _assert_tree_matches_truth(state, traj, STEP, cfg.resolved_profile().port_lvlh_m)
+    assert state["mode"] == "closing" and state["outcome"] == "docked"
+
+
+def test_the_simulation_runs_without_the_viewer():
+    """Zero cost when no viewer is attached: the engine never imports the viewer, and the CLI loads viser only for `view`."""
+    code = (
+        "import sys, proxops.sim; bad = [m for m in ('viser', 'proxops.viewer', 'playwright') if m in sys.modules]; "
+        "import proxops.cli; bad += [m for m in ('viser', 'playwright') if m in sys.modules]; sys.exit(str(bad) if bad else 0)"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_replay_from_study_folder(tmp_path):
+    """`proxops view DIR --trial ID`: the stored trajectory if kept, else a re-run from the seed."""
+    from proxops.study import executors, runner, store
+    from proxops.study.spec import from_dict
+    from proxops.viewer.track import from_study, run_trial
+
+    spec = from_dict({
+        "name": "view", "archs": ["deliberative"], "max_time_s": 300.0,
+        "grid": {"approach_cm": [254.0], "lateral_cm": [0.0, 127.0], "cross_cm": [94.0]},
+        "sensors": [{"sensor": "laser", "filter": "kalman", "trials": 2}],
+    })
+    runner.run_study(spec, tmp_path / "s", executors.InlineExecutor())
+    rows = {r["trial_id"]: r for r in store.read_trials(tmp_path / "s").to_pylist()}
+    stored_ids = set(store.connect(tmp_path / "s").execute("SELECT DISTINCT trial FROM trajectories").fetchnumpy()["trial"].tolist())
+    assert stored_ids == {2}  # first trial at (254, 127, 94)
+    for trial in (2, 1):  # stored, then re-run from its seed
+        track = from_study(tmp_path / "s", trial)
+        row = rows[trial]
+        assert track.outcome == row["outcome_name"] == "docked"
+        assert track.end_time_s == pytest.approx(row["time_s"])
+        again = run_trial(track.cfg, np.array([row["x0_cm"], row["y0_cm"], row["z0_cm"]]) / 100.0, seed=row["seed"], trial=trial)
+        np.testing.assert_array_equal(again.r_lvlh_m, track.r_lvlh_m)
