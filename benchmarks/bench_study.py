@@ -38,14 +38,15 @@ def main() -> None:
     ap.add_argument("--profile", default="physical", choices=["paper", "physical"])
     ap.add_argument("--memory-trials", type=int, default=1_000_000)
     ap.add_argument("--skip-dask", action="store_true")
+    ap.add_argument("--memory-only", action="store_true", help="run only the memory study (in a fresh process)")
     a = ap.parse_args()
     spec = builtin("paper").with_profiles([a.profile])
     print(f"# paper study, profile {a.profile}: {spec.n_trials:,} trials, chunks of {spec.chunk_trials}")
-    for w in (1, 2):
+    for w in () if a.memory_only else (1, 2):
         ex = executors.InlineExecutor() if w == 1 else executors.ProcessExecutor(w)
         s = timed(spec, ex)
         print(f"process pool, {w} worker(s): {s:6.2f} s  ({spec.n_trials / s:,.0f} trials/s)", flush=True)
-    if not a.skip_dask:
+    if not (a.skip_dask or a.memory_only):
         from distributed import LocalCluster
 
         with LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1", dashboard_address=None) as cluster:

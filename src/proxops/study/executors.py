@@ -7,7 +7,11 @@ the study runner does not know which one it has.
 from __future__ import annotations
 
 import multiprocessing as mp
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+IN_FLIGHT_PER_WORKER = 2
+"""Chunks submitted ahead per worker: enough to keep workers busy, few enough that the
+driver's memory does not grow with the number of chunks (results are dropped once stored)."""
 
 
 class InlineExecutor:
@@ -32,12 +36,22 @@ class ProcessExecutor:
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
 
     def map_unordered(self, fn, tasks):
-        futures = [self._pool.submit(fn, t) for t in tasks]
+        pending = iter(tasks)
+        running = set()
         try:
-            for f in as_completed(futures):
-                yield f.result()
+            while True:
+                while len(running) < IN_FLIGHT_PER_WORKER * self.workers:
+                    t = next(pending, None)
+                    if t is None:
+                        break
+                    running.add(self._pool.submit(fn, t))
+                if not running:
+                    return
+                done, running = wait(running, return_when=FIRST_COMPLETED)
+                for f in done:
+                    yield f.result()
         finally:
-            for f in futures:
+            for f in running:
                 f.cancel()
 
     def close(self):
@@ -64,15 +78,32 @@ class DaskExecutor:
     def map_unordered(self, fn, tasks):
         from distributed import as_completed as dask_completed
 
-        futures = [self._client.submit(fn, t, pure=False) for t in tasks]
+        pending = iter(tasks)
+        window = IN_FLIGHT_PER_WORKER * self.workers
+        first = [self._client.submit(fn, t, pure=False) for t in _take(pending, window)]
+        running = dask_completed(first)
         try:
-            for f in dask_completed(futures):
-                yield f.result()
+            for f in running:
+                result = f.result()
+                f.release()  # the cluster may forget the result once we hold it
+                for t in _take(pending, 1):
+                    running.add(self._client.submit(fn, t, pure=False))
+                yield result
         finally:
-            self._client.cancel(futures)
+            running.clear()
 
     def close(self):
         self._client.close()
+
+
+def _take(it, n):
+    out = []
+    for _ in range(n):
+        t = next(it, None)
+        if t is None:
+            break
+        out.append(t)
+    return out
 
 
 def make_executor(workers: int | None = None, scheduler: str | None = None, scheduler_file: str | None = None):
