@@ -185,3 +185,28 @@ def test_trial_starting_out_of_view_runs_to_an_outcome(sensor):
     res = simulate(RunConfig(profile="physical", arch="deliberative"), r0, sensor=sensor)
     assert res.metrics["n_dropouts"][0] > 100
     assert res.outcome[0] == Outcome.DOCKED
+
+
+def test_camera_cells_fill_the_report_tables(sensor, tmp_path):
+    """Issue 4: camera and camera+Kalman rows of Table II, from a (one-trial) camera study, and Fig. 7."""
+    import json as _json
+
+    from proxops.report.build import build_report
+    from proxops.study import executors, runner
+    from proxops.study.spec import from_dict
+
+    spec = from_dict({
+        "name": "camera-rows", "archs": ["deliberative"], "chunk_trials": 1,
+        "grid": {"approach_cm": [1270.0], "lateral_cm": [127.0], "cross_cm": [94.0]},
+        "sensors": [{"sensor": "camera", "trials": 1}, {"sensor": "camera", "filter": "kalman", "trials": 1}],
+    })
+    runner.run_study(spec, tmp_path / "s", executors.InlineExecutor())
+    build_report(tmp_path / "s")
+    rep = _json.loads((tmp_path / "s" / "report.json").read_text())
+    rows = rep["tables"]["physical"]["table_II"]
+    assert set(rows) == {"camera", "camera+kalman"}
+    for row in rows.values():
+        assert row["capture_rate"] == 1.0
+        assert row["fuel_l1_cm_s"]["paper"] is not None and row["fuel_l1_cm_s"]["value"] > 0
+    assert rep["camera_characterisation"] == "camera/camera_errors.png"
+    assert "Fig. 7" in (tmp_path / "s" / "report.html").read_text()

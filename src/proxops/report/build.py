@@ -94,6 +94,20 @@ def _cells_html(cells: list[dict]) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
+FIGURE_IC_CM = (254.0, 127.0, 94.0)
+"""The initial condition of the paper's Figs. 9-12."""
+
+
+def _camera_characterisation(root: Path) -> Path | None:
+    """The camera's error sweep (Fig. 7) into ``root/camera/``; None where no EGL context can be made."""
+    try:
+        from proxops.truth.camera.figures import camera_errors
+
+        return Path(camera_errors(root / "camera")["png"])
+    except RuntimeError:  # no EGL/GL on this machine: the report goes without the figure
+        return None
+
+
 def build_report(root: Path) -> tuple[Path, Path]:
     """Write ``root/report.html`` and ``root/report.json``; returns their paths."""
     root = Path(root)
@@ -105,11 +119,16 @@ def build_report(root: Path) -> tuple[Path, Path]:
     outcome_totals = dict(con.execute("SELECT outcome_name, count(*) FROM trials GROUP BY ALL ORDER BY ALL").fetchall())
     complete = n_rows == manifest["n_trials"]
 
-    fig_ic = (254.0, 127.0, 94.0)
+    # the paper's figures use the trial from (254, 127, 94) cm; else the first IC with stored trajectories
+    stored_ics = [tuple(float(v) for v in ic) for ic in manifest["study"].get("trajectory_ics_cm", [])]
+    fig_ic = FIGURE_IC_CM if FIGURE_IC_CM in stored_ics or not stored_ics else stored_ics[0]
     figs = {}
     for profile in sorted({c["profile"] for c in cells}):
         trajs = figures.load_sample_trajectories(con, profile, fig_ic)
         figs[profile] = figures.paper_figures(trajs, ic_label(*fig_ic))
+    camera_fig = None
+    if any(c["sensor"].startswith("camera") for c in cells):
+        camera_fig = _camera_characterisation(root)
 
     report = {
         "study": manifest["study"]["name"],
@@ -122,6 +141,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
         "cells": cells,
         "environment": manifest["environment"],
         "figures": {p: [t for t, _ in f] for p, f in figs.items()},
+        "camera_characterisation": None if camera_fig is None else str(camera_fig.relative_to(root)),
         "generated_unix_s": time.time(),
     }
     js_path = root / "report.json"
@@ -157,6 +177,11 @@ def build_report(root: Path) -> tuple[Path, Path]:
         for title, png in figs.get(profile, []):
             b64 = base64.b64encode(png).decode()
             parts.append(f"<h3>{html.escape(title)}</h3><img alt='{html.escape(title)}' src='data:image/png;base64,{b64}'>")
+    if camera_fig is not None:
+        b64 = base64.b64encode(camera_fig.read_bytes()).decode()
+        parts.append("<h2>Camera sensor: estimate error against range (Fig. 7)</h2>"
+                     f"<p>Rendered sweep over range and off-axis angle (<code>proxops camera-errors</code>).</p>"
+                     f"<img alt='camera error against range' src='data:image/png;base64,{b64}'>")
     parts.append("<h2>Every cell: capture rate and outcomes</h2><details><summary>show all cells</summary>" + _cells_html(cells) + "</details>")
     parts.append("</body></html>")
     html_path = root / "report.html"

@@ -261,6 +261,12 @@ class SceneViewer:
                 btn.on_click(lambda ev, n=name: self._frame_camera(n, ev.client))
             self._port_labels = gui.add_checkbox("Labels at the port", initial_value=False, hint="Docking port and ruler labels (on with the port close-up)")
             self._port_labels.on_update(lambda _: self._set_port_labels(self._port_labels.value))
+        self._camera_feed = None
+        if cfg.sensor.startswith("camera"):
+            with gui.add_folder("Inspector camera"):
+                handle = gui.add_image(np.zeros((CAMERA_VIEW_PX[1], CAMERA_VIEW_PX[0], 3), np.uint8), label="lights on", format="jpeg")
+            self._camera_feed = _CameraFeed(handle)
+            self._camera_feed.start()
         with gui.add_folder("Plots"):
             common = dict(scales={"x": {"time": False}}, aspect=2.0)
             self._plots = {
@@ -359,6 +365,8 @@ class SceneViewer:
                 if do_heavy and k != self._heavy_k:
                     self._update_paths_and_plots(k)
                     self._last_heavy, self._heavy_k = now, k
+                    if self._camera_feed is not None:
+                        self._camera_feed.request(tr.r_lvlh_m[k])
             if self._slider.value != k:
                 self._slider_guard = True
                 self._slider.value = k
@@ -452,4 +460,60 @@ class SceneViewer:
     def close(self) -> None:
         self._stop.set()
         self._player.join(timeout=2)
+        if self._camera_feed is not None:
+            self._camera_feed.stop()
         self.server.stop()
+
+
+CAMERA_VIEW_PX = (480, 270)
+"""Size of the inspector-camera image in the panel (the 1600 x 900 frame, downscaled)."""
+
+
+class _CameraFeed(threading.Thread):
+    """Renders what the inspector's camera sees at the shown step, on its own thread.
+
+    The thread owns its GL context (EGL contexts are per thread) and renders only the
+    latest requested position, so a fast playback never queues work. Where no EGL
+    context can be made the panel says so and the viewer runs on.
+    """
+
+    def __init__(self, handle):
+        super().__init__(daemon=True, name="proxops-camera-feed")
+        self._handle = handle
+        self._want = None
+        self._cv = threading.Condition()
+        self._stopped = False
+
+    def request(self, r_lvlh_m) -> None:
+        with self._cv:
+            self._want = np.array(r_lvlh_m, dtype=np.float64)
+            self._cv.notify()
+
+    def stop(self) -> None:
+        with self._cv:
+            self._stopped = True
+            self._cv.notify()
+        self.join(timeout=2)
+
+    def run(self) -> None:
+        import cv2
+
+        from proxops.truth.camera.sensor import CameraSensor
+
+        sensor = CameraSensor()
+        while True:
+            with self._cv:
+                while self._want is None and not self._stopped:
+                    self._cv.wait()
+                if self._stopped:
+                    break
+                r, self._want = self._want, None
+            try:
+                on, _ = sensor.render_pair(r)
+            except RuntimeError as exc:  # no EGL here
+                self._handle.label = f"camera unavailable: {exc}"[:120]
+                return
+            self._handle.image = cv2.resize(on, CAMERA_VIEW_PX, interpolation=cv2.INTER_AREA)
+        renderer = sensor._renderer
+        if renderer is not None:
+            renderer.release()
