@@ -8,6 +8,7 @@ trial bit-identical results whatever batch it is in (batched equals single-trial
 
 import numpy as np
 
+from proxops._jit import select
 
 def l1(a: np.ndarray) -> np.ndarray:
     """Per-row L1 norm of an (n, 3) array."""
@@ -57,18 +58,7 @@ def _make_cw6_numba():
     return cw6
 
 
-def _select_cw6():
-    import os
-
-    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
-        return _cw6_numpy
-    try:
-        return _make_cw6_numba()
-    except ImportError:  # numba missing: the numpy path gives the same results, slower
-        return _cw6_numpy
-
-
-cw6 = _select_cw6()
+cw6 = select(_cw6_numpy, _make_cw6_numba)
 """``(r_new, v_new)`` = rows of ``[r v] @ phi_t``: the CW step of a batch, (n, 3) each.
 
 numba-compiled (cached) when available: ten small numpy temporaries per step were the

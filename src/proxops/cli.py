@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, positive_finite
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_arch, parse_ic, positive_finite
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
 err = Console(stderr=True)
@@ -54,12 +54,10 @@ def run(
     trajectory: Path | None = typer.Option(None, help="Write every step of every trial (Parquet, or CSV if *.csv)."),
 ) -> None:
     """Run N trials of one configuration from one initial condition and summarise them."""
-    from proxops.gnc import controllers
     from proxops.sim import RunConfig, simulate
     from proxops.summary import summarize
 
-    if arch not in controllers.available():
-        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
+    check_arch(arch)
     positive_finite(dt, "--dt")
     positive_finite(max_time, "--max-time")
     r0 = parse_ic(ic, units.value)

@@ -50,3 +50,11 @@ def parse_ic(text: str, units: str) -> np.ndarray:
 def positive_finite(value: float | None, name: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise typer.BadParameter(f"must be a positive finite number, got {value}", param_hint=f"'{name}'")
+
+
+def check_arch(arch: str) -> None:
+    """Reject an architecture no controller is registered under (exit 2, naming --arch)."""
+    from proxops.gnc import controllers
+
+    if arch not in controllers.available():
+        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")

@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops._jit import select
 SUBSYSTEMS = ("sensor", "thruster", "dispersion")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
 
@@ -86,18 +87,7 @@ def _make_uniform_numba():
     return uniform
 
 
-def _select_uniform():
-    import os
-
-    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
-        return _uniform_numpy
-    try:
-        return _make_uniform_numba()
-    except ImportError:  # numba missing: the numpy path draws the same numbers, slower
-        return _uniform_numpy
-
-
-_uniform = _select_uniform()
+_uniform = select(_uniform_numpy, _make_uniform_numba)
 
 
 @dataclass(frozen=True)

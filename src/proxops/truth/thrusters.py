@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops._jit import select
 from proxops._rows import l1
 from proxops.rng import Stream
 from proxops.units import IN_M
@@ -85,18 +86,7 @@ def _make_paper_thruster_numba():
     return apply
 
 
-def _select_paper_thruster():
-    import os
-
-    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
-        return PaperThruster.apply_numpy
-    try:
-        return _make_paper_thruster_numba()
-    except ImportError:  # numba missing: same results from the numpy path
-        return PaperThruster.apply_numpy
-
-
-_paper_thruster = _select_paper_thruster()
+_paper_thruster = select(PaperThruster.apply_numpy, _make_paper_thruster_numba)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, positive_finite
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_arch, parse_ic, positive_finite
 
 
 def view(
@@ -36,12 +36,10 @@ def view(
     state_file: Path | None = typer.Option(None, help="Rewrite this JSON file with the served scene tree at every shown step."),
 ) -> None:
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
-    from proxops.gnc import controllers
     from proxops.sim import RunConfig
     from proxops.viewer.track import from_study, from_table, load_trajectory, run_trial
 
-    if arch not in controllers.available():
-        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
+    check_arch(arch)
     positive_finite(dt, "--dt")
     positive_finite(max_time, "--max-time")
     positive_finite(speed, "--speed")
