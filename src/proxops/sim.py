@@ -142,7 +142,8 @@ def simulate(
     max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
     max_steps = int(round(max_time / dt))
     port = np.asarray(prof.port_lvlh_m)
-    approach_axis = int(np.argmax(np.abs(port)))  # the paper's "distance" is the lateral miss: |y|+|z| on R-bar
+    approach_axis = int(np.argmax(np.abs(port)))
+    lateral = [i for i in range(3) if i != approach_axis]  # the paper's "distance" is the lateral miss: |y|+|z| on R-bar
     sensor = prof.sensor(cfg.sensor) if sensor is None else sensor
     estimator = prof.kalman if cfg.filter == "kalman" else PassThrough()
     ctx = controllers.ControllerContext(prof.name, prof.n_radps, dt, prof.port_lvlh_m)
@@ -187,7 +188,7 @@ def simulate(
         res["fuel_l1_mps"][idx] = work["fuel_l1"][mask]
         res["fuel_l2_mps"][idx] = work["fuel_l2"][mask]
         res["miss_l2_m"][idx] = l2(d)
-        res["miss_yz_l1_m"][idx] = l1(d) - np.abs(d[:, approach_axis])
+        res["miss_yz_l1_m"][idx] = np.abs(d[:, lateral[0]]) + np.abs(d[:, lateral[1]])
         res["contact_speed_l2_mps"][idx] = l2(vv)
         res["contact_speed_l1_mps"][idx] = l1(vv)
         res["n_burns"][idx] = work["n_burns"][mask]
