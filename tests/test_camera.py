@@ -131,12 +131,14 @@ def test_batch_equals_single_trials(sensor):
         sensor.measure(r[0], None, None, 0)
 
 
-def test_camera_trials_from_254_cm_dock(sensor, pnp):
-    """Issue 4: a short camera trial (deliberative, both camera variants) from 254 cm on the axis docks (physical profile)."""
+@pytest.mark.parametrize("arch", ["deliberative", "reactive"])
+def test_camera_trials_from_254_cm_dock(sensor, pnp, arch):
+    """Issue 4: a short camera trial (both architectures, both camera variants) from 254 cm docks (physical profile)."""
     r0 = np.array([[2.54, 0.0, 0.0]])
     for s in (sensor, pnp):
-        res = simulate(RunConfig(profile="physical", arch="deliberative"), r0, sensor=s)
+        res = simulate(RunConfig(profile="physical", arch=arch), r0, sensor=s)
         assert res.outcome[0] == Outcome.DOCKED, s.name
+        assert res.metrics["miss_l2_m"][0] <= 0.01 and res.metrics["contact_speed_l2_mps"][0] <= 0.03
         assert res.metrics["n_dropouts"][0] > 0  # the last centimetres are flown blind (TOO_CLOSE)
 
 
