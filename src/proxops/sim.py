@@ -194,6 +194,10 @@ def simulate(
         res["n_burns"][idx] = work["n_burns"][mask]
         res["n_dropouts"][idx] = work["n_dropouts"][mask]
         r_final[idx], v_final[idx] = rr, vv
+        if rec is not None:  # the recorded trajectory ends on the state the outcome was decided on
+            kept = record_mask[idx]
+            if kept.any():
+                rec.append((step, idx[kept], rr[kept], vv[kept], gnc_mem["x_m"][mask][kept], gnc_mem["v_mps"][mask][kept]))
         keep = ~mask
         work = {k: a[keep] for k, a in work.items()}
         gnc_mem = {k: a[keep] for k, a in gnc_mem.items()}
@@ -264,7 +268,7 @@ def simulate(
             if sel_rec.any():
                 rec.append((k, work["pos"][sel_rec], work["r"][sel_rec], work["v"][sel_rec], gnc_mem["x_m"][sel_rec], gnc_mem["v_mps"][sel_rec]))
 
-        # ---- truth: propagate; GNC: dead-reckon the velocity
+        # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical)
         work["r"], work["v"] = prop.step(work["r"], work["v"])
         if not prof.frozen_velocity:
             nav.propagate(gnc_mem)
