@@ -11,6 +11,7 @@ follow the pinhole law size_px = f size_m / range.
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -212,3 +213,33 @@ def test_camera_cells_fill_the_report_tables(sensor, tmp_path):
         assert row["fuel_l1_cm_s"]["paper"] is not None and row["fuel_l1_cm_s"]["value"] > 0
     assert rep["camera_characterisation"] == "camera/camera_errors.png"
     assert "Fig. 7" in (tmp_path / "s" / "report.html").read_text()
+
+
+def test_user_target_model_file(sensor, tmp_path):
+    """Users bring their own target: a JSON file given to `run --target` (and studies' camera_target)."""
+    import json as _json
+
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+    from proxops.profiles import PHYSICAL
+
+    d = _json.loads((Path(__file__).parents[1] / "src/proxops/data/target_default.json").read_text())
+    for m in d["markers"]:
+        if m["role"] == "outer":
+            m["center_m"] = [m["center_m"][0], 1.2 * m["center_m"][1], 1.2 * m["center_m"][2]]
+    path = tmp_path / "wider.json"
+    path.write_text(_json.dumps(d))
+    cam = PHYSICAL.sensor("camera", str(path))
+    assert max(abs(m.center_m[1]) for m in cam.model.markers) == pytest.approx(0.084)
+    # the wider pattern is measured at the right range with the same pipeline
+    meas = cam.measure(np.array([[2.6, 0.0, 0.0]]), np.zeros((1, 3)), None, 0)
+    assert meas.valid[0] and abs(meas.r_lvlh_m[0, 0] - 2.6) < 0.02
+    runner = CliRunner()
+    res = runner.invoke(app, ["run", "--sensor", "camera", "--ic", "254,0,0", "--target", str(path), "--json"])
+    assert res.exit_code == 0, res.output
+    assert _json.loads(res.stdout)["outcomes"]["docked"] == 1
+    bad = tmp_path / "bad.json"
+    bad.write_text(_json.dumps({**d, "colour": "red"}))
+    res = runner.invoke(app, ["run", "--sensor", "camera", "--target", str(bad)])
+    assert res.exit_code == 2 and "--target" in res.output and "colour" in res.output

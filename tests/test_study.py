@@ -136,6 +136,7 @@ BAD = [
     ({"grid": {"approach_cm": [], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "grid.approach_cm"),
     ({"archs": ["teleport"]}, "archs"),
     ({"sensors": [{"sensor": "exact", "trials": 3, "colour": "red"}]}, "sensors.0.colour"),
+    ({"camera_target": "/no/such/target.json"}, "camera_target"),
 ]
 
 

@@ -52,6 +52,19 @@ def positive_finite(value: float | None, name: str) -> None:
         raise typer.BadParameter(f"must be a positive finite number, got {value}", param_hint=f"'{name}'")
 
 
+def check_target(path) -> str | None:
+    """Validate a camera target model file (exit 2, naming --target); returns it as a string."""
+    if path is None:
+        return None
+    from proxops.scene.target import load_target
+
+    try:
+        load_target(path)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="'--target'") from None
+    return str(path)
+
+
 def check_arch(arch: str) -> None:
     """Reject an architecture no controller is registered under (exit 2, naming --arch)."""
     from proxops.gnc import controllers

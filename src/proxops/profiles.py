@@ -48,7 +48,8 @@ class Profile:
             raise KeyError(f"unknown approach {approach!r}; available: {', '.join(APPROACH_PORTS_M)}")
         return replace(self, port_lvlh_m=APPROACH_PORTS_M[approach])
 
-    def sensor(self, name: str):
+    def sensor(self, name: str, camera_target: str | None = None):
+        """The sensor called `name`; camera sensors render `camera_target` (a model file) or the default target."""
         if name == "exact":
             return ExactSensor()
         if name == "laser":
@@ -57,8 +58,9 @@ class Profile:
             if self.port_lvlh_m != PORT_RBAR_M:
                 raise ValueError(f"the {name} sensor supports the R-bar approach only (its camera looks along -x)")
             from proxops.truth.camera import make_sensor  # imported here: OpenCV and GL load only when used
+            from proxops.truth.camera.sensor import CameraOptions
 
-            return make_sensor(name)
+            return make_sensor(name, None if camera_target is None else CameraOptions(model_path=str(camera_target)))
         raise KeyError(f"unknown sensor {name!r}; available: exact, laser, camera, camera-pnp")
 
 

@@ -69,6 +69,8 @@ class RunConfig:
     max_time_s: float | None = None
     approach: str = "rbar"
     """"rbar": the port faces +x (radial), as the authors' code ran the grid; "vbar": +y (along-track)."""
+    camera_target: str | None = None
+    """Camera sensors: the target model file (JSON, `proxops.scene.target`); None for the shipped one."""
 
     def resolved_profile(self) -> profiles.Profile:
         return profiles.get(self.profile).with_dt(self.dt_s).with_approach(self.approach)
@@ -144,7 +146,7 @@ def simulate(
     port = np.asarray(prof.port_lvlh_m)
     approach_axis = int(np.argmax(np.abs(port)))
     lateral = [i for i in range(3) if i != approach_axis]  # the paper's "distance" is the lateral miss: |y|+|z| on R-bar
-    sensor = prof.sensor(cfg.sensor) if sensor is None else sensor
+    sensor = prof.sensor(cfg.sensor, cfg.camera_target) if sensor is None else sensor
     estimator = prof.kalman if cfg.filter == "kalman" else PassThrough()
     ctx = controllers.ControllerContext(prof.name, prof.n_radps, dt, prof.port_lvlh_m)
     ctrl = controllers.make(cfg.arch, ctx)

@@ -182,7 +182,13 @@ def load_target(path: str | Path | None = None) -> TargetModel:
         text = resources.files("proxops.data").joinpath(DEFAULT_MODEL_FILE).read_text()
         return _parse(json.loads(text), f"proxops/data/{DEFAULT_MODEL_FILE}")
     path = Path(path)
-    return _parse(json.loads(path.read_text()), str(path))
+    try:
+        data = json.loads(path.read_text())
+    except OSError as e:
+        raise ValueError(f"cannot read target model {path}: {e.strerror or e}") from None
+    except json.JSONDecodeError as e:
+        raise ValueError(f"target model {path} is not valid JSON: {e}") from None
+    return _parse(data, str(path))
 
 
 # ---------------------------------------------------------------- parsing

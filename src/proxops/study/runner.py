@@ -56,7 +56,8 @@ def groups(spec: StudySpec) -> list[Group]:
         for arch in spec.archs:
             for cell in spec.sensors:
                 cfg = RunConfig(profile=profile, arch=arch, sensor=cell.sensor, filter=cell.filter,
-                                dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=spec.approach)
+                                dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=spec.approach,
+                                camera_target=spec.camera_target)
                 g = Group(len(out), cfg, ics, cell.trials, first)
                 out.append(g)
                 first += g.n_trials
@@ -188,7 +189,8 @@ def rerun_trial(out: Path, trial_id: int) -> tuple[dict, dict]:
     manifest = store.read_manifest(out)
     st = manifest["study"]
     cfg = RunConfig(profile=stored["profile"], arch=stored["arch"], sensor=stored["sensor"], filter=stored["filter"],
-                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=stored["approach"])
+                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=stored["approach"],
+                    camera_target=st.get("camera_target"))
     task = ChunkTask("rerun", cfg, int(stored["seed"]), np.array([trial_id]), np.array([stored["ic_index"]]),
                      np.array([[stored["x0_cm"], stored["y0_cm"], stored["z0_cm"]]]), np.array([False]))
     _, rows, _ = run_chunk(task)

@@ -86,6 +86,8 @@ class StudySpec(_Frozen):
     trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
     """Initial conditions (x, y, z cm) whose first `trajectories_per_cell` trials store every step."""
     trajectories_per_cell: int = Field(default=1, ge=0)
+    camera_target: str | None = None
+    """Camera sensors: the target model file (JSON); None for the shipped target."""
 
     @field_validator("archs")
     @classmethod
@@ -106,6 +108,15 @@ class StudySpec(_Frozen):
         bad = [c.sensor for c in v if c.sensor not in SENSOR_NAMES]
         if bad:
             raise ValueError(f"unknown sensor(s) {bad}; available: {', '.join(SENSOR_NAMES)}")
+        return v
+
+    @field_validator("camera_target")
+    @classmethod
+    def _loadable_target(cls, v):
+        if v is not None:
+            from proxops.scene.target import load_target
+
+            load_target(v)  # its ValueError names the file and the field inside it
         return v
 
     @field_validator("trajectory_ics_cm")

@@ -106,7 +106,7 @@ class SceneViewer:
         if target_model is None:
             from proxops.scene.target import load_target
 
-            target_model = load_target()
+            target_model = load_target(track.cfg.camera_target)
         self.target_model = target_model
 
         self.server = viser.ViserServer(host=host, port=port or free_port(host), label="proxops viewer", verbose=False)
@@ -265,7 +265,7 @@ class SceneViewer:
         if cfg.sensor.startswith("camera"):
             with gui.add_folder("Inspector camera"):
                 handle = gui.add_image(np.zeros((CAMERA_VIEW_PX[1], CAMERA_VIEW_PX[0], 3), np.uint8), label="lights on", format="jpeg")
-            self._camera_feed = _CameraFeed(handle)
+            self._camera_feed = _CameraFeed(handle, cfg.camera_target)
             self._camera_feed.start()
         with gui.add_folder("Plots"):
             common = dict(scales={"x": {"time": False}}, aspect=2.0)
@@ -477,9 +477,10 @@ class _CameraFeed(threading.Thread):
     context can be made the panel says so and the viewer runs on.
     """
 
-    def __init__(self, handle):
+    def __init__(self, handle, target_path: str | None = None):
         super().__init__(daemon=True, name="proxops-camera-feed")
         self._handle = handle
+        self._target_path = target_path
         self._want = None
         self._cv = threading.Condition()
         self._stopped = False
@@ -500,7 +501,7 @@ class _CameraFeed(threading.Thread):
 
         from proxops.truth.camera.sensor import CameraSensor
 
-        sensor = CameraSensor()
+        sensor = CameraSensor(model_path=self._target_path)
         while True:
             with self._cv:
                 while self._want is None and not self._stopped:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_arch, parse_ic, positive_finite
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_arch, check_target, parse_ic, positive_finite
 
 
 def view(
@@ -34,6 +34,7 @@ def view(
     camera: str = typer.Option("overview", help="Initial camera: overview, port (close-up of the docking port) or follow (inspector and port)."),
     paused: bool = typer.Option(False, help="Live: start paused at --step instead of playing."),
     state_file: Path | None = typer.Option(None, help="Rewrite this JSON file with the served scene tree at every shown step."),
+    target: Path | None = typer.Option(None, help="The target model file (JSON) to draw and, with a camera sensor, to render."),
 ) -> None:
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
     from proxops.sim import RunConfig
@@ -47,7 +48,8 @@ def view(
 
     if camera not in CAMERAS:
         raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
-    cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time)
+    cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
+                    camera_target=check_target(target))
     if trajectory is None:
         track = run_trial(cfg, parse_ic(ic, units.value), seed=seed, trial=trial)
         live = not paused

@@ -206,7 +206,8 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     row = dict(zip(names, rec))
     st = manifest["study"]
     cfg = RunConfig(profile=row["profile"], arch=row["arch"], sensor=row["sensor"], filter=row["filter"],
-                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"])
+                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"],
+                    camera_target=st.get("camera_target"))
     stored = None
     if (root / store.TRAJECTORIES).is_dir() and any((root / store.TRAJECTORIES).glob("*.parquet")):
         stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
