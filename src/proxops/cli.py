@@ -12,7 +12,7 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_arch, check_target, parse_ic, positive_finite
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, run_config
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
 err = Console(stderr=True)
@@ -55,17 +55,13 @@ def run(
     target: Path | None = typer.Option(None, help="Camera sensors: the target model file (JSON; default: the shipped target)."),
 ) -> None:
     """Run N trials of one configuration from one initial condition and summarise them."""
-    from proxops.sim import RunConfig, simulate
+    from proxops.sim import simulate
     from proxops.summary import summarize
 
-    check_arch(arch)
-    positive_finite(dt, "--dt")
-    positive_finite(max_time, "--max-time")
+    cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
     r0 = parse_ic(ic, units.value)
     if trajectory is not None and trajectory.suffix.lower() not in (".parquet", ".csv"):
         raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
-    cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
-                    camera_target=check_target(target))
     prog, cb = _progress_callback(not as_json and sys.stderr.isatty())
     if prog:
         prog.start()

@@ -65,6 +65,17 @@ def check_target(path) -> str | None:
     return str(path)
 
 
+def run_config(profile: ProfileName, arch: str, sensor: SensorName, filter: FilterName, dt, max_time, target):
+    """The `RunConfig` of the common options, validated (exit 2 naming the option)."""
+    from proxops.sim import RunConfig
+
+    check_arch(arch)
+    positive_finite(dt, "--dt")
+    positive_finite(max_time, "--max-time")
+    return RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
+                     camera_target=check_target(target))
+
+
 def check_arch(arch: str) -> None:
     """Reject an architecture no controller is registered under (exit 2, naming --arch)."""
     from proxops.gnc import controllers

@@ -1,4 +1,9 @@
-"""Writing column tables: Parquet through pyarrow, or CSV."""
+"""Writing files atomically and durably: column tables (Parquet or CSV) and any other file.
+
+A file is written under a temporary name that does not end in its real suffix,
+fsync'ed, moved into place with ``os.replace`` and its folder fsync'ed, so a reader
+sees it whole or not at all, even after a crash.
+"""
 
 from __future__ import annotations
 
@@ -10,14 +15,33 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 
+TMP_SUFFIX = ".tmp"
+
+
+def _fsync_dir(path: Path) -> None:
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path: Path, write) -> None:
+    """Write a file through `write(tmp_path)` under a temporary name, then move it into place durably."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
+    write(tmp)
+    with open(tmp, "rb+") as f:
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    _fsync_dir(path.parent)
+
 
 def write_table(columns: dict[str, np.ndarray], path: Path) -> None:
     """Write equal-length columns to `path` (CSV if it ends in .csv, else Parquet), atomically."""
     path = Path(path)
     table = pa.table({k: np.asarray(v) for k, v in columns.items()})
-    tmp = path.with_name(path.name + ".tmp")
     if path.suffix.lower() == ".csv":
-        pacsv.write_csv(table, tmp)
+        write_atomic(path, lambda tmp: pacsv.write_csv(table, tmp))
     else:
-        pq.write_table(table, tmp)
-    os.replace(tmp, path)
+        write_atomic(path, lambda tmp: pq.write_table(table, tmp))

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 
 from proxops.cw import mean_motion
 from proxops.gnc.estimators import RandomWalkKalman
-from proxops.truth.sensors import ExactSensor, LaserSensor
+from proxops.truth.sensors import SENSOR_NAMES, ExactSensor, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster
 from proxops.units import CM_M, IN_M
 
@@ -61,7 +61,7 @@ class Profile:
             from proxops.truth.camera.sensor import CameraOptions
 
             return make_sensor(name, None if camera_target is None else CameraOptions(model_path=str(camera_target)))
-        raise KeyError(f"unknown sensor {name!r}; available: exact, laser, camera, camera-pnp")
+        raise KeyError(f"unknown sensor {name!r}; available: {', '.join(SENSOR_NAMES)}")
 
 
 PORT_RBAR_M = (5.0 * IN_M, 0.0, 0.0)

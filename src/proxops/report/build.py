@@ -8,6 +8,7 @@ import json
 import time
 from pathlib import Path
 
+from proxops.io import write_atomic
 from proxops.paper_data import TABLE_COLUMNS, TABLES_IC_CM
 from proxops.report import figures
 from proxops.report.tables import cell_stats, ic_label, paper_tables
@@ -186,7 +187,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
     parts.append("</body></html>")
     html_path = root / "report.html"
     text = "\n".join(parts)
-    store.write_atomic(html_path, lambda tmp: Path(tmp).write_text(text))
+    write_atomic(html_path, lambda tmp: Path(tmp).write_text(text))
     return html_path, js_path
 
 

@@ -10,6 +10,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from proxops.profiles import PORT_RBAR_M  # noqa: E402  (the figures show R-bar trials)
+
 COLOURS = {"deliberative": "#1f5fa8", "reactive": "#d0621b"}
 STYLES = {("exact", "none"): "-", ("laser", "none"): ":", ("laser", "kalman"): "--", ("camera", "none"): "-.", ("camera", "kalman"): (0, (5, 1))}
 
@@ -51,8 +53,8 @@ def load_sample_trajectories(con, profile: str, ic_cm) -> dict:
     return out
 
 
-def _dist_to_port_cm(tr, port_x_m=0.127):
-    return np.sqrt((tr["x_m"] - port_x_m) ** 2 + tr["y_m"] ** 2 + tr["z_m"] ** 2) * 100
+def _dist_to_port_cm(tr, port_m=PORT_RBAR_M):
+    return np.sqrt((tr["x_m"] - port_m[0]) ** 2 + (tr["y_m"] - port_m[1]) ** 2 + (tr["z_m"] - port_m[2]) ** 2) * 100
 
 
 def velocity_profiles(trajs: dict, which: list[tuple], quantity: str, title: str) -> bytes | None:

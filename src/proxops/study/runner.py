@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from proxops.io import write_table
 from proxops.sim import OUTCOME_NAMES, RunConfig, simulate
 from proxops.study import store
 from proxops.study.spec import SpecError, StudySpec
@@ -169,28 +170,36 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None) -> dict:
         progress(done, total)
     for name, rows, traj in executor.map_unordered(run_chunk, missing):
         if traj is not None:
-            store.write_parquet_atomic(out / store.TRAJECTORIES / f"{name}.parquet", traj)
-        store.write_parquet_atomic(out / store.TRIALS / f"{name}.parquet", rows)
+            write_table(traj, out / store.TRAJECTORIES / f"{name}.parquet")
+        write_table(rows, out / store.TRIALS / f"{name}.parquet")
         done += rows["trial_id"].size
         if progress:
             progress(done, total)
     return manifest
 
 
-def rerun_trial(out: Path, trial_id: int) -> tuple[dict, dict]:
-    """Re-run one stored trial alone from its row; returns (stored row, fresh row)."""
-    con = store.connect(out)
-    rel = con.execute("SELECT * FROM trials WHERE trial_id = ?", [trial_id])
+def stored_trial(out: Path, trial_id: int) -> tuple[dict, RunConfig]:
+    """One trial's stored row and the configuration it ran with."""
+    out = Path(out)
+    manifest = store.read_manifest(out)
+    if manifest is None:
+        raise ValueError(f"{out} is not a study results folder (no {store.MANIFEST})")
+    rel = store.connect(out).execute("SELECT * FROM trials WHERE trial_id = ?", [int(trial_id)])
     cols = [d[0] for d in rel.description]
     rec = rel.fetchone()
     if rec is None:
         raise KeyError(f"no trial {trial_id} in {out}")
-    stored = dict(zip(cols, rec))
-    manifest = store.read_manifest(out)
+    row = dict(zip(cols, rec))
     st = manifest["study"]
-    cfg = RunConfig(profile=stored["profile"], arch=stored["arch"], sensor=stored["sensor"], filter=stored["filter"],
-                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=stored["approach"],
+    cfg = RunConfig(profile=row["profile"], arch=row["arch"], sensor=row["sensor"], filter=row["filter"],
+                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"],
                     camera_target=st.get("camera_target"))
+    return row, cfg
+
+
+def rerun_trial(out: Path, trial_id: int) -> tuple[dict, dict]:
+    """Re-run one stored trial alone from its row; returns (stored row, fresh row)."""
+    stored, cfg = stored_trial(out, trial_id)
     task = ChunkTask("rerun", cfg, int(stored["seed"]), np.array([trial_id]), np.array([stored["ic_index"]]),
                      np.array([[stored["x0_cm"], stored["y0_cm"], stored["z0_cm"]]]), np.array([False]))
     _, rows, _ = run_chunk(task)

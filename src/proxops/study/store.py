@@ -21,38 +21,13 @@ from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 import proxops
+from proxops.io import TMP_SUFFIX, write_atomic
 
 TRIALS = "trials"
 TRAJECTORIES = "trajectories"
 MANIFEST = "manifest.json"
-TMP_SUFFIX = ".tmp"
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def write_atomic(path: Path, write) -> None:
-    """Write a file through `write(tmp_path)` under a temporary name, then move it into place durably."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
-    write(tmp)
-    with open(tmp, "rb+") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    _fsync_dir(path.parent)
-
-
-def write_parquet_atomic(path: Path, columns: dict[str, np.ndarray]) -> None:
-    table = pa.table({k: np.asarray(v) for k, v in columns.items()})
-    write_atomic(path, lambda tmp: pq.write_table(table, tmp))
 
 
 def write_json_atomic(path: Path, obj) -> None:

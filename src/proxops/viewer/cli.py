@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_arch, check_target, parse_ic, positive_finite
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, positive_finite, run_config
 
 
 def view(
@@ -37,19 +37,14 @@ def view(
     target: Path | None = typer.Option(None, help="The target model file (JSON) to draw and, with a camera sensor, to render."),
 ) -> None:
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
-    from proxops.sim import RunConfig
     from proxops.viewer.track import from_study, from_table, load_trajectory, run_trial
 
-    check_arch(arch)
-    positive_finite(dt, "--dt")
-    positive_finite(max_time, "--max-time")
+    cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
     positive_finite(speed, "--speed")
     from proxops.viewer.app import CAMERAS
 
     if camera not in CAMERAS:
         raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
-    cfg = RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
-                    camera_target=check_target(target))
     if trajectory is None:
         track = run_trial(cfg, parse_ic(ic, units.value), seed=seed, trial=trial)
         live = not paused

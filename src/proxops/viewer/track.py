@@ -192,25 +192,13 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     """A trial of a study folder: its stored trajectory if the study kept one, else re-run
     alone from its seed (trials are addressable, so the re-run is the stored trial)."""
     from proxops.study import store
+    from proxops.study.runner import stored_trial
 
     root = Path(root)
-    manifest = store.read_manifest(root)
-    if manifest is None:
-        raise ValueError(f"{root} is not a study results folder (no {store.MANIFEST})")
-    con = store.connect(root)
-    rel = con.execute("SELECT * FROM trials WHERE trial_id = ?", [int(trial)])
-    names = [d[0] for d in rel.description]
-    rec = rel.fetchone()
-    if rec is None:
-        raise KeyError(f"trial {trial} is not in {root}")
-    row = dict(zip(names, rec))
-    st = manifest["study"]
-    cfg = RunConfig(profile=row["profile"], arch=row["arch"], sensor=row["sensor"], filter=row["filter"],
-                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"],
-                    camera_target=st.get("camera_target"))
+    row, cfg = stored_trial(root, trial)
     stored = None
     if (root / store.TRAJECTORIES).is_dir() and any((root / store.TRAJECTORIES).glob("*.parquet")):
-        stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
+        stored = store.connect(root).execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
     if stored is not None and len(stored["t_s"]):
         t, r, v, est = _columns(stored, trial)
         return _track(cfg, trial, t, r, v, est, row["outcome_name"], row["time_s"])
