@@ -7,13 +7,21 @@ from hypothesis import strategies as st
 
 from proxops.gnc.estimators import PassThrough, RandomWalkKalman
 from proxops.rng import Stream, trial_keys
-from proxops.truth.sensors import ExactSensor, LaserSensor
+from proxops.truth.imu import MemsIMU
+from proxops.truth.sensors import ExactSensor, LaserSensor, MeasurementBatch
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster
 from proxops.units import IN_M
 
 
 def stream(n, seed=0):
     return Stream(trial_keys(seed, np.arange(n))["thruster"])
+
+
+def meas(z, valid, sigma=None):
+    z = np.asarray(z, dtype=float)
+    valid = np.asarray(valid, bool)
+    sig = np.zeros_like(z) if sigma is None else np.broadcast_to(sigma, z.shape)
+    return MeasurementBatch(np.where(valid[:, None], z, np.nan), valid, sig, np.where(valid, 0, 1).astype(np.int8))
 
 
 def test_streams_are_addressable():
@@ -41,7 +49,7 @@ def test_paper_thruster_rules():
     des[3] = [0.5 * m, 0.0, 0.0]  # desired below m: U(-e_abs, e_abs)
     des[4] = [1.0, 1.0, 0.0]  # L1 above 1 in/s: scaled to 1 in/s
     des[5] = [-0.01, 0.0, 0.0]
-    out = th.apply(v, des, stream(6), 0)
+    out = th.apply(v, des, stream(6).symmetric(0, 6))
     assert abs(out[0, 0] / 0.02 - 1) <= 1e-5
     assert out[1, 0] == 0.01
     assert abs((out[2, 0] - 0.01) / m - 1) <= 1e-5
@@ -54,7 +62,7 @@ def test_paper_thruster_rules():
 def test_physical_thruster_limits():
     th = PhysicalThruster()
     dv = np.array([[0.5 * th.min_impulse_mps, 0.001, -1.0]])
-    out = th.apply(dv, stream(1), 0)
+    out = th.apply(dv, stream(1).symmetric(0, 6))
     assert out[0, 0] == 0.0  # below the minimum impulse bit
     assert abs(out[0, 1] - 0.001) <= 1e-5 * 0.001 + th.abs_error_mps
     assert abs(out[0, 2] + th.max_dv_per_burn_mps) <= 1e-5 * th.max_dv_per_burn_mps + th.abs_error_mps
@@ -94,13 +102,69 @@ def test_kalman_initialises_on_first_measurement_and_coasts_through_dropouts():
     kf = RandomWalkKalman()
     mem = kf.init_memory(2)
     z = np.array([[1.0, 2.0, 3.0], [np.nan, np.nan, np.nan]])
-    x = kf.update(mem, z, np.array([True, False]))
+    mem = kf.update(mem, meas(z, [True, False]))
+    x = mem["x_m"]
     np.testing.assert_array_equal(x[0], z[0])
     assert np.isnan(x[1]).all() and not mem["started"][1]
     p_before = mem["p_m2"][0].copy()
-    x = kf.update(mem, z, np.array([False, False]))  # dropout: predict only
-    np.testing.assert_array_equal(x[0], z[0])
+    mem = kf.update(mem, meas(z, [False, False]))  # dropout: predict only
+    np.testing.assert_array_equal(mem["x_m"][0], z[0])
     np.testing.assert_allclose(mem["p_m2"][0], p_before + kf.q_m2)
+
+
+def test_kalman_is_pure():
+    kf = RandomWalkKalman()
+    mem = kf.init_memory(1)
+    before = {k: a.copy() for k, a in mem.items()}
+    kf.update(mem, meas([[1.0, 2.0, 3.0]], [True]))
+    for k, a in mem.items():
+        np.testing.assert_array_equal(a, before[k])
+
+
+def test_kalman_uses_the_reported_sigma():
+    # Two trials, same measurements, the second's sensor states ten times the noise:
+    # its gain must be the scalar Kalman gain for that variance, not the fixed R.
+    kf = RandomWalkKalman(use_reported_sigma=True)
+    mem = kf.init_memory(2)
+    sig = np.array([[0.01, 0.01, 0.01], [0.1, 0.1, 0.1]])
+    mem = kf.update(mem, meas(np.zeros((2, 3)), [True, True], sig))  # x = 0, P = P0 + Q, then updated
+    p_pred = mem["p_m2"] + kf.q_m2
+    mem2 = kf.update(mem, meas(np.ones((2, 3)), [True, True], sig))
+    gain = p_pred / (p_pred + sig**2)
+    np.testing.assert_allclose(mem2["x_m"], gain, rtol=1e-12)
+    assert mem2["x_m"][0, 0] > mem2["x_m"][1, 0]
+    fixed = RandomWalkKalman()  # the paper's filter ignores the stated sigma
+    a = fixed.update(fixed.init_memory(2), meas(np.zeros((2, 3)), [True, True], sig))
+    a = fixed.update(a, meas(np.ones((2, 3)), [True, True], sig))
+    assert a["x_m"][0, 0] == a["x_m"][1, 0]
+
+
+def test_mems_imu_reports_burns_with_errors_of_the_stated_size():
+    imu = MemsIMU()
+    n = 20000
+    keys = trial_keys(2, np.arange(n))["imu"]
+    mem = imu.init_memory(Stream(keys))
+    assert abs(np.std(mem["imu_scale"]) / imu.scale_error - 1) < 0.03
+    assert abs(np.std(mem["imu_bias_mps2"]) / imu.bias_mps2 - 1) < 0.03
+    dv = np.zeros((n, 3))
+    dv[:, 0] = 0.01  # a 0.2 s burn at 0.05 m/s^2
+    dv[: n // 2] = 0.0  # half the trials do not burn: nothing reported
+    rep = imu.report(dv, mem, Stream(keys), 7)
+    assert (rep[: n // 2] == 0.0).all()
+    err = rep[n // 2 :] - dv[n // 2 :]
+    tau = 0.01 / imu.thrust_accel_mps2
+    # y and z: bias * tau plus white noise vrw * sqrt(tau); x adds the scale-factor error
+    expect_yz = np.sqrt((imu.bias_mps2 * tau) ** 2 + imu.vrw_mps_per_sqrt_s**2 * tau)
+    assert abs(np.std(err[:, 1]) / expect_yz - 1) < 0.05
+    expect_x = np.sqrt(expect_yz**2 + (imu.scale_error * 0.01) ** 2)
+    assert abs(np.std(err[:, 0]) / expect_x - 1) < 0.05
+    # the noise is fresh per burn, the bias and scale are fixed per trial
+    rep2 = imu.report(dv, mem, Stream(keys), 8)
+    assert not np.array_equal(rep, rep2)
+    quiet = MemsIMU(vrw_mps_per_sqrt_s=0.0)  # bias and scale only: the same error at every burn of a trial
+    a, b = quiet.report(dv, mem, Stream(keys), 7), quiet.report(dv, mem, Stream(keys), 8)
+    np.testing.assert_array_equal(a, b)
+    assert (a[n // 2 :] != dv[n // 2 :]).all()
 
 
 @given(st.lists(st.floats(-50, 50), min_size=1, max_size=60), st.lists(st.booleans(), min_size=60, max_size=60))
@@ -110,7 +174,7 @@ def test_kalman_variance_stays_positive_and_bounded(zs, valid):
     kf = RandomWalkKalman()
     mem = kf.init_memory(1)
     for i, z in enumerate(zs):
-        kf.update(mem, np.full((1, 3), z), np.array([valid[i] or i == 0]))
+        mem = kf.update(mem, meas(np.full((1, 3), z), [valid[i] or i == 0]))
         p = mem["p_m2"]
         assert np.all(p > 0) and np.all(np.isfinite(mem["x_m"]))
         assert np.all(p <= kf.p0_m2 + (i + 1) * kf.q_m2 + 1e-18)
@@ -120,7 +184,7 @@ def test_kalman_steady_state_gain():
     kf = RandomWalkKalman()
     mem = kf.init_memory(1)
     for _ in range(500):
-        kf.update(mem, np.zeros((1, 3)), np.array([True]))
+        mem = kf.update(mem, meas(np.zeros((1, 3)), [True]))
     q, r = kf.q_m2, kf.r_m2
     s = (q + np.sqrt(q * q + 4 * q * r)) / 2  # steady-state predicted variance
     np.testing.assert_allclose(mem["p_m2"][0, 0], s * r / (s + r), rtol=1e-9)
@@ -129,9 +193,9 @@ def test_kalman_steady_state_gain():
 def test_passthrough_holds_last_valid():
     pt = PassThrough()
     mem = pt.init_memory(1)
-    pt.update(mem, np.ones((1, 3)), np.array([True]))
-    x = pt.update(mem, np.full((1, 3), np.nan), np.array([False]))
-    np.testing.assert_array_equal(x, np.ones((1, 3)))
+    mem = pt.update(mem, meas(np.ones((1, 3)), [True]))
+    mem = pt.update(mem, meas(np.full((1, 3), np.nan), [False]))
+    np.testing.assert_array_equal(mem["x_m"], np.ones((1, 3)))
 
 
 def test_stream_limit():

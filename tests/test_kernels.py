@@ -29,7 +29,10 @@ def test_cw6_kernel_equals_numpy():
 def test_uniform_kernel_equals_numpy():
     keys = rng.trial_keys(7, np.arange(3000))["thruster"]
     for step in (0, 1, 123456789):
-        np.testing.assert_array_equal(rng._uniform_numpy(keys, step, 6, 16), rng._uniform(keys, step, 6, 16))
+        steps = np.full(keys.shape, step, np.int64)
+        np.testing.assert_array_equal(rng._uniform_numpy(keys, steps, 6, 16), rng._uniform(keys, steps, 6, 16))
+    mixed = np.arange(keys.size, dtype=np.int64) * 977  # one step per trial (vector environments)
+    np.testing.assert_array_equal(rng._uniform_numpy(keys, mixed, 6, 16), rng._uniform(keys, mixed, 6, 16))
 
 
 def test_paper_thruster_kernel_equals_numpy():

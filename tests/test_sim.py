@@ -174,5 +174,7 @@ def test_user_controller_registry():
 
     assert "test-brake" in controllers.available()
     res = simulate(RunConfig(arch="test-brake", max_time_s=10.0), np.array([[2.54, 0, 0]]), np.array([[0.01, 0, 0]]))
-    # one stop of 1 cm/s, then small burns holding zero velocity against the CW accelerations
-    assert 0.01 <= res.metrics["fuel_l1_mps"][0] < 0.0102
+    # one stop of 1 cm/s, then small burns holding zero velocity against the CW accelerations;
+    # the velocity is known through the IMU, so the stop leaves the IMU's error (~1e-4 m/s), not 1 cm/s
+    assert 0.01 * (1 - 1e-3) <= res.metrics["fuel_l1_mps"][0] < 0.0105
+    assert res.metrics["contact_speed_l2_mps"][0] < 5e-4

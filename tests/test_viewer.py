@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from proxops.sim import RunConfig, simulate
-from proxops.viewer.track import from_table, load_trajectory, run_trial
+from proxops.viewer.track import LiveTrial, from_file, run_trial
 
 R0_M = np.array([2.54, 1.27, 0.94])  # the paper's (254, 127, 94) cm condition
 STEP = 600
@@ -56,33 +56,62 @@ def _assert_tree_matches_truth(state, traj, k, port_m):
 
 # ---------------------------------------------------------------- series (no server)
 @pytest.mark.parametrize("cfg", [RunConfig(), RunConfig(profile="paper", arch="reactive", sensor="laser", filter="kalman")])
-def test_track_reconstructs_the_burns_and_keeps_the_truth(cfg):
+def test_track_shows_the_recorded_burns_and_keeps_the_truth(cfg):
     res, traj = _truth(cfg, seed=3)
     tr = run_trial(cfg, R0_M, seed=3)
-    assert tr.outcome == "docked" and np.isclose(tr.end_time_s, res.metrics["time_s"][0])
+    assert tr.outcome == "docked" and tr.end_time_s == res.metrics["time_s"][0]
     assert np.array_equal(tr.r_lvlh_m[:, 0], traj["x_m"])
-    # delta-v recovered from the recorded velocities equals the engine's fuel metrics
-    assert np.isclose(tr.dv_cum_l2_mps[-1], res.metrics["fuel_l2_mps"][0], rtol=1e-12)
-    assert np.isclose(tr.dv_cum_l1_mps[-1], res.metrics["fuel_l1_mps"][0], rtol=1e-12)
-    assert np.isclose(np.count_nonzero(np.linalg.norm(tr.dv_mps, axis=1)), res.metrics["n_burns"][0])
-    assert set(np.unique(tr.mode)) <= set(range(len(tr.mode_names)))
+    # the shown fuel and burn count are the engine's, to the bit
+    assert tr.dv_cum_l2_mps[-1] == res.metrics["fuel_l2_mps"][0]
+    assert tr.dv_cum_l1_mps[-1] == res.metrics["fuel_l1_mps"][0]
+    assert tr.burns_cum[-1] == res.metrics["n_burns"][0]
+    assert [tr.mode_names[m] for m in tr.mode] == list(traj["mode"])
 
 
-def test_replay_from_a_file_matches_the_live_trial(tmp_path):
-    from proxops.io import write_table
+def test_deliberative_modes_change_only_when_the_controller_acts():
+    # The recorded mode is the controller's own: it changes only at a step where the
+    # controller was called (every call of the deliberative controller fires).
+    traj = simulate(RunConfig(profile="paper"), np.array([[12.7, 1.27, 0.94]]), record=True).trajectory
+    modes, fire = traj["mode"], traj["fire"]
+    changed = np.flatnonzero(modes[1:] != modes[:-1]) + 1
+    assert changed.size == 2  # homing -> closing -> final approach
+    assert fire[changed].all()
+    assert list(dict.fromkeys(modes)) == ["homing", "closing", "final approach"]
 
-    cfg = RunConfig()
-    res, traj = _truth(cfg)
-    path = tmp_path / "traj.csv"
-    write_table(traj, path)
-    tr = from_table(load_trajectory(path), 0, cfg, seed=0)
-    live = run_trial(cfg, R0_M)
-    assert tr.outcome == "docked"
-    assert np.allclose(tr.r_lvlh_m, live.r_lvlh_m, rtol=0, atol=1e-12)
-    assert np.allclose(tr.dv_cum_l2_mps, live.dv_cum_l2_mps, rtol=0, atol=1e-12)
-    assert from_table(load_trajectory(path), 0, cfg).outcome == "unknown"  # no seed: no re-run
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_replayed_file_shows_the_runs_fuel_and_burns_with_no_flags(tmp_path, suffix):
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+
+    path = tmp_path / f"traj{suffix}"
+    out = CliRunner().invoke(app, ["run", "--profile", "paper", "--ic", "254,127,94", "--seed", "4", "--json", "--trajectory", str(path)])
+    assert out.exit_code == 0, out.output
+    summary = json.loads(out.output.strip().splitlines()[-1])["summary"]
+    tr = from_file(path, 0)  # no profile, seed or architecture given: the file says
+    assert tr.cfg.profile == "paper" and tr.outcome == "docked"
+    assert tr.dv_cum_l1_mps[-1] * 100 == summary["fuel_l1_cm_s"]
+    assert tr.dv_cum_l2_mps[-1] * 100 == summary["fuel_l2_cm_s"]
+    assert tr.burns_cum[-1] == summary["n_burns"]
+    assert tr.end_time_s == summary["time_s"]
     with pytest.raises(KeyError, match="trial 7"):
-        from_table(load_trajectory(path), 7, cfg)
+        from_file(path, 7)
+
+
+def test_live_trial_steps_the_engine_on_demand_and_equals_the_run():
+    cfg = RunConfig(profile="paper", arch="reactive")
+    live = LiveTrial(cfg, R0_M, seed=2)
+    assert len(live.track) == 1 and live.track.outcome == "running"
+    tr = live.advance_to(40)
+    assert len(tr) == 41 and int(live.state.step[0]) == 41  # computed up to the shown step, not beyond
+    while not live.finished:
+        live.advance_to(len(live.track) + 500)
+    whole = run_trial(cfg, R0_M, seed=2)
+    assert live.track.outcome == whole.outcome == "docked"
+    np.testing.assert_array_equal(live.track.r_lvlh_m, whole.r_lvlh_m)
+    np.testing.assert_array_equal(live.track.dv_mps, whole.dv_mps)
+    np.testing.assert_array_equal(live.track.mode, whole.mode)
 
 
 def test_in_process_replay_serves_the_tree_of_the_shown_step(tmp_path):
@@ -96,6 +125,27 @@ def test_in_process_replay_serves_the_tree_of_the_shown_step(tmp_path):
             viewer.show(k)
             state = json.loads((tmp_path / "state.json").read_text())
             _assert_tree_matches_truth(state, traj, k, cfg.resolved_profile().port_lvlh_m)
+    finally:
+        viewer.close()
+
+
+def test_in_process_live_view_steps_as_it_shows(tmp_path):
+    from proxops.viewer.app import SceneViewer
+
+    cfg = RunConfig(profile="paper")
+    _, traj = _truth(cfg)
+    live = LiveTrial(cfg, R0_M)
+    viewer = SceneViewer(live.track, source=live, state_file=tmp_path / "state.json")
+    try:
+        for k in (5, 300):
+            viewer.show(k)
+            assert int(live.state.step[0]) == k + 1
+            state = json.loads((tmp_path / "state.json").read_text())
+            _assert_tree_matches_truth(state, traj, k, cfg.resolved_profile().port_lvlh_m)
+            assert state["outcome"] == "running"
+        viewer.show(10**6)  # past the end: runs to the outcome and stops there
+        state = json.loads((tmp_path / "state.json").read_text())
+        assert state["outcome"] == "docked" and state["step"] == len(traj["t_s"]) - 1
     finally:
         viewer.close()
 
@@ -194,7 +244,8 @@ def test_browser_shows_a_scene_that_matches_the_truth(served, tmp_path):
     cfg = RunConfig()
     _, traj = _truth(cfg)
     _assert_tree_matches_truth(state, traj, STEP, cfg.resolved_profile().port_lvlh_m)
-    assert state["mode"] == "closing" and state["outcome"] == "docked"
+    assert state["mode"] == traj["mode"][STEP] == "closing"
+    assert state["outcome"] == "running"  # live: the engine has stepped only as far as the shown step
 
 
 def test_the_simulation_runs_without_the_viewer():

@@ -73,9 +73,9 @@ def run(
     out = {"profile": cfg.profile, "arch": arch, "sensor": cfg.sensor, "filter": cfg.filter}
     out.update(summarize(res.outcome, res.metrics))
     if trajectory is not None:
-        from proxops.io import write_table
+        from proxops import trajectory as traj_file
 
-        write_table(res.trajectory, trajectory)
+        traj_file.write(res.trajectory, trajectory, traj_file.run_metadata(cfg, seed, res, res.mode_names))
     if as_json:
         typer.echo(json.dumps(out))
         return
@@ -124,9 +124,11 @@ def study(
         spec = resolve(name)
         if profile is not None:
             names = [p.strip() for p in profile.split(",") if p.strip()]
-            bad = [p for p in names if p not in ("paper", "physical")]
+            from proxops.profiles import PROFILES
+
+            bad = [p for p in names if p not in PROFILES]
             if bad or not names:
-                _fail(f"option '--profile': unknown profile(s) {bad or profile!r}; available: paper, physical.")
+                _fail(f"option '--profile': unknown profile(s) {bad or profile!r}; available: {', '.join(PROFILES)}.")
             spec = spec.with_profiles(names)
         if chunk_trials is not None:
             spec = spec.model_copy(update={"chunk_trials": chunk_trials})

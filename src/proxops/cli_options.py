@@ -8,24 +8,15 @@ from enum import Enum
 import numpy as np
 import typer
 
+from proxops.gnc.estimators import ESTIMATORS
+from proxops.profiles import PROFILES
+from proxops.truth.sensors import SENSORS
 from proxops.units import UNIT_M
 
-
-class ProfileName(str, Enum):
-    paper = "paper"
-    physical = "physical"
-
-
-class SensorName(str, Enum):
-    exact = "exact"
-    laser = "laser"
-    camera = "camera"
-    camera_pnp = "camera-pnp"
-
-
-class FilterName(str, Enum):
-    none = "none"
-    kalman = "kalman"
+# The choices come from the registries, so a new profile, sensor or estimator appears everywhere at once.
+ProfileName = Enum("ProfileName", {name: name for name in PROFILES}, type=str)
+SensorName = Enum("SensorName", {name: name for name in SENSORS}, type=str)
+FilterName = Enum("FilterName", {name: name for name in ESTIMATORS}, type=str)
 
 
 class Units(str, Enum):

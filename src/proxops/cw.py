@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from proxops._rows import rowmap
 
 MU_EARTH_M3PS2 = 3.986004418e14
 """Earth's standard gravitational parameter (m^3/s^2)."""
@@ -81,13 +80,19 @@ def targeting_velocity(n_radps: float, t_s, r0_m: np.ndarray, r_target_m: np.nda
     """Velocity that carries a CW coast from r0 to r_target in time t (the first impulse
     of the two-impulse transfer).
 
-    Solves ``Phi_rr(t) r0 + Phi_rv(t) v0 = r_target`` for v0.
+    Solves ``Phi_rr(t) r0 + Phi_rv(t) v0 = r_target`` for v0 in closed form: the
+    in-plane 2x2 block by Cramer's rule, the cross-track axis alone. Every trial
+    is computed with the same elementwise arithmetic, so its result does not
+    depend on the batch it is in (nor on how many distinct times the batch holds).
 
     Parameters
     ----------
+    n_radps : float
+        Mean motion, rad/s.
     t_s : float or (n_trials,) array
-        Transfer time(s), > 0.
-    r0_m, r_target_m : (n_trials, 3) arrays (r_target may also be (3,)).
+        Transfer time(s), s, > 0 (and not a multiple of half an orbit, where the
+        cross-track transfer is singular).
+    r0_m, r_target_m : (n_trials, 3) arrays, m (r_target may also be (3,)).
 
     Returns
     -------
@@ -98,16 +103,18 @@ def targeting_velocity(n_radps: float, t_s, r0_m: np.ndarray, r_target_m: np.nda
         raise ValueError(f"r0_m must have shape (n_trials, 3), got {r0.shape}")
     target = np.broadcast_to(np.asarray(r_target_m, dtype=np.float64), r0.shape)
     t = np.broadcast_to(np.asarray(t_s, dtype=np.float64), r0.shape[:1])
-    times = np.unique(t)
-    if times.size <= 8:
-        # few distinct transfer times (a Sense-Plan-Act cycle has one per mode): one 3x3 inverse each
-        v0 = np.empty_like(r0)
-        for ti in times:
-            sel = t == ti
-            phi = stm(n_radps, ti)
-            inv_rv_t = np.linalg.inv(phi[:3, 3:]).T
-            v0[sel] = rowmap(target[sel] - rowmap(r0[sel], phi[:3, :3].T), inv_rv_t)
-        return v0
-    phi = stm(n_radps, t)
-    rhs = target - np.einsum("...ij,...j->...i", phi[..., :3, :3], r0)
-    return np.linalg.solve(phi[..., :3, 3:], rhs[..., None])[..., 0]
+    n = n_radps
+    nt = n * t
+    s, c = np.sin(nt), np.cos(nt)
+    one_minus_c = 2.0 * np.sin(0.5 * nt) ** 2  # 1 - cos(nt) without cancellation at small nt
+    x0, y0, z0 = r0[:, 0], r0[:, 1], r0[:, 2]
+    b1 = target[:, 0] - (4.0 - 3.0 * c) * x0
+    b2 = target[:, 1] - (6.0 * (s - nt) * x0 + y0)
+    b3 = target[:, 2] - c * z0
+    a, b, d = s / n, 2.0 * one_minus_c / n, (4.0 * s - 3.0 * nt) / n  # Phi_rv = [[a, b, 0], [-b, d, 0], [0, 0, a]]
+    det = a * d + b * b
+    v0 = np.empty_like(r0)
+    v0[:, 0] = (d * b1 - b * b2) / det
+    v0[:, 1] = (a * b2 + b * b1) / det
+    v0[:, 2] = b3 / a
+    return v0

@@ -37,11 +37,21 @@ def write_atomic(path: Path, write) -> None:
     _fsync_dir(path.parent)
 
 
-def write_table(columns: dict[str, np.ndarray], path: Path) -> None:
-    """Write equal-length columns to `path` (CSV if it ends in .csv, else Parquet), atomically."""
+def write_table(columns: dict[str, np.ndarray], path: Path, metadata: dict[bytes, bytes] | None = None) -> None:
+    """Write equal-length columns to `path` (CSV if it ends in .csv, else Parquet), atomically.
+
+    `metadata` goes into the Parquet schema's key-value metadata (ignored for CSV).
+    """
     path = Path(path)
-    table = pa.table({k: np.asarray(v) for k, v in columns.items()})
+    table = pa.table({k: _arrow(v) for k, v in columns.items()})
+    if metadata:
+        table = table.replace_schema_metadata({**(table.schema.metadata or {}), **metadata})
     if path.suffix.lower() == ".csv":
         write_atomic(path, lambda tmp: pacsv.write_csv(table, tmp))
     else:
         write_atomic(path, lambda tmp: pq.write_table(table, tmp))
+
+
+def _arrow(values) -> pa.Array:
+    a = np.asarray(values)
+    return pa.array(a.tolist() if a.dtype == object else a, type=pa.string() if a.dtype == object else None)

@@ -8,9 +8,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 from proxops.cw import mean_motion
-from proxops.gnc.estimators import RandomWalkKalman
+from proxops.gnc.controllers import deliberative, reactive
+from proxops.gnc.estimators import ESTIMATORS, PassThrough, RandomWalkKalman
+from proxops.truth.imu import MemsIMU, PerfectIMU
 from proxops.truth.sensors import SENSOR_NAMES, ExactSensor, LaserSensor
-from proxops.truth.thrusters import PaperThruster, PhysicalThruster
+from proxops.truth.thrusters import PaperThruster, PhysicalThruster, Thruster
 from proxops.units import CM_M, IN_M
 
 
@@ -24,14 +26,16 @@ class Profile:
     port_lvlh_m: tuple[float, float, float]
     frozen_velocity: bool
     """True: the position is mapped with the CW closed form but the velocity changes only at burns."""
-    thruster: PaperThruster | PhysicalThruster
+    thruster: Thruster
+    imu: PerfectIMU | MemsIMU = field(default_factory=PerfectIMU)
+    """How each burn's delta-v is reported to navigation."""
     laser: LaserSensor = field(default_factory=LaserSensor)
     kalman: RandomWalkKalman = field(default_factory=RandomWalkKalman)
+    controller_params: dict = field(default_factory=dict)
+    """Controller name -> the parameter object its factory receives (`ControllerContext.params`)."""
     max_time_s: float = 1500.0
     capture_every_step: bool = True
     """False: capture is tested only when the controller is called (after each Sense-Plan-Act cycle)."""
-    exact_planning_fix: bool = False
-    """Paper: the deliberative planner solves from the true position (an exact fix), SPEC.md."""
     capture_l1_m: float | None = None
     """Paper capture: L1 distance to the port below this, no speed condition."""
     capture_radius_m: float = 1.0 * CM_M
@@ -47,6 +51,14 @@ class Profile:
         if approach not in APPROACH_PORTS_M:
             raise KeyError(f"unknown approach {approach!r}; available: {', '.join(APPROACH_PORTS_M)}")
         return replace(self, port_lvlh_m=APPROACH_PORTS_M[approach])
+
+    def estimator(self, name: str):
+        """The estimator called `name` (`proxops.gnc.estimators.ESTIMATORS`)."""
+        if name == "none":
+            return PassThrough()
+        if name == "kalman":
+            return self.kalman
+        raise KeyError(f"unknown filter {name!r}; available: {', '.join(ESTIMATORS)}")
 
     def sensor(self, name: str, camera_target: str | None = None):
         """The sensor called `name`; camera sensors render `camera_target` (a model file) or the default target."""
@@ -76,8 +88,8 @@ PAPER = Profile(
     port_lvlh_m=PORT_RBAR_M,
     frozen_velocity=True,
     thruster=PaperThruster(),
+    controller_params={"deliberative": deliberative.PAPER_PARAMS, "reactive": reactive.PAPER_PARAMS},
     capture_every_step=False,
-    exact_planning_fix=True,
     capture_l1_m=0.5 * IN_M,
 )
 
@@ -91,6 +103,9 @@ PHYSICAL = Profile(
     port_lvlh_m=PORT_RBAR_M,
     frozen_velocity=False,
     thruster=PhysicalThruster(),
+    imu=MemsIMU(),
+    kalman=RandomWalkKalman(use_reported_sigma=True),  # R from each measurement's stated sigma
+    controller_params={"deliberative": deliberative.PHYSICAL_PARAMS, "reactive": reactive.PHYSICAL_PARAMS},
     keepout_radius_m=4.5 * IN_M,  # the port plate stands 0.5 in proud of a 4.5 in target body
 )
 

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from proxops._jit import select
-SUBSYSTEMS = ("sensor", "thruster", "dispersion")
+SUBSYSTEMS = ("sensor", "thruster", "dispersion", "imu")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -59,9 +59,9 @@ def trial_keys(seed: int, trial_ids: np.ndarray) -> dict[str, np.ndarray]:
     return {name: words[:, j].copy() for j, name in enumerate(SUBSYSTEMS)}
 
 
-def _uniform_numpy(keys: np.ndarray, step: int, k: int, max_draws: int) -> np.ndarray:
-    counter = np.uint64(step) * np.uint64(max_draws) + np.arange(1, k + 1, dtype=np.uint64)
-    z = keys[:, None] + counter[None, :] * _GOLDEN
+def _uniform_numpy(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) -> np.ndarray:
+    counter = steps.astype(np.uint64)[:, None] * np.uint64(max_draws) + np.arange(1, k + 1, dtype=np.uint64)[None, :]
+    z = keys[:, None] + counter * _GOLDEN
     return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
 
 
@@ -69,9 +69,9 @@ def _make_uniform_numba():
     import numba
 
     @numba.njit(cache=True, nogil=True)
-    def kernel(keys, step, k, max_draws, out):  # pragma: no cover - compiled
-        base = np.uint64(step) * np.uint64(max_draws)
+    def kernel(keys, steps, k, max_draws, out):  # pragma: no cover - compiled
         for i in range(keys.shape[0]):
+            base = np.uint64(steps[i]) * np.uint64(max_draws)
             for j in range(k):
                 z = keys[i] + (base + np.uint64(j + 1)) * np.uint64(0x9E3779B97F4A7C15)
                 z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
@@ -79,9 +79,9 @@ def _make_uniform_numba():
                 z = z ^ (z >> np.uint64(31))
                 out[i, j] = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16  # 2**-53
 
-    def uniform(keys, step, k, max_draws):
+    def uniform(keys, steps, k, max_draws):
         out = np.empty((keys.shape[0], k))
-        kernel(np.ascontiguousarray(keys), int(step), int(k), int(max_draws), out)
+        kernel(np.ascontiguousarray(keys), np.ascontiguousarray(steps), int(k), int(max_draws), out)
         return out
 
     return uniform
@@ -96,20 +96,30 @@ class Stream:
 
     ``uniform(step, k)`` gives draws in [0, 1) of shape (n_trials, k) that depend
     only on each trial's key, the integer step and the draw index 0..k-1 (at most
-    `max_draws` per step).
+    `max_draws` per step). `step` is one integer for the whole batch or one per
+    trial (an (n_trials,) array: trials of a vector environment are at different steps).
     """
 
     keys: np.ndarray  # (n_trials,) uint64
     max_draws: int = 16
 
-    def uniform(self, step: int, k: int) -> np.ndarray:
+    def uniform(self, step, k: int) -> np.ndarray:
         if k > self.max_draws:
             raise ValueError(f"at most {self.max_draws} draws per step, asked for {k}")
-        return _uniform(self.keys, step, k, self.max_draws)
+        steps = np.broadcast_to(np.asarray(step, dtype=np.int64), self.keys.shape)
+        if steps.size and steps.min() < 0:
+            raise ValueError("steps must be non-negative")
+        return _uniform(self.keys, steps, k, self.max_draws)
 
-    def symmetric(self, step: int, k: int, offset: int = 0) -> np.ndarray:
+    def symmetric(self, step, k: int, offset: int = 0) -> np.ndarray:
         """Draws from U(-1, 1), shape (n_trials, k); `offset` skips the first draws of the step."""
         return 2.0 * self.uniform(step, k + offset)[:, offset:] - 1.0
+
+    def normal(self, step, k: int) -> np.ndarray:
+        """Standard normal draws, shape (n_trials, k), by the Box-Muller transform of 2k uniforms of the step."""
+        u = self.uniform(step, 2 * k)
+        radius = np.sqrt(-2.0 * np.log(1.0 - u[:, :k]))  # 1 - u lies in (0, 1]
+        return radius * np.cos(2.0 * np.pi * u[:, k:])
 
     def take(self, index: np.ndarray) -> "Stream":
         """The stream restricted to a subset of trials (index or boolean mask)."""

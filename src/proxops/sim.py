@@ -1,16 +1,20 @@
-"""The batched trial loop: sense -> estimate -> command -> actuate -> propagate.
+"""The batched engine: a typed trial state, one pure step, and the driver that runs trials to their outcomes.
 
-All trials of a batch advance together as arrays shaped (n_trials, ...); a trial
-is called by its controller when its own hold time expires (a mask), finished
-trials are frozen with an outcome code and dropped from the working set.
-The truth side (state, thrusters, sensors) and the GNC side (navigation and
-controller memory) meet only through `MeasurementBatch`, `NavState` and
-`Command` records, and the delta-v the thrusters report.
+All trials of a batch advance together as arrays shaped (n_trials, ...). One
+`step(model, state) -> state` does, for every running trial,
+sense -> estimate -> command -> actuate -> propagate -> decide the outcome;
+a trial's controller is called when its own hold time expires (a mask).
+`simulate` drives `step` until every trial has finished; the Gymnasium
+environments (`proxops.gym`) drive the same step one action at a time.
+
+The truth side (state, thrusters, IMU, sensors) and the GNC side (navigation
+and controller memory) meet only through `MeasurementBatch`, `NavState`,
+`Command` records and the delta-v the IMU reports.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
@@ -18,11 +22,11 @@ import numpy as np
 from proxops import profiles
 from proxops._rows import l1, l2
 from proxops.gnc import controllers
-from proxops.gnc.estimators import ESTIMATORS, PassThrough
 from proxops.gnc.navigation import Navigator
+from proxops.gnc.records import Command
 from proxops.rng import Stream, trial_keys
 from proxops.truth.dynamics import CWPropagator
-from proxops.truth.thrusters import PaperThruster
+from proxops.truth.sensors import Dropout
 
 
 class Outcome(IntEnum):
@@ -56,6 +60,9 @@ METRICS = (
 COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps")
 """The integer-valued metrics."""
 
+DROPOUT_NAMES = ("",) + tuple(d.name.lower().replace("_", " ") for d in Dropout if d is not Dropout.NONE)
+"""Recorded `dropout` labels by `Dropout` code ("" where a measurement arrived or none was due)."""
+
 
 @dataclass(frozen=True)
 class RunConfig:
@@ -75,20 +82,144 @@ class RunConfig:
     def resolved_profile(self) -> profiles.Profile:
         return profiles.get(self.profile).with_dt(self.dt_s).with_approach(self.approach)
 
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
 
-@dataclass
-class TrialResults:
-    """Outcome, metrics and final truth state per trial (arrays of length n_trials)."""
+
+@dataclass(frozen=True)
+class Model:
+    """Every component of one configuration, built once: what `step` runs.
+
+    Build it with `Model.build(cfg)`; `sensor` and `controller` may be replaced
+    by your own objects (`dataclasses.replace`).
+    """
+
+    cfg: RunConfig
+    profile: profiles.Profile
+    sensor: object
+    navigator: Navigator
+    controller: object
+    propagator: CWPropagator
+    max_steps: int
+
+    @classmethod
+    def build(cls, cfg: RunConfig, *, sensor=None, controller=None) -> "Model":
+        prof = cfg.resolved_profile()
+        max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
+        ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m,
+                                            prof.controller_params.get(cfg.arch))
+        return cls(
+            cfg=cfg,
+            profile=prof,
+            sensor=prof.sensor(cfg.sensor, cfg.camera_target) if sensor is None else sensor,
+            navigator=Navigator(prof.estimator(cfg.filter), prof.n_radps, prof.dt_s),
+            controller=controllers.make(cfg.arch, ctx) if controller is None else controller,
+            propagator=CWPropagator(prof.n_radps, prof.dt_s, prof.frozen_velocity),
+            max_steps=int(round(max_time / prof.dt_s)),
+        )
+
+    @property
+    def dt_s(self) -> float:
+        return self.profile.dt_s
+
+    @property
+    def port_lvlh_m(self) -> np.ndarray:
+        return np.asarray(self.profile.port_lvlh_m, dtype=np.float64)
+
+    @property
+    def mode_names(self) -> tuple[str, ...]:
+        return controllers.mode_names(self.controller)
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """What happened in the step just taken, per trial of the state ((n_trials, ...) arrays).
+
+    Attributes
+    ----------
+    step : (n,) int
+        The step these values belong to (t = step * dt).
+    r_lvlh_m, v_lvlh_mps : (n, 3)
+        Truth at that step, the velocity after its burn.
+    est_r_lvlh_m, est_v_lvlh_mps : (n, 3)
+        The navigation estimate the controller acted on (velocity after the reported burn).
+    dv_lvlh_mps : (n, 3)
+        Delivered velocity change (0 where no burn).
+    fire : (n,) bool
+        The thrusters delivered a non-zero change.
+    mode : (n,) int8
+        The controller's mode (index into `Model.mode_names`): of this step's command, or of the last one while it holds.
+    meas_lvlh_m : (n, 3)
+        The raw measurement (NaN where none was taken or it dropped out).
+    dropout : (n,) int8
+        `Dropout` code of a due measurement that did not arrive (0 otherwise).
+    """
+
+    step: np.ndarray
+    r_lvlh_m: np.ndarray
+    v_lvlh_mps: np.ndarray
+    est_r_lvlh_m: np.ndarray
+    est_v_lvlh_mps: np.ndarray
+    dv_lvlh_mps: np.ndarray
+    fire: np.ndarray
+    mode: np.ndarray
+    meas_lvlh_m: np.ndarray
+    dropout: np.ndarray
+
+
+@dataclass(frozen=True)
+class State:
+    """The batched state of n trials: truth, navigation, controller memory, counters, RNG keys.
+
+    Every array has n_trials first. `step` never mutates a State; it returns a new one.
+    Trials whose `outcome` is not RUNNING are frozen.
+    """
 
     trial_id: np.ndarray
+    step: np.ndarray
+    r_lvlh_m: np.ndarray
+    v_lvlh_mps: np.ndarray
+    nav: dict[str, np.ndarray]
+    ctrl: dict[str, np.ndarray]
+    imu: dict[str, np.ndarray]
+    keys: dict[str, np.ndarray]
+    next_due: np.ndarray
+    mode: np.ndarray
+    fuel_l1_mps: np.ndarray
+    fuel_l2_mps: np.ndarray
+    n_burns: np.ndarray
+    n_dropouts: np.ndarray
     outcome: np.ndarray
-    metrics: dict[str, np.ndarray]
-    r_final_lvlh_m: np.ndarray
-    v_final_lvlh_mps: np.ndarray
-    trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    telemetry: Telemetry | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
         return self.trial_id.size
+
+    def take(self, index) -> "State":
+        """The trials selected by `index` (integer indices or a boolean mask), as a new State."""
+        tel = self.telemetry
+        return State(
+            **{name: _take(getattr(self, name), index) for name in _STATE_ARRAYS},
+            telemetry=None if tel is None else Telemetry(**{k: getattr(tel, k)[index] for k in tel.__dataclass_fields__}),
+        )
+
+    @staticmethod
+    def concat(states: list["State"]) -> "State":
+        """Stack states of the same model (telemetry dropped)."""
+        return State(**{name: _concat([getattr(s, name) for s in states]) for name in _STATE_ARRAYS})
+
+
+_STATE_ARRAYS = tuple(f for f in State.__dataclass_fields__ if f != "telemetry")
+
+
+def _take(value, index):
+    return {k: a[index] for k, a in value.items()} if isinstance(value, dict) else value[index]
+
+
+def _concat(values):
+    if isinstance(values[0], dict):
+        return {k: np.concatenate([v[k] for v in values]) for k in values[0]}
+    return np.concatenate(values)
 
 
 def _check_shape(name, a, n):
@@ -98,189 +229,61 @@ def _check_shape(name, a, n):
     return a
 
 
-def simulate(
-    cfg: RunConfig,
-    r0_lvlh_m: np.ndarray,
-    v0_lvlh_mps: np.ndarray | None = None,
-    *,
-    seed: int = 0,
-    trial_ids: np.ndarray | None = None,
-    record: bool | np.ndarray = False,
-    progress=None,
-    sensor=None,
-) -> TrialResults:
-    """Run a batch of trials to their outcomes.
+def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None) -> State:
+    """The state of trials at step 0 (their outcome decided if they start captured).
 
     Parameters
     ----------
-    cfg : RunConfig
+    model : Model
     r0_lvlh_m, v0_lvlh_mps : (n_trials, 3)
-        Initial truth state (velocity zero if omitted).
+        Initial truth position, m, and velocity, m/s (zero if omitted), target LVLH.
     seed : int
         Study seed; with `trial_ids` it fixes every random draw of every trial.
     trial_ids : (n_trials,) int, default 0..n-1
-    record : bool or (n_trials,) bool mask
-        Keep the truth and estimated state at every step of every trial (True) or
-        of the trials the mask selects.
-    progress : callable(steps_done, max_steps, n_active) or None
-    sensor : Sensor or None
-        A sensor object to use instead of the one `cfg.sensor` names (your own model).
-
-    Returns
-    -------
-    TrialResults
     """
-    prof = cfg.resolved_profile()
-    n_total = np.asarray(r0_lvlh_m).shape[0]
-    r = _check_shape("r0_lvlh_m", r0_lvlh_m, n_total).copy()
-    v = np.zeros((n_total, 3)) if v0_lvlh_mps is None else _check_shape("v0_lvlh_mps", v0_lvlh_mps, n_total).copy()
-    ids = np.arange(n_total) if trial_ids is None else np.asarray(trial_ids, dtype=np.int64)
-    if ids.shape != (n_total,):
-        raise ValueError(f"trial_ids must have shape ({n_total},), got {ids.shape}")
-    if cfg.filter not in ESTIMATORS:
-        raise KeyError(f"unknown filter {cfg.filter!r}; available: {', '.join(ESTIMATORS)}")
-
-    dt = prof.dt_s
-    max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
-    max_steps = int(round(max_time / dt))
-    port = np.asarray(prof.port_lvlh_m)
-    approach_axis = int(np.argmax(np.abs(port)))
-    lateral = [i for i in range(3) if i != approach_axis]  # the paper's "distance" is the lateral miss: |y|+|z| on R-bar
-    sensor = prof.sensor(cfg.sensor, cfg.camera_target) if sensor is None else sensor
-    estimator = prof.kalman if cfg.filter == "kalman" else PassThrough()
-    ctx = controllers.ControllerContext(prof.name, prof.n_radps, dt, prof.port_lvlh_m)
-    ctrl = controllers.make(cfg.arch, ctx)
-    nav = Navigator(estimator, prof.n_radps, dt)
-    prop = CWPropagator(prof.n_radps, dt, prof.frozen_velocity)
-    paper_thruster = isinstance(prof.thruster, PaperThruster)
+    n = np.asarray(r0_lvlh_m).shape[0]
+    r = _check_shape("r0_lvlh_m", r0_lvlh_m, n).copy()
+    v = np.zeros((n, 3)) if v0_lvlh_mps is None else _check_shape("v0_lvlh_mps", v0_lvlh_mps, n).copy()
+    ids = np.arange(n, dtype=np.int64) if trial_ids is None else np.asarray(trial_ids, dtype=np.int64)
+    if ids.shape != (n,):
+        raise ValueError(f"trial_ids must have shape ({n},), got {ids.shape}")
     keys = trial_keys(seed, ids)
+    state = State(
+        trial_id=ids,
+        step=np.zeros(n, np.int64),
+        r_lvlh_m=r,
+        v_lvlh_mps=v,
+        nav=model.navigator.init_memory(r, v),
+        ctrl=dict(model.controller.init_memory(n)),
+        imu=model.profile.imu.init_memory(Stream(keys["imu"])),
+        keys=keys,
+        next_due=np.zeros(n, np.int64),
+        mode=np.zeros(n, np.int8),
+        fuel_l1_mps=np.zeros(n),
+        fuel_l2_mps=np.zeros(n),
+        n_burns=np.zeros(n, np.int64),
+        n_dropouts=np.zeros(n, np.int64),
+        outcome=np.zeros(n, np.int8),
+    )
+    return replace(state, outcome=_decide(model, state, np.ones(n, bool)))
 
-    # ---- final results, indexed by position in the input batch
-    outcome = np.zeros(n_total, np.int8)
-    res = {m: np.zeros(n_total, np.int64 if m in COUNT_METRICS else np.float64) for m in METRICS}
-    r_final = np.zeros((n_total, 3))
-    v_final = np.zeros((n_total, 3))
 
-    # ---- working set (active trials only); every per-trial array lives in `work`
-    work = {
-        "pos": np.arange(n_total),
-        "r": r,
-        "v": v,
-        "next_due": np.zeros(n_total, np.int64),
-        "fuel_l1": np.zeros(n_total),
-        "fuel_l2": np.zeros(n_total),
-        "n_burns": np.zeros(n_total, np.int64),
-        "n_dropouts": np.zeros(n_total, np.int64),
-        "key_sensor": keys["sensor"],
-        "key_thruster": keys["thruster"],
-    }
-    gnc_mem = nav.init_memory(r, v)  # GNC side: navigation ...
-    gnc_mem.update({"ctrl_" + k: a for k, a in ctrl.init_memory(n_total).items()})  # ... and controller memory
-    record_mask = np.broadcast_to(np.asarray(record, bool), (n_total,))
-    rec = [] if record_mask.any() else None
+def _decide(model: Model, s: State, running: np.ndarray) -> np.ndarray:
+    """Outcome codes after a step: capture and collision on the truth, then the time limit.
 
-    def finish(mask, code, step):
-        nonlocal work, gnc_mem
-        idx = work["pos"][mask]
-        outcome[idx] = code
-        rr, vv = work["r"][mask], work["v"][mask]
-        d = rr - port
-        res["time_s"][idx] = step * dt
-        res["n_steps"][idx] = step
-        res["fuel_l1_mps"][idx] = work["fuel_l1"][mask]
-        res["fuel_l2_mps"][idx] = work["fuel_l2"][mask]
-        res["miss_l2_m"][idx] = l2(d)
-        res["miss_yz_l1_m"][idx] = np.abs(d[:, lateral[0]]) + np.abs(d[:, lateral[1]])
-        res["contact_speed_l2_mps"][idx] = l2(vv)
-        res["contact_speed_l1_mps"][idx] = l1(vv)
-        res["n_burns"][idx] = work["n_burns"][mask]
-        res["n_dropouts"][idx] = work["n_dropouts"][mask]
-        r_final[idx], v_final[idx] = rr, vv
-        if rec is not None:  # the recorded trajectory ends on the state the outcome was decided on
-            kept = record_mask[idx]
-            if kept.any():
-                rec.append((step, idx[kept], rr[kept], vv[kept], gnc_mem["x_m"][mask][kept], gnc_mem["v_mps"][mask][kept]))
-        keep = ~mask
-        work = {k: a[keep] for k, a in work.items()}
-        gnc_mem = {k: a[keep] for k, a in gnc_mem.items()}
-
-    for k in range(max_steps + 1):
-        n = work["pos"].size
-        if n == 0:
-            break
-        if progress is not None and k % 100 == 0:
-            progress(k, max_steps, n)
-        due = work["next_due"] == k
-        # ---- capture and collision, on the truth (paper: only when the controller is due)
-        if prof.capture_every_step or due.all():
-            docked, hit = _contact(prof, work["r"], work["v"], port)
-        else:
-            docked, hit = np.zeros(n, bool), np.zeros(n, bool)
-            if due.any():
-                idx = np.flatnonzero(due)
-                docked[idx], hit[idx] = _contact(prof, work["r"][idx], work["v"][idx], port)
-        if docked.any() or hit.any():
-            if docked.any():
-                finish(docked, Outcome.DOCKED, k)
-                hit = hit[~docked]
-                due = due[~docked]
-            if hit.any():
-                finish(hit, Outcome.COLLISION, k)
-                due = due[~hit]
-            n = work["pos"].size
-            if n == 0:
-                break
-        if k == max_steps:
-            finish(np.ones(n, bool), Outcome.TIMEOUT, k)
-            break
-
-        # ---- GNC: sense, estimate, command (for the trials whose controller is due)
-        if due.any():
-            all_due = bool(due.all())
-            sel = slice(None) if all_due else np.flatnonzero(due)
-            r_due, v_due = work["r"][sel], work["v"][sel]
-            meas = sensor.measure(r_due, v_due, Stream(work["key_sensor"][sel]), k)
-            work["n_dropouts"][sel] += ~meas.valid
-            mem = gnc_mem if all_due else {key: a[sel] for key, a in gnc_mem.items()}
-            nav.sense(mem, meas)
-            r_plan = r_due.copy() if prof.exact_planning_fix else None
-            cmd = ctrl.command(nav.state(mem, k * dt, k, r_plan), _ctrl_view(mem))
-            # ---- truth: thrusters
-            fire = cmd.fire
-            t_stream = Stream(work["key_thruster"][sel])
-            if paper_thruster:
-                v_new = np.where(fire[:, None], prof.thruster.apply(v_due, cmd.v_des_lvlh_mps, t_stream, k), v_due)
-                dv = v_new - v_due
-            else:
-                dv_cmd = np.where(fire[:, None], cmd.v_des_lvlh_mps - mem["v_mps"], 0.0)
-                dv = prof.thruster.apply(dv_cmd, t_stream, k)
-                v_new = v_due + dv
-                mem["v_mps"] = mem["v_mps"] + dv  # the thrusters' report (IMU) reaches navigation
-            work["v"][sel] = v_new
-            dv_l1 = l1(dv)
-            work["n_burns"][sel] += dv_l1 > 0.0
-            work["fuel_l1"][sel] += dv_l1
-            work["fuel_l2"][sel] += l2(dv)
-            work["next_due"][sel] = k + np.maximum(cmd.hold_steps, 1)
-            if not all_due:
-                for key, a in mem.items():
-                    gnc_mem[key][sel] = a
-        if rec is not None:
-            sel_rec = record_mask[work["pos"]]
-            if sel_rec.any():
-                rec.append((k, work["pos"][sel_rec], work["r"][sel_rec], work["v"][sel_rec], gnc_mem["x_m"][sel_rec], gnc_mem["v_mps"][sel_rec]))
-
-        # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical)
-        work["r"], work["v"] = prop.step(work["r"], work["v"])
-        if not prof.frozen_velocity:
-            nav.propagate(gnc_mem)
-        if not (np.isfinite(work["r"]).all() and np.isfinite(work["v"]).all()):
-            finish(~np.isfinite(l1(work["r"]) + l1(work["v"])), Outcome.DIVERGED, k + 1)
-
-    if progress is not None:
-        progress(max_steps, max_steps, 0)
-    traj = _stack_record(rec, dt, ids) if rec is not None else None
-    return TrialResults(ids, outcome, res, r_final, v_final, traj)
+    The `paper` profile tests capture only when a trial's controller is due (after each
+    Sense-Plan-Act cycle); the `physical` profile at every step.
+    """
+    prof = model.profile
+    out = s.outcome.copy()
+    check = running if prof.capture_every_step else running & (s.next_due == s.step)
+    if check.any():
+        idx = np.flatnonzero(check)
+        docked, hit = _contact(prof, s.r_lvlh_m[idx], s.v_lvlh_mps[idx], model.port_lvlh_m)
+        out[idx[hit]] = Outcome.COLLISION
+        out[idx[docked]] = Outcome.DOCKED
+    out[running & (out == Outcome.RUNNING) & (s.step >= model.max_steps)] = Outcome.TIMEOUT
+    return out
 
 
 def _contact(prof, r, v, port):
@@ -293,27 +296,183 @@ def _contact(prof, r, v, port):
     return near & ~fast, (near & fast) | (l2(r) < prof.keepout_radius_m)
 
 
-def _ctrl_view(mem):
-    return {k[5:]: a for k, a in mem.items() if k.startswith("ctrl_")}
-
-
-def _stack_record(rec, dt, ids):
-    if not rec:
-        return {c: np.zeros(0) for c in ("trial", "t_s")}
-    steps = np.concatenate([np.full(p.size, k) for k, p, *_ in rec])
-    pos = np.concatenate([p for _, p, *_ in rec])
-    r = np.concatenate([x[2] for x in rec])
-    v = np.concatenate([x[3] for x in rec])
-    re = np.concatenate([x[4] for x in rec])
-    ve = np.concatenate([x[5] for x in rec])
-    order = np.lexsort((steps, pos))
-    out = {"trial": ids[pos][order], "t_s": steps[order] * dt}
-    for j, a in enumerate("xyz"):
-        out[f"{a}_m"] = r[order, j]
-    for j, a in enumerate("xyz"):
-        out[f"v{a}_mps"] = v[order, j]
-    for j, a in enumerate("xyz"):
-        out[f"est_{a}_m"] = re[order, j]
-    for j, a in enumerate("xyz"):
-        out[f"est_v{a}_mps"] = ve[order, j]
+def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
+    if isinstance(sel, slice):
+        return part
+    out = full.copy()
+    out[sel] = part
     return out
+
+
+def _scatter_dict(full: dict, sel, part: dict) -> dict:
+    return {k: _scatter(full[k], sel, part[k]) for k in full}
+
+
+def step(model: Model, state: State, controller=None) -> State:
+    """Advance every running trial by one dt; returns the new state (with this step's `telemetry`).
+
+    For the trials whose controller is due: sense, estimate, command, actuate
+    (thrusters, then the IMU's report to navigation). Then every running trial
+    propagates; non-finite states are `DIVERGED`; capture, collision and the
+    time limit are decided on the new step. Finished trials are left unchanged.
+
+    Parameters
+    ----------
+    model : Model
+    state : State
+    controller : object with ``command(nav, memory) -> Command``, optional
+        Used instead of `model.controller` for this step (the Gymnasium
+        environments pass the agent's action this way).
+    """
+    ctrl = model.controller if controller is None else controller
+    prof, dt = model.profile, model.dt_s
+    k = state.step
+    running = state.outcome == Outcome.RUNNING
+    due = running & (state.next_due == k)
+    n = len(state)
+    r, v, nav, cmem = state.r_lvlh_m, state.v_lvlh_mps, state.nav, state.ctrl
+    dv = np.zeros((n, 3))
+    meas_r = np.full((n, 3), np.nan)
+    reason = np.zeros(n, np.int8)
+    mode, next_due = state.mode, state.next_due
+    fuel_l1, fuel_l2, n_burns, n_dropouts = state.fuel_l1_mps, state.fuel_l2_mps, state.n_burns, state.n_dropouts
+    if due.any():
+        sel = slice(None) if due.all() else np.flatnonzero(due)
+        r_d, v_d, k_d = r[sel], v[sel], k[sel]
+        meas = model.sensor.measure(r_d, v_d, Stream(state.keys["sensor"][sel]), k_d)
+        nav_d = model.navigator.sense(_take(nav, sel), meas)
+        plan = r_d.copy() if getattr(ctrl, "needs_planning_fix", False) else None
+        cmd = ctrl.command(model.navigator.state(nav_d, k_d * dt, k_d, plan), _take(cmem, sel))
+        _check_command(cmd, r_d.shape[0])
+        v_new, dv_d = prof.thruster.actuate(v_d, nav_d["v_mps"], cmd.v_des_lvlh_mps, cmd.fire,
+                                           Stream(state.keys["thruster"][sel]), k_d)
+        dv_rep = prof.imu.report(dv_d, _take(state.imu, sel), Stream(state.keys["imu"][sel]), k_d)
+        nav_d = model.navigator.burn(nav_d, dv_rep)
+        dv_l1 = l1(dv_d)
+        v = _scatter(v, sel, v_new)
+        dv = _scatter(dv, sel, dv_d)
+        nav = _scatter_dict(nav, sel, nav_d)
+        if cmd.memory is not None:
+            cmem = _scatter_dict(cmem, sel, cmd.memory)
+        meas_r = _scatter(meas_r, sel, np.where(meas.valid[:, None], meas.r_lvlh_m, np.nan))
+        reason = _scatter(reason, sel, np.where(meas.valid, 0, meas.reason).astype(np.int8))
+        mode = _scatter(mode, sel, np.asarray(cmd.mode, np.int8))
+        next_due = _scatter(next_due, sel, k_d + np.maximum(np.asarray(cmd.hold_steps, np.int64), 1))
+        fuel_l1 = _scatter(fuel_l1, sel, fuel_l1[sel] + dv_l1)
+        fuel_l2 = _scatter(fuel_l2, sel, fuel_l2[sel] + l2(dv_d))
+        n_burns = _scatter(n_burns, sel, n_burns[sel] + (dv_l1 > 0.0))
+        n_dropouts = _scatter(n_dropouts, sel, n_dropouts[sel] + ~meas.valid)
+    tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], dv, l1(dv) > 0.0, mode, meas_r, reason)
+
+    # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical)
+    r_next, v_next = model.propagator.step(r, v)
+    nav_next = nav if prof.frozen_velocity else model.navigator.propagate(nav)
+    if not running.all():  # finished trials stay as they were
+        r_next = np.where(running[:, None], r_next, r)
+        v_next = np.where(running[:, None], v_next, v)
+        nav_next = {key: np.where(running.reshape((-1,) + (1,) * (a.ndim - 1)), a, nav[key]) for key, a in nav_next.items()}
+    new = State(
+        trial_id=state.trial_id, step=np.where(running, k + 1, k), r_lvlh_m=r_next, v_lvlh_mps=v_next, nav=nav_next,
+        ctrl=cmem, imu=state.imu, keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel_l1,
+        fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=state.outcome, telemetry=tel,
+    )
+    diverged = running & ~np.isfinite(l1(r_next) + l1(v_next))
+    outcome = state.outcome.copy()
+    outcome[diverged] = Outcome.DIVERGED
+    new = replace(new, outcome=outcome)
+    return replace(new, outcome=_decide(model, new, running & ~diverged))
+
+
+def _check_command(cmd: Command, n: int) -> None:
+    if not isinstance(cmd, Command):
+        raise TypeError(f"a controller's command() must return a proxops Command, got {type(cmd).__name__}")
+    if np.shape(cmd.v_des_lvlh_mps) != (n, 3) or np.shape(cmd.fire) != (n,) or np.shape(cmd.hold_steps) != (n,):
+        raise ValueError(
+            f"the controller's Command for {n} trials must hold v_des_lvlh_mps ({n}, 3), fire ({n},) and hold_steps ({n},); "
+            f"got {np.shape(cmd.v_des_lvlh_mps)}, {np.shape(cmd.fire)}, {np.shape(cmd.hold_steps)}"
+        )
+
+
+def metrics(model: Model, state: State) -> dict[str, np.ndarray]:
+    """The per-trial metrics (`METRICS`) of a state, evaluated on its current truth."""
+    d = state.r_lvlh_m - model.port_lvlh_m
+    lat = [i for i in range(3) if i != int(np.argmax(np.abs(model.port_lvlh_m)))]  # the paper's "distance": lateral miss
+    return {
+        "time_s": state.step * model.dt_s,
+        "fuel_l1_mps": state.fuel_l1_mps,
+        "fuel_l2_mps": state.fuel_l2_mps,
+        "miss_l2_m": l2(d),
+        "miss_yz_l1_m": np.abs(d[:, lat[0]]) + np.abs(d[:, lat[1]]),
+        "contact_speed_l2_mps": l2(state.v_lvlh_mps),
+        "contact_speed_l1_mps": l1(state.v_lvlh_mps),
+        "n_burns": state.n_burns,
+        "n_dropouts": state.n_dropouts,
+        "n_steps": state.step,
+    }
+
+
+@dataclass
+class TrialResults:
+    """Outcome, metrics and final truth state per trial (arrays of length n_trials)."""
+
+    trial_id: np.ndarray
+    outcome: np.ndarray
+    metrics: dict[str, np.ndarray]
+    r_final_lvlh_m: np.ndarray
+    v_final_lvlh_mps: np.ndarray
+    trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    mode_names: tuple[str, ...] = ()
+
+    def __len__(self) -> int:
+        return self.trial_id.size
+
+
+def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None,
+             record: bool | np.ndarray = False, progress=None, sensor=None, controller=None) -> TrialResults:
+    """Run a batch of trials to their outcomes (a driver over `step`).
+
+    Parameters
+    ----------
+    cfg : RunConfig
+    r0_lvlh_m, v0_lvlh_mps : (n_trials, 3)
+        Initial truth state, m and m/s (velocity zero if omitted).
+    seed : int
+        Study seed; with `trial_ids` it fixes every random draw of every trial.
+    trial_ids : (n_trials,) int, default 0..n-1
+    record : bool or (n_trials,) bool mask
+        Keep every step of every trial (True) or of the trials the mask selects
+        (`TrialResults.trajectory`, columns as in `proxops.trajectory.COLUMNS`).
+    progress : callable(steps_done, max_steps, n_active) or None
+    sensor, controller : objects to use instead of the ones `cfg` names (your own models).
+    """
+    from proxops.trajectory import Recorder
+
+    model = Model.build(cfg, sensor=sensor, controller=controller)
+    s = init_state(model, r0_lvlh_m, v0_lvlh_mps, seed=seed, trial_ids=trial_ids)
+    n, ids = len(s), s.trial_id
+    outcome, res = np.zeros(n, np.int8), {m: np.zeros(n, np.int64 if m in COUNT_METRICS else np.float64) for m in METRICS}
+    r_final, v_final = np.zeros((n, 3)), np.zeros((n, 3))
+    pos = np.arange(n)  # each working row's index in the input batch
+    record_mask = np.broadcast_to(np.asarray(record, bool), (n,))
+    rec = Recorder(model) if record_mask.any() else None
+    while True:
+        done = s.outcome != Outcome.RUNNING
+        if done.any():  # store the finished trials' results, drop them from the working set
+            idx, fin = pos[done], s.take(done)
+            outcome[idx], r_final[idx], v_final[idx] = fin.outcome, fin.r_lvlh_m, fin.v_lvlh_mps
+            for m, vals in metrics(model, fin).items():
+                res[m][idx] = vals
+            if rec is not None:
+                rec.add_final(fin, record_mask[idx])
+            s, pos = s.take(~done), pos[~done]
+        if len(s) == 0:
+            break
+        if progress is not None and s.step[0] % 100 == 0:
+            progress(int(s.step[0]), model.max_steps, len(s))
+        s = step(model, s)
+        if rec is not None:
+            rec.add(s.telemetry, s.trial_id, record_mask[pos])
+    if progress is not None:
+        progress(model.max_steps, model.max_steps, 0)
+    traj = None if rec is None else rec.columns()
+    return TrialResults(ids, outcome, res, r_final, v_final, traj, model.mode_names)

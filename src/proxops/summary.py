@@ -36,6 +36,10 @@ def summarize(outcome: np.ndarray, metrics: dict[str, np.ndarray]) -> dict:
         vals = np.asarray(metrics[metric])[docked] * scale
         mean[key] = float(vals.mean()) if n_cap else None
         se[key] = float(vals.std(ddof=1) / np.sqrt(n_cap)) if n_cap > 1 else None
+    for key in ("n_burns", "n_dropouts"):  # counts: means over captured trials, no unit
+        vals = np.asarray(metrics[key])[docked]
+        mean[key] = float(vals.mean()) if n_cap else None
+        se[key] = float(vals.std(ddof=1) / np.sqrt(n_cap)) if n_cap > 1 else None
     return {
         "n_trials": int(outcome.size),
         "n_captured": n_cap,

@@ -1,4 +1,14 @@
-"""Position estimators: the paper's per-axis random-walk Kalman filter, and pass-through."""
+"""Position estimators: the paper's per-axis random-walk Kalman filter, and pass-through.
+
+An estimator is a frozen object with two pure batched methods::
+
+    init_memory(n_trials) -> dict[str, ndarray]
+    update(memory, meas: MeasurementBatch) -> dict[str, ndarray]   # a new dict
+
+``memory["x_m"]`` is the position estimate (n_trials, 3), NaN until the first
+fix, and ``memory["started"]`` its validity. `ESTIMATORS` is the registry by
+name; the CLI choices, study validation and docs are generated from it.
+"""
 
 from __future__ import annotations
 
@@ -17,11 +27,22 @@ class RandomWalkKalman:
     ``x += K (z - x)``, ``P = (1 - K) P``. Initialised on the first valid
     measurement (x = z, P = P0). A due trial without a valid measurement (a
     dropout) predicts only. Defaults are the paper's values in in^2, in SI.
+
+    Attributes
+    ----------
+    q_m2, p0_m2 : float
+        Process noise per call and initial variance, m^2.
+    r_m2 : float
+        Measurement variance, m^2, used when `use_reported_sigma` is False (the paper's R = 1 in^2).
+    use_reported_sigma : bool
+        True: each measurement's variance is the square of the sigma the sensor
+        reports with it (`MeasurementBatch.sigma_m`), per trial and axis.
     """
 
     q_m2: float = 0.032 * IN_M**2
     r_m2: float = 1.0 * IN_M**2
     p0_m2: float = 1.0 * IN_M**2
+    use_reported_sigma: bool = False
     name: str = "kalman"
 
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
@@ -31,24 +52,25 @@ class RandomWalkKalman:
             "started": np.zeros(n_trials, bool),
         }
 
-    def update(self, mem: dict, z_m: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        """One filter call for the given trials; updates `mem` in place, returns the estimate (n, 3).
+    def update(self, mem: dict, meas) -> dict:
+        """One filter call for the trials of `mem`; returns their new memory.
 
         The first valid measurement becomes the prior (x = z, P = P0) and is then
         processed like every later one; this reading reproduces the paper's
         filtered rows (Tables II-III) better than skipping that first update.
         """
+        z_m, valid = meas.r_lvlh_m, meas.valid
         first = (valid & ~mem["started"])[:, None]
         started = mem["started"] | valid
         x = np.where(first, z_m, mem["x_m"])
         p = np.where(first, self.p0_m2, mem["p_m2"])
         p = np.where(started[:, None], p + self.q_m2, p)  # predict (random walk)
         upd = (started & valid)[:, None]
-        k = p / (p + self.r_m2)
+        r = np.where(upd, meas.sigma_m, 0.0) ** 2 if self.use_reported_sigma else self.r_m2
+        k = p / (p + r)
         x = np.where(upd, x + k * (np.where(upd, z_m, 0.0) - x), x)
         p = np.where(upd, (1.0 - k) * p, p)
-        mem["x_m"], mem["p_m2"], mem["started"] = x, p, started
-        return x
+        return {**mem, "x_m": x, "p_m2": p, "started": started}
 
 
 @dataclass(frozen=True)
@@ -60,10 +82,11 @@ class PassThrough:
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
         return {"x_m": np.full((n_trials, 3), np.nan), "started": np.zeros(n_trials, bool)}
 
-    def update(self, mem: dict, z_m: np.ndarray, valid: np.ndarray) -> np.ndarray:
-        x = np.where(valid[:, None], z_m, mem["x_m"])
-        mem["x_m"], mem["started"] = x, mem["started"] | valid
-        return x
+    def update(self, mem: dict, meas) -> dict:
+        valid = meas.valid
+        x = np.where(valid[:, None], meas.r_lvlh_m, mem["x_m"])
+        return {**mem, "x_m": x, "started": mem["started"] | valid}
 
 
-ESTIMATORS = {"none": PassThrough, "kalman": RandomWalkKalman}
+ESTIMATORS = {"none": "no filter: the latest valid measurement", "kalman": "the paper's per-axis random-walk Kalman filter"}
+"""Estimator names and one-line meanings; a profile builds each (`Profile.estimator`)."""

@@ -12,19 +12,20 @@ from proxops.gnc.records import NavState
 class Navigator:
     """Position from the estimator; velocity by dead reckoning with the CW model.
 
-    Velocity: the known initial velocity, plus each burn's delivered delta-v as
-    the thrusters report it, propagated each step with the CW transition from
-    the current position estimate. Controllers that ignore dynamics (reactive)
-    still get a velocity, as an IMU-aided navigation system would give them.
-    Between measurements (and through dropouts) the position estimate is
-    predicted with the same transition, so a controller never plans from a
-    stale fix (`physical` profile; the `paper` profile does not propagate).
-    Navigation is given the deployment state (as ground tracking would give
-    it) and uses its position only to dead-reckon the velocity until the first
-    fix; controllers never see it.
+    Velocity: the known initial velocity, plus each burn's delta-v as the IMU
+    reports it, propagated each step with the CW transition from the current
+    position estimate. Controllers that ignore dynamics (reactive) still get a
+    velocity, as an IMU-aided navigation system would give them. Between
+    measurements (and through dropouts) the position estimate is predicted with
+    the same transition, so a controller never plans from a stale fix
+    (`physical` profile; the `paper` profile does not propagate). Navigation is
+    given the deployment state (as ground tracking would give it) and uses its
+    position only to dead-reckon the velocity until the first fix; controllers
+    never see it.
 
     Memory (per trial): the estimator's arrays (``x_m`` is the position
-    estimate, ``started`` its validity) plus ``v_mps`` and ``prior_m``.
+    estimate, ``started`` its validity) plus ``v_mps`` and ``prior_m``. Every
+    method is pure: it returns a new memory dict.
     """
 
     def __init__(self, estimator, n_radps: float, dt_s: float):
@@ -37,19 +38,31 @@ class Navigator:
         mem["prior_m"] = np.array(r0_lvlh_m, dtype=np.float64, copy=True)
         return mem
 
-    def sense(self, mem: dict, meas) -> None:
+    def sense(self, mem: dict, meas) -> dict:
         """Feed one measurement batch (for the trials in `mem`) to the estimator."""
-        self.estimator.update(mem, meas.r_lvlh_m, meas.valid)
+        return self.estimator.update(mem, meas)
 
     @staticmethod
-    def state(mem: dict, t_s: float, step: int, r_plan=None) -> NavState:
+    def burn(mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
+        """Add a reported velocity change to the dead-reckoned velocity."""
+        return {**mem, "v_mps": mem["v_mps"] + dv_reported_lvlh_mps}
+
+    @staticmethod
+    def state(mem: dict, t_s, step, r_plan=None) -> NavState:
         return NavState(t_s, step, mem["x_m"], mem["v_mps"], mem["started"], r_plan)
 
-    def propagate(self, mem: dict) -> None:
+    @staticmethod
+    def best_position(mem: dict) -> np.ndarray:
+        """The estimate where there is one, else the dead-reckoned deployment prior (n, 3)."""
+        return np.where(mem["started"][:, None], mem["x_m"], mem["prior_m"])
+
+    def propagate(self, mem: dict) -> dict:
         """Predict the position estimate and dead-reckon the velocity over one dt (CW transition)."""
         started = mem["started"][:, None]
-        v = mem["v_mps"]
-        r = np.where(started, mem["x_m"], mem["prior_m"])  # the estimate once there is one, else the prior
-        r_new, mem["v_mps"] = cw6(r, v, self._phi_t)
-        mem["x_m"] = np.where(started, r_new, mem["x_m"])  # NaN until the first fix
-        mem["prior_m"] = np.where(started, mem["prior_m"], r_new)
+        r_new, v_new = cw6(self.best_position(mem), mem["v_mps"], self._phi_t)
+        return {
+            **mem,
+            "v_mps": v_new,
+            "x_m": np.where(started, r_new, mem["x_m"]),  # NaN until the first fix
+            "prior_m": np.where(started, mem["prior_m"], r_new),
+        }

@@ -13,15 +13,15 @@ class NavState:
 
     Attributes
     ----------
-    t_s : float
-        Mission time.
-    step : int
-        Integer step index (t_s = step * dt_s).
+    t_s : (n_trials,) float
+        Mission time of each trial, s.
+    step : (n_trials,) int
+        Integer step index of each trial (t_s = step * dt_s).
     r_lvlh_m : (n_trials, 3)
         Position estimate from the sensor, or the filter when one is used.
     v_lvlh_mps : (n_trials, 3)
-        Velocity known to navigation: the initial velocity plus reported burns,
-        propagated with the CW model (dead reckoning).
+        Velocity known to navigation: the initial velocity plus the burns the IMU
+        reported, propagated with the CW model (dead reckoning).
     valid : (n_trials,) bool
         False until a first measurement arrived.
     r_plan_lvlh_m : (n_trials, 3) or None
@@ -29,8 +29,8 @@ class NavState:
         planner solved from (SPEC.md); None in the `physical` profile.
     """
 
-    t_s: float
-    step: int
+    t_s: np.ndarray
+    step: np.ndarray
     r_lvlh_m: np.ndarray
     v_lvlh_mps: np.ndarray
     valid: np.ndarray
@@ -51,10 +51,15 @@ class Command:
         Steps until the controller wants to be called again (>= 1): the burn's
         duration for a Sense-Plan-Act cycle, 1 for a reactive controller.
     mode : (n_trials,) int8
-        Controller-defined mode code, recorded for plots and the viewer.
+        Index into the controller's ``mode_names``: the mode it chose (recorded
+        per step for plots and the viewer).
+    memory : dict of (n_trials, ...) arrays, or None
+        The controller's new memory for these trials (None: unchanged). A
+        controller returns its memory here instead of mutating its input.
     """
 
     v_des_lvlh_mps: np.ndarray
     fire: np.ndarray
     hold_steps: np.ndarray
     mode: np.ndarray
+    memory: dict[str, np.ndarray] | None = None

@@ -68,14 +68,23 @@ class Grid(_Frozen):
 
 class SensorCell(_Frozen):
     sensor: str
-    filter: Literal["none", "kalman"] = "none"
+    filter: str = "none"
     trials: int = Field(gt=0, le=10_000_000)
+
+    @field_validator("filter")
+    @classmethod
+    def _known_filter(cls, v):
+        from proxops.gnc.estimators import ESTIMATORS
+
+        if v not in ESTIMATORS:
+            raise ValueError(f"unknown filter {v!r}; available: {', '.join(ESTIMATORS)}")
+        return v
 
 
 class StudySpec(_Frozen):
     name: str = Field(min_length=1)
     seed: int = Field(default=2015, ge=0)
-    profiles: list[Literal["paper", "physical"]] = Field(default=["physical"], min_length=1)
+    profiles: list[str] = Field(default=["physical"], min_length=1)
     archs: list[str] = Field(min_length=1)
     approach: Literal["rbar", "vbar"] = "rbar"
     grid: Grid
@@ -88,6 +97,16 @@ class StudySpec(_Frozen):
     trajectories_per_cell: int = Field(default=1, ge=0)
     camera_target: str | None = None
     """Camera sensors: the target model file (JSON); None for the shipped target."""
+
+    @field_validator("profiles")
+    @classmethod
+    def _known_profiles(cls, v):
+        from proxops.profiles import PROFILES
+
+        bad = [p for p in v if p not in PROFILES]
+        if bad:
+            raise ValueError(f"unknown profile(s) {bad}; available: {', '.join(PROFILES)}")
+        return v
 
     @field_validator("archs")
     @classmethod

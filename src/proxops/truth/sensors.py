@@ -18,7 +18,16 @@ from proxops.rng import Stream
 from proxops.units import IN_M
 
 
-SENSOR_NAMES = ("exact", "laser", "camera", "camera-pnp")
+SENSORS = {
+    "exact": "perfect position knowledge, no noise, no dropouts",
+    "laser": "the paper's laser range finder (two-step uniform noise)",
+    "camera": "rendered camera images, markers detected with OpenCV (range from marker size)",
+    "camera-pnp": "rendered camera images, pose from cv2.solvePnP on the five markers",
+}
+"""The sensor registry: name -> one-line meaning. A profile builds each (`Profile.sensor`);
+the CLI choices, study validation and docs are generated from it."""
+
+SENSOR_NAMES = tuple(SENSORS)
 """Sensors available by name in runs and studies."""
 
 

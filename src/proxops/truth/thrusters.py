@@ -1,7 +1,15 @@
 """Thruster models: impulsive velocity changes with the paper's and physical limits.
 
 Translation thrusters act on each LVLH axis without cross-coupling (the paper's
-section V-C: perfect constant attitude).
+section V-C: perfect constant attitude). Every thruster has one interface::
+
+    actuate(v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream, step) -> (v_new, dv)
+
+given the true velocity, the velocity navigation believes, the commanded
+desired velocity and the fire mask, it returns the new true velocity and the
+delivered change (both (n_trials, 3)); trials that do not fire keep their
+velocity exactly. `max_command_mps` bounds a command per axis (the Gymnasium
+environment's action space).
 """
 
 from __future__ import annotations
@@ -33,9 +41,18 @@ class PaperThruster:
     abs_error_mps: float = 1e-5 * IN_M
     max_speed_l1_mps: float = 1.0 * IN_M
 
-    def apply(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, stream: Stream, step: int) -> np.ndarray:
-        """New velocity (n_trials, 3) of trials that fire; the current velocity enters (paper semantics)."""
+    @property
+    def max_command_mps(self) -> float:
+        return self.max_speed_l1_mps
+
+    def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
+        """The paper's semantics: the desired velocity is compared with the TRUE velocity."""
         u = stream.symmetric(step, 6)
+        v_new = np.where(fire[:, None], _paper_thruster(self, v_lvlh_mps, v_des_lvlh_mps, u), v_lvlh_mps)
+        return v_new, v_new - v_lvlh_mps
+
+    def apply(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """New velocity (n_trials, 3) of trials that fire, given the step's six U(-1, 1) draws per trial."""
         return _paper_thruster(self, v_lvlh_mps, v_des_lvlh_mps, u)
 
     def apply_numpy(self, v_lvlh_mps: np.ndarray, v_des_lvlh_mps: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -104,10 +121,22 @@ class PhysicalThruster:
     abs_error_mps: float = 1e-5 * IN_M
     max_dv_per_burn_mps: float = 1.0 * IN_M
 
-    def apply(self, dv_cmd_lvlh_mps: np.ndarray, stream: Stream, step: int) -> np.ndarray:
-        """Delivered velocity change (n_trials, 3) for the commanded change."""
-        u = stream.symmetric(step, 6)
+    @property
+    def max_command_mps(self) -> float:
+        return self.max_dv_per_burn_mps
+
+    def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
+        """The commanded change is the desired velocity minus the velocity navigation knows."""
+        dv_cmd = np.where(fire[:, None], v_des_lvlh_mps - v_known_lvlh_mps, 0.0)
+        dv = self.apply(dv_cmd, stream.symmetric(step, 6))
+        return v_lvlh_mps + dv, dv
+
+    def apply(self, dv_cmd_lvlh_mps: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Delivered velocity change (n_trials, 3) for the commanded change, given six U(-1, 1) draws per trial."""
         fire = np.abs(dv_cmd_lvlh_mps) >= self.min_impulse_mps
         dv = np.clip(dv_cmd_lvlh_mps, -self.max_dv_per_burn_mps, self.max_dv_per_burn_mps)
         dv = dv * (1.0 + self.rel_error * u[:, :3]) + self.abs_error_mps * u[:, 3:]
         return np.where(fire, dv, 0.0)
+
+
+Thruster = PaperThruster | PhysicalThruster

@@ -73,6 +73,9 @@ class SceneViewer:
         instead of waiting at the chosen step (replay).
     state_file : if given, a JSON file rewritten at every shown step with the scene
         tree as the server holds it and the truth state of that step (for tests).
+    source : a `LiveTrial`, or None. Live view: the engine steps the trial as it
+        plays (pause, step and speed act on the simulation itself); `track` is
+        then the source's track so far.
     """
 
     def __init__(
@@ -87,12 +90,15 @@ class SceneViewer:
         camera: str = "overview",
         state_file: str | Path | None = None,
         target_model=None,
+        source=None,
     ):
         import viser
 
         if len(track) == 0:
             raise ValueError("the trial has no recorded steps")
-        self.track = track
+        self.source = source
+        self.track = track if source is None else source.track
+        track = self.track
         self.tree: SceneTree = rpo_scene(track.port_lvlh_m)
         self.state_file = None if state_file is None else Path(state_file)
         self.step = -1
@@ -120,7 +126,7 @@ class SceneViewer:
         self._camera = camera
         self.server.on_client_connect(self._on_connect)
         self.server.on_client_disconnect(self._on_connect)
-        self.show(int(np.clip(start_step, 0, len(track) - 1)))
+        self.show(int(np.clip(start_step, 0, self._last_step)))
         self._frame_camera(camera)
         self._player = threading.Thread(target=self._play_loop, name="proxops-viewer-player", daemon=True)
         self._player.start()
@@ -175,7 +181,7 @@ class SceneViewer:
         self._add_time_ticks()
         # Trajectories: the whole truth path faint, the travelled part solid, the estimate thin red.
         full = tr.r_lvlh_m[_decimate(len(tr) - 1, _LINE_POINTS)]
-        if len(full) > 1:
+        if len(full) > 1 and self.source is None:  # live: the path is not known ahead
             sc.add_line_segments("/paths/truth_full", _segments(full), colors=(175, 190, 215), thickness=1.5, thickness_units="screen")
 
     def _add_time_ticks(self) -> None:
@@ -253,7 +259,7 @@ class SceneViewer:
             self._speed = gui.add_dropdown("Speed", ("1x", "5x", "10x", "25x", "100x"), initial_value=f"{self.speed:g}x"
                                            if f"{self.speed:g}x" in ("1x", "5x", "10x", "25x", "100x") else "1x")
             self._speed.on_update(lambda _: setattr(self, "speed", float(self._speed.value[:-1])))
-            self._slider = gui.add_slider("Step", 0, len(tr) - 1, 1, 0)
+            self._slider = gui.add_slider("Step", 0, max(self._last_step, 1), 1, 0)
             self._slider.on_update(self._on_slider)
         with gui.add_folder("Camera"):
             for name in CAMERAS:
@@ -278,11 +284,20 @@ class SceneViewer:
                                     title="Cumulative ΔV", **common),
             }
 
+    @property
+    def _last_step(self) -> int:
+        """The last step that can be shown: the recorded end, or (live, undecided) the time limit."""
+        if self.source is not None and not self.source.finished:
+            return self.source.max_steps
+        return len(self.track) - 1
+
     def _outcome_text(self) -> str:
         tr = self.track
+        if tr.outcome == "running":
+            return f"**Outcome: not decided yet** (live, limit {self.source.max_steps * tr.cfg.resolved_profile().dt_s:.0f} s)"
         return (
             f"**Outcome: {tr.outcome}** at {tr.end_time_s:.1f} s  \n"
-            f"ΔV {tr.dv_cum_l2_mps[-1] * CM:.2f} cm/s (Σ L2), {tr.dv_cum_l1_mps[-1] * CM:.2f} cm/s (Σ L1)"
+            f"ΔV {tr.dv_cum_l2_mps[-1] * CM:.3f} cm/s (Σ L2), {tr.dv_cum_l1_mps[-1] * CM:.3f} cm/s (Σ L1), {tr.burns_cum[-1]} burns"
         )
 
     def _plot_data(self, k: int, which: str):
@@ -295,12 +310,16 @@ class SceneViewer:
         tr = self.track
         r = tr.r_lvlh_m[k] * CM
         return (
-            f"t = **{tr.t_s[k]:.1f} s** (step {k} of {len(tr) - 1})  \n"
+            f"t = **{tr.t_s[k]:.1f} s** (step {k} of {self._last_step})  \n"
             f"{tr.arch_kind}: **{tr.mode_names[tr.mode[k]]}**  \n"
             f"range to port {tr.range_m[k] * CM:.1f} cm · speed {tr.speed_mps[k] * CM:.2f} cm/s  \n"
-            f"ΔV so far {tr.dv_cum_l2_mps[k] * CM:.2f} cm/s  \n"
+            f"ΔV so far {tr.dv_cum_l2_mps[k] * CM:.3f} cm/s · {tr.burns_cum[k]} burns{self._dropout_text(k)}  \n"
             f"position ({r[0]:.1f}, {r[1]:.1f}, {r[2]:.1f}) cm"
         )
+
+    def _dropout_text(self, k: int) -> str:
+        reason = self.track.dropout[k]
+        return f" · no measurement: {reason}" if reason else ""
 
     # ------------------------------------------------------------------ camera
     def _set_port_labels(self, visible: bool) -> None:
@@ -350,9 +369,15 @@ class SceneViewer:
     # ------------------------------------------------------------------ stepping
     def show(self, k: int, *, heavy: bool | None = None) -> None:
         """Show step k: drive the tree from the trial's state, then send the tree's changed poses."""
-        tr = self.track
-        k = int(np.clip(k, 0, len(tr) - 1))
         with self._lock:
+            if self.source is not None and k >= len(self.track):
+                was_running = not self.source.finished
+                self.track = self.source.advance_to(k)
+                if was_running and self.source.finished:
+                    self._outcome_md.content = self._outcome_text()
+                    self._slider.max = max(len(self.track) - 1, 1)
+            tr = self.track
+            k = int(np.clip(k, 0, len(tr) - 1))
             if k == self.step and heavy is None:
                 return
             self.step = k
@@ -432,7 +457,7 @@ class SceneViewer:
         self.show(self.step + delta, heavy=True)
 
     def toggle_play(self) -> None:
-        if not self.playing and self.step >= len(self.track) - 1:
+        if not self.playing and self.step >= self._last_step:
             self.show(0, heavy=True)
         self.playing = not self.playing
         self._play_btn.label = "Pause" if self.playing else "Play"
@@ -452,7 +477,7 @@ class SceneViewer:
             if n:
                 carry -= n
                 self.show(self.step + n)
-                if self.step >= len(self.track) - 1:
+                if self.step >= self._last_step:
                     self.playing = False
                     self._play_btn.label = "Play"
                     self.show(self.step, heavy=True)

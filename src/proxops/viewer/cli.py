@@ -16,7 +16,7 @@ from proxops.cli_options import FilterName, ProfileName, SensorName, Units, pars
 
 
 def view(
-    trajectory: Path | None = typer.Argument(None, help="Replay a study folder's trial (with --trial), or a trajectory file (Parquet or CSV, from `proxops run --trajectory`); omit for a live trial."),
+    trajectory: Path | None = typer.Argument(None, help="Replay a study folder's trial (with --trial), or a trajectory file (Parquet or CSV, from `proxops run --trajectory`: its run options come from the file); omit for a live trial."),
     trial: int = typer.Option(0, min=0, help="Trial to replay (its `trial` column) or the live trial's number."),
     profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
     arch: str = typer.Option("deliberative", help="Controller architecture."),
@@ -24,7 +24,7 @@ def view(
     filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
     ic: str = typer.Option("254,127,94", help="Live: initial offset X,Y,Z from the CW origin (LVLH)."),
     units: Units = typer.Option(Units.cm, help="Units of --ic."),
-    seed: int = typer.Option(0, min=0, help="Seed (replay: re-runs the trial from it to recover its outcome)."),
+    seed: int = typer.Option(0, min=0, help="Live: the seed; with --trial it fixes every draw."),
     dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
     max_time: float | None = typer.Option(None, help="Time limit in s (default: the profile's)."),
     host: str = typer.Option("127.0.0.1", help="Interface to listen on. Anything but loopback exposes the viewer: do it deliberately."),
@@ -37,7 +37,7 @@ def view(
     target: Path | None = typer.Option(None, help="The target model file (JSON) to draw and, with a camera sensor, to render."),
 ) -> None:
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
-    from proxops.viewer.track import from_study, from_table, load_trajectory, run_trial
+    from proxops.viewer.track import LiveTrial, from_file, from_study
 
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
     positive_finite(speed, "--speed")
@@ -45,8 +45,10 @@ def view(
 
     if camera not in CAMERAS:
         raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
+    live_trial = None
     if trajectory is None:
-        track = run_trial(cfg, parse_ic(ic, units.value), seed=seed, trial=trial)
+        live_trial = LiveTrial(cfg, parse_ic(ic, units.value), seed=seed, trial=trial)
+        track = live_trial.track
         live = not paused
     elif trajectory.is_dir():
         try:
@@ -58,14 +60,16 @@ def view(
         if not trajectory.is_file():
             raise typer.BadParameter(f"no such file: {trajectory}", param_hint="'TRAJECTORY'")
         try:
-            track = from_table(load_trajectory(trajectory), trial, cfg, seed=seed)
+            track = from_file(trajectory, trial)
         except (KeyError, ValueError) as e:
             raise typer.BadParameter(str(e).strip("'\""), param_hint="'TRAJECTORY'") from None
         live = False
     from proxops.viewer.app import SceneViewer
 
-    viewer = SceneViewer(track, host=host, port=port, live=live, speed=speed, start_step=step, camera=camera, state_file=state_file)
-    typer.echo(f"proxops view: serving http://{host}:{viewer.port}/ ({'replay' if trajectory is not None else 'live'}, {len(track)} steps, outcome {track.outcome})")
+    viewer = SceneViewer(track, host=host, port=port, live=live, speed=speed, start_step=step, camera=camera, state_file=state_file,
+                         source=live_trial)
+    what = f"replay, {len(track)} steps, outcome {track.outcome}" if live_trial is None else f"live, up to {live_trial.max_steps} steps"
+    typer.echo(f"proxops view: serving http://{host}:{viewer.port}/ ({what})")
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     try:

@@ -1,8 +1,11 @@
-"""One trial's steps, ready to show: truth and estimate, range, speed, delta-v, mode, outcome.
+"""One trial's steps, ready to show: truth and estimate, range, speed, burns, mode, outcome.
 
-Built either by running the trial (`run_trial`, live mode) or from a stored
-trajectory table (`load_trajectory` + `from_table`, replay mode). Pure numpy:
-no viewer import, so the derived series are tested without a browser.
+Everything shown is what the engine recorded (`proxops.trajectory`): the
+delivered burns, the controller's own mode, the measurements and dropouts.
+A track comes from a trajectory file (`from_file`), a study folder
+(`from_study`), a finished run (`run_trial`) or the engine stepping as the
+viewer plays (`LiveTrial`). Pure numpy: no viewer import, so it is tested
+without a browser.
 """
 
 from __future__ import annotations
@@ -12,13 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-from proxops.gnc.controllers.deliberative import CLOSING, FINAL_APPROACH, HOMING, MODE_NAMES, DeliberativeParams
-from proxops.gnc.controllers.reactive import BEHAVIOURS, Reactive, ReactiveParams
-from proxops.gnc import controllers
-from proxops.sim import OUTCOME_NAMES, RunConfig, simulate
-from proxops.truth.dynamics import CWPropagator
-
-TRAJECTORY_COLUMNS = ("trial", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "est_x_m", "est_y_m", "est_z_m")
+from proxops import trajectory
+from proxops._rows import l1, l2
+from proxops.sim import OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, simulate, step
+from proxops.trajectory import Recorder
 
 
 @dataclass(frozen=True)
@@ -30,10 +30,10 @@ class TrialTrack:
     t_s : (n,) time of each step, s.
     r_lvlh_m, v_lvlh_mps : (n, 3) truth position and velocity (after that step's burn), target LVLH.
     est_r_lvlh_m : (n, 3) navigation estimate of the position, m.
-    dv_mps : (n, 3) velocity change applied at each step (the burn), m/s.
-    mode : (n,) int index into `mode_names`: the deliberative mode or the dominant
-        reactive behaviour, evaluated from the estimate as the controller sees it.
-    outcome : outcome name ("docked", "collision", ...) or "unknown".
+    dv_mps : (n, 3) velocity change the thrusters delivered at each step, m/s.
+    mode : (n,) int index into `mode_names`: the controller's own recorded mode.
+    dropout : (n,) str, why a due measurement did not arrive ("" otherwise).
+    outcome : outcome name ("docked", "collision", ...), or "running" for a live trial not yet decided.
     """
 
     cfg: RunConfig
@@ -46,6 +46,7 @@ class TrialTrack:
     dv_mps: np.ndarray
     mode: np.ndarray
     mode_names: tuple[str, ...]
+    dropout: np.ndarray
     outcome: str
     end_time_s: float
 
@@ -55,137 +56,139 @@ class TrialTrack:
     @property
     def range_m(self) -> np.ndarray:
         """(n,) Euclidean distance of the inspector to the docking port, m."""
-        return np.linalg.norm(self.r_lvlh_m - self.port_lvlh_m, axis=1)
+        return l2(self.r_lvlh_m - self.port_lvlh_m)
 
     @property
     def speed_mps(self) -> np.ndarray:
-        return np.linalg.norm(self.v_lvlh_mps, axis=1)
+        return l2(self.v_lvlh_mps)
 
     @property
     def dv_cum_l2_mps(self) -> np.ndarray:
         """(n,) cumulative sum of the burns' Euclidean norms, m/s (the `fuel_l2_mps` metric)."""
-        return np.cumsum(np.linalg.norm(self.dv_mps, axis=1))
+        return np.cumsum(l2(self.dv_mps))
 
     @property
     def dv_cum_l1_mps(self) -> np.ndarray:
         """(n,) cumulative sum of the burns' L1 norms, m/s (the paper's fuel, `fuel_l1_mps`)."""
-        return np.cumsum(np.abs(self.dv_mps).sum(axis=1))
+        return np.cumsum(l1(self.dv_mps))
+
+    @property
+    def burns_cum(self) -> np.ndarray:
+        """(n,) number of burns so far (the `n_burns` metric)."""
+        return np.cumsum(l1(self.dv_mps) > 0.0)
 
     @property
     def arch_kind(self) -> str:
         return {"deliberative": "mode", "reactive": "dominant behaviour"}.get(self.cfg.arch, "mode")
 
 
-def burns(cfg: RunConfig, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, v0_lvlh_mps=None) -> np.ndarray:
-    """The velocity change at each recorded step: recorded velocity minus the coasted one.
-
-    The loop records each step after its burn and before propagation, so
-    ``dv[k] = v[k] - coast(r[k-1], v[k-1])``; ``dv[0] = v[0] - v0`` (v0 = 0 when not given).
-    Steps are treated as a batch along the first axis.
-
-    Returns
-    -------
-    (n, 3) m/s.
-    """
-    prof = cfg.resolved_profile()
-    prop = CWPropagator(prof.n_radps, prof.dt_s, prof.frozen_velocity)
-    dv = np.empty_like(v_lvlh_mps)
-    dv[0] = v_lvlh_mps[0] - (np.zeros(3) if v0_lvlh_mps is None else np.asarray(v0_lvlh_mps))
-    if len(v_lvlh_mps) > 1:
-        _, v_coast = prop.step(r_lvlh_m[:-1], v_lvlh_mps[:-1])
-        dv[1:] = v_lvlh_mps[1:] - v_coast
-    # Coasting in floating point leaves ~1e-19 m/s residues; a thruster pulse is never that small.
-    dv[np.abs(dv) < 1e-12] = 0.0
-    return dv
-
-
-def modes(cfg: RunConfig, est_r_lvlh_m: np.ndarray) -> tuple[np.ndarray, tuple[str, ...]]:
-    """Mode index per step and the mode names, from the controller's own rules applied to the estimate."""
-    prof = cfg.resolved_profile()
-    n = est_r_lvlh_m.shape[0]
-    if cfg.arch == "deliberative":
-        p = DeliberativeParams.for_profile(prof.name)
-        d = np.linalg.norm(est_r_lvlh_m, axis=1)
-        tol = 1.0 + 1e-9  # as the controller: inclusive thresholds
-        m = np.where(d <= p.final_approach_m * tol, FINAL_APPROACH, np.where(d <= p.closing_m * tol, CLOSING, HOMING))
-        return m.astype(np.int64), tuple(MODE_NAMES[i] for i in sorted(MODE_NAMES))
-    if cfg.arch == "reactive":
-        ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m)
-        w, _ = Reactive(ctx, ReactiveParams.for_profile(prof.name)).weights(est_r_lvlh_m)
-        return np.argmax(w, axis=1).astype(np.int64), BEHAVIOURS
-    return np.zeros(n, np.int64), (cfg.arch,)
-
-
-def _track(cfg, trial, t_s, r, v, est, outcome, end_time_s, v0=None) -> TrialTrack:
-    prof = cfg.resolved_profile()
-    m, names = modes(cfg, est)
-    return TrialTrack(
-        cfg=cfg, trial=int(trial), port_lvlh_m=np.asarray(prof.port_lvlh_m, dtype=np.float64),
-        t_s=t_s, r_lvlh_m=r, v_lvlh_mps=v, est_r_lvlh_m=est, dv_mps=burns(cfg, r, v, v0),
-        mode=m, mode_names=names, outcome=outcome, end_time_s=float(end_time_s),
-    )
-
-
-def run_trial(cfg: RunConfig, r0_lvlh_m, *, seed: int = 0, trial: int = 0) -> TrialTrack:
-    """Run one trial (the live mode's simulation) and keep every step.
-
-    Parameters
-    ----------
-    r0_lvlh_m : (3,) initial offset from the CW origin, m (zero initial velocity).
-    """
-    r0 = np.asarray(r0_lvlh_m, dtype=np.float64)
-    if r0.shape != (3,):
-        raise ValueError(f"r0_lvlh_m must have shape (3,), got {r0.shape}")
-    res = simulate(cfg, r0[None, :], seed=seed, trial_ids=np.array([trial]), record=True)
-    cols = res.trajectory
-    outcome = OUTCOME_NAMES.get(int(res.outcome[0]), "running")
-    t, r, v, est = _columns(cols, trial)
-    return _track(cfg, trial, t, r, v, est, outcome, res.metrics["time_s"][0])
-
-
-def load_trajectory(path: str | Path) -> dict[str, np.ndarray]:
-    """Read a trajectory table (Parquet, or CSV if the name ends in .csv) as columns."""
-    import pyarrow.csv as pacsv
-    import pyarrow.parquet as pq
-
-    path = Path(path)
-    table = pacsv.read_csv(path) if path.suffix.lower() == ".csv" else pq.read_table(path)
-    cols = {name: table.column(name).to_numpy() for name in table.column_names}
-    missing = [c for c in TRAJECTORY_COLUMNS if c not in cols]
-    if missing:
-        raise ValueError(f"{path}: not a proxops trajectory, missing columns {', '.join(missing)}")
-    return cols
-
-
-def _columns(cols, trial):
+def from_columns(cols: dict, trial: int, cfg: RunConfig, mode_names, outcome: str, end_time_s: float) -> TrialTrack:
+    """The track of `trial` from trajectory columns (`proxops.trajectory.COLUMNS`)."""
     sel = np.flatnonzero(np.asarray(cols["trial"]) == trial)
     if sel.size == 0:
         have = np.unique(np.asarray(cols["trial"]))
         raise KeyError(f"trial {trial} is not in the trajectory (it has trials {have[:10].tolist()}{'...' if have.size > 10 else ''})")
     sel = sel[np.argsort(np.asarray(cols["t_s"])[sel], kind="stable")]
-    stack = lambda names: np.column_stack([np.asarray(cols[c], dtype=np.float64)[sel] for c in names])  # noqa: E731
-    return (
-        np.asarray(cols["t_s"], dtype=np.float64)[sel],
-        stack(("x_m", "y_m", "z_m")),
-        stack(("vx_mps", "vy_mps", "vz_mps")),
-        stack(("est_x_m", "est_y_m", "est_z_m")),
+
+    def stack(names):
+        return np.column_stack([np.asarray(cols[c], dtype=np.float64)[sel] for c in names])
+
+    names = tuple(mode_names)
+    index = {name: i for i, name in enumerate(names)}
+    recorded = [str(m) for m in np.asarray(cols["mode"], dtype=object)[sel]]
+    for m in recorded:
+        if m not in index:
+            index[m] = len(names)
+            names = names + (m,)
+    return TrialTrack(
+        cfg=cfg, trial=int(trial), port_lvlh_m=np.asarray(cfg.resolved_profile().port_lvlh_m, dtype=np.float64),
+        t_s=np.asarray(cols["t_s"], dtype=np.float64)[sel], r_lvlh_m=stack(("x_m", "y_m", "z_m")),
+        v_lvlh_mps=stack(("vx_mps", "vy_mps", "vz_mps")), est_r_lvlh_m=stack(("est_x_m", "est_y_m", "est_z_m")),
+        dv_mps=stack(("dv_x_mps", "dv_y_mps", "dv_z_mps")), mode=np.array([index[m] for m in recorded], np.int64),
+        mode_names=names, dropout=np.asarray(cols["dropout"], dtype=object)[sel], outcome=outcome, end_time_s=float(end_time_s),
     )
 
 
-def from_table(cols: dict[str, np.ndarray], trial: int, cfg: RunConfig, *, seed: int | None = None) -> TrialTrack:
-    """A stored trial for replay.
+def run_trial(cfg: RunConfig, r0_lvlh_m, *, seed: int = 0, trial: int = 0) -> TrialTrack:
+    """Run one trial to its outcome and keep every step.
 
-    The table holds the states but not the outcome; with `seed` the trial is
-    re-run from its first recorded state and the outcome kept if the re-run
-    reproduces the stored truth (else the outcome is "unknown").
+    Parameters
+    ----------
+    r0_lvlh_m : (3,) initial offset from the CW origin, m (zero initial velocity).
     """
-    t, r, v, est = _columns(cols, trial)
-    outcome, end = "unknown", t[-1]
-    if seed is not None:
-        again = run_trial(cfg, r[0], seed=seed, trial=trial)
-        if len(again) == len(t) and np.allclose(again.r_lvlh_m, r, rtol=0, atol=1e-9):
-            outcome, end = again.outcome, again.end_time_s
-    return _track(cfg, trial, t, r, v, est, outcome, end)
+    r0 = _r0(r0_lvlh_m)
+    res = simulate(cfg, r0[None, :], seed=seed, trial_ids=np.array([trial]), record=True)
+    outcome = OUTCOME_NAMES.get(int(res.outcome[0]), "running")
+    return from_columns(res.trajectory, trial, cfg, res.mode_names, outcome, res.metrics["time_s"][0])
+
+
+def _r0(r0_lvlh_m) -> np.ndarray:
+    r0 = np.asarray(r0_lvlh_m, dtype=np.float64)
+    if r0.shape != (3,):
+        raise ValueError(f"r0_lvlh_m must have shape (3,), got {r0.shape}")
+    return r0
+
+
+class LiveTrial:
+    """One trial that the engine steps on demand: the live viewer plays it as it is computed.
+
+    `advance_to(k)` runs `proxops.sim.step` until step k is recorded or the
+    trial has finished; `track` is what has been recorded so far.
+    """
+
+    def __init__(self, cfg: RunConfig, r0_lvlh_m, *, seed: int = 0, trial: int = 0):
+        self.cfg, self.trial = cfg, int(trial)
+        self.model = Model.build(cfg)
+        self.state = init_state(self.model, _r0(r0_lvlh_m)[None, :], seed=seed, trial_ids=np.array([trial]))
+        self._rec = Recorder(self.model)
+        self._all = np.ones(1, bool)
+        self._n_rows = 0
+        self.finished = False
+        self._settle()  # a trial that starts captured has its one row now
+        self.track = self._build() if self.finished else None
+        self.advance_to(0)
+
+    @property
+    def max_steps(self) -> int:
+        return self.model.max_steps
+
+    def _settle(self) -> None:
+        if not self.finished and self.state.outcome[0] != Outcome.RUNNING:
+            self._rec.add_final(self.state, self._all)
+            self._n_rows += 1
+            self.finished = True
+
+    def advance_to(self, k: int) -> TrialTrack:
+        """Step until the track holds step `k` (or the trial ended); returns the track."""
+        grew = False
+        while self._n_rows <= k and not self.finished:
+            self.state = step(self.model, self.state)
+            self._rec.add(self.state.telemetry, self.state.trial_id, self._all)
+            self._n_rows += 1
+            self._settle()
+            grew = True
+        if grew:
+            self.track = self._build()
+        return self.track
+
+    def _build(self) -> TrialTrack:
+        s = self.state
+        outcome = OUTCOME_NAMES.get(int(s.outcome[0]), "running")
+        end = float(metrics(self.model, s)["time_s"][0])
+        return from_columns(self._rec.columns(), self.trial, self.cfg, self.model.mode_names, outcome, end)
+
+
+def from_file(path: str | Path, trial: int) -> TrialTrack:
+    """A trial of a trajectory file (from `proxops run --trajectory`), replayed from its own description."""
+    cols, meta = trajectory.read(path)
+    if meta is None:
+        raise ValueError(f"{path}: the file carries no run description (written by an older proxops?); re-record it with `proxops run --trajectory`")
+    cfg = RunConfig(**meta["config"])
+    row = meta["trials"].get(str(int(trial)))
+    if row is None:
+        have = sorted(int(t) for t in meta["trials"])
+        raise KeyError(f"trial {trial} is not in the trajectory (it has trials {have[:10]}{'...' if len(have) > 10 else ''})")
+    return from_columns(cols, trial, cfg, meta["mode_names"], row["outcome"], row["time_s"])
 
 
 def from_study(root: str | Path, trial: int) -> TrialTrack:
@@ -200,7 +203,7 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     if (root / store.TRAJECTORIES).is_dir() and any((root / store.TRAJECTORIES).glob("*.parquet")):
         stored = store.connect(root).execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
     if stored is not None and len(stored["t_s"]):
-        t, r, v, est = _columns(stored, trial)
-        return _track(cfg, trial, t, r, v, est, row["outcome_name"], row["time_s"])
+        names = Model.build(cfg).mode_names
+        return from_columns(stored, trial, cfg, names, row["outcome_name"], row["time_s"])
     r0 = np.array([row["x0_cm"], row["y0_cm"], row["z0_cm"]]) / 100.0
     return run_trial(cfg, r0, seed=int(row["seed"]), trial=int(trial))

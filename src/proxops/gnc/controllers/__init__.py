@@ -6,13 +6,17 @@ batched method::
     command(nav: NavState, memory: dict[str, ndarray]) -> Command
 
 ``memory`` holds whatever per-trial arrays (n_trials first) the controller
-declared in ``init_memory(n_trials)``; it may update them in place. The loop
-calls a trial's controller again after ``hold_steps`` steps. A controller sees
-only a `NavState`: estimates, never the truth.
+declared in ``init_memory(n_trials)``; a controller that keeps memory returns
+the new arrays in ``Command.memory`` (its input is never to be mutated). The
+loop calls a trial's controller again after ``hold_steps`` steps. A controller
+sees only a `NavState`: estimates, never the truth. ``mode_names`` (optional)
+names the values of ``Command.mode``, which the engine records at every step.
 
 Register a new controller with ``@register("name")`` on a factory taking the
 context, or from another package through the ``proxops.controllers`` entry
-point group (the entry point loads such a factory).
+point group (the entry point loads such a factory). A profile may carry a
+parameter object for a controller name (`Profile.controller_params`); the
+factory receives it as ``ctx.params`` (None when the profile has none).
 """
 
 from __future__ import annotations
@@ -28,16 +32,32 @@ from proxops.gnc.records import Command, NavState
 
 @dataclass(frozen=True)
 class ControllerContext:
-    """What a controller is built from: the model profile's name and the scenario constants."""
+    """What a controller is built from: the scenario constants and the profile's parameters for it.
+
+    Attributes
+    ----------
+    profile : str
+        The model profile's name (for labels; parameters come in `params`).
+    n_radps : float
+        Mean motion of the target's orbit, rad/s.
+    dt_s : float
+        Time step, s.
+    port_lvlh_m : (3,) tuple
+        Docking port position in the target's LVLH frame, m.
+    params : object or None
+        The profile's parameter object for this controller (None: the controller's defaults).
+    """
 
     profile: str
     n_radps: float
     dt_s: float
     port_lvlh_m: tuple[float, float, float]
+    params: object = None
 
 
 class Controller(Protocol):
     name: str
+    mode_names: tuple[str, ...]
 
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]: ...
 
@@ -77,6 +97,11 @@ def make(name: str, ctx: ControllerContext) -> Controller:
     if name not in _REGISTRY:
         raise KeyError(f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}")
     return _REGISTRY[name](ctx)
+
+
+def mode_names(ctrl) -> tuple[str, ...]:
+    """The names of a controller's mode codes (its own name alone if it declares none)."""
+    return tuple(getattr(ctrl, "mode_names", None) or (getattr(ctrl, "name", type(ctrl).__name__),))
 
 
 def coast(n: int, hold: int = 1) -> Command:

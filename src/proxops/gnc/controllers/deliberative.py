@@ -45,13 +45,14 @@ class DeliberativeParams:
     approach_speed_mps: float | None = None
     """Physical profile: plan over max(burn time, distance / approach speed) and cap the speed there."""
 
-    @classmethod
-    def for_profile(cls, profile: str) -> "DeliberativeParams":
-        if profile == "paper":
-            return cls(plan_from_fix=True, paper_step_count=True)
-        # Physical: re-plan from the estimate each cycle, and plan over a horizon that
-        # gives the paper's 1 in/s approach instead of relying on thruster clipping.
-        return cls(approach_speed_mps=1.0 * IN_M)
+
+
+PAPER_PARAMS = DeliberativeParams(plan_from_fix=True, paper_step_count=True)
+"""The `paper` profile's deliberative controller (SPEC.md reading)."""
+
+PHYSICAL_PARAMS = DeliberativeParams(approach_speed_mps=1.0 * IN_M)
+"""The `physical` profile's: re-plan from the estimate each cycle, over a horizon that
+gives the paper's 1 in/s approach instead of relying on thruster clipping."""
 
 
 @dataclass(frozen=True)
@@ -59,9 +60,15 @@ class Deliberative:
     ctx: ControllerContext
     params: DeliberativeParams
     name: str = "deliberative"
+    mode_names: tuple[str, ...] = tuple(MODE_NAMES[i] for i in sorted(MODE_NAMES))
 
     def init_memory(self, n_trials):
         return {}
+
+    @property
+    def needs_planning_fix(self) -> bool:
+        """True: the engine hands the planner the exact position (`NavState.r_plan_lvlh_m`), as the paper's code did."""
+        return self.params.plan_from_fix
 
     @property
     def hold_steps(self) -> np.ndarray:
@@ -101,9 +108,9 @@ class Deliberative:
 
 def _subset(nav, ok):
     plan = None if nav.r_plan_lvlh_m is None else nav.r_plan_lvlh_m[ok]
-    return NavState(nav.t_s, nav.step, nav.r_lvlh_m[ok], nav.v_lvlh_mps[ok], nav.valid[ok], plan)
+    return NavState(nav.t_s[ok], nav.step[ok], nav.r_lvlh_m[ok], nav.v_lvlh_mps[ok], nav.valid[ok], plan)
 
 
 @register("deliberative")
 def _make(ctx: ControllerContext) -> Deliberative:
-    return Deliberative(ctx, DeliberativeParams.for_profile(ctx.profile))
+    return Deliberative(ctx, ctx.params if ctx.params is not None else PHYSICAL_PARAMS)

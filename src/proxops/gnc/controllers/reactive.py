@@ -28,19 +28,25 @@ class ReactiveParams:
     """Paper profile: the authors' ``exp(-d^2 / 2 * sigma^2)`` (= exp(-2 d^2) for sigma = 2)
     instead of eq. (7)'s ``exp(-d^2 / (2 sigma^2))``."""
 
-    @classmethod
-    def for_profile(cls, profile: str) -> "ReactiveParams":
-        return cls(gaussian_as_coded=(profile == "paper"))
+
+
+PAPER_PARAMS = ReactiveParams(gaussian_as_coded=True)
+"""The `paper` profile's reactive weights: the Gaussian as the authors coded it."""
+
+PHYSICAL_PARAMS = ReactiveParams()
+"""The `physical` profile's: eq. (7) as printed."""
 
 
 @dataclass(frozen=True)
 class Reactive:
     """Behaviours act on the approach axis (the port's dominant axis: x for R-bar,
-    y for V-bar) and the two lateral axes ("stay on orbit", "stay in plane")."""
+    y for V-bar) and the two lateral axes ("stay on orbit", "stay in plane").
+    The recorded mode is the dominant (largest-weight) behaviour."""
 
     ctx: ControllerContext
     params: ReactiveParams
     name: str = "reactive"
+    mode_names: tuple[str, ...] = BEHAVIOURS
 
     def init_memory(self, n_trials):
         return {}
@@ -88,4 +94,4 @@ class Reactive:
 
 @register("reactive")
 def _make(ctx: ControllerContext) -> Reactive:
-    return Reactive(ctx, ReactiveParams.for_profile(ctx.profile))
+    return Reactive(ctx, ctx.params if ctx.params is not None else PHYSICAL_PARAMS)

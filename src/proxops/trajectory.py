@@ -1,0 +1,144 @@
+"""Recorded trajectories: every step of selected trials, as the engine saw it, and their files.
+
+One row per trial and step (sorted by trial, then time). The engine records
+the truth, the navigation estimate, the delivered burn, the controller's mode,
+the raw measurement and any dropout, so the viewer and every figure read
+what happened instead of re-deriving it. A trial's last row is the state its
+outcome was decided on (no burn, no measurement).
+
+A trajectory file (Parquet, or CSV with a ``.json`` sidecar) carries in its
+metadata the run configuration, seed, profile, controller mode names and each
+recorded trial's outcome and metrics, so a replay needs no retyped options.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = (
+    "trial", "t_s",
+    "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
+    "est_x_m", "est_y_m", "est_z_m", "est_vx_mps", "est_vy_mps", "est_vz_mps",
+    "dv_x_mps", "dv_y_mps", "dv_z_mps", "fire", "mode",
+    "meas_x_m", "meas_y_m", "meas_z_m", "dropout",
+)
+"""Columns of a trajectory table. Velocities are after the step's burn; `mode` is the
+controller's own mode name; `dropout` the reason a due measurement did not arrive ("" if none)."""
+
+META_KEY = b"proxops"
+"""Parquet key-value metadata key holding the JSON description of the run."""
+
+
+class Recorder:
+    """Collects `Telemetry` rows of the recorded trials while `simulate` runs."""
+
+    def __init__(self, model):
+        self.model = model
+        self._parts: list[tuple] = []
+
+    def add(self, tel, trial_id: np.ndarray, mask: np.ndarray) -> None:
+        if mask.any():
+            self._parts.append((
+                trial_id[mask], tel.step[mask], tel.r_lvlh_m[mask], tel.v_lvlh_mps[mask], tel.est_r_lvlh_m[mask],
+                tel.est_v_lvlh_mps[mask], tel.dv_lvlh_mps[mask], tel.fire[mask], tel.mode[mask], tel.meas_lvlh_m[mask],
+                tel.dropout[mask],
+            ))
+
+    def add_final(self, state, mask: np.ndarray) -> None:
+        """The state each finished trial's outcome was decided on (no burn, no measurement)."""
+        if mask.any():
+            m = int(mask.sum())
+            self._parts.append((
+                state.trial_id[mask], state.step[mask], state.r_lvlh_m[mask], state.v_lvlh_mps[mask],
+                state.nav["x_m"][mask], state.nav["v_mps"][mask], np.zeros((m, 3)), np.zeros(m, bool), state.mode[mask],
+                np.full((m, 3), np.nan), np.zeros(m, np.int8),
+            ))
+
+    def columns(self) -> dict[str, np.ndarray]:
+        from proxops.sim import DROPOUT_NAMES
+
+        if not self._parts:
+            return empty_columns()
+        cat = [np.concatenate([p[j] for p in self._parts]) for j in range(11)]
+        trial, step_, r, v, er, ev, dv, fire, mode, meas, dropout = cat
+        order = np.lexsort((step_, trial))
+        out = {"trial": trial[order], "t_s": step_[order] * self.model.dt_s}
+        for prefix, a, names in (("", r, ("x_m", "y_m", "z_m")), ("", v, ("vx_mps", "vy_mps", "vz_mps")),
+                                 ("est_", er, ("x_m", "y_m", "z_m")), ("est_", ev, ("vx_mps", "vy_mps", "vz_mps")),
+                                 ("dv_", dv, ("x_mps", "y_mps", "z_mps"))):
+            for j, name in enumerate(names):
+                out[prefix + name] = a[order, j]
+        out["fire"] = fire[order]
+        out["mode"] = np.asarray(self.model.mode_names, dtype=object)[mode[order].astype(np.int64)]
+        for j, a in enumerate("xyz"):
+            out[f"meas_{a}_m"] = meas[order, j]
+        out["dropout"] = np.asarray(DROPOUT_NAMES, dtype=object)[dropout[order].astype(np.int64)]
+        return out
+
+
+def empty_columns() -> dict[str, np.ndarray]:
+    out = {c: np.zeros(0) for c in COLUMNS}
+    out["trial"] = np.zeros(0, np.int64)
+    out["fire"] = np.zeros(0, bool)
+    out["mode"] = out["dropout"] = np.zeros(0, dtype=object)
+    return out
+
+
+def run_metadata(cfg, seed: int, results, mode_names) -> dict:
+    """The description a trajectory file carries: configuration, seed and each recorded trial's result."""
+    from proxops.sim import OUTCOME_NAMES
+
+    traj = results.trajectory
+    kept = set(np.unique(traj["trial"]).tolist()) if traj is not None else set()
+    trials = {}
+    for i, tid in enumerate(results.trial_id.tolist()):
+        if tid in kept:
+            row = {"outcome": OUTCOME_NAMES.get(int(results.outcome[i]), "running")}
+            row.update({m: v[i].item() for m, v in results.metrics.items()})
+            trials[str(tid)] = row
+    return {"format": "proxops-trajectory/1", "config": cfg.to_dict(), "seed": int(seed), "profile": cfg.profile,
+            "mode_names": list(mode_names), "trials": trials}
+
+
+def write(columns: dict[str, np.ndarray], path: str | Path, metadata: dict) -> None:
+    """Write a trajectory table atomically: Parquet with `metadata` in its key-value metadata,
+    or CSV (name ending in .csv) with `metadata` in ``<name>.json`` beside it."""
+    from proxops.io import write_atomic, write_table
+
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        write_table(columns, path)
+        write_atomic(sidecar(path), lambda tmp: Path(tmp).write_text(json.dumps(metadata, indent=1)))
+    else:
+        write_table(columns, path, metadata={META_KEY: json.dumps(metadata).encode()})
+
+
+def sidecar(path: Path) -> Path:
+    """The JSON description beside a CSV trajectory."""
+    return path.with_name(path.name + ".json")
+
+
+def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict | None]:
+    """Read a trajectory table and its description (None when the file carries none)."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    path = Path(path)
+    if path.suffix.lower() == ".csv":
+        table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
+            column_types={"mode": "string", "dropout": "string"}, strings_can_be_null=False, quoted_strings_can_be_null=False))
+        side = sidecar(path)
+        meta = json.loads(side.read_text()) if side.is_file() else None
+    else:
+        table = pq.read_table(path)
+        raw = (table.schema.metadata or {}).get(META_KEY)
+        meta = json.loads(raw) if raw else None
+    cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
+    missing = [c for c in COLUMNS if c not in cols]
+    if missing:
+        raise ValueError(f"{path}: not a proxops trajectory, missing columns {', '.join(missing)}")
+    cols["dropout"] = np.array(["" if x is None else x for x in cols["dropout"]], dtype=object)
+    return cols, meta

@@ -1,0 +1,87 @@
+"""Inertial measurement of each burn: what the navigation system is told the thrusters delivered.
+
+Navigation dead-reckons the velocity from the burns it is told about; the IMU
+is how it is told. The accelerometers are read during the thrust arc only (a
+coast is predicted with the CW model, not integrated from accelerometer
+output), so each burn's report carries the integration errors of that arc.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from proxops._rows import l1
+from proxops.rng import Stream
+
+_CONSTANTS_STEP = 2**40
+"""The stream step whose draws fix each trial's constant IMU errors (no trial runs this many steps)."""
+
+
+@dataclass(frozen=True)
+class PerfectIMU:
+    """Reports each burn's delta-v exactly (the `paper` profile: the authors' simulation knew it)."""
+
+    name: str = "perfect"
+
+    def init_memory(self, stream: Stream) -> dict[str, np.ndarray]:
+        return {}
+
+    def report(self, dv_lvlh_mps: np.ndarray, memory: dict, stream: Stream, step) -> np.ndarray:
+        return dv_lvlh_mps
+
+
+@dataclass(frozen=True)
+class MemsIMU:
+    """A small-satellite MEMS accelerometer integrating each burn over its thrust arc.
+
+    Each burn of delivered change ``dv`` (per axis) lasts ``tau = max_axis |dv| / thrust_accel``
+    and is reported as::
+
+        dv_reported = dv * (1 + s) + b * tau + vrw * sqrt(tau) * N(0, 1)
+
+    per axis, with a scale-factor error ``s ~ N(0, scale_error)`` and a bias
+    ``b ~ N(0, bias_mps2)`` fixed per trial and axis (the turn-on bias of one
+    mission) and fresh white noise per burn (velocity random walk). A step
+    without a burn reports nothing.
+
+    The defaults are datasheet figures of the high-end MEMS IMUs flown on small
+    satellites (the Analog Devices ADIS16495 class): velocity random walk
+    0.008 m/s/sqrt(h) (1.3e-4 m/s/sqrt(s)), in-run bias stability ~3 micro-g
+    (3e-5 m/s^2), scale-factor error 1000 ppm; `thrust_accel_mps2` 0.05 m/s^2 is
+    a cold-gas system on a ~10 kg inspector. Tactical-grade parts (STIM300
+    class, ~0.03-0.06 m/s/sqrt(h)) are a `vrw_mps_per_sqrt_s` away; the
+    reactive architecture, which has no velocity feedback from position fixes,
+    is the one that feels the difference.
+
+    Attributes
+    ----------
+    vrw_mps_per_sqrt_s : float
+        Velocity random walk, m/s/sqrt(s).
+    bias_mps2 : float
+        1-sigma accelerometer bias, m/s^2.
+    scale_error : float
+        1-sigma scale-factor error (fraction).
+    thrust_accel_mps2 : float
+        Acceleration the thrusters give the inspector, m/s^2 (sets each burn's duration).
+    """
+
+    vrw_mps_per_sqrt_s: float = 0.008 / 60.0
+    bias_mps2: float = 3e-5
+    scale_error: float = 1e-3
+    thrust_accel_mps2: float = 0.05
+    name: str = "mems"
+
+    def init_memory(self, stream: Stream) -> dict[str, np.ndarray]:
+        """Per-trial constant errors, drawn from the trial's IMU stream."""
+        z = stream.normal(_CONSTANTS_STEP, 6)
+        return {"imu_scale": self.scale_error * z[:, :3], "imu_bias_mps2": self.bias_mps2 * z[:, 3:]}
+
+    def report(self, dv_lvlh_mps: np.ndarray, memory: dict, stream: Stream, step) -> np.ndarray:
+        """The reported delta-v (n_trials, 3) of the delivered `dv_lvlh_mps` (n_trials, 3)."""
+        b = np.abs(dv_lvlh_mps)
+        tau = (np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2]) / self.thrust_accel_mps2)[:, None]
+        noise = self.vrw_mps_per_sqrt_s * np.sqrt(tau) * stream.normal(step, 3)
+        rep = dv_lvlh_mps * (1.0 + memory["imu_scale"]) + memory["imu_bias_mps2"] * tau + noise
+        return np.where((l1(dv_lvlh_mps) > 0.0)[:, None], rep, 0.0)
