@@ -208,12 +208,24 @@ class State:
         """Stack states of the same model (telemetry dropped)."""
         return State(**{name: _concat([getattr(s, name) for s in states]) for name in _STATE_ARRAYS})
 
+    def put(self, index: np.ndarray, rows: "State") -> "State":
+        """A new State with the trials at `index` (integer indices) replaced by `rows` (telemetry dropped)."""
+        return State(**{name: _put(getattr(self, name), index, getattr(rows, name)) for name in _STATE_ARRAYS})
+
 
 _STATE_ARRAYS = tuple(f for f in State.__dataclass_fields__ if f != "telemetry")
 
 
 def _take(value, index):
     return {k: a[index] for k, a in value.items()} if isinstance(value, dict) else value[index]
+
+
+def _put(full, index, part):
+    if isinstance(full, dict):
+        return {k: _put(a, index, part[k]) for k, a in full.items()}
+    out = full.copy()
+    out[index] = part
+    return out
 
 
 def _concat(values):

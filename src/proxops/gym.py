@@ -1,0 +1,367 @@
+"""Gymnasium environments over the engine's batched step.
+
+``import proxops.gym`` registers ``proxops/Docking-v0``::
+
+    env = gymnasium.make("proxops/Docking-v0", profile="physical", sensor="laser", filter="kalman")
+    envs = gymnasium.make_vec("proxops/Docking-v0", num_envs=4096, vectorization_mode="vector_entry_point")
+
+The vector environment (`DockingVectorEnv`) advances all its environments as
+one batched `proxops.sim.State` through the same `proxops.sim.step` that
+studies use; the single environment (`DockingEnv`) is the same with one.
+
+Observation (float64, 7): the navigation estimate of the position (m) and
+velocity (m/s) in the target's LVLH frame, then the mission time (s). Before
+the first measurement the position is navigation's dead-reckoned deployment
+prior. The agent never sees the truth.
+
+Action (float64, 3): a delta-v command per axis, m/s, clipped to the profile's
+per-axis limit and applied through the profile's thrusters (minimum impulse
+bit, errors, saturation) at every step; the IMU reports it to navigation.
+
+Reward per step (all weights are options): ``progress_per_m`` times the decrease
+of the true distance to the docking port (m), minus ``fuel_per_mps`` times the
+delivered delta-v (L1, m/s), plus ``dock_bonus`` on docking, minus
+``collision_penalty`` on a collision (or divergence). ``terminated`` on docked,
+collision or diverged; ``truncated`` at the profile's time limit. ``info`` holds
+the outcome name and the trial metrics (`proxops.sim.METRICS`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from proxops._rows import l1, l2
+from proxops.gnc import controllers
+from proxops.gnc.records import Command, NavState
+from proxops.sim import OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, step
+
+ENV_ID = "proxops/Docking-v0"
+
+OBS_DIM = 7
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """Every option of the docking environments (keyword arguments of `gymnasium.make`).
+
+    Attributes
+    ----------
+    profile, sensor, filter, approach : str
+        The model profile, position sensor, estimator and approach ("rbar" or "vbar"), as for `proxops run`.
+    dt_s, max_time_s : float or None
+        Time step and episode time limit, s (None: the profile's).
+    r0_lvlh_m : (3,) tuple or None
+        A fixed initial offset from the CW origin, m; None draws one per episode
+        uniformly in the box `r0_low_m` .. `r0_high_m` (the paper's grid by default).
+    progress_per_m, fuel_per_mps, dock_bonus, collision_penalty : float
+        Reward weights (see the module docstring).
+    """
+
+    profile: str = "physical"
+    sensor: str = "exact"
+    filter: str = "none"
+    approach: str = "rbar"
+    dt_s: float | None = None
+    max_time_s: float | None = None
+    r0_lvlh_m: tuple[float, float, float] | None = None
+    r0_low_m: tuple[float, float, float] = (2.54, -1.27, -0.94)
+    r0_high_m: tuple[float, float, float] = (12.7, 1.27, 0.94)
+    progress_per_m: float = 100.0
+    fuel_per_mps: float = 100.0
+    dock_bonus: float = 10.0
+    collision_penalty: float = 10.0
+
+    @classmethod
+    def from_kwargs(cls, kwargs: dict) -> "EnvOptions":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(kwargs) - known)
+        if unknown:
+            raise ValueError(f"{ENV_ID}: unknown option(s) {', '.join(unknown)}; available: {', '.join(sorted(known))}")
+        opts = cls(**kwargs)
+        opts.config()  # validates the names
+        return opts
+
+    def config(self) -> RunConfig:
+        from proxops.gnc.estimators import ESTIMATORS
+        from proxops.profiles import APPROACH_PORTS_M, PROFILES
+        from proxops.truth.sensors import SENSORS
+
+        for name, value, known in (("profile", self.profile, PROFILES), ("sensor", self.sensor, SENSORS),
+                                   ("filter", self.filter, ESTIMATORS), ("approach", self.approach, APPROACH_PORTS_M)):
+            if value not in known:
+                raise ValueError(f"{ENV_ID}: option {name}={value!r} is unknown; available: {', '.join(known)}")
+        for name in ("dt_s", "max_time_s"):
+            v = getattr(self, name)
+            if v is not None and not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{ENV_ID}: option {name} must be a positive finite number, got {v!r}")
+        for name in ("r0_lvlh_m", "r0_low_m", "r0_high_m"):
+            v = getattr(self, name)
+            if v is not None and (np.shape(v) != (3,) or not np.isfinite(np.asarray(v, dtype=float)).all()):
+                raise ValueError(f"{ENV_ID}: option {name} must be three finite numbers (m), got {v!r}")
+        if np.any(np.asarray(self.r0_low_m) > np.asarray(self.r0_high_m)):
+            raise ValueError(f"{ENV_ID}: option r0_low_m {self.r0_low_m} exceeds r0_high_m {self.r0_high_m}")
+        return RunConfig(profile=self.profile, sensor=self.sensor, filter=self.filter, approach=self.approach,
+                         dt_s=self.dt_s, max_time_s=self.max_time_s, arch="none")
+
+
+@dataclass(frozen=True)
+class _ActionController:
+    """The agent's delta-v commands, as a controller the engine's step can call."""
+
+    dv_lvlh_mps: np.ndarray
+    name: str = "agent"
+
+    def command(self, nav: NavState, memory) -> Command:
+        n = nav.r_lvlh_m.shape[0]
+        return Command(nav.v_lvlh_mps + self.dv_lvlh_mps, np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))
+
+
+class _Batch:
+    """The shared core: a model, a batched state of n environments, resets, rewards and observations."""
+
+    def __init__(self, opts: EnvOptions, n: int):
+        self.opts = opts
+        self.model = Model.build(opts.config())
+        self.n = n
+        self.limit = float(self.model.profile.thruster.max_command_mps)
+        self.state = None
+        self.engine_seed = 0
+        self.next_trial = 0
+        self.rng = np.random.default_rng()
+
+    def seed(self, seed: int | None) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.engine_seed = int(self.rng.integers(0, 2**62))
+        self.next_trial = 0
+
+    def fresh(self, m: int):
+        """Initial states of `m` new episodes (new initial offsets, new trial ids)."""
+        o = self.opts
+        if o.r0_lvlh_m is not None:
+            r0 = np.tile(np.asarray(o.r0_lvlh_m, dtype=np.float64), (m, 1))
+        else:
+            r0 = self.rng.uniform(np.asarray(o.r0_low_m, dtype=np.float64), np.asarray(o.r0_high_m, dtype=np.float64), (m, 3))
+        ids = self.next_trial + np.arange(m, dtype=np.int64)
+        self.next_trial += m
+        return init_state(self.model, r0, seed=self.engine_seed, trial_ids=ids)
+
+    def observe(self, state) -> np.ndarray:
+        nav = state.nav
+        r = np.where(nav["started"][:, None], nav["x_m"], nav["prior_m"])
+        return np.concatenate([r, nav["v_mps"], (state.step * self.model.dt_s)[:, None]], axis=1)
+
+    def check_actions(self, actions, shape) -> np.ndarray:
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != shape:
+            raise ValueError(f"{ENV_ID}: action must have shape {shape} (delta-v per axis, m/s), got {a.shape}")
+        bad = ~np.isfinite(a).reshape(-1, 3).all(axis=1)
+        if bad.any():
+            where = "" if len(shape) == 1 else f" for environment(s) {np.flatnonzero(bad)[:10].tolist()}"
+            raise ValueError(f"{ENV_ID}: action holds NaN or infinite values{where}; no environment was stepped")
+        return np.clip(a, -self.limit, self.limit).reshape(-1, 3)
+
+    def advance(self, state, dv):
+        """Step `state` with delta-v commands `dv`; returns (new state, reward, terminated, truncated)."""
+        port = self.model.port_lvlh_m
+        d_before = l2(state.r_lvlh_m - port)
+        new = step(self.model, state, _ActionController(dv))
+        o = self.opts
+        reward = o.progress_per_m * (d_before - l2(new.r_lvlh_m - port)) - o.fuel_per_mps * l1(new.telemetry.dv_lvlh_mps)
+        oc = new.outcome
+        reward = reward + np.where(oc == Outcome.DOCKED, o.dock_bonus, 0.0)
+        reward = reward - np.where((oc == Outcome.COLLISION) | (oc == Outcome.DIVERGED), o.collision_penalty, 0.0)
+        terminated = (oc == Outcome.DOCKED) | (oc == Outcome.COLLISION) | (oc == Outcome.DIVERGED)
+        return new, reward, terminated, oc == Outcome.TIMEOUT
+
+    def info(self, state, mask=None) -> dict:
+        """Outcome names and trial metrics of the environments (vector form: arrays with `_key` masks)."""
+        m = metrics(self.model, state)
+        out = {"outcome": np.array([OUTCOME_NAMES.get(int(c), "running") for c in state.outcome], dtype=object)}
+        out.update({k: np.asarray(v) for k, v in m.items()})
+        out["trial_id"] = state.trial_id.copy()
+        if mask is not None:
+            for k in list(out):
+                out["_" + k] = mask.copy()
+        return out
+
+
+OBS_BOUND = np.array([1e5, 1e5, 1e5, 1e3, 1e3, 1e3, 1e9])
+"""Observation bounds: +-100 km, +-1 km/s, time up to 1e9 s (far beyond any proximity operation)."""
+
+
+def _spaces(limit: float):
+    obs = spaces.Box(-OBS_BOUND * np.r_[np.ones(6), 0.0], OBS_BOUND, (OBS_DIM,), np.float64)
+    act = spaces.Box(-limit, limit, (3,), np.float64)
+    return obs, act
+
+
+class DockingEnv(gymnasium.Env):
+    """One docking episode at a time (see the module docstring for spaces and reward)."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, **options):
+        self._core = _Batch(EnvOptions.from_kwargs(options), 1)
+        self.observation_space, self.action_space = _spaces(self._core.limit)
+        self._done = True
+
+    @property
+    def options(self) -> EnvOptions:
+        return self._core.opts
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"{ENV_ID}: reset() takes no options (got {sorted(options)}); pass them to gymnasium.make")
+        if seed is not None or self._core.state is None:
+            self._core.seed(int(self.np_random.integers(0, 2**62)))
+        self._core.state = self._core.fresh(1)
+        self._done = bool(self._core.state.outcome[0] != Outcome.RUNNING)
+        return self._core.observe(self._core.state)[0], self._scalar_info()
+
+    def step(self, action):
+        core = self._core
+        if core.state is None:
+            raise RuntimeError(f"{ENV_ID}: call reset() before step()")
+        if self._done:
+            raise RuntimeError(f"{ENV_ID}: the episode has ended; call reset()")
+        dv = core.check_actions(action, (3,))
+        core.state, reward, term, trunc = core.advance(core.state, dv)
+        self._done = bool(term[0] or trunc[0])
+        return core.observe(core.state)[0], float(reward[0]), bool(term[0]), bool(trunc[0]), self._scalar_info()
+
+    def _scalar_info(self) -> dict:
+        info = self._core.info(self._core.state)
+        return {k: (v[0].item() if hasattr(v[0], "item") else v[0]) for k, v in info.items()}
+
+
+class DockingVectorEnv(VectorEnv):
+    """`num_envs` docking episodes advanced as one batched engine state, with next-step autoreset.
+
+    An environment that terminates or truncates is reset on the following
+    `step` (its action there is ignored and it returns its first observation,
+    reward 0), as `gymnasium.vector.AutoresetMode.NEXT_STEP` specifies.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, **options):
+        if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
+            raise ValueError(f"{ENV_ID}: num_envs must be a positive integer, got {num_envs!r}")
+        self.num_envs = int(num_envs)
+        self._core = _Batch(EnvOptions.from_kwargs(options), self.num_envs)
+        self.single_observation_space, self.single_action_space = _spaces(self._core.limit)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._pending = np.zeros(self.num_envs, bool)
+
+    @property
+    def options(self) -> EnvOptions:
+        return self._core.opts
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        if options:
+            raise ValueError(f"{ENV_ID}: reset() takes no options (got {sorted(options)}); pass them to gymnasium.make_vec")
+        core = self._core
+        if seed is not None or core.state is None:
+            core.seed(int(self.np_random.integers(0, 2**62)))
+        core.state = core.fresh(self.num_envs)
+        self._pending = core.state.outcome != Outcome.RUNNING
+        return core.observe(core.state), core.info(core.state, np.ones(self.num_envs, bool))
+
+    def step(self, actions):
+        core = self._core
+        if core.state is None:
+            raise RuntimeError(f"{ENV_ID}: call reset() before step()")
+        dv = core.check_actions(actions, (self.num_envs, 3))
+        reset = self._pending
+        n = self.num_envs
+        if reset.any():
+            idx = np.flatnonzero(reset)
+            go = np.flatnonzero(~reset)
+            moved, reward_go, term_go, trunc_go = core.advance(core.state.take(go), dv[go])
+            state = core.state.put(go, moved).put(idx, core.fresh(idx.size))
+            reward, term, trunc = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
+            reward[go], term[go], trunc[go] = reward_go, term_go, trunc_go
+        else:
+            state, reward, term, trunc = core.advance(core.state, dv)
+        core.state = state
+        ended = term | trunc
+        self._pending = ended | (reset & (state.outcome != Outcome.RUNNING))
+        return core.observe(state), reward, term, trunc, core.info(state, ended)
+
+
+class ControllerPolicy:
+    """A built-in (or registered) controller used as a policy of the vector environment.
+
+    Given observations (n, 7) it returns delta-v actions (n, 3): when an
+    environment's hold time has expired it calls the controller on a
+    `NavState` built from the observation, and commands the change from the
+    observed velocity to the controller's desired velocity; otherwise it
+    coasts (zero action). Call `reset(mask)` for environments that were reset.
+
+    Parameters
+    ----------
+    env : DockingVectorEnv or DockingEnv (unwrapped)
+    arch : str
+        A registered controller name ("deliberative", "reactive", ...).
+    """
+
+    def __init__(self, env, arch: str):
+        core = env.unwrapped._core
+        prof = core.model.profile
+        ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m, prof.controller_params.get(arch))
+        self.controller = controllers.make(arch, ctx)
+        self.dt_s = prof.dt_s
+        n = core.n
+        self._memory = self.controller.init_memory(n)
+        self._wait = np.zeros(n, np.int64)
+
+    def reset(self, mask) -> None:
+        mask = np.asarray(mask, bool).reshape(-1)
+        self._wait[mask] = 0
+        if self._memory:
+            fresh = self.controller.init_memory(int(mask.sum()))
+            self._memory = {k: _assign(a, mask, fresh[k]) for k, a in self._memory.items()}
+
+    def __call__(self, obs) -> np.ndarray:
+        obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
+        n = obs.shape[0]
+        act = np.zeros((n, 3))
+        due = self._wait <= 0
+        if due.any():
+            idx = np.flatnonzero(due)
+            r, v, t = obs[idx, :3], obs[idx, 3:6], obs[idx, 6]
+            steps = np.rint(t / self.dt_s).astype(np.int64)
+            nav = NavState(t, steps, r, v, np.ones(idx.size, bool), r.copy())
+            mem = {k: a[idx] for k, a in self._memory.items()}
+            cmd = self.controller.command(nav, mem)
+            act[idx] = np.where(cmd.fire[:, None], cmd.v_des_lvlh_mps - v, 0.0)
+            self._wait[idx] = np.maximum(np.asarray(cmd.hold_steps, np.int64), 1)
+            if cmd.memory is not None:
+                self._memory = {k: _assign(a, due, cmd.memory[k]) for k, a in self._memory.items()}
+        self._wait -= 1
+        return act
+
+
+def _assign(full, mask, part):
+    out = full.copy()
+    out[mask] = part
+    return out
+
+
+def _register() -> None:
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="proxops.gym:DockingEnv", vector_entry_point="proxops.gym:DockingVectorEnv")
+
+
+_register()
+
+__all__ = ["ENV_ID", "ControllerPolicy", "DockingEnv", "DockingVectorEnv", "EnvOptions"]

@@ -1,0 +1,118 @@
+"""The Gymnasium environments: API conformance, the engine's physics, batching, autoreset, bad input."""
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import proxops.gym as pg
+from proxops.sim import Model, RunConfig, init_state, step
+
+R0 = (2.54, 1.27, 0.94)
+
+
+def make_vec(n, **kw):
+    return gymnasium.make_vec(pg.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)
+
+
+def test_single_env_passes_the_gymnasium_checker():
+    env = gymnasium.make(pg.ENV_ID, profile="physical", sensor="laser", filter="kalman")
+    check_env(env.unwrapped, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert obs.shape == (7,) and obs.dtype == np.float64 and info["outcome"] == "running"
+    assert env.observation_space.contains(obs)
+
+
+def test_make_vec_uses_the_native_vector_env():
+    envs = make_vec(5)
+    assert isinstance(envs.unwrapped, pg.DockingVectorEnv)
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (5, 7)
+    assert envs.action_space.shape == (5, 3)
+
+
+def test_zero_actions_are_free_drift_through_the_engine():
+    # Coasting agents follow exactly what the engine's own `none` controller does.
+    envs = make_vec(3, r0_lvlh_m=R0, max_time_s=30.0).unwrapped
+    envs.reset(seed=5)
+    model = Model.build(RunConfig(arch="none", max_time_s=30.0))
+    ref = init_state(model, np.tile(R0, (3, 1)), seed=envs._core.engine_seed, trial_ids=np.arange(3))
+    for _ in range(50):
+        obs, reward, term, trunc, _ = envs.step(np.zeros((3, 3)))
+        ref = step(model, ref)
+    np.testing.assert_array_equal(envs._core.state.r_lvlh_m, ref.r_lvlh_m)
+    np.testing.assert_array_equal(obs[:, :3], ref.nav["x_m"])
+    np.testing.assert_allclose(obs[:, 6], 5.0)
+    # progress reward is the drop of the true distance to the port
+    assert reward.shape == (3,) and np.isfinite(reward).all()
+
+
+def test_vector_env_equals_single_envs():
+    opts = dict(profile="paper", sensor="laser", filter="kalman")
+    vec = make_vec(4, **opts).unwrapped
+    obs_v, _ = vec.reset(seed=11)
+    g = np.random.default_rng(0)
+    actions = g.uniform(-0.003, 0.003, (60, 4, 3))
+    outs = [vec.step(a)[0] for a in actions]
+    core = vec._core
+    for i in range(4):  # the same trial alone through the batched step gives the same bits
+        model = core.model
+        one = init_state(model, obs_v[i : i + 1, :3], seed=core.engine_seed, trial_ids=np.array([i]))
+        for k, a in enumerate(actions):
+            one = step(model, one, pg._ActionController(np.clip(a[i : i + 1], -core.limit, core.limit)))
+            np.testing.assert_array_equal(core.observe(one)[0], outs[k][i])
+
+
+def test_autoreset_next_step_and_docking_with_a_builtin_controller():
+    envs = make_vec(6, r0_lvlh_m=R0)
+    obs, _ = envs.reset(seed=2)
+    policy = pg.ControllerPolicy(envs, "deliberative")
+    outcomes, rewards = [], np.zeros(6)
+    pending = np.zeros(6, bool)
+    for _ in range(3000):
+        obs, r, term, trunc, info = envs.step(policy(obs))
+        assert (r[pending] == 0).all() and np.allclose(obs[pending, :3], R0)  # reset step: first observation
+        assert not (term[pending] | trunc[pending]).any()
+        rewards += np.where(pending, 0.0, r)
+        ended = term | trunc
+        outcomes += list(info["outcome"][ended])
+        assert (info["_outcome"] == ended).all()
+        policy.reset(ended)
+        pending = ended
+        if len(outcomes) >= 6:
+            break
+    assert outcomes[:6] == ["docked"] * 6
+    assert (rewards > 9.0).all()  # the docking bonus (10) plus net progress, less fuel
+
+
+def test_bad_input_is_a_clear_value_error():
+    envs = make_vec(4).unwrapped
+    envs.reset(seed=0)
+    before = envs._core.state
+    with pytest.raises(ValueError, match="shape"):
+        envs.step(np.zeros((3, 3)))
+    bad = np.zeros((4, 3))
+    bad[2, 1] = np.nan
+    with pytest.raises(ValueError, match=r"NaN.*\[2\]"):
+        envs.step(bad)
+    assert envs._core.state is before  # nothing was stepped: no environment corrupted
+    obs, *_ = envs.step(np.zeros((4, 3)))
+    assert np.isfinite(obs).all()
+    with pytest.raises(ValueError, match="wobble"):
+        gymnasium.make(pg.ENV_ID, wobble=3)
+    with pytest.raises(ValueError, match="sensor='sonar'"):
+        make_vec(2, sensor="sonar")
+    env = gymnasium.make(pg.ENV_ID).unwrapped
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(2))
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([0.0, np.inf, 0.0]))
+
+
+def test_actions_are_clipped_to_the_thruster_limit():
+    env = gymnasium.make(pg.ENV_ID, r0_lvlh_m=R0).unwrapped
+    env.reset(seed=1)
+    _, _, _, _, info = env.step(np.array([5.0, -5.0, 0.0]))
+    limit = env._core.model.profile.thruster.max_dv_per_burn_mps
+    assert info["fuel_l1_mps"] == pytest.approx(2 * limit, rel=1e-4)
