@@ -37,8 +37,8 @@ def main() -> None:
     full = CameraSensor(region_only=False)
     for range_m in (0.5, 2.5, 7.6, 12.7):
         r = np.array([[0.128 + range_m, 0.02 * range_m, -0.01 * range_m]])
-        fr = _rate(lambda: sensor.measure(r, None, None, 0), n)
-        ffr = _rate(lambda: full.measure(r, None, None, 0), max(n // 10, 3))
+        fr = _rate(lambda r=r: sensor.measure(r, None, None, 0), n)
+        ffr = _rate(lambda r=r: full.measure(r, None, None, 0), max(n // 10, 3))
         print(f"sense step @ {range_m:5.1f} m region : {fr:8.1f} steps/s ({1e3 / fr:6.2f} ms)   full frame: {ffr:6.1f} steps/s ({1e3 / ffr:6.2f} ms)")
     pnp = CameraPnPSensor()
     r = np.array([[0.128 + 2.5, 0.05, -0.03]])

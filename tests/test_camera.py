@@ -31,7 +31,7 @@ RANGES_M = (2.5, 7.6, 12.7)
 def sensor():
     s = CameraSensor()
     try:
-        s.renderer
+        _ = s.renderer
     except RuntimeError as exc:
         pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
     return s

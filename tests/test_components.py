@@ -153,7 +153,7 @@ def test_mems_imu_reports_burns_with_errors_of_the_stated_size():
     assert (rep[: n // 2] == 0.0).all()
     err = rep[n // 2 :] - dv[n // 2 :]
     tau = 0.01 / imu.thrust_accel_mps2
-    # y and z: bias * tau plus white noise vrw * sqrt(tau); x adds the scale-factor error
+    # y and z: bias * tau plus white noise of sigma vrw * sqrt(tau); x adds the scale-factor error
     expect_yz = np.sqrt((imu.bias_mps2 * tau) ** 2 + imu.vrw_mps_per_sqrt_s**2 * tau)
     assert abs(np.std(err[:, 1]) / expect_yz - 1) < 0.05
     expect_x = np.sqrt(expect_yz**2 + (imu.scale_error * 0.01) ** 2)

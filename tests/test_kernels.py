@@ -67,3 +67,28 @@ def test_whole_trials_identical_with_and_without_numba():
         out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
         runs.append(json.loads(out.stdout))
     assert runs[0] == runs[1]
+
+
+def test_imu_kernel_equals_numpy():
+    from proxops.truth import imu as imu_mod
+
+    imu = imu_mod.MemsIMU()
+    g = np.random.default_rng(2)
+    n = 20000
+    dv = g.normal(size=(n, 3)) * g.choice([0.0, 1e-6, 1e-3, 0.02], (n, 1))
+    dv[::5, 1:] = 0.0  # single-axis burns
+    scale, bias = g.normal(size=(n, 3)) * 1e-3, g.normal(size=(n, 3)) * 3e-5
+    u = g.uniform(-1, 1, (n, 3))
+    assert imu_mod._report is not imu_mod.MemsIMU.report_numpy
+    np.testing.assert_array_equal(imu.report_numpy(dv, scale, bias, u), imu_mod._report(imu, dv, scale, bias, u))
+
+
+def test_physical_thruster_kernel_equals_numpy():
+    th = thrusters.PhysicalThruster()
+    g = np.random.default_rng(3)
+    n = 30000
+    dv = g.normal(size=(n, 3)) * g.choice([0.0, 0.5 * th.min_impulse_mps, 2 * th.min_impulse_mps, 1e-3, 0.1], (n, 3))
+    dv[::11] = th.min_impulse_mps  # the threshold itself fires
+    u = g.uniform(-1, 1, (n, 6))
+    assert thrusters._physical_thruster is not thrusters.PhysicalThruster.apply_numpy
+    np.testing.assert_array_equal(th.apply_numpy(dv, u), thrusters._physical_thruster(th, dv, u))

@@ -10,6 +10,7 @@ import numpy as np
 
 from proxops._jit import select
 
+
 def l1(a: np.ndarray) -> np.ndarray:
     """Per-row L1 norm of an (n, 3) array."""
     b = np.abs(a)

@@ -30,7 +30,7 @@ def parse_ic(text: str, units: str) -> np.ndarray:
     try:
         vals = [float(p) for p in parts]
     except ValueError:
-        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
+        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint="'--ic'") from None
     if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
         raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
     # divide by the per-metre count for round values (1270 cm -> exactly 12.7 m)

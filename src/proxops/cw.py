@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 MU_EARTH_M3PS2 = 3.986004418e14
 """Earth's standard gravitational parameter (m^3/s^2)."""
 

@@ -78,7 +78,7 @@ class EnvOptions:
     collision_penalty: float = 10.0
 
     @classmethod
-    def from_kwargs(cls, kwargs: dict) -> "EnvOptions":
+    def from_kwargs(cls, kwargs: dict) -> EnvOptions:
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:

@@ -43,10 +43,10 @@ class Profile:
     keepout_radius_m: float | None = None
     """Penetrating this sphere around the CW origin (the target body) is a collision."""
 
-    def with_dt(self, dt_s: float | None) -> "Profile":
+    def with_dt(self, dt_s: float | None) -> Profile:
         return self if dt_s is None else replace(self, dt_s=dt_s)
 
-    def with_approach(self, approach: str) -> "Profile":
+    def with_approach(self, approach: str) -> Profile:
         """The same profile with the docking port facing +x ("rbar") or +y ("vbar")."""
         if approach not in APPROACH_PORTS_M:
             raise KeyError(f"unknown approach {approach!r}; available: {', '.join(APPROACH_PORTS_M)}")

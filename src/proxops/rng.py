@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from proxops._jit import select
+
 SUBSYSTEMS = ("sensor", "thruster", "dispersion", "imu")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
 
@@ -106,9 +107,12 @@ class Stream:
     def uniform(self, step, k: int) -> np.ndarray:
         if k > self.max_draws:
             raise ValueError(f"at most {self.max_draws} draws per step, asked for {k}")
-        steps = np.broadcast_to(np.asarray(step, dtype=np.int64), self.keys.shape)
-        if steps.size and steps.min() < 0:
-            raise ValueError("steps must be non-negative")
+        if isinstance(step, np.ndarray) and step.dtype == np.int64 and step.shape == self.keys.shape:
+            steps = step  # the engine's per-trial steps (never negative)
+        else:
+            steps = np.broadcast_to(np.asarray(step, dtype=np.int64), self.keys.shape)
+            if steps.size and steps.min() < 0:
+                raise ValueError("steps must be non-negative")
         return _uniform(self.keys, steps, k, self.max_draws)
 
     def symmetric(self, step, k: int, offset: int = 0) -> np.ndarray:
@@ -121,6 +125,6 @@ class Stream:
         radius = np.sqrt(-2.0 * np.log(1.0 - u[:, :k]))  # 1 - u lies in (0, 1]
         return radius * np.cos(2.0 * np.pi * u[:, k:])
 
-    def take(self, index: np.ndarray) -> "Stream":
+    def take(self, index: np.ndarray) -> Stream:
         """The stream restricted to a subset of trials (index or boolean mask)."""
         return Stream(self.keys[index], self.max_draws)

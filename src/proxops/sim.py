@@ -41,6 +41,8 @@ class Outcome(IntEnum):
 
 OUTCOME_NAMES = {o.value: o.name.lower() for o in Outcome if o is not Outcome.RUNNING}
 
+_RUNNING, _DOCKED, _COLLISION, _TIMEOUT, _DIVERGED = (int(o) for o in Outcome)  # plain ints for the hot loop
+
 METRICS = (
     "time_s",
     "fuel_l1_mps",
@@ -103,7 +105,7 @@ class Model:
     max_steps: int
 
     @classmethod
-    def build(cls, cfg: RunConfig, *, sensor=None, controller=None) -> "Model":
+    def build(cls, cfg: RunConfig, *, sensor=None, controller=None) -> Model:
         prof = cfg.resolved_profile()
         max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
         ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m,
@@ -131,7 +133,6 @@ class Model:
         return controllers.mode_names(self.controller)
 
 
-@dataclass(frozen=True)
 class Telemetry:
     """What happened in the step just taken, per trial of the state ((n_trials, ...) arrays).
 
@@ -143,36 +144,70 @@ class Telemetry:
         Truth at that step, the velocity after its burn.
     est_r_lvlh_m, est_v_lvlh_mps : (n, 3)
         The navigation estimate the controller acted on (velocity after the reported burn).
+    mode : (n,) int8
+        The controller's mode (index into `Model.mode_names`): of this step's command, or of the last one while it holds.
     dv_lvlh_mps : (n, 3)
         Delivered velocity change (0 where no burn).
     fire : (n,) bool
         The thrusters delivered a non-zero change.
-    mode : (n,) int8
-        The controller's mode (index into `Model.mode_names`): of this step's command, or of the last one while it holds.
     meas_lvlh_m : (n, 3)
         The raw measurement (NaN where none was taken or it dropped out).
     dropout : (n,) int8
         `Dropout` code of a due measurement that did not arrive (0 otherwise).
+
+    The last four are built from the due trials' values when first read, so a
+    run that records nothing pays nothing for them.
     """
 
-    step: np.ndarray
-    r_lvlh_m: np.ndarray
-    v_lvlh_mps: np.ndarray
-    est_r_lvlh_m: np.ndarray
-    est_v_lvlh_mps: np.ndarray
-    dv_lvlh_mps: np.ndarray
-    fire: np.ndarray
-    mode: np.ndarray
-    meas_lvlh_m: np.ndarray
-    dropout: np.ndarray
+    __slots__ = ("step", "r_lvlh_m", "v_lvlh_mps", "est_r_lvlh_m", "est_v_lvlh_mps", "mode", "_n", "_sel", "_due", "_cache")
+
+    def __init__(self, step, r, v, est_r, est_v, mode, n, sel=None, dv=None, meas=None):
+        self.step, self.r_lvlh_m, self.v_lvlh_mps = step, r, v
+        self.est_r_lvlh_m, self.est_v_lvlh_mps, self.mode = est_r, est_v, mode
+        self._n, self._sel, self._due, self._cache = n, sel, (dv, meas), {}
+
+    def _due_part(self, j: int):
+        dv, meas = self._due
+        if j == 0:
+            return dv
+        if j == 1:
+            return np.where(meas.valid[:, None], meas.r_lvlh_m, np.nan)
+        return np.where(meas.valid, 0, meas.reason).astype(np.int8)
+
+    def _full(self, j: int, fill, dtype, width: int | None):
+        if j not in self._cache:
+            shape = (self._n,) if width is None else (self._n, width)
+            out = np.full(shape, fill, dtype)
+            if self._sel is not None:
+                out[self._sel] = self._due_part(j)
+            self._cache[j] = out
+        return self._cache[j]
+
+    @property
+    def dv_lvlh_mps(self) -> np.ndarray:
+        return self._full(0, 0.0, np.float64, 3)
+
+    @property
+    def fire(self) -> np.ndarray:
+        return l1(self.dv_lvlh_mps) > 0.0
+
+    @property
+    def meas_lvlh_m(self) -> np.ndarray:
+        return self._full(1, np.nan, np.float64, 3)
+
+    @property
+    def dropout(self) -> np.ndarray:
+        return self._full(2, 0, np.int8, None)
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class State:
     """The batched state of n trials: truth, navigation, controller memory, counters, RNG keys.
 
-    Every array has n_trials first. `step` never mutates a State; it returns a new one.
-    Trials whose `outcome` is not RUNNING are frozen.
+    Every array has n_trials first. `step` never mutates a State or its arrays; it
+    returns a new one (treat a State as immutable: it is a plain slotted record
+    rather than a frozen one because it is built at every step). Trials whose
+    `outcome` is not RUNNING are frozen.
     """
 
     trial_id: np.ndarray
@@ -195,28 +230,28 @@ class State:
     def __len__(self) -> int:
         return self.trial_id.size
 
-    def take(self, index) -> "State":
-        """The trials selected by `index` (integer indices or a boolean mask), as a new State."""
-        tel = self.telemetry
-        return State(
-            **{name: _take(getattr(self, name), index) for name in _STATE_ARRAYS},
-            telemetry=None if tel is None else Telemetry(**{k: getattr(tel, k)[index] for k in tel.__dataclass_fields__}),
-        )
+    def take(self, index) -> State:
+        """The trials selected by `index` (integer indices or a boolean mask), as a new State (telemetry dropped)."""
+        return State(**{name: _take(getattr(self, name), index) for name in _STATE_ARRAYS})
 
     @staticmethod
-    def concat(states: list["State"]) -> "State":
+    def concat(states: list[State]) -> State:
         """Stack states of the same model (telemetry dropped)."""
         return State(**{name: _concat([getattr(s, name) for s in states]) for name in _STATE_ARRAYS})
 
-    def put(self, index: np.ndarray, rows: "State") -> "State":
+    def put(self, index: np.ndarray, rows: State) -> State:
         """A new State with the trials at `index` (integer indices) replaced by `rows` (telemetry dropped)."""
         return State(**{name: _put(getattr(self, name), index, getattr(rows, name)) for name in _STATE_ARRAYS})
 
+
+_ALL = slice(None)
 
 _STATE_ARRAYS = tuple(f for f in State.__dataclass_fields__ if f != "telemetry")
 
 
 def _take(value, index):
+    if isinstance(index, slice) and index == _ALL:
+        return value
     return {k: a[index] for k, a in value.items()} if isinstance(value, dict) else value[index]
 
 
@@ -277,24 +312,44 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         n_dropouts=np.zeros(n, np.int64),
         outcome=np.zeros(n, np.int8),
     )
-    return replace(state, outcome=_decide(model, state, np.ones(n, bool)))
+    return replace(state, outcome=_decide(model, state.r_lvlh_m, state.v_lvlh_mps, state.step, state.next_due, state.outcome, None))
 
 
-def _decide(model: Model, s: State, running: np.ndarray) -> np.ndarray:
+def _decide(model: Model, r, v, steps, next_due, outcome, running) -> np.ndarray:
     """Outcome codes after a step: capture and collision on the truth, then the time limit.
 
-    The `paper` profile tests capture only when a trial's controller is due (after each
+    `running` is the mask of trials still running, or None when all are. The `paper`
+    profile tests capture only when a trial's controller is due (after each
     Sense-Plan-Act cycle); the `physical` profile at every step.
     """
     prof = model.profile
-    out = s.outcome.copy()
-    check = running if prof.capture_every_step else running & (s.next_due == s.step)
-    if check.any():
+    out = outcome
+    if prof.capture_every_step:
+        check = running
+    else:
+        check = next_due == steps if running is None else running & (next_due == steps)
+    if check is not None and not check.any():
+        pass
+    elif check is None or check.all():
+        docked, hit = _contact(prof, r, v, model.port_lvlh_m)
+        if docked.any() or hit.any():
+            out = out.copy()
+            out[hit] = _COLLISION
+            out[docked] = _DOCKED
+    else:
         idx = np.flatnonzero(check)
-        docked, hit = _contact(prof, s.r_lvlh_m[idx], s.v_lvlh_mps[idx], model.port_lvlh_m)
-        out[idx[hit]] = Outcome.COLLISION
-        out[idx[docked]] = Outcome.DOCKED
-    out[running & (out == Outcome.RUNNING) & (s.step >= model.max_steps)] = Outcome.TIMEOUT
+        docked, hit = _contact(prof, r[idx], v[idx], model.port_lvlh_m)
+        if docked.any() or hit.any():
+            out = out.copy()
+            out[idx[hit]] = _COLLISION
+            out[idx[docked]] = _DOCKED
+    if steps.max() >= model.max_steps:
+        late = (steps >= model.max_steps) & (out == _RUNNING)
+        if running is not None:
+            late &= running
+        if late.any():
+            out = out.copy() if out is outcome else out
+            out[late] = _TIMEOUT
     return out
 
 
@@ -309,7 +364,7 @@ def _contact(prof, r, v, port):
 
 
 def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
-    if isinstance(sel, slice):
+    if sel is _ALL:
         return part
     out = full.copy()
     out[sel] = part
@@ -317,6 +372,8 @@ def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
 
 
 def _scatter_dict(full: dict, sel, part: dict) -> dict:
+    if sel is _ALL:
+        return part
     return {k: _scatter(full[k], sel, part[k]) for k in full}
 
 
@@ -339,17 +396,15 @@ def step(model: Model, state: State, controller=None) -> State:
     ctrl = model.controller if controller is None else controller
     prof, dt = model.profile, model.dt_s
     k = state.step
-    running = state.outcome == Outcome.RUNNING
-    due = running & (state.next_due == k)
+    running = (state.outcome == _RUNNING) if state.outcome.any() else None  # None: every trial is running
+    due = state.next_due == k if running is None else running & (state.next_due == k)
     n = len(state)
     r, v, nav, cmem = state.r_lvlh_m, state.v_lvlh_mps, state.nav, state.ctrl
-    dv = np.zeros((n, 3))
-    meas_r = np.full((n, 3), np.nan)
-    reason = np.zeros(n, np.int8)
     mode, next_due = state.mode, state.next_due
     fuel_l1, fuel_l2, n_burns, n_dropouts = state.fuel_l1_mps, state.fuel_l2_mps, state.n_burns, state.n_dropouts
+    sel = None
     if due.any():
-        sel = slice(None) if due.all() else np.flatnonzero(due)
+        sel = _ALL if due.all() else np.flatnonzero(due)
         r_d, v_d, k_d = r[sel], v[sel], k[sel]
         meas = model.sensor.measure(r_d, v_d, Stream(state.keys["sensor"][sel]), k_d)
         nav_d = model.navigator.sense(_take(nav, sel), meas)
@@ -362,37 +417,43 @@ def step(model: Model, state: State, controller=None) -> State:
         nav_d = model.navigator.burn(nav_d, dv_rep)
         dv_l1 = l1(dv_d)
         v = _scatter(v, sel, v_new)
-        dv = _scatter(dv, sel, dv_d)
         nav = _scatter_dict(nav, sel, nav_d)
         if cmd.memory is not None:
             cmem = _scatter_dict(cmem, sel, cmd.memory)
-        meas_r = _scatter(meas_r, sel, np.where(meas.valid[:, None], meas.r_lvlh_m, np.nan))
-        reason = _scatter(reason, sel, np.where(meas.valid, 0, meas.reason).astype(np.int8))
         mode = _scatter(mode, sel, np.asarray(cmd.mode, np.int8))
         next_due = _scatter(next_due, sel, k_d + np.maximum(np.asarray(cmd.hold_steps, np.int64), 1))
         fuel_l1 = _scatter(fuel_l1, sel, fuel_l1[sel] + dv_l1)
         fuel_l2 = _scatter(fuel_l2, sel, fuel_l2[sel] + l2(dv_d))
         n_burns = _scatter(n_burns, sel, n_burns[sel] + (dv_l1 > 0.0))
         n_dropouts = _scatter(n_dropouts, sel, n_dropouts[sel] + ~meas.valid)
-    tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], dv, l1(dv) > 0.0, mode, meas_r, reason)
+        tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], mode, n, sel, dv_d, meas)
+    else:
+        tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], mode, n)
 
     # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical)
     r_next, v_next = model.propagator.step(r, v)
     nav_next = nav if prof.frozen_velocity else model.navigator.propagate(nav)
-    if not running.all():  # finished trials stay as they were
-        r_next = np.where(running[:, None], r_next, r)
-        v_next = np.where(running[:, None], v_next, v)
+    outcome = state.outcome
+    if running is None:
+        k_next = k + 1
+    else:  # finished trials stay as they were
+        col = running[:, None]
+        r_next, v_next = np.where(col, r_next, r), np.where(col, v_next, v)
         nav_next = {key: np.where(running.reshape((-1,) + (1,) * (a.ndim - 1)), a, nav[key]) for key, a in nav_next.items()}
-    new = State(
-        trial_id=state.trial_id, step=np.where(running, k + 1, k), r_lvlh_m=r_next, v_lvlh_mps=v_next, nav=nav_next,
+        k_next = np.where(running, k + 1, k)
+    if not (np.isfinite(r_next).all() and np.isfinite(v_next).all()):
+        diverged = ~np.isfinite(l1(r_next) + l1(v_next))
+        if running is not None:
+            diverged &= running
+        outcome = outcome.copy()
+        outcome[diverged] = _DIVERGED
+        running = outcome == _RUNNING
+    outcome = _decide(model, r_next, v_next, k_next, next_due, outcome, running)
+    return State(
+        trial_id=state.trial_id, step=k_next, r_lvlh_m=r_next, v_lvlh_mps=v_next, nav=nav_next,
         ctrl=cmem, imu=state.imu, keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel_l1,
-        fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=state.outcome, telemetry=tel,
+        fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=outcome, telemetry=tel,
     )
-    diverged = running & ~np.isfinite(l1(r_next) + l1(v_next))
-    outcome = state.outcome.copy()
-    outcome[diverged] = Outcome.DIVERGED
-    new = replace(new, outcome=outcome)
-    return replace(new, outcome=_decide(model, new, running & ~diverged))
 
 
 def _check_command(cmd: Command, n: int) -> None:
@@ -468,8 +529,8 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     record_mask = np.broadcast_to(np.asarray(record, bool), (n,))
     rec = Recorder(model) if record_mask.any() else None
     while True:
-        done = s.outcome != Outcome.RUNNING
-        if done.any():  # store the finished trials' results, drop them from the working set
+        if s.outcome.any():  # store the finished trials' results, drop them from the working set
+            done = s.outcome != _RUNNING
             idx, fin = pos[done], s.take(done)
             outcome[idx], r_final[idx], v_final[idx] = fin.outcome, fin.r_lvlh_m, fin.v_lvlh_mps
             for m, vals in metrics(model, fin).items():

@@ -58,6 +58,9 @@ class Navigator:
 
     def propagate(self, mem: dict) -> dict:
         """Predict the position estimate and dead-reckon the velocity over one dt (CW transition)."""
+        if mem["started"].all():  # the common case: every trial has its fix (no prior to carry)
+            r_new, v_new = cw6(mem["x_m"], mem["v_mps"], self._phi_t)
+            return {**mem, "v_mps": v_new, "x_m": r_new}
         started = mem["started"][:, None]
         r_new, v_new = cw6(self.best_position(mem), mem["v_mps"], self._phi_t)
         return {

@@ -81,7 +81,7 @@ def _cells_html(cells: list[dict]) -> str:
         sens = c["sensor"] + ("" if c["filter"] == "none" else "+" + c["filter"])
         cls = "ok" if c["capture_rate"] == 1 else "bad"
 
-        def mse(k):
+        def mse(k, c=c):
             v, se = c[k], c[k + "__se"]
             return _fmt(v) + ("" if se is None else f" &plusmn; {se:.2f}")
 

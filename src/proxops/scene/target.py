@@ -129,7 +129,7 @@ class TargetModel:
         return [m.name for m in self.materials].index(name)
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "<dict>") -> "TargetModel":
+    def from_dict(cls, d: dict, source: str = "<dict>") -> TargetModel:
         """Validate a parsed description (see the module docstring); errors name the field and `source`."""
         return _parse(d, source)
 

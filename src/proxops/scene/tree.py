@@ -13,8 +13,8 @@ Conventions: a pose maps child coordinates to parent coordinates,
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 
@@ -60,13 +60,13 @@ def matrix_to_quat(rot) -> np.ndarray:
         q = np.array([0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s])
     else:
         i = k - 1
-        j, l = (i + 1) % 3, (i + 2) % 3
-        s = 2.0 * np.sqrt(max(1.0 + m[i, i] - m[j, j] - m[l, l], 0.0))
+        j, kk = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(max(1.0 + m[i, i] - m[j, j] - m[kk, kk], 0.0))
         q = np.empty(4)
-        q[0] = (m[l, j] - m[j, l]) / s
+        q[0] = (m[kk, j] - m[j, kk]) / s
         q[1 + i] = 0.25 * s
         q[1 + j] = (m[j, i] + m[i, j]) / s
-        q[1 + l] = (m[l, i] + m[i, l]) / s
+        q[1 + kk] = (m[kk, i] + m[i, kk]) / s
     q /= np.linalg.norm(q)
     return q if q[0] >= 0 else -q
 
@@ -96,11 +96,11 @@ class Pose:
         object.__setattr__(self, "rotation", r)
 
     @classmethod
-    def from_wxyz(cls, position_m, wxyz) -> "Pose":
+    def from_wxyz(cls, position_m, wxyz) -> Pose:
         return cls(position_m, quat_to_matrix(wxyz))
 
     @classmethod
-    def from_matrix(cls, t) -> "Pose":
+    def from_matrix(cls, t) -> Pose:
         t = np.asarray(t, dtype=np.float64)
         if t.shape != (4, 4):
             raise ValueError(f"transform must have shape (4, 4), got {t.shape}")
@@ -117,11 +117,11 @@ class Pose:
         t[:3, 3] = self.position_m
         return t
 
-    def __matmul__(self, other: "Pose") -> "Pose":
+    def __matmul__(self, other: Pose) -> Pose:
         """``a @ b``: apply b, then a (b is expressed in a's frame)."""
         return Pose(self.rotation @ other.position_m + self.position_m, self.rotation @ other.rotation)
 
-    def inverse(self) -> "Pose":
+    def inverse(self) -> Pose:
         rt = self.rotation.T
         return Pose(-rt @ self.position_m, rt)
 
@@ -132,7 +132,7 @@ class Pose:
             raise ValueError(f"points must have shape (n, 3), got {pts.shape}")
         return pts @ self.rotation.T + self.position_m
 
-    def isclose(self, other: "Pose", atol: float = 1e-9) -> bool:
+    def isclose(self, other: Pose, atol: float = 1e-9) -> bool:
         return bool(np.allclose(self.matrix(), other.matrix(), atol=atol))
 
 
@@ -161,7 +161,7 @@ class SceneNode:
 
     __slots__ = ("name", "parent", "local", "children", "meta")
 
-    def __init__(self, name: str, parent: "SceneNode | None", local: Pose, meta: dict | None = None):
+    def __init__(self, name: str, parent: SceneNode | None, local: Pose, meta: dict | None = None):
         self.name = name
         self.parent = parent
         self.local = local
@@ -184,7 +184,7 @@ class SceneNode:
             node = node.parent
         return pose
 
-    def ancestors(self) -> Iterator["SceneNode"]:
+    def ancestors(self) -> Iterator[SceneNode]:
         node = self.parent
         while node is not None:
             yield node

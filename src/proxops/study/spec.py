@@ -161,7 +161,7 @@ class StudySpec(_Frozen):
             rows.append((a, lat, cross) if self.approach == "rbar" else (lat, a, cross))
         return np.array(rows, dtype=np.float64)
 
-    def with_profiles(self, profiles: list[str]) -> "StudySpec":
+    def with_profiles(self, profiles: list[str]) -> StudySpec:
         return self.model_copy(update={"profiles": list(profiles)})
 
     def canonical_json(self) -> str:

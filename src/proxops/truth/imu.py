@@ -12,9 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops._jit import select
 from proxops._rows import l1
 from proxops.rng import Stream
 
+_SQRT3 = float(np.sqrt(3.0))
 _CONSTANTS_STEP = 2**40
 """The stream step whose draws fix each trial's constant IMU errors (no trial runs this many steps)."""
 
@@ -39,12 +41,14 @@ class MemsIMU:
     Each burn of delivered change ``dv`` (per axis) lasts ``tau = max_axis |dv| / thrust_accel``
     and is reported as::
 
-        dv_reported = dv * (1 + s) + b * tau + vrw * sqrt(tau) * N(0, 1)
+        dv_reported = dv * (1 + s) + b * tau + vrw * sqrt(tau) * w
 
     per axis, with a scale-factor error ``s ~ N(0, scale_error)`` and a bias
     ``b ~ N(0, bias_mps2)`` fixed per trial and axis (the turn-on bias of one
-    mission) and fresh white noise per burn (velocity random walk). A step
-    without a burn reports nothing.
+    mission) and fresh white noise ``w`` per burn and axis (velocity random
+    walk) of unit variance, drawn uniformly on [-sqrt 3, sqrt 3] like the
+    thruster's and laser's errors (a Gaussian per step would cost a cosine per
+    draw, the largest item of a reactive step). A step without a burn reports nothing.
 
     The defaults are datasheet figures of the high-end MEMS IMUs flown on small
     satellites (the Analog Devices ADIS16495 class): velocity random walk
@@ -80,8 +84,41 @@ class MemsIMU:
 
     def report(self, dv_lvlh_mps: np.ndarray, memory: dict, stream: Stream, step) -> np.ndarray:
         """The reported delta-v (n_trials, 3) of the delivered `dv_lvlh_mps` (n_trials, 3)."""
+        return _report(self, dv_lvlh_mps, memory["imu_scale"], memory["imu_bias_mps2"], stream.symmetric(step, 3))
+
+    def report_numpy(self, dv_lvlh_mps, scale, bias_mps2, u) -> np.ndarray:
+        """The plain numpy path of `report`, given three U(-1, 1) draws per trial."""
         b = np.abs(dv_lvlh_mps)
         tau = (np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2]) / self.thrust_accel_mps2)[:, None]
-        noise = self.vrw_mps_per_sqrt_s * np.sqrt(tau) * stream.normal(step, 3)
-        rep = dv_lvlh_mps * (1.0 + memory["imu_scale"]) + memory["imu_bias_mps2"] * tau + noise
+        noise = (_SQRT3 * self.vrw_mps_per_sqrt_s) * np.sqrt(tau) * u
+        rep = dv_lvlh_mps * (1.0 + scale) + bias_mps2 * tau + noise
         return np.where((l1(dv_lvlh_mps) > 0.0)[:, None], rep, 0.0)
+
+
+def _make_report_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(dv, scale, bias, u, accel, c, out):  # pragma: no cover - compiled
+        # the numpy path's arithmetic in the same order, so both give identical bits
+        for i in range(dv.shape[0]):
+            b0, b1, b2 = abs(dv[i, 0]), abs(dv[i, 1]), abs(dv[i, 2])
+            if (b0 + b1) + b2 > 0.0:
+                tau = max(max(b0, b1), b2) / accel
+                amp = c * np.sqrt(tau)
+                for a in range(3):
+                    out[i, a] = (dv[i, a] * (1.0 + scale[i, a]) + bias[i, a] * tau) + amp * u[i, a]
+            else:
+                for a in range(3):
+                    out[i, a] = 0.0
+
+    def report(imu, dv, scale, bias, u):
+        out = np.empty_like(dv)
+        kernel(np.ascontiguousarray(dv), np.ascontiguousarray(scale), np.ascontiguousarray(bias), u,
+               imu.thrust_accel_mps2, _SQRT3 * imu.vrw_mps_per_sqrt_s, out)
+        return out
+
+    return report
+
+
+_report = select(MemsIMU.report_numpy, _make_report_numba)

@@ -17,7 +17,6 @@ import numpy as np
 from proxops.rng import Stream
 from proxops.units import IN_M
 
-
 SENSORS = {
     "exact": "perfect position knowledge, no noise, no dropouts",
     "laser": "the paper's laser range finder (two-step uniform noise)",
@@ -103,7 +102,7 @@ class LaserSensor:
     name: str = "laser"
 
     @classmethod
-    def from_paper_error(cls, error: float, dropout_prob: float = 0.0) -> "LaserSensor":
+    def from_paper_error(cls, error: float, dropout_prob: float = 0.0) -> LaserSensor:
         """The paper's single error level `error` (additive in inches, multiplicative as a fraction)."""
         return cls(abs_error_m=error * IN_M, rel_error=error, dropout_prob=dropout_prob)
 

@@ -133,10 +133,39 @@ class PhysicalThruster:
 
     def apply(self, dv_cmd_lvlh_mps: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Delivered velocity change (n_trials, 3) for the commanded change, given six U(-1, 1) draws per trial."""
+        return _physical_thruster(self, dv_cmd_lvlh_mps, u)
+
+    def apply_numpy(self, dv_cmd_lvlh_mps: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """The plain numpy path of `apply`."""
         fire = np.abs(dv_cmd_lvlh_mps) >= self.min_impulse_mps
         dv = np.clip(dv_cmd_lvlh_mps, -self.max_dv_per_burn_mps, self.max_dv_per_burn_mps)
         dv = dv * (1.0 + self.rel_error * u[:, :3]) + self.abs_error_mps * u[:, 3:]
         return np.where(fire, dv, 0.0)
 
+
+def _make_physical_thruster_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(dv_cmd, u, m, rel, abs_err, vmax, out):  # pragma: no cover - compiled
+        # the numpy path's arithmetic in the same order, so both give identical bits
+        for i in range(dv_cmd.shape[0]):
+            for a in range(3):
+                c = dv_cmd[i, a]
+                if abs(c) >= m:
+                    d = min(max(c, -vmax), vmax)
+                    out[i, a] = d * (1.0 + rel * u[i, a]) + abs_err * u[i, 3 + a]
+                else:
+                    out[i, a] = 0.0
+
+    def apply(th, dv_cmd, u):
+        out = np.empty_like(dv_cmd)
+        kernel(np.ascontiguousarray(dv_cmd), u, th.min_impulse_mps, th.rel_error, th.abs_error_mps, th.max_dv_per_burn_mps, out)
+        return out
+
+    return apply
+
+
+_physical_thruster = select(PhysicalThruster.apply_numpy, _make_physical_thruster_numba)
 
 Thruster = PaperThruster | PhysicalThruster

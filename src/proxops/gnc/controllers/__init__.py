@@ -21,9 +21,10 @@ factory receives it as ``ctx.params`` (None when the profile has none).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Callable, Protocol
+from typing import Protocol
 
 import numpy as np
 

@@ -9,6 +9,7 @@ port; Act then coasts for the burn's duration before sensing again.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -70,7 +71,7 @@ class Deliberative:
         """True: the engine hands the planner the exact position (`NavState.r_plan_lvlh_m`), as the paper's code did."""
         return self.params.plan_from_fix
 
-    @property
+    @cached_property
     def hold_steps(self) -> np.ndarray:
         p, dt = self.params, self.ctx.dt_s
         if p.paper_step_count:

@@ -8,6 +8,7 @@ weights are in inches, as the paper's constants assume.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class Reactive:
     def init_memory(self, n_trials):
         return {}
 
-    @property
+    @cached_property
     def axes(self) -> tuple[int, int, int]:
         """(approach, first lateral, second lateral) axis indices."""
         a = int(np.argmax(np.abs(self.ctx.port_lvlh_m)))

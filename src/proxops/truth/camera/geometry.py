@@ -44,7 +44,7 @@ class Intrinsics:
             raise ValueError(f"focal lengths must be positive, got fx={self.fx_px}, fy={self.fy_px}")
 
     @classmethod
-    def from_fov(cls, width_px: int = 1600, height_px: int = 900, hfov_deg: float = 96.0, vfov_deg: float = 71.0) -> "Intrinsics":
+    def from_fov(cls, width_px: int = 1600, height_px: int = 900, hfov_deg: float = 96.0, vfov_deg: float = 71.0) -> Intrinsics:
         """Intrinsics of a lens with the given full horizontal and vertical fields of view (SPEC.md)."""
         if not (0.0 < hfov_deg < 180.0 and 0.0 < vfov_deg < 180.0):
             raise ValueError(f"fields of view must lie in (0, 180) deg, got {hfov_deg} x {vfov_deg}")
