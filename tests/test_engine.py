@@ -129,3 +129,18 @@ def test_workers_one_and_two_give_identical_rows_and_rerun_reproduces_them(tmp_p
     for trial in range(0, spec.n_trials, 7):  # `proxops rerun` on a sample: each alone equals its stored row
         stored, fresh = runner.rerun_trial(tmp_path / "one", trial)
         assert stored == fresh, trial
+
+
+def test_rerun_exits_0_on_sampled_trials_of_the_quick_study_in_both_profiles(tmp_path):
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+
+    cli = CliRunner()
+    out = tmp_path / "quick"
+    res = cli.invoke(app, ["study", "quick", "--profile", "paper,physical", "--out", str(out), "--workers", "1", "--no-report"])
+    assert res.exit_code == 0, res.output
+    for trial in range(0, 80, 6):  # 40 trials per profile, chunks of 7 mixing cells
+        res = cli.invoke(app, ["rerun", str(out), "--trial", str(trial)])
+        assert res.exit_code == 0, (trial, res.output)
+        assert "identical" in res.output

@@ -250,7 +250,7 @@ _STATE_ARRAYS = tuple(f for f in State.__dataclass_fields__ if f != "telemetry")
 
 
 def _take(value, index):
-    if isinstance(index, slice) and index == _ALL:
+    if index is _ALL:  # every trial: the arrays themselves (they are never mutated)
         return value
     return {k: a[index] for k, a in value.items()} if isinstance(value, dict) else value[index]
 

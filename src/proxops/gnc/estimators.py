@@ -84,6 +84,8 @@ class PassThrough:
 
     def update(self, mem: dict, meas) -> dict:
         valid = meas.valid
+        if valid.all():  # the common case: every trial measured
+            return {**mem, "x_m": meas.r_lvlh_m, "started": valid}
         x = np.where(valid[:, None], meas.r_lvlh_m, mem["x_m"])
         return {**mem, "x_m": x, "started": mem["started"] | valid}
 

@@ -127,7 +127,9 @@ class PhysicalThruster:
 
     def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
         """The commanded change is the desired velocity minus the velocity navigation knows."""
-        dv_cmd = np.where(fire[:, None], v_des_lvlh_mps - v_known_lvlh_mps, 0.0)
+        dv_cmd = v_des_lvlh_mps - v_known_lvlh_mps
+        if not fire.all():
+            dv_cmd = np.where(fire[:, None], dv_cmd, 0.0)
         dv = self.apply(dv_cmd, stream.symmetric(step, 6))
         return v_lvlh_mps + dv, dv
 

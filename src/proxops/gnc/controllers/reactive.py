@@ -81,16 +81,27 @@ class Reactive:
     def command(self, nav, memory) -> Command:
         n = nav.r_lvlh_m.shape[0]
         ok = nav.valid
-        w, s = self.weights(np.where(ok[:, None], nav.r_lvlh_m, 0.0))
+        all_ok = bool(ok.all())
+        w, s = self.weights(nav.r_lvlh_m if all_ok else np.where(ok[:, None], nav.r_lvlh_m, 0.0))
         ax, lat1, lat2 = self.axes
         total = w[:, 0] + w[:, 1] + w[:, 2] + w[:, 3] + w[:, 4]
         v = np.zeros((n, 3))
         v[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / total
         v[:, lat1] = w[:, 3] * s[:, 3] / total
         v[:, lat2] = w[:, 4] * s[:, 4] / total
-        mode = np.argmax(w, axis=1).astype(np.int8)
+        mode = _dominant(w)
         out = Command(v * self.params.unit_speed_mps, ok.copy(), np.ones(n, np.int64), mode)
-        return out if ok.all() else Command(out.v_des_lvlh_mps, ok, out.hold_steps, np.where(ok, mode, 0))
+        return out if all_ok else Command(out.v_des_lvlh_mps, ok, out.hold_steps, np.where(ok, mode, 0))
+
+
+def _dominant(w: np.ndarray) -> np.ndarray:
+    """Index of each row's largest weight (the first on ties), as int8: argmax by column arithmetic."""
+    best, idx = w[:, 0], np.zeros(w.shape[0], np.int8)
+    for j in range(1, w.shape[1]):
+        better = w[:, j] > best
+        idx = np.where(better, np.int8(j), idx)
+        best = np.where(better, w[:, j], best)
+    return idx
 
 
 @register("reactive")
