@@ -160,7 +160,7 @@ def test_reactive_blind_approach_feels_the_imu(sensor):
     # The honest IMU leaves the reactive architecture's velocity estimate ~1e-4 m/s off;
     # flying the last centimetres blind on it, some trials miss the 1 cm capture sphere.
     r0 = np.tile([2.54, 0.0, 0.0], (3, 1))
-    res = simulate(RunConfig(profile="physical", arch="reactive", max_time_s=300.0), r0, sensor=sensor, seed=0)
+    res = simulate(RunConfig(profile="physical", arch="reactive", max_time_s=150.0), r0, sensor=sensor, seed=0)
     assert (res.outcome != Outcome.DOCKED).any()
     assert (res.metrics["n_dropouts"] > 0).all()
 

@@ -116,3 +116,15 @@ def test_actions_are_clipped_to_the_thruster_limit():
     _, _, _, _, info = env.step(np.array([5.0, -5.0, 0.0]))
     limit = env._core.model.profile.thruster.max_dv_per_burn_mps
     assert info["fuel_l1_mps"] == pytest.approx(2 * limit, rel=1e-4)
+
+
+def test_a_single_environment_vector_autoresets():
+    # num_envs = 1: the reset step has no environment to advance
+    envs = make_vec(1, r0_lvlh_m=(0.5, 0.0, 0.0), max_time_s=0.3)
+    obs, _ = envs.reset(seed=0)
+    seen = []
+    for _ in range(8):
+        obs, r, term, trunc, info = envs.step(np.zeros((1, 3)))
+        seen.append(bool(trunc[0]))
+    assert seen == [False, False, True, False, False, False, True, False]  # 3 steps, reset step, 3 steps, reset
+    np.testing.assert_allclose(obs[0, :3], (0.5, 0.0, 0.0))

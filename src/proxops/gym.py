@@ -286,10 +286,12 @@ class DockingVectorEnv(VectorEnv):
         if reset.any():
             idx = np.flatnonzero(reset)
             go = np.flatnonzero(~reset)
-            moved, reward_go, term_go, trunc_go = core.advance(core.state.take(go), dv[go])
-            state = core.state.put(go, moved).put(idx, core.fresh(idx.size))
             reward, term, trunc = np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
-            reward[go], term[go], trunc[go] = reward_go, term_go, trunc_go
+            state = core.state
+            if go.size:
+                moved, reward[go], term[go], trunc[go] = core.advance(state.take(go), dv[go])
+                state = state.put(go, moved)
+            state = state.put(idx, core.fresh(idx.size))
         else:
             state, reward, term, trunc = core.advance(core.state, dv)
         core.state = state

@@ -332,18 +332,20 @@ def _decide(model: Model, r, v, steps, next_due, outcome, running) -> np.ndarray
         pass
     elif check is None or check.all():
         docked, hit = _contact(prof, r, v, model.port_lvlh_m)
-        if docked.any() or hit.any():
+        if docked.any() or (hit is not None and hit.any()):
             out = out.copy()
-            out[hit] = _COLLISION
+            if hit is not None:
+                out[hit] = _COLLISION
             out[docked] = _DOCKED
     else:
         idx = np.flatnonzero(check)
         docked, hit = _contact(prof, r[idx], v[idx], model.port_lvlh_m)
-        if docked.any() or hit.any():
+        if docked.any() or (hit is not None and hit.any()):
             out = out.copy()
-            out[idx[hit]] = _COLLISION
+            if hit is not None:
+                out[idx[hit]] = _COLLISION
             out[idx[docked]] = _DOCKED
-    if steps.max() >= model.max_steps:
+    if steps.size and steps.max() >= model.max_steps:
         late = (steps >= model.max_steps) & (out == _RUNNING)
         if running is not None:
             late &= running
@@ -354,10 +356,10 @@ def _decide(model: Model, r, v, steps, next_due, outcome, running) -> np.ndarray
 
 
 def _contact(prof, r, v, port):
-    """(docked, collision) masks for truth positions and velocities (n, 3)."""
+    """(docked, collision) masks for truth positions and velocities (n, 3); collision None where the profile has none."""
     d = r - port
     if prof.capture_l1_m is not None:  # paper: L1 distance, no speed condition, no collisions
-        return l1(d) < prof.capture_l1_m, np.zeros(r.shape[0], bool)
+        return l1(d) < prof.capture_l1_m, None
     near = l2(d) <= prof.capture_radius_m
     fast = l2(v) > prof.contact_speed_max_mps
     return near & ~fast, (near & fast) | (l2(r) < prof.keepout_radius_m)

@@ -184,12 +184,12 @@ class SceneViewer:
         if len(full) > 1 and self.source is None:  # live: the path is not known ahead
             sc.add_line_segments("/paths/truth_full", _segments(full), colors=(175, 190, 215), thickness=1.5, thickness_units="screen")
 
-    def _add_time_ticks(self) -> None:
-        """A dot on the truth path every 10 s: speed along the path at a glance."""
+    def _add_time_ticks(self, k: int | None = None) -> None:
+        """A dot on the truth path every 10 s (up to step k): speed along the path at a glance."""
         tr = self.track
         dt = tr.cfg.resolved_profile().dt_s
         every = max(1, int(round(10.0 / dt)))
-        pts = tr.r_lvlh_m[::every]
+        pts = tr.r_lvlh_m[: None if k is None else k + 1 : every]
         self.server.scene.add_point_cloud("/paths/ticks_10s", pts.astype(np.float32), colors=(30, 60, 120), point_size=0.008,
                                           point_shape="circle")
 
@@ -410,6 +410,8 @@ class SceneViewer:
     def _update_paths_and_plots(self, k: int) -> None:
         tr = self.track
         sc = self.server.scene
+        if self.source is not None:  # live: the path so far grows as the engine steps
+            self._add_time_ticks(k)
         idx = _decimate(k, _LINE_POINTS)
         if len(idx) > 1:
             sc.add_line_segments("/paths/truth", _segments(tr.r_lvlh_m[idx]), colors=(45, 110, 200), thickness=3.0, thickness_units="screen")

@@ -95,7 +95,13 @@ class Reactive:
 
 
 def _dominant(w: np.ndarray) -> np.ndarray:
-    """Index of each row's largest weight (the first on ties), as int8: argmax by column arithmetic."""
+    """Index of each row's largest weight (the first on ties), as int8.
+
+    Column arithmetic for large batches (several times faster than a row-wise argmax
+    there), `argmax` for small ones; both pick the first maximum.
+    """
+    if w.shape[0] < 256:
+        return np.argmax(w, axis=1).astype(np.int8)
     best, idx = w[:, 0], np.zeros(w.shape[0], np.int8)
     for j in range(1, w.shape[1]):
         better = w[:, j] > best
