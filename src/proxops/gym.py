@@ -38,6 +38,7 @@ from gymnasium.vector.utils import batch_space
 
 from proxops._rows import l1, l2
 from proxops.gnc import controllers
+from proxops.gnc.navigation import Navigator
 from proxops.gnc.records import Command, NavState
 from proxops.sim import OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, step
 
@@ -104,6 +105,10 @@ class EnvOptions:
             v = getattr(self, name)
             if v is not None and (np.shape(v) != (3,) or not np.isfinite(np.asarray(v, dtype=float)).all()):
                 raise ValueError(f"{ENV_ID}: option {name} must be three finite numbers (m), got {v!r}")
+        for name in ("progress_per_m", "fuel_per_mps", "dock_bonus", "collision_penalty"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
+                raise ValueError(f"{ENV_ID}: option {name} must be a finite number, got {v!r}")
         if np.any(np.asarray(self.r0_low_m) > np.asarray(self.r0_high_m)):
             raise ValueError(f"{ENV_ID}: option r0_low_m {self.r0_low_m} exceeds r0_high_m {self.r0_high_m}")
         return RunConfig(profile=self.profile, sensor=self.sensor, filter=self.filter, approach=self.approach,
@@ -140,6 +145,15 @@ class _Batch:
         self.engine_seed = int(self.rng.integers(0, 2**62))
         self.next_trial = 0
 
+    def reset(self, np_random, seed, options, where: str):
+        """The environments' reset: re-seed when asked (or first), then fresh episodes for all of them."""
+        if options:
+            raise ValueError(f"{ENV_ID}: reset() takes no options (got {sorted(options)}); pass them to {where}")
+        if seed is not None or self.state is None:
+            self.seed(int(np_random.integers(0, 2**62)))
+        self.state = self.fresh(self.n)
+        return self.state
+
     def fresh(self, m: int):
         """Initial states of `m` new episodes (new initial offsets, new trial ids)."""
         o = self.opts
@@ -153,7 +167,7 @@ class _Batch:
 
     def observe(self, state) -> np.ndarray:
         nav = state.nav
-        r = np.where(nav["started"][:, None], nav["x_m"], nav["prior_m"])
+        r = Navigator.best_position(nav)
         return np.concatenate([r, nav["v_mps"], (state.step * self.model.dt_s)[:, None]], axis=1)
 
     def check_actions(self, actions, shape) -> np.ndarray:
@@ -217,13 +231,9 @@ class DockingEnv(gymnasium.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options:
-            raise ValueError(f"{ENV_ID}: reset() takes no options (got {sorted(options)}); pass them to gymnasium.make")
-        if seed is not None or self._core.state is None:
-            self._core.seed(int(self.np_random.integers(0, 2**62)))
-        self._core.state = self._core.fresh(1)
-        self._done = bool(self._core.state.outcome[0] != Outcome.RUNNING)
-        return self._core.observe(self._core.state)[0], self._scalar_info()
+        state = self._core.reset(self.np_random, seed, options, "gymnasium.make")
+        self._done = bool(state.outcome[0] != Outcome.RUNNING)
+        return self._core.observe(state)[0], self._scalar_info()
 
     def step(self, action):
         core = self._core
@@ -267,14 +277,9 @@ class DockingVectorEnv(VectorEnv):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        if options:
-            raise ValueError(f"{ENV_ID}: reset() takes no options (got {sorted(options)}); pass them to gymnasium.make_vec")
-        core = self._core
-        if seed is not None or core.state is None:
-            core.seed(int(self.np_random.integers(0, 2**62)))
-        core.state = core.fresh(self.num_envs)
-        self._pending = core.state.outcome != Outcome.RUNNING
-        return core.observe(core.state), core.info(core.state, np.ones(self.num_envs, bool))
+        state = self._core.reset(self.np_random, seed, options, "gymnasium.make_vec")
+        self._pending = state.outcome != Outcome.RUNNING
+        return self._core.observe(state), self._core.info(state, np.ones(self.num_envs, bool))
 
     def step(self, actions):
         core = self._core

@@ -234,11 +234,6 @@ class State:
         """The trials selected by `index` (integer indices or a boolean mask), as a new State (telemetry dropped)."""
         return State(**{name: _take(getattr(self, name), index) for name in _STATE_ARRAYS})
 
-    @staticmethod
-    def concat(states: list[State]) -> State:
-        """Stack states of the same model (telemetry dropped)."""
-        return State(**{name: _concat([getattr(s, name) for s in states]) for name in _STATE_ARRAYS})
-
     def put(self, index: np.ndarray, rows: State) -> State:
         """A new State with the trials at `index` (integer indices) replaced by `rows` (telemetry dropped)."""
         return State(**{name: _put(getattr(self, name), index, getattr(rows, name)) for name in _STATE_ARRAYS})
@@ -261,12 +256,6 @@ def _put(full, index, part):
     out = full.copy()
     out[index] = part
     return out
-
-
-def _concat(values):
-    if isinstance(values[0], dict):
-        return {k: np.concatenate([v[k] for v in values]) for k in values[0]}
-    return np.concatenate(values)
 
 
 def _check_shape(name, a, n):
