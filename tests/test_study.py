@@ -76,8 +76,9 @@ def test_resume_runs_only_missing_chunks(tmp_path):
     first = sorted((out / "trials").iterdir())
     victim = first[1]
     victim.unlink()
-    _, missing = runner.prepare(spec, out)
+    _, missing, bad = runner.prepare(spec, out)
     assert [t.name + ".parquet" for t in missing] == [victim.name]
+    assert list(bad) == [victim.name[: -len(".parquet")]] and "missing" in bad[victim.stem]
     runner.run_study(spec, out, executors.InlineExecutor())
     assert len(rows_of(out)) == spec.n_trials
 

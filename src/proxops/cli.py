@@ -159,9 +159,13 @@ def study(
     import time as _time
 
     wall = _time.perf_counter()
+    from proxops.study import store
+
     try:
         with prog:
-            runner.run_study(spec, out, executor, progress=cb)
+            runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
+    except (store.StoreError, SpecError) as e:
+        _fail(str(e))
     finally:
         executor.close()
     err.print(f"done in {_time.perf_counter() - wall:.1f} s; results in {out}/trials (query with DuckDB: proxops.study.store.connect)")
@@ -179,13 +183,23 @@ def _write_report(out: Path) -> None:
 @app.command("report")
 def report_cmd(out: Path = typer.Argument(..., help="A study results folder.")) -> None:
     """Write DIR/report.html (self-contained) and DIR/report.json from a study folder."""
+    _study_folder(out)
     from proxops.study import store
 
-    if not out.is_dir() or store.read_manifest(out) is None:
-        _fail(f"{out} is not a study results folder (no {store.MANIFEST}).")
     if not store.completed_chunks(out):
         _fail(f"{out} holds no completed chunks yet.")
     _write_report(out)
+
+
+def _study_folder(out: Path) -> None:
+    """Exit 2 unless `out` is a readable study results folder."""
+    from proxops.study import store
+
+    try:
+        if not out.is_dir() or store.read_manifest(out) is None:
+            _fail(f"{out} is not a study results folder (no {store.MANIFEST}).")
+    except store.StoreError as e:
+        _fail(str(e))
 
 
 @app.command()
@@ -196,12 +210,13 @@ def rerun(
     """Re-run one trial alone from its stored row and show that it matches."""
     from proxops.study import runner, store
 
-    if not out.is_dir() or store.read_manifest(out) is None:
-        _fail(f"{out} is not a study results folder (no {store.MANIFEST}).")
+    _study_folder(out)
     try:
         stored, fresh = runner.rerun_trial(out, trial)
     except KeyError as e:
         _fail(f"option '--trial': {e.args[0]}.")
+    except store.StoreError as e:
+        _fail(str(e))
     t = Table("column", "stored", "re-run", "match")
     ok = True
     for k, v in stored.items():

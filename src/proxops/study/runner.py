@@ -117,64 +117,90 @@ class StudyFolderError(SpecError):
     """The output folder cannot hold this study."""
 
 
-def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask]]:
-    """Check the folder against the spec (refusing a different study) and return (manifest, missing chunks).
+def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str, str]]:
+    """Check the folder against the spec (refusing a different study or an edited manifest).
 
-    Writes nothing; `run_study` creates the folder.
+    Returns (manifest, chunks to run, {chunk: reason} of listed chunks that failed
+    verification and will be re-run). Writes nothing; `run_study` creates the folder.
     """
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise StudyFolderError(f"output {out} exists and is not a folder.")
-    manifest = store.read_manifest(out) if out.is_dir() else None
-    if manifest is None and out.is_dir() and any(out.iterdir()):
+    try:
+        manifest = store.read_manifest(out) if out.is_dir() else None
+    except store.StoreError as e:
+        raise StudyFolderError(str(e)) from None
+    if manifest is None and out.is_dir() and any(not store.is_own_file(p.name) for p in out.iterdir()):
         raise StudyFolderError(f"output folder {out} is not empty and holds no study manifest; choose another folder.")
-    chunk_trials = spec.chunk_trials
     if manifest is not None:
-        if manifest.get("digest") != spec.digest():
+        if manifest["digest"] != spec.digest():
             raise StudyFolderError(
                 f"output folder {out} holds a different study ({manifest.get('study', {}).get('name')!r}, "
                 f"digest {manifest.get('digest')}) than {spec.name!r} (digest {spec.digest()}); "
                 "use another folder or remove it."
             )
-        chunk_trials = manifest["chunk_trials"]  # resume with the chunking the folder was started with
-    else:
-        manifest = {
-            "digest": spec.digest(),
-            "study": json.loads(spec.canonical_json()),
-            "seed": spec.seed,
-            "n_trials": spec.n_trials,
-            "chunk_trials": chunk_trials,
-            "environment": store.environment(),
-            "created_unix_s": time.time(),
-        }
-    tasks = plan(spec, chunk_trials)
-    done = store.completed_chunks(out) if out.is_dir() else set()
-    return manifest, [t for t in tasks if t.name not in done]
+        tasks = plan(spec, manifest["chunk_trials"])  # resume with the chunking the folder was started with
+        good, bad = store.verify_chunks(out, manifest)
+        planned = {t.name for t in tasks}
+        stray = sorted(set(manifest["chunks"]) - planned)
+        if stray:
+            raise StudyFolderError(f"the study manifest {out / store.MANIFEST} lists chunks this study does not have "
+                                   f"({', '.join(stray[:3])}); it was edited. Restore it or use another folder.")
+        done = set(good)
+        return manifest, [t for t in tasks if t.name not in done], bad
+    manifest = {
+        "digest": spec.digest(),
+        "study": json.loads(spec.canonical_json()),
+        "inputs": spec.input_hashes(),
+        "seed": spec.seed,
+        "n_trials": spec.n_trials,
+        "chunk_trials": spec.chunk_trials,
+        "environment": store.environment(),
+        "created_unix_s": time.time(),
+        "chunks": {},
+    }
+    return manifest, plan(spec, spec.chunk_trials), {}
 
 
-def run_study(spec: StudySpec, out: Path, executor, progress=None) -> dict:
+def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) -> dict:
     """Run the study's missing chunks into `out`; returns the manifest.
 
-    `progress(trials_done, trials_total)` is called as chunks finish.
+    Holds the folder's lock throughout (a second run into the same folder is
+    refused at once). `progress(trials_done, trials_total)` is called as chunks
+    finish; `notify(message)` hears about chunks that failed verification and are re-run.
     """
     out = Path(out)
-    manifest, missing = prepare(spec, out)
-    (out / store.TRIALS).mkdir(parents=True, exist_ok=True)
-    (out / store.TRAJECTORIES).mkdir(exist_ok=True)
-    store.remove_stale_temps(out)
-    if store.read_manifest(out) is None:
-        store.write_json_atomic(out / store.MANIFEST, manifest)
-    total = spec.n_trials
-    done = total - sum(t.trial_ids.size for t in missing)
-    if progress:
-        progress(done, total)
-    for name, rows, traj in executor.map_unordered(run_chunk, missing):
-        if traj is not None:
-            write_table(traj, out / store.TRAJECTORIES / f"{name}.parquet")
-        write_table(rows, out / store.TRIALS / f"{name}.parquet")
-        done += rows["trial_id"].size
+    prepare(spec, out)  # refuse before creating anything
+    out.mkdir(parents=True, exist_ok=True)
+    with store.locked(out):
+        manifest, missing, bad = prepare(spec, out)  # again, now that no one else can write
+        for name, reason in bad.items():
+            if notify:
+                notify(f"chunk {name} failed verification ({reason}); re-running it")
+            manifest["chunks"].pop(name, None)
+        (out / store.TRIALS).mkdir(exist_ok=True)
+        (out / store.TRAJECTORIES).mkdir(exist_ok=True)
+        store.remove_stale_temps(out)
+        store.write_manifest(out, manifest)
+        total = spec.n_trials
+        done = total - sum(t.trial_ids.size for t in missing)
         if progress:
             progress(done, total)
+        for name, rows, traj in executor.map_unordered(run_chunk, missing):
+            entry = {"trajectories": None}
+            if traj is not None:
+                rel = f"{store.TRAJECTORIES}/{name}.parquet"
+                write_table(traj, out / rel)
+                entry["trajectories"] = store.describe_file(out, rel, len(traj["trial"]))
+            rel = f"{store.TRIALS}/{name}.parquet"
+            write_table(rows, out / rel)
+            ids = rows["trial_id"]
+            entry["trials"] = store.describe_file(out, rel, ids.size, ids.min(), ids.max())
+            manifest["chunks"][name] = entry
+            store.write_manifest(out, manifest)  # the chunk counts as done from here on
+            done += ids.size
+            if progress:
+                progress(done, total)
     return manifest
 
 

@@ -167,10 +167,18 @@ class StudySpec(_Frozen):
     def canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), sort_keys=True)
 
+    def input_hashes(self) -> dict[str, str]:
+        """SHA-256 of the content of every input file the study reads (the camera target model)."""
+        if self.camera_target is None:
+            return {}
+        return {"camera_target": hashlib.sha256(Path(self.camera_target).read_bytes()).hexdigest()}
+
     def digest(self) -> str:
-        """Hash of everything that determines the study's results (the chunk size does not)."""
+        """Hash of everything that determines the study's results, input files' contents included
+        (the chunk size does not)."""
         d = self.model_dump(mode="json")
         d.pop("chunk_trials")
+        d["inputs"] = self.input_hashes()
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     @property
@@ -207,6 +215,9 @@ def load(path: Path) -> StudySpec:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SpecError(f"study file {path} is not valid TOML: {e}.") from None
+    target = data.get("camera_target")
+    if isinstance(target, str) and not Path(target).is_absolute():
+        data["camera_target"] = str((Path(path).parent / target).resolve())  # relative to the study file's folder
     return from_dict(data, f"file {path}")
 
 

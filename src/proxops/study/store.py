@@ -2,21 +2,30 @@
 
 Layout of a study folder::
 
-    manifest.json              study spec, digest, seed, versions, CPU
+    manifest.json              study spec, digest, seed, versions, CPU, and every finished chunk
     trials/chunk-*.parquet     one row per trial: configuration, seed identity, outcome, metrics
     trajectories/chunk-*.parquet   every step of the sampled trials
+    .proxops.lock              held (flock) by the process running the study
 
 A chunk file is written under a temporary name that does not end in ``.parquet``,
 fsync'ed, renamed into place with ``os.replace`` and the folder fsync'ed, so a
-reader sees a chunk whole or not at all. A chunk is complete when its trials
-file exists; its trajectories file is written first.
+reader sees a chunk whole or not at all. A chunk is complete when the manifest
+lists it, with its files' row counts, trial-id range and SHA-256 hashes; the
+manifest is rewritten atomically after each chunk. Readers (`connect`, reports,
+`rerun`, `view`) use only listed chunks whose files still match their hashes;
+any other file in the folder is ignored. The manifest's fixed part (spec,
+digest, seed, chunking) carries a seal, so a hand-edited manifest is refused.
 """
 
 from __future__ import annotations
 
+import fcntl
+import hashlib
 import json
 import os
 import platform
+import re
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +37,17 @@ from proxops.io import TMP_SUFFIX, write_atomic
 TRIALS = "trials"
 TRAJECTORIES = "trajectories"
 MANIFEST = "manifest.json"
+LOCK = ".proxops.lock"
+
+SEALED = ("digest", "study", "seed", "n_trials", "chunk_trials", "inputs")
+"""The manifest fields fixed when a study starts; their hash is the manifest's seal."""
+
+_OWN_TEMP = re.compile(r"^\.(chunk-\d{9}-\d{9}\.parquet|manifest\.json|report\.json|report\.html)\.\d+" + re.escape(TMP_SUFFIX) + "$")
+"""Temporary names this program writes (`proxops.io.write_atomic`): the only ones a resume deletes."""
+
+
+class StoreError(ValueError):
+    """A study folder that cannot be read or used as it is (malformed, edited or in use)."""
 
 
 def write_json_atomic(path: Path, obj) -> None:
@@ -35,15 +55,59 @@ def write_json_atomic(path: Path, obj) -> None:
 
 
 def remove_stale_temps(root: Path) -> int:
-    """Delete temporary files left by a crashed writer; returns how many."""
+    """Delete this program's temporary files left by a crashed writer (never anyone else's); returns how many."""
     n = 0
     for sub in (root, root / TRIALS, root / TRAJECTORIES):
         if sub.is_dir():
             for p in sub.iterdir():
-                if p.name.endswith(TMP_SUFFIX):
-                    p.unlink()
+                if _OWN_TEMP.match(p.name):
+                    p.unlink(missing_ok=True)
                     n += 1
     return n
+
+
+def is_own_file(name: str) -> bool:
+    """True for the names a study folder may hold before its manifest exists (the lock, our temporaries)."""
+    return name == LOCK or bool(_OWN_TEMP.match(name))
+
+
+def file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def seal(manifest: dict) -> str:
+    """Hash of the manifest's fixed fields."""
+    fixed = {k: manifest.get(k) for k in SEALED}
+    return hashlib.sha256(json.dumps(fixed, sort_keys=True).encode()).hexdigest()
+
+
+@contextmanager
+def locked(root: Path):
+    """Hold the study folder's exclusive lock (released by the kernel if this process dies).
+
+    Raises `StoreError` at once, naming the folder and the holder's PID, if another
+    process holds it.
+    """
+    root = Path(root)
+    fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
+            raise StoreError(
+                f"study folder {root} is in use by another proxops process (PID {holder}); "
+                "wait for it to finish or stop it, then run the same command again."
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        yield
+    finally:
+        os.close(fd)  # closing releases the flock
 
 
 def environment() -> dict:
@@ -75,31 +139,97 @@ def environment() -> dict:
 
 
 def read_manifest(root: Path) -> dict | None:
+    """The folder's manifest (None if it has none); `StoreError` if it is unreadable, malformed or edited."""
     p = Path(root) / MANIFEST
     if not p.exists():
         return None
-    return json.loads(p.read_text())
+    try:
+        m = json.loads(p.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise StoreError(f"cannot read the study manifest {p}: {e}.") from None
+    missing = [k for k in ("digest", "study", "seed", "n_trials", "chunk_trials", "seal", "chunks") if k not in m]
+    if not isinstance(m, dict) or missing:
+        raise StoreError(f"the study manifest {p} is incomplete (missing {', '.join(missing) or 'everything'}); "
+                         "it was not written by this version of proxops or was edited.")
+    if m["seal"] != seal(m):
+        raise StoreError(f"the study manifest {p} was edited: its spec, digest, seed or chunking no longer match its seal; "
+                         "restore it or start the study in a new folder.")
+    return m
+
+
+def write_manifest(root: Path, manifest: dict) -> None:
+    manifest = dict(manifest)
+    manifest["seal"] = seal(manifest)
+    write_json_atomic(Path(root) / MANIFEST, manifest)
+
+
+def describe_file(root: Path, rel: str, rows: int, first_trial: int | None = None, last_trial: int | None = None) -> dict:
+    """A manifest entry for a written chunk file."""
+    entry = {"file": rel, "rows": int(rows), "sha256": file_sha256(Path(root) / rel)}
+    if first_trial is not None:
+        entry.update(first_trial=int(first_trial), last_trial=int(last_trial))
+    return entry
+
+
+def _verify_entry(root: Path, entry: dict | None) -> str | None:
+    """Why a listed file fails verification (None if it is intact)."""
+    if entry is None:
+        return None
+    p = Path(root) / entry["file"]
+    if not p.is_file():
+        return f"{entry['file']} is missing"
+    if file_sha256(p) != entry["sha256"]:
+        return f"{entry['file']} does not match its recorded hash (truncated, replaced or edited)"
+    return None
+
+
+def verify_chunks(root: Path, manifest: dict) -> tuple[list[str], dict[str, str]]:
+    """(names of intact chunks, {name: reason} of listed chunks that fail verification)."""
+    good, bad = [], {}
+    for name, entry in sorted(manifest.get("chunks", {}).items()):
+        reason = _verify_entry(root, entry.get("trials")) or _verify_entry(root, entry.get("trajectories"))
+        if reason:
+            bad[name] = reason
+        else:
+            good.append(name)
+    return good, bad
 
 
 def completed_chunks(root: Path) -> set[str]:
-    d = Path(root) / TRIALS
-    if not d.is_dir():
-        return set()
-    return {p.name[: -len(".parquet")] for p in d.iterdir() if p.name.endswith(".parquet")}
+    """Names of the chunks the manifest lists whose files are intact."""
+    manifest = read_manifest(root)
+    return set() if manifest is None else set(verify_chunks(root, manifest)[0])
 
 
 def connect(root: Path):
-    """A DuckDB connection with views ``trials`` and ``trajectories`` over the study's Parquet files."""
+    """A DuckDB connection with views ``trials`` and ``trajectories`` over the study's verified chunk files.
+
+    The files are handed to DuckDB as Arrow datasets, so folder names are never
+    part of SQL text (quotes, brackets and globbing characters are safe).
+    """
     import duckdb
+    import pyarrow.dataset as ds
 
     root = Path(root)
+    manifest = read_manifest(root)
+    if manifest is None:
+        raise StoreError(f"{root} is not a study results folder (no {MANIFEST}).")
+    good, _ = verify_chunks(root, manifest)
+    chunks = manifest["chunks"]
     con = duckdb.connect()
-    t = (root / TRIALS).as_posix()
-    con.execute(f"CREATE VIEW trials AS SELECT * FROM read_parquet('{t}/*.parquet')")
-    if any((root / TRAJECTORIES).glob("*.parquet")):
-        j = (root / TRAJECTORIES).as_posix()
-        con.execute(f"CREATE VIEW trajectories AS SELECT * FROM read_parquet('{j}/*.parquet')")
+    trial_files = [str(root / chunks[n]["trials"]["file"]) for n in good]
+    if not trial_files:
+        raise StoreError(f"{root} holds no completed chunks yet.")
+    con.register("trials", ds.dataset(trial_files, format="parquet"))
+    traj_files = [str(root / chunks[n]["trajectories"]["file"]) for n in good if chunks[n].get("trajectories")]
+    if traj_files:
+        con.register("trajectories", ds.dataset(traj_files, format="parquet"))
     return con
+
+
+def has_view(con, name: str) -> bool:
+    """Whether a `connect` connection has the view `name` (a study that stored no trajectories has none)."""
+    return name in {row[0] for row in con.execute("SHOW TABLES").fetchall()}
 
 
 def read_trials(root: Path) -> pa.Table:

@@ -200,8 +200,9 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     root = Path(root)
     row, cfg = stored_trial(root, trial)
     stored = None
-    if (root / store.TRAJECTORIES).is_dir() and any((root / store.TRAJECTORIES).glob("*.parquet")):
-        stored = store.connect(root).execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
+    con = store.connect(root)
+    if store.has_view(con, "trajectories"):
+        stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
     if stored is not None and len(stored["t_s"]):
         names = Model.build(cfg).mode_names
         return from_columns(stored, trial, cfg, names, row["outcome_name"], row["time_s"])
