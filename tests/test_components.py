@@ -86,7 +86,7 @@ def test_laser_two_step_uniform_noise():
     sd_expected = np.sqrt((0.1 * IN_M) ** 2 / 3 + (10 * 0.1) ** 2 / 3)
     assert abs(err[:, 0].std() / sd_expected - 1) < 0.02
     assert abs(err[:, 0].mean()) < 0.01
-    np.testing.assert_allclose(m.sigma_m[0, 0], sd_expected, rtol=1e-3)
+    assert abs(np.median(m.sigma_m[:, 0]) / sd_expected - 1) < 0.02  # stated from the measured range, close to the truth's
 
 
 def test_laser_dropouts():
@@ -122,21 +122,38 @@ def test_kalman_is_pure():
 
 
 def test_kalman_uses_the_reported_sigma():
-    # Two trials, same measurements, the second's sensor states ten times the noise:
-    # its gain must be the scalar Kalman gain for that variance, not the fixed R.
+    # Weighing by the stated sigma must equal the fixed-R filter with R = sigma^2, trial by trial:
+    # two trials with different stated noise follow two different fixed-R filters.
+    g = np.random.default_rng(4)
+    zs = g.normal(size=(40, 2, 3))
+    sig = np.array([[0.01, 0.02, 0.03], [0.5, 0.5, 0.5]])
     kf = RandomWalkKalman(use_reported_sigma=True)
     mem = kf.init_memory(2)
-    sig = np.array([[0.01, 0.01, 0.01], [0.1, 0.1, 0.1]])
-    mem = kf.update(mem, meas(np.zeros((2, 3)), [True, True], sig))  # x = 0, P = P0 + Q, then updated
-    p_pred = mem["p_m2"] + kf.q_m2
-    mem2 = kf.update(mem, meas(np.ones((2, 3)), [True, True], sig))
-    gain = p_pred / (p_pred + sig**2)
-    np.testing.assert_allclose(mem2["x_m"], gain, rtol=1e-12)
-    assert mem2["x_m"][0, 0] > mem2["x_m"][1, 0]
-    fixed = RandomWalkKalman()  # the paper's filter ignores the stated sigma
-    a = fixed.update(fixed.init_memory(2), meas(np.zeros((2, 3)), [True, True], sig))
-    a = fixed.update(a, meas(np.ones((2, 3)), [True, True], sig))
+    for z in zs:
+        mem = kf.update(mem, meas(z, [True, True], sig))
+    for i in range(2):
+        for axis in range(3):
+            fixed = RandomWalkKalman(r_m2=sig[i, axis] ** 2)
+            ref = fixed.init_memory(1)
+            for z in zs:
+                ref = fixed.update(ref, meas(np.full((1, 3), z[i, axis]), [True]))
+            assert mem["x_m"][i, axis] == pytest.approx(ref["x_m"][0, 0], rel=1e-12)
+            assert mem["p_m2"][i, axis] == pytest.approx(ref["p_m2"][0, 0], rel=1e-12)
+    assert abs(mem["x_m"][0, 0] - zs[-1, 0, 0]) < abs(mem["x_m"][1, 0] - zs[-1, 1, 0])  # the precise sensor is followed closely
+    plain = RandomWalkKalman()  # the paper's filter ignores the stated sigma
+    a = plain.update(plain.init_memory(2), meas(np.zeros((2, 3)), [True, True], sig))
+    a = plain.update(a, meas(np.ones((2, 3)), [True, True], sig))
     assert a["x_m"][0, 0] == a["x_m"][1, 0]
+
+
+def test_laser_states_its_noise_from_the_measurement_not_the_truth():
+    laser = LaserSensor()
+    n = 2000
+    r = np.tile([10.0, 0.0, 0.0], (n, 1))
+    m = laser.measure(r, r * 0, Stream(trial_keys(3, np.arange(n))["sensor"]), 0)
+    expect = np.sqrt(laser.abs_error_m**2 / 3 + (m.r_lvlh_m * laser.rel_error) ** 2 / 3)
+    np.testing.assert_allclose(m.sigma_m, expect, rtol=1e-12)
+    assert np.ptp(m.sigma_m[:, 0]) > 0.01  # varies with the measured range, though the truth is fixed
 
 
 def test_mems_imu_reports_burns_with_errors_of_the_stated_size():

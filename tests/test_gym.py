@@ -76,7 +76,8 @@ def test_autoreset_next_step_and_docking_with_a_builtin_controller():
         rewards += np.where(pending, 0.0, r)
         ended = term | trunc
         outcomes += list(info["outcome"][ended])
-        assert (info["_outcome"] == ended).all()
+        assert (info["_outcome"] == (ended | pending)).all()  # final info, or the reset info on the reset step
+        assert (info["outcome"][pending] == "running").all()
         policy.reset(ended)
         pending = ended
         if len(outcomes) >= 6:
@@ -128,3 +129,28 @@ def test_a_single_environment_vector_autoresets():
         seen.append(bool(trunc[0]))
     assert seen == [False, False, True, False, False, False, True, False]  # 3 steps, reset step, 3 steps, reset
     np.testing.assert_allclose(obs[0, :3], (0.5, 0.0, 0.0))
+
+
+def test_controller_policy_starts_each_new_episode_afresh():
+    # Every episode from 12.7 m begins with a homing burn, also after an autoreset.
+    envs = make_vec(1, r0_lvlh_m=(12.7, 1.27, 0.94), max_time_s=3.0)
+    obs, _ = envs.reset(seed=0)
+    policy = pg.ControllerPolicy(envs, "deliberative")
+    first_actions, new_episode = [], True
+    for _ in range(3 * 32):
+        act = policy(obs)
+        if new_episode:
+            first_actions.append(np.abs(act).sum())
+        obs, r, term, trunc, info = envs.step(act)
+        ended = term | trunc
+        policy.reset(ended)
+        new_episode = bool(info["_outcome"][0] and not ended[0])  # this step was a reset step
+    assert len(first_actions) >= 3 and all(a > 0 for a in first_actions)
+
+
+def test_zero_action_is_a_coast_in_the_paper_profile():
+    env = gymnasium.make(pg.ENV_ID, profile="paper", r0_lvlh_m=R0).unwrapped
+    env.reset(seed=0)
+    for _ in range(20):
+        *_, info = env.step(np.zeros(3))
+    assert info["n_burns"] == 0 and info["fuel_l1_mps"] == 0.0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from enum import Enum
+from pathlib import Path
 
 import numpy as np
 import typer
@@ -53,7 +54,7 @@ def check_target(path) -> str | None:
         load_target(path)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="'--target'") from None
-    return str(path)
+    return str(Path(path).resolve())  # absolute: a recorded run replays from any folder
 
 
 def run_config(profile: ProfileName, arch: str, sensor: SensorName, filter: FilterName, dt, max_time, target):

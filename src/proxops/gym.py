@@ -14,9 +14,13 @@ velocity (m/s) in the target's LVLH frame, then the mission time (s). Before
 the first measurement the position is navigation's dead-reckoned deployment
 prior. The agent never sees the truth.
 
-Action (float64, 3): a delta-v command per axis, m/s, clipped to the profile's
-per-axis limit and applied through the profile's thrusters (minimum impulse
-bit, errors, saturation) at every step; the IMU reports it to navigation.
+Action (float64, 3): a delta-v command per axis, m/s, clipped to +-`limit` per
+axis and applied through the profile's thrusters at every step: the commanded
+velocity is navigation's velocity plus the action. In the `physical` profile the
+limit is the per-burn saturation and the thrusters add their minimum impulse bit
+and errors; in the `paper` profile the limit is the paper's 1 in/s and the
+paper's thruster rules apply to the commanded velocity (its L1 norm capped at
+1 in/s). A zero action is a coast. The IMU reports each burn to navigation.
 
 Reward per step (all weights are options): ``progress_per_m`` times the decrease
 of the true distance to the docking port (m), minus ``fuel_per_mps`` times the
@@ -124,7 +128,8 @@ class _ActionController:
 
     def command(self, nav: NavState, memory) -> Command:
         n = nav.r_lvlh_m.shape[0]
-        return Command(nav.v_lvlh_mps + self.dv_lvlh_mps, np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))
+        fire = (self.dv_lvlh_mps != 0.0).any(axis=1)  # a zero action is a coast, in every profile
+        return Command(nav.v_lvlh_mps + self.dv_lvlh_mps, fire, np.ones(n, np.int64), np.zeros(n, np.int8))
 
 
 class _Batch:
@@ -302,7 +307,7 @@ class DockingVectorEnv(VectorEnv):
         core.state = state
         ended = term | trunc
         self._pending = ended | (reset & (state.outcome != Outcome.RUNNING))
-        return core.observe(state), reward, term, trunc, core.info(state, ended)
+        return core.observe(state), reward, term, trunc, core.info(state, ended | reset)  # reset envs: their reset info
 
 
 class ControllerPolicy:
@@ -312,7 +317,11 @@ class ControllerPolicy:
     environment's hold time has expired it calls the controller on a
     `NavState` built from the observation, and commands the change from the
     observed velocity to the controller's desired velocity; otherwise it
-    coasts (zero action). Call `reset(mask)` for environments that were reset.
+    coasts (zero action). Call `reset(mask)` with ``terminated | truncated``
+    after each step (or after `DockingEnv.reset`): for a vector env the next
+    call returns zero for those environments (their reset step, whose action
+    the env ignores), and the controller starts afresh on the new episode's
+    first observation.
 
     Parameters
     ----------
@@ -330,10 +339,14 @@ class ControllerPolicy:
         n = core.n
         self._memory = self.controller.init_memory(n)
         self._wait = np.zeros(n, np.int64)
+        self._skip = np.zeros(n, bool)
+        self._vector = isinstance(env.unwrapped, VectorEnv)  # next-step autoreset: skip the reset step
 
     def reset(self, mask) -> None:
         mask = np.asarray(mask, bool).reshape(-1)
         self._wait[mask] = 0
+        if self._vector:
+            self._skip |= mask
         if self._memory:
             fresh = self.controller.init_memory(int(mask.sum()))
             self._memory = {k: _assign(a, mask, fresh[k]) for k, a in self._memory.items()}
@@ -342,7 +355,7 @@ class ControllerPolicy:
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
         n = obs.shape[0]
         act = np.zeros((n, 3))
-        due = self._wait <= 0
+        due = (self._wait <= 0) & ~self._skip
         if due.any():
             idx = np.flatnonzero(due)
             r, v, t = obs[idx, :3], obs[idx, 3:6], obs[idx, 6]
@@ -354,7 +367,8 @@ class ControllerPolicy:
             self._wait[idx] = np.maximum(np.asarray(cmd.hold_steps, np.int64), 1)
             if cmd.memory is not None:
                 self._memory = {k: _assign(a, due, cmd.memory[k]) for k, a in self._memory.items()}
-        self._wait -= 1
+        self._wait[~self._skip] -= 1
+        self._skip[:] = False
         return act
 
 

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field, replace
 
 from proxops.cw import mean_motion
 from proxops.gnc.controllers import deliberative, reactive
-from proxops.gnc.estimators import ESTIMATORS, PassThrough, RandomWalkKalman
+from proxops.gnc.estimators import ESTIMATORS, RandomWalkKalman
 from proxops.truth.imu import MemsIMU, PerfectIMU
-from proxops.truth.sensors import SENSOR_NAMES, ExactSensor, LaserSensor
+from proxops.truth.sensors import SENSORS, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster, Thruster
 from proxops.units import CM_M, IN_M
 
@@ -53,27 +53,17 @@ class Profile:
         return replace(self, port_lvlh_m=APPROACH_PORTS_M[approach])
 
     def estimator(self, name: str):
-        """The estimator called `name` (`proxops.gnc.estimators.ESTIMATORS`)."""
-        if name == "none":
-            return PassThrough()
-        if name == "kalman":
-            return self.kalman
-        raise KeyError(f"unknown filter {name!r}; available: {', '.join(ESTIMATORS)}")
+        """The estimator registered as `name` (`proxops.gnc.estimators.ESTIMATORS`), with this profile's tuning."""
+        if name not in ESTIMATORS:
+            raise KeyError(f"unknown filter {name!r}; available: {', '.join(ESTIMATORS)}")
+        return ESTIMATORS[name].build(self)
 
     def sensor(self, name: str, camera_target: str | None = None):
-        """The sensor called `name`; camera sensors render `camera_target` (a model file) or the default target."""
-        if name == "exact":
-            return ExactSensor()
-        if name == "laser":
-            return self.laser
-        if name in ("camera", "camera-pnp"):
-            if self.port_lvlh_m != PORT_RBAR_M:
-                raise ValueError(f"the {name} sensor supports the R-bar approach only (its camera looks along -x)")
-            from proxops.truth.camera import make_sensor  # imported here: OpenCV and GL load only when used
-            from proxops.truth.camera.sensor import CameraOptions
-
-            return make_sensor(name, None if camera_target is None else CameraOptions(model_path=str(camera_target)))
-        raise KeyError(f"unknown sensor {name!r}; available: {', '.join(SENSOR_NAMES)}")
+        """The sensor registered as `name` (`proxops.truth.sensors.SENSORS`); camera sensors render
+        `camera_target` (a model file) or the default target."""
+        if name not in SENSORS:
+            raise KeyError(f"unknown sensor {name!r}; available: {', '.join(SENSORS)}")
+        return SENSORS[name].build(self, camera_target)
 
 
 PORT_RBAR_M = (5.0 * IN_M, 0.0, 0.0)

@@ -72,11 +72,20 @@ class Recorder:
             for j, name in enumerate(names):
                 out[prefix + name] = a[order, j]
         out["fire"] = fire[order]
-        out["mode"] = np.asarray(self.model.mode_names, dtype=object)[mode[order].astype(np.int64)]
+        out["mode"] = mode_labels(self.model.mode_names, mode[order])
         for j, a in enumerate("xyz"):
             out[f"meas_{a}_m"] = meas[order, j]
         out["dropout"] = np.asarray(DROPOUT_NAMES, dtype=object)[dropout[order].astype(np.int64)]
         return out
+
+
+def mode_labels(names, codes: np.ndarray) -> np.ndarray:
+    """Mode names for mode codes; a code the controller gave no name is labelled "mode K"."""
+    codes = np.asarray(codes, dtype=np.int64)
+    names = list(names)
+    top = int(codes.max()) + 1 if codes.size else 0
+    names += [f"mode {k}" for k in range(len(names), top)]
+    return np.asarray(names, dtype=object)[codes] if codes.size else np.zeros(0, dtype=object)
 
 
 def empty_columns() -> dict[str, np.ndarray]:

@@ -7,11 +7,12 @@ An estimator is a frozen object with two pure batched methods::
 
 ``memory["x_m"]`` is the position estimate (n_trials, 3), NaN until the first
 fix, and ``memory["started"]`` its validity. `ESTIMATORS` is the registry by
-name; the CLI choices, study validation and docs are generated from it.
+name.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,5 +91,16 @@ class PassThrough:
         return {**mem, "x_m": x, "started": mem["started"] | valid}
 
 
-ESTIMATORS = {"none": "no filter: the latest valid measurement", "kalman": "the paper's per-axis random-walk Kalman filter"}
-"""Estimator names and one-line meanings; a profile builds each (`Profile.estimator`)."""
+@dataclass(frozen=True)
+class EstimatorEntry:
+    """A registered estimator: its one-line meaning and ``build(profile) -> estimator``."""
+
+    summary: str
+    build: Callable
+
+
+ESTIMATORS: dict[str, EstimatorEntry] = {
+    "none": EstimatorEntry("no filter: the latest valid measurement", lambda profile: PassThrough()),
+    "kalman": EstimatorEntry("the paper's per-axis random-walk Kalman filter (the profile's tuning)", lambda profile: profile.kalman),
+}
+"""The estimator registry by name. `Profile.estimator`, the CLI choices and study validation use it."""

@@ -122,11 +122,11 @@ class StudySpec(_Frozen):
     @field_validator("sensors")
     @classmethod
     def _known_sensors(cls, v):
-        from proxops.truth.sensors import SENSOR_NAMES
+        from proxops.truth.sensors import SENSORS
 
-        bad = [c.sensor for c in v if c.sensor not in SENSOR_NAMES]
+        bad = [c.sensor for c in v if c.sensor not in SENSORS]
         if bad:
-            raise ValueError(f"unknown sensor(s) {bad}; available: {', '.join(SENSOR_NAMES)}")
+            raise ValueError(f"unknown sensor(s) {bad}; available: {', '.join(SENSORS)}")
         return v
 
     @field_validator("camera_target")
@@ -229,7 +229,6 @@ _ARCHS = ["deliberative", "reactive"]
 
 def builtin(name: str) -> StudySpec:
     """The built-in studies by name (see `BUILTIN`)."""
-    from proxops.truth.sensors import SENSOR_NAMES
 
     def spec(**kw):
         return StudySpec(archs=_ARCHS, grid=_PAPER_GRID, **kw)
@@ -244,10 +243,9 @@ def builtin(name: str) -> StudySpec:
             sensors=[SensorCell(sensor="exact", trials=4), SensorCell(sensor="laser", filter="kalman", trials=6)],
             chunk_trials=7,
         ),
+        "paper-camera": lambda: spec(name="paper-camera", sensors=_CAMERA, chunk_trials=10),
+        "paper-full": lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA),
     }
-    if "camera" in SENSOR_NAMES:
-        studies["paper-camera"] = lambda: spec(name="paper-camera", sensors=_CAMERA, chunk_trials=10)
-        studies["paper-full"] = lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA)
     if name not in studies:
         raise SpecError(f"unknown study {name!r}: not a file, and not a built-in study ({', '.join(studies)}).")
     return studies[name]()

@@ -8,6 +8,7 @@ fused sensors implement the same `measure` signature.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
 from typing import Protocol
@@ -16,18 +17,6 @@ import numpy as np
 
 from proxops.rng import Stream
 from proxops.units import IN_M
-
-SENSORS = {
-    "exact": "perfect position knowledge, no noise, no dropouts",
-    "laser": "the paper's laser range finder (two-step uniform noise)",
-    "camera": "rendered camera images, markers detected with OpenCV (range from marker size)",
-    "camera-pnp": "rendered camera images, pose from cv2.solvePnP on the five markers",
-}
-"""The sensor registry: name -> one-line meaning. A profile builds each (`Profile.sensor`);
-the CLI choices, study validation and docs are generated from it."""
-
-SENSOR_NAMES = tuple(SENSORS)
-"""Sensors available by name in runs and studies."""
 
 
 class Dropout(IntEnum):
@@ -50,7 +39,8 @@ class MeasurementBatch:
     ----------
     r_lvlh_m : (n_trials, 3) measured position (NaN where invalid).
     valid : (n_trials,) bool.
-    sigma_m : (n_trials, 3) the sensor's stated 1-sigma noise per axis.
+    sigma_m : (n_trials, 3) the sensor's stated 1-sigma noise per axis, computed from the
+        measurement itself (never from the truth): estimators may weigh by it.
     reason : (n_trials,) int8 `Dropout` code, 0 where valid.
     """
 
@@ -109,8 +99,64 @@ class LaserSensor:
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
         u = stream.symmetric(step, 7)
         r = (r_lvlh_m + self.abs_error_m * u[:, :3]) * (1.0 + self.rel_error * u[:, 3:6])
-        # variance of the product of the two uniform steps, to first order
-        sigma = np.sqrt(self.abs_error_m**2 / 3.0 + (r_lvlh_m * self.rel_error) ** 2 / 3.0)
+        # variance of the product of the two uniform steps, to first order, stated from what the
+        # sensor measured (a sensor does not know the true position it errs from)
+        sigma = np.sqrt(self.abs_error_m**2 / 3.0 + (r * self.rel_error) ** 2 / 3.0)
         if self.dropout_prob > 0.0:
             return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < self.dropout_prob)
         return _batch(r, sigma)
+
+
+@dataclass(frozen=True)
+class SensorEntry:
+    """A registered sensor: its one-line meaning and how a profile builds it.
+
+    ``build(profile, camera_target)`` returns the sensor for a `proxops.profiles.Profile`
+    (camera sensors render `camera_target`, a model file, or the default target).
+    """
+
+    summary: str
+    build: Callable
+
+
+SENSORS: dict[str, SensorEntry] = {}
+"""The sensor registry by name. `Profile.sensor`, the CLI choices and study validation use it."""
+
+
+def register_sensor(name: str, summary: str):
+    """Decorator: register ``build(profile, camera_target) -> Sensor`` under `name`."""
+
+    def deco(build):
+        if name in SENSORS:
+            raise ValueError(f"sensor {name!r} is already registered")
+        SENSORS[name] = SensorEntry(summary, build)
+        return build
+
+    return deco
+
+
+@register_sensor("exact", "perfect position knowledge, no noise, no dropouts")
+def _exact(profile, camera_target=None):
+    return ExactSensor()
+
+
+@register_sensor("laser", "the paper's laser range finder (two-step uniform noise)")
+def _laser(profile, camera_target=None):
+    return profile.laser
+
+
+def _camera(name: str):
+    def build(profile, camera_target=None):
+        port = profile.port_lvlh_m
+        if not (port[0] > 0 and port[1] == 0 and port[2] == 0):
+            raise ValueError(f"the {name} sensor supports the R-bar approach only (its camera looks along -x)")
+        from proxops.truth.camera import make_sensor  # imported here: OpenCV and GL load only when used
+        from proxops.truth.camera.sensor import CameraOptions
+
+        return make_sensor(name, None if camera_target is None else CameraOptions(model_path=str(camera_target)))
+
+    return build
+
+
+register_sensor("camera", "rendered camera images, markers detected with OpenCV (range from marker size)")(_camera("camera"))
+register_sensor("camera-pnp", "rendered camera images, pose from cv2.solvePnP on the five markers")(_camera("camera-pnp"))

@@ -180,9 +180,15 @@ class SceneViewer:
         self._add_ruler()
         self._add_time_ticks()
         # Trajectories: the whole truth path faint, the travelled part solid, the estimate thin red.
+        if self.source is None:  # live: the whole path is known once the trial has ended
+            self._add_full_path()
+
+    def _add_full_path(self) -> None:
+        tr = self.track
         full = tr.r_lvlh_m[_decimate(len(tr) - 1, _LINE_POINTS)]
-        if len(full) > 1 and self.source is None:  # live: the path is not known ahead
-            sc.add_line_segments("/paths/truth_full", _segments(full), colors=(175, 190, 215), thickness=1.5, thickness_units="screen")
+        if len(full) > 1:
+            self.server.scene.add_line_segments("/paths/truth_full", _segments(full), colors=(175, 190, 215), thickness=1.5,
+                                                thickness_units="screen")
 
     def _add_time_ticks(self, k: int | None = None) -> None:
         """A dot on the truth path every 10 s (up to step k): speed along the path at a glance."""
@@ -376,6 +382,7 @@ class SceneViewer:
                 if was_running and self.source.finished:
                     self._outcome_md.content = self._outcome_text()
                     self._slider.max = max(len(self.track) - 1, 1)
+                    self._add_full_path()
             tr = self.track
             k = int(np.clip(k, 0, len(tr) - 1))
             if k == self.step and heavy is None:

@@ -17,8 +17,8 @@ import numpy as np
 
 from proxops import trajectory
 from proxops._rows import l1, l2
-from proxops.sim import OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, simulate, step
-from proxops.trajectory import Recorder
+from proxops.sim import DROPOUT_NAMES, OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, simulate, step
+from proxops.trajectory import mode_labels
 
 
 @dataclass(frozen=True)
@@ -133,16 +133,20 @@ class LiveTrial:
     """One trial that the engine steps on demand: the live viewer plays it as it is computed.
 
     `advance_to(k)` runs `proxops.sim.step` until step k is recorded or the
-    trial has finished; `track` is what has been recorded so far.
+    trial has finished; `track` is what has been recorded so far (views into
+    buffers that grow with the trial, so each step costs the same).
     """
 
     def __init__(self, cfg: RunConfig, r0_lvlh_m, *, seed: int = 0, trial: int = 0):
         self.cfg, self.trial = cfg, int(trial)
         self.model = Model.build(cfg)
         self.state = init_state(self.model, _r0(r0_lvlh_m)[None, :], seed=seed, trial_ids=np.array([trial]))
-        self._rec = Recorder(self.model)
-        self._all = np.ones(1, bool)
-        self._n_rows = 0
+        rows = self.model.max_steps + 2
+        self._t = np.zeros(rows)
+        self._r, self._v, self._est, self._dv = (np.zeros((rows, 3)) for _ in range(4))
+        self._mode = np.zeros(rows, np.int64)
+        self._dropout = np.zeros(rows, np.int8)
+        self._n = 0
         self.finished = False
         self._settle()  # a trial that starts captured has its one row now
         self.track = self._build() if self.finished else None
@@ -152,19 +156,27 @@ class LiveTrial:
     def max_steps(self) -> int:
         return self.model.max_steps
 
+    def _append(self, step_k, r, v, est, dv, mode, dropout) -> None:
+        k = self._n
+        self._t[k] = step_k * self.model.dt_s
+        self._r[k], self._v[k], self._est[k], self._dv[k] = r, v, est, dv
+        self._mode[k], self._dropout[k] = mode, dropout
+        self._n += 1
+
     def _settle(self) -> None:
-        if not self.finished and self.state.outcome[0] != Outcome.RUNNING:
-            self._rec.add_final(self.state, self._all)
-            self._n_rows += 1
+        s = self.state
+        if not self.finished and s.outcome[0] != Outcome.RUNNING:
+            self._append(s.step[0], s.r_lvlh_m[0], s.v_lvlh_mps[0], s.nav["x_m"][0], 0.0, s.mode[0], 0)
             self.finished = True
 
     def advance_to(self, k: int) -> TrialTrack:
         """Step until the track holds step `k` (or the trial ended); returns the track."""
         grew = False
-        while self._n_rows <= k and not self.finished:
+        while self._n <= k and not self.finished:
             self.state = step(self.model, self.state)
-            self._rec.add(self.state.telemetry, self.state.trial_id, self._all)
-            self._n_rows += 1
+            tel = self.state.telemetry
+            self._append(tel.step[0], tel.r_lvlh_m[0], tel.v_lvlh_mps[0], tel.est_r_lvlh_m[0], tel.dv_lvlh_mps[0],
+                         tel.mode[0], tel.dropout[0])
             self._settle()
             grew = True
         if grew:
@@ -172,10 +184,16 @@ class LiveTrial:
         return self.track
 
     def _build(self) -> TrialTrack:
-        s = self.state
-        outcome = OUTCOME_NAMES.get(int(s.outcome[0]), "running")
-        end = float(metrics(self.model, s)["time_s"][0])
-        return from_columns(self._rec.columns(), self.trial, self.cfg, self.model.mode_names, outcome, end)
+        s, n = self.state, self._n
+        codes = self._mode[:n]
+        top = max(len(self.model.mode_names), int(codes.max(initial=-1)) + 1)
+        return TrialTrack(
+            cfg=self.cfg, trial=self.trial, port_lvlh_m=self.model.port_lvlh_m, t_s=self._t[:n], r_lvlh_m=self._r[:n],
+            v_lvlh_mps=self._v[:n], est_r_lvlh_m=self._est[:n], dv_mps=self._dv[:n], mode=codes,
+            mode_names=tuple(mode_labels(self.model.mode_names, np.arange(top)).tolist()),
+            dropout=np.asarray(DROPOUT_NAMES, dtype=object)[self._dropout[:n]],
+            outcome=OUTCOME_NAMES.get(int(s.outcome[0]), "running"), end_time_s=float(metrics(self.model, s)["time_s"][0]),
+        )
 
 
 def from_file(path: str | Path, trial: int) -> TrialTrack:

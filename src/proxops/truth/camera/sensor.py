@@ -195,10 +195,11 @@ class CameraSensor:
             else:
                 r_meas[i] = est
         valid = reason == Dropout.NONE
-        return MeasurementBatch(r_meas, valid, self._sigma(r_lvlh_m), reason.astype(np.int8))
+        return MeasurementBatch(r_meas, valid, self._sigma(r_meas), reason.astype(np.int8))
 
     def _sigma(self, r_lvlh_m: np.ndarray) -> np.ndarray:
-        """Stated 1-sigma (n, 3) m from the centroid precision: lateral z s/f, range z^2 s / (f spread)."""
+        """Stated 1-sigma (n, 3) m at the measured positions (NaN at dropouts), from the centroid
+        precision: lateral z s/f, range z^2 s / (f spread)."""
         z = np.maximum(r_lvlh_m[:, 0] - self.model.central.center_m[0], self.min_range_m)
         s = self.options.centroid_sigma_px
         f = min(self.k.fx_px, self.k.fy_px)
