@@ -73,9 +73,9 @@ def _alone_vs_batched(cfg, r0, ids, seed, chunk):
     return whole
 
 
-@settings(max_examples=16, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.parametrize("combo", COMBOS, ids=["-".join(c) for c in COMBOS])
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(
-    combo=st.sampled_from(COMBOS),
     n_others=st.integers(0, 199),
     chunk=st.integers(1, 200),
     trial=st.integers(0, 10**6),
@@ -83,8 +83,10 @@ def _alone_vs_batched(cfg, r0, ids, seed, chunk):
     data=st.data(),
 )
 def test_a_trial_gives_identical_bits_alone_in_any_batch_and_chunking(combo, n_others, chunk, trial, seed, data):
+    # every profile x architecture x sensor configuration; 60 s covers the deliberative
+    # controller's first re-plans and, near the port, captures
     profile, arch, sensor, filt = combo
-    cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, max_time_s=30.0)
+    cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, max_time_s=60.0)
     g = np.random.default_rng(data.draw(st.integers(0, 2**32), label="batch"))
     r0 = np.vstack([[data.draw(st.floats(0.3, 12.7)), data.draw(st.floats(-1.3, 1.3)), data.draw(st.floats(-1.0, 1.0))],
                     g.uniform([0.3, -1.3, -1.0], [12.7, 1.3, 1.0], (n_others, 3))])
@@ -129,6 +131,23 @@ def test_workers_one_and_two_give_identical_rows_and_rerun_reproduces_them(tmp_p
     for trial in range(0, spec.n_trials, 7):  # `proxops rerun` on a sample: each alone equals its stored row
         stored, fresh = runner.rerun_trial(tmp_path / "one", trial)
         assert stored == fresh, trial
+
+
+def test_rerun_exits_0_on_sampled_trials_of_the_paper_study_in_both_profiles(tmp_path):
+    # The README's main job (32,400 trials, chunks of 2,700 mixing initial conditions), then
+    # `proxops rerun` on trials of every cell kind: each alone equals its stored row.
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+
+    cli = CliRunner()
+    out = tmp_path / "paper"
+    res = cli.invoke(app, ["study", "paper", "--profile", "paper,physical", "--out", str(out), "--workers", "2", "--no-report"])
+    assert res.exit_code == 0, res.output
+    for trial in (0, 2_777, 5_555, 8_333, 13_456, 16_199, 16_200, 19_001, 23_999, 27_123, 32_399):
+        res = cli.invoke(app, ["rerun", str(out), "--trial", str(trial)])
+        assert res.exit_code == 0, (trial, res.output)
+        assert "identical" in res.output
 
 
 def test_rerun_exits_0_on_sampled_trials_of_the_quick_study_in_both_profiles(tmp_path):

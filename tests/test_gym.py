@@ -6,6 +6,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import proxops.gym as pg
+from proxops.gnc.records import Command
 from proxops.sim import Model, RunConfig, init_state, step
 
 R0 = (2.54, 1.27, 0.94)
@@ -47,20 +48,38 @@ def test_zero_actions_are_free_drift_through_the_engine():
     assert reward.shape == (3,) and np.isfinite(reward).all()
 
 
-def test_vector_env_equals_single_envs():
-    opts = dict(profile="paper", sensor="laser", filter="kalman")
-    vec = make_vec(4, **opts).unwrapped
-    obs_v, _ = vec.reset(seed=11)
+class _Agent:
+    """The documented action semantics, written out: command navigation's velocity plus the delta-v."""
+
+    def __init__(self, dv):
+        self.dv = dv
+
+    def command(self, nav, memory):
+        n = nav.r_lvlh_m.shape[0]
+        fire = np.abs(self.dv).sum(axis=1) > 0
+        return Command(nav.v_lvlh_mps + self.dv, fire, np.ones(n, np.int64), np.zeros(n, np.int8))
+
+
+def _observation(state, dt):
+    nav = state.nav
+    r = np.where(nav["started"][:, None], nav["x_m"], nav["prior_m"])
+    return np.hstack([r, nav["v_mps"], state.step[:, None] * dt])
+
+
+def test_vector_env_equals_each_trial_through_the_engine():
+    # Every environment of the batch gives the bits of its own trial run alone through step().
+    vec = make_vec(4, profile="paper", sensor="laser", filter="kalman").unwrapped
+    obs0, info = vec.reset(seed=11)
     g = np.random.default_rng(0)
     actions = g.uniform(-0.003, 0.003, (60, 4, 3))
     outs = [vec.step(a)[0] for a in actions]
-    core = vec._core
-    for i in range(4):  # the same trial alone through the batched step gives the same bits
-        model = core.model
-        one = init_state(model, obs_v[i : i + 1, :3], seed=core.engine_seed, trial_ids=np.array([i]))
+    model = Model.build(RunConfig(profile="paper", sensor="laser", filter="kalman", arch="none"))
+    seed = vec._core.engine_seed
+    for i in range(4):
+        one = init_state(model, obs0[i : i + 1, :3], seed=seed, trial_ids=info["trial_id"][i : i + 1])
         for k, a in enumerate(actions):
-            one = step(model, one, pg._ActionController(np.clip(a[i : i + 1], -core.limit, core.limit)))
-            np.testing.assert_array_equal(core.observe(one)[0], outs[k][i])
+            one = step(model, one, _Agent(a[i : i + 1]))
+            np.testing.assert_array_equal(_observation(one, model.dt_s)[0], outs[k][i])
 
 
 def test_autoreset_next_step_and_docking_with_a_builtin_controller():
