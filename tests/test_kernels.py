@@ -92,3 +92,22 @@ def test_physical_thruster_kernel_equals_numpy():
     u = g.uniform(-1, 1, (n, 6))
     assert thrusters._physical_thruster is not thrusters.PhysicalThruster.apply_numpy
     np.testing.assert_array_equal(th.apply_numpy(dv, u), thrusters._physical_thruster(th, dv, u))
+
+
+def test_symmetric_kernel_equals_numpy():
+    keys = rng.trial_keys(8, np.arange(3000))["imu"]
+    steps = np.arange(keys.size, dtype=np.int64) * 31
+    for k, offset in ((3, 0), (6, 0), (2, 4)):
+        np.testing.assert_array_equal(rng._symmetric_numpy(keys, steps, k, offset, 16), rng._symmetric(keys, steps, k, offset, 16))
+    # and a draw is the same whether asked as symmetric or as uniform
+    np.testing.assert_array_equal(rng._symmetric(keys, steps, 3, 0, 16), 2.0 * rng._uniform(keys, steps, 3, 16) - 1.0)
+
+
+def test_dominant_behaviour_kernel_equals_argmax():
+    from proxops.gnc.controllers import reactive
+
+    g = np.random.default_rng(5)
+    w = g.choice([0.0, 0.5, 1.0, 2.0], (20000, 5))  # many ties: the first maximum wins
+    w[::97, 3] = np.nan  # numpy's argmax: the first NaN wins
+    assert reactive._dominant is not reactive._dominant_numpy
+    np.testing.assert_array_equal(reactive._dominant_numpy(w), reactive._dominant(w))

@@ -80,15 +80,35 @@ def _make_uniform_numba():
                 z = z ^ (z >> np.uint64(31))
                 out[i, j] = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16  # 2**-53
 
+    @numba.njit(cache=True, nogil=True)
+    def symmetric_kernel(keys, steps, k, offset, max_draws, out):  # pragma: no cover - compiled
+        for i in range(keys.shape[0]):
+            base = np.uint64(steps[i]) * np.uint64(max_draws)
+            for j in range(k):
+                z = keys[i] + (base + np.uint64(offset + j + 1)) * np.uint64(0x9E3779B97F4A7C15)
+                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+                z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+                z = z ^ (z >> np.uint64(31))
+                out[i, j] = 2.0 * (np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16) - 1.0
+
     def uniform(keys, steps, k, max_draws):
         out = np.empty((keys.shape[0], k))
         kernel(np.ascontiguousarray(keys), np.ascontiguousarray(steps), int(k), int(max_draws), out)
         return out
 
-    return uniform
+    def symmetric(keys, steps, k, offset, max_draws):
+        out = np.empty((keys.shape[0], k))
+        symmetric_kernel(np.ascontiguousarray(keys), np.ascontiguousarray(steps), int(k), int(offset), int(max_draws), out)
+        return out
+
+    return uniform, symmetric
 
 
-_uniform = select(_uniform_numpy, _make_uniform_numba)
+def _symmetric_numpy(keys, steps, k, offset, max_draws):
+    return 2.0 * _uniform_numpy(keys, steps, k + offset, max_draws)[:, offset:] - 1.0
+
+
+_uniform, _symmetric = select((_uniform_numpy, _symmetric_numpy), _make_uniform_numba)
 
 
 @dataclass(frozen=True)
@@ -104,20 +124,22 @@ class Stream:
     keys: np.ndarray  # (n_trials,) uint64
     max_draws: int = 16
 
-    def uniform(self, step, k: int) -> np.ndarray:
+    def _steps(self, step, k: int) -> np.ndarray:
         if k > self.max_draws:
             raise ValueError(f"at most {self.max_draws} draws per step, asked for {k}")
         if isinstance(step, np.ndarray) and step.dtype == np.int64 and step.shape == self.keys.shape:
-            steps = step  # the engine's per-trial steps (never negative)
-        else:
-            steps = np.broadcast_to(np.asarray(step, dtype=np.int64), self.keys.shape)
-            if steps.size and steps.min() < 0:
-                raise ValueError("steps must be non-negative")
-        return _uniform(self.keys, steps, k, self.max_draws)
+            return step  # the engine's per-trial steps (never negative)
+        steps = np.broadcast_to(np.asarray(step, dtype=np.int64), self.keys.shape)
+        if steps.size and steps.min() < 0:
+            raise ValueError("steps must be non-negative")
+        return steps
+
+    def uniform(self, step, k: int) -> np.ndarray:
+        return _uniform(self.keys, self._steps(step, k), k, self.max_draws)
 
     def symmetric(self, step, k: int, offset: int = 0) -> np.ndarray:
         """Draws from U(-1, 1), shape (n_trials, k); `offset` skips the first draws of the step."""
-        return 2.0 * self.uniform(step, k + offset)[:, offset:] - 1.0
+        return _symmetric(self.keys, self._steps(step, k + offset), k, offset, self.max_draws)
 
     def normal(self, step, k: int) -> np.ndarray:
         """Standard normal draws, shape (n_trials, k), by the Box-Muller transform of 2k uniforms of the step."""

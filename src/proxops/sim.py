@@ -14,6 +14,7 @@ and controller memory) meet only through `MeasurementBatch`, `NavState`,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
@@ -432,7 +433,7 @@ def step(model: Model, state: State, controller=None) -> State:
         r_next, v_next = np.where(col, r_next, r), np.where(col, v_next, v)
         nav_next = {key: np.where(running.reshape((-1,) + (1,) * (a.ndim - 1)), a, nav[key]) for key, a in nav_next.items()}
         k_next = np.where(running, k + 1, k)
-    if not (np.isfinite(r_next).all() and np.isfinite(v_next).all()):
+    if not math.isfinite(r_next.sum() + v_next.sum()):  # any NaN or infinity in the batch (one cheap test)
         diverged = ~np.isfinite(l1(r_next) + l1(v_next))
         if running is not None:
             diverged &= running

@@ -12,6 +12,7 @@ from functools import cached_property
 
 import numpy as np
 
+from proxops._jit import select
 from proxops.gnc.controllers import ControllerContext, register
 from proxops.gnc.records import Command
 from proxops.units import IN_M
@@ -94,20 +95,38 @@ class Reactive:
         return out if all_ok else Command(out.v_des_lvlh_mps, ok, out.hold_steps, np.where(ok, mode, 0))
 
 
-def _dominant(w: np.ndarray) -> np.ndarray:
-    """Index of each row's largest weight (the first on ties), as int8.
+def _dominant_numpy(w: np.ndarray) -> np.ndarray:
+    """Index of each row's largest weight (the first on ties; a NaN counts as the largest), as int8."""
+    return np.argmax(w, axis=1).astype(np.int8)
 
-    Column arithmetic for large batches (several times faster than a row-wise argmax
-    there), `argmax` for small ones; both pick the first maximum.
-    """
-    if w.shape[0] < 256:
-        return np.argmax(w, axis=1).astype(np.int8)
-    best, idx = w[:, 0], np.zeros(w.shape[0], np.int8)
-    for j in range(1, w.shape[1]):
-        better = w[:, j] > best
-        idx = np.where(better, np.int8(j), idx)
-        best = np.where(better, w[:, j], best)
-    return idx
+
+def _make_dominant_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(w, out):  # pragma: no cover - compiled
+        for i in range(w.shape[0]):
+            best, idx = w[i, 0], 0
+            if best == best:  # numpy's argmax: the first NaN wins
+                for j in range(1, w.shape[1]):
+                    v = w[i, j]
+                    if v != v:
+                        idx = j
+                        break
+                    if v > best:
+                        best, idx = v, j
+            out[i] = idx
+
+    def dominant(w):
+        out = np.empty(w.shape[0], np.int8)
+        kernel(np.ascontiguousarray(w), out)
+        return out
+
+    return dominant
+
+
+_dominant = select(_dominant_numpy, _make_dominant_numba)
+"""The dominant behaviour per row (a row-wise argmax over five columns is slow in numpy)."""
 
 
 @register("reactive")
