@@ -161,16 +161,53 @@ def study(
     wall = _time.perf_counter()
     from proxops.study import store
 
+    stopped = _StopSignals()
+    interrupted = False
     try:
-        with prog:
+        with stopped, prog:
             runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
     except (store.StoreError, SpecError) as e:
         _fail(str(e))
+    except KeyboardInterrupt:
+        interrupted = True
     finally:
-        executor.close()
+        executor.close(now=interrupted)
+    if interrupted:
+        again = " ".join(["proxops", *sys.argv[1:]]) if sys.argv[1:2] == ["study"] else f"proxops study {name} --out {out}"
+        err.print(f"interrupted ({stopped.name}); the finished chunks are kept in {out}. Resume with the same command:\n  {again}",
+                  highlight=False, soft_wrap=True)
+        raise typer.Exit(128 + stopped.signum)
     err.print(f"done in {_time.perf_counter() - wall:.1f} s; results in {out}/trials (query with DuckDB: proxops.study.store.connect)")
     if report:
         _write_report(out)
+
+
+class _StopSignals:
+    """Within the block, SIGTERM stops the program like Ctrl-C (SIGINT) does; remembers which came."""
+
+    def __init__(self):
+        import signal
+
+        self.signum, self.name = signal.SIGINT.value, "SIGINT"
+        self._old = {}
+
+    def __enter__(self):
+        import signal
+
+        def stop(signum, _frame):
+            self.signum, self.name = signum, signal.Signals(signum).name
+            raise KeyboardInterrupt
+
+        for s in (signal.SIGINT, signal.SIGTERM):
+            self._old[s] = signal.signal(s, stop)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        return False
 
 
 def _write_report(out: Path) -> None:

@@ -7,6 +7,9 @@ the study runner does not know which one it has.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 IN_FLIGHT_PER_WORKER = 2
@@ -23,17 +26,45 @@ class InlineExecutor:
         for t in tasks:
             yield fn(t)
 
-    def close(self):
+    def close(self, now: bool = False):
         pass
 
 
+WATCHDOG_PERIOD_S = 0.5
+"""How often a pool worker checks that the process driving it is still alive."""
+
+
+def _watch_driver(driver_pid: int) -> None:
+    """Pool worker initializer: exit as soon as the driver is gone, however it died (SIGKILL included).
+
+    The driver is not the worker's parent (the forkserver is), so the worker polls
+    the driver's PID instead of relying on a parent-death signal.
+    """
+
+    def watch():
+        while True:
+            time.sleep(WATCHDOG_PERIOD_S)
+            try:
+                os.kill(driver_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except PermissionError:  # the PID now belongs to another user's process: ours is gone
+                os._exit(1)
+
+    threading.Thread(target=watch, name="proxops-driver-watchdog", daemon=True).start()
+
+
 class ProcessExecutor:
-    """A local process pool (forkserver where available, else spawn) using `workers` cores."""
+    """A local process pool (forkserver where available, else spawn) using `workers` cores.
+
+    Its workers exit within about a second of the driver's death (`_watch_driver`).
+    """
 
     def __init__(self, workers: int):
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.workers = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method))
+        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
+                                         initializer=_watch_driver, initargs=(os.getpid(),))
 
     def map_unordered(self, fn, tasks):
         pending = iter(tasks)
@@ -54,7 +85,16 @@ class ProcessExecutor:
             for f in running:
                 f.cancel()
 
-    def close(self):
+    def close(self, now: bool = False):
+        """Shut the pool down: after the running chunks (default), or at once, terminating the workers."""
+        if now:
+            procs = list(getattr(self._pool, "_processes", {}).values())  # the pool has no public terminate
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                p.terminate()
+            for p in procs:
+                p.join(timeout=5)
+            return
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
@@ -92,7 +132,9 @@ class DaskExecutor:
         finally:
             running.clear()
 
-    def close(self):
+    def close(self, now: bool = False):
+        if now:
+            self._client.cancel(list(self._client.futures.values()), force=True)
         self._client.close()
 
 

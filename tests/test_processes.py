@@ -1,0 +1,75 @@
+"""No orphans: a study's pool workers die with their driver, and SIGTERM stops a study like Ctrl-C."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import psutil
+import pytest
+
+from proxops.study import store
+
+STUDY = {
+    "name": "long", "seed": 3, "archs": ["reactive"], "max_time_s": 1500.0, "chunk_trials": 2,
+    "grid": {"approach_cm": [1270.0], "lateral_cm": [127.0], "cross_cm": [94.0]},
+    "sensors": [{"sensor": "laser", "filter": "kalman", "trials": 200}],
+}
+
+
+def _toml(d):
+    top = [f"{k} = {json.dumps(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or (isinstance(v, list) and not isinstance(v[0], dict))]
+    grid = "[grid]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in d["grid"].items())
+    cells = "\n".join("[[sensors]]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in c.items()) for c in d["sensors"])
+    return "\n".join(top) + "\n\n" + grid + "\n\n" + cells + "\n"
+
+
+def _start(tmp_path):
+    toml = tmp_path / "long.toml"
+    toml.write_text(_toml(STUDY))
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "proxops", "study", str(toml), "--out", str(out), "--workers", "2", "--no-report"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    deadline = time.monotonic() + 90
+    while time.monotonic() < deadline:  # wait for the pool to be working: a chunk stored
+        if proc.poll() is not None:
+            pytest.fail(f"study ended early: {proc.stdout.read()}")
+        if (out / store.MANIFEST).exists() and store.completed_chunks(out):
+            break
+        time.sleep(0.1)
+    else:
+        pytest.fail("no chunk finished within 90 s")
+    kids = psutil.Process(proc.pid).children(recursive=True)
+    assert len(kids) >= 2  # the forkserver and its workers (and the resource tracker)
+    return proc, kids, cmd, out
+
+
+def _gone_within(procs, seconds):
+    _, alive = psutil.wait_procs(procs, timeout=seconds)
+    return [p.pid for p in alive]
+
+
+def test_pool_workers_die_when_the_driver_is_killed(tmp_path):
+    proc, kids, _, _ = _start(tmp_path)
+    proc.kill()
+    proc.wait()
+    alive = _gone_within(kids, 5.0)
+    for pid in alive:  # do not leave them behind even when the test fails
+        psutil.Process(pid).kill()
+    assert not alive, f"orphaned processes after SIGKILL of the driver: {alive}"
+
+
+def test_sigterm_stops_the_study_like_ctrl_c_and_it_resumes(tmp_path):
+    proc, kids, cmd, out = _start(tmp_path)
+    proc.send_signal(signal.SIGTERM)
+    try:
+        output, _ = proc.communicate(timeout=20)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143, output
+    assert "Resume with the same command" in output and "Traceback" not in output
+    assert not _gone_within(kids, 5.0)
+    done = len(store.completed_chunks(out))
+    assert 0 < done < 100
