@@ -12,7 +12,17 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, run_config
+from proxops.cli_options import (
+    FilterName,
+    ProfileName,
+    SensorName,
+    Units,
+    check_output_file,
+    check_output_folder,
+    check_run,
+    parse_ic,
+    run_config,
+)
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
 err = Console(stderr=True)
@@ -47,7 +57,7 @@ def run(
     ic: str = typer.Option("254,127,94", help="Initial offset X,Y,Z from the CW origin (LVLH)."),
     units: Units = typer.Option(Units.cm, help="Units of --ic."),
     trials: int = typer.Option(1, min=1, help="Number of trials."),
-    seed: int = typer.Option(0, min=0, help="Seed; with the trial number it fixes every draw."),
+    seed: int = typer.Option(0, min=0, max=2**63 - 1, help="Seed; with the trial number it fixes every draw."),
     dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
     max_time: float | None = typer.Option(None, help="Time limit per trial in s (default: the profile's)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
@@ -62,6 +72,8 @@ def run(
     r0 = parse_ic(ic, units.value)
     if trajectory is not None and trajectory.suffix.lower() not in (".parquet", ".csv"):
         raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
+    check_output_file(trajectory, "--trajectory")
+    check_run(cfg, r0, trials, record=trajectory is not None)
     prog, cb = _progress_callback(not as_json and sys.stderr.isatty())
     if prog:
         prog.start()
@@ -75,7 +87,10 @@ def run(
     if trajectory is not None:
         from proxops import trajectory as traj_file
 
-        traj_file.write(res.trajectory, trajectory, traj_file.run_metadata(cfg, seed, res, res.mode_names))
+        try:
+            traj_file.write(res.trajectory, trajectory, traj_file.run_metadata(cfg, seed, res, res.mode_names))
+        except OSError as e:
+            _fail(f"option '--trajectory': cannot write {trajectory}: {e.strerror or e}.")
     if as_json:
         typer.echo(json.dumps(out))
         return
@@ -134,6 +149,7 @@ def study(
             spec = spec.model_copy(update={"chunk_trials": chunk_trials})
         if scheduler_file is not None and not scheduler_file.is_file():
             _fail(f"option '--scheduler-file': cannot read {scheduler_file}.")
+        check_output_folder(out, "--out")
         runner.prepare(spec, out)  # validates the folder before anything is written
     except SpecError as e:
         _fail(str(e))
@@ -273,8 +289,7 @@ def camera_errors_cmd(
     """Render a sweep over range and lateral offset and plot the camera's estimate error (paper Fig. 7)."""
     from proxops.truth.camera.figures import camera_errors
 
-    if out.exists() and not out.is_dir():
-        _fail(f"option '--out': {out} exists and is not a folder.")
+    check_output_folder(out, "--out")
     try:
         paths = camera_errors(out)
     except RuntimeError as e:  # no EGL context on this machine
@@ -293,8 +308,7 @@ def snapshot(
     from proxops.truth.sensors import Dropout
 
     r = parse_ic(ic, units.value)
-    if out.exists() and not out.is_dir():
-        _fail(f"option '--out': {out} exists and is not a folder.")
+    check_output_folder(out, "--out")
     try:
         paths = take(r, out)
     except RuntimeError as e:

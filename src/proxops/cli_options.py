@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from enum import Enum
 from pathlib import Path
 
@@ -74,3 +75,64 @@ def check_arch(arch: str) -> None:
 
     if arch not in controllers.available():
         raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
+
+
+def check_output_file(path, option: str) -> None:
+    """Refuse, before any work, an output file that cannot be written (exit 2 naming the option)."""
+    if path is None:
+        return
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if path.is_dir():
+        raise typer.BadParameter(f"{path} is a folder, not a file", param_hint=f"'{option}'")
+    if not parent.is_dir():
+        raise typer.BadParameter(f"the folder {parent} does not exist", param_hint=f"'{option}'")
+    if not os.access(parent, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        raise typer.BadParameter(f"cannot write {path} (permission denied)", param_hint=f"'{option}'")
+
+
+BYTES_PER_TRIAL = 2_000
+"""About what one trial costs the engine in memory (its state arrays and a step's temporaries)."""
+
+BYTES_PER_RECORDED_STEP = 200
+"""About what one recorded step costs (23 trajectory columns)."""
+
+
+def available_memory_bytes() -> int:
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):
+        return 2**62
+
+
+def check_run(cfg, r0, trials: int, record: bool = False) -> None:
+    """Refuse a run that cannot work before it starts: too many steps, a start inside the target,
+    more memory than the machine has (exit 2 naming the option)."""
+    from proxops.sim import Model, init_state
+
+    try:
+        model = Model.build(cfg)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="'--max-time' / '--dt'") from None
+    need = trials * BYTES_PER_TRIAL + (trials * (model.max_steps + 1) * BYTES_PER_RECORDED_STEP if record else 0)
+    have = available_memory_bytes()
+    if need > have // 2:
+        raise typer.BadParameter(f"{trials:,} trials{' recorded' if record else ''} need about {need / 2**30:.1f} GiB, "
+                                 f"more than half of the {have / 2**30:.1f} GiB available; run fewer (or use a study, "
+                                 "which streams chunks)", param_hint="'--trials'")
+    try:
+        init_state(model, np.asarray(r0, dtype=np.float64)[None, :])
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="'--ic'") from None
+
+
+def check_output_folder(path, option: str) -> None:
+    """Refuse, before any work, an output folder that exists as a file or cannot be created or written."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise typer.BadParameter(f"{path} exists and is not a folder", param_hint=f"'{option}'")
+    probe = path
+    while not probe.exists():  # the nearest existing ancestor must let us create the rest
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise typer.BadParameter(f"cannot write into {probe} (permission denied)", param_hint=f"'{option}'")

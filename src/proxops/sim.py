@@ -63,6 +63,12 @@ METRICS = (
 COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps")
 """The integer-valued metrics."""
 
+MAX_STEPS = 10_000_000
+"""The most steps one trial may take (its time limit over the time step); more is refused before any work."""
+
+MAX_SEED = 2**63 - 1
+"""The largest study seed."""
+
 DROPOUT_NAMES = ("",) + tuple(d.name.lower().replace("_", " ") for d in Dropout if d is not Dropout.NONE)
 """Recorded `dropout` labels by `Dropout` code ("" where a measurement arrived or none was due)."""
 
@@ -109,6 +115,10 @@ class Model:
     def build(cls, cfg: RunConfig, *, sensor=None, controller=None) -> Model:
         prof = cfg.resolved_profile()
         max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
+        steps = max_time / prof.dt_s
+        if not (np.isfinite(steps) and steps <= MAX_STEPS):
+            raise ValueError(f"max_time_s / dt_s = {max_time:g} / {prof.dt_s:g} s is {steps:.3g} steps, over the cap of "
+                             f"{MAX_STEPS:,} steps per trial; use a larger dt or a shorter time limit")
         ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m,
                                             prof.controller_params.get(cfg.arch))
         return cls(
@@ -284,6 +294,13 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     ids = np.arange(n, dtype=np.int64) if trial_ids is None else np.asarray(trial_ids, dtype=np.int64)
     if ids.shape != (n,):
         raise ValueError(f"trial_ids must have shape ({n},), got {ids.shape}")
+    keepout = model.profile.keepout_radius_m
+    if keepout is not None and (l2(r) < keepout).any():
+        i = int(np.flatnonzero(l2(r) < keepout)[0])
+        raise ValueError(f"initial position {r[i].tolist()} m (trial {int(ids[i])}) is inside the target's keep-out sphere "
+                         f"({keepout:g} m around the CW origin)")
+    if not 0 <= int(seed) <= MAX_SEED:
+        raise ValueError(f"seed must lie in 0..2**63-1, got {seed}")
     keys = trial_keys(seed, ids)
     state = State(
         trial_id=ids,

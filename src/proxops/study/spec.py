@@ -44,7 +44,8 @@ class SpecError(ValueError):
 
 
 class _Frozen(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+    # strict: `true` is not a number and "5" is not an integer (integers still pass as floats)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 def _finite_list(v: list[float], what: str) -> list[float]:
@@ -83,7 +84,7 @@ class SensorCell(_Frozen):
 
 class StudySpec(_Frozen):
     name: str = Field(min_length=1)
-    seed: int = Field(default=2015, ge=0)
+    seed: int = Field(default=2015, ge=0, le=2**63 - 1)
     profiles: list[str] = Field(default=["physical"], min_length=1)
     archs: list[str] = Field(min_length=1)
     approach: Literal["rbar", "vbar"] = "rbar"
@@ -93,7 +94,20 @@ class StudySpec(_Frozen):
     max_time_s: float | None = Field(default=None, gt=0)
     chunk_trials: int = Field(default=2700, gt=0)
     trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
-    """Initial conditions (x, y, z cm) whose first `trajectories_per_cell` trials store every step."""
+    """Initial conditions (x, y, z cm) whose first `trajectories_per_cell` trials store every step.
+    Default: the paper's (254, 127, 94) cm cell in the study's approach frame ((127, 254, 94)
+    for V-bar), if the grid has it, else none."""
+
+    @model_validator(mode="before")
+    @classmethod
+    def _default_trajectory_cell(cls, data):
+        if isinstance(data, dict) and "trajectory_ics_cm" not in data and isinstance(data.get("grid"), (dict, Grid)):
+            g = data["grid"] if isinstance(data["grid"], dict) else data["grid"].model_dump()
+            a, lat, cross = 254.0, 127.0, 94.0
+            inside = a in g.get("approach_cm", []) and lat in g.get("lateral_cm", []) and cross in g.get("cross_cm", [])
+            ic = [a, lat, cross] if data.get("approach", "rbar") == "rbar" else [lat, a, cross]
+            data = {**data, "trajectory_ics_cm": [ic] if inside else []}
+        return data
     trajectories_per_cell: int = Field(default=1, ge=0)
     camera_target: str | None = None
     """Camera sensors: the target model file (JSON); None for the shipped target."""
@@ -147,9 +161,37 @@ class StudySpec(_Frozen):
         return v
 
     @model_validator(mode="after")
-    def _finite_time(self):
+    def _consistent(self):
+        from proxops import profiles
+        from proxops.sim import MAX_STEPS
+
         if self.max_time_s is not None and not np.isfinite(self.max_time_s):
             raise ValueError("max_time_s must be finite")
+        for what, items in (("profiles", self.profiles), ("archs", self.archs),
+                            ("sensors", [(c.sensor, c.filter) for c in self.sensors])):
+            dup = sorted({str(x) for x in items if items.count(x) > 1})
+            if dup:
+                raise ValueError(f"{what} lists {', '.join(dup)} more than once (its trials would be pooled)")
+        for name in self.profiles:
+            prof = profiles.get(name)
+            dt = self.dt_s or prof.dt_s
+            steps = (self.max_time_s or prof.max_time_s) / dt
+            if steps > MAX_STEPS:
+                raise ValueError(f"max_time_s / dt_s is {steps:.3g} steps, over the cap of {MAX_STEPS:,} steps per trial")
+            if prof.keepout_radius_m is not None:
+                inside = [ic for ic in self.initial_conditions_cm().tolist() if np.linalg.norm(ic) / 100.0 < prof.keepout_radius_m]
+                if inside:
+                    raise ValueError(f"grid: the initial condition {inside[0]} cm is inside the target's keep-out sphere "
+                                     f"({prof.keepout_radius_m * 100:g} cm) of the {name} profile")
+        cameras = [c.sensor for c in self.sensors if c.sensor.startswith("camera")]
+        if cameras and self.approach != "rbar":
+            raise ValueError(f"sensors: the {cameras[0]} sensor supports the R-bar approach only (its camera looks along -x)")
+        cells = {tuple(ic) for ic in self.initial_conditions_cm().tolist()}
+        for ic in self.trajectory_ics_cm:
+            if not all(np.isfinite(ic)):
+                raise ValueError(f"trajectory_ics_cm: {ic} must hold finite numbers")
+            if tuple(float(x) for x in ic) not in cells:
+                raise ValueError(f"trajectory_ics_cm: {ic} is not an initial condition of the grid, so nothing would be stored")
         return self
 
     # ---- derived
@@ -208,9 +250,11 @@ def load(path: Path) -> StudySpec:
     """Read and validate a TOML study file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_bytes().decode("utf-8")
     except OSError as e:
         raise SpecError(f"cannot read study file {path}: {e.strerror or e}.") from None
+    except UnicodeDecodeError as e:
+        raise SpecError(f"study file {path} is not UTF-8 text (byte {e.start}); TOML files must be UTF-8.") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

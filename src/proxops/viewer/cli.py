@@ -12,7 +12,7 @@ from pathlib import Path
 
 import typer
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, parse_ic, positive_finite, run_config
+from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_output_file, parse_ic, positive_finite, run_config
 
 
 def view(
@@ -24,7 +24,7 @@ def view(
     filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
     ic: str = typer.Option("254,127,94", help="Live: initial offset X,Y,Z from the CW origin (LVLH)."),
     units: Units = typer.Option(Units.cm, help="Units of --ic."),
-    seed: int = typer.Option(0, min=0, help="Live: the seed; with --trial it fixes every draw."),
+    seed: int = typer.Option(0, min=0, max=2**63 - 1, help="Live: the seed; with --trial it fixes every draw."),
     dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
     max_time: float | None = typer.Option(None, help="Time limit in s (default: the profile's)."),
     host: str = typer.Option("127.0.0.1", help="Interface to listen on. Anything but loopback exposes the viewer: do it deliberately."),
@@ -41,6 +41,7 @@ def view(
 
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
     positive_finite(speed, "--speed")
+    check_output_file(state_file, "--state-file")
     from proxops.viewer.app import CAMERAS
 
     if camera not in CAMERAS:

@@ -1,0 +1,129 @@
+"""Bad input exits 2 with one paragraph naming the option or field, before any work, writing nothing."""
+
+import errno
+import json
+import time
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from proxops.cli import app
+
+cli = CliRunner()
+
+BASE = {
+    "name": "bad", "archs": ["deliberative"],
+    "grid": {"approach_cm": [254.0], "lateral_cm": [0.0], "cross_cm": [94.0]},
+    "sensors": [{"sensor": "exact", "trials": 2}],
+}
+
+
+def _toml_value(v):
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float) and v != v:
+        return "nan"
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return json.dumps(v)
+
+
+def _toml(d):
+    top = [f"{k} = {_toml_value(v)}" for k, v in d.items() if k not in ("grid", "sensors")]
+    grid = "[grid]\n" + "\n".join(f"{k} = {_toml_value(v)}" for k, v in d["grid"].items())
+    cells = "\n".join("[[sensors]]\n" + "\n".join(f"{k} = {_toml_value(v)}" for k, v in c.items()) for c in d["sensors"])
+    return "\n".join(top) + "\n\n" + grid + "\n\n" + cells + "\n"
+
+
+def _one_paragraph(output: str) -> None:
+    assert "Traceback" not in output
+    assert output.strip()
+
+
+@pytest.mark.parametrize("args,names", [
+    (["--dt", "1e-9"], "steps"),
+    (["--max-time", "1e12"], "steps"),
+    (["--ic", "5,0,0"], "keep-out"),
+    (["--seed", str(2**63)], "--seed"),
+    (["--trials", "100000000000"], "--trials"),
+])
+def test_run_refuses_impossible_values_at_once(tmp_path, args, names):
+    t0 = time.monotonic()
+    res = cli.invoke(app, ["run", *args, "--trajectory", str(tmp_path / "t.parquet")])
+    assert res.exit_code == 2, res.output
+    assert names in res.output
+    _one_paragraph(res.output)
+    assert time.monotonic() - t0 < 10  # before any simulation
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("where", ["missing", "folder"])
+def test_output_files_are_checked_before_the_work(tmp_path, where):
+    target = tmp_path / "nope" / "t.parquet" if where == "missing" else tmp_path / "t.parquet"
+    if where == "folder":
+        target.mkdir()
+    t0 = time.monotonic()
+    res = cli.invoke(app, ["run", "--trials", "20000", "--trajectory", str(target)])  # would take a while to simulate
+    assert res.exit_code == 2 and "--trajectory" in res.output, res.output
+    assert time.monotonic() - t0 < 10
+    assert not any(p.name.endswith(".tmp") for p in tmp_path.rglob("*"))
+    res = cli.invoke(app, ["view", "--state-file", str(tmp_path / "nope" / "s.json")])
+    assert res.exit_code == 2 and "--state-file" in res.output, res.output
+
+
+def test_a_full_disk_is_a_clean_error_and_leaves_no_temporary_file(tmp_path, monkeypatch):
+    import pyarrow.parquet as pq
+
+    def full(table, where, **kw):
+        Path(where).write_bytes(b"partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pq, "write_table", full)
+    res = cli.invoke(app, ["run", "--trajectory", str(tmp_path / "t.parquet")])
+    assert res.exit_code == 2, res.output
+    assert "No space left on device" in res.output and "--trajectory" in res.output
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("change,field", [
+    ({"sensors": [{"sensor": "exact", "trials": True}]}, "trials"),
+    ({"grid": {"approach_cm": [True], "lateral_cm": [0.0], "cross_cm": [94.0]}}, "approach_cm"),
+    ({"seed": "7"}, "seed"),
+    ({"archs": ["deliberative", "deliberative"]}, "archs"),
+    ({"profiles": ["paper", "paper"]}, "profiles"),
+    ({"sensors": [{"sensor": "exact", "trials": 2}, {"sensor": "exact", "trials": 3}]}, "sensors"),
+    ({"trajectory_ics_cm": [[762.0, 0.0, 94.0]]}, "trajectory_ics_cm"),
+    ({"trajectory_ics_cm": [[float("nan"), 0.0, 94.0]]}, "trajectory_ics_cm"),
+    ({"approach": "vbar", "sensors": [{"sensor": "camera", "trials": 1}]}, "R-bar"),
+    ({"seed": 2**63}, "seed"),
+    ({"dt_s": 1e-6, "max_time_s": 1e6}, "steps"),
+    ({"grid": {"approach_cm": [5.0], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "keep-out"),
+])
+def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, change, field):
+    f = tmp_path / "bad.toml"
+    f.write_text(_toml({**BASE, **change}))
+    out = tmp_path / "out"
+    res = cli.invoke(app, ["study", str(f), "--out", str(out), "--workers", "1"])
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.split())
+    assert field in text and "bad.toml" in text, text
+    _one_paragraph(res.output)
+    assert not out.exists()
+
+
+def test_non_utf8_study_file(tmp_path):
+    f = tmp_path / "latin.toml"
+    f.write_bytes(_toml(BASE).replace('"bad"', '"caf\xe9"').encode("latin-1"))
+    res = cli.invoke(app, ["study", str(f), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "latin.toml" in " ".join(res.output.split()), res.output
+    _one_paragraph(res.output)
+
+
+@pytest.mark.parametrize("command", [["snapshot"], ["camera-errors"], ["study", "quick"]])
+def test_output_folders_that_are_files_are_refused(tmp_path, command):
+    f = tmp_path / "afile"
+    f.write_text("x")
+    res = cli.invoke(app, [*command, "--out", str(f)])
+    assert res.exit_code == 2 and "--out" in res.output, res.output
+    assert f.read_text() == "x"
