@@ -127,3 +127,48 @@ def test_output_folders_that_are_files_are_refused(tmp_path, command):
     res = cli.invoke(app, [*command, "--out", str(f)])
     assert res.exit_code == 2 and "--out" in res.output, res.output
     assert f.read_text() == "x"
+
+
+@pytest.mark.parametrize("address", ["tcp://127.0.0.1:9", "not a url", "tcp://127.0.0.1:notaport"])
+def test_an_unreachable_or_malformed_scheduler_exits_2_within_the_timeout(tmp_path, address, monkeypatch):
+    from proxops.study import executors
+
+    monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 2.0)
+    t0 = time.monotonic()
+    res = cli.invoke(app, ["study", "quick", "--out", str(tmp_path / "o"), "--scheduler", address])
+    assert res.exit_code == 2, res.output
+    assert "--scheduler" in res.output and "Traceback" not in res.output
+    assert time.monotonic() - t0 < 30
+
+
+def test_a_malformed_scheduler_file_exits_2(tmp_path):
+    f = tmp_path / "sched.json"
+    f.write_text("{ not json")
+    res = cli.invoke(app, ["study", "quick", "--out", str(tmp_path / "o"), "--scheduler-file", str(f)])
+    assert res.exit_code == 2 and "--scheduler-file" in res.output, res.output
+
+
+def test_viewer_host_and_port_are_checked(tmp_path):
+    import socket
+
+    res = cli.invoke(app, ["view", "--host", "no such host!", "--ic", "254,0,0"])
+    assert res.exit_code == 2 and "--host" in res.output, res.output
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        taken = s.getsockname()[1]
+        res = cli.invoke(app, ["view", "--port", str(taken)])
+        assert res.exit_code == 2 and "in use" in res.output, res.output
+
+
+def test_rerun_and_view_of_a_study_with_no_chunks_exit_2(tmp_path):
+    from proxops.study import runner, store
+    from proxops.study.spec import from_dict
+
+    out = tmp_path / "s"
+    out.mkdir()
+    manifest, _, _ = runner.prepare(from_dict(BASE), out)
+    store.write_manifest(out, manifest)  # started, nothing finished
+    for args in (["rerun", str(out), "--trial", "0"], ["view", str(out), "--trial", "0"], ["report", str(out)]):
+        res = cli.invoke(app, args)
+        assert res.exit_code == 2 and "no completed chunks" in " ".join(res.output.replace("│", " ").split()), (args, res.output)

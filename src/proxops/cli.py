@@ -153,7 +153,10 @@ def study(
         runner.prepare(spec, out)  # validates the folder before anything is written
     except SpecError as e:
         _fail(str(e))
-    executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    try:
+        executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    except executors.ExecutorError as e:
+        _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
     where = f"Dask cluster ({executor.workers} threads)" if scheduler or scheduler_file else f"{executor.workers} local worker(s)"
     err.print(f"study [bold]{spec.name}[/]: {spec.n_trials:,} trials, profiles {', '.join(spec.profiles)}, on {where} -> {out}")
     prog = Progress(

@@ -30,6 +30,14 @@ class InlineExecutor:
         pass
 
 
+CONNECT_TIMEOUT_S = 10.0
+"""How long `proxops study --scheduler` waits for a Dask scheduler before giving up (exit 2)."""
+
+
+class ExecutorError(RuntimeError):
+    """An executor that cannot be started (a scheduler that cannot be reached)."""
+
+
 WATCHDOG_PERIOD_S = 0.5
 """How often a pool worker checks that the process driving it is still alive."""
 
@@ -104,16 +112,22 @@ class DaskExecutor:
     proxops must be importable on every worker (install the same version there).
     """
 
-    def __init__(self, address: str | None = None, scheduler_file: str | None = None, cluster=None):
+    def __init__(self, address: str | None = None, scheduler_file: str | None = None, cluster=None,
+                 timeout_s: float | None = None):
         from distributed import Client
 
-        if cluster is not None:
-            self._client = Client(cluster)
-        elif scheduler_file is not None:
-            self._client = Client(scheduler_file=scheduler_file)
-        else:
-            self._client = Client(address)
-        self.workers = max(1, sum(self._client.nthreads().values()))
+        timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
+        what = "the cluster" if cluster is not None else (f"scheduler file {scheduler_file}" if scheduler_file else f"scheduler {address}")
+        try:
+            if cluster is not None:
+                self._client = Client(cluster, timeout=timeout_s)
+            elif scheduler_file is not None:
+                self._client = Client(scheduler_file=scheduler_file, timeout=timeout_s)
+            else:
+                self._client = Client(address, timeout=timeout_s)
+            self.workers = max(1, sum(self._client.nthreads().values()))
+        except Exception as e:  # unreachable, malformed address, unreadable file, wrong protocol: all one error
+            raise ExecutorError(f"cannot connect to {what} within {timeout_s:g} s: {type(e).__name__}: {e}".rstrip(": ")) from None
 
     def map_unordered(self, fn, tasks):
         from distributed import as_completed as dask_completed

@@ -28,6 +28,20 @@ CAMERAS = ("overview", "port", "follow")
 _LINE_POINTS = 1500
 
 
+def check_port(host: str, port: int) -> None:
+    """Raise OSError (with a plain message) unless `host` is an address of this machine and `port` is free on it."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as e:
+        raise OSError(f"{host!r} is not a valid host address ({e.strerror})") from None
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(addr)
+        except OSError as e:
+            raise OSError(f"cannot listen on {host}:{port}: {e.strerror}") from None
+
+
 def free_port(host: str = "127.0.0.1") -> int:
     """A TCP port that is free on `host` right now."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
@@ -115,7 +129,12 @@ class SceneViewer:
             target_model = load_target(track.cfg.camera_target)
         self.target_model = target_model
 
-        self.server = viser.ViserServer(host=host, port=port or free_port(host), label="proxops viewer", verbose=False)
+        want = port or free_port(host)
+        check_port(host, want)
+        self.server = viser.ViserServer(host=host, port=want, label="proxops viewer", verbose=False)
+        if self.server.get_port() != want:  # viser moves on to the next port when one is taken: we do not
+            self.server.stop()
+            raise OSError(f"port {want} on {host} is already in use")
         self.server.gui.configure_theme(control_width="large", show_logo=False, show_share_button=False,
                                         brand_color=(45, 110, 200))
         self.server.scene.set_up_direction("+x")  # radial (R-bar) up: the approach comes down onto the port

@@ -42,7 +42,12 @@ def view(
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
     positive_finite(speed, "--speed")
     check_output_file(state_file, "--state-file")
-    from proxops.viewer.app import CAMERAS
+    from proxops.viewer.app import CAMERAS, check_port
+
+    try:
+        check_port(host, port)  # before any work: a bad address or a taken port is an error, not a silent move
+    except OSError as e:
+        raise typer.BadParameter(str(e), param_hint="'--host' / '--port'") from None
 
     if camera not in CAMERAS:
         raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
@@ -67,8 +72,11 @@ def view(
         live = False
     from proxops.viewer.app import SceneViewer
 
-    viewer = SceneViewer(track, host=host, port=port, live=live, speed=speed, start_step=step, camera=camera, state_file=state_file,
-                         source=live_trial)
+    try:
+        viewer = SceneViewer(track, host=host, port=port, live=live, speed=speed, start_step=step, camera=camera,
+                             state_file=state_file, source=live_trial)
+    except OSError as e:
+        raise typer.BadParameter(str(e), param_hint="'--host' / '--port'") from None
     what = f"replay, {len(track)} steps, outcome {track.outcome}" if live_trial is None else f"live, up to {live_trial.max_steps} steps"
     typer.echo(f"proxops view: serving http://{host}:{viewer.port}/ ({what})")
     done = threading.Event()
