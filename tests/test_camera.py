@@ -80,9 +80,12 @@ def test_range_and_lateral_error(sensor, range_m, tol, off_axis):
     assert np.abs(est[1:] - r[1:]).max() < 0.01 * range_m
 
 
-@pytest.mark.parametrize("range_m, bound", [(2.5, 0.10), (7.6, 0.40), (12.7, 0.40)])
+@pytest.mark.parametrize("range_m, bound", [(2.5, 0.055), (7.6, 0.21), (12.7, 0.28)])
 def test_pnp_position_error_is_bounded(pnp, range_m, bound):
-    """The full-pose variant trades tilt against position (planar ambiguity): much worse than size + offset at range."""
+    """The full-pose variant trades tilt against position (planar ambiguity): much worse than size + offset at range.
+
+    The renders are deterministic; the bounds are about 1.3 times the errors measured
+    (0.104, 1.23 and 2.75 m on axis), so a worse pose solution fails here."""
     errs = []
     for off_axis in (False, True):
         r = _pose(range_m, off_axis)

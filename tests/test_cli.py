@@ -59,8 +59,9 @@ def test_trajectory_file(tmp_path, suffix):
         (["--trajectory", "out.txt"], "--trajectory"),
     ],
 )
-def test_bad_input_exits_2_naming_option(args, option, tmp_path):
-    res = runner.invoke(app, ["run", *args])
+def test_bad_input_exits_2_naming_option(args, option, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # a relative --trajectory lands here if anything is written
+    res = runner.invoke(app, ["run", *args, "--trajectory", "out.parquet"] if "--trajectory" not in args else ["run", *args])
     assert res.exit_code == 2
     assert option in res.output
-    assert not (tmp_path / "out.txt").exists()
+    assert list(tmp_path.iterdir()) == []

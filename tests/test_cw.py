@@ -42,12 +42,15 @@ def test_stm_composition(t1, t2, n):
     np.testing.assert_allclose(stm(n, t1 + t2), stm(n, t1) @ stm(n, t2), rtol=1e-7, atol=1e-7 * max(1.0, (t1 + t2)))
 
 
-@given(st.floats(0.0, 1e5))
-def test_rest_at_origin_stays(t):
-    assert np.all(stm(N, t) @ np.zeros(6) == 0.0)
+@given(st.floats(0.0, 1e5), st.floats(-50.0, 50.0))
+def test_an_along_track_offset_at_rest_is_an_equilibrium(t, y0):
+    # CW equilibria: any point on the target's orbit (x = z = 0) with zero relative velocity stays put;
+    # the same offset radially drifts (x'' = 3 n^2 x).
+    np.testing.assert_allclose(stm(N, t) @ np.array([0.0, y0, 0.0, 0.0, 0.0, 0.0]), [0.0, y0, 0.0, 0.0, 0.0, 0.0], atol=1e-9)
     prop = CWPropagator(N, 0.1, frozen_velocity=False)
-    r, v = prop.step(np.zeros((4, 3)), np.zeros((4, 3)))
-    assert np.all(r == 0) and np.all(v == 0)
+    r, v = prop.step(np.array([[0.0, y0, 0.0], [y0, 0.0, 0.0]]), np.zeros((2, 3)))
+    np.testing.assert_allclose(r[0], [0.0, y0, 0.0], atol=1e-12)
+    assert y0 == 0.0 or abs(r[1, 0]) > abs(y0)  # radial offsets drift away
 
 
 def test_batched_stm_shapes():

@@ -43,3 +43,13 @@ def test_laser_rows_within_three_standard_errors(arch, table, filt):
         # 3 standard errors of our 100-trial mean, plus the last printed digit's own resolution
         tol = 3.0 * se + 0.5 * PRINTED_STEP[col]
         assert within_truncated(mean, pub, PRINTED_STEP[col], tol), (arch, filt, col, mean, se, pub)
+
+
+@pytest.mark.parametrize("arch,table", [("deliberative", TABLE_II), ("reactive", TABLE_III)])
+def test_exact_rows_of_tables_ii_and_iii_all_columns(arch, table):
+    # Time, Fuel, Distance (|y|+|z| at capture) and Rate (L1 contact speed) of the exact-sensor rows.
+    s = run_cell(arch, TABLES_IC_CM)
+    for col, pub in zip(TABLE_COLUMNS, table[("exact", "none")]):
+        mean, se = s["summary"][col], s["stderr"][col]
+        tol = 3.0 * se + 0.5 * PRINTED_STEP[col]
+        assert within_truncated(mean, pub, PRINTED_STEP[col], tol), (arch, col, mean, se, pub)

@@ -104,7 +104,12 @@ class StudySpec(_Frozen):
         if isinstance(data, dict) and "trajectory_ics_cm" not in data and isinstance(data.get("grid"), (dict, Grid)):
             g = data["grid"] if isinstance(data["grid"], dict) else data["grid"].model_dump()
             a, lat, cross = 254.0, 127.0, 94.0
-            inside = a in g.get("approach_cm", []) and lat in g.get("lateral_cm", []) and cross in g.get("cross_cm", [])
+
+            def has(key, value):  # the grid is not validated yet: anything may stand here
+                axis = g.get(key)
+                return isinstance(axis, list) and any(type(x) in (int, float) and x == value for x in axis)
+
+            inside = has("approach_cm", a) and has("lateral_cm", lat) and has("cross_cm", cross)
             ic = [a, lat, cross] if data.get("approach", "rbar") == "rbar" else [lat, a, cross]
             data = {**data, "trajectory_ics_cm": [ic] if inside else []}
         return data
