@@ -50,7 +50,7 @@ def test_an_along_track_offset_at_rest_is_an_equilibrium(t, y0):
     prop = CWPropagator(N, 0.1, frozen_velocity=False)
     r, v = prop.step(np.array([[0.0, y0, 0.0], [y0, 0.0, 0.0]]), np.zeros((2, 3)))
     np.testing.assert_allclose(r[0], [0.0, y0, 0.0], atol=1e-12)
-    assert y0 == 0.0 or abs(r[1, 0]) > abs(y0)  # radial offsets drift away
+    assert abs(y0) < 1e-6 or abs(r[1, 0]) > abs(y0)  # radial offsets drift away (3 n^2 x dt^2 / 2 resolvable)
 
 
 def test_batched_stm_shapes():
