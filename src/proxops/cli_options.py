@@ -40,6 +40,10 @@ def parse_ic(text: str, units: str) -> np.ndarray:
     return np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
 
 
+MAX_DT_S = 10.0
+"""The largest time step, s, for `run`, `view` and study files alike."""
+
+
 def positive_finite(value: float | None, name: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
         raise typer.BadParameter(f"must be a positive finite number, got {value}", param_hint=f"'{name}'")
@@ -64,6 +68,8 @@ def run_config(profile: ProfileName, arch: str, sensor: SensorName, filter: Filt
 
     check_arch(arch)
     positive_finite(dt, "--dt")
+    if dt is not None and dt > MAX_DT_S:
+        raise typer.BadParameter(f"must be at most {MAX_DT_S:g} s (as dt_s in study files), got {dt}", param_hint="'--dt'")
     positive_finite(max_time, "--max-time")
     return RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
                      camera_target=check_target(target))
@@ -136,3 +142,13 @@ def check_output_folder(path, option: str) -> None:
         probe = probe.parent
     if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
         raise typer.BadParameter(f"cannot write into {probe} (permission denied)", param_hint=f"'{option}'")
+
+
+def check_chunk_memory(chunk_trials: int, workers: int, max_time_s: float | None) -> None:
+    """Refuse a study whose chunks, one per worker at a time, cannot fit in memory (exit 2 naming the field)."""
+    need = chunk_trials * BYTES_PER_TRIAL * max(1, workers)
+    have = available_memory_bytes()
+    if need > have // 2:
+        raise typer.BadParameter(f"chunk_trials = {chunk_trials:,} on {workers} worker(s) needs about {need / 2**30:.1f} GiB, "
+                                 f"more than half of the {have / 2**30:.1f} GiB available; use smaller chunks (results do not "
+                                 "depend on the chunk size)", param_hint="'--chunk-trials' / chunk_trials")

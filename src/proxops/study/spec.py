@@ -90,7 +90,7 @@ class StudySpec(_Frozen):
     approach: Literal["rbar", "vbar"] = "rbar"
     grid: Grid
     sensors: list[SensorCell] = Field(min_length=1)
-    dt_s: float | None = Field(default=None, gt=0, le=10.0)
+    dt_s: float | None = Field(default=None, gt=0, le=10.0)  # the same limit as `--dt` (cli_options.MAX_DT_S)
     max_time_s: float | None = Field(default=None, gt=0)
     chunk_trials: int = Field(default=2700, gt=0)
     trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
