@@ -47,6 +47,7 @@ def _one_paragraph(output: str) -> None:
     (["--ic", "5,0,0"], "keep-out"),
     (["--seed", str(2**63)], "--seed"),
     (["--trials", "100000000000"], "--trials"),
+    (["--trials", "5000000"], "GiB"),  # recorded: every step of five million trials cannot fit in memory
 ])
 def test_run_refuses_impossible_values_at_once(tmp_path, args, names):
     t0 = time.monotonic()

@@ -58,7 +58,7 @@ def run(
     filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
     ic: str = typer.Option("254,127,94", help="Initial offset X,Y,Z from the CW origin (LVLH)."),
     units: Units = typer.Option(Units.cm, help="Units of --ic."),
-    trials: int = typer.Option(1, min=1, help="Number of trials."),
+    trials: int = typer.Option(1, min=1, max=10_000_000, help="Number of trials (at most 10,000,000, as per study cell)."),
     seed: int = typer.Option(0, min=0, max=2**63 - 1, help="Seed; with the trial number it fixes every draw."),
     dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
     max_time: float | None = typer.Option(None, help="Time limit per trial in s (default: the profile's)."),
