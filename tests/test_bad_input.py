@@ -43,6 +43,7 @@ def _one_paragraph(output: str) -> None:
 
 @pytest.mark.parametrize("args,names", [
     (["--dt", "1e-9"], "steps"),
+    (["--dt", "11"], "at most 10"),  # the same limit as dt_s in a study file
     (["--max-time", "1e12"], "steps"),
     (["--ic", "5,0,0"], "keep-out"),
     (["--seed", str(2**63)], "--seed"),
@@ -99,6 +100,7 @@ def test_a_full_disk_is_a_clean_error_and_leaves_no_temporary_file(tmp_path, mon
     ({"approach": "vbar", "sensors": [{"sensor": "camera", "trials": 1}]}, "R-bar"),
     ({"seed": 2**63}, "seed"),
     ({"dt_s": 1e-6, "max_time_s": 1e6}, "steps"),
+    ({"dt_s": 11.0}, "dt_s"),  # the same limit as --dt
     ({"grid": {"approach_cm": [5.0], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "keep-out"),
 ])
 def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, change, field):
