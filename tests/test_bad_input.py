@@ -42,8 +42,9 @@ def _one_paragraph(output: str) -> None:
 
 
 @pytest.mark.parametrize("args,names", [
-    (["--dt", "1e-9"], "steps"),
-    (["--dt", "11"], "at most 10"),  # the same limit as dt_s in a study file
+    (["--dt", "1e-6", "--max-time", "1000"], "steps"),
+    (["--dt", "11"], "must lie in"),  # the same limits as dt_s in a study file
+    (["--dt", "1e-300", "--max-time", "1e-300"], "must lie in"),
     (["--max-time", "1e12"], "steps"),
     (["--ic", "5,0,0"], "keep-out"),
     (["--seed", str(2**63)], "--seed"),
@@ -100,7 +101,9 @@ def test_a_full_disk_is_a_clean_error_and_leaves_no_temporary_file(tmp_path, mon
     ({"approach": "vbar", "sensors": [{"sensor": "camera", "trials": 1}]}, "R-bar"),
     ({"seed": 2**63}, "seed"),
     ({"dt_s": 1e-6, "max_time_s": 1e6}, "steps"),
-    ({"dt_s": 11.0}, "dt_s"),  # the same limit as --dt
+    ({"dt_s": 11.0}, "dt_s"),  # the same limits as --dt
+    ({"dt_s": 1e-300, "max_time_s": 1e-300}, "dt_s"),
+    ({"trajectories_per_cell": 10**15}, "trajectories_per_cell"),
     ({"grid": {"approach_cm": [5.0], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "keep-out"),
 ])
 def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, change, field):
@@ -175,3 +178,22 @@ def test_rerun_and_view_of_a_study_with_no_chunks_exit_2(tmp_path):
     for args in (["rerun", str(out), "--trial", "0"], ["view", str(out), "--trial", "0"], ["report", str(out)]):
         res = cli.invoke(app, args)
         assert res.exit_code == 2 and "no completed chunks" in " ".join(res.output.replace("│", " ").split()), (args, res.output)
+
+
+def test_a_study_that_runs_out_of_disk_exits_2_and_keeps_its_chunks(tmp_path):
+    import resource
+    import subprocess
+    import sys
+
+    f = tmp_path / "s.toml"
+    f.write_text(_toml({**BASE, "sensors": [{"sensor": "exact", "trials": 40}], "chunk_trials": 4}))
+    out = tmp_path / "out"
+
+    def small_files():  # files over 8 KiB cannot be written (Python ignores SIGXFSZ: writes fail with EFBIG)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (8 * 1024, 8 * 1024))
+
+    proc = subprocess.run([sys.executable, "-m", "proxops", "study", str(f), "--out", str(out), "--workers", "1"],
+                          capture_output=True, text=True, preexec_fn=small_files, timeout=300)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr and "cannot write" in proc.stderr
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]

@@ -73,3 +73,16 @@ def test_sigterm_stops_the_study_like_ctrl_c_and_it_resumes(tmp_path):
     assert not _gone_within(kids, 5.0)
     done = len(store.completed_chunks(out))
     assert 0 < done < 100
+
+
+def test_pool_workers_die_when_the_driver_is_killed_and_not_yet_reaped(tmp_path):
+    # A killed driver whose parent has not waited for it yet is a zombie: its PID still exists.
+    proc, kids, _, _ = _start(tmp_path)
+    proc.kill()
+    try:
+        alive = _gone_within(kids, 5.0)
+        for pid in alive:
+            psutil.Process(pid).kill()
+        assert not alive, f"orphaned processes while the driver is a zombie: {alive}"
+    finally:
+        proc.wait()

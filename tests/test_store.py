@@ -196,3 +196,75 @@ def _toml(d: dict) -> str:
         else:
             lines.append(f"{k} = {json.dumps(v)}")
     return "\n".join(lines) + "\n\n" + "\n\n".join(tables) + "\n"
+
+
+@pytest.mark.parametrize("edit", [
+    "swap_entry", "null_trials", "empty_trials", "outside_file", "no_hash", "chunks_list", "manifest_null", "manifest_number",
+])
+def test_chunk_entries_cannot_be_forged_or_broken(tmp_path, edit):
+    out = tmp_path / "s"
+    _run(out)
+    path = out / store.MANIFEST
+    m = json.loads(path.read_text())
+    names = sorted(m["chunks"])
+    c = m["chunks"]
+    if edit == "swap_entry":
+        c[names[2]]["trials"] = c[names[0]]["trials"]
+    elif edit == "null_trials":
+        c[names[1]]["trials"] = None
+    elif edit == "empty_trials":
+        c[names[1]]["trials"] = {}
+    elif edit == "outside_file":
+        c[names[1]]["trials"]["file"] = "../elsewhere/trials/x.parquet"
+    elif edit == "no_hash":
+        del c[names[1]]["trials"]["sha256"]
+    elif edit == "chunks_list":
+        m["chunks"] = []
+    if edit == "manifest_null":
+        text = "null"
+    elif edit == "manifest_number":
+        text = "5"
+    else:
+        text = json.dumps(m)
+    path.write_text(text)
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(_toml(SMALL))
+    for args in (["study", str(spec_file), "--out", str(out), "--workers", "1", "--no-report"], ["report", str(out)],
+                 ["rerun", str(out), "--trial", "1"]):
+        res = cli.invoke(app, args)
+        assert res.exit_code == 2, (args, res.output, res.exception)
+        assert "manifest" in res.output
+
+
+def test_resealing_a_forged_entry_still_fails_verification(tmp_path):
+    out = tmp_path / "s"
+    _run(out)
+    m = json.loads((out / store.MANIFEST).read_text())
+    names = sorted(m["chunks"])
+    m["chunks"][names[2]]["trials"] = m["chunks"][names[0]]["trials"]  # another chunk's file, resealed
+    store.write_manifest(out, m)
+    with pytest.raises(store.StoreError, match="malformed"):
+        store.read_manifest(out)
+
+
+@pytest.mark.parametrize("name", ["gs:", "s3:", "file:"])
+def test_folder_names_that_look_like_uris_are_local_folders(tmp_path, name, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    spec_file = tmp_path / "s.toml"
+    spec_file.write_text(_toml(SMALL))
+    res = cli.invoke(app, ["study", str(spec_file), "--out", name, "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    res = cli.invoke(app, ["rerun", name, "--trial", "2"])
+    assert res.exit_code == 0 and "identical" in res.output, res.output
+
+
+def test_duplicate_grid_values_are_refused():
+    with pytest.raises(SpecError, match="more than once"):
+        from_dict({**SMALL, "grid": {"approach_cm": [254.0, 254.0], "lateral_cm": [0.0], "cross_cm": [94.0]}})
+    with pytest.raises(SpecError, match="more than once"):
+        from_dict({**SMALL, "grid": {"approach_cm": [254.0], "lateral_cm": [0.0, -0.0], "cross_cm": [94.0]}})
+
+
+def test_too_many_chunks_are_refused():
+    with pytest.raises(SpecError, match="chunks"):
+        from_dict({**SMALL, "sensors": [{"sensor": "exact", "trials": 10_000_000}], "chunk_trials": 1})

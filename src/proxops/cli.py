@@ -156,6 +156,8 @@ def study(
         runner.prepare(spec, out)  # validates the folder before anything is written
     except SpecError as e:
         _fail(str(e))
+    if scheduler is not None and not scheduler.strip():
+        _fail("option '--scheduler': empty address; give e.g. tcp://HOST:8786, or leave the option out to run locally.")
     try:
         executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:
@@ -190,6 +192,9 @@ def study(
             runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
     except (store.StoreError, SpecError) as e:
         _fail(str(e))
+    except OSError as e:  # a full disk, a folder made read-only under us: a clean error, finished chunks kept
+        _fail(f"option '--out': cannot write the study into {out}: {e.strerror or e} ({e.filename or out}). "
+              "The finished chunks are kept; free the space or fix the folder and run the same command again.")
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -235,7 +240,12 @@ class _StopSignals:
 def _write_report(out: Path) -> None:
     from proxops.report.build import build_report
 
-    html, js = build_report(out)
+    if not os.access(out, os.W_OK | os.X_OK):
+        _fail(f"cannot write the report into {out} (permission denied).")
+    try:
+        html, js = build_report(out)
+    except OSError as e:
+        _fail(f"cannot write the report into {out}: {e.strerror or e}.")
     err.print(f"report: {html}\n        {js}")
 
 

@@ -43,6 +43,9 @@ def parse_ic(text: str, units: str) -> np.ndarray:
 MAX_DT_S = 10.0
 """The largest time step, s, for `run`, `view` and study files alike."""
 
+MIN_DT_S = 1e-6
+"""The smallest time step, s (burn durations in steps must stay representable)."""
+
 
 def positive_finite(value: float | None, name: str) -> None:
     if value is not None and not (math.isfinite(value) and value > 0):
@@ -68,8 +71,8 @@ def run_config(profile: ProfileName, arch: str, sensor: SensorName, filter: Filt
 
     check_arch(arch)
     positive_finite(dt, "--dt")
-    if dt is not None and dt > MAX_DT_S:
-        raise typer.BadParameter(f"must be at most {MAX_DT_S:g} s (as dt_s in study files), got {dt}", param_hint="'--dt'")
+    if dt is not None and not MIN_DT_S <= dt <= MAX_DT_S:
+        raise typer.BadParameter(f"must lie in [{MIN_DT_S:g}, {MAX_DT_S:g}] s (as dt_s in study files), got {dt}", param_hint="'--dt'")
     positive_finite(max_time, "--max-time")
     return RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
                      camera_target=check_target(target))

@@ -28,7 +28,7 @@ def _fsync_dir(path: Path) -> None:
 
 def write_atomic(path: Path, write) -> None:
     """Write a file through `write(tmp_path)` under a temporary name, then move it into place durably."""
-    path = Path(path)
+    path = Path(path).absolute()  # a relative name like "s3:x" must not read as a URI to pyarrow
     tmp = path.with_name(f".{path.name}.{os.getpid()}{TMP_SUFFIX}")
     try:
         write(tmp)

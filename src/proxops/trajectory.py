@@ -135,7 +135,7 @@ def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict | None]:
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
-    path = Path(path)
+    path = Path(path).absolute()  # never read as a URI
     if path.suffix.lower() == ".csv":
         table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
             column_types={"mode": "string", "dropout": "string"}, strings_can_be_null=False, quoted_strings_can_be_null=False))

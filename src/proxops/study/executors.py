@@ -49,15 +49,21 @@ def _watch_driver(driver_pid: int) -> None:
     the driver's PID instead of relying on a parent-death signal.
     """
 
+    stat = f"/proc/{driver_pid}/stat"
+
     def watch():
         while True:
             time.sleep(WATCHDOG_PERIOD_S)
             try:
                 os.kill(driver_pid, 0)
-            except ProcessLookupError:
+            except (ProcessLookupError, PermissionError):  # gone (or the PID now belongs to another user)
                 os._exit(1)
-            except PermissionError:  # the PID now belongs to another user's process: ours is gone
-                os._exit(1)
+            try:  # a killed driver that its parent has not reaped yet is a zombie: as good as gone
+                with open(stat) as f:
+                    if f.read().rsplit(")", 1)[1].split()[0] == "Z":
+                        os._exit(1)
+            except (OSError, IndexError):
+                pass
 
     threading.Thread(target=watch, name="proxops-driver-watchdog", daemon=True).start()
 

@@ -38,6 +38,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from proxops.paper_data import GRID_X_CM, GRID_Y_CM, GRID_Z_CM
 
+MAX_CHUNKS = 100_000
+"""The most chunks a study may have (the plan and the manifest hold one entry per chunk)."""
+
 
 class SpecError(ValueError):
     """A study file or name that cannot be used; the message names the field and the file."""
@@ -64,7 +67,11 @@ class Grid(_Frozen):
     @field_validator("approach_cm", "lateral_cm", "cross_cm")
     @classmethod
     def _finite(cls, v, info):
-        return _finite_list(v, info.field_name)
+        v = _finite_list(v, info.field_name)
+        dup = sorted({x for x in v if v.count(x) > 1})  # -0.0 == 0.0
+        if dup:
+            raise ValueError(f"{info.field_name} lists {dup} more than once (its trials would be pooled)")
+        return v
 
 
 class SensorCell(_Frozen):
@@ -90,7 +97,7 @@ class StudySpec(_Frozen):
     approach: Literal["rbar", "vbar"] = "rbar"
     grid: Grid
     sensors: list[SensorCell] = Field(min_length=1)
-    dt_s: float | None = Field(default=None, gt=0, le=10.0)  # the same limit as `--dt` (cli_options.MAX_DT_S)
+    dt_s: float | None = Field(default=None, ge=1e-6, le=10.0)  # the same limits as `--dt` (cli_options.MIN_DT_S, MAX_DT_S)
     max_time_s: float | None = Field(default=None, gt=0)
     chunk_trials: int = Field(default=2700, gt=0)
     trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
@@ -113,7 +120,7 @@ class StudySpec(_Frozen):
             ic = [a, lat, cross] if data.get("approach", "rbar") == "rbar" else [lat, a, cross]
             data = {**data, "trajectory_ics_cm": [ic] if inside else []}
         return data
-    trajectories_per_cell: int = Field(default=1, ge=0)
+    trajectories_per_cell: int = Field(default=1, ge=0, le=1000)
     camera_target: str | None = None
     """Camera sensors: the target model file (JSON); None for the shipped target."""
 
@@ -188,6 +195,11 @@ class StudySpec(_Frozen):
                 if inside:
                     raise ValueError(f"grid: the initial condition {inside[0]} cm is inside the target's keep-out sphere "
                                      f"({prof.keepout_radius_m * 100:g} cm) of the {name} profile")
+        n_chunks = sum(-(-len(self.archs) * len(self.initial_conditions_cm()) * c.trials // self.chunk_trials)
+                       for c in self.sensors) * len(self.profiles)
+        if n_chunks > MAX_CHUNKS:
+            raise ValueError(f"chunk_trials = {self.chunk_trials} makes {n_chunks:,} chunks, over the cap of {MAX_CHUNKS:,}; "
+                             "use larger chunks (results do not depend on the chunk size)")
         cameras = [c.sensor for c in self.sensors if c.sensor.startswith("camera")]
         if cameras and self.approach != "rbar":
             raise ValueError(f"sensors: the {cameras[0]} sensor supports the R-bar approach only (its camera looks along -x)")

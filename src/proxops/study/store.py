@@ -39,8 +39,7 @@ TRAJECTORIES = "trajectories"
 MANIFEST = "manifest.json"
 LOCK = ".proxops.lock"
 
-SEALED = ("digest", "study", "seed", "n_trials", "chunk_trials", "inputs")
-"""The manifest fields fixed when a study starts; their hash is the manifest's seal."""
+_CHUNK_NAME = re.compile(r"^chunk-(\d{9})-(\d{9})$")
 
 _OWN_TEMP = re.compile(r"^\.(chunk-\d{9}-\d{9}\.parquet|manifest\.json|report\.json|report\.html)\.\d+" + re.escape(TMP_SUFFIX) + "$")
 """Temporary names this program writes (`proxops.io.write_atomic`): the only ones a resume deletes."""
@@ -80,9 +79,9 @@ def file_sha256(path: Path) -> str:
 
 
 def seal(manifest: dict) -> str:
-    """Hash of the manifest's fixed fields."""
-    fixed = {k: manifest.get(k) for k in SEALED}
-    return hashlib.sha256(json.dumps(fixed, sort_keys=True).encode()).hexdigest()
+    """Hash of everything in the manifest but the seal itself: any hand edit breaks it."""
+    body = {k: v for k, v in manifest.items() if k != "seal"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
 
 
 @contextmanager
@@ -147,14 +146,31 @@ def read_manifest(root: Path) -> dict | None:
         m = json.loads(p.read_bytes().decode("utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise StoreError(f"cannot read the study manifest {p}: {e}.") from None
-    missing = [k for k in ("digest", "study", "seed", "n_trials", "chunk_trials", "seal", "chunks") if k not in m]
-    if not isinstance(m, dict) or missing:
-        raise StoreError(f"the study manifest {p} is incomplete (missing {', '.join(missing) or 'everything'}); "
+    missing = [k for k in ("digest", "study", "seed", "n_trials", "chunk_trials", "seal", "chunks") if k not in m] \
+        if isinstance(m, dict) else ["everything"]
+    if missing:
+        raise StoreError(f"the study manifest {p} is incomplete (missing {', '.join(missing)}); "
                          "it was not written by this version of proxops or was edited.")
     if m["seal"] != seal(m):
-        raise StoreError(f"the study manifest {p} was edited: its spec, digest, seed or chunking no longer match its seal; "
+        raise StoreError(f"the study manifest {p} was edited: it no longer matches its seal; "
                          "restore it or start the study in a new folder.")
+    if not isinstance(m["chunks"], dict) or not all(_entry_ok(n, e) for n, e in m["chunks"].items()):
+        raise StoreError(f"the study manifest {p} lists malformed chunks; restore it or start the study in a new folder.")
     return m
+
+
+def _entry_ok(name, entry) -> bool:
+    """A chunk entry as `run_study` writes it: its own files, its own trial range."""
+    match = _CHUNK_NAME.match(str(name))
+    if not match or not isinstance(entry, dict):
+        return False
+    first, last = int(match[1]), int(match[2])
+    t = entry.get("trials")
+    ok = (isinstance(t, dict) and t.get("file") == f"{TRIALS}/{name}.parquet" and isinstance(t.get("sha256"), str)
+          and t.get("first_trial") == first and t.get("last_trial") == last and t.get("rows") == last - first + 1)
+    j = entry.get("trajectories")
+    return ok and (j is None or (isinstance(j, dict) and j.get("file") == f"{TRAJECTORIES}/{name}.parquet"
+                                 and isinstance(j.get("sha256"), str)))
 
 
 def write_manifest(root: Path, manifest: dict) -> None:
@@ -217,6 +233,7 @@ def connect(root: Path):
     good, _ = verify_chunks(root, manifest)
     chunks = manifest["chunks"]
     con = duckdb.connect()
+    root = root.absolute()  # a folder named like a URI ("s3:") must stay a local path for pyarrow
     trial_files = [str(root / chunks[n]["trials"]["file"]) for n in good]
     if not trial_files:
         raise StoreError(f"{root} holds no completed chunks yet.")
