@@ -268,3 +268,17 @@ def test_duplicate_grid_values_are_refused():
 def test_too_many_chunks_are_refused():
     with pytest.raises(SpecError, match="chunks"):
         from_dict({**SMALL, "sensors": [{"sensor": "exact", "trials": 10_000_000}], "chunk_trials": 1})
+
+
+def test_rerun_refuses_a_changed_camera_target(tmp_path):
+    src = Path(__file__).parents[1] / "src" / "proxops" / "data" / "target_default.json"
+    target = tmp_path / "t.json"
+    target.write_text(src.read_text())
+    out = tmp_path / "s"
+    _run(out, from_dict({**SMALL, "camera_target": str(target)}))  # exact sensor: the target is only recorded
+    assert cli.invoke(app, ["rerun", str(out), "--trial", "1"]).exit_code == 0
+    model = json.loads(target.read_text())
+    model["markers"][0]["diameter_m"] *= 1.01
+    target.write_text(json.dumps(model))
+    res = cli.invoke(app, ["rerun", str(out), "--trial", "1"])
+    assert res.exit_code == 2 and "changed" in res.output, res.output

@@ -217,6 +217,17 @@ def stored_trial(out: Path, trial_id: int) -> tuple[dict, RunConfig]:
         raise KeyError(f"no trial {trial_id} in {out}")
     row = dict(zip(cols, rec))
     st = manifest["study"]
+    target = st.get("camera_target")
+    recorded = (manifest.get("inputs") or {}).get("camera_target")
+    if target is not None and recorded is not None:
+        try:
+            now = store.file_sha256(Path(target))
+        except OSError as e:
+            raise store.StoreError(f"the study's camera target {target} cannot be read ({e.strerror or e}); "
+                                   "its trials cannot be re-run") from None
+        if now != recorded:
+            raise store.StoreError(f"the study's camera target {target} changed since the study ran (its content hash "
+                                   "differs); restore it to re-run the study's trials")
     cfg = RunConfig(profile=row["profile"], arch=row["arch"], sensor=row["sensor"], filter=row["filter"],
                     dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"],
                     camera_target=st.get("camera_target"))
