@@ -1,7 +1,6 @@
 """Bad input exits 2 with one paragraph naming the option or field, before any work, writing nothing."""
 
 import errno
-import json
 import time
 from pathlib import Path
 
@@ -9,6 +8,7 @@ import pytest
 from typer.testing import CliRunner
 
 from proxops.cli import app
+from toml_helpers import to_toml
 
 cli = CliRunner()
 
@@ -17,23 +17,6 @@ BASE = {
     "grid": {"approach_cm": [254.0], "lateral_cm": [0.0], "cross_cm": [94.0]},
     "sensors": [{"sensor": "exact", "trials": 2}],
 }
-
-
-def _toml_value(v):
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float) and v != v:
-        return "nan"
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return json.dumps(v)
-
-
-def _toml(d):
-    top = [f"{k} = {_toml_value(v)}" for k, v in d.items() if k not in ("grid", "sensors")]
-    grid = "[grid]\n" + "\n".join(f"{k} = {_toml_value(v)}" for k, v in d["grid"].items())
-    cells = "\n".join("[[sensors]]\n" + "\n".join(f"{k} = {_toml_value(v)}" for k, v in c.items()) for c in d["sensors"])
-    return "\n".join(top) + "\n\n" + grid + "\n\n" + cells + "\n"
 
 
 def _one_paragraph(output: str) -> None:
@@ -108,7 +91,7 @@ def test_a_full_disk_is_a_clean_error_and_leaves_no_temporary_file(tmp_path, mon
 ])
 def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, change, field):
     f = tmp_path / "bad.toml"
-    f.write_text(_toml({**BASE, **change}))
+    f.write_text(to_toml({**BASE, **change}))
     out = tmp_path / "out"
     res = cli.invoke(app, ["study", str(f), "--out", str(out), "--workers", "1"])
     assert res.exit_code == 2, res.output
@@ -120,7 +103,7 @@ def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, ch
 
 def test_non_utf8_study_file(tmp_path):
     f = tmp_path / "latin.toml"
-    f.write_bytes(_toml(BASE).replace('"bad"', '"caf\xe9"').encode("latin-1"))
+    f.write_bytes(to_toml(BASE).replace('"bad"', '"caf\xe9"').encode("latin-1"))
     res = cli.invoke(app, ["study", str(f), "--out", str(tmp_path / "o")])
     assert res.exit_code == 2 and "latin.toml" in " ".join(res.output.split()), res.output
     _one_paragraph(res.output)
@@ -186,7 +169,7 @@ def test_a_study_that_runs_out_of_disk_exits_2_and_keeps_its_chunks(tmp_path):
     import sys
 
     f = tmp_path / "s.toml"
-    f.write_text(_toml({**BASE, "sensors": [{"sensor": "exact", "trials": 40}], "chunk_trials": 4}))
+    f.write_text(to_toml({**BASE, "sensors": [{"sensor": "exact", "trials": 40}], "chunk_trials": 4}))
     out = tmp_path / "out"
 
     def small_files():  # files over 8 KiB cannot be written (Python ignores SIGXFSZ: writes fail with EFBIG)

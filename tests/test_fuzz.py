@@ -1,7 +1,5 @@
 """Fuzz: random study files and option values end in exit 0 (valid) or 2 (named error), never a traceback."""
 
-import json
-import math
 import tempfile
 from pathlib import Path
 
@@ -10,6 +8,7 @@ from hypothesis import strategies as st
 from typer.testing import CliRunner
 
 from proxops.cli import app
+from toml_helpers import toml_value
 
 cli = CliRunner()
 
@@ -35,16 +34,6 @@ def study_files(draw):
     return d, grid, sensors
 
 
-def _toml_value(v):
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, float):
-        return "nan" if math.isnan(v) else ("inf" if v == math.inf else ("-inf" if v == -math.inf else repr(v)))
-    if isinstance(v, list):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return json.dumps(v)
-
-
 def _ok(res):
     assert res.exit_code in (0, 2), (res.exit_code, res.output, res.exception)
     assert "Traceback" not in res.output
@@ -55,13 +44,13 @@ def _ok(res):
 @given(study_files(), st.booleans())
 def test_random_study_files_exit_0_or_2(spec, garble):
     d, grid, sensors = spec
-    lines = [f"{k} = {_toml_value(v)}" for k, v in d.items()]
+    lines = [f"{k} = {toml_value(v)}" for k, v in d.items()]
     if grid:
         lines.append("[grid]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in grid.items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in grid.items()]
     for c in sensors:
         lines.append("[[sensors]]")
-        lines += [f"{k} = {_toml_value(v)}" for k, v in c.items()]
+        lines += [f"{k} = {toml_value(v)}" for k, v in c.items()]
     text = "\n".join(lines) + "\n"
     if garble:
         text = text.replace("=", "", 1)

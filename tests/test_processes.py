@@ -1,6 +1,5 @@
 """No orphans: a study's pool workers die with their driver, and SIGTERM stops a study like Ctrl-C."""
 
-import json
 import signal
 import subprocess
 import sys
@@ -10,6 +9,7 @@ import psutil
 import pytest
 
 from proxops.study import store
+from toml_helpers import to_toml
 
 STUDY = {
     "name": "long", "seed": 3, "archs": ["reactive"], "max_time_s": 1500.0, "chunk_trials": 2,
@@ -18,16 +18,9 @@ STUDY = {
 }
 
 
-def _toml(d):
-    top = [f"{k} = {json.dumps(v)}" for k, v in d.items() if not isinstance(v, (dict, list)) or (isinstance(v, list) and not isinstance(v[0], dict))]
-    grid = "[grid]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in d["grid"].items())
-    cells = "\n".join("[[sensors]]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in c.items()) for c in d["sensors"])
-    return "\n".join(top) + "\n\n" + grid + "\n\n" + cells + "\n"
-
-
 def _start(tmp_path):
     toml = tmp_path / "long.toml"
-    toml.write_text(_toml(STUDY))
+    toml.write_text(to_toml(STUDY))
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "proxops", "study", str(toml), "--out", str(out), "--workers", "2", "--no-report"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from proxops.cli import app
 from proxops.study import executors, runner, store
 from proxops.study.spec import SpecError, from_dict, load
+from toml_helpers import to_toml
 
 cli = CliRunner()
 
@@ -89,7 +90,7 @@ def test_an_edited_manifest_is_refused_with_exit_2(tmp_path, edit):
         m[edit] = m[edit] + 1
         path.write_text(json.dumps(m))
     spec_file = tmp_path / "s.toml"
-    spec_file.write_text(_toml(SMALL))
+    spec_file.write_text(to_toml(SMALL))
     before = sorted(p.name for p in (out / "trials").iterdir())
     res = cli.invoke(app, ["study", str(spec_file), "--out", str(out), "--workers", "1", "--no-report"])
     assert res.exit_code == 2, res.output
@@ -107,7 +108,7 @@ def test_the_digest_holds_the_camera_target_content_and_relative_paths_follow_th
     target.write_text(src.read_text())
     study = dict(SMALL, camera_target="models/t.json")
     f = tmp_path / "study.toml"
-    f.write_text(_toml(study))
+    f.write_text(to_toml(study))
     elsewhere = tmp_path / "cwd"
     elsewhere.mkdir()
     old = os.getcwd()
@@ -146,7 +147,7 @@ def test_a_second_run_into_a_locked_folder_exits_2_naming_the_holder(tmp_path):
     os.pwrite(fd, b"424242", 0)
     try:
         spec_file = tmp_path / "s.toml"
-        spec_file.write_text(_toml(SMALL))
+        spec_file.write_text(to_toml(SMALL))
         res = cli.invoke(app, ["study", str(spec_file), "--out", str(out), "--workers", "1", "--no-report"])
         assert res.exit_code == 2, res.output
         text = res.output.replace("\n", "")
@@ -162,7 +163,7 @@ def test_a_second_run_into_a_locked_folder_exits_2_naming_the_holder(tmp_path):
 def test_any_folder_name_works_for_study_report_rerun_and_view(tmp_path, name):
     out = tmp_path / name / "s"
     spec_file = tmp_path / "s.toml"
-    spec_file.write_text(_toml(SMALL))
+    spec_file.write_text(to_toml(SMALL))
     res = cli.invoke(app, ["study", str(spec_file), "--out", str(out), "--workers", "1"])
     assert res.exit_code == 0, res.output
     assert json.loads((out / "report.json").read_text())["n_trials"] == 8
@@ -183,19 +184,6 @@ def test_a_study_file_folder_with_only_our_lock_is_usable(tmp_path):
     (tmp_path / "t" / "x.txt").write_text("not a study")
     with pytest.raises(SpecError, match="not empty"):
         _run(tmp_path / "t")
-
-
-def _toml(d: dict) -> str:
-    lines, tables = [], []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            tables.append(f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items()))
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                tables.append(f"[[{k}]]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in item.items()))
-        else:
-            lines.append(f"{k} = {json.dumps(v)}")
-    return "\n".join(lines) + "\n\n" + "\n\n".join(tables) + "\n"
 
 
 @pytest.mark.parametrize("edit", [
@@ -228,7 +216,7 @@ def test_chunk_entries_cannot_be_forged_or_broken(tmp_path, edit):
         text = json.dumps(m)
     path.write_text(text)
     spec_file = tmp_path / "s.toml"
-    spec_file.write_text(_toml(SMALL))
+    spec_file.write_text(to_toml(SMALL))
     for args in (["study", str(spec_file), "--out", str(out), "--workers", "1", "--no-report"], ["report", str(out)],
                  ["rerun", str(out), "--trial", "1"]):
         res = cli.invoke(app, args)
@@ -251,7 +239,7 @@ def test_resealing_a_forged_entry_still_fails_verification(tmp_path):
 def test_folder_names_that_look_like_uris_are_local_folders(tmp_path, name, monkeypatch):
     monkeypatch.chdir(tmp_path)
     spec_file = tmp_path / "s.toml"
-    spec_file.write_text(_toml(SMALL))
+    spec_file.write_text(to_toml(SMALL))
     res = cli.invoke(app, ["study", str(spec_file), "--out", name, "--workers", "1"])
     assert res.exit_code == 0, res.output
     res = cli.invoke(app, ["rerun", name, "--trial", "2"])

@@ -16,6 +16,7 @@ from proxops.cli import app
 from proxops.paper_data import TABLE_I
 from proxops.study import executors, runner, store
 from proxops.study.spec import SpecError, builtin, from_dict, load
+from toml_helpers import to_toml
 
 runner_cli = CliRunner()
 
@@ -87,7 +88,7 @@ def test_sigkill_mid_study_then_resume_loses_nothing(tmp_path):
     study = dict(SMALL, name="crash", chunk_trials=1)
     study["sensors"] = [{"sensor": "laser", "filter": "kalman", "trials": 10}]
     toml = tmp_path / "crash.toml"
-    toml.write_text(_toml(study))
+    toml.write_text(to_toml(study))
     killed, clean = tmp_path / "killed", tmp_path / "clean"
     cmd = [sys.executable, "-m", "proxops", "study", str(toml), "--out", str(killed), "--workers", "1", "--no-report"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -110,23 +111,9 @@ def test_sigkill_mid_study_then_resume_loses_nothing(tmp_path):
     assert content_hash(killed) == content_hash(clean)
 
 
-def _toml(d: dict) -> str:
-    lines = []
-    tables = []
-    for k, v in d.items():
-        if isinstance(v, dict):
-            tables.append(f"[{k}]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in v.items()))
-        elif isinstance(v, list) and v and isinstance(v[0], dict):
-            for item in v:
-                tables.append(f"[[{k}]]\n" + "\n".join(f"{a} = {json.dumps(b)}" for a, b in item.items()))
-        else:
-            lines.append(f"{k} = {json.dumps(v)}")
-    return "\n".join(lines) + "\n\n" + "\n\n".join(tables) + "\n"
-
-
 def test_toml_round_trip(tmp_path):
     p = tmp_path / "s.toml"
-    p.write_text(_toml(SMALL))
+    p.write_text(to_toml(SMALL))
     assert load(p) == from_dict(SMALL)
 
 
@@ -144,7 +131,7 @@ BAD = [
 @pytest.mark.parametrize("change,field", BAD)
 def test_bad_study_file_exits_2_naming_field(tmp_path, change, field):
     p = tmp_path / "bad.toml"
-    p.write_text(_toml({**SMALL, **change}))
+    p.write_text(to_toml({**SMALL, **change}))
     out = tmp_path / "out"
     res = runner_cli.invoke(app, ["study", str(p), "--out", str(out)])
     assert res.exit_code == 2, res.output
@@ -159,7 +146,7 @@ def test_unreadable_and_invalid_toml(tmp_path):
     res = runner_cli.invoke(app, ["study", str(p), "--out", str(out)])
     assert res.exit_code == 2 and "not valid TOML" in res.output
     q = tmp_path / "locked.toml"
-    q.write_text(_toml(SMALL))
+    q.write_text(to_toml(SMALL))
     q.chmod(0)
     if os.access(q, os.R_OK):  # root reads anything: use a folder in its place instead
         q.chmod(0o644)
@@ -177,7 +164,7 @@ def test_folder_with_a_different_study_is_refused(tmp_path):
     runner.run_study(from_dict(SMALL), out, executors.InlineExecutor())
     before = sorted(p.name for p in (out / "trials").iterdir())
     p = tmp_path / "other.toml"
-    p.write_text(_toml({**SMALL, "seed": 12}))
+    p.write_text(to_toml({**SMALL, "seed": 12}))
     res = runner_cli.invoke(app, ["study", str(p), "--out", str(out)])
     assert res.exit_code == 2 and "different study" in res.output
     assert sorted(p.name for p in (out / "trials").iterdir()) == before
@@ -215,7 +202,7 @@ def test_report_paper_profile_table_i(tmp_path):
         "chunk_trials": 1200,
     }
     p = tmp_path / "t1.toml"
-    p.write_text(_toml(study))
+    p.write_text(to_toml(study))
     out = tmp_path / "rep"
     res = runner_cli.invoke(app, ["study", str(p), "--out", str(out), "--workers", "1"])
     assert res.exit_code == 0, res.output
