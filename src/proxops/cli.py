@@ -152,7 +152,7 @@ def study(
         if scheduler_file is not None and not scheduler_file.is_file():
             _fail(f"option '--scheduler-file': cannot read {scheduler_file}.")
         check_output_folder(out, "--out")
-        check_chunk_memory(spec.chunk_trials, workers or os.cpu_count() or 1, spec.max_time_s)
+        check_chunk_memory(spec.chunk_trials, workers or os.cpu_count() or 1)
         runner.prepare(spec, out)  # validates the folder before anything is written
     except SpecError as e:
         _fail(str(e))

@@ -147,7 +147,7 @@ def check_output_folder(path, option: str) -> None:
         raise typer.BadParameter(f"cannot write into {probe} (permission denied)", param_hint=f"'{option}'")
 
 
-def check_chunk_memory(chunk_trials: int, workers: int, max_time_s: float | None) -> None:
+def check_chunk_memory(chunk_trials: int, workers: int) -> None:
     """Refuse a study whose chunks, one per worker at a time, cannot fit in memory (exit 2 naming the field)."""
     need = chunk_trials * BYTES_PER_TRIAL * max(1, workers)
     have = available_memory_bytes()
