@@ -30,6 +30,7 @@ def _one_paragraph(output: str) -> None:
     (["--dt", "1e-300", "--max-time", "1e-300"], "must lie in"),
     (["--max-time", "1e12"], "steps"),
     (["--ic", "5,0,0"], "keep-out"),
+    (["--ic", "1e300,0,0"], "--ic"),
     (["--seed", str(2**63)], "--seed"),
     (["--trials", "100000000000"], "--trials"),
     (["--trials", "5000000"], "GiB"),  # recorded: every step of five million trials cannot fit in memory
@@ -88,6 +89,7 @@ def test_a_full_disk_is_a_clean_error_and_leaves_no_temporary_file(tmp_path, mon
     ({"dt_s": 1e-300, "max_time_s": 1e-300}, "dt_s"),
     ({"trajectories_per_cell": 10**15}, "trajectories_per_cell"),
     ({"grid": {"approach_cm": [5.0], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "keep-out"),
+    ({"grid": {"approach_cm": [1e300], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "approach_cm"),
 ])
 def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, change, field):
     f = tmp_path / "bad.toml"

@@ -37,7 +37,15 @@ def parse_ic(text: str, units: str) -> np.ndarray:
         raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
     # divide by the per-metre count for round values (1270 cm -> exactly 12.7 m)
     per_m = {"cm": 100.0, "m": 1.0}.get(units)
-    return np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
+    r = np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
+    if np.abs(r).max() > MAX_OFFSET_M:
+        raise typer.BadParameter(f"an offset of {np.abs(r).max():.3g} m is beyond the {MAX_OFFSET_M:g} m a relative-motion "
+                                 "(CW) model can mean anything for", param_hint="'--ic'")
+    return r
+
+
+MAX_OFFSET_M = 1e6
+"""The largest initial offset from the target, m (1000 km; the CW model is a proximity model)."""
 
 
 MAX_DT_S = 10.0

@@ -51,11 +51,17 @@ class _Frozen(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
+MAX_OFFSET_CM = 1e8
+"""The largest initial offset from the target, cm (1000 km, as `--ic`)."""
+
+
 def _finite_list(v: list[float], what: str) -> list[float]:
     if not v:
         raise ValueError(f"{what} must not be empty")
     if not all(np.isfinite(x) for x in v):
         raise ValueError(f"{what} must hold finite numbers")
+    if any(abs(x) > MAX_OFFSET_CM for x in v):
+        raise ValueError(f"{what} holds offsets beyond {MAX_OFFSET_CM:g} cm (1000 km), where the CW model means nothing")
     return v
 
 
