@@ -90,7 +90,7 @@ def run(
         from proxops import trajectory as traj_file
 
         try:
-            traj_file.write(res.trajectory, trajectory, traj_file.run_metadata(cfg, seed, res, res.mode_names))
+            traj_file.write(res.trajectory, trajectory, traj_file.run_metadata(cfg, seed, res))
         except OSError as e:
             _fail(f"option '--trajectory': cannot write {trajectory}: {e.strerror or e}.")
     if as_json:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
+from functools import cached_property
 
 import numpy as np
 
@@ -135,8 +136,9 @@ class Model:
     def dt_s(self) -> float:
         return self.profile.dt_s
 
-    @property
+    @cached_property
     def port_lvlh_m(self) -> np.ndarray:
+        """The docking port, m (built once: the capture test reads it every step)."""
         return np.asarray(self.profile.port_lvlh_m, dtype=np.float64)
 
     @property

@@ -96,7 +96,7 @@ def empty_columns() -> dict[str, np.ndarray]:
     return out
 
 
-def run_metadata(cfg, seed: int, results, mode_names) -> dict:
+def run_metadata(cfg, seed: int, results) -> dict:
     """The description a trajectory file carries: configuration, seed and each recorded trial's result."""
     from proxops.sim import OUTCOME_NAMES
 
@@ -109,7 +109,7 @@ def run_metadata(cfg, seed: int, results, mode_names) -> dict:
             row.update({m: v[i].item() for m, v in results.metrics.items()})
             trials[str(tid)] = row
     return {"format": "proxops-trajectory/1", "config": cfg.to_dict(), "seed": int(seed), "profile": cfg.profile,
-            "mode_names": list(mode_names), "trials": trials}
+            "mode_names": list(results.mode_names), "trials": trials}
 
 
 def write(columns: dict[str, np.ndarray], path: str | Path, metadata: dict) -> None:

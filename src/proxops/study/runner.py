@@ -204,13 +204,13 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
     return manifest
 
 
-def stored_trial(out: Path, trial_id: int) -> tuple[dict, RunConfig]:
-    """One trial's stored row and the configuration it ran with."""
+def stored_trial(out: Path, trial_id: int, con=None) -> tuple[dict, RunConfig]:
+    """One trial's stored row and the configuration it ran with (`con`: a `store.connect` connection to reuse)."""
     out = Path(out)
     manifest = store.read_manifest(out)
     if manifest is None:
         raise ValueError(f"{out} is not a study results folder (no {store.MANIFEST})")
-    rel = store.connect(out).execute("SELECT * FROM trials WHERE trial_id = ?", [int(trial_id)])
+    rel = (con or store.connect(out)).execute("SELECT * FROM trials WHERE trial_id = ?", [int(trial_id)])
     cols = [d[0] for d in rel.description]
     rec = rel.fetchone()
     if rec is None:

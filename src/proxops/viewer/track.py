@@ -216,9 +216,9 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     from proxops.study.runner import stored_trial
 
     root = Path(root)
-    row, cfg = stored_trial(root, trial)
+    con = store.connect(root)  # verifies the chunks once for the row and the trajectory
+    row, cfg = stored_trial(root, trial, con)
     stored = None
-    con = store.connect(root)
     if store.has_view(con, "trajectories"):
         stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
     if stored is not None and len(stored["t_s"]):
