@@ -68,7 +68,7 @@ def _alone_vs_batched(cfg, r0, ids, seed, chunk):
     first = whole[0]
     assert alone.outcome[0] == first.outcome[0]
     for m in METRICS:
-        assert alone.metrics[m][0] == first.metrics[m][0], m
+        np.testing.assert_array_equal(alone.metrics[m][0], first.metrics[m][0], err_msg=m)
     np.testing.assert_array_equal(alone.r_final_lvlh_m[0], first.r_final_lvlh_m[0])
     return whole
 
@@ -104,7 +104,7 @@ def test_the_reported_deliberative_case_is_batch_invariant():
     for chunk in (37, 1, 3, 5, 80):
         got = simulate(cfg, r0[:chunk], seed=2015, trial_ids=ids[:chunk])
         for m in METRICS:
-            assert got.metrics[m][0] == ref.metrics[m][0], (chunk, m)
+            np.testing.assert_array_equal(got.metrics[m][0], ref.metrics[m][0], err_msg=f"{chunk} {m}")
 
 
 SMALL_PAPER = {

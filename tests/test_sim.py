@@ -38,7 +38,7 @@ def test_batched_equals_single_trial(profile, arch, sensor, filt):
         one = simulate(cfg, R0[i : i + 1], seed=9, trial_ids=ids[i : i + 1])
         assert one.outcome[0] == batch.outcome[i]
         for m in METRICS:
-            assert one.metrics[m][0] == batch.metrics[m][i], (m, i)
+            np.testing.assert_array_equal(one.metrics[m][0], batch.metrics[m][i], err_msg=f"{m} {i}")
 
 
 @pytest.mark.parametrize("profile", ["paper", "physical"])

@@ -42,6 +42,18 @@ class Profile:
     contact_speed_max_mps: float = 3.0 * CM_M
     keepout_radius_m: float | None = None
     """Penetrating this sphere around the CW origin (the target body) is a collision."""
+    approach_cone_deg: float = 30.0
+    """Half-angle of the approach cone about the docking axis (a diagnostic: violations are counted, not enforced)."""
+    approach_cone_range_m: float = 1.0
+    """The cone is checked within this distance of the port."""
+    camera: tuple[tuple[str, float], ...] = ()
+    """Camera sensor settings that differ from `CameraOptions`' defaults, as sorted (name, value) pairs."""
+
+    def with_params(self, settings: dict) -> Profile:
+        """The same profile with named model parameters changed (`proxops.params`; validated)."""
+        from proxops import params
+
+        return params.apply(self, settings) if settings else self
 
     def with_dt(self, dt_s: float | None) -> Profile:
         return self if dt_s is None else replace(self, dt_s=dt_s)

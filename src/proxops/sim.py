@@ -22,6 +22,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops import profiles
+from proxops._jit import select
 from proxops._rows import l1, l2
 from proxops.gnc import controllers
 from proxops.gnc.navigation import Navigator
@@ -29,6 +30,22 @@ from proxops.gnc.records import Command
 from proxops.rng import Stream, trial_keys
 from proxops.truth.dynamics import CWPropagator
 from proxops.truth.sensors import Dropout
+
+
+class Collision(IntEnum):
+    """Why a trial's outcome is COLLISION."""
+
+    NONE = 0
+    KEEPOUT = 1
+    """It entered the target's keep-out sphere."""
+    HARD_CONTACT = 2
+    """It reached the port faster than the profile's contact speed limit."""
+
+
+COLLISION_NAMES = {c.value: ("" if c is Collision.NONE else c.name.lower()) for c in Collision}
+
+NEAR_PORT_M = 1.0
+"""`max_speed_within_1m_mps` is the highest speed within this distance of the port."""
 
 
 class Outcome(IntEnum):
@@ -56,12 +73,19 @@ METRICS = (
     "n_burns",
     "n_dropouts",
     "n_steps",
+    "closest_approach_m",
+    "t_closest_s",
+    "max_speed_within_1m_mps",
+    "n_cone_violations",
 )
 """Per-trial metrics, all evaluated at the end of the trial (capture for docked trials).
+The last four are diagnostics over the whole trial: the closest approach to the port
+and when, the highest speed within 1 m of it (0 if never that close), and the
+steps spent inside the approach-cone range but outside the cone.
 ``miss_yz_l1_m`` is the paper's "distance": the L1 miss across the approach axis
 (|y|+|z| for the R-bar approach, |x|+|z| for V-bar)."""
 
-COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps")
+COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps", "n_cone_violations")
 """The integer-valued metrics."""
 
 MAX_STEPS = 10_000_000
@@ -88,12 +112,28 @@ class RunConfig:
     """"rbar": the port faces +x (radial), as the authors' code ran the grid; "vbar": +y (along-track)."""
     camera_target: str | None = None
     """Camera sensors: the target model file (JSON, `proxops.scene.target`); None for the shipped one."""
+    params: tuple[tuple[str, float | bool], ...] = ()
+    """Model parameters set over the profile's values, as (name, value) pairs (`proxops.params`)."""
+    arch_params: tuple[tuple[str, object], ...] = ()
+    """The controller's parameters set over the profile's, as (name, value) pairs (its declared parameter model)."""
+    plugin: str | None = None
+    """A Python file that registers the controller `arch` (`proxops.gnc.plugins`)."""
 
     def resolved_profile(self) -> profiles.Profile:
-        return profiles.get(self.profile).with_dt(self.dt_s).with_approach(self.approach)
+        return profiles.get(self.profile).with_params(dict(self.params)).with_dt(self.dt_s).with_approach(self.approach)
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["params"], d["arch_params"] = dict(self.params), dict(self.arch_params)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RunConfig:
+        """The inverse of `to_dict` (as read back from JSON)."""
+        d = dict(d)
+        d["params"] = tuple(sorted((d.get("params") or {}).items()))
+        d["arch_params"] = controllers.freeze_params(d.get("arch_params") or {})
+        return cls(**d)
 
 
 @dataclass(frozen=True)
@@ -120,8 +160,12 @@ class Model:
         if not (np.isfinite(steps) and steps <= MAX_STEPS):
             raise ValueError(f"max_time_s / dt_s = {max_time:g} / {prof.dt_s:g} s is {steps:.3g} steps, over the cap of "
                              f"{MAX_STEPS:,} steps per trial; use a larger dt or a shorter time limit")
-        ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m,
-                                            prof.controller_params.get(cfg.arch))
+        if cfg.plugin is not None and controller is None:
+            from proxops.gnc import plugins
+
+            plugins.load(cfg.plugin)
+        ctl_params = controllers.resolve_params(cfg.arch, prof.controller_params.get(cfg.arch), dict(cfg.arch_params))
+        ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m, ctl_params)
         return cls(
             cfg=cfg,
             profile=prof,
@@ -141,9 +185,28 @@ class Model:
         """The docking port, m (built once: the capture test reads it every step)."""
         return np.asarray(self.profile.port_lvlh_m, dtype=np.float64)
 
+    @cached_property
+    def docking_axis(self) -> np.ndarray:
+        """Unit vector from the CW origin through the port: the approach cone's axis."""
+        return self.port_lvlh_m / np.linalg.norm(self.port_lvlh_m)
+
+    @cached_property
+    def cone_cos(self) -> float:
+        return math.cos(math.radians(self.profile.approach_cone_deg))
+
     @property
     def mode_names(self) -> tuple[str, ...]:
         return controllers.mode_names(self.controller)
+
+    def components(self, trial_params: dict[str, np.ndarray] | None = None) -> dict:
+        """The sensor, thrusters and IMU ({"sensor", "thruster", "imu"}), with per-trial parameter values
+        ({name: (n,) array}) in place of their settings where given."""
+        parts = {"sensor": self.sensor, "thruster": self.profile.thruster, "imu": self.profile.imu}
+        if not trial_params:
+            return parts
+        from proxops import params
+
+        return params.trial_components(parts, trial_params)
 
 
 class Telemetry:
@@ -238,6 +301,17 @@ class State:
     n_burns: np.ndarray
     n_dropouts: np.ndarray
     outcome: np.ndarray
+    collision: np.ndarray
+    """`Collision` code of a trial whose outcome is COLLISION (0 otherwise)."""
+    params: dict[str, np.ndarray]
+    """Per-trial values of dispersed model parameters (`proxops.params`), (n_trials,) each."""
+    closest_m: np.ndarray
+    """Closest approach to the docking port so far, m, and the step it happened at (`closest_step`)."""
+    closest_step: np.ndarray
+    vmax_near_mps: np.ndarray
+    """Highest truth speed within `NEAR_PORT_M` of the port so far (0 until the first such step)."""
+    n_cone_violations: np.ndarray
+    """Steps taken within the profile's approach-cone range of the port but outside the cone."""
     telemetry: Telemetry | None = field(default=None, repr=False)
 
     def __len__(self) -> int:
@@ -278,7 +352,8 @@ def _check_shape(name, a, n):
     return a
 
 
-def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None) -> State:
+def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None, draw_ids=None,
+               params: dict | None = None) -> State:
     """The state of trials at step 0 (their outcome decided if they start captured).
 
     Parameters
@@ -289,6 +364,11 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     seed : int
         Study seed; with `trial_ids` it fixes every random draw of every trial.
     trial_ids : (n_trials,) int, default 0..n-1
+    draw_ids : (n_trials,) int, default `trial_ids`
+        What the random draws are keyed on with the seed: trials with the same draw id
+        get the same noise (common random numbers: architectures compared pairwise).
+    params : {name: (n_trials,) array}, optional
+        Per-trial values of model parameters (`proxops.params`, those that may differ per trial).
     """
     n = np.asarray(r0_lvlh_m).shape[0]
     r = _check_shape("r0_lvlh_m", r0_lvlh_m, n).copy()
@@ -303,7 +383,26 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
                          f"({keepout:g} m around the CW origin)")
     if not 0 <= int(seed) <= MAX_SEED:
         raise ValueError(f"seed must lie in 0..2**63-1, got {seed}")
-    keys = trial_keys(seed, ids)
+    draws = ids if draw_ids is None else np.asarray(draw_ids, dtype=np.int64)
+    if draws.shape != (n,):
+        raise ValueError(f"draw_ids must have shape ({n},), got {draws.shape}")
+    trial_params = {}
+    for name, vals in (params or {}).items():
+        from proxops import params as model_params
+
+        p = model_params.check_dispersible(name, model.profile)
+        vals = np.asarray(vals, dtype=np.float64)
+        if vals.shape != (n,):
+            raise ValueError(f"params[{name!r}] must have shape ({n},), got {vals.shape}")
+        for value in np.unique(vals).tolist():
+            p.check(value)
+        trial_params[name] = vals
+    keys = trial_keys(seed, draws)
+    imu = model.profile.imu
+    if trial_params:
+        imu = model.components(trial_params)["imu"]
+    d_port = l2(r - model.port_lvlh_m)
+    near = d_port <= NEAR_PORT_M
     state = State(
         trial_id=ids,
         step=np.zeros(n, np.int64),
@@ -311,7 +410,7 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         v_lvlh_mps=v,
         nav=model.navigator.init_memory(r, v),
         ctrl=dict(model.controller.init_memory(n)),
-        imu=model.profile.imu.init_memory(Stream(keys["imu"])),
+        imu=imu.init_memory(Stream(keys["imu"])),
         keys=keys,
         next_due=np.zeros(n, np.int64),
         mode=np.zeros(n, np.int8),
@@ -320,40 +419,43 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         n_burns=np.zeros(n, np.int64),
         n_dropouts=np.zeros(n, np.int64),
         outcome=np.zeros(n, np.int8),
+        collision=np.zeros(n, np.int8),
+        params=trial_params,
+        closest_m=d_port,
+        closest_step=np.zeros(n, np.int64),
+        vmax_near_mps=np.where(near, l2(v), 0.0),
+        n_cone_violations=_outside_cone(model, r - model.port_lvlh_m, d_port).astype(np.int64),
     )
-    return replace(state, outcome=_decide(model, state.r_lvlh_m, state.v_lvlh_mps, state.step, state.next_due, state.outcome, None))
+    outcome, collision = _decide(model, state.r_lvlh_m, state.v_lvlh_mps, state.step, state.next_due, state.outcome,
+                                 state.collision, None)
+    return replace(state, outcome=outcome, collision=collision)
 
 
-def _decide(model: Model, r, v, steps, next_due, outcome, running) -> np.ndarray:
-    """Outcome codes after a step: capture and collision on the truth, then the time limit.
+def _decide(model: Model, r, v, steps, next_due, outcome, collision, running) -> tuple[np.ndarray, np.ndarray]:
+    """Outcome and `Collision` codes after a step: capture and collision on the truth, then the time limit.
 
     `running` is the mask of trials still running, or None when all are. The `paper`
     profile tests capture only when a trial's controller is due (after each
     Sense-Plan-Act cycle); the `physical` profile at every step.
     """
     prof = model.profile
-    out = outcome
+    out, why = outcome, collision
     if prof.capture_every_step:
         check = running
     else:
         check = next_due == steps if running is None else running & (next_due == steps)
-    if check is not None and not check.any():
-        pass
-    elif check is None or check.all():
-        docked, hit = _contact(prof, r, v, model.port_lvlh_m)
+    if check is None or check.any():
+        idx = None if check is None or check.all() else np.flatnonzero(check)
+        docked, keepout, hard = _contact(prof, r if idx is None else r[idx], v if idx is None else v[idx], model.port_lvlh_m)
+        hit = None if keepout is None else keepout | hard
         if docked.any() or (hit is not None and hit.any()):
-            out = out.copy()
+            out, why = out.copy(), why.copy()
+            at = (lambda m: m) if idx is None else (lambda m: idx[m])
             if hit is not None:
-                out[hit] = _COLLISION
-            out[docked] = _DOCKED
-    else:
-        idx = np.flatnonzero(check)
-        docked, hit = _contact(prof, r[idx], v[idx], model.port_lvlh_m)
-        if docked.any() or (hit is not None and hit.any()):
-            out = out.copy()
-            if hit is not None:
-                out[idx[hit]] = _COLLISION
-            out[idx[docked]] = _DOCKED
+                out[at(hit)] = _COLLISION
+                why[at(hard)] = Collision.HARD_CONTACT
+                why[at(keepout)] = Collision.KEEPOUT
+            out[at(docked)] = _DOCKED
     if steps.size and steps.max() >= model.max_steps:
         late = (steps >= model.max_steps) & (out == _RUNNING)
         if running is not None:
@@ -361,17 +463,77 @@ def _decide(model: Model, r, v, steps, next_due, outcome, running) -> np.ndarray
         if late.any():
             out = out.copy() if out is outcome else out
             out[late] = _TIMEOUT
-    return out
+    return out, why
 
 
 def _contact(prof, r, v, port):
-    """(docked, collision) masks for truth positions and velocities (n, 3); collision None where the profile has none."""
+    """(docked, keepout, hard contact) masks for truth positions and velocities (n, 3); the last two None where
+    the profile has no collisions (paper)."""
     d = r - port
     if prof.capture_l1_m is not None:  # paper: L1 distance, no speed condition, no collisions
-        return l1(d) < prof.capture_l1_m, None
+        return l1(d) < prof.capture_l1_m, None, None
     near = l2(d) <= prof.capture_radius_m
     fast = l2(v) > prof.contact_speed_max_mps
-    return near & ~fast, (near & fast) | (l2(r) < prof.keepout_radius_m)
+    return near & ~fast, l2(r) < prof.keepout_radius_m, near & fast
+
+
+def _outside_cone(model: Model, rel: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Within the approach-cone range of the port but outside the cone about the docking axis ((n,) mask)."""
+    axis = model.docking_axis
+    along = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
+    return (d <= model.profile.approach_cone_range_m) & (along < d * model.cone_cos)
+
+
+def _track_numpy(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, closest, closest_step, vmax, n_cone):
+    """Closest approach, speed near the port and cone violations, updated with the new truth (plain numpy path)."""
+    rel = r - port
+    d = l2(rel)
+    along = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
+    closer = d < closest
+    near = d <= near_m
+    outside = (d <= cone_range) & (along < d * cone_cos)
+    if running is not None:
+        closer &= running
+        near &= running
+        outside &= running
+    speed = l2(v)
+    return (np.where(closer, d, closest), np.where(closer, k_next, closest_step),
+            np.where(near, np.maximum(vmax, speed), vmax), n_cone + outside)
+
+
+def _make_track_numba():
+    import numba
+
+    @numba.njit(cache=True, nogil=True)
+    def kernel(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, all_running, closest, closest_step, vmax, n_cone,
+               o_closest, o_step, o_vmax, o_cone):  # pragma: no cover - compiled
+        # the numpy path's arithmetic in the same order, so both give identical bits
+        for i in range(r.shape[0]):
+            run = all_running or running[i]
+            a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
+            d = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+            along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
+            o_closest[i], o_step[i], o_vmax[i], o_cone[i] = closest[i], closest_step[i], vmax[i], n_cone[i]
+            if run and d < closest[i]:
+                o_closest[i], o_step[i] = d, k_next[i]
+            if run and d <= near_m:
+                s = np.sqrt((v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]) + v[i, 2] * v[i, 2])
+                if s > vmax[i]:
+                    o_vmax[i] = s
+            if run and d <= cone_range and along < d * cone_cos:
+                o_cone[i] += 1
+
+    def track(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, closest, closest_step, vmax, n_cone):
+        n = r.shape[0]
+        out = (np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64))
+        mask = np.ones(0, np.bool_) if running is None else running
+        kernel(r, v, port, axis, cone_cos, cone_range, near_m, k_next, mask, running is None, closest, closest_step, vmax, n_cone, *out)
+        return out
+
+    return track
+
+
+_track = select(_track_numpy, _make_track_numba)
 
 
 def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
@@ -417,14 +579,19 @@ def step(model: Model, state: State, controller=None) -> State:
     if due.any():
         sel = _ALL if due.all() else np.flatnonzero(due)
         r_d, v_d, k_d = r[sel], v[sel], k[sel]
-        meas = model.sensor.measure(r_d, v_d, Stream(state.keys["sensor"][sel]), k_d)
+        if state.params:
+            parts = model.components(_take(state.params, sel))
+            sensor, thruster, imu = parts["sensor"], parts["thruster"], parts["imu"]
+        else:
+            sensor, thruster, imu = model.sensor, prof.thruster, prof.imu
+        meas = sensor.measure(r_d, v_d, Stream(state.keys["sensor"][sel]), k_d)
         nav_d = model.navigator.sense(_take(nav, sel), meas)
         plan = r_d.copy() if getattr(ctrl, "needs_planning_fix", False) else None
         cmd = ctrl.command(model.navigator.state(nav_d, k_d * dt, k_d, plan), _take(cmem, sel))
         _check_command(cmd, r_d.shape[0])
-        v_new, dv_d = prof.thruster.actuate(v_d, nav_d["v_mps"], cmd.v_des_lvlh_mps, cmd.fire,
-                                           Stream(state.keys["thruster"][sel]), k_d)
-        dv_rep = prof.imu.report(dv_d, _take(state.imu, sel), Stream(state.keys["imu"][sel]), k_d)
+        v_new, dv_d = thruster.actuate(v_d, nav_d["v_mps"], cmd.v_des_lvlh_mps, cmd.fire,
+                                       Stream(state.keys["thruster"][sel]), k_d)
+        dv_rep = imu.report(dv_d, _take(state.imu, sel), Stream(state.keys["imu"][sel]), k_d)
         nav_d = model.navigator.burn(nav_d, dv_rep)
         dv_l1 = l1(dv_d)
         v = _scatter(v, sel, v_new)
@@ -459,11 +626,16 @@ def step(model: Model, state: State, controller=None) -> State:
         outcome = outcome.copy()
         outcome[diverged] = _DIVERGED
         running = outcome == _RUNNING
-    outcome = _decide(model, r_next, v_next, k_next, next_due, outcome, running)
+    closest, closest_step, vmax_near, n_cone = _track(
+        r_next, v_next, model.port_lvlh_m, model.docking_axis, model.cone_cos, prof.approach_cone_range_m, NEAR_PORT_M,
+        k_next, running, state.closest_m, state.closest_step, state.vmax_near_mps, state.n_cone_violations)
+    outcome, collision = _decide(model, r_next, v_next, k_next, next_due, outcome, state.collision, running)
     return State(
         trial_id=state.trial_id, step=k_next, r_lvlh_m=r_next, v_lvlh_mps=v_next, nav=nav_next,
         ctrl=cmem, imu=state.imu, keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel_l1,
-        fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=outcome, telemetry=tel,
+        fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=outcome, collision=collision,
+        params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax_near,
+        n_cone_violations=n_cone, telemetry=tel,
     )
 
 
@@ -492,6 +664,10 @@ def metrics(model: Model, state: State) -> dict[str, np.ndarray]:
         "n_burns": state.n_burns,
         "n_dropouts": state.n_dropouts,
         "n_steps": state.step,
+        "closest_approach_m": state.closest_m,
+        "t_closest_s": state.closest_step * model.dt_s,
+        "max_speed_within_1m_mps": state.vmax_near_mps,
+        "n_cone_violations": state.n_cone_violations,
     }
 
 
@@ -501,6 +677,8 @@ class TrialResults:
 
     trial_id: np.ndarray
     outcome: np.ndarray
+    collision: np.ndarray
+    """`Collision` code per trial (0 unless the outcome is COLLISION)."""
     metrics: dict[str, np.ndarray]
     r_final_lvlh_m: np.ndarray
     v_final_lvlh_mps: np.ndarray
@@ -511,7 +689,7 @@ class TrialResults:
         return self.trial_id.size
 
 
-def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None,
+def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None, draw_ids=None, params=None,
              record: bool | np.ndarray = False, progress=None, sensor=None, controller=None) -> TrialResults:
     """Run a batch of trials to their outcomes (a driver over `step`).
 
@@ -523,6 +701,10 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     seed : int
         Study seed; with `trial_ids` it fixes every random draw of every trial.
     trial_ids : (n_trials,) int, default 0..n-1
+    draw_ids : (n_trials,) int, default `trial_ids`
+        Keys of the random draws (equal draw ids: equal noise; see `init_state`).
+    params : {name: (n_trials,) array}, optional
+        Per-trial model parameter values (`proxops.params`).
     record : bool or (n_trials,) bool mask
         Keep every step of every trial (True) or of the trials the mask selects
         (`TrialResults.trajectory`, columns as in `proxops.trajectory.COLUMNS`).
@@ -532,8 +714,9 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     from proxops.trajectory import Recorder
 
     model = Model.build(cfg, sensor=sensor, controller=controller)
-    s = init_state(model, r0_lvlh_m, v0_lvlh_mps, seed=seed, trial_ids=trial_ids)
+    s = init_state(model, r0_lvlh_m, v0_lvlh_mps, seed=seed, trial_ids=trial_ids, draw_ids=draw_ids, params=params)
     n, ids = len(s), s.trial_id
+    collision = np.zeros(n, np.int8)
     outcome, res = np.zeros(n, np.int8), {m: np.zeros(n, np.int64 if m in COUNT_METRICS else np.float64) for m in METRICS}
     r_final, v_final = np.zeros((n, 3)), np.zeros((n, 3))
     pos = np.arange(n)  # each working row's index in the input batch
@@ -543,7 +726,7 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         if s.outcome.any():  # store the finished trials' results, drop them from the working set
             done = s.outcome != _RUNNING
             idx, fin = pos[done], s.take(done)
-            outcome[idx], r_final[idx], v_final[idx] = fin.outcome, fin.r_lvlh_m, fin.v_lvlh_mps
+            outcome[idx], collision[idx], r_final[idx], v_final[idx] = fin.outcome, fin.collision, fin.r_lvlh_m, fin.v_lvlh_mps
             for m, vals in metrics(model, fin).items():
                 res[m][idx] = vals
             if rec is not None:
@@ -559,4 +742,4 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     if progress is not None:
         progress(model.max_steps, model.max_steps, 0)
     traj = None if rec is None else rec.columns()
-    return TrialResults(ids, outcome, res, r_final, v_final, traj, model.mode_names)
+    return TrialResults(ids, outcome, collision, res, r_final, v_final, traj, model.mode_names)

@@ -89,7 +89,7 @@ class MemsIMU:
     def report_numpy(self, dv_lvlh_mps, scale, bias_mps2, u) -> np.ndarray:
         """The plain numpy path of `report`, given three U(-1, 1) draws per trial."""
         b = np.abs(dv_lvlh_mps)
-        tau = (np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2]) / self.thrust_accel_mps2)[:, None]
+        tau = (np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2]) / np.reshape(self.thrust_accel_mps2, -1))[:, None]
         noise = (_SQRT3 * self.vrw_mps_per_sqrt_s) * np.sqrt(tau) * u
         rep = dv_lvlh_mps * (1.0 + scale) + bias_mps2 * tau + noise
         return np.where((l1(dv_lvlh_mps) > 0.0)[:, None], rep, 0.0)
@@ -113,6 +113,8 @@ def _make_report_numba():
                     out[i, a] = 0.0
 
     def report(imu, dv, scale, bias, u):
+        if np.ndim(imu.thrust_accel_mps2) or np.ndim(imu.vrw_mps_per_sqrt_s):  # per-trial settings: the numpy path
+            return imu.report_numpy(dv, scale, bias, u)
         out = np.empty_like(dv)
         kernel(np.ascontiguousarray(dv), np.ascontiguousarray(scale), np.ascontiguousarray(bias), u,
                imu.thrust_accel_mps2, _SQRT3 * imu.vrw_mps_per_sqrt_s, out)

@@ -102,8 +102,8 @@ class LaserSensor:
         # variance of the product of the two uniform steps, to first order, stated from what the
         # sensor measured (a sensor does not know the true position it errs from)
         sigma = np.sqrt(self.abs_error_m**2 / 3.0 + (r * self.rel_error) ** 2 / 3.0)
-        if self.dropout_prob > 0.0:
-            return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < self.dropout_prob)
+        if np.any(self.dropout_prob > 0.0):  # settings may be (n, 1) per-trial columns (`proxops.params`)
+            return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < np.reshape(self.dropout_prob, -1))
         return _batch(r, sigma)
 
 
@@ -153,7 +153,10 @@ def _camera(name: str):
         from proxops.truth.camera import make_sensor  # imported here: OpenCV and GL load only when used
         from proxops.truth.camera.sensor import CameraOptions
 
-        return make_sensor(name, None if camera_target is None else CameraOptions(model_path=str(camera_target)))
+        settings = dict(profile.camera)
+        if camera_target is not None:
+            settings["model_path"] = str(camera_target)
+        return make_sensor(name, CameraOptions(**settings) if settings else None)
 
     return build
 

@@ -24,6 +24,11 @@ from proxops.rng import Stream
 from proxops.units import IN_M
 
 
+def _per_trial(*settings) -> bool:
+    """True where a setting holds per-trial values ((n, 1) columns, `proxops.params`): the numpy path takes those."""
+    return any(np.ndim(x) for x in settings)
+
+
 @dataclass(frozen=True)
 class PaperThruster:
     """The `paper` profile's thruster, exactly as SPEC.md states it.
@@ -95,6 +100,8 @@ def _make_paper_thruster_numba():
                     out[i, a] = d * gain
 
     def apply(th, v, v_des, u):
+        if _per_trial(th.min_speed_mps, th.rel_error, th.abs_error_mps, th.max_speed_l1_mps):
+            return th.apply_numpy(v, v_des, u)
         out = np.empty_like(v)
         kernel(np.ascontiguousarray(v), np.ascontiguousarray(v_des), u, th.min_speed_mps, th.rel_error,
                th.abs_error_mps, th.max_speed_l1_mps, out)
@@ -161,6 +168,8 @@ def _make_physical_thruster_numba():
                     out[i, a] = 0.0
 
     def apply(th, dv_cmd, u):
+        if _per_trial(th.min_impulse_mps, th.rel_error, th.abs_error_mps, th.max_dv_per_burn_mps):
+            return th.apply_numpy(dv_cmd, u)
         out = np.empty_like(dv_cmd)
         kernel(np.ascontiguousarray(dv_cmd), u, th.min_impulse_mps, th.rel_error, th.abs_error_mps, th.max_dv_per_burn_mps, out)
         return out

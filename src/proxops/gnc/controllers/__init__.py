@@ -12,15 +12,20 @@ loop calls a trial's controller again after ``hold_steps`` steps. A controller
 sees only a `NavState`: estimates, never the truth. ``mode_names`` (optional)
 names the values of ``Command.mode``, which the engine records at every step.
 
-Register a new controller with ``@register("name")`` on a factory taking the
-context, or from another package through the ``proxops.controllers`` entry
-point group (the entry point loads such a factory). A profile may carry a
-parameter object for a controller name (`Profile.controller_params`); the
-factory receives it as ``ctx.params`` (None when the profile has none).
+Register a new controller with ``@register("name", params=Model)`` on a factory
+taking the context: in a Python file that ``proxops run --controller FILE`` or a
+study's ``plugin = "FILE"`` loads (`proxops.gnc.plugins`), or from another
+package through the ``proxops.controllers`` entry point group (the entry point
+loads such a factory). ``params`` declares the controller's parameter model, a
+dataclass or a pydantic model whose every field has a default: a study's
+``params = {...}`` is validated against it and the factory receives the
+validated object as ``ctx.params``. A profile may carry its own preset for a
+controller name (`Profile.controller_params`), which such settings start from.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -66,18 +71,85 @@ class Controller(Protocol):
 
 
 _REGISTRY: dict[str, Callable[[ControllerContext], Controller]] = {}
+_PARAMS: dict[str, type] = {}
 
 
-def register(name: str):
-    """Decorator: register a controller factory ``f(ctx) -> Controller`` under `name`."""
+def register(name: str, params: type | None = None):
+    """Decorator: register a controller factory ``f(ctx) -> Controller`` under `name`.
+
+    `params`: the controller's parameter model (a dataclass or pydantic model, every
+    field with a default), which study settings are validated against.
+    """
+    if params is not None and not (dataclasses.is_dataclass(params) or _is_pydantic(params)):
+        raise TypeError(f"controller {name!r}: params must be a dataclass or a pydantic model class, got {params!r}")
 
     def deco(factory):
         if name in _REGISTRY:
             raise ValueError(f"controller {name!r} is already registered")
         _REGISTRY[name] = factory
+        if params is not None:
+            _PARAMS[name] = params
         return factory
 
     return deco
+
+
+def unregister(name: str) -> None:
+    """Remove the controller `name` (a plugin being reloaded)."""
+    _REGISTRY.pop(name, None)
+    _PARAMS.pop(name, None)
+
+
+def _is_pydantic(cls) -> bool:
+    return isinstance(cls, type) and hasattr(cls, "model_validate") and hasattr(cls, "model_fields")
+
+
+def params_model(name: str) -> type | None:
+    """The parameter model the controller `name` declared (None if it declared none)."""
+    _load_entry_points()
+    return _PARAMS.get(name)
+
+
+def freeze_params(settings: dict) -> tuple:
+    """Settings as sorted (name, value) pairs with lists as tuples (hashable, for `RunConfig`)."""
+    def frozen(v):
+        return tuple(frozen(x) for x in v) if isinstance(v, (list, tuple)) else v
+
+    return tuple(sorted((k, frozen(v)) for k, v in settings.items()))
+
+
+def resolve_params(name: str, base, settings: dict):
+    """The parameter object for controller `name`: `base` (the profile's preset, or the model's
+    defaults when None) with `settings` applied, validated against the declared model.
+
+    Raises ValueError naming the setting when the controller declares no model, a
+    name is not a field of it, or the model rejects a value.
+    """
+    if not settings:
+        return base
+    model = params_model(name)
+    if model is None:
+        raise ValueError(f"controller {name!r} declares no parameter model, so it takes no params "
+                         "(register it with @register(name, params=YourParams))")
+    if dataclasses.is_dataclass(model):
+        fields = [f.name for f in dataclasses.fields(model)]
+        start = {} if base is None else {f: getattr(base, f) for f in fields}
+    else:
+        fields = list(model.model_fields)
+        start = {} if base is None else base.model_dump()
+    unknown = [k for k in settings if k not in fields]
+    if unknown:
+        raise ValueError(f"controller {name!r} has no parameter {unknown[0]!r}; its parameters: {', '.join(fields)}")
+    import pydantic
+
+    try:
+        if dataclasses.is_dataclass(model):
+            return pydantic.TypeAdapter(model).validate_python({**start, **settings})
+        return model.model_validate({**start, **settings})
+    except pydantic.ValidationError as e:
+        first = e.errors()[0]
+        where = ".".join(str(x) for x in first["loc"])
+        raise ValueError(f"controller {name!r} parameter {where!r}: {first['msg']}") from None
 
 
 def _load_entry_points() -> None:

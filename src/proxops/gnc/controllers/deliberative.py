@@ -112,6 +112,6 @@ def _subset(nav, ok):
     return NavState(nav.t_s[ok], nav.step[ok], nav.r_lvlh_m[ok], nav.v_lvlh_mps[ok], nav.valid[ok], plan)
 
 
-@register("deliberative")
+@register("deliberative", params=DeliberativeParams)
 def _make(ctx: ControllerContext) -> Deliberative:
     return Deliberative(ctx, ctx.params if ctx.params is not None else PHYSICAL_PARAMS)

@@ -129,6 +129,6 @@ _dominant = select(_dominant_numpy, _make_dominant_numba)
 """The dominant behaviour per row (a row-wise argmax over five columns is slow in numpy)."""
 
 
-@register("reactive")
+@register("reactive", params=ReactiveParams)
 def _make(ctx: ControllerContext) -> Reactive:
     return Reactive(ctx, ctx.params if ctx.params is not None else PHYSICAL_PARAMS)

@@ -1,0 +1,75 @@
+"""Controllers from a user's Python file: ``proxops run --controller FILE`` and a study's ``plugin = "FILE"``.
+
+A plugin file is an ordinary module that registers one or more controllers
+with ``@proxops.gnc.controllers.register("name", params=...)``. It is imported
+once per process under a private module name. Study workers receive the file's
+text with each chunk, so a cluster's workers need only proxops (and whatever the
+plugin itself imports), not the file at the same path.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import traceback
+import types
+from pathlib import Path
+
+from proxops.gnc import controllers
+
+
+class PluginError(ValueError):
+    """A plugin file that cannot be read or imported; the message names the file."""
+
+
+_LOADED: dict[str, tuple[str, list[str]]] = {}
+"""Absolute path -> (sha256 of the text loaded, controller names it registered)."""
+
+
+def read(path: str | Path) -> str:
+    """The plugin file's text (PluginError naming it if it cannot be read)."""
+    path = Path(path)
+    if path.suffix != ".py":
+        raise PluginError(f"plugin {path} is not a Python file (*.py)")
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise PluginError(f"cannot read plugin {path}: {e.strerror or e}") from None
+    except UnicodeDecodeError:
+        raise PluginError(f"plugin {path} is not UTF-8 text") from None
+
+
+def load(path: str | Path, source: str | None = None) -> list[str]:
+    """Import the plugin at `path` (or its text `source`) once; returns the controller names it registered.
+
+    Without `source`, a path already loaded in this process is not read again.
+    """
+    key = str(Path(path).resolve()) if source is None else str(path)
+    if source is None and key in _LOADED:
+        return _LOADED[key][1]
+    text = read(key) if source is None else source
+    sha = hashlib.sha256(text.encode()).hexdigest()
+    if key in _LOADED:
+        if _LOADED[key][0] == sha:
+            return _LOADED[key][1]
+        for name in _LOADED[key][1]:  # the file changed: its new text replaces its controllers
+            controllers.unregister(name)
+    before = set(controllers.available())
+    mod = types.ModuleType(f"proxops_plugin_{sha[:12]}")
+    mod.__file__ = key
+    sys.modules[mod.__name__] = mod  # dataclasses and pydantic resolve annotations through it
+    try:
+        exec(compile(text, key, "exec"), mod.__dict__)  # noqa: S102 - running the user's own file is the point
+    except Exception as e:
+        sys.modules.pop(mod.__name__, None)
+        for name in set(controllers.available()) - before:
+            controllers.unregister(name)
+        frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == key]
+        where = f" (line {frames[-1].lineno})" if frames else ""
+        raise PluginError(f"plugin {key} failed to import{where}: {type(e).__name__}: {e}") from None
+    names = sorted(set(controllers.available()) - before)
+    if not names:
+        raise PluginError(f"plugin {key} registers no controller; decorate a factory with "
+                          "@proxops.gnc.controllers.register(\"name\")")
+    _LOADED[key] = (sha, names)
+    return names

@@ -1,0 +1,315 @@
+"""Every model parameter as a named, validated, documented setting.
+
+A profile is a preset; `apply(profile, {name: value})` returns it with the
+named settings changed, each checked against its type and range. Parameters
+marked *per trial* can also be dispersed: each trial gets its own value
+(`State.params`), which the engine hands to the sensor, thrusters and IMU of
+that trial (`trial_components`). The rest (the orbit, the time step, capture
+criteria, filter tuning) hold for a whole run.
+
+``proxops params --profile P`` lists them; ``--set NAME=VALUE`` on the command
+line and a ``[model]`` table in a study file set them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from proxops.cw import MU_EARTH_M3PS2, mean_motion
+from proxops.truth.imu import MemsIMU
+from proxops.truth.sensors import LaserSensor
+from proxops.truth.thrusters import PaperThruster, PhysicalThruster
+from proxops.units import IN_M
+
+EARTH_RADIUS_M = 6_378_137.0
+"""WGS-84 equatorial radius, for `altitude_km`."""
+
+
+class ParamError(ValueError):
+    """A model parameter name or value that cannot be used; the message names it."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One model parameter: its name, unit, meaning, valid range and where it lives in a profile."""
+
+    name: str
+    unit: str
+    meaning: str
+    get: Callable
+    """profile -> value, or None where the profile's model has no such parameter."""
+    set: Callable
+    """(profile, value) -> profile."""
+    lo: float
+    hi: float
+    lo_open: bool = False
+    kind: type = float
+    """float or bool."""
+    per_trial: Callable | None = None
+    """(components dict, (n, 1) values) -> components, for parameters that may differ per trial."""
+
+    def check(self, value) -> float | bool:
+        """The value, validated (ParamError naming the parameter otherwise)."""
+        if self.kind is bool:
+            if not isinstance(value, bool):
+                raise ParamError(f"{self.name} must be true or false, got {value!r}")
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParamError(f"{self.name} must be a number ({self.unit}), got {value!r}")
+        v = float(value)
+        low_ok = v > self.lo if self.lo_open else v >= self.lo
+        if not (math.isfinite(v) and low_ok and v <= self.hi):
+            lo = "(" if self.lo_open else "["
+            raise ParamError(f"{self.name} = {value!r} is out of range: it must lie in {lo}{self.lo:g}, {self.hi:g}] {self.unit}")
+        return v
+
+    @property
+    def range_text(self) -> str:
+        if self.kind is bool:
+            return "true | false"
+        return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]"
+
+
+def _field(obj_attr: str, field: str, types=None):
+    """get/set of `profile.<obj_attr>.<field>` (where the object is one of `types`)."""
+
+    def get(p):
+        obj = getattr(p, obj_attr)
+        return getattr(obj, field) if types is None or isinstance(obj, types) else None
+
+    def set_(p, v):
+        return replace(p, **{obj_attr: replace(getattr(p, obj_attr), **{field: v})})
+
+    return get, set_
+
+
+def _top(field: str):
+    return (lambda p: getattr(p, field)), (lambda p, v: replace(p, **{field: v}))
+
+
+def _camera(field: str, default):
+    def get(p):
+        return dict(p.camera).get(field, default)
+
+    def set_(p, v):
+        return replace(p, camera=tuple(sorted({**dict(p.camera), field: v}.items())))
+
+    return get, set_
+
+
+def _thruster_error_get(p):
+    return p.thruster.rel_error
+
+
+def _thruster_error_set(p, v):
+    th = p.thruster
+    return replace(p, thruster=replace(th, rel_error=v, abs_error_mps=v * IN_M))
+
+
+def _min_impulse_get(p):
+    th = p.thruster
+    return th.min_speed_mps if isinstance(th, PaperThruster) else th.min_impulse_mps
+
+
+def _min_impulse_set(p, v):
+    th = p.thruster
+    key = "min_speed_mps" if isinstance(th, PaperThruster) else "min_impulse_mps"
+    return replace(p, thruster=replace(th, **{key: v}))
+
+
+# ---- per-trial application onto the components of a batch (values are (n, 1) columns)
+def _laser_parts(**fields):
+    def apply(parts, col):
+        if isinstance(parts["sensor"], LaserSensor):
+            parts = {**parts, "sensor": replace(parts["sensor"], **{k: f(col) for k, f in fields.items()})}
+        return parts
+
+    return apply
+
+
+def _thruster_parts(fields_of):
+    def apply(parts, col):
+        return {**parts, "thruster": replace(parts["thruster"], **fields_of(parts["thruster"], col))}
+
+    return apply
+
+
+def _imu_parts(field):
+    def apply(parts, col):
+        if isinstance(parts["imu"], MemsIMU):
+            parts = {**parts, "imu": replace(parts["imu"], **{field: col})}
+        return parts
+
+    return apply
+
+
+def _orbit_n_get(p):
+    return p.n_radps
+
+
+def _altitude_get(p):
+    return ((MU_EARTH_M3PS2 / p.n_radps**2) ** (1.0 / 3.0) - EARTH_RADIUS_M) / 1000.0
+
+
+def _altitude_set(p, v):
+    return replace(p, n_radps=mean_motion(EARTH_RADIUS_M + v * 1000.0))
+
+
+def _paper_only(fn):
+    return lambda p: fn(p) if p.capture_l1_m is not None else None
+
+
+def _physical_only(fn):
+    return lambda p: fn(p) if p.capture_l1_m is None else None
+
+
+_P = []
+
+
+def _add(name, unit, meaning, getset, lo, hi, *, lo_open=False, kind=float, per_trial=None):
+    _P.append(Param(name, unit, meaning, getset[0], getset[1], lo, hi, lo_open, kind, per_trial))
+
+
+_add("mean_motion_radps", "rad/s", "mean motion n of the target's circular orbit (CW model)", (_orbit_n_get, _top("n_radps")[1]),
+     0.0, 0.01, lo_open=True)
+_add("altitude_km", "km", "altitude of a circular orbit about the Earth (sets mean_motion_radps)", (_altitude_get, _altitude_set),
+     100.0, 400_000.0)
+_add("dt_s", "s", "simulation time step", _top("dt_s"), 1e-6, 10.0)
+_add("max_time_s", "s", "time limit per trial (a trial still running then is a timeout)", _top("max_time_s"), 0.0, 1e9, lo_open=True)
+_add("laser_error", "in | fraction", "the paper's single laser error level: additive in inches and multiplicative as a fraction",
+     (lambda p: p.laser.rel_error if math.isclose(p.laser.abs_error_m, p.laser.rel_error * IN_M) else None,
+      lambda p, v: replace(p, laser=replace(p.laser, abs_error_m=v * IN_M, rel_error=v))),
+     0.0, 1.0, per_trial=_laser_parts(abs_error_m=lambda c: c * IN_M, rel_error=lambda c: c))
+_add("laser_abs_error_m", "m", "laser additive error half-width (uniform)", _field("laser", "abs_error_m"), 0.0, 10.0,
+     per_trial=_laser_parts(abs_error_m=lambda c: c))
+_add("laser_rel_error", "fraction", "laser multiplicative error half-width (uniform)", _field("laser", "rel_error"), 0.0, 1.0,
+     per_trial=_laser_parts(rel_error=lambda c: c))
+_add("laser_dropout_prob", "probability", "chance that a laser measurement is lost", _field("laser", "dropout_prob"), 0.0, 1.0,
+     per_trial=_laser_parts(dropout_prob=lambda c: c))
+_add("thruster_error", "fraction | in/s", "thruster error level: relative magnitude error, and additive error in in/s",
+     (_thruster_error_get, _thruster_error_set), 0.0, 0.5,
+     per_trial=_thruster_parts(lambda th, c: {"rel_error": c, "abs_error_mps": c * IN_M}))
+_add("min_impulse_mps", "m/s", "smallest velocity change the thrusters deliver per axis", (_min_impulse_get, _min_impulse_set),
+     0.0, 1.0,
+     per_trial=_thruster_parts(lambda th, c: {"min_speed_mps" if isinstance(th, PaperThruster) else "min_impulse_mps": c}))
+_add("max_dv_per_axis_mps", "m/s", "largest velocity change per burn and axis (physical thrusters)",
+     _field("thruster", "max_dv_per_burn_mps", PhysicalThruster), 0.0, 100.0, lo_open=True,
+     per_trial=_thruster_parts(lambda th, c: {"max_dv_per_burn_mps": c}))
+_add("max_speed_l1_mps", "m/s", "largest commanded speed, L1 norm (the paper's thruster clips to it)",
+     _field("thruster", "max_speed_l1_mps", PaperThruster), 0.0, 100.0, lo_open=True,
+     per_trial=_thruster_parts(lambda th, c: {"max_speed_l1_mps": c}))
+_add("imu_vrw_mps_per_sqrt_s", "m/s/sqrt(s)", "accelerometer velocity random walk (MEMS IMU)",
+     _field("imu", "vrw_mps_per_sqrt_s", MemsIMU), 0.0, 1.0, per_trial=_imu_parts("vrw_mps_per_sqrt_s"))
+_add("imu_bias_mps2", "m/s^2", "1-sigma accelerometer bias, fixed per trial (MEMS IMU)", _field("imu", "bias_mps2", MemsIMU),
+     0.0, 1.0, per_trial=_imu_parts("bias_mps2"))
+_add("imu_scale_error", "fraction", "1-sigma accelerometer scale-factor error, fixed per trial (MEMS IMU)",
+     _field("imu", "scale_error", MemsIMU), 0.0, 0.5, per_trial=_imu_parts("scale_error"))
+_add("thrust_accel_mps2", "m/s^2", "acceleration the thrusters give the inspector (sets each burn's duration)",
+     _field("imu", "thrust_accel_mps2", MemsIMU), 0.0, 100.0, lo_open=True, per_trial=_imu_parts("thrust_accel_mps2"))
+_add("camera_max_range_m", "m", "camera: beyond this range the markers are too small (TOO_FAR dropout)",
+     _camera("max_range_m", 15.0), 0.0, 1000.0, lo_open=True)
+_add("camera_centroid_sigma_px", "px", "camera: stated 1-sigma marker centroid error (weighs the measurement)",
+     _camera("centroid_sigma_px", 0.3), 0.0, 100.0, lo_open=True)
+_add("camera_sun_intensity", "fraction", "camera: sunlight on the target", _camera("sun_intensity", 0.25), 0.0, 10.0)
+_add("camera_led_intensity", "fraction", "camera: the inspector's LED on the markers", _camera("led_intensity", 0.9), 0.0, 10.0,
+     lo_open=True)
+_add("capture_l1_m", "m", "capture: L1 distance to the port below this, no speed condition (paper)",
+     (_paper_only(lambda p: p.capture_l1_m), _top("capture_l1_m")[1]), 0.0, 10.0, lo_open=True)
+_add("capture_radius_m", "m", "capture: within this distance of the port (Euclidean)",
+     (_physical_only(lambda p: p.capture_radius_m), _top("capture_radius_m")[1]), 0.0, 10.0, lo_open=True)
+_add("contact_speed_max_mps", "m/s", "capture: at no more than this speed (faster is a hard-contact collision)",
+     (_physical_only(lambda p: p.contact_speed_max_mps), _top("contact_speed_max_mps")[1]), 0.0, 10.0, lo_open=True)
+_add("keepout_radius_m", "m", "entering this sphere about the CW origin (the target body) is a collision",
+     (_physical_only(lambda p: p.keepout_radius_m), _top("keepout_radius_m")[1]), 0.0, 100.0)
+_add("approach_cone_deg", "deg", "approach-cone half-angle about the docking axis (diagnostic: counted, not enforced)",
+     _top("approach_cone_deg"), 0.0, 90.0, lo_open=True)
+_add("approach_cone_range_m", "m", "the approach cone is checked within this distance of the port", _top("approach_cone_range_m"),
+     0.0, 1e6)
+_add("kalman_q_m2", "m^2", "Kalman filter: process noise per call", _field("kalman", "q_m2"), 0.0, 1e6)
+_add("kalman_r_m2", "m^2", "Kalman filter: measurement variance (where it does not use the sensor's stated sigma)",
+     _field("kalman", "r_m2"), 0.0, 1e6, lo_open=True)
+_add("kalman_p0_m2", "m^2", "Kalman filter: initial variance", _field("kalman", "p0_m2"), 0.0, 1e6, lo_open=True)
+_add("kalman_use_reported_sigma", "", "Kalman filter: weigh each measurement by the sigma the sensor states with it",
+     _field("kalman", "use_reported_sigma"), 0.0, 1.0, kind=bool)
+
+PARAMS: dict[str, Param] = {p.name: p for p in _P}
+"""Every model parameter by name."""
+
+_EXCLUSIVE = (("mean_motion_radps", "altitude_km"), ("laser_error", "laser_abs_error_m"), ("laser_error", "laser_rel_error"))
+
+
+def lookup(name: str, profile) -> Param:
+    """The parameter `name` of `profile` (ParamError if unknown, or absent from that profile's models)."""
+    if name not in PARAMS:
+        near = [n for n in PARAMS if name.split("_")[0] in n] or list(PARAMS)
+        raise ParamError(f"unknown model parameter {name!r}; parameters include {', '.join(near[:8])} "
+                         "(`proxops params` lists them all)")
+    p = PARAMS[name]
+    if p.get(profile) is None:
+        raise ParamError(f"model parameter {name!r} does not exist in the {profile.name} profile's models "
+                         f"(`proxops params --profile {profile.name}` lists its parameters)")
+    return p
+
+
+def available(profile) -> list[Param]:
+    """The parameters `profile` has, in listing order."""
+    return [p for p in _P if p.get(profile) is not None]
+
+
+def values(profile) -> dict[str, float | bool]:
+    """Every parameter's value in `profile` (what a run actually used)."""
+    return {p.name: _plain(p.get(profile)) for p in available(profile)}
+
+
+def _plain(v):
+    return v if isinstance(v, bool) else float(v)
+
+
+def validate(profile, settings: dict) -> dict:
+    """The settings, each checked against `profile` (ParamError naming the first bad one)."""
+    for a, b in _EXCLUSIVE:
+        if a in settings and b in settings:
+            raise ParamError(f"{a} and {b} set the same model setting; give one")
+    return {name: lookup(name, profile).check(v) for name, v in settings.items()}
+
+
+def apply(profile, settings: dict):
+    """`profile` with `settings` ({name: value}) applied, validated."""
+    for name, v in validate(profile, settings).items():
+        profile = PARAMS[name].set(profile, v)
+    return profile
+
+
+def check_dispersible(name: str, profile) -> Param:
+    p = lookup(name, profile)
+    if p.per_trial is None:
+        per = ", ".join(q.name for q in available(profile) if q.per_trial is not None)
+        raise ParamError(f"model parameter {name!r} holds for a whole run and cannot differ per trial; "
+                         f"parameters that can: {per}")
+    return p
+
+
+def trial_components(components: dict, trial_params: dict[str, np.ndarray]) -> dict:
+    """The components ({"sensor", "thruster", "imu"}) with per-trial values ((n,) arrays) in place of their settings."""
+    for name, vals in trial_params.items():
+        components = PARAMS[name].per_trial(components, np.asarray(vals, np.float64)[:, None])
+    return components
+
+
+def parse_assignment(text: str) -> tuple[str, float | bool]:
+    """``NAME=VALUE`` from the command line: VALUE a number, true or false."""
+    name, sep, raw = text.partition("=")
+    name, raw = name.strip(), raw.strip()
+    if not sep or not name or not raw:
+        raise ParamError(f"expected NAME=VALUE, got {text!r}")
+    if raw.lower() in ("true", "false"):
+        return name, raw.lower() == "true"
+    try:
+        value = int(raw) if raw.lstrip("+-").isdigit() else float(raw)
+    except ValueError:
+        raise ParamError(f"{name}: expected a number, true or false, got {raw!r}") from None
+    return name, value
