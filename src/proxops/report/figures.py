@@ -1,4 +1,5 @@
-"""The paper's Figs. 8-12 from a study's stored trajectories, as PNG bytes (matplotlib, Agg)."""
+"""Report figures as PNG bytes (matplotlib, Agg): the comparison figures of any study, and the
+paper's Figs. 8-12 from a study's stored trajectories."""
 
 from __future__ import annotations
 
@@ -10,10 +11,21 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from proxops.profiles import PORT_RBAR_M  # noqa: E402  (the figures show R-bar trials)
+from proxops.profiles import PORT_RBAR_M  # noqa: E402  (the paper's figures show R-bar trials)
+from proxops.report.stats import min_span_limits, pareto_front  # noqa: E402
 
 COLOURS = {"deliberative": "#1f5fa8", "reactive": "#d0621b"}
 STYLES = {("exact", "none"): "-", ("laser", "none"): ":", ("laser", "kalman"): "--", ("camera", "none"): "-.", ("camera", "kalman"): (0, (5, 1))}
+PALETTE = ("#1f5fa8", "#d0621b", "#2a9d4b", "#8e44ad", "#c0392b", "#7f8c8d", "#b7950b", "#16a085")
+
+SPEED_FLOOR_CM_S = 0.5
+"""The least span of a velocity axis, cm/s: a ripple smaller than this is drawn flat."""
+SPEED_SPAN_FRACTION = 0.25
+"""... or this fraction of the largest speed drawn, whichever is larger."""
+ECDF_SPAN_FRACTION = 0.02
+"""The least span of a distribution's value axis, as a fraction of its largest |value|."""
+SCATTER_MAX_POINTS = 20_000
+"""Scatter plots draw at most this many points per label (a fixed-seed sample; fronts use every point)."""
 
 
 def _png(fig) -> bytes:
@@ -33,10 +45,17 @@ def load_sample_trajectories(con, profile: str, ic_cm) -> dict:
     except Exception:  # no trajectories view: the study stored none
         return {}
     x, y, z = ic_cm
-    q = """
+    cols = {r[0] for r in con.execute("DESCRIBE trials").fetchall()}
+    # the built-in controllers without a study label; initial states compared in cm rounded to 1e-6
+    if "x0_m" in cols:
+        where_ic = "round(x0_m * 100, 6) = ? AND round(y0_m * 100, 6) = ? AND round(z0_m * 100, 6) = ?"
+    else:  # a study folder written before the initial state was stored in metres
+        where_ic = "x0_cm = ? AND y0_cm = ? AND z0_cm = ?"
+    where_label = "AND label = arch" if "label" in cols else ""
+    q = f"""
         WITH firsts AS (
             SELECT arch, sensor, filter, min(trial_id) AS trial_id FROM trials
-            WHERE profile = ? AND approach = 'rbar' AND x0_cm = ? AND y0_cm = ? AND z0_cm = ?
+            WHERE profile = ? AND approach = 'rbar' AND {where_ic} {where_label}
               AND trial_id IN (SELECT DISTINCT trial FROM trajectories)
             GROUP BY ALL)
         SELECT f.arch, f.sensor, f.filter, j.* FROM trajectories j JOIN firsts f ON j.trial = f.trial_id
@@ -57,12 +76,25 @@ def _dist_to_port_cm(tr, port_m=PORT_RBAR_M):
     return np.sqrt((tr["x_m"] - port_m[0]) ** 2 + (tr["y_m"] - port_m[1]) ** 2 + (tr["z_m"] - port_m[2]) ** 2) * 100
 
 
+def velocity_axis_limits(values_cm_s: np.ndarray, nonnegative: bool = False) -> tuple[float, float] | None:
+    """y-limits of a velocity figure (cm/s): at least `SPEED_FLOOR_CM_S` or `SPEED_SPAN_FRACTION` of
+    the largest speed, so sub-mm/s ripple on a steady approach is not magnified to fill the axis."""
+    return min_span_limits(values_cm_s, floor=SPEED_FLOOR_CM_S, fraction=SPEED_SPAN_FRACTION, nonnegative=nonnegative)
+
+
 def velocity_profiles(trajs: dict, which: list[tuple], quantity: str, title: str) -> bytes | None:
-    """x-velocity (`quantity`="vx") or total speed ("speed") against distance to the port (Figs. 9-12)."""
+    """x-velocity (`quantity`="vx") or total speed ("speed") against distance to the port (Figs. 9-12), as PNG."""
+    fig = velocity_profile_figure(trajs, which, quantity, title)
+    return None if fig is None else _png(fig)
+
+
+def velocity_profile_figure(trajs: dict, which: list[tuple], quantity: str, title: str):
+    """The matplotlib figure of `velocity_profiles` (None when no listed cell has a trajectory)."""
     present = [k for k in which if k in trajs]
     if not present:
         return None
     fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    drawn = []
     for key in present:
         tr = trajs[key]
         d = _dist_to_port_cm(tr)
@@ -73,13 +105,17 @@ def velocity_profiles(trajs: dict, which: list[tuple], quantity: str, title: str
         arch, sensor, filt = key
         label = f"{arch}, {sensor}" + ("" if filt == "none" else f"+{filt}")
         ax.plot(d, val, STYLES.get((sensor, filt), "-"), color=COLOURS.get(arch, "k"), lw=1.2, label=label)
+        drawn.append(val)
+    lim = velocity_axis_limits(np.concatenate(drawn), nonnegative=quantity == "speed")
+    if lim is not None:
+        ax.set_ylim(*lim)
     ax.set_xlabel("distance to docking port (cm)")
     ax.set_ylabel("x-velocity (cm/s)" if quantity == "vx" else "total velocity (cm/s)")
     ax.invert_xaxis()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
-    return _png(fig)
+    return fig
 
 
 def sensor_error(trajs: dict, arch: str, sensor: str, title: str) -> bytes | None:
@@ -99,6 +135,7 @@ def sensor_error(trajs: dict, arch: str, sensor: str, title: str) -> bytes | Non
         ax.plot(d[ok], e[ok], ".", ms=1.5, color=colour, label="filtered (Kalman)" if key[2] == "kalman" else "unfiltered")
     ax.set_xlabel("distance to CW origin (cm)")
     ax.set_ylabel("position estimate error (cm)")
+    ax.set_ylim(bottom=0)
     ax.invert_xaxis()
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, markerscale=6)
@@ -131,3 +168,141 @@ def paper_figures(trajs: dict, ic_label: str) -> list[tuple[str, bytes]]:
         if png is not None:
             out.append((title, png))
     return out
+
+
+# ---- comparison figures: any study, one line or colour per architecture label
+
+
+def label_colours(labels: list[str]) -> dict[str, str]:
+    """A colour per label: the paper's two colours for the unlabelled built-ins, then a palette."""
+    free = [c for c in PALETTE if c not in COLOURS.values()]
+    others = [lab for lab in labels if lab not in COLOURS]
+    return {lab: COLOURS[lab] if lab in COLOURS else free[others.index(lab) % len(free)] for lab in labels}
+
+
+def distributions(samples: dict[str, dict[str, np.ndarray]], metrics: list[tuple[str, str]], title: str) -> bytes | None:
+    """Empirical CDFs, one panel per metric and one line per label.
+
+    `samples` is {label: {metric key: values (n,)}} over the trials to draw (docked);
+    `metrics` is [(metric key, axis title)]. None when no label has a value.
+    """
+    if not any(np.isfinite(v).any() for s in samples.values() for v in s.values()):
+        return None
+    colours = label_colours(list(samples))
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.3 * len(metrics), 3.0), squeeze=False)
+    for ax, (key, axis_title) in zip(axes[0], metrics):
+        drawn = []
+        for lab, s in samples.items():
+            v = np.sort(s[key][np.isfinite(s[key])])
+            if v.size == 0:
+                continue
+            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post", color=colours[lab], lw=1.3, label=f"{lab} (n={v.size})")
+            drawn.append(v)
+        if drawn:
+            lim = min_span_limits(np.concatenate(drawn), floor=0.0, fraction=ECDF_SPAN_FRACTION)
+            if lim is not None and lim[1] > lim[0]:
+                ax.set_xlim(*lim)
+        ax.set_xlabel(axis_title, fontsize=9)
+        ax.set_ylim(0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("fraction of docked trials")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return _png(fig)
+
+
+def _sample(n: int, rng: np.random.Generator) -> np.ndarray:
+    return np.arange(n) if n <= SCATTER_MAX_POINTS else np.sort(rng.choice(n, SCATTER_MAX_POINTS, replace=False))
+
+
+def fuel_time_pareto(samples: dict[str, dict[str, np.ndarray]], title: str) -> bytes | None:
+    """Fuel (L1, cm/s) against time (s) of docked trials, with each label's Pareto front (least fuel, least time).
+
+    `samples` is {label: {"fuel_l1_cm_s": (n,), "time_s": (n,)}}.
+    """
+    if not any(s["time_s"].size for s in samples.values()):
+        return None
+    colours = label_colours(list(samples))
+    rng = np.random.default_rng(0)
+    fig, ax = plt.subplots(figsize=(7.0, 4.0))
+    for lab, s in samples.items():
+        t, f = s["time_s"], s["fuel_l1_cm_s"]
+        if t.size == 0:
+            continue
+        keep = _sample(t.size, rng)
+        ax.scatter(t[keep], f[keep], s=6, alpha=0.35, color=colours[lab], lw=0, rasterized=True)
+        front = pareto_front(t, f)
+        ax.plot(t[front], f[front], "-o", ms=3, color=colours[lab], lw=1.4, label=f"{lab}: front of {front.size}")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("fuel, L1 (cm/s)")
+    lim = min_span_limits(np.concatenate([s["fuel_l1_cm_s"] for s in samples.values()]), floor=0.0,
+                          fraction=ECDF_SPAN_FRACTION, nonnegative=True)
+    if lim is not None and lim[1] > lim[0]:
+        ax.set_ylim(*lim)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _png(fig)
+
+
+def capture_rates(rows: list[tuple[str, str, float, tuple[float, float]]], title: str) -> bytes | None:
+    """Capture rate with its 95 % interval: rows of (name, label, rate, (lo, hi)), one bar each."""
+    if not rows:
+        return None
+    labels = list(dict.fromkeys(r[1] for r in rows))
+    colours = label_colours(labels)
+    fig, ax = plt.subplots(figsize=(7.0, 0.8 + 0.28 * len(rows)))
+    ypos = np.arange(len(rows))[::-1]
+    for y, (_, lab, rate, (lo, hi)) in zip(ypos, rows):
+        ax.errorbar(rate, y, xerr=[[rate - lo], [hi - rate]], fmt="o", ms=4, capsize=3, color=colours[lab])
+    ax.set_yticks(ypos, [r[0] for r in rows], fontsize=8)
+    ax.set_xlim(-0.02, 1.02)
+    ax.set_xlabel("capture rate (Wilson 95 % interval)")
+    ax.grid(alpha=0.3, axis="x")
+    ax.set_title(title, fontsize=10)
+    return _png(fig)
+
+
+OUTCOME_MARKERS = {"docked": "o", "keepout": "x", "hard_contact": "^", "collision": "x", "timeout": "s", "diverged": "D"}
+
+
+def dispersion_map(points: dict[str, dict[str, np.ndarray]], axes_titles: tuple[str, str], title: str) -> bytes | None:
+    """Initial positions of a dispersed study, one panel per label: docked trials coloured by fuel
+    (L1, cm/s), the others drawn in grey with a marker per outcome.
+
+    `points` is {label: {"a_cm": (n,), "b_cm": (n,), "fuel_l1_cm_s": (n,), "outcome": (n,) str}}, with
+    ``outcome`` the outcome name or, for collisions, the collision reason.
+    """
+    if not points:
+        return None
+    rng = np.random.default_rng(0)
+    docked_fuel = np.concatenate([p["fuel_l1_cm_s"][p["outcome"] == "docked"] for p in points.values()])
+    finite = docked_fuel[np.isfinite(docked_fuel)]
+    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    if vmax - vmin < 1e-9:
+        vmax = vmin + 1e-9
+    n = len(points)
+    fig, axes = plt.subplots(1, n, figsize=(min(4.0 * n, 14.0), 3.8), squeeze=False, sharex=True, sharey=True)
+    sc = None
+    for ax, (lab, p) in zip(axes[0], points.items()):
+        keep = _sample(p["a_cm"].size, rng)
+        a, b, f, o = p["a_cm"][keep], p["b_cm"][keep], p["fuel_l1_cm_s"][keep], p["outcome"][keep]
+        for name, marker in OUTCOME_MARKERS.items():
+            m = o == name
+            if not m.any():
+                continue
+            if name == "docked":
+                sc = ax.scatter(a[m], b[m], c=f[m], s=9, marker=marker, cmap="viridis", vmin=vmin, vmax=vmax, lw=0, rasterized=True)
+            else:
+                ax.scatter(a[m], b[m], s=16, marker=marker, color="#555555", lw=0.9, label=f"{name} ({int(m.sum())})", rasterized=True)
+        ax.set_title(lab, fontsize=9)
+        ax.set_xlabel(axes_titles[0], fontsize=9)
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
+    axes[0][0].set_ylabel(axes_titles[1], fontsize=9)
+    if sc is not None:
+        fig.colorbar(sc, ax=axes[0].tolist(), label="fuel, L1 (cm/s), docked")
+    fig.suptitle(title, fontsize=10)
+    return _png(fig)
