@@ -148,7 +148,7 @@ def _distribution_html(cells: list[dict], show_ic: bool) -> str:
             ic = f"<td class='l'>{c['ic_label']}</td>" if show_ic else ""
             n = c["n_trials"] if m.all_trials else c["n_docked"]
             stats = "".join(f"<td>{_fmt(c[m.key + s])}</td>" for s in ("__sd", "__p05", "__p50", "__p95", "__max"))
-            over = " (all trials)" if m.all_trials else ""
+            over = ", all trials" if m.all_trials else ""
             rows.append(f"<tr>{ic}<td class='l'>{_esc(c['label'])}</td><td class='l'>{_esc(m.title)}{over}</td><td>{n}</td>"
                         f"<td>{_mse(c, m.key)}</td>{stats}</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
@@ -262,7 +262,8 @@ def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tu
 
 
 PROFILE_NOTES = {
-    "paper": "The <code>paper</code> profile reproduces the published numbers (SPEC.md).",
+    "paper": "The <code>paper</code> profile: the model as the paper describes it, which reproduces its published tables "
+             "(docs/model.md).",
     "physical": "The <code>physical</code> profile: full CW dynamics, controllers see only estimates, Euclidean capture "
                 "within 1.0 cm at no more than 3.00 cm/s. It is not meant to match the paper; the difference is the finding.",
 }
