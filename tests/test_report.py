@@ -102,6 +102,14 @@ def test_wilson_interval_matches_scipy(k, n):
     assert wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
 
 
+def test_wilson_interval_holds_the_estimate():
+    for n in range(1, 80):
+        for k in range(n + 1):
+            lo, hi = wilson_interval(k, n)
+            assert 0.0 <= lo <= k / n <= hi <= 1.0
+        assert wilson_interval(0, n)[0] == 0.0 and wilson_interval(n, n)[1] == 1.0
+
+
 def test_wilson_interval_textbook_values():
     # Newcombe (1998), Table I: 0/10 -> (0, 0.2775); 10/10 -> (0.7225, 1); 5/10 -> (0.2366, 0.7634)
     assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=5e-5)

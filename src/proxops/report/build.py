@@ -13,6 +13,7 @@ import numpy as np
 from proxops.io import write_atomic
 from proxops.paper_data import TABLE_COLUMNS, TABLES_IC_CM
 from proxops.report import figures
+from proxops.report.stats import wilson_interval
 from proxops.report.tables import (
     METRIC_BY_KEY,
     METRICS,
@@ -224,6 +225,10 @@ def _group_samples(con, profile: str, approach: str, sensor: str, filt: str) -> 
     return out
 
 
+CAPTURE_FIGURE_MAX_ICS = 6
+"""With more initial conditions than this, the capture-rate figure pools them per label."""
+
+
 def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tuple[str, bytes]]:
     """Capture rates, distributions, fuel-time fronts (and the dispersion map) of one (profile, approach, sensor)."""
     c0 = group_cells[0]
@@ -234,11 +239,20 @@ def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tu
     samples = _group_samples(con, c0["profile"], c0["approach"], c0["sensor"], c0["filter"])
     samples = {lab: samples[lab] for lab in labels if lab in samples}
     out = []
-    rows = [(c["label"] if n_ics == 1 else f"{c['label']}, {c['ic_label']}", c["label"], c["capture_rate"], c["capture_rate_ci95"])
-            for c in group_cells]
-    png = figures.capture_rates(rows, f"capture rate, {where}")
+    if n_ics <= CAPTURE_FIGURE_MAX_ICS:
+        rows = [(c["label"] if n_ics == 1 else f"{c['label']}, {c['ic_label']}", c["label"], c["capture_rate"], c["capture_rate_ci95"])
+                for c in group_cells]
+        capture_pooled = ""
+    else:  # one row per label over all its initial conditions; the headline table has each one
+        rows = []
+        for lab in labels:
+            k = sum(c["n_docked"] for c in group_cells if c["label"] == lab)
+            n = sum(c["n_trials"] for c in group_cells if c["label"] == lab)
+            rows.append((lab, lab, k / n, wilson_interval(k, n)))
+        capture_pooled = pooled
+    png = figures.capture_rates(rows, f"capture rate, {where}{capture_pooled}")
     if png is not None:
-        out.append((f"Capture rate with 95 % interval per label ({where})", png))
+        out.append((f"Capture rate with 95 % interval per label ({where}{capture_pooled})", png))
     docked = {lab: {k: s[k][s["outcome_name"] == "docked"] for k in ("fuel_l1_cm_s", "time_s", "contact_speed_l1_cm_s")}
               for lab, s in samples.items()}
     png = figures.distributions(docked, list(DISTRIBUTION_FIGURE), f"docked trials, {where}{pooled}")

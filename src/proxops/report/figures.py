@@ -255,8 +255,9 @@ def capture_rates(rows: list[tuple[str, str, float, tuple[float, float]]], title
     fig, ax = plt.subplots(figsize=(7.0, 0.8 + 0.28 * len(rows)))
     ypos = np.arange(len(rows))[::-1]
     for y, (_, lab, rate, (lo, hi)) in zip(ypos, rows):
-        ax.errorbar(rate, y, xerr=[[rate - lo], [hi - rate]], fmt="o", ms=4, capsize=3, color=colours[lab])
+        ax.errorbar(rate, y, xerr=[[max(0.0, rate - lo)], [max(0.0, hi - rate)]], fmt="o", ms=4, capsize=3, color=colours[lab])
     ax.set_yticks(ypos, [r[0] for r in rows], fontsize=8)
+    ax.set_ylim(-0.6, len(rows) - 0.4)
     ax.set_xlim(-0.02, 1.02)
     ax.set_xlabel("capture rate (Wilson 95 % interval)")
     ax.grid(alpha=0.3, axis="x")

@@ -29,7 +29,10 @@ def wilson_interval(k: int, n: int, z: float = Z95) -> tuple[float, float] | Non
     z2 = z * z
     centre = (p + z2 / (2 * n)) / (1 + z2 / n)
     half = z / (1 + z2 / n) * np.sqrt(p * (1 - p) / n + z2 / (4 * n * n))
-    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+    # at k = 0 (k = n) the bound is exactly 0 (1); rounding must not move it past the estimate
+    lo = 0.0 if k == 0 else min(p, max(0.0, centre - half))
+    hi = 1.0 if k == n else max(p, min(1.0, centre + half))
+    return float(lo), float(hi)
 
 
 def bootstrap_mean_interval(diffs: np.ndarray, rng: np.random.Generator, n_resamples: int = BOOTSTRAP_RESAMPLES,
