@@ -258,8 +258,9 @@ def test_dispersed_study_report_has_the_map(tmp_path):
     rng = np.random.default_rng(2)
     r0 = np.column_stack([rng.uniform(2, 4, n), rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)])
     outcome = np.where(np.arange(n) % 10 == 0, "collision", "docked")
+    laser_error = rng.uniform(0, 1, n)
     cells = [{"label": lab, "n": n, "ic_index": np.arange(n), "r0_m": r0, "outcome": outcome,
-              "params": {"laser_error": rng.uniform(0, 1, n)}} for lab in ("deliberative", "reactive")]
+              "params": {"laser_error": laser_error}} for lab in ("deliberative", "reactive")]
     root = write_study(tmp_path / "disp", trials_table(cells),
                        {"name": "disp", "archs": ["deliberative", "reactive"], "ics": {"sampler": "sobol"}, "profiles": ["paper"]})
     html_path, js_path = build_report(root)
@@ -267,6 +268,7 @@ def test_dispersed_study_report_has_the_map(tmp_path):
     assert rep["tables"] == {} and [c["ic_label"] for c in rep["cells"]] == ["dispersed", "dispersed"]
     assert any("initial positions" in t for t in rep["figures"]["paper"])
     assert rep["cells"][0]["n_keepout"] == n // 10
+    assert rep["parameters"]["laser_error"] == {"min": pytest.approx(laser_error.min()), "max": pytest.approx(laser_error.max())}
 
 
 # ---- figures and their axes

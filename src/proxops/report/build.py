@@ -207,6 +207,15 @@ def _camera_characterisation(root: Path) -> Path | None:
         return None
 
 
+def dispersed_parameters(con) -> dict[str, dict[str, float]]:
+    """{name: {"min", "max"}} of every ``param__<name>`` column of the trials (model parameters drawn per trial)."""
+    names = [r[0] for r in con.execute("DESCRIBE trials").fetchall() if r[0].startswith(PARAM_PREFIX)]
+    if not names:
+        return {}
+    row = con.execute("SELECT " + ", ".join(f'min("{c}"), max("{c}")' for c in names) + " FROM trials").fetchone()
+    return {c[len(PARAM_PREFIX):]: {"min": float(row[2 * i]), "max": float(row[2 * i + 1])} for i, c in enumerate(names)}
+
+
 def _group_samples(con, profile: str, approach: str, sensor: str, filt: str) -> dict[str, dict[str, np.ndarray]]:
     """Every trial of one (profile, approach, sensor, filter), split by label: the figures' inputs."""
     res = con.execute(
@@ -225,6 +234,8 @@ def _group_samples(con, profile: str, approach: str, sensor: str, filt: str) -> 
     return out
 
 
+PARAM_PREFIX = "param__"
+"""Trials columns of per-trial (dispersed) model parameters: ``param__<name>``."""
 CAPTURE_FIGURE_MAX_ICS = 6
 """With more initial conditions than this, the capture-rate figure pools them per label."""
 
@@ -294,6 +305,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
     paired = paired_differences(con, st)
     tables = paper_tables(cells)
     n_rows = con.execute("SELECT count(*) FROM trials").fetchone()[0]
+    parameters = dispersed_parameters(con)
     outcome_totals = dict(con.execute("SELECT outcome_name, count(*) FROM trials GROUP BY ALL ORDER BY ALL").fetchall())
     complete = n_rows == manifest["n_trials"]
 
@@ -329,6 +341,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
         "n_trials_planned": manifest["n_trials"],
         "outcomes": outcome_totals,
         "dispersed": dispersed,
+        "parameters": parameters,
         "tables": tables,
         "cells": cells,
         "paired": paired["pairs"],
@@ -352,6 +365,8 @@ def build_report(root: Path) -> tuple[Path, Path]:
         f"profiles {_esc(', '.join(profiles))}; labels {_esc(', '.join(dict.fromkeys(c['label'] for c in cells)))}; "
         f"approach {_esc(approaches)}; {ic_desc}; seed {_esc(st.get('seed'))}; digest {manifest['digest']}.<br>"
         f"proxops {_esc(env['proxops'])}, numpy {_esc(env['numpy'])} ({_esc(env['blas'])}), {_esc(env['cpu'])}.</p>",
+        ("" if not parameters else "<p class='meta'>Dispersed parameters (range over the trials): " + ", ".join(
+            f"<code>{_esc(k)}</code> {v['min']:.4g} to {v['max']:.4g}" for k, v in parameters.items()) + ".</p>"),
         "<p>Outcomes: " + ", ".join(f"{k} {v:,}" for k, v in outcome_totals.items()) + ". Means are over captured (docked) trials "
         "(closest approach: over all trials), &plusmn; one standard error; capture-rate intervals are Wilson 95 % score intervals. "
         "Paired differences compare two labels on the same initial state and noise draws.</p>",
