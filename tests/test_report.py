@@ -247,6 +247,13 @@ def test_paper_tables_use_only_unlabelled_builtins(tmp_path):
     assert "Reactive" not in page and "Table III" not in page
 
 
+def test_builtin_with_own_parameters_is_not_the_papers():
+    cells = _paper_like_cells([("deliberative", "deliberative"), ("reactive", "reactive")], ics_m=((12.7, 1.27, 0.94),))
+    archs = ["deliberative", {"name": "reactive", "params": {"gain": 3.0}}]
+    tabs = paper_tables(cell_stats(connect_table(trials_table(cells)), {"archs": archs}), {"archs": archs})
+    assert set(tabs["paper"]["table_II"]) == {"exact"} and tabs["paper"]["table_III"] == {}
+
+
 def test_vbar_study_has_no_paper_tables():
     cells = _paper_like_cells([("deliberative", "deliberative"), ("reactive", "reactive")], ics_m=((1.27, 12.7, 0.94),),
                               approach="vbar")

@@ -303,7 +303,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
     con = store.connect(root)
     cells = cell_stats(con, st)
     paired = paired_differences(con, st)
-    tables = paper_tables(cells)
+    tables = paper_tables(cells, st)
     n_rows = con.execute("SELECT count(*) FROM trials").fetchone()[0]
     parameters = dispersed_parameters(con)
     outcome_totals = dict(con.execute("SELECT outcome_name, count(*) FROM trials GROUP BY ALL ORDER BY ALL").fetchall())
@@ -312,7 +312,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
     # the paper's figures use the trial from (254, 127, 94) cm; else the first IC with stored trajectories
     stored_ics = [tuple(float(v) for v in ic) for ic in (st.get("trajectory_ics_cm") or [])]
     fig_ic = FIGURE_IC_CM if FIGURE_IC_CM in stored_ics or not stored_ics else stored_ics[0]
-    paper_profiles = {c["profile"] for c in paper_cells(cells)}
+    paper_profiles = {c["profile"] for c in paper_cells(cells, st)}
     paper_figs = {}
     for profile in sorted(paper_profiles):
         trajs = figures.load_sample_trajectories(con, profile, fig_ic)

@@ -236,10 +236,11 @@ def fuel_time_pareto(samples: dict[str, dict[str, np.ndarray]], title: str) -> b
         ax.plot(t[front], f[front], "-o", ms=3, color=colours[lab], lw=1.4, label=f"{lab}: front of {front.size}")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("fuel, L1 (cm/s)")
-    lim = min_span_limits(np.concatenate([s["fuel_l1_cm_s"] for s in samples.values()]), floor=0.0,
-                          fraction=ECDF_SPAN_FRACTION, nonnegative=True)
-    if lim is not None and lim[1] > lim[0]:
-        ax.set_ylim(*lim)
+    for key, set_lim in (("fuel_l1_cm_s", ax.set_ylim), ("time_s", ax.set_xlim)):
+        lim = min_span_limits(np.concatenate([s[key] for s in samples.values()]), floor=0.0,
+                              fraction=ECDF_SPAN_FRACTION, nonnegative=True)
+        if lim is not None and lim[1] > lim[0]:
+            set_lim(*lim)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)

@@ -265,14 +265,29 @@ def _entry(value, se, paper):
     }
 
 
-def paper_cells(cells: list[dict]) -> list[dict]:
-    """The cells the paper's tables and figures can use: the unlabelled built-in deliberative and
-    reactive controllers, R-bar, on grid initial conditions."""
-    return [c for c in cells if c["label"] == c["arch"] and c["arch"] in PAPER_ARCHS and c["approach"] == "rbar"
+def _default_builtins(study: dict | None) -> set[str]:
+    """Labels of the study's built-in paper controllers at their default settings (no label of their own,
+    no parameters); all of `PAPER_ARCHS` when no study spec is given."""
+    if not study or "archs" not in study:
+        return set(PAPER_ARCHS)
+    out = set()
+    for a in study["archs"]:
+        if isinstance(a, str):
+            out.add(a)
+        elif a.get("label") in (None, a["name"]) and not a.get("params"):
+            out.add(a["name"])
+    return out & set(PAPER_ARCHS)
+
+
+def paper_cells(cells: list[dict], study: dict | None = None) -> list[dict]:
+    """The cells the paper's tables and figures can use: the built-in deliberative and reactive controllers
+    without a label or parameters of their own, R-bar, on grid initial conditions."""
+    builtins = _default_builtins(study)
+    return [c for c in cells if c["label"] == c["arch"] and c["arch"] in builtins and c["approach"] == "rbar"
             and c["ic_group"] != DISPERSED]
 
 
-def paper_tables(cells: list[dict]) -> dict:
+def paper_tables(cells: list[dict], study: dict | None = None) -> dict:
     """Tables I-III beside the paper's values, for each profile holding cells they use.
 
     ``{profile: {"table_I": {ic: {arch_column: entry}}, "table_II": {sensor: ...}, "table_III": ...}}``;
@@ -280,7 +295,7 @@ def paper_tables(cells: list[dict]) -> dict:
     or another approach has ``{}``.
     """
     by = {}
-    for c in paper_cells(cells):
+    for c in paper_cells(cells, study):
         by[(c["profile"], c["arch"], c["sensor"], c["filter"], (c["x0_cm"], c["y0_cm"], c["z0_cm"]))] = c
     out = {}
     for profile in sorted({k[0] for k in by}):
