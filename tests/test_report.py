@@ -80,15 +80,21 @@ def connect_table(table: pa.Table):
     return con
 
 
-def write_study(root, table: pa.Table, study: dict):
+def write_study(root, table: pa.Table, study: dict, trajectories: pa.Table | None = None):
     """A study folder (manifest and one verified chunk) holding `table`, as the runner leaves it."""
     (root / "trials").mkdir(parents=True)
     n = table.num_rows
     name = f"chunk-{0:09d}-{n - 1:09d}"
     rel = f"trials/{name}.parquet"
     pq.write_table(table, root / rel)
+    entry = {"trials": store.describe_file(root, rel, n, 0, n - 1)}
+    if trajectories is not None:
+        (root / "trajectories").mkdir()
+        rel_j = f"trajectories/{name}.parquet"
+        pq.write_table(trajectories, root / rel_j)
+        entry["trajectories"] = store.describe_file(root, rel_j, trajectories.num_rows)
     manifest = {"digest": "0" * 16, "study": {"seed": 1, **study}, "seed": 1, "n_trials": n, "chunk_trials": n,
-                "environment": store.environment(), "chunks": {name: {"trials": store.describe_file(root, rel, n, 0, n - 1)}}}
+                "environment": store.environment(), "chunks": {name: entry}}
     store.write_manifest(root, manifest)
     return root
 
@@ -230,6 +236,25 @@ def test_custom_labels_have_no_paper_tables_and_no_reactive_block(tmp_path):
     (pair,) = [p for p in rep["paired"] if p["ic_label"] == "1270,127,94"]
     assert (pair["label_a"], pair["label_b"]) == ("reactive-gain2", "myplugin")
     assert page.count("data:image/png;base64,") >= 3  # capture rates, distributions, fuel-time fronts
+
+
+def test_custom_study_with_trajectories_draws_each_label_speed(tmp_path):
+    cells = _paper_like_cells([("mine-a", "myplugin"), ("mine-b", "myplugin")])
+    table = trials_table(cells)
+    steps = 50
+    t = np.arange(steps) * 1.0
+    rows = {}
+    for trial in (0, 8):  # the first trial of each label
+        x = 2.54 - 0.02 * t
+        for k, v in {"trial": np.full(steps, trial), "t_s": t, "x_m": x, "y_m": np.zeros(steps), "z_m": np.zeros(steps),
+                     "vx_mps": np.full(steps, -0.02), "vy_mps": np.zeros(steps), "vz_mps": np.zeros(steps)}.items():
+            rows.setdefault(k, []).append(v)
+    traj = pa.table({k: np.concatenate(v) for k, v in rows.items()})
+    root = write_study(tmp_path / "traj", table, {"name": "traj", "archs": [{"name": "myplugin", "label": "mine-a"},
+                                                                          {"name": "myplugin", "label": "mine-b"}]}, traj)
+    rep = json.loads(build_report(root)[1].read_text())
+    assert any(t.startswith("Speed against distance to the port") for t in rep["figures"]["paper"])
+    assert not any(t.startswith("Fig.") for t in rep["figures"]["paper"])
 
 
 def test_paper_tables_use_only_unlabelled_builtins(tmp_path):

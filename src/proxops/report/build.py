@@ -272,6 +272,14 @@ def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tu
     png = figures.fuel_time_pareto(docked, f"fuel against time, docked trials, {where}{pooled}")
     if png is not None:
         out.append((f"Fuel against time with each label's Pareto front ({where}{pooled})", png))
+    trajs = figures.load_label_trajectories(con, VIEW, c0["profile"], c0["approach"], c0["sensor"], c0["filter"])
+    trajs = {lab: trajs[lab] for lab in labels if lab in trajs}
+    if trajs:
+        r0_cm = next(iter(trajs.values()))["r0_m"] * 100
+        ic = ic_label(*(round(float(v), 6) + 0.0 for v in r0_cm))
+        png = figures.label_speed_profiles(trajs, c0["approach"], f"total velocity, first stored trial per label, {where}, IC {ic} cm")
+        if png is not None:
+            out.append((f"Speed against distance to the port, first stored trial per label ({where}, IC {ic} cm)", png))
     if dispersed:
         (ia, ta), (ib, tb) = APPROACH_AXES.get(c0["approach"], APPROACH_AXES["rbar"])
         points = {}

@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from proxops.profiles import PORT_RBAR_M  # noqa: E402  (the paper's figures show R-bar trials)
+from proxops.profiles import APPROACH_PORTS_M, PORT_RBAR_M  # noqa: E402  (the paper's figures show R-bar trials)
 from proxops.report.stats import min_span_limits, pareto_front  # noqa: E402
 
 COLOURS = {"deliberative": "#1f5fa8", "reactive": "#d0621b"}
@@ -307,4 +307,59 @@ def dispersion_map(points: dict[str, dict[str, np.ndarray]], axes_titles: tuple[
     if sc is not None:
         fig.colorbar(sc, ax=axes[0].tolist(), label="fuel, L1 (cm/s), docked")
     fig.suptitle(title, fontsize=10)
+    return _png(fig)
+
+
+def load_label_trajectories(con, view: str, profile: str, approach: str, sensor: str, filt: str) -> dict[str, dict]:
+    """The first stored trajectory of each label of one (profile, approach, sensor, filter).
+
+    Every label records the same initial states, so the first stored trials share theirs.
+    Returns {label: dict of column arrays, with ``r0_m`` (3,) of the trial}; {} without trajectories.
+    """
+    try:
+        con.execute("SELECT 1 FROM trajectories LIMIT 1")
+    except Exception:  # no trajectories view: the study stored none
+        return {}
+    q = f"""
+        WITH firsts AS (
+            SELECT label, min(trial_id) AS trial_id FROM {view}
+            WHERE profile = ? AND approach = ? AND sensor = ? AND filter = ?
+              AND trial_id IN (SELECT DISTINCT trial FROM trajectories)
+            GROUP BY label)
+        SELECT f.label, t.x0_m AS r0x, t.y0_m AS r0y, t.z0_m AS r0z, j.*
+        FROM trajectories j JOIN firsts f ON j.trial = f.trial_id JOIN {view} t ON t.trial_id = f.trial_id
+        ORDER BY j.trial, j.t_s
+    """
+    res = con.execute(q, [profile, approach, sensor, filt]).fetchnumpy()
+    labels = np.asarray(res["label"]).astype(str)
+    out = {}
+    for lab in dict.fromkeys(labels.tolist()):
+        m = labels == lab
+        tr = {c: np.asarray(v)[m] for c, v in res.items() if c not in ("label", "r0x", "r0y", "r0z")}
+        tr["r0_m"] = np.array([res["r0x"][m][0], res["r0y"][m][0], res["r0z"][m][0]], dtype=np.float64)
+        out[lab] = tr
+    return out
+
+
+def label_speed_profiles(trajs: dict[str, dict], approach: str, title: str) -> bytes | None:
+    """Total speed against distance to the docking port, one line per label (its first stored trial)."""
+    if not trajs:
+        return None
+    colours = label_colours(list(trajs))
+    port = APPROACH_PORTS_M.get(approach, PORT_RBAR_M)
+    fig, ax = plt.subplots(figsize=(7.0, 3.6))
+    drawn = []
+    for lab, tr in trajs.items():
+        speed = np.sqrt(tr["vx_mps"] ** 2 + tr["vy_mps"] ** 2 + tr["vz_mps"] ** 2) * 100
+        ax.plot(_dist_to_port_cm(tr, port), speed, color=colours[lab], lw=1.2, label=lab)
+        drawn.append(speed)
+    lim = velocity_axis_limits(np.concatenate(drawn), nonnegative=True)
+    if lim is not None:
+        ax.set_ylim(*lim)
+    ax.set_xlabel("distance to docking port (cm)")
+    ax.set_ylabel("total velocity (cm/s)")
+    ax.invert_xaxis()
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
     return _png(fig)
