@@ -281,7 +281,8 @@ def dispersion_map(points: dict[str, dict[str, np.ndarray]], axes_titles: tuple[
     rng = np.random.default_rng(0)
     docked_fuel = np.concatenate([p["fuel_l1_cm_s"][p["outcome"] == "docked"] for p in points.values()])
     finite = docked_fuel[np.isfinite(docked_fuel)]
-    vmin, vmax = (float(finite.min()), float(finite.max())) if finite.size else (0.0, 1.0)
+    # colour range from the 2nd to the 98th percentile: one costly outlier must not flatten the rest
+    vmin, vmax = (float(v) for v in np.percentile(finite, [2, 98])) if finite.size else (0.0, 1.0)
     if vmax - vmin < 1e-9:
         vmax = vmin + 1e-9
     n = len(points)
@@ -305,7 +306,7 @@ def dispersion_map(points: dict[str, dict[str, np.ndarray]], axes_titles: tuple[
             ax.legend(fontsize=7)
     axes[0][0].set_ylabel(axes_titles[1], fontsize=9)
     if sc is not None:
-        fig.colorbar(sc, ax=axes[0].tolist(), label="fuel, L1 (cm/s), docked")
+        fig.colorbar(sc, ax=axes[0].tolist(), label="fuel, L1 (cm/s), docked", extend="both")
     fig.suptitle(title, fontsize=10)
     return _png(fig)
 
