@@ -278,5 +278,6 @@ def test_replay_from_study_folder(tmp_path):
         row = rows[trial]
         assert track.outcome == row["outcome_name"] == "docked"
         assert track.end_time_s == pytest.approx(row["time_s"])
-        again = run_trial(track.cfg, np.array([row["x0_cm"], row["y0_cm"], row["z0_cm"]]) / 100.0, seed=row["seed"], trial=trial)
+        again = run_trial(track.cfg, np.array([row["x0_m"], row["y0_m"], row["z0_m"]]), seed=row["seed"], trial=trial,
+                          draw_id=row["draw_id"])
         np.testing.assert_array_equal(again.r_lvlh_m, track.r_lvlh_m)

@@ -2,13 +2,16 @@
 
 Trial identities are fixed by the spec alone: trials are numbered through the
 cells in the order profile, architecture, sensor configuration, initial
-condition, repetition. Each trial's randomness comes from
-``SeedSequence([seed, trial_id])``, so results do not depend on chunk size,
-worker count or order, and a killed study resumes to the same rows.
+state, repetition. Each trial's randomness comes from
+``SeedSequence([seed, draw_id])`` with ``draw_id = state * REPS_STRIDE + repetition``:
+the same state and repetition get the same noise in every cell (common random
+numbers, so architectures compare pairwise), results do not depend on chunk
+size, worker count or order, and a killed study resumes to the same rows.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import dataclass
@@ -16,10 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
+from proxops import params as model_params
+from proxops.gnc import controllers, plugins
 from proxops.io import write_table
-from proxops.sim import OUTCOME_NAMES, RunConfig, simulate
+from proxops.sim import COLLISION_NAMES, OUTCOME_NAMES, RunConfig, simulate
 from proxops.study import store
-from proxops.study.spec import SpecError, StudySpec
+from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
 
 
 @dataclass(frozen=True)
@@ -28,38 +33,50 @@ class Group:
 
     index: int
     cfg: RunConfig
-    ics_cm: np.ndarray  # (n_ics, 3)
+    label: str
+    plugin_source: str | None
+    ics_m: np.ndarray  # (n_states, 3)
+    v0_mps: np.ndarray  # (n_states, 3)
     trials_per_ic: int
     first_trial: int
 
     @property
     def n_trials(self) -> int:
-        return len(self.ics_cm) * self.trials_per_ic
+        return len(self.ics_m) * self.trials_per_ic
 
 
 @dataclass(frozen=True)
 class ChunkTask:
-    """A picklable unit of work for an executor."""
+    """A picklable unit of work for an executor (it carries a plugin's text, so workers need not have the file)."""
 
     name: str
     cfg: RunConfig
+    label: str
     seed: int
     trial_ids: np.ndarray
+    draw_ids: np.ndarray
     ic_index: np.ndarray
-    r0_cm: np.ndarray
+    rep: np.ndarray
+    r0_m: np.ndarray
+    v0_mps: np.ndarray
+    params: dict[str, np.ndarray]
     record: np.ndarray
+    plugin_source: str | None = None
 
 
 def groups(spec: StudySpec) -> list[Group]:
-    ics = spec.initial_conditions_cm()
+    ics_m = spec.initial_conditions_cm() / 100.0
+    v0 = spec.initial_velocities_cm_s() / 100.0
+    model = tuple(sorted(spec.model.items()))
     out, first = [], 0
     for profile in spec.profiles:
-        for arch in spec.archs:
+        for arch, source in spec.arch_configs():
             for cell in spec.sensors:
-                cfg = RunConfig(profile=profile, arch=arch, sensor=cell.sensor, filter=cell.filter,
+                cfg = RunConfig(profile=profile, arch=arch.name, sensor=cell.sensor, filter=cell.filter,
                                 dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=spec.approach,
-                                camera_target=spec.camera_target)
-                g = Group(len(out), cfg, ics, cell.trials, first)
+                                camera_target=spec.camera_target, params=model,
+                                arch_params=controllers.freeze_params(arch.params), plugin=arch.plugin)
+                g = Group(len(out), cfg, arch.key, source, ics_m, v0, cell.trials, first)
                 out.append(g)
                 first += g.n_trials
     return out
@@ -69,39 +86,60 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
     """Every chunk of the study, in order."""
     size = chunk_trials or spec.chunk_trials
     record_ics = {tuple(ic) for ic in spec.trajectory_ics_cm}
+    drawn = spec.ics.sampler != "grid"
     tasks = []
     for g in groups(spec):
-        ic_index = np.repeat(np.arange(len(g.ics_cm)), g.trials_per_ic)
-        rep = np.tile(np.arange(g.trials_per_ic), len(g.ics_cm))
+        ic_index = np.repeat(np.arange(len(g.ics_m)), g.trials_per_ic)
+        rep = np.tile(np.arange(g.trials_per_ic), len(g.ics_m))
         ids = g.first_trial + np.arange(g.n_trials)
-        is_rec_ic = np.array([tuple(ic) in record_ics for ic in g.ics_cm.tolist()])
-        record = is_rec_ic[ic_index] & (rep < spec.trajectories_per_cell)
+        draw_ids = ic_index * REPS_STRIDE + rep
+        if drawn:  # the first states' first repetitions
+            record = (ic_index < spec.trajectories_per_cell) & (rep == 0)
+        else:
+            is_rec_ic = np.array([tuple(ic) in record_ics for ic in spec.initial_conditions_cm().tolist()])
+            record = is_rec_ic[ic_index] & (rep < spec.trajectories_per_cell)
         for start in range(0, g.n_trials, size):
             sl = slice(start, min(start + size, g.n_trials))
             name = f"chunk-{ids[sl][0]:09d}-{ids[sl][-1]:09d}"
-            tasks.append(ChunkTask(name, g.cfg, spec.seed, ids[sl], ic_index[sl], g.ics_cm[ic_index[sl]], record[sl]))
+            tasks.append(ChunkTask(name, g.cfg, g.label, spec.seed, ids[sl], draw_ids[sl], ic_index[sl], rep[sl],
+                                   g.ics_m[ic_index[sl]], g.v0_mps[ic_index[sl]], spec.trial_params(draw_ids[sl]),
+                                   record[sl], g.plugin_source))
     return tasks
+
+
+PARAM_PREFIX = "param__"
+"""Trials-table columns holding each trial's value of a dispersed model parameter."""
 
 
 def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
     """Simulate one chunk; returns (name, trial rows, trajectory rows or None). Runs on workers."""
     cfg = task.cfg
-    res = simulate(cfg, task.r0_cm / 100.0, seed=task.seed, trial_ids=task.trial_ids, record=task.record)
+    if task.plugin_source is not None:
+        plugins.load(cfg.plugin, source=task.plugin_source)
+    res = simulate(cfg, task.r0_m, task.v0_mps, seed=task.seed, trial_ids=task.trial_ids, draw_ids=task.draw_ids,
+                   params=task.params, record=task.record)
     n = len(res)
     rows = {
         "trial_id": task.trial_ids.astype(np.int64),
+        "draw_id": task.draw_ids.astype(np.int64),
         "profile": np.full(n, cfg.profile),
         "arch": np.full(n, cfg.arch),
+        "label": np.full(n, task.label),
         "sensor": np.full(n, cfg.sensor),
         "filter": np.full(n, cfg.filter),
         "approach": np.full(n, cfg.approach),
         "ic_index": task.ic_index.astype(np.int64),
-        "x0_cm": task.r0_cm[:, 0],
-        "y0_cm": task.r0_cm[:, 1],
-        "z0_cm": task.r0_cm[:, 2],
+        "rep": task.rep.astype(np.int64),
+    }
+    for j, a in enumerate("xyz"):
+        rows[f"{a}0_m"] = task.r0_m[:, j]
+    for j, a in enumerate("xyz"):
+        rows[f"v{a}0_mps"] = task.v0_mps[:, j]
+    rows |= {
         "seed": np.full(n, task.seed, np.int64),
         "outcome": res.outcome.astype(np.int8),
         "outcome_name": np.array([OUTCOME_NAMES[int(o)] for o in res.outcome]),
+        "collision_reason": np.array([COLLISION_NAMES[int(c)] for c in res.collision]),
     }
     for m, vals in res.metrics.items():
         rows[m] = vals
@@ -109,6 +147,8 @@ def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
         rows[f"{a}f_m"] = res.r_final_lvlh_m[:, j]
     for j, a in enumerate("xyz"):
         rows[f"v{a}f_mps"] = res.v_final_lvlh_mps[:, j]
+    for name, vals in task.params.items():
+        rows[PARAM_PREFIX + name] = np.asarray(vals, np.float64)
     traj = res.trajectory if task.record.any() else None
     return task.name, rows, traj
 
@@ -155,6 +195,7 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
         "seed": spec.seed,
         "n_trials": spec.n_trials,
         "chunk_trials": spec.chunk_trials,
+        "model": used_settings(spec),
         "environment": store.environment(),
         "created_unix_s": time.time(),
         "chunks": {},
@@ -204,8 +245,51 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
     return manifest
 
 
-def stored_trial(out: Path, trial_id: int, con=None) -> tuple[dict, RunConfig]:
-    """One trial's stored row and the configuration it ran with (`con`: a `store.connect` connection to reuse)."""
+def used_settings(spec: StudySpec) -> dict:
+    """Every model parameter and every architecture's controller parameters, per profile, as the study runs them."""
+    out = {}
+    for g in groups(spec):
+        entry = out.setdefault(g.cfg.profile, {"params": model_params.values(g.cfg.resolved_profile()), "archs": {}})
+        if g.label not in entry["archs"]:
+            if g.plugin_source is not None:
+                plugins.load(g.cfg.plugin, source=g.plugin_source)
+            prof = g.cfg.resolved_profile()
+            p = controllers.resolve_params(g.cfg.arch, prof.controller_params.get(g.cfg.arch), dict(g.cfg.arch_params))
+            entry["archs"][g.label] = {"controller": g.cfg.arch, "plugin": g.cfg.plugin, "params": _as_dict(p)}
+    return out
+
+
+def _as_dict(p) -> dict | None:
+    if p is None:
+        return None
+    if dataclasses.is_dataclass(p):
+        return json.loads(json.dumps(dataclasses.asdict(p), default=str))
+    return p.model_dump(mode="json")
+
+
+def _check_inputs(manifest: dict) -> None:
+    """Refuse to re-run trials whose input files (camera target, plugins) are gone or changed since the study ran."""
+    st = manifest["study"]
+    paths = {"camera_target": st.get("camera_target")}
+    paths |= {f"plugin:{a['plugin']}": a["plugin"] for a in st.get("archs", []) if isinstance(a, dict) and a.get("plugin")}
+    what = {"camera_target": "camera target"}
+    for key, recorded in (manifest.get("inputs") or {}).items():
+        path = paths.get(key)
+        if path is None:
+            continue
+        name = what.get(key, "plugin")
+        try:
+            now = store.file_sha256(Path(path))
+        except OSError as e:
+            raise store.StoreError(f"the study's {name} {path} cannot be read ({e.strerror or e}); "
+                                   "its trials cannot be re-run") from None
+        if now != recorded:
+            raise store.StoreError(f"the study's {name} {path} changed since the study ran (its content hash "
+                                   "differs); restore it to re-run the study's trials")
+
+
+def stored_trial(out: Path, trial_id: int, con=None) -> tuple[dict, Group]:
+    """One trial's stored row and the group (configuration) it ran in (`con`: a `store.connect` connection to reuse)."""
     out = Path(out)
     manifest = store.read_manifest(out)
     if manifest is None:
@@ -216,29 +300,30 @@ def stored_trial(out: Path, trial_id: int, con=None) -> tuple[dict, RunConfig]:
     if rec is None:
         raise KeyError(f"no trial {trial_id} in {out}")
     row = dict(zip(cols, rec))
-    st = manifest["study"]
-    target = st.get("camera_target")
-    recorded = (manifest.get("inputs") or {}).get("camera_target")
-    if target is not None and recorded is not None:
-        try:
-            now = store.file_sha256(Path(target))
-        except OSError as e:
-            raise store.StoreError(f"the study's camera target {target} cannot be read ({e.strerror or e}); "
-                                   "its trials cannot be re-run") from None
-        if now != recorded:
-            raise store.StoreError(f"the study's camera target {target} changed since the study ran (its content hash "
-                                   "differs); restore it to re-run the study's trials")
-    cfg = RunConfig(profile=row["profile"], arch=row["arch"], sensor=row["sensor"], filter=row["filter"],
-                    dt_s=st.get("dt_s"), max_time_s=st.get("max_time_s"), approach=row["approach"],
-                    camera_target=st.get("camera_target"))
-    return row, cfg
+    _check_inputs(manifest)
+    try:
+        spec = from_dict(manifest["study"], f"manifest {out / store.MANIFEST}")
+    except SpecError as e:
+        raise store.StoreError(str(e)) from None
+    for g in groups(spec):
+        if g.first_trial <= int(trial_id) < g.first_trial + g.n_trials:
+            return row, g
+    raise store.StoreError(f"trial {trial_id} is not part of the study described by {out / store.MANIFEST}")
+
+
+def trial_task(row: dict, group: Group, record: bool = False) -> ChunkTask:
+    """The one-trial task that re-runs a stored row exactly (its stored initial state and parameter values)."""
+    r0 = np.array([[row["x0_m"], row["y0_m"], row["z0_m"]]])
+    v0 = np.array([[row["vx0_mps"], row["vy0_mps"], row["vz0_mps"]]])
+    params = {k[len(PARAM_PREFIX):]: np.array([v]) for k, v in row.items() if k.startswith(PARAM_PREFIX)}
+    return ChunkTask("rerun", group.cfg, group.label, int(row["seed"]), np.array([row["trial_id"]]), np.array([row["draw_id"]]),
+                     np.array([row["ic_index"]]), np.array([row["rep"]]), r0, v0, params, np.array([record]),
+                     group.plugin_source)
 
 
 def rerun_trial(out: Path, trial_id: int) -> tuple[dict, dict]:
     """Re-run one stored trial alone from its row; returns (stored row, fresh row)."""
-    stored, cfg = stored_trial(out, trial_id)
-    task = ChunkTask("rerun", cfg, int(stored["seed"]), np.array([trial_id]), np.array([stored["ic_index"]]),
-                     np.array([[stored["x0_cm"], stored["y0_cm"], stored["z0_cm"]]]), np.array([False]))
-    _, rows, _ = run_chunk(task)
+    stored, group = stored_trial(out, trial_id)
+    _, rows, _ = run_chunk(trial_task(stored, group))
     fresh = {k: (v[0].item() if hasattr(v[0], "item") else v[0]) for k, v in rows.items()}
     return stored, fresh

@@ -1,8 +1,11 @@
 """Study definitions: a TOML file (or a built-in name) validated into frozen models.
 
-A study is the grid initial conditions x architectures x sensor configurations x
-profiles, with a number of trials per cell. Unknown keys, wrong types and
-impossible values are errors that name the field and the file.
+A study is initial states x architectures x sensor configurations x profiles,
+with a number of trials (repetitions) per cell. The initial states are a grid
+or drawn (`[ics]`); model parameters can be set (`[model]`) or drawn per trial
+(`[dispersions]`); architectures are registered controllers, plugin files and
+parameter settings (`[[archs]]`). Unknown keys, wrong types and impossible
+values are errors that name the field and the file.
 
 Example (``my-study.toml``)::
 
@@ -22,6 +25,24 @@ Example (``my-study.toml``)::
     sensor = "laser"
     filter = "kalman"
     trials = 100
+
+Dispersed (see docs/studies.md)::
+
+    archs = [{ name = "deliberative" }, { name = "deliberative", label = "slow", params = { approach_speed_mps = 0.01 } },
+             { name = "pd-approach", plugin = "my_controller.py" }]
+
+    [ics]
+    sampler = "sobol"              # grid | uniform | normal | lhs | sobol
+    n = 64
+    center_cm = [762, 0, 0]
+    half_width_cm = [508, 127, 94]
+    velocity_sigma_cm_s = [0.05, 0.05, 0.05]
+
+    [model]
+    altitude_km = 500
+
+    [dispersions]
+    laser_error = { uniform = [0.05, 0.15] }
 """
 
 from __future__ import annotations
@@ -29,7 +50,9 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import re
 import tomllib
+import zlib
 from pathlib import Path
 from typing import Literal
 
@@ -95,13 +118,123 @@ class SensorCell(_Frozen):
         return v
 
 
+SAMPLERS = ("grid", "uniform", "normal", "lhs", "sobol")
+
+MAX_STATES = 10_000_000
+"""The most initial states a study may draw."""
+
+REPS_STRIDE = 10_000_000
+"""draw_id = state index * REPS_STRIDE + repetition: the same state and repetition share every draw in every cell."""
+
+
+def _triple(v, what, positive=False):
+    if v is None:
+        return v
+    if len(v) != 3:
+        raise ValueError(f"{what} needs three numbers (x, y, z), got {v}")
+    _finite_list(v, what)
+    if positive and any(x < 0 for x in v):
+        raise ValueError(f"{what} must not be negative, got {v}")
+    return v
+
+
+class Ics(_Frozen):
+    """How the initial states are made: the `[grid]` (default) or drawn, in LVLH (x, y, z) cm."""
+
+    sampler: Literal["grid", "uniform", "normal", "lhs", "sobol"] = "grid"
+    n: int | None = Field(default=None, gt=0, le=MAX_STATES)
+    center_cm: list[float] | None = None
+    half_width_cm: list[float] | None = None
+    sigma_cm: list[float] | None = None
+    velocity_sigma_cm_s: list[float] = [0.0, 0.0, 0.0]
+
+    @field_validator("center_cm", "half_width_cm", "sigma_cm", "velocity_sigma_cm_s")
+    @classmethod
+    def _triples(cls, v, info):
+        return _triple(v, info.field_name, positive=info.field_name != "center_cm")
+
+    @model_validator(mode="after")
+    def _complete(self):
+        if self.sampler == "grid":
+            extra = [k for k in ("n", "center_cm", "half_width_cm", "sigma_cm") if getattr(self, k) is not None]
+            if extra:
+                raise ValueError(f"sampler 'grid' takes its states from [grid]; {', '.join(extra)} belong to the drawn samplers")
+            return self
+        width = "sigma_cm" if self.sampler == "normal" else "half_width_cm"
+        other = "half_width_cm" if width == "sigma_cm" else "sigma_cm"
+        missing = [k for k in ("n", "center_cm", width) if getattr(self, k) is None]
+        if missing:
+            raise ValueError(f"sampler {self.sampler!r} needs {', '.join(missing)}")
+        if getattr(self, other) is not None:
+            raise ValueError(f"sampler {self.sampler!r} takes {width}, not {other}")
+        return self
+
+
+class ArchEntry(_Frozen):
+    """One architecture of a study: a registered controller (or one from a plugin file) at a parameter setting."""
+
+    name: str = Field(min_length=1)
+    label: str | None = Field(default=None, min_length=1)
+    plugin: str | None = None
+    params: dict[str, object] = {}
+
+    @property
+    def key(self) -> str:
+        """The label the study's rows and report use (the controller's name unless a label is given)."""
+        return self.label or self.name
+
+
+class Dispersion(_Frozen):
+    """A per-trial distribution of one model parameter: ``{ uniform = [lo, hi] }`` or ``{ normal = [mean, sigma] }``."""
+
+    uniform: list[float] | None = None
+    normal: list[float] | None = None
+
+    @model_validator(mode="after")
+    def _one(self):
+        given = [k for k in ("uniform", "normal") if getattr(self, k) is not None]
+        if len(given) != 1:
+            raise ValueError("give exactly one of uniform = [low, high] or normal = [mean, sigma]")
+        v = getattr(self, given[0])
+        if len(v) != 2 or not all(np.isfinite(v)):
+            raise ValueError(f"{given[0]} needs two finite numbers, got {v}")
+        if self.uniform is not None and not v[0] < v[1]:
+            raise ValueError(f"uniform = [low, high] needs low < high, got {v}")
+        if self.normal is not None and not v[1] > 0:
+            raise ValueError(f"normal = [mean, sigma] needs sigma > 0, got {v}")
+        return self
+
+    def draw(self, seed: int, name: str, draw_ids: np.ndarray) -> np.ndarray:
+        """One value per draw id, from (seed, parameter name, draw id) alone."""
+        tag = zlib.crc32(name.encode())
+        out = np.empty(len(draw_ids))
+        for i, d in enumerate(np.asarray(draw_ids).tolist()):
+            rng = np.random.default_rng([int(seed), _DISPERSION_TAG, tag, int(d)])
+            out[i] = rng.uniform(*self.uniform) if self.uniform is not None else rng.normal(*self.normal)
+        return out
+
+
+_DISPERSION_TAG, _VELOCITY_TAG, _QMC_TAG = 0x50415241, 0x56454C4F, 0x514D4331  # fixed stream tags ("PARA", "VELO", "QMC1")
+
+
+def _archs_as_tables(v):
+    if isinstance(v, list):
+        return [{"name": a} if isinstance(a, str) else a for a in v]
+    return v
+
+
 class StudySpec(_Frozen):
     name: str = Field(min_length=1)
     seed: int = Field(default=2015, ge=0, le=2**63 - 1)
     profiles: list[str] = Field(default=["physical"], min_length=1)
-    archs: list[str] = Field(min_length=1)
+    archs: list[ArchEntry] = Field(min_length=1)
     approach: Literal["rbar", "vbar"] = "rbar"
-    grid: Grid
+    grid: Grid | None = None
+    ics: Ics = Ics()
+    model: dict[str, float | bool] = {}
+    """Model parameters set over every profile's values (`proxops params`)."""
+    dispersions: dict[str, Dispersion] = {}
+    """Model parameters drawn per trial."""
     sensors: list[SensorCell] = Field(min_length=1)
     dt_s: float | None = Field(default=None, ge=1e-6, le=10.0)  # the same limits as `--dt` (cli_options.MIN_DT_S, MAX_DT_S)
     max_time_s: float | None = Field(default=None, gt=0)
@@ -114,7 +247,9 @@ class StudySpec(_Frozen):
     @model_validator(mode="before")
     @classmethod
     def _default_trajectory_cell(cls, data):
-        if isinstance(data, dict) and "trajectory_ics_cm" not in data and isinstance(data.get("grid"), (dict, Grid)):
+        if isinstance(data, dict) and "trajectory_ics_cm" not in data and not isinstance(data.get("grid"), (dict, Grid)):
+            return {**data, "trajectory_ics_cm": []}  # drawn states (or no grid): nothing to default to
+        if isinstance(data, dict) and "trajectory_ics_cm" not in data:
             g = data["grid"] if isinstance(data["grid"], dict) else data["grid"].model_dump()
             a, lat, cross = 254.0, 127.0, 94.0
 
@@ -140,15 +275,29 @@ class StudySpec(_Frozen):
             raise ValueError(f"unknown profile(s) {bad}; available: {', '.join(PROFILES)}")
         return v
 
+    @field_validator("archs", mode="before")
+    @classmethod
+    def _archs_tables(cls, v):
+        return _archs_as_tables(v)
+
     @field_validator("archs")
     @classmethod
     def _known_archs(cls, v):
-        from proxops.gnc import controllers
+        from proxops.gnc import controllers, plugins
 
+        for i, a in enumerate(v):
+            if a.plugin is not None:
+                try:
+                    names = plugins.load(a.plugin)
+                except plugins.PluginError as e:
+                    raise ValueError(f"archs.{i}.plugin: {e}") from None
+                if a.name not in names:
+                    raise ValueError(f"archs.{i}.name: plugin {a.plugin} registers {', '.join(names)}, not {a.name!r}")
         known = controllers.available()
-        bad = [a for a in v if a not in known]
+        bad = [a.name for a in v if a.name not in known]
         if bad:
-            raise ValueError(f"unknown architecture(s) {bad}; available: {', '.join(known)}")
+            raise ValueError(f"unknown architecture(s) {bad}; available: {', '.join(known)} "
+                             "(a controller from a file needs plugin = \"FILE.py\")")
         return v
 
     @field_validator("sensors")
@@ -185,13 +334,51 @@ class StudySpec(_Frozen):
 
         if self.max_time_s is not None and not np.isfinite(self.max_time_s):
             raise ValueError("max_time_s must be finite")
-        for what, items in (("profiles", self.profiles), ("archs", self.archs),
+        for what, items in (("profiles", self.profiles), ("archs (labels)", [a.key for a in self.archs]),
                             ("sensors", [(c.sensor, c.filter) for c in self.sensors])):
             dup = sorted({str(x) for x in items if items.count(x) > 1})
             if dup:
                 raise ValueError(f"{what} lists {', '.join(dup)} more than once (its trials would be pooled)")
+        from proxops import params
+        from proxops.gnc import controllers
+
+        if self.ics.sampler == "grid" and self.grid is None:
+            raise ValueError("grid: a study needs a [grid] table, or an [ics] table with a drawing sampler (uniform, normal, lhs, sobol)")
+        if self.ics.sampler != "grid" and self.grid is not None:
+            raise ValueError(f"grid: the [ics] sampler {self.ics.sampler!r} draws the initial states; remove the [grid] table")
+        for key, top in (("dt_s", self.dt_s), ("max_time_s", self.max_time_s)):
+            if key in self.model and top is not None:
+                raise ValueError(f"model.{key}: also given as the top-level {key}; give it once")
+        both = sorted(set(self.model) & set(self.dispersions))
+        if both:
+            raise ValueError(f"dispersions.{both[0]}: also set in [model]; a parameter is either set or dispersed")
         for name in self.profiles:
-            prof = profiles.get(name)
+            base = profiles.get(name)
+            try:
+                params.validate(base, self.model)
+            except params.ParamError as e:
+                raise ValueError(f"model.{e.name}: {e} ({name} profile)" if e.name else f"model: {e}") from None
+            prof = base.with_params(self.model)
+            for pname, disp in self.dispersions.items():
+                try:
+                    p = params.check_dispersible(pname, prof)
+                    bounds = disp.uniform or []
+                    for b in bounds:
+                        p.check(b)
+                except params.ParamError as e:
+                    raise ValueError(f"dispersions.{pname}: {e} ({name} profile)") from None
+                if disp.normal is not None:
+                    vals = disp.draw(self.seed, pname, self.all_draw_ids())
+                    bad = [x for x in vals.tolist() if not _accepts(p, x)]
+                    if bad:
+                        raise ValueError(f"dispersions.{pname}: {len(bad)} of the {vals.size} normal draws fall outside the "
+                                         f"parameter's range {p.range_text} {p.unit} (e.g. {bad[0]:.4g}); use a smaller sigma "
+                                         "or a uniform range")
+            for i, a in enumerate(self.archs):
+                try:
+                    controllers.resolve_params(a.name, prof.controller_params.get(a.name), a.params)
+                except ValueError as e:
+                    raise ValueError(f"archs.{i}.params: {e}") from None
             dt = self.dt_s or prof.dt_s
             steps = (self.max_time_s or prof.max_time_s) / dt
             if steps > MAX_STEPS:
@@ -199,8 +386,11 @@ class StudySpec(_Frozen):
             if prof.keepout_radius_m is not None:
                 inside = [ic for ic in self.initial_conditions_cm().tolist() if np.linalg.norm(ic) / 100.0 < prof.keepout_radius_m]
                 if inside:
-                    raise ValueError(f"grid: the initial condition {inside[0]} cm is inside the target's keep-out sphere "
-                                     f"({prof.keepout_radius_m * 100:g} cm) of the {name} profile")
+                    where = "grid" if self.ics.sampler == "grid" else "ics"
+                    raise ValueError(f"{where}: the initial condition {[round(x, 3) for x in inside[0]]} cm is inside the target's "
+                                     f"keep-out sphere ({prof.keepout_radius_m * 100:g} cm) of the {name} profile"
+                                     + ("" if where == "grid" else f" ({len(inside)} of {self.ics.n} drawn states are); "
+                                        "move center_cm or narrow the spread"))
         n_chunks = sum(-(-len(self.archs) * len(self.initial_conditions_cm()) * c.trials // self.chunk_trials)
                        for c in self.sensors) * len(self.profiles)
         if n_chunks > MAX_CHUNKS:
@@ -209,7 +399,10 @@ class StudySpec(_Frozen):
         cameras = [c.sensor for c in self.sensors if c.sensor.startswith("camera")]
         if cameras and self.approach != "rbar":
             raise ValueError(f"sensors: the {cameras[0]} sensor supports the R-bar approach only (its camera looks along -x)")
-        cells = {tuple(ic) for ic in self.initial_conditions_cm().tolist()}
+        if self.ics.sampler != "grid" and self.trajectory_ics_cm:
+            raise ValueError("trajectory_ics_cm: drawn initial states store the trajectories of the first "
+                             "trajectories_per_cell states; remove trajectory_ics_cm")
+        cells = {tuple(ic) for ic in self.initial_conditions_cm().tolist()} if self.ics.sampler == "grid" else set()
         for ic in self.trajectory_ics_cm:
             if not all(np.isfinite(ic)):
                 raise ValueError(f"trajectory_ics_cm: {ic} must hold finite numbers")
@@ -219,12 +412,39 @@ class StudySpec(_Frozen):
 
     # ---- derived
     def initial_conditions_cm(self) -> np.ndarray:
-        """(n_ics, 3) initial offsets (x, y, z cm), in grid order."""
-        g = self.grid
-        rows = []
-        for a, lat, cross in itertools.product(g.approach_cm, g.lateral_cm, g.cross_cm):
-            rows.append((a, lat, cross) if self.approach == "rbar" else (lat, a, cross))
-        return np.array(rows, dtype=np.float64)
+        """(n_states, 3) initial offsets (x, y, z cm): the grid in grid order, or the drawn states."""
+        ics = self.ics
+        if ics.sampler == "grid":
+            g = self.grid
+            rows = []
+            for a, lat, cross in itertools.product(g.approach_cm, g.lateral_cm, g.cross_cm):
+                rows.append((a, lat, cross) if self.approach == "rbar" else (lat, a, cross))
+            return np.array(rows, dtype=np.float64)
+        return _draw_positions(ics, self.seed)
+
+    def initial_velocities_cm_s(self) -> np.ndarray:
+        """(n_states, 3) initial velocities (cm/s): zero, or N(0, velocity_sigma_cm_s) per state from (seed, state index)."""
+        n = len(self.initial_conditions_cm())
+        sig = np.asarray(self.ics.velocity_sigma_cm_s, dtype=np.float64)
+        if not sig.any():
+            return np.zeros((n, 3))
+        return np.array([sig * np.random.default_rng([self.seed, _VELOCITY_TAG, i]).standard_normal(3) for i in range(n)])
+
+    def all_draw_ids(self) -> np.ndarray:
+        """Every (state, repetition) draw id of the study."""
+        n = len(self.initial_conditions_cm())
+        reps = max(c.trials for c in self.sensors)
+        return (np.arange(n)[:, None] * REPS_STRIDE + np.arange(reps)[None, :]).ravel()
+
+    def trial_params(self, draw_ids: np.ndarray) -> dict[str, np.ndarray]:
+        """The dispersed parameters' values for `draw_ids` ({name: (n,) array}; empty if none are dispersed)."""
+        return {name: d.draw(self.seed, name, draw_ids) for name, d in sorted(self.dispersions.items())}
+
+    def arch_configs(self) -> list[tuple[ArchEntry, str | None]]:
+        """Each architecture with its plugin file's text (None for registered controllers)."""
+        from proxops.gnc import plugins
+
+        return [(a, None if a.plugin is None else plugins.read(a.plugin)) for a in self.archs]
 
     def with_profiles(self, profiles: list[str]) -> StudySpec:
         return self.model_copy(update={"profiles": list(profiles)})
@@ -233,10 +453,14 @@ class StudySpec(_Frozen):
         return json.dumps(self.model_dump(mode="json"), sort_keys=True)
 
     def input_hashes(self) -> dict[str, str]:
-        """SHA-256 of the content of every input file the study reads (the camera target model)."""
-        if self.camera_target is None:
-            return {}
-        return {"camera_target": hashlib.sha256(Path(self.camera_target).read_bytes()).hexdigest()}
+        """SHA-256 of the content of every input file the study reads (the camera target model, plugin files)."""
+        out = {}
+        if self.camera_target is not None:
+            out["camera_target"] = hashlib.sha256(Path(self.camera_target).read_bytes()).hexdigest()
+        for a in self.archs:
+            if a.plugin is not None:
+                out[f"plugin:{a.plugin}"] = hashlib.sha256(Path(a.plugin).read_bytes()).hexdigest()
+        return out
 
     def digest(self) -> str:
         """Hash of everything that determines the study's results, input files' contents included
@@ -251,11 +475,45 @@ class StudySpec(_Frozen):
         return len(self.profiles) * len(self.archs) * len(self.initial_conditions_cm()) * sum(c.trials for c in self.sensors)
 
 
+def _accepts(p, value) -> bool:
+    from proxops.params import ParamError
+
+    try:
+        p.check(value)
+    except ParamError:
+        return False
+    return True
+
+
+def _draw_positions(ics: Ics, seed: int) -> np.ndarray:
+    """The drawn initial positions (n, 3) cm: uniform and normal per state from (seed, state index); lhs and sobol
+    a joint design over the n states (scipy.stats.qmc, scrambled, seeded by the study seed)."""
+    from scipy.stats import qmc
+
+    c = np.asarray(ics.center_cm, dtype=np.float64)
+    if ics.sampler == "normal":
+        sig = np.asarray(ics.sigma_cm, dtype=np.float64)
+        return np.array([c + sig * np.random.default_rng([seed, _QMC_TAG, i]).standard_normal(3) for i in range(ics.n)])
+    hw = np.asarray(ics.half_width_cm, dtype=np.float64)
+    if ics.sampler == "uniform":
+        u = np.array([np.random.default_rng([seed, _QMC_TAG, i]).random(3) for i in range(ics.n)])
+    elif ics.sampler == "lhs":
+        u = qmc.LatinHypercube(d=3, rng=np.random.default_rng([seed, _QMC_TAG])).random(ics.n)
+    else:  # sobol: the first n points of a scrambled base-2 sequence (balanced when n is a power of two)
+        m = max(0, int(np.ceil(np.log2(ics.n))))
+        u = qmc.Sobol(d=3, scramble=True, rng=np.random.default_rng([seed, _QMC_TAG])).random_base2(m)[: ics.n]
+    return c + (2.0 * u - 1.0) * hw
+
+
 def _format_error(e: ValidationError, source: str) -> str:
     parts = []
     for err in e.errors():
-        loc = ".".join(str(x) for x in err["loc"]) or "(top level)"
-        msg = err["msg"]
+        loc = ".".join(str(x) for x in err["loc"])
+        msg = err["msg"].removeprefix("Value error, ")
+        named = re.match(r"^([a-z_][\w.:]*): (.*)$", msg, re.S)
+        if named and (not loc or named[1].startswith(loc + ".")):  # the check named the field itself
+            loc, msg = named[1], named[2]
+        loc = loc or "(top level)"
         if err["type"] == "extra_forbidden":
             msg = "unknown key"
         parts.append(f"field '{loc}': {msg}")
@@ -285,6 +543,12 @@ def load(path: Path) -> StudySpec:
     target = data.get("camera_target")
     if isinstance(target, str) and not Path(target).is_absolute():
         data["camera_target"] = str((Path(path).parent / target).resolve())  # relative to the study file's folder
+    archs = _archs_as_tables(data.get("archs"))
+    if isinstance(archs, list):
+        for a in archs:
+            if isinstance(a, dict) and isinstance(a.get("plugin"), str):
+                a["plugin"] = str((Path(path).parent / a["plugin"]).resolve())  # relative to the study file's folder
+        data["archs"] = archs
     return from_dict(data, f"file {path}")
 
 

@@ -109,15 +109,17 @@ def from_columns(cols: dict, trial: int, cfg: RunConfig, mode_names, outcome: st
     )
 
 
-def run_trial(cfg: RunConfig, r0_lvlh_m, *, seed: int = 0, trial: int = 0) -> TrialTrack:
+def run_trial(cfg: RunConfig, r0_lvlh_m, *, seed: int = 0, trial: int = 0, draw_id: int | None = None) -> TrialTrack:
     """Run one trial to its outcome and keep every step.
 
     Parameters
     ----------
     r0_lvlh_m : (3,) initial offset from the CW origin, m (zero initial velocity).
+    draw_id : the key of its random draws (default: the trial number; a study's rows store theirs).
     """
     r0 = _r0(r0_lvlh_m)
-    res = simulate(cfg, r0[None, :], seed=seed, trial_ids=np.array([trial]), record=True)
+    res = simulate(cfg, r0[None, :], seed=seed, trial_ids=np.array([trial]), draw_ids=None if draw_id is None else [draw_id],
+                   record=True)
     outcome = OUTCOME_NAMES.get(int(res.outcome[0]), "running")
     return from_columns(res.trajectory, trial, cfg, res.mode_names, outcome, res.metrics["time_s"][0])
 
@@ -201,7 +203,7 @@ def from_file(path: str | Path, trial: int) -> TrialTrack:
     cols, meta = trajectory.read(path)
     if meta is None:
         raise ValueError(f"{path}: the file carries no run description (written by an older proxops?); re-record it with `proxops run --trajectory`")
-    cfg = RunConfig(**meta["config"])
+    cfg = RunConfig.from_dict(meta["config"])
     row = meta["trials"].get(str(int(trial)))
     if row is None:
         have = sorted(int(t) for t in meta["trials"])
@@ -213,16 +215,17 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     """A trial of a study folder: its stored trajectory if the study kept one, else re-run
     alone from its seed (trials are addressable, so the re-run is the stored trial)."""
     from proxops.study import store
-    from proxops.study.runner import stored_trial
+    from proxops.study.runner import run_chunk, stored_trial, trial_task
 
     root = Path(root)
     con = store.connect(root)  # verifies the chunks once for the row and the trajectory
-    row, cfg = stored_trial(root, trial, con)
+    row, group = stored_trial(root, trial, con)
+    cfg = group.cfg
     stored = None
     if store.has_view(con, "trajectories"):
         stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
     if stored is not None and len(stored["t_s"]):
         names = Model.build(cfg).mode_names
         return from_columns(stored, trial, cfg, names, row["outcome_name"], row["time_s"])
-    r0 = np.array([row["x0_cm"], row["y0_cm"], row["z0_cm"]]) / 100.0
-    return run_trial(cfg, r0, seed=int(row["seed"]), trial=int(trial))
+    _, rows, traj = run_chunk(trial_task(row, group, record=True))  # re-run alone, exactly as stored
+    return from_columns(traj, trial, cfg, Model.build(cfg).mode_names, str(rows["outcome_name"][0]), float(rows["time_s"][0]))
