@@ -10,10 +10,12 @@ from pathlib import Path
 import numpy as np
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from proxops.cli_options import (
+    Approach,
     FilterName,
     ProfileName,
     SensorName,
@@ -23,6 +25,7 @@ from proxops.cli_options import (
     check_output_folder,
     check_run,
     parse_ic,
+    parse_v0,
     run_config,
 )
 
@@ -52,26 +55,38 @@ def _progress_callback(enabled: bool):
 
 @app.command()
 def run(
-    profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
-    arch: str = typer.Option("deliberative", help="Controller architecture (deliberative, reactive, none, or a registered name)."),
+    profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile (the preset that --set changes)."),
+    arch: str | None = typer.Option(None, help="Controller architecture: deliberative (default), reactive, none, a registered name, "
+                                    "or one that --controller registers."),
+    controller: Path | None = typer.Option(None, "--controller", help="A Python file that registers your controller(s) "
+                                           "with @proxops.gnc.controllers.register."),
     sensor: SensorName = typer.Option(SensorName.exact, help="Position sensor."),
     filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
     ic: str = typer.Option("254,127,94", help="Initial offset X,Y,Z from the CW origin (LVLH)."),
-    units: Units = typer.Option(Units.cm, help="Units of --ic."),
+    v0: str | None = typer.Option(None, "--v0", help="Initial velocity VX,VY,VZ (LVLH), in --units per second (default: at rest)."),
+    units: Units = typer.Option(Units.cm, help="Units of --ic and --v0."),
+    approach: Approach = typer.Option(Approach.rbar, help="Docking axis: rbar (port facing +x) or vbar (+y)."),
+    settings: list[str] = typer.Option([], "--set", help="Set a model parameter, NAME=VALUE (repeatable; `proxops params` lists them)."),
     trials: int = typer.Option(1, min=1, max=10_000_000, help="Number of trials (at most 10,000,000, as per study cell)."),
     seed: int = typer.Option(0, min=0, max=2**63 - 1, help="Seed; with the trial number it fixes every draw."),
     dt: float | None = typer.Option(None, help="Time step in s (default: the profile's)."),
     max_time: float | None = typer.Option(None, help="Time limit per trial in s (default: the profile's)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of tables."),
+    per_trial: bool = typer.Option(False, "--per-trial", help="With --json: one row per trial too (the trials-table columns)."),
     trajectory: Path | None = typer.Option(None, help="Write every step of every trial (Parquet, or CSV if *.csv)."),
     target: Path | None = typer.Option(None, help="Camera sensors: the target model file (JSON; default: the shipped target)."),
 ) -> None:
-    """Run N trials of one configuration from one initial condition and summarise them."""
-    from proxops.sim import simulate
+    """Run N trials of one configuration from one initial state and summarise them."""
+    from proxops import params as model_params
+    from proxops.sim import Collision, simulate
+    from proxops.study.runner import result_rows
     from proxops.summary import summarize
 
-    cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
+    cfg = run_config(profile, arch, sensor, filter, dt, max_time, target, settings, approach.value, controller)
     r0 = parse_ic(ic, units.value)
+    v = parse_v0(v0, units.value)
+    if per_trial and not as_json:
+        raise typer.BadParameter("prints rows only with --json", param_hint="'--per-trial'")
     if trajectory is not None and trajectory.suffix.lower() not in (".parquet", ".csv"):
         raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
     check_output_file(trajectory, "--trajectory")
@@ -79,13 +94,24 @@ def run(
     prog, cb = _progress_callback(not as_json and sys.stderr.isatty())
     if prog:
         prog.start()
+    r0s, v0s = np.tile(r0, (trials, 1)), np.tile(v, (trials, 1))
     try:
-        res = simulate(cfg, np.tile(r0, (trials, 1)), seed=seed, record=trajectory is not None, progress=cb)
+        res = simulate(cfg, r0s, v0s, seed=seed, record=trajectory is not None, progress=cb)
     finally:
         if prog:
             prog.stop()
-    out = {"profile": cfg.profile, "arch": arch, "sensor": cfg.sensor, "filter": cfg.filter}
+    out = {"profile": cfg.profile, "arch": cfg.arch, "sensor": cfg.sensor, "filter": cfg.filter, "approach": cfg.approach,
+           "seed": seed, "initial_state": dict(zip(IC_COLUMNS, [*r0.tolist(), *v.tolist()]))}
     out.update(summarize(res.outcome, res.metrics))
+    out["n_burns_total"] = int(res.metrics["n_burns"].sum())
+    out["n_dropouts_total"] = int(res.metrics["n_dropouts"].sum())
+    out["collisions"] = {"keepout": int((res.collision == Collision.KEEPOUT).sum()),
+                         "hard_contact": int((res.collision == Collision.HARD_CONTACT).sum())}
+    out["model"] = model_params.values(cfg.resolved_profile())
+    if per_trial:
+        ids = res.trial_id
+        rows = result_rows(res, cfg, cfg.arch, seed, ids, ids, np.zeros_like(ids), ids, r0s, v0s, {})
+        out["trials"] = [dict(zip(rows, vals)) for vals in zip(*(np.asarray(c).tolist() for c in rows.values()))]
     if trajectory is not None:
         from proxops import trajectory as traj_file
 
@@ -96,15 +122,25 @@ def run(
     if as_json:
         typer.echo(json.dumps(out))
         return
-    _print_summary(out, r0, trajectory)
+    _print_summary(out, trajectory)
 
 
-def _print_summary(out: dict, r0: np.ndarray, trajectory: Path | None) -> None:
+IC_COLUMNS = ("x0_m", "y0_m", "z0_m", "vx0_mps", "vy0_mps", "vz0_mps")
+"""The initial state's names, as in a study's trials table."""
+
+
+def _print_summary(out: dict, trajectory: Path | None) -> None:
     con = Console()
-    ic_cm = ", ".join(f"{v * 100:g}" for v in r0)
-    con.print(f"[bold]{out['arch']}[/] | sensor {out['sensor']} | filter {out['filter']} | profile {out['profile']} | IC ({ic_cm}) cm")
+    s = out["initial_state"]
+    ic_cm = ", ".join(f"{s[k] * 100:g}" for k in IC_COLUMNS[:3])
+    v_cm = ", ".join(f"{s[k] * 100:g}" for k in IC_COLUMNS[3:])
+    moving = any(s[k] for k in IC_COLUMNS[3:])
+    con.print(f"[bold]{out['arch']}[/] | sensor {out['sensor']} | filter {out['filter']} | profile {out['profile']} | "
+              f"{out['approach']} | IC ({ic_cm}) cm" + (f", v0 ({v_cm}) cm/s" if moving else ""), highlight=False)
     oc = ", ".join(f"{k} {v}" for k, v in out["outcomes"].items() if v)
-    con.print(f"{out['n_captured']}/{out['n_trials']} captured ({oc})")
+    why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in out["collisions"].items() if v)
+    con.print(f"{out['n_captured']}/{out['n_trials']} captured ({oc}{'; ' + why if why else ''}); "
+              f"{out['n_burns_total']:,} burns, {out['n_dropouts_total']:,} dropouts", highlight=False)
     if out["n_captured"]:
         t = Table("metric (means over captured trials)", "mean", "std. error")
         for key, val in out["summary"].items():
@@ -115,10 +151,38 @@ def _print_summary(out: dict, r0: np.ndarray, trajectory: Path | None) -> None:
         con.print(f"trajectory written to {trajectory}")
 
 
+@app.command("params")
+def params_cmd(
+    profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile whose values are listed."),
+    settings: list[str] = typer.Option([], "--set", help="Show the values with these NAME=VALUE settings applied."),
+    as_json: bool = typer.Option(False, "--json", help="Print a JSON list instead of a table."),
+) -> None:
+    """List every model parameter of a profile: name, value, unit, range and meaning."""
+    from proxops import params as model_params
+    from proxops.cli_options import parse_settings
+    from proxops.profiles import PROFILES
+
+    base = PROFILES[profile.value]
+    prof = base.with_params(parse_settings(settings, base))
+    rows = [{"name": p.name, "value": model_params.values(prof)[p.name], "unit": p.unit, "range": p.range_text,
+             "per_trial": p.per_trial is not None, "meaning": p.meaning} for p in model_params.available(prof)]
+    if as_json:
+        typer.echo(json.dumps(rows))
+        return
+    t = Table(title=f"model parameters of the {prof.name} profile")
+    for col in ("name", "value", "unit", "range", "per trial"):
+        t.add_column(col, no_wrap=True)
+    t.add_column("meaning", min_width=30)
+    for r in rows:
+        t.add_row(r["name"], f"{r['value']:.6g}" if not isinstance(r["value"], bool) else str(r["value"]).lower(),
+                  r["unit"], r["range"], "yes" if r["per_trial"] else "", r["meaning"])
+    Console().print(t)
+    Console().print(escape("Set them with `proxops run --set NAME=VALUE` or a [model] table in a study file; per-trial ones "
+                           "can be dispersed in a study's [dispersions] table."), highlight=False)
 
 
 def _fail(message: str) -> None:
-    err.print(f"[bold red]error:[/] {message}", highlight=False, soft_wrap=True)
+    err.print(f"[bold red]error:[/] {escape(message)}", highlight=False, soft_wrap=True)
     raise typer.Exit(2)
 
 

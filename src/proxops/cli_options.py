@@ -21,27 +21,52 @@ SensorName = Enum("SensorName", {name: name for name in SENSORS}, type=str)
 FilterName = Enum("FilterName", {name: name for name in ESTIMATORS}, type=str)
 
 
+class Approach(str, Enum):
+    rbar = "rbar"
+    vbar = "vbar"
+
+
 class Units(str, Enum):
     cm = "cm"
     m = "m"
     inch = "in"
 
 
-def parse_ic(text: str, units: str) -> np.ndarray:
+def _vector(text: str, units: str, option: str) -> np.ndarray:
     parts = text.split(",")
     try:
         vals = [float(p) for p in parts]
     except ValueError:
-        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint="'--ic'") from None
+        raise typer.BadParameter(f"expected three numbers X,Y,Z, got {text!r}", param_hint=f"'{option}'") from None
     if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint="'--ic'")
+        raise typer.BadParameter(f"expected three finite numbers X,Y,Z, got {text!r}", param_hint=f"'{option}'")
     # divide by the per-metre count for round values (1270 cm -> exactly 12.7 m)
     per_m = {"cm": 100.0, "m": 1.0}.get(units)
-    r = np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
+    return np.array([v / per_m for v in vals]) if per_m else np.array(vals) * UNIT_M[units]
+
+
+def parse_ic(text: str, units: str) -> np.ndarray:
+    """An initial offset X,Y,Z in `units`, m."""
+    r = _vector(text, units, "--ic")
     if np.abs(r).max() > MAX_OFFSET_M:
         raise typer.BadParameter(f"an offset of {np.abs(r).max():.3g} m is beyond the {MAX_OFFSET_M:g} m a relative-motion "
                                  "(CW) model can mean anything for", param_hint="'--ic'")
     return r
+
+
+MAX_SPEED_MPS = 100.0
+"""The largest initial relative speed, m/s (a proximity operation, not an orbit transfer)."""
+
+
+def parse_v0(text: str | None, units: str) -> np.ndarray:
+    """An initial velocity VX,VY,VZ in `units` per second, m/s (zero if None)."""
+    if text is None:
+        return np.zeros(3)
+    v = _vector(text, units, "--v0")
+    if np.abs(v).max() > MAX_SPEED_MPS:
+        raise typer.BadParameter(f"a speed of {np.abs(v).max():.3g} m/s is beyond the {MAX_SPEED_MPS:g} m/s of a proximity "
+                                 "operation", param_hint="'--v0'")
+    return v
 
 
 MAX_OFFSET_M = 1e6
@@ -73,17 +98,58 @@ def check_target(path) -> str | None:
     return str(Path(path).resolve())  # absolute: a recorded run replays from any folder
 
 
-def run_config(profile: ProfileName, arch: str, sensor: SensorName, filter: FilterName, dt, max_time, target):
-    """The `RunConfig` of the common options, validated (exit 2 naming the option)."""
+def run_config(profile: ProfileName, arch: str | None, sensor: SensorName, filter: FilterName, dt, max_time, target,
+               settings: list[str] | None = None, approach: str = "rbar", controller: Path | None = None):
+    """The `RunConfig` of the common options, validated (exit 2 naming the option).
+
+    `arch` None: the controller `controller` (a plugin file) registers, if it registers one; else deliberative.
+    """
     from proxops.sim import RunConfig
 
+    plugin = None
+    if controller is not None:
+        from proxops.gnc import plugins
+
+        try:
+            names = plugins.load(controller)
+        except plugins.PluginError as e:
+            raise typer.BadParameter(str(e), param_hint="'--controller'") from None
+        plugin = str(Path(controller).resolve())
+        if arch is None:
+            if len(names) > 1:
+                raise typer.BadParameter(f"{controller} registers {', '.join(names)}; choose one with --arch", param_hint="'--arch'")
+            arch = names[0]
+    arch = arch or "deliberative"
     check_arch(arch)
     positive_finite(dt, "--dt")
     if dt is not None and not MIN_DT_S <= dt <= MAX_DT_S:
         raise typer.BadParameter(f"must lie in [{MIN_DT_S:g}, {MAX_DT_S:g}] s (as dt_s in study files), got {dt}", param_hint="'--dt'")
     positive_finite(max_time, "--max-time")
+    model = parse_settings(settings or [], PROFILES[profile.value])
+    for key, option, value in (("dt_s", "--dt", dt), ("max_time_s", "--max-time", max_time)):
+        if key in model and value is not None:
+            raise typer.BadParameter(f"{key} is given twice, as {option} and --set {key}=...; give it once", param_hint="'--set'")
+    if approach != "rbar" and sensor.value.startswith("camera"):
+        raise typer.BadParameter(f"the {sensor.value} sensor supports the R-bar approach only (its camera looks along -x)",
+                                 param_hint="'--approach'")
     return RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,
-                     camera_target=check_target(target))
+                     approach=approach, camera_target=check_target(target), params=tuple(sorted(model.items())), plugin=plugin)
+
+
+def parse_settings(settings: list[str], profile) -> dict:
+    """``--set NAME=VALUE`` options, validated against the profile (exit 2 naming --set)."""
+    from proxops import params
+
+    out = {}
+    try:
+        for text in settings:
+            name, value = params.parse_assignment(text)
+            if name in out:
+                raise params.ParamError(f"{name} is set twice")
+            out[name] = value
+        return params.validate(profile, out)
+    except params.ParamError as e:
+        raise typer.BadParameter(str(e), param_hint="'--set'") from None
 
 
 def check_arch(arch: str) -> None:
@@ -91,7 +157,8 @@ def check_arch(arch: str) -> None:
     from proxops.gnc import controllers
 
     if arch not in controllers.available():
-        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())}", param_hint="'--arch'")
+        raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())} "
+                                 "(a controller in your own file: --controller FILE.py)", param_hint="'--arch'")
 
 
 def check_output_file(path, option: str) -> None:

@@ -118,25 +118,34 @@ def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
         plugins.load(cfg.plugin, source=task.plugin_source)
     res = simulate(cfg, task.r0_m, task.v0_mps, seed=task.seed, trial_ids=task.trial_ids, draw_ids=task.draw_ids,
                    params=task.params, record=task.record)
+    rows = result_rows(res, cfg, task.label, task.seed, task.trial_ids, task.draw_ids, task.ic_index, task.rep,
+                       task.r0_m, task.v0_mps, task.params)
+    traj = res.trajectory if task.record.any() else None
+    return task.name, rows, traj
+
+
+def result_rows(res, cfg: RunConfig, label: str, seed: int, trial_ids, draw_ids, ic_index, rep, r0_m, v0_mps,
+                params: dict) -> dict[str, np.ndarray]:
+    """The trials-table columns of simulated trials (one naming scheme for studies and `proxops run --json`)."""
     n = len(res)
     rows = {
-        "trial_id": task.trial_ids.astype(np.int64),
-        "draw_id": task.draw_ids.astype(np.int64),
+        "trial_id": np.asarray(trial_ids, np.int64),
+        "draw_id": np.asarray(draw_ids, np.int64),
         "profile": np.full(n, cfg.profile),
         "arch": np.full(n, cfg.arch),
-        "label": np.full(n, task.label),
+        "label": np.full(n, label),
         "sensor": np.full(n, cfg.sensor),
         "filter": np.full(n, cfg.filter),
         "approach": np.full(n, cfg.approach),
-        "ic_index": task.ic_index.astype(np.int64),
-        "rep": task.rep.astype(np.int64),
+        "ic_index": np.asarray(ic_index, np.int64),
+        "rep": np.asarray(rep, np.int64),
     }
     for j, a in enumerate("xyz"):
-        rows[f"{a}0_m"] = task.r0_m[:, j]
+        rows[f"{a}0_m"] = r0_m[:, j]
     for j, a in enumerate("xyz"):
-        rows[f"v{a}0_mps"] = task.v0_mps[:, j]
+        rows[f"v{a}0_mps"] = v0_mps[:, j]
     rows |= {
-        "seed": np.full(n, task.seed, np.int64),
+        "seed": np.full(n, seed, np.int64),
         "outcome": res.outcome.astype(np.int8),
         "outcome_name": np.array([OUTCOME_NAMES[int(o)] for o in res.outcome]),
         "collision_reason": np.array([COLLISION_NAMES[int(c)] for c in res.collision]),
@@ -147,10 +156,9 @@ def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
         rows[f"{a}f_m"] = res.r_final_lvlh_m[:, j]
     for j, a in enumerate("xyz"):
         rows[f"v{a}f_mps"] = res.v_final_lvlh_mps[:, j]
-    for name, vals in task.params.items():
+    for name, vals in params.items():
         rows[PARAM_PREFIX + name] = np.asarray(vals, np.float64)
-    traj = res.trajectory if task.record.any() else None
-    return task.name, rows, traj
+    return rows
 
 
 class StudyFolderError(SpecError):

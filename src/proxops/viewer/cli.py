@@ -12,14 +12,27 @@ from pathlib import Path
 
 import typer
 
-from proxops.cli_options import FilterName, ProfileName, SensorName, Units, check_output_file, parse_ic, positive_finite, run_config
+from proxops.cli_options import (
+    Approach,
+    FilterName,
+    ProfileName,
+    SensorName,
+    Units,
+    check_output_file,
+    parse_ic,
+    positive_finite,
+    run_config,
+)
 
 
 def view(
     trajectory: Path | None = typer.Argument(None, help="Replay a study folder's trial (with --trial), or a trajectory file (Parquet or CSV, from `proxops run --trajectory`: its run options come from the file); omit for a live trial."),
     trial: int = typer.Option(0, min=0, help="Trial to replay (its `trial` column) or the live trial's number."),
     profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
-    arch: str = typer.Option("deliberative", help="Controller architecture."),
+    arch: str | None = typer.Option(None, help="Controller architecture (default deliberative, or the one --controller registers)."),
+    controller: Path | None = typer.Option(None, "--controller", help="A Python file that registers your controller(s)."),
+    approach: Approach = typer.Option(Approach.rbar, help="Docking axis: rbar (port facing +x) or vbar (+y)."),
+    settings: list[str] = typer.Option([], "--set", help="Set a model parameter, NAME=VALUE (repeatable; `proxops params`)."),
     sensor: SensorName = typer.Option(SensorName.exact, help="Position sensor."),
     filter: FilterName = typer.Option(FilterName.none, "--filter", help="Estimator."),
     ic: str = typer.Option("254,127,94", help="Live: initial offset X,Y,Z from the CW origin (LVLH)."),
@@ -39,7 +52,7 @@ def view(
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
     from proxops.viewer.track import LiveTrial, from_file, from_study
 
-    cfg = run_config(profile, arch, sensor, filter, dt, max_time, target)
+    cfg = run_config(profile, arch, sensor, filter, dt, max_time, target, settings, approach.value, controller)
     positive_finite(speed, "--speed")
     check_output_file(state_file, "--state-file")
     from proxops.viewer.app import CAMERAS, check_port
