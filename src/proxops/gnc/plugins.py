@@ -44,7 +44,7 @@ def load(path: str | Path, source: str | None = None) -> list[str]:
 
     Without `source`, a path already loaded in this process is not read again.
     """
-    key = str(Path(path).resolve()) if source is None else str(path)
+    key = str(Path(path).resolve())
     if source is None and key in _LOADED:
         return _LOADED[key][1]
     text = read(key) if source is None else source

@@ -26,6 +26,7 @@ controller name (`Profile.controller_params`), which such settings start from.
 from __future__ import annotations
 
 import dataclasses
+import typing
 from collections.abc import Callable
 from dataclasses import dataclass
 from importlib.metadata import entry_points
@@ -142,14 +143,28 @@ def resolve_params(name: str, base, settings: dict):
         raise ValueError(f"controller {name!r} has no parameter {unknown[0]!r}; its parameters: {', '.join(fields)}")
     import pydantic
 
+    values = {**start, **dict(freeze_params(settings))}  # strict: true is not a number, "5" not a float
+    if not dataclasses.is_dataclass(model):
+        try:
+            return model.model_validate(values, strict=True)
+        except pydantic.ValidationError as e:
+            first = e.errors()[0]
+            where = ".".join(str(x) for x in first["loc"])
+            raise ValueError(f"controller {name!r} parameter {where!r}: {first['msg']}" if where else
+                             f"controller {name!r} parameters rejected: {first['msg']}") from None
+    hints = typing.get_type_hints(model)  # a dataclass: each field against its annotation, then the class's own checks
+    checked = {}
+    for k, v in values.items():
+        try:
+            checked[k] = pydantic.TypeAdapter(hints[k]).validate_python(v, strict=True)
+        except pydantic.ValidationError as e:
+            first = e.errors()[0]
+            inner = "".join(f"[{x}]" for x in first["loc"])
+            raise ValueError(f"controller {name!r} parameter {k + inner!r}: {first['msg']} (got {v!r})") from None
     try:
-        if dataclasses.is_dataclass(model):
-            return pydantic.TypeAdapter(model).validate_python({**start, **settings})
-        return model.model_validate({**start, **settings})
-    except pydantic.ValidationError as e:
-        first = e.errors()[0]
-        where = ".".join(str(x) for x in first["loc"])
-        raise ValueError(f"controller {name!r} parameter {where!r}: {first['msg']}") from None
+        return model(**checked)
+    except (ValueError, TypeError) as e:
+        raise ValueError(f"controller {name!r} parameters rejected: {e}") from None
 
 
 def _load_entry_points() -> None:
