@@ -13,6 +13,8 @@ def toml_value(v) -> str:
         return repr(v)
     if isinstance(v, list):
         return "[" + ", ".join(toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):  # an inline table
+        return "{ " + ", ".join(f"{json.dumps(a)} = {toml_value(b)}" for a, b in v.items()) + " }"
     return json.dumps(v)
 
 

@@ -30,7 +30,11 @@ EARTH_RADIUS_M = 6_378_137.0
 
 
 class ParamError(ValueError):
-    """A model parameter name or value that cannot be used; the message names it."""
+    """A model parameter name or value that cannot be used; the message names it (and `name` holds it)."""
+
+    def __init__(self, message: str, name: str | None = None):
+        super().__init__(message)
+        self.name = name
 
 
 @dataclass(frozen=True)
@@ -274,7 +278,13 @@ def validate(profile, settings: dict) -> dict:
     for a, b in _EXCLUSIVE:
         if a in settings and b in settings:
             raise ParamError(f"{a} and {b} set the same model setting; give one")
-    return {name: lookup(name, profile).check(v) for name, v in settings.items()}
+    out = {}
+    for name, v in settings.items():
+        try:
+            out[name] = lookup(name, profile).check(v)
+        except ParamError as e:
+            raise ParamError(str(e), name) from None
+    return out
 
 
 def apply(profile, settings: dict):

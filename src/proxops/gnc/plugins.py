@@ -2,7 +2,8 @@
 
 A plugin file is an ordinary module that registers one or more controllers
 with ``@proxops.gnc.controllers.register("name", params=...)``. It is imported
-once per process under a private module name. Study workers receive the file's
+once per process under a private module name; a later file may register a
+name an earlier file did (the built-ins' names are taken). Study workers receive the file's
 text with each chunk, so a cluster's workers need only proxops (and whatever the
 plugin itself imports), not the file at the same path.
 """
@@ -54,7 +55,7 @@ def load(path: str | Path, source: str | None = None) -> list[str]:
             return _LOADED[key][1]
         for name in _LOADED[key][1]:  # the file changed: its new text replaces its controllers
             controllers.unregister(name)
-    before = set(controllers.available())
+    before = dict(controllers._REGISTRY)
     mod = types.ModuleType(f"proxops_plugin_{sha[:12]}")
     mod.__file__ = key
     sys.modules[mod.__name__] = mod  # dataclasses and pydantic resolve annotations through it
@@ -62,14 +63,18 @@ def load(path: str | Path, source: str | None = None) -> list[str]:
         exec(compile(text, key, "exec"), mod.__dict__)  # noqa: S102 - running the user's own file is the point
     except Exception as e:
         sys.modules.pop(mod.__name__, None)
-        for name in set(controllers.available()) - before:
+        for name in set(controllers._REGISTRY) - set(before):
             controllers.unregister(name)
         frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == key]
         where = f" (line {frames[-1].lineno})" if frames else ""
         raise PluginError(f"plugin {key} failed to import{where}: {type(e).__name__}: {e}") from None
-    names = sorted(set(controllers.available()) - before)
+    names = sorted(n for n, f in controllers._REGISTRY.items() if before.get(n) is not f)
     if not names:
         raise PluginError(f"plugin {key} registers no controller; decorate a factory with "
                           "@proxops.gnc.controllers.register(\"name\")")
+    for other, (_, other_names) in list(_LOADED.items()):  # a file whose names this one took over loads again when asked
+        if set(other_names) & set(names):
+            del _LOADED[other]
+    controllers._FROM_FILES.update(names)
     _LOADED[key] = (sha, names)
     return names

@@ -285,6 +285,11 @@ class StudySpec(_Frozen):
     def _known_archs(cls, v):
         from proxops.gnc import controllers, plugins
 
+        sources = {}
+        for i, a in enumerate(v):
+            if sources.setdefault(a.name, a.plugin) != a.plugin:
+                raise ValueError(f"archs.{i}.plugin: controller {a.name!r} would come from two files "
+                                 f"({sources[a.name] or 'built in'} and {a.plugin or 'built in'}); give it one")
         for i, a in enumerate(v):
             if a.plugin is not None:
                 try:

@@ -73,6 +73,8 @@ class Controller(Protocol):
 
 _REGISTRY: dict[str, Callable[[ControllerContext], Controller]] = {}
 _PARAMS: dict[str, type] = {}
+_FROM_FILES: set[str] = set()
+"""Names registered by plugin files (`proxops.gnc.plugins`): a later file may register them again."""
 
 
 def register(name: str, params: type | None = None):
@@ -85,9 +87,10 @@ def register(name: str, params: type | None = None):
         raise TypeError(f"controller {name!r}: params must be a dataclass or a pydantic model class, got {params!r}")
 
     def deco(factory):
-        if name in _REGISTRY:
+        if name in _REGISTRY and name not in _FROM_FILES:
             raise ValueError(f"controller {name!r} is already registered")
-        _REGISTRY[name] = factory
+        _REGISTRY[name] = factory  # a name a plugin file registered may be taken over by another file
+        _PARAMS.pop(name, None)
         if params is not None:
             _PARAMS[name] = params
         return factory
@@ -99,6 +102,7 @@ def unregister(name: str) -> None:
     """Remove the controller `name` (a plugin being reloaded)."""
     _REGISTRY.pop(name, None)
     _PARAMS.pop(name, None)
+    _FROM_FILES.discard(name)
 
 
 def _is_pydantic(cls) -> bool:
