@@ -258,3 +258,29 @@ def test_bad_spec_dict_errors_are_one_paragraph():
     with pytest.raises(SpecError) as e:
         from_dict({**DRAWN, "dispersions": {"laser_error": {"uniform": [0.1, 0.2], "normal": [0.1, 0.01]}}}, "file X")
     assert "dispersions.laser_error" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_dask_workers_run_a_plugin_from_the_shipped_text(tmp_path):
+    import dataclasses
+
+    from distributed import LocalCluster
+
+    plugin = write_plugin(tmp_path, "hop-d")
+    spec = from_dict({**DRAWN, "archs": [{"name": "hop-d", "plugin": str(plugin)}]})
+    tasks = runner.plan(spec)
+    elsewhere = str(tmp_path / "not-on-the-workers" / plugin.name)  # a path no worker can read
+    remote = [dataclasses.replace(t, cfg=dataclasses.replace(t.cfg, plugin=elsewhere)) for t in tasks]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        ex = executors.DaskExecutor(cluster=cluster)
+        try:
+            got = {name: rows for name, rows, _ in ex.map_unordered(runner.run_chunk, remote)}
+            broken = [dataclasses.replace(remote[0], plugin_source="import not_installed_anywhere\n")]
+            with pytest.raises(Exception, match="not_installed_anywhere"):
+                list(ex.map_unordered(runner.run_chunk, broken))
+        finally:
+            ex.close()
+    for t in tasks:
+        _, rows, _ = runner.run_chunk(t)
+        for col, vals in rows.items():
+            assert np.array_equal(got[t.name][col], vals), col
+    assert sum((got[t.name]["outcome_name"] == "docked").sum() for t in tasks) >= 6  # the plugin really flew

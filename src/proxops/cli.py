@@ -247,6 +247,7 @@ def study(
     import time as _time
 
     wall = _time.perf_counter()
+    from proxops.gnc.plugins import PluginError
     from proxops.study import store
 
     stopped = _StopSignals()
@@ -256,6 +257,9 @@ def study(
             runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
     except (store.StoreError, SpecError) as e:
         _fail(str(e))
+    except PluginError as e:  # a worker without what a plugin imports
+        _fail(f"a worker could not import a plugin: {e}. Install what the plugin imports on every worker; the finished "
+              "chunks are kept, so run the same command again.")
     except OSError as e:  # a full disk, a folder made read-only under us: a clean error, finished chunks kept
         _fail(f"option '--out': cannot write the study into {out}: {e.strerror or e} ({e.filename or out}). "
               "The finished chunks are kept; free the space or fix the folder and run the same command again.")
