@@ -39,7 +39,7 @@ def test_trajectory_file(tmp_path, suffix):
         cols = pq.read_table(path).column_names
     else:
         cols = path.read_text().splitlines()[0].replace('"', "").split(",")
-    assert cols[:8] == ["trial", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps"]
+    assert cols[:8] == ["trial_id", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps"]
     assert "est_x_m" in cols
 
 

@@ -246,7 +246,7 @@ def test_custom_study_with_trajectories_draws_each_label_speed(tmp_path):
     rows = {}
     for trial in (0, 8):  # the first trial of each label
         x = 2.54 - 0.02 * t
-        for k, v in {"trial": np.full(steps, trial), "t_s": t, "x_m": x, "y_m": np.zeros(steps), "z_m": np.zeros(steps),
+        for k, v in {"trial_id": np.full(steps, trial), "t_s": t, "x_m": x, "y_m": np.zeros(steps), "z_m": np.zeros(steps),
                      "vx_mps": np.full(steps, -0.02), "vy_mps": np.zeros(steps), "vz_mps": np.zeros(steps)}.items():
             rows.setdefault(k, []).append(v)
     traj = pa.table({k: np.concatenate(v) for k, v in rows.items()})

@@ -141,9 +141,9 @@ def test_sensor_dropouts_counted_and_trial_finishes():
 def test_trajectory_record():
     res = simulate(RunConfig(profile="paper", arch="deliberative", max_time_s=5.0), R0[:2], record=True)
     tr = res.trajectory
-    assert set(tr) >= {"trial", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "est_x_m"}
+    assert set(tr) >= {"trial_id", "t_s", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "est_x_m"}
     assert len(tr["t_s"]) == 2 * 51  # steps 0..49, and the final state at 5.0 s
-    first = tr["trial"] == 0
+    first = tr["trial_id"] == 0
     np.testing.assert_allclose(tr["x_m"][first][0], 2.54)
     np.testing.assert_array_equal(tr["x_m"][first][-1], res.r_final_lvlh_m[0, 0])
     assert tr["t_s"][first][-1] == pytest.approx(res.metrics["time_s"][0])

@@ -271,7 +271,7 @@ def test_replay_from_study_folder(tmp_path):
     })
     runner.run_study(spec, tmp_path / "s", executors.InlineExecutor())
     rows = {r["trial_id"]: r for r in store.read_trials(tmp_path / "s").to_pylist()}
-    stored_ids = set(store.connect(tmp_path / "s").execute("SELECT DISTINCT trial FROM trajectories").fetchnumpy()["trial"].tolist())
+    stored_ids = set(store.connect(tmp_path / "s").execute("SELECT DISTINCT trial_id FROM trajectories").fetchnumpy()["trial_id"].tolist())
     assert stored_ids == {2}  # first trial at (254, 127, 94)
     for trial in (2, 1):  # stored, then re-run from its seed
         track = from_study(tmp_path / "s", trial)

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 COLUMNS = (
-    "trial", "t_s",
+    "trial_id", "t_s",
     "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps",
     "est_x_m", "est_y_m", "est_z_m", "est_vx_mps", "est_vy_mps", "est_vz_mps",
     "dv_x_mps", "dv_y_mps", "dv_z_mps", "fire", "mode",
@@ -65,7 +65,7 @@ class Recorder:
         cat = [np.concatenate([p[j] for p in self._parts]) for j in range(11)]
         trial, step_, r, v, er, ev, dv, fire, mode, meas, dropout = cat
         order = np.lexsort((step_, trial))
-        out = {"trial": trial[order], "t_s": step_[order] * self.model.dt_s}
+        out = {"trial_id": trial[order], "t_s": step_[order] * self.model.dt_s}
         for prefix, a, names in (("", r, ("x_m", "y_m", "z_m")), ("", v, ("vx_mps", "vy_mps", "vz_mps")),
                                  ("est_", er, ("x_m", "y_m", "z_m")), ("est_", ev, ("vx_mps", "vy_mps", "vz_mps")),
                                  ("dv_", dv, ("x_mps", "y_mps", "z_mps"))):
@@ -90,7 +90,7 @@ def mode_labels(names, codes: np.ndarray) -> np.ndarray:
 
 def empty_columns() -> dict[str, np.ndarray]:
     out = {c: np.zeros(0) for c in COLUMNS}
-    out["trial"] = np.zeros(0, np.int64)
+    out["trial_id"] = np.zeros(0, np.int64)
     out["fire"] = np.zeros(0, bool)
     out["mode"] = out["dropout"] = np.zeros(0, dtype=object)
     return out
@@ -101,7 +101,7 @@ def run_metadata(cfg, seed: int, results) -> dict:
     from proxops.sim import OUTCOME_NAMES
 
     traj = results.trajectory
-    kept = set(np.unique(traj["trial"]).tolist()) if traj is not None else set()
+    kept = set(np.unique(traj["trial_id"]).tolist()) if traj is not None else set()
     trials = {}
     for i, tid in enumerate(results.trial_id.tolist()):
         if tid in kept:

@@ -56,14 +56,14 @@ def load_sample_trajectories(con, profile: str, ic_cm) -> dict:
         WITH firsts AS (
             SELECT arch, sensor, filter, min(trial_id) AS trial_id FROM trials
             WHERE profile = ? AND approach = 'rbar' AND {where_ic} {where_label}
-              AND trial_id IN (SELECT DISTINCT trial FROM trajectories)
+              AND trial_id IN (SELECT DISTINCT trial_id FROM trajectories)
             GROUP BY ALL)
-        SELECT f.arch, f.sensor, f.filter, j.* FROM trajectories j JOIN firsts f ON j.trial = f.trial_id
-        ORDER BY j.trial, j.t_s
+        SELECT f.arch, f.sensor, f.filter, j.* FROM trajectories j JOIN firsts f ON j.trial_id = f.trial_id
+        ORDER BY j.trial_id, j.t_s
     """
     res = con.execute(q, [profile, x, y, z]).fetchnumpy()
     out = {}
-    if len(res["trial"]) == 0:
+    if len(res["trial_id"]) == 0:
         return out
     keys = list(zip(res["arch"], res["sensor"], res["filter"]))
     for key in dict.fromkeys(keys):
@@ -325,11 +325,11 @@ def load_label_trajectories(con, view: str, profile: str, approach: str, sensor:
         WITH firsts AS (
             SELECT label, min(trial_id) AS trial_id FROM {view}
             WHERE profile = ? AND approach = ? AND sensor = ? AND filter = ?
-              AND trial_id IN (SELECT DISTINCT trial FROM trajectories)
+              AND trial_id IN (SELECT DISTINCT trial_id FROM trajectories)
             GROUP BY label)
         SELECT f.label, t.x0_m AS r0x, t.y0_m AS r0y, t.z0_m AS r0z, j.*
-        FROM trajectories j JOIN firsts f ON j.trial = f.trial_id JOIN {view} t ON t.trial_id = f.trial_id
-        ORDER BY j.trial, j.t_s
+        FROM trajectories j JOIN firsts f ON j.trial_id = f.trial_id JOIN {view} t ON t.trial_id = f.trial_id
+        ORDER BY j.trial_id, j.t_s
     """
     res = con.execute(q, [profile, approach, sensor, filt]).fetchnumpy()
     labels = np.asarray(res["label"]).astype(str)

@@ -240,7 +240,7 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
             if traj is not None:
                 rel = f"{store.TRAJECTORIES}/{name}.parquet"
                 write_table(traj, out / rel)
-                entry["trajectories"] = store.describe_file(out, rel, len(traj["trial"]))
+                entry["trajectories"] = store.describe_file(out, rel, len(traj["trial_id"]))
             rel = f"{store.TRIALS}/{name}.parquet"
             write_table(rows, out / rel)
             ids = rows["trial_id"]

@@ -27,7 +27,7 @@ from proxops.cli_options import (
 
 def view(
     trajectory: Path | None = typer.Argument(None, help="Replay a study folder's trial (with --trial), or a trajectory file (Parquet or CSV, from `proxops run --trajectory`: its run options come from the file); omit for a live trial."),
-    trial: int = typer.Option(0, min=0, help="Trial to replay (its `trial` column) or the live trial's number."),
+    trial: int = typer.Option(0, min=0, help="Trial to replay (its `trial_id`) or the live trial's number."),
     profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile."),
     arch: str | None = typer.Option(None, help="Controller architecture (default deliberative, or the one --controller registers)."),
     controller: Path | None = typer.Option(None, "--controller", help="A Python file that registers your controller(s)."),

@@ -84,9 +84,9 @@ class TrialTrack:
 
 def from_columns(cols: dict, trial: int, cfg: RunConfig, mode_names, outcome: str, end_time_s: float) -> TrialTrack:
     """The track of `trial` from trajectory columns (`proxops.trajectory.COLUMNS`)."""
-    sel = np.flatnonzero(np.asarray(cols["trial"]) == trial)
+    sel = np.flatnonzero(np.asarray(cols["trial_id"]) == trial)
     if sel.size == 0:
-        have = np.unique(np.asarray(cols["trial"]))
+        have = np.unique(np.asarray(cols["trial_id"]))
         raise KeyError(f"trial {trial} is not in the trajectory (it has trials {have[:10].tolist()}{'...' if have.size > 10 else ''})")
     sel = sel[np.argsort(np.asarray(cols["t_s"])[sel], kind="stable")]
 
@@ -223,7 +223,7 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
     cfg = group.cfg
     stored = None
     if store.has_view(con, "trajectories"):
-        stored = con.execute("SELECT * FROM trajectories WHERE trial = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
+        stored = con.execute("SELECT * FROM trajectories WHERE trial_id = ? ORDER BY t_s", [int(trial)]).fetchnumpy()
     if stored is not None and len(stored["t_s"]):
         names = Model.build(cfg).mode_names
         return from_columns(stored, trial, cfg, names, row["outcome_name"], row["time_s"])
