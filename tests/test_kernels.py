@@ -111,3 +111,28 @@ def test_dominant_behaviour_kernel_equals_argmax():
     w[::97, 3] = np.nan  # numpy's argmax: the first NaN wins
     assert reactive._dominant is not reactive._dominant_numpy
     np.testing.assert_array_equal(reactive._dominant_numpy(w), reactive._dominant(w))
+
+
+@pytest.mark.parametrize("masked", [False, True])
+def test_diagnostics_kernel_equals_numpy(masked):
+    from proxops import sim
+
+    assert sim._track is not sim._track_numpy
+    g = np.random.default_rng(3)
+    n = 4000
+    port, axis = np.array([0.127, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
+    r = port + g.normal(size=(n, 3)) * g.choice([0.05, 0.5, 5.0], size=(n, 1))  # far, near and at the port
+    v = g.normal(size=(n, 3)) * 0.02
+    closest = np.abs(g.normal(size=n)) * 2.0
+    step = g.integers(0, 100, n)
+    vmax = np.where(g.random(n) < 0.5, 0.0, np.abs(g.normal(size=n)) * 0.02)
+    cone = g.integers(0, 5, n)
+    running = g.random(n) < 0.7 if masked else None
+    args = (r, v, port, axis, np.cos(np.radians(30.0)), 1.0, 1.0, step + 1, running, closest, step, vmax, cone)
+    a, b = sim._track_numpy(*args), sim._track(*args)
+    for x, y in zip(a, b):
+        np.testing.assert_array_equal(x, y)
+    assert (a[0] < closest).any() and (a[2] > vmax).any() and (a[3] > cone).any()  # each output changed somewhere
+    far = r * 100.0  # nobody near the port: speed and cone arrays come back unchanged
+    c = sim._track(far, v, port, axis, 0.5, 1.0, 1.0, step + 1, running, closest, step, vmax, cone)
+    assert c[2] is vmax and c[3] is cone

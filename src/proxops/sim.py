@@ -485,39 +485,63 @@ def _outside_cone(model: Model, rel: np.ndarray, d: np.ndarray) -> np.ndarray:
 
 
 def _track_numpy(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, closest, closest_step, vmax, n_cone):
-    """Closest approach, speed near the port and cone violations, updated with the new truth (plain numpy path)."""
+    """Closest approach, speed near the port and cone violations, updated with the new truth (plain numpy path).
+
+    The last two change only while a trial is near the port; otherwise their arrays are returned as they were.
+    """
     rel = r - port
-    d = l2(rel)
+    d2 = (rel[:, 0] * rel[:, 0] + rel[:, 1] * rel[:, 1]) + rel[:, 2] * rel[:, 2]
+    closer = d2 < closest * closest
+    reach = max(near_m, cone_range)
+    near_any = d2 <= reach * reach
+    if running is not None:
+        closer &= running
+        near_any &= running
+    closest, closest_step = np.where(closer, np.sqrt(d2), closest), np.where(closer, k_next, closest_step)
+    if not near_any.any():
+        return closest, closest_step, vmax, n_cone
+    d = np.sqrt(d2)
     along = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
-    closer = d < closest
     near = d <= near_m
     outside = (d <= cone_range) & (along < d * cone_cos)
     if running is not None:
-        closer &= running
         near &= running
         outside &= running
-    speed = l2(v)
-    return (np.where(closer, d, closest), np.where(closer, k_next, closest_step),
-            np.where(near, np.maximum(vmax, speed), vmax), n_cone + outside)
+    return closest, closest_step, np.where(near, np.maximum(vmax, l2(v)), vmax), n_cone + outside
 
 
 def _make_track_numba():
     import numba
 
+    # the numpy path's arithmetic in the same order, so both give identical bits
     @numba.njit(cache=True, nogil=True)
-    def kernel(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, all_running, closest, closest_step, vmax, n_cone,
-               o_closest, o_step, o_vmax, o_cone):  # pragma: no cover - compiled
-        # the numpy path's arithmetic in the same order, so both give identical bits
+    def closest_kernel(r, port, k_next, running, all_running, closest, closest_step, reach2, o_closest, o_step):  # pragma: no cover
+        near_any = False
         for i in range(r.shape[0]):
+            a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
+            d2 = (a0 * a0 + a1 * a1) + a2 * a2
+            c = closest[i]
             run = all_running or running[i]
+            if run and d2 < c * c:
+                o_closest[i], o_step[i] = np.sqrt(d2), k_next[i]
+            else:
+                o_closest[i], o_step[i] = c, closest_step[i]
+            if run and d2 <= reach2:
+                near_any = True
+        return near_any
+
+    @numba.njit(cache=True, nogil=True)
+    def near_kernel(r, v, port, axis, cone_cos, cone_range, near_m, running, all_running, vmax, n_cone,
+                    o_vmax, o_cone):  # pragma: no cover - compiled
+        for i in range(r.shape[0]):
             a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
             d = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
             along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
-            o_closest[i], o_step[i], o_vmax[i], o_cone[i] = closest[i], closest_step[i], vmax[i], n_cone[i]
-            if run and d < closest[i]:
-                o_closest[i], o_step[i] = d, k_next[i]
+            run = all_running or running[i]
+            o_vmax[i], o_cone[i] = vmax[i], n_cone[i]
             if run and d <= near_m:
-                s = np.sqrt((v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1]) + v[i, 2] * v[i, 2])
+                b0, b1, b2 = v[i, 0] * v[i, 0], v[i, 1] * v[i, 1], v[i, 2] * v[i, 2]
+                s = np.sqrt((b0 + b1) + b2)
                 if s > vmax[i]:
                     o_vmax[i] = s
             if run and d <= cone_range and along < d * cone_cos:
@@ -525,10 +549,14 @@ def _make_track_numba():
 
     def track(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, closest, closest_step, vmax, n_cone):
         n = r.shape[0]
-        out = (np.empty(n), np.empty(n, np.int64), np.empty(n), np.empty(n, np.int64))
         mask = np.ones(0, np.bool_) if running is None else running
-        kernel(r, v, port, axis, cone_cos, cone_range, near_m, k_next, mask, running is None, closest, closest_step, vmax, n_cone, *out)
-        return out
+        o_closest, o_step = np.empty(n), np.empty(n, np.int64)
+        reach = max(near_m, cone_range)
+        if not closest_kernel(r, port, k_next, mask, running is None, closest, closest_step, reach * reach, o_closest, o_step):
+            return o_closest, o_step, vmax, n_cone
+        o_vmax, o_cone = np.empty(n), np.empty(n, np.int64)
+        near_kernel(r, v, port, axis, cone_cos, cone_range, near_m, mask, running is None, vmax, n_cone, o_vmax, o_cone)
+        return o_closest, o_step, o_vmax, o_cone
 
     return track
 
