@@ -16,7 +16,7 @@ LATERAL, CLOSING = 0, 1
 class LateralFirstParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
-    lateral_gain_per_s: float = Field(0.05, gt=0, description="lateral speed per metre of lateral offset")
+    lateral_gain_per_s: float = Field(0.1, gt=0, description="lateral speed per metre of lateral offset")
     max_lateral_speed_mps: float = Field(0.02, gt=0)
     approach_speed_mps: float = Field(0.015, gt=0, le=0.0254, description="closing speed along the docking axis")
     corridor_m: float = Field(0.05, gt=0, description="lateral offset below which the closing starts")
