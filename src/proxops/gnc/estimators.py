@@ -1,13 +1,22 @@
-"""Position estimators: the paper's per-axis random-walk Kalman filter, and pass-through.
+"""Position estimators: the paper's per-axis random-walk Kalman filter, pass-through, and the registry.
 
 An estimator is a frozen object with two pure batched methods::
 
     init_memory(n_trials) -> dict[str, ndarray]
     update(memory, meas: MeasurementBatch) -> dict[str, ndarray]   # a new dict
 
+and, where it models the dynamics, two optional hooks the navigator calls::
+
+    predict(memory) -> dict          # after each step's CW propagation of the mean
+    burn(memory, dv_reported) -> dict  # after each reported burn is added to the velocity
+
 ``memory["x_m"]`` is the position estimate (n_trials, 3), NaN until the first
-fix, and ``memory["started"]`` its validity. `ESTIMATORS` is the registry by
-name.
+fix, and ``memory["started"]`` its validity; ``update`` receives navigation's
+whole memory (``v_mps`` included). A fused batch (``meas.parts`` not empty)
+carries one batch per sensor; its own fields are the most precise valid part per
+trial, which is what `PassThrough` holds; `RandomWalkKalman` and
+`proxops.gnc.cw_kalman.CWKalman` fuse every valid part in turn, each with its own
+variance. `ESTIMATORS` is the registry by name.
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops.gnc.cw_kalman import CWKalman
 from proxops.units import IN_M
 
 
@@ -60,6 +70,9 @@ class RandomWalkKalman:
         processed like every later one; this reading reproduces the paper's
         filtered rows (Tables II-III) better than skipping that first update.
         """
+        parts = getattr(meas, "parts", ())
+        if parts:  # a fused batch: one predict, then each part's update with its own variance
+            return self._update_parts(mem, parts)
         z_m, valid = meas.r_lvlh_m, meas.valid
         first = (valid & ~mem["started"])[:, None]
         started = mem["started"] | valid
@@ -73,10 +86,34 @@ class RandomWalkKalman:
         p = np.where(upd, (1.0 - k) * p, p)
         return {**mem, "x_m": x, "p_m2": p, "started": started}
 
+    def _update_parts(self, mem: dict, parts) -> dict:
+        """One filter call fusing several measurement parts: initialise on the first valid one,
+        predict once, then update with every valid part in order (sequential scalar updates)."""
+        started, x, p = mem["started"], mem["x_m"], mem["p_m2"]
+        valid_any = np.zeros_like(started)
+        for part in parts:  # the prior: the first valid part of a trial that had no fix
+            first = (part.valid & ~started & ~valid_any)[:, None]
+            x = np.where(first, part.r_lvlh_m, x)
+            p = np.where(first, self.p0_m2, p)
+            valid_any = valid_any | part.valid
+        started = started | valid_any
+        p = np.where(started[:, None], p + self.q_m2, p)
+        for part in parts:
+            upd = (started & part.valid)[:, None]
+            r = np.where(upd, part.sigma_m, 0.0) ** 2 if self.use_reported_sigma else self.r_m2
+            k = p / (p + r)
+            x = np.where(upd, x + k * (np.where(upd, part.r_lvlh_m, 0.0) - x), x)
+            p = np.where(upd, (1.0 - k) * p, p)
+        return {**mem, "x_m": x, "p_m2": p, "started": started}
+
 
 @dataclass(frozen=True)
 class PassThrough:
-    """No filter: the estimate is the latest valid measurement (held through dropouts)."""
+    """No filter: the estimate is the latest valid measurement (held through dropouts).
+
+    Of a fused batch it holds the batch's own fields: per trial, the valid part with the
+    smallest stated variance.
+    """
 
     name: str = "none"
 
@@ -102,5 +139,7 @@ class EstimatorEntry:
 ESTIMATORS: dict[str, EstimatorEntry] = {
     "none": EstimatorEntry("no filter: the latest valid measurement", lambda profile: PassThrough()),
     "kalman": EstimatorEntry("the paper's per-axis random-walk Kalman filter (the profile's tuning)", lambda profile: profile.kalman),
+    "cw-kalman": EstimatorEntry("6-state Kalman filter of position and velocity on the CW model (physical profile)",
+                                CWKalman.for_profile),
 }
 """The estimator registry by name. `Profile.estimator`, the CLI choices and study validation use it."""

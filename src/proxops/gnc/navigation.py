@@ -23,6 +23,12 @@ class Navigator:
     position only to dead-reckon the velocity until the first fix; controllers
     never see it.
 
+    An estimator that models the dynamics (`proxops.gnc.cw_kalman.CWKalman`) holds
+    position and velocity together: the navigator still propagates the mean and
+    adds the reported burns as above, and calls the estimator's optional
+    ``predict(memory)`` after each propagation and ``burn(memory, dv)`` after each
+    burn for its covariance; its ``update`` corrects both ``x_m`` and ``v_mps``.
+
     Memory (per trial): the estimator's arrays (``x_m`` is the position
     estimate, ``started`` its validity) plus ``v_mps`` and ``prior_m``. Every
     method is pure: it returns a new memory dict.
@@ -31,6 +37,8 @@ class Navigator:
     def __init__(self, estimator, n_radps: float, dt_s: float):
         self.estimator = estimator
         self._phi_t = stm(n_radps, dt_s).T.copy()  # transposed for row batches
+        self._predict = getattr(estimator, "predict", None)
+        self._burn = getattr(estimator, "burn", None)
 
     def init_memory(self, r0_lvlh_m: np.ndarray, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
         mem = self.estimator.init_memory(v0_lvlh_mps.shape[0])
@@ -42,10 +50,10 @@ class Navigator:
         """Feed one measurement batch (for the trials in `mem`) to the estimator."""
         return self.estimator.update(mem, meas)
 
-    @staticmethod
-    def burn(mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
-        """Add a reported velocity change to the dead-reckoned velocity."""
-        return {**mem, "v_mps": mem["v_mps"] + dv_reported_lvlh_mps}
+    def burn(self, mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
+        """Add a reported velocity change to the dead-reckoned velocity (and its uncertainty, where modelled)."""
+        mem = {**mem, "v_mps": mem["v_mps"] + dv_reported_lvlh_mps}
+        return mem if self._burn is None else self._burn(mem, dv_reported_lvlh_mps)
 
     @staticmethod
     def state(mem: dict, t_s, step, r_plan=None) -> NavState:
@@ -58,6 +66,10 @@ class Navigator:
 
     def propagate(self, mem: dict) -> dict:
         """Predict the position estimate and dead-reckon the velocity over one dt (CW transition)."""
+        mem = self._propagate_mean(mem)
+        return mem if self._predict is None else self._predict(mem)
+
+    def _propagate_mean(self, mem: dict) -> dict:
         if mem["started"].all():  # the common case: every trial has its fix (no prior to carry)
             r_new, v_new = cw6(mem["x_m"], mem["v_mps"], self._phi_t)
             return {**mem, "v_mps": v_new, "x_m": r_new}

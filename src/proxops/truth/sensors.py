@@ -18,6 +18,8 @@ import numpy as np
 from proxops.rng import Stream
 from proxops.units import IN_M
 
+_SQRT3 = float(np.sqrt(3.0))
+
 
 class Dropout(IntEnum):
     """Why a measurement is missing (0 = valid)."""
@@ -42,12 +44,26 @@ class MeasurementBatch:
     sigma_m : (n_trials, 3) the sensor's stated 1-sigma noise per axis, computed from the
         measurement itself (never from the truth): estimators may weigh by it.
     reason : (n_trials,) int8 `Dropout` code, 0 where valid.
+    sigma_rel : (n_trials, 3) or None
+        Where the noise has a part proportional to the position: its relative 1-sigma per
+        axis, so that ``sigma_m^2 = sigma_abs^2 + (sigma_rel * r_lvlh_m)^2``. Evaluated at
+        the measured position, that part grows with the measurement's own error and a
+        filter weighing by it leans toward small readings; an estimator may evaluate it at
+        its own predicted position instead (`proxops.gnc.cw_kalman`). None: no such part.
+    parts : tuple of MeasurementBatch
+        A fused batch (several sensors measuring at once, `FusedSensor`): one batch per
+        sensor, in the sensor's order. The batch's own fields are then, per trial, those of
+        the valid part with the smallest stated variance (``sum(sigma_m^2)``; the first on a
+        tie): valid where any part is, with the first part's reason where none is. Empty
+        for a single sensor.
     """
 
     r_lvlh_m: np.ndarray
     valid: np.ndarray
     sigma_m: np.ndarray
     reason: np.ndarray
+    sigma_rel: np.ndarray | None = None
+    parts: tuple = ()
 
 
 class Sensor(Protocol):
@@ -58,12 +74,13 @@ class Sensor(Protocol):
     def measure(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, stream: Stream, step: int) -> MeasurementBatch: ...
 
 
-def _batch(r: np.ndarray, sigma: np.ndarray, dropped: np.ndarray | None = None, reason: int = Dropout.RANDOM):
+def _batch(r: np.ndarray, sigma: np.ndarray, dropped: np.ndarray | None = None, reason: int = Dropout.RANDOM,
+           sigma_rel: np.ndarray | None = None):
     n = r.shape[0]
     if dropped is None:
-        return MeasurementBatch(r, np.ones(n, bool), sigma, np.zeros(n, np.int8))
+        return MeasurementBatch(r, np.ones(n, bool), sigma, np.zeros(n, np.int8), sigma_rel)
     r = np.where(dropped[:, None], np.nan, r)
-    return MeasurementBatch(r, ~dropped, sigma, np.where(dropped, np.int8(reason), np.int8(0)))
+    return MeasurementBatch(r, ~dropped, sigma, np.where(dropped, np.int8(reason), np.int8(0)), sigma_rel)
 
 
 @dataclass(frozen=True)
@@ -102,9 +119,65 @@ class LaserSensor:
         # variance of the product of the two uniform steps, to first order, stated from what the
         # sensor measured (a sensor does not know the true position it errs from)
         sigma = np.sqrt(self.abs_error_m**2 / 3.0 + (r * self.rel_error) ** 2 / 3.0)
+        # the multiplicative step's share, for estimators that evaluate it at their own prediction
+        sigma_rel = np.broadcast_to(self.rel_error / _SQRT3, r.shape)
         if np.any(self.dropout_prob > 0.0):  # settings may be (n, 1) per-trial columns (`proxops.params`)
-            return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < np.reshape(self.dropout_prob, -1))
-        return _batch(r, sigma)
+            return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < np.reshape(self.dropout_prob, -1), sigma_rel=sigma_rel)
+        return _batch(r, sigma, sigma_rel=sigma_rel)
+
+
+def fuse_batches(parts: tuple[MeasurementBatch, ...]) -> MeasurementBatch:
+    """One batch carrying every part (`MeasurementBatch.parts`); its own fields are, per trial, the
+    valid part with the smallest stated variance (the first on a tie), or the first part where none is valid."""
+    if not parts:
+        raise ValueError("a fused measurement needs at least one part")
+    best = parts[0]
+    r, sigma, valid, reason = best.r_lvlh_m, best.sigma_m, best.valid, best.reason
+    rel = best.sigma_rel
+    var = np.where(valid, _total_variance(best), np.inf)
+    for part in parts[1:]:
+        v = np.where(part.valid, _total_variance(part), np.inf)
+        take = part.valid & (v < var)
+        col = take[:, None]
+        r, sigma = np.where(col, part.r_lvlh_m, r), np.where(col, part.sigma_m, sigma)
+        if rel is not None or part.sigma_rel is not None:
+            rel = np.where(col, _rel_or_zero(part), _rel_or_zero(best) if rel is None else rel)
+        var, valid = np.where(take, v, var), valid | part.valid
+    reason = np.where(valid, np.int8(0), reason).astype(np.int8)
+    return MeasurementBatch(r, valid, sigma, reason, rel, tuple(parts))
+
+
+def _total_variance(b: MeasurementBatch) -> np.ndarray:
+    s2 = np.where(b.valid[:, None], b.sigma_m, 0.0) ** 2
+    return s2[:, 0] + s2[:, 1] + s2[:, 2]
+
+
+def _rel_or_zero(b: MeasurementBatch) -> np.ndarray:
+    return np.zeros_like(b.sigma_m) if b.sigma_rel is None else b.sigma_rel
+
+
+@dataclass(frozen=True)
+class FusedSensor:
+    """Several sensors measuring at once: each is read every time the measurement is due.
+
+    `measure` returns a fused `MeasurementBatch` (`fuse_batches`) whose `parts` are the
+    sensors' own batches, each with its own stated noise and dropouts; a filter fuses the
+    valid parts in turn (`proxops.gnc.estimators`). Every part reads the trial's sensor
+    stream: the camera draws nothing from it, so the laser's noise in ``laser+camera`` is
+    exactly its noise alone (common random numbers). Two noisy parts would draw the same
+    numbers; give such a pair distinct streams before fusing them.
+
+    Attributes
+    ----------
+    sensors : tuple of Sensor
+    name : str
+    """
+
+    sensors: tuple
+    name: str = "fused"
+
+    def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        return fuse_batches(tuple(s.measure(r_lvlh_m, v_lvlh_mps, stream, step) for s in self.sensors))
 
 
 @dataclass(frozen=True)
@@ -163,3 +236,8 @@ def _camera(name: str):
 
 register_sensor("camera", "rendered camera images, markers detected with OpenCV (range from marker size)")(_camera("camera"))
 register_sensor("camera-pnp", "rendered camera images, pose from cv2.solvePnP on the five markers")(_camera("camera-pnp"))
+
+
+@register_sensor("laser+camera", "the laser and the camera each time a measurement is due, fused in the filter")
+def _laser_camera(profile, camera_target=None):
+    return FusedSensor((profile.laser, _camera("camera")(profile, camera_target)), name="laser+camera")
