@@ -21,7 +21,7 @@ import numpy as np
 
 from proxops.cw import MU_EARTH_M3PS2, mean_motion
 from proxops.truth.imu import MemsIMU
-from proxops.truth.sensors import LaserSensor
+from proxops.truth.sensors import FusedSensor, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster
 from proxops.units import IN_M
 
@@ -128,8 +128,12 @@ def _min_impulse_set(p, v):
 # ---- per-trial application onto the components of a batch (values are (n, 1) columns)
 def _laser_parts(**fields):
     def apply(parts, col):
-        if isinstance(parts["sensor"], LaserSensor):
-            parts = {**parts, "sensor": replace(parts["sensor"], **{k: f(col) for k, f in fields.items()})}
+        sensor, values = parts["sensor"], {k: f(col) for k, f in fields.items()}
+        if isinstance(sensor, LaserSensor):
+            parts = {**parts, "sensor": replace(sensor, **values)}
+        elif isinstance(sensor, FusedSensor):  # laser+camera: its laser part
+            inner = tuple(replace(s, **values) if isinstance(s, LaserSensor) else s for s in sensor.sensors)
+            parts = {**parts, "sensor": replace(sensor, sensors=inner)}
         return parts
 
     return apply
