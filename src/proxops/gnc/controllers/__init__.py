@@ -201,4 +201,4 @@ def coast(n: int, hold: int = 1) -> Command:
     return Command(np.zeros((n, 3)), np.zeros(n, bool), np.full(n, hold, np.int64), np.zeros(n, np.int8))
 
 
-from proxops.gnc.controllers import deliberative, glideslope, lqr, none, reactive, reactive_axis  # noqa: E402,F401  (registers the built-ins)
+from proxops.gnc.controllers import deliberative, glideslope, hybrid, lqr, none, reactive, reactive_axis  # noqa: E402,F401  (registers the built-ins)
