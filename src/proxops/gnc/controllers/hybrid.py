@@ -151,7 +151,7 @@ class Hybrid:
         d_port = l2(r - cor.port)
         limit = np.clip(p.speed_gain_per_s * d_port, p.port_speed_mps, p.approach_speed_mps)
         speed = l2(v)
-        limited = ok & (speed > limit)
+        limited = ok & (speed > limit * (1.0 + 1e-9))  # the plan's own cap at the approach speed is not a firing
         v = v * np.where(limited, limit / np.maximum(speed, 1e-300), 1.0)[:, None]
 
         mode = np.where(keepout, KEEPOUT, np.where(path, PATH, np.where(limited, LIMIT,
