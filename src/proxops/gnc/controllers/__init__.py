@@ -98,6 +98,15 @@ def register(name: str, params: type | None = None):
     return deco
 
 
+def _as_sequence(annotation, value):
+    """A TOML array (list) or a stored setting (tuple) as the sequence type the field declares."""
+    if isinstance(value, (list, tuple)):
+        origin = typing.get_origin(annotation) or annotation
+        if origin in (list, tuple):
+            return origin(value)
+    return value
+
+
 def unregister(name: str) -> None:
     """Remove the controller `name` (a plugin being reloaded)."""
     _REGISTRY.pop(name, None)
@@ -147,10 +156,11 @@ def resolve_params(name: str, base, settings: dict):
         raise ValueError(f"controller {name!r} has no parameter {unknown[0]!r}; its parameters: {', '.join(fields)}")
     import pydantic
 
-    values = {**start, **dict(freeze_params(settings))}  # strict: true is not a number, "5" not a float
+    values = {**start, **settings}  # strict: true is not a number, "5" not a float
     if not dataclasses.is_dataclass(model):
         try:
-            return model.model_validate(values, strict=True)
+            fields = model.model_fields
+            return model.model_validate({k: _as_sequence(fields[k].annotation, v) for k, v in values.items()}, strict=True)
         except pydantic.ValidationError as e:
             first = e.errors()[0]
             where = ".".join(str(x) for x in first["loc"])
@@ -160,15 +170,15 @@ def resolve_params(name: str, base, settings: dict):
     checked = {}
     for k, v in values.items():
         try:
-            checked[k] = pydantic.TypeAdapter(hints[k]).validate_python(v, strict=True)
+            checked[k] = pydantic.TypeAdapter(hints[k]).validate_python(_as_sequence(hints[k], v), strict=True)
         except pydantic.ValidationError as e:
             first = e.errors()[0]
             inner = "".join(f"[{x}]" for x in first["loc"])
             raise ValueError(f"controller {name!r} parameter {k + inner!r}: {first['msg']} (got {v!r})") from None
     try:
         return model(**checked)
-    except (ValueError, TypeError) as e:
-        raise ValueError(f"controller {name!r} parameters rejected: {e}") from None
+    except Exception as e:  # the model's own checks (its __post_init__)
+        raise ValueError(f"controller {name!r} parameters rejected: {type(e).__name__}: {e}") from None
 
 
 def _load_entry_points() -> None:

@@ -8,6 +8,7 @@ port; Act then coasts for the burn's duration before sensing again.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -45,6 +46,15 @@ class DeliberativeParams:
     """Paper profile: a burn lasts as many steps as the float loop takes; else round(T / dt)."""
     approach_speed_mps: float | None = None
     """Physical profile: plan over max(burn time, distance / approach speed) and cap the speed there."""
+
+    def __post_init__(self):
+        if not 0 < self.final_approach_m <= self.closing_m < math.inf:
+            raise ValueError("need 0 < final_approach_m <= closing_m (finite), "
+                             f"got {self.final_approach_m} and {self.closing_m}")
+        if len(self.burn_time_s) != 3 or not all(0 < t < math.inf for t in self.burn_time_s):
+            raise ValueError(f"burn_time_s needs three positive finite times (homing, closing, final approach), got {self.burn_time_s}")
+        if self.approach_speed_mps is not None and not 0 < self.approach_speed_mps < math.inf:
+            raise ValueError(f"approach_speed_mps must be positive and finite, got {self.approach_speed_mps}")
 
 
 

@@ -7,6 +7,7 @@ weights are in inches, as the paper's constants assume.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -29,6 +30,13 @@ class ReactiveParams:
     gaussian_as_coded: bool = False
     """Paper profile: the authors' ``exp(-d^2 / 2 * sigma^2)`` (= exp(-2 d^2) for sigma = 2)
     instead of eq. (7)'s ``exp(-d^2 / (2 sigma^2))``."""
+
+    def __post_init__(self):
+        if not 0 < self.a < 1:
+            raise ValueError(f"a (eq. 6 base) must lie in (0, 1), got {self.a}")
+        for name in ("b", "sigma_in", "unit_speed_mps"):
+            if not 0 < getattr(self, name) < math.inf:
+                raise ValueError(f"{name} must be positive and finite, got {getattr(self, name)}")
 
 
 
