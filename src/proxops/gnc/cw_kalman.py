@@ -174,8 +174,8 @@ def fuse_position(x_m, v_mps, p, started, z_m, sigma_m, valid, sigma_rel=None):
     ``R = (sigma_m^2 - (sigma_rel z)^2) + (sigma_rel x_pred)^2``. Evaluated at the
     measurement, it is larger exactly when the reading errs outward, so the filter
     would weigh outward errors less than inward ones and its estimate would creep
-    toward the origin (with the laser's 10 % step, by about 2/3 % of the range per
-    fix, several standard deviations after a few hundred fixes); the prediction does
+    toward the origin (with the laser's 10 % step, by about 2/3 % of the range,
+    several standard deviations after a few hundred fixes); the prediction does
     not depend on this fix's noise. The first fix has no prediction and uses the
     stated variance.
 
