@@ -11,8 +11,8 @@ next waypoint ``rho(m T / N)``; the last one targets the port itself.
 
 Here the line is the docking axis. A trial that starts off the axis first transfers
 to the corridor's entry point at its own range along the axis ("align"), then flies
-the glideslope. After the planned pulses a trial that has not docked keeps closing
-on the port at the terminal rate ("terminal").
+the glideslope. From the last pulse on, the trial re-aims every terminal period, closing at the terminal
+rate: each re-aim targets the axis point ``c`` times the period closer ("terminal").
 
 This module also holds `Corridor`, the docking-axis geometry the corridor-tracking
 controllers (`lqr`, `hybrid`) share.
@@ -94,8 +94,8 @@ class GlideslopeParams:
     """A start closer than this to the docking axis begins the glideslope at once, m."""
     sense_s: float = 1.0
     """Between pulses the controller senses (and coasts) this often, s."""
-    terminal_period_s: float = 10.0
-    """After the last pulse, a trial not yet docked re-aims at the port this often, s."""
+    terminal_period_s: float = 5.0
+    """After the last pulse, a trial not yet docked re-aims this often (and regains the axis in that time), s."""
 
     def __post_init__(self):
         for name in ("slope_per_s", "final_rate_mps", "align_speed_mps", "align_min_s", "sense_s", "terminal_period_s"):
@@ -172,8 +172,10 @@ class Glideslope:
         nominal_leg_s = duration / p.n_pulses
         wp = np.where(pulse + 1 >= p.n_pulses, 0.0,
                       glideslope_range(rho0, p.slope_per_s, p.final_rate_mps, (pulse + 1) * nominal_leg_s))
-        term_steps = self.steps(np.maximum(p.terminal_period_s, np.abs(rho) / p.final_rate_mps))
-        rho_target = np.where(start_align, rho, np.where(gliding, wp, 0.0))
+        # Terminal: close at c along the axis and regain the axis within one re-aim period.
+        term_steps = self.steps(p.terminal_period_s)
+        term_rho = np.maximum(rho - p.final_rate_mps * term_steps * self.ctx.dt_s, 0.0)
+        rho_target = np.where(start_align, rho, np.where(gliding, wp, term_rho))
         leg_steps = np.where(start_align, align_steps, np.where(gliding, pulse_steps, term_steps))
         v_des = targeting_velocity(self.ctx.n_radps, leg_steps * self.ctx.dt_s, r, cor.point(rho_target))
         fire = start_align | gliding | terminal
@@ -181,8 +183,9 @@ class Glideslope:
         pulse = np.where(gliding, pulse + 1, pulse)
         ended = gliding & (pulse >= p.n_pulses)
         phase = np.where(ended, TERMINAL, phase).astype(np.int8)
-        period = np.where(start_align, align_steps,
-                          np.where(gliding, pulse_steps, self.steps(p.terminal_period_s)))
+        # the last pulse's leg is already flown with terminal re-aims: they catch the drift a bias in the
+        # dead-reckoned velocity builds up over a whole leg, where it would miss the port
+        period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps, term_steps))
         next_pulse = np.where(fire, nav.step + period, next_pulse)
         sense = self.steps(p.sense_s)
         hold = np.where(nav.valid, np.clip(next_pulse - nav.step, 1, sense), 1)
