@@ -100,6 +100,11 @@ def test_the_query_example_pairs_every_label_with_deliberative(small_study):
     query = runpy.run_path(str(EXAMPLES / "comparison" / "query.py"))
     rows = {r[0]: r for r in query["paired_differences"](str(out))}
     assert set(rows) == LABELS - {"deliberative"}
-    n_docked_deliberative = store.connect(out).execute(
-        "SELECT count(*) FROM trials WHERE label = 'deliberative' AND outcome_name = 'docked'").fetchone()[0]
-    assert all(r[1] == n_docked_deliberative for r in rows.values())
+    con = store.connect(out)
+    for label, (_, pairs, fuel, _, capture) in rows.items():
+        both = con.execute("""SELECT count(*), avg(b.fuel_l1_mps - a.fuel_l1_mps) * 100 FROM trials a JOIN trials b USING (draw_id)
+                              WHERE a.label = 'deliberative' AND b.label = ? AND a.outcome_name = 'docked'
+                              AND b.outcome_name = 'docked'""", [label]).fetchone()
+        assert pairs == both[0] and fuel == pytest.approx(both[1])
+        own = con.execute("SELECT avg((outcome_name = 'docked')::INT) FROM trials WHERE label = ?", [label]).fetchone()[0]
+        assert capture == pytest.approx(own)

@@ -78,7 +78,7 @@ def test_every_issue_named_parameter_is_listed_with_unit_and_meaning():
     for name in ("mean_motion_radps", "altitude_km", "dt_s", "max_time_s", "laser_error", "thruster_error", "min_impulse_mps",
                  "max_dv_per_axis_mps", "imu_vrw_mps_per_sqrt_s", "capture_radius_m", "contact_speed_max_mps",
                  "keepout_radius_m", "approach_cone_deg", "kalman_q_m2", "camera_centroid_sigma_px"):
-        assert rows[name]["unit"] is not None and rows[name]["meaning"], name
+        assert rows[name]["unit"] and rows[name]["meaning"] and rows[name]["range"].startswith(("[", "(")), name
     assert rows["capture_radius_m"]["value"] == pytest.approx(0.01)
     paper = {r["name"] for r in json.loads(cli.invoke(app, ["params", "--profile", "paper", "--json"]).output)}
     assert "capture_l1_m" in paper and "capture_radius_m" not in paper  # each profile lists what its models have
@@ -284,3 +284,59 @@ def test_dask_workers_run_a_plugin_from_the_shipped_text(tmp_path):
         for col, vals in rows.items():
             assert np.array_equal(got[t.name][col], vals), col
     assert sum((got[t.name]["outcome_name"] == "docked").sum() for t in tasks) >= 6  # the plugin really flew
+
+
+def test_profiles_given_on_the_command_line_are_checked_like_the_files_own(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**DRAWN, "dispersions": {"max_dv_per_axis_mps": {"uniform": [0.01, 0.02]}}}))
+    res = cli.invoke(app, ["study", str(study), "--out", str(tmp_path / "out"), "--profile", "paper"])
+    assert res.exit_code == 2 and "dispersions.max_dv_per_axis_mps" in flat(res.output), res.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_two_names_for_one_laser_setting_are_refused_in_dispersions():
+    both = {"laser_error": {"uniform": [0.05, 0.1]}, "laser_abs_error_m": {"uniform": [0.001, 0.002]}}
+    with pytest.raises(SpecError, match="laser_error and laser_abs_error_m"):
+        from_dict({**DRAWN, "dispersions": both})
+    with pytest.raises(params.ParamError, match="same model setting"):
+        simulate(RunConfig(sensor="laser"), R0, params={"laser_error": [0.1], "laser_rel_error": [0.1]})
+
+
+def test_a_plugin_controller_must_name_its_file_in_every_entry(tmp_path):
+    two = tmp_path / "two.py"
+    two.write_text(PLUGIN.replace("{name}", "alpha-x") + PLUGIN.replace("{name}", "beta-x").replace("HopParams", "HopParams2"))
+    spec = {**DRAWN, "archs": [{"name": "alpha-x", "plugin": str(two)}, {"name": "beta-x"}]}
+    with pytest.raises(SpecError, match="archs.1.plugin"):
+        from_dict(spec)
+
+
+@pytest.mark.parametrize("body,words", [
+    ("import sys\nsys.exit(0)\n", "SystemExit"),
+    (PLUGIN.replace("{name}", "hop-f").replace("    p = ctx.params or HopParams()", "    raise RuntimeError('no fuel')"),
+     "cannot be built"),
+])
+def test_plugins_that_exit_or_whose_factory_fails_exit_2_before_writing(tmp_path, body, words):
+    (tmp_path / "bad.py").write_text(body)
+    name = "hop-f" if "hop-f" in body else "whatever"
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**DRAWN, "archs": [{"name": name, "plugin": "bad.py"}]}))
+    res = cli.invoke(app, ["study", str(study), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2 and words in flat(res.output), res.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_list_parameters_validate_from_toml_arrays(tmp_path):
+    from proxops.gnc import controllers
+
+    assert controllers.resolve_params("deliberative", None, {"burn_time_s": [4, 1, 0.5]}).burn_time_s == (4.0, 1.0, 0.5)
+    with pytest.raises(ValueError, match=r"burn_time_s"):
+        controllers.resolve_params("deliberative", None, {"burn_time_s": [4, 1]})
+    with pytest.raises(ValueError, match="approach_speed_mps must be positive"):
+        controllers.resolve_params("deliberative", None, {"approach_speed_mps": -0.01})
+
+
+def test_settings_that_make_docking_impossible_are_refused():
+    with pytest.raises(params.ParamError, match="reaches the docking port"):
+        profiles.PHYSICAL.with_params({"keepout_radius_m": 0.2})
+    with pytest.raises(params.ParamError, match="could never fire"):
+        profiles.PHYSICAL.with_params({"min_impulse_mps": 0.5})

@@ -210,7 +210,7 @@ def study(
             bad = [p for p in names if p not in PROFILES]
             if bad or not names:
                 _fail(f"option '--profile': unknown profile(s) {bad or profile!r}; available: {', '.join(PROFILES)}.")
-            spec = spec.with_profiles(names)
+            spec = spec.with_profiles(names, f"{name} with --profile {profile}")
         if chunk_trials is not None:
             spec = spec.model_copy(update={"chunk_trials": chunk_trials})
         if scheduler_file is not None and not scheduler_file.is_file():

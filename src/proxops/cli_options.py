@@ -197,7 +197,11 @@ def check_run(cfg, r0, trials: int, record: bool = False) -> None:
     try:
         model = Model.build(cfg)
     except ValueError as e:
+        if "steps" not in str(e):
+            raise typer.BadParameter(str(e), param_hint="'--set'") from None
         raise typer.BadParameter(str(e), param_hint="'--max-time' / '--dt'") from None
+    except Exception as e:  # a controller's own factory refusing (a plugin's, say)
+        raise typer.BadParameter(f"controller {cfg.arch!r} cannot be built: {type(e).__name__}: {e}", param_hint="'--arch'") from None
     need = trials * BYTES_PER_TRIAL + (trials * (model.max_steps + 1) * BYTES_PER_RECORDED_STEP if record else 0)
     have = available_memory_bytes()
     if need > have // 2:

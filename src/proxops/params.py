@@ -277,11 +277,17 @@ def _plain(v):
     return v if isinstance(v, bool) else float(v)
 
 
+def check_exclusive(names) -> None:
+    """Refuse two names that set the same model setting (e.g. mean_motion_radps and altitude_km)."""
+    names = set(names)
+    for a, b in _EXCLUSIVE:
+        if a in names and b in names:
+            raise ParamError(f"{a} and {b} set the same model setting; give one", b)
+
+
 def validate(profile, settings: dict) -> dict:
     """The settings, each checked against `profile` (ParamError naming the first bad one)."""
-    for a, b in _EXCLUSIVE:
-        if a in settings and b in settings:
-            raise ParamError(f"{a} and {b} set the same model setting; give one")
+    check_exclusive(settings)
     out = {}
     for name, v in settings.items():
         try:
@@ -292,9 +298,18 @@ def validate(profile, settings: dict) -> dict:
 
 
 def apply(profile, settings: dict):
-    """`profile` with `settings` ({name: value}) applied, validated."""
+    """`profile` with `settings` ({name: value}) applied, validated (each alone, then together)."""
     for name, v in validate(profile, settings).items():
         profile = PARAMS[name].set(profile, v)
+    port_m = math.hypot(*profile.port_lvlh_m)
+    if profile.keepout_radius_m is not None and profile.keepout_radius_m >= port_m and "keepout_radius_m" in settings:
+        raise ParamError(f"keepout_radius_m = {profile.keepout_radius_m:g} m reaches the docking port ({port_m:g} m from the "
+                         "CW origin): no trial could dock", "keepout_radius_m")
+    th = profile.thruster
+    top = getattr(th, "max_dv_per_burn_mps", None) or getattr(th, "max_speed_l1_mps", None)
+    if ("min_impulse_mps" in settings or "max_dv_per_axis_mps" in settings) and _min_impulse_get(profile) > top:
+        raise ParamError(f"min_impulse_mps = {_min_impulse_get(profile):g} m/s exceeds the largest burn ({top:g} m/s): "
+                         "the thrusters could never fire", "min_impulse_mps")
     return profile
 
 

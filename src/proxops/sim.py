@@ -387,9 +387,11 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     if draws.shape != (n,):
         raise ValueError(f"draw_ids must have shape ({n},), got {draws.shape}")
     trial_params = {}
-    for name, vals in (params or {}).items():
+    if params:
         from proxops import params as model_params
 
+        model_params.check_exclusive(params)
+    for name, vals in (params or {}).items():
         p = model_params.check_dispersible(name, model.profile)
         vals = np.asarray(vals, dtype=np.float64)
         if vals.shape != (n,):
@@ -456,6 +458,8 @@ def _decide(model: Model, r, v, steps, next_due, outcome, collision, running) ->
                 why[at(hard)] = Collision.HARD_CONTACT
                 why[at(keepout)] = Collision.KEEPOUT
             out[at(docked)] = _DOCKED
+            if hit is not None:
+                why[at(docked)] = Collision.NONE
     if steps.size and steps.max() >= model.max_steps:
         late = (steps >= model.max_steps) & (out == _RUNNING)
         if running is not None:

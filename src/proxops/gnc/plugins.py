@@ -61,8 +61,9 @@ def load(path: str | Path, source: str | None = None) -> list[str]:
     sys.modules[mod.__name__] = mod  # dataclasses and pydantic resolve annotations through it
     try:
         exec(compile(text, key, "exec"), mod.__dict__)  # noqa: S102 - running the user's own file is the point
-    except Exception as e:
+    except (Exception, SystemExit) as e:  # a plugin's sys.exit() must not end proxops
         sys.modules.pop(mod.__name__, None)
+        _LOADED.pop(key, None)
         for name in set(controllers._REGISTRY) - set(before):
             controllers.unregister(name)
         frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == key]

@@ -209,11 +209,11 @@ def _camera_characterisation(root: Path) -> Path | None:
 
 def dispersed_parameters(con) -> dict[str, dict[str, float]]:
     """{name: {"min", "max"}} of every ``param__<name>`` column of the trials (model parameters drawn per trial)."""
-    names = [r[0] for r in con.execute("DESCRIBE trials").fetchall() if r[0].startswith(PARAM_PREFIX)]
+    names = [r[0] for r in con.execute("DESCRIBE trials").fetchall() if r[0].startswith(store.PARAM_PREFIX)]
     if not names:
         return {}
     row = con.execute("SELECT " + ", ".join(f'min("{c}"), max("{c}")' for c in names) + " FROM trials").fetchone()
-    return {c[len(PARAM_PREFIX):]: {"min": float(row[2 * i]), "max": float(row[2 * i + 1])} for i, c in enumerate(names)}
+    return {c[len(store.PARAM_PREFIX):]: {"min": float(row[2 * i]), "max": float(row[2 * i + 1])} for i, c in enumerate(names)}
 
 
 def _group_samples(con, profile: str, approach: str, sensor: str, filt: str) -> dict[str, dict[str, np.ndarray]]:
@@ -234,7 +234,6 @@ def _group_samples(con, profile: str, approach: str, sensor: str, filt: str) -> 
     return out
 
 
-PARAM_PREFIX = "param__"
 """Trials columns of per-trial (dispersed) model parameters: ``param__<name>``."""
 CAPTURE_FIGURE_MAX_ICS = 6
 """With more initial conditions than this, the capture-rate figure pools them per label."""

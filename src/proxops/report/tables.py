@@ -270,6 +270,8 @@ def _default_builtins(study: dict | None) -> set[str]:
     no parameters); all of `PAPER_ARCHS` when no study spec is given."""
     if not study or "archs" not in study:
         return set(PAPER_ARCHS)
+    if study.get("model") or study.get("dispersions"):  # another model than the paper's: nothing to compare with
+        return set()
     out = set()
     for a in study["archs"]:
         if isinstance(a, str):

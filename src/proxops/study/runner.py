@@ -25,6 +25,7 @@ from proxops.io import write_table
 from proxops.sim import COLLISION_NAMES, OUTCOME_NAMES, RunConfig, simulate
 from proxops.study import store
 from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
+from proxops.study.store import PARAM_PREFIX
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,8 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
     size = chunk_trials or spec.chunk_trials
     record_ics = {tuple(ic) for ic in spec.trajectory_ics_cm}
     drawn = spec.ics.sampler != "grid"
+    every_id = spec.all_draw_ids()
+    every_value = spec.trial_params(every_id)  # drawn once for all cells (they share draw ids)
     tasks = []
     for g in groups(spec):
         ic_index = np.repeat(np.arange(len(g.ics_m)), g.trials_per_ic)
@@ -98,17 +101,14 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
         else:
             is_rec_ic = np.array([tuple(ic) in record_ics for ic in spec.initial_conditions_cm().tolist()])
             record = is_rec_ic[ic_index] & (rep < spec.trajectories_per_cell)
+        at = np.searchsorted(every_id, draw_ids)
         for start in range(0, g.n_trials, size):
             sl = slice(start, min(start + size, g.n_trials))
             name = f"chunk-{ids[sl][0]:09d}-{ids[sl][-1]:09d}"
+            values = {k: v[at[sl]] for k, v in every_value.items()}
             tasks.append(ChunkTask(name, g.cfg, g.label, spec.seed, ids[sl], draw_ids[sl], ic_index[sl], rep[sl],
-                                   g.ics_m[ic_index[sl]], g.v0_mps[ic_index[sl]], spec.trial_params(draw_ids[sl]),
-                                   record[sl], g.plugin_source))
+                                   g.ics_m[ic_index[sl]], g.v0_mps[ic_index[sl]], values, record[sl], g.plugin_source))
     return tasks
-
-
-PARAM_PREFIX = "param__"
-"""Trials-table columns holding each trial's value of a dispersed model parameter."""
 
 
 def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
@@ -181,6 +181,10 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
     if manifest is None and out.is_dir() and any(not store.is_own_file(p.name) for p in out.iterdir()):
         raise StudyFolderError(f"output folder {out} is not empty and holds no study manifest; choose another folder.")
     if manifest is not None:
+        try:
+            store.check_format(out, manifest)
+        except store.StoreError as e:
+            raise StudyFolderError(str(e)) from None
         if manifest["digest"] != spec.digest():
             raise StudyFolderError(
                 f"output folder {out} holds a different study ({manifest.get('study', {}).get('name')!r}, "
@@ -197,6 +201,7 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
         done = set(good)
         return manifest, [t for t in tasks if t.name not in done], bad
     manifest = {
+        "format": store.FORMAT,
         "digest": spec.digest(),
         "study": json.loads(spec.canonical_json()),
         "inputs": spec.input_hashes(),
@@ -308,6 +313,7 @@ def stored_trial(out: Path, trial_id: int, con=None) -> tuple[dict, Group]:
     if rec is None:
         raise KeyError(f"no trial {trial_id} in {out}")
     row = dict(zip(cols, rec))
+    store.check_format(out, manifest)
     _check_inputs(manifest)
     try:
         spec = from_dict(manifest["study"], f"manifest {out / store.MANIFEST}")

@@ -53,6 +53,7 @@ import json
 import re
 import tomllib
 import zlib
+from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -120,6 +121,9 @@ class SensorCell(_Frozen):
 
 SAMPLERS = ("grid", "uniform", "normal", "lhs", "sobol")
 
+MAX_SPEED_CM_S = 1e4
+"""The largest initial relative speed, cm/s (100 m/s, as `run --v0`); a velocity sigma may be a tenth of it."""
+
 MAX_STATES = 10_000_000
 """The most initial states a study may draw."""
 
@@ -151,7 +155,11 @@ class Ics(_Frozen):
     @field_validator("center_cm", "half_width_cm", "sigma_cm", "velocity_sigma_cm_s")
     @classmethod
     def _triples(cls, v, info):
-        return _triple(v, info.field_name, positive=info.field_name != "center_cm")
+        v = _triple(v, info.field_name, positive=info.field_name != "center_cm")
+        if info.field_name == "velocity_sigma_cm_s" and max(v) > MAX_SPEED_CM_S / 10:
+            raise ValueError(f"velocity_sigma_cm_s {v} would draw speeds beyond the {MAX_SPEED_CM_S / 100:g} m/s of a "
+                             "proximity operation")
+        return v
 
     @model_validator(mode="after")
     def _complete(self):
@@ -298,6 +306,10 @@ class StudySpec(_Frozen):
                     raise ValueError(f"archs.{i}.plugin: {e}") from None
                 if a.name not in names:
                     raise ValueError(f"archs.{i}.name: plugin {a.plugin} registers {', '.join(names)}, not {a.name!r}")
+        for i, a in enumerate(v):
+            if a.plugin is None and a.name in controllers._FROM_FILES:
+                raise ValueError(f"archs.{i}.plugin: {a.name!r} comes from a plugin file; give its plugin = \"FILE.py\" "
+                                 "here too, so that every worker loads it")
         known = controllers.available()
         bad = [a.name for a in v if a.name not in known]
         if bad:
@@ -357,6 +369,12 @@ class StudySpec(_Frozen):
         both = sorted(set(self.model) & set(self.dispersions))
         if both:
             raise ValueError(f"dispersions.{both[0]}: also set in [model]; a parameter is either set or dispersed")
+        try:
+            params.check_exclusive([*self.model, *self.dispersions])
+        except params.ParamError as e:
+            where = "dispersions" if e.name in self.dispersions else "model"
+            raise ValueError(f"{where}.{e.name}: {e}") from None
+        normal_draws = {}  # drawn once: the draws do not depend on the profile
         for name in self.profiles:
             base = profiles.get(name)
             try:
@@ -373,17 +391,26 @@ class StudySpec(_Frozen):
                 except params.ParamError as e:
                     raise ValueError(f"dispersions.{pname}: {e} ({name} profile)") from None
                 if disp.normal is not None:
-                    vals = disp.draw(self.seed, pname, self.all_draw_ids())
+                    if pname not in normal_draws:
+                        normal_draws[pname] = disp.draw(self.seed, pname, self.all_draw_ids())
+                    vals = normal_draws[pname]
                     bad = [x for x in vals.tolist() if not _accepts(p, x)]
                     if bad:
                         raise ValueError(f"dispersions.{pname}: {len(bad)} of the {vals.size} normal draws fall outside the "
                                          f"parameter's range {p.range_text} {p.unit} (e.g. {bad[0]:.4g}); use a smaller sigma "
                                          "or a uniform range")
+            port = profiles.APPROACH_PORTS_M[self.approach]
             for i, a in enumerate(self.archs):
                 try:
-                    controllers.resolve_params(a.name, prof.controller_params.get(a.name), a.params)
+                    p = controllers.resolve_params(a.name, prof.controller_params.get(a.name), a.params)
                 except ValueError as e:
                     raise ValueError(f"archs.{i}.params: {e}") from None
+                try:  # the factory itself may refuse a setting its model let through
+                    ctx = controllers.ControllerContext(prof.name, prof.n_radps, self.dt_s or prof.dt_s, port, p)
+                    controllers.make(a.name, ctx).init_memory(1)
+                except Exception as e:
+                    raise ValueError(f"archs.{i}: controller {a.name!r} cannot be built with these parameters in the "
+                                     f"{name} profile: {type(e).__name__}: {e}") from None
             dt = self.dt_s or prof.dt_s
             steps = (self.max_time_s or prof.max_time_s) / dt
             if steps > MAX_STEPS:
@@ -418,6 +445,10 @@ class StudySpec(_Frozen):
     # ---- derived
     def initial_conditions_cm(self) -> np.ndarray:
         """(n_states, 3) initial offsets (x, y, z cm): the grid in grid order, or the drawn states."""
+        return self._states_cm.copy()
+
+    @cached_property
+    def _states_cm(self) -> np.ndarray:  # drawn once per spec (validation and planning read it often)
         ics = self.ics
         if ics.sampler == "grid":
             g = self.grid
@@ -436,7 +467,7 @@ class StudySpec(_Frozen):
         return np.array([sig * np.random.default_rng([self.seed, _VELOCITY_TAG, i]).standard_normal(3) for i in range(n)])
 
     def all_draw_ids(self) -> np.ndarray:
-        """Every (state, repetition) draw id of the study."""
+        """Every (state, repetition) draw id of the study, sorted."""
         n = len(self.initial_conditions_cm())
         reps = max(c.trials for c in self.sensors)
         return (np.arange(n)[:, None] * REPS_STRIDE + np.arange(reps)[None, :]).ravel()
@@ -451,8 +482,9 @@ class StudySpec(_Frozen):
 
         return [(a, None if a.plugin is None else plugins.read(a.plugin)) for a in self.archs]
 
-    def with_profiles(self, profiles: list[str]) -> StudySpec:
-        return self.model_copy(update={"profiles": list(profiles)})
+    def with_profiles(self, profiles: list[str], source: str = "<dict>") -> StudySpec:
+        """The same study in other profiles, validated again (its settings must hold in each)."""
+        return from_dict({**self.model_dump(mode="json"), "profiles": list(profiles)}, source)
 
     def canonical_json(self) -> str:
         return json.dumps(self.model_dump(mode="json"), sort_keys=True)

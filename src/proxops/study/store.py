@@ -217,6 +217,21 @@ def completed_chunks(root: Path) -> set[str]:
     return set() if manifest is None else set(verify_chunks(root, manifest)[0])
 
 
+PARAM_PREFIX = "param__"
+"""Trials-table columns holding each trial's value of a dispersed model parameter."""
+
+FORMAT = 2
+"""The results format this proxops writes: 2 keys draws on draw ids and names trajectories' trial column trial_id."""
+
+
+def check_format(root: Path, manifest: dict) -> None:
+    """Refuse to resume or re-run a study folder written in an older results format (its draws were keyed differently)."""
+    if manifest.get("format", 1) != FORMAT:
+        raise StoreError(f"{Path(root) / MANIFEST} was written by an older proxops (results format {manifest.get('format', 1)}, "
+                         f"this version writes {FORMAT}); its trials cannot be resumed or re-run with this version. "
+                         "Its report still works; run the study again into a new folder to continue.")
+
+
 def connect(root: Path):
     """A DuckDB connection with views ``trials`` and ``trajectories`` over the study's verified chunk files.
 
@@ -240,7 +255,12 @@ def connect(root: Path):
     con.register("trials", ds.dataset(trial_files, format="parquet"))
     traj_files = [str(root / chunks[n]["trajectories"]["file"]) for n in good if chunks[n].get("trajectories")]
     if traj_files:
-        con.register("trajectories", ds.dataset(traj_files, format="parquet"))
+        traj = ds.dataset(traj_files, format="parquet")
+        if "trial_id" in traj.schema.names:
+            con.register("trajectories", traj)
+        else:  # an older folder's trajectories name the trial column `trial`
+            con.register("_trajectories_v1", traj)
+            con.execute("CREATE VIEW trajectories AS SELECT * EXCLUDE (trial), trial AS trial_id FROM _trajectories_v1")
     return con
 
 
