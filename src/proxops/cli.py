@@ -366,6 +366,101 @@ def rerun(
         raise typer.Exit(1)
 
 
+@app.command("tune")
+def tune_cmd(
+    arch: str = typer.Argument(..., help="The controller whose declared parameters are tuned."),
+    study: Path = typer.Option(..., "--study", help="The study file whose cells evaluate each candidate (its archs are ignored, "
+                               "except an entry for ARCH, whose plugin and params are the starting point)."),
+    out: Path = typer.Option(..., "--out", help="Tune folder (created; an existing one of the same tune resumes)."),
+    budget: int = typer.Option(200, min=1, max=1_000_000, help="Candidates to evaluate."),
+    objective: list[str] = typer.Option(["fuel", "time"], "--objective", help="What to minimise (repeatable): "
+                                        "fuel, fuel_l2, time, contact, burns."),
+    space: list[str] = typer.Option([], "--space", help="Search range NAME=LOW:HIGH (repeatable; default: half to twice "
+                                    "the starting value of every positive float parameter)."),
+    min_capture: float = typer.Option(1.0, min=0.0, max=1.0, help="Candidates must dock at least this share of their trials."),
+    holdout: float = typer.Option(0.3, min=0.01, max=0.9, help="Share of the study's initial states kept out of the search "
+                                  "for the final comparison."),
+    pop_size: int = typer.Option(20, min=2, max=10_000, help="Candidates per generation (NSGA-II population)."),
+    workers: int | None = typer.Option(None, min=1, help="Local worker processes (default: all cores)."),
+    scheduler: str | None = typer.Option(None, help="Dask scheduler address, e.g. tcp://HOST:8786."),
+    scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file."),
+) -> None:
+    """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
+    from proxops import tune as tuning
+    from proxops.gnc import controllers
+    from proxops.study import executors
+    from proxops.study.spec import ArchEntry, SpecError, load
+
+    try:
+        spec = load(study)
+    except SpecError as e:
+        _fail(str(e))
+    bad = [o for o in objective if o not in tuning.OBJECTIVES]
+    if bad:
+        _fail(f"option '--objective': unknown objective(s) {', '.join(bad)}; available: {', '.join(tuning.OBJECTIVES)}.")
+    if len(set(objective)) != len(objective):
+        _fail("option '--objective': an objective is given twice.")
+    base = next((a for a in spec.archs if a.name == arch and a.label is None), None)
+    base = base or next((a for a in spec.archs if a.name == arch), None)
+    if base is None and arch not in controllers.available():
+        _fail(f"argument 'ARCH': unknown controller {arch!r}; available: {', '.join(controllers.available())} "
+              f"(or list it with its plugin in the study's archs).")
+    if controllers.params_model(arch) is None:
+        _fail(f"argument 'ARCH': controller {arch!r} declares no parameter model, so it has nothing to tune.")
+    base = base or ArchEntry(name=arch)
+    prof = spec.profiles[0]
+    from proxops.profiles import PROFILES
+
+    preset = PROFILES[prof].controller_params.get(arch)
+    start = {**({k: getattr(preset, k) for k in tuning.numeric_fields(arch)} if preset is not None else {}), **base.params}
+    try:
+        box = tuning.parse_space(space, arch) if space else tuning.default_space(arch, start)
+        if not box:
+            raise tuning.TuneError(f"option '--space': {arch!r} has no positive float parameter to search; give "
+                                   "NAME=LOW:HIGH ranges")
+        tuning.split_states(spec, holdout)
+    except tuning.TuneError as e:
+        _fail(str(e))
+    if budget < pop_size:
+        _fail(f"option '--budget': {budget} is less than one generation (--pop-size {pop_size}).")
+    check_output_folder(out, "--out")
+    if out.is_dir() and any(out.iterdir()) and not (out / tuning.SETTINGS_FILE).exists():
+        _fail(f"option '--out': {out} is not empty and holds no tune; choose another folder.")
+    settings = tuning.TuneSettings(arch, spec, box, tuple(objective), min_capture, holdout, budget, pop_size, base)
+    try:
+        tuning._Store(out, settings)  # refuses a folder holding another tune before any work
+    except tuning.TuneError as e:
+        _fail(f"option '--out': {e}.")
+    executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    err.print(f"tune [bold]{arch}[/] on {escape(spec.name)}: {budget} candidates over "
+              + escape(", ".join(f"{k} [{a:g}, {b:g}]" for k, (a, b) in box.items())) + f" -> {out}", highlight=False)
+    prog = Progress(TextColumn("[bold]candidates"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                    TimeRemainingColumn(), console=err)
+    task = prog.add_task("tune", total=budget)
+    stopped, interrupted = _StopSignals(), False
+    try:
+        with stopped, prog:
+            result = tuning.tune(settings, out, executor, progress=lambda d, t: prog.update(task, completed=d, total=t))
+    except KeyboardInterrupt:
+        interrupted = True
+    except tuning.TuneError as e:
+        _fail(str(e))
+    finally:
+        executor.close(now=interrupted)
+    if interrupted:
+        err.print(f"interrupted ({stopped.name}); evaluations so far are kept in {out}. Run the same command to continue.")
+        raise typer.Exit(128 + stopped.signum)
+    con = Console()
+    t = Table("held-out states", "trials", "captured", *objective, title=f"{arch}: {result['n_evaluations']} candidates, "
+              f"{result['n_feasible']} feasible, {result['n_front']} on the front")
+    for h in result["held_out"]:
+        t.add_row(h["label"], str(h["n_trials"]), f"{h['capture_rate']:.1%}",
+                  *(f"{h[o]:.3f}" if h[o] < tuning.PENALTY else "-" for o in objective))
+    con.print(t)
+    where = f"{out / tuning.BEST_FILE}, " if result["best"] else "(no feasible candidate: no best.toml) "
+    err.print(f"wrote {where}{out / tuning.FRONT_FILE}, {out / tuning.REPORT_FILE}", highlight=False)
+
+
 @app.command("camera-errors")
 def camera_errors_cmd(
     out: Path = typer.Option(Path("camera-errors"), "--out", help="Folder for the figure (PNG) and the sweep (CSV)."),

@@ -129,7 +129,11 @@ def run_config(profile: ProfileName, arch: str | None, sensor: SensorName, filte
     for key, option, value in (("dt_s", "--dt", dt), ("max_time_s", "--max-time", max_time)):
         if key in model and value is not None:
             raise typer.BadParameter(f"{key} is given twice, as {option} and --set {key}=...; give it once", param_hint="'--set'")
-    if approach != "rbar" and sensor.value.startswith("camera"):
+    try:
+        PROFILES[profile.value].estimator(filter.value)
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="'--filter'") from None
+    if approach != "rbar" and "camera" in sensor.value:
         raise typer.BadParameter(f"the {sensor.value} sensor supports the R-bar approach only (its camera looks along -x)",
                                  param_hint="'--approach'")
     return RunConfig(profile=profile.value, arch=arch, sensor=sensor.value, filter=filter.value, dt_s=dt, max_time_s=max_time,

@@ -27,6 +27,7 @@ from proxops.report.tables import (
     paired_differences,
     paper_cells,
     paper_tables,
+    rankings,
     row_label,
 )
 from proxops.study import store
@@ -137,6 +138,22 @@ def _headline_html(cells: list[dict], show_ic: bool, show_arch: bool) -> str:
         ic = f"<td class='l'>{c['ic_label']}</td>" if show_ic else ""
         rows.append(f"<tr>{ic}{_label_cell(c, show_arch)}{_outcome_cells(c)}" + "".join(f"<td>{_mse(c, k)}</td>" for k in HEADLINE) + "</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
+
+
+def _ranking_html(rank: dict, pooled: bool) -> str:
+    """Labels in rank order (capture rate, then fuel), each metric's mean with its 95 % interval and its rank."""
+    titles = {"fuel_l1_cm_s": "fuel, L1 (cm/s)", "time_s": "time (s)", "contact_speed_l2_cm_s": "contact speed, L2 (cm/s)"}
+    head = ("<tr><th>rank</th><th class='l'>label</th><th>n</th><th>capture (95 % interval)</th>"
+            + "".join(f"<th>{t}: mean (95 % interval)</th>" for t in titles.values()) + "</tr>")
+    rows = []
+    for r in rank["rows"]:
+        cap = f"{r['capture_rate']:.0%} {_ci(r['capture_rate_ci95'])} <span class='meta'>#{r['capture_rate__rank']}</span>"
+        vals = "".join(f"<td>{_fmt(r[k])} {_ci(r[k + '__ci95'], pct=False) if r[k + '__ci95'] else ''} "
+                       f"<span class='meta'>#{r[k + '__rank']}</span></td>" for k in titles)
+        rows.append(f"<tr><td>{r['rank']}</td><td class='l'>{_esc(r['label'])}</td><td>{r['n_trials']}</td><td>{cap}</td>{vals}</tr>")
+    what = "pooled over every initial condition of the group" if pooled else "over the group's trials"
+    return (f"<p>Ranking, {what} (means over docked trials; #n: the label's rank in that column, 1 = best):</p>"
+            f"<table>{head}{''.join(rows)}</table>")
 
 
 def _distribution_html(cells: list[dict], show_ic: bool) -> str:
@@ -309,6 +326,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
     dispersed = is_dispersed(st)
     con = store.connect(root)
     cells = cell_stats(con, st)
+    ranked = {(r["profile"], r["approach"], r["sensor"], r["filter"]): r for r in rankings(con, st)}
     paired = paired_differences(con, st)
     tables = paper_tables(cells, st)
     n_rows = con.execute("SELECT count(*) FROM trials").fetchone()[0]
@@ -334,7 +352,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
         pairs_by_group.setdefault((p["profile"], p["approach"], p["sensor"], p["filter"]), []).append(p)
 
     camera_fig = None
-    if any(c["sensor"].startswith("camera") for c in cells):
+    if any("camera" in c["sensor"] for c in cells):
         camera_fig = _camera_characterisation(root)
 
     profiles = list(dict.fromkeys(c["profile"] for c in cells))
@@ -352,6 +370,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
         "tables": tables,
         "cells": cells,
         "paired": paired["pairs"],
+        "ranking": list(ranked.values()),
         "paired_note": paired["note"],
         "environment": manifest["environment"],
         "figures": figure_titles,
@@ -402,6 +421,9 @@ def build_report(root: Path) -> tuple[Path, Path]:
             show_arch = any(c["label"] != c["arch"] for c in gc)
             ic_text = "dispersed initial states" if dispersed else (f"IC {gc[0]['ic_label']} cm" if not show_ic else "per initial condition")
             parts.append(f"<h3>Comparison: {_esc(g[1])} approach, sensor {_esc(_sensor(gc[0]))}, {ic_text}</h3>")
+            rank = ranked.get(g[:4])
+            if rank is not None and len(rank["rows"]) > 1:
+                parts.append(_ranking_html(rank, pooled=show_ic))
             parts.append(_headline_html(gc, show_ic, show_arch))
             parts.append("<details><summary>distributions of every metric (sd, percentiles, max)</summary>"
                          + _distribution_html(gc, show_ic) + "</details>")

@@ -327,3 +327,57 @@ def paper_tables(cells: list[dict], study: dict | None = None) -> dict:
         if any(tabs.values()):
             out[profile] = tabs
     return out
+
+
+RANK_METRICS = (("fuel_l1_cm_s", "fuel_l1_mps", 100.0), ("time_s", "time_s", 1.0), ("contact_speed_l2_cm_s", "contact_speed_l2_mps", 100.0))
+"""What the ranking compares (lower is better), over docked trials, pooled over a group's initial conditions."""
+
+
+def rankings(con, study: dict | None = None) -> list[dict]:
+    """Per (profile, approach, sensor, filter): every label pooled over the group's initial conditions, ranked.
+
+    Each entry: the group's keys and ``rows``, one per label in rank order (capture rate, higher first; then
+    fuel), with ``capture_rate`` and its Wilson ``capture_rate_ci95``, each of `RANK_METRICS` as mean, ``__ci95``
+    (mean +- 1.96 standard errors) and ``__rank`` (1 = lowest; ``capture_rate__rank``: 1 = highest), and ``rank``.
+    """
+    prepare_trials(con, is_dispersed(study or {}))
+    docked = "outcome_name = 'docked'"
+    aggs = ", ".join(f"avg(CAST({col} AS DOUBLE) * {scale!r}) FILTER (WHERE {docked}) AS {key}, "
+                     f"stddev_samp(CAST({col} AS DOUBLE) * {scale!r}) FILTER (WHERE {docked}) AS {key}__sd"
+                     for key, col, scale in RANK_METRICS)
+    rel = con.execute(f"""SELECT profile, approach, sensor, filter, label, count(*) AS n_trials,
+                                 count(*) FILTER (WHERE {docked}) AS n_docked, {aggs}
+                          FROM {VIEW} GROUP BY ALL""")
+    names = [d[0] for d in rel.description]
+    groups: dict[tuple, list[dict]] = {}
+    for rec in rel.fetchall():
+        r = dict(zip(names, rec))
+        groups.setdefault((r["profile"], r["approach"], r["sensor"], r["filter"]), []).append(r)
+    out = []
+    for key in sorted(groups):
+        rows = groups[key]
+        for r in rows:
+            r["capture_rate"] = r["n_docked"] / r["n_trials"]
+            r["capture_rate_ci95"] = list(wilson_interval(r["n_docked"], r["n_trials"]))
+            for k, _, _ in RANK_METRICS:
+                mean, sd = _none_if_nan(r[k]), _none_if_nan(r.pop(k + "__sd"))
+                r[k] = mean
+                half = None if sd is None or r["n_docked"] < 2 else Z95 * sd / math.sqrt(r["n_docked"])
+                r[k + "__ci95"] = None if mean is None or half is None else [mean - half, mean + half]
+        _rank(rows, "capture_rate", reverse=True)
+        for k, _, _ in RANK_METRICS:
+            _rank(rows, k)
+        rows.sort(key=lambda r: (-r["capture_rate"], math.inf if r["fuel_l1_cm_s"] is None else r["fuel_l1_cm_s"]))
+        for i, r in enumerate(rows, 1):
+            r["rank"] = i
+        out.append({"profile": key[0], "approach": key[1], "sensor": key[2], "filter": key[3],
+                    "rows": [{k: v for k, v in r.items() if k not in ("profile", "approach", "sensor", "filter")} for r in rows]})
+    return out
+
+
+def _rank(rows: list[dict], key: str, reverse: bool = False) -> None:
+    """Dense ranks of `key` (1 = best; equal values share a rank; labels without a value rank last)."""
+    values = sorted({r[key] for r in rows if r[key] is not None}, reverse=reverse)
+    pos = {v: i + 1 for i, v in enumerate(values)}
+    for r in rows:
+        r[key + "__rank"] = pos.get(r[key], len(values) + 1)

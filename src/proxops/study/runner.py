@@ -66,15 +66,16 @@ class ChunkTask:
 
 
 def groups(spec: StudySpec) -> list[Group]:
-    ics_m = spec.initial_conditions_cm() / 100.0
     v0 = spec.initial_velocities_cm_s() / 100.0
     model = tuple(sorted(spec.model.items()))
     out, first = [], 0
     for profile in spec.profiles:
         for arch, source in spec.arch_configs():
             for cell in spec.sensors:
+                approach = spec.cell_approach(cell)
+                ics_m = spec.initial_conditions_cm(approach) / 100.0
                 cfg = RunConfig(profile=profile, arch=arch.name, sensor=cell.sensor, filter=cell.filter,
-                                dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=spec.approach,
+                                dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=approach,
                                 camera_target=spec.camera_target, params=model,
                                 arch_params=controllers.freeze_params(arch.params), plugin=arch.plugin)
                 g = Group(len(out), cfg, arch.key, source, ics_m, v0, cell.trials, first)
@@ -99,7 +100,7 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
         if drawn:  # the first states' first repetitions
             record = (ic_index < spec.trajectories_per_cell) & (rep == 0)
         else:
-            is_rec_ic = np.array([tuple(ic) in record_ics for ic in spec.initial_conditions_cm().tolist()])
+            is_rec_ic = np.array([tuple(ic) in record_ics for ic in spec.initial_conditions_cm(g.cfg.approach).tolist()])
             record = is_rec_ic[ic_index] & (rep < spec.trajectories_per_cell)
         at = np.searchsorted(every_id, draw_ids)
         for start in range(0, g.n_trials, size):

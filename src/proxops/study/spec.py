@@ -108,6 +108,8 @@ class SensorCell(_Frozen):
     sensor: str
     filter: str = "none"
     trials: int = Field(gt=0, le=10_000_000)
+    approach: Literal["rbar", "vbar"] | None = None
+    """This cell's approach (None: the study's); the grid turns with it, drawn states do not."""
 
     @field_validator("filter")
     @classmethod
@@ -352,7 +354,7 @@ class StudySpec(_Frozen):
         if self.max_time_s is not None and not np.isfinite(self.max_time_s):
             raise ValueError("max_time_s must be finite")
         for what, items in (("profiles", self.profiles), ("archs (labels)", [a.key for a in self.archs]),
-                            ("sensors", [(c.sensor, c.filter) for c in self.sensors])):
+                            ("sensors", [(c.sensor, c.filter, self.cell_approach(c)) for c in self.sensors])):
             dup = sorted({str(x) for x in items if items.count(x) > 1})
             if dup:
                 raise ValueError(f"{what} lists {', '.join(dup)} more than once (its trials would be pooled)")
@@ -399,8 +401,13 @@ class StudySpec(_Frozen):
                         raise ValueError(f"dispersions.{pname}: {len(bad)} of the {vals.size} normal draws fall outside the "
                                          f"parameter's range {p.range_text} {p.unit} (e.g. {bad[0]:.4g}); use a smaller sigma "
                                          "or a uniform range")
-            port = profiles.APPROACH_PORTS_M[self.approach]
-            for i, a in enumerate(self.archs):
+            for i, c in enumerate(self.sensors):
+                try:  # a filter a profile's navigation cannot run
+                    prof.estimator(c.filter)
+                except ValueError as e:
+                    raise ValueError(f"sensors.{i}.filter: {e}") from None
+            for i, a, approach in ((i, a, ap) for ap in self.approaches() for i, a in enumerate(self.archs)):
+                port = profiles.APPROACH_PORTS_M[approach]
                 try:
                     p = controllers.resolve_params(a.name, prof.controller_params.get(a.name), a.params)
                 except ValueError as e:
@@ -428,13 +435,16 @@ class StudySpec(_Frozen):
         if n_chunks > MAX_CHUNKS:
             raise ValueError(f"chunk_trials = {self.chunk_trials} makes {n_chunks:,} chunks, over the cap of {MAX_CHUNKS:,}; "
                              "use larger chunks (results do not depend on the chunk size)")
-        cameras = [c.sensor for c in self.sensors if c.sensor.startswith("camera")]
-        if cameras and self.approach != "rbar":
-            raise ValueError(f"sensors: the {cameras[0]} sensor supports the R-bar approach only (its camera looks along -x)")
+        for i, c in enumerate(self.sensors):
+            if "camera" in c.sensor and self.cell_approach(c) != "rbar":
+                raise ValueError(f"sensors.{i}: the {c.sensor} sensor supports the R-bar approach only (its camera looks along -x)")
         if self.ics.sampler != "grid" and self.trajectory_ics_cm:
             raise ValueError("trajectory_ics_cm: drawn initial states store the trajectories of the first "
                              "trajectories_per_cell states; remove trajectory_ics_cm")
-        cells = {tuple(ic) for ic in self.initial_conditions_cm().tolist()} if self.ics.sampler == "grid" else set()
+        cells = set()
+        if self.ics.sampler == "grid":
+            for approach in self.approaches():
+                cells |= {tuple(ic) for ic in self.initial_conditions_cm(approach).tolist()}
         for ic in self.trajectory_ics_cm:
             if not all(np.isfinite(ic)):
                 raise ValueError(f"trajectory_ics_cm: {ic} must hold finite numbers")
@@ -443,20 +453,27 @@ class StudySpec(_Frozen):
         return self
 
     # ---- derived
-    def initial_conditions_cm(self) -> np.ndarray:
-        """(n_states, 3) initial offsets (x, y, z cm): the grid in grid order, or the drawn states."""
-        return self._states_cm.copy()
+    def initial_conditions_cm(self, approach: str | None = None) -> np.ndarray:
+        """(n_states, 3) initial offsets (x, y, z cm): the grid in grid order for `approach` (default: the
+        study's), or the drawn states (the same for every approach)."""
+        if self.ics.sampler != "grid":
+            return self._drawn_cm.copy()
+        g, approach = self.grid, approach or self.approach
+        rows = []
+        for a, lat, cross in itertools.product(g.approach_cm, g.lateral_cm, g.cross_cm):
+            rows.append((a, lat, cross) if approach == "rbar" else (lat, a, cross))
+        return np.array(rows, dtype=np.float64)
 
     @cached_property
-    def _states_cm(self) -> np.ndarray:  # drawn once per spec (validation and planning read it often)
-        ics = self.ics
-        if ics.sampler == "grid":
-            g = self.grid
-            rows = []
-            for a, lat, cross in itertools.product(g.approach_cm, g.lateral_cm, g.cross_cm):
-                rows.append((a, lat, cross) if self.approach == "rbar" else (lat, a, cross))
-            return np.array(rows, dtype=np.float64)
-        return _draw_positions(ics, self.seed)
+    def _drawn_cm(self) -> np.ndarray:  # drawn once per spec (validation and planning read it often)
+        return _draw_positions(self.ics, self.seed)
+
+    def cell_approach(self, cell: SensorCell) -> str:
+        return cell.approach or self.approach
+
+    def approaches(self) -> list[str]:
+        """The approaches the study's cells use."""
+        return sorted({self.cell_approach(c) for c in self.sensors})
 
     def initial_velocities_cm_s(self) -> np.ndarray:
         """(n_states, 3) initial velocities (cm/s): zero, or N(0, velocity_sigma_cm_s) per state from (seed, state index)."""
@@ -593,6 +610,14 @@ _PAPER_GRID = Grid(approach_cm=list(GRID_X_CM), lateral_cm=list(GRID_Y_CM), cros
 _NONCAMERA = [SensorCell(sensor="exact", trials=100), SensorCell(sensor="laser", trials=100), SensorCell(sensor="laser", filter="kalman", trials=100)]
 _CAMERA = [SensorCell(sensor="camera", trials=10), SensorCell(sensor="camera", filter="kalman", trials=10)]
 _ARCHS = ["deliberative", "reactive"]
+_ARCHITECTURES = ["deliberative", "reactive", "hybrid", "reactive-axis", "glideslope", "lqr"]
+_ARCHITECTURE_CELLS = [
+    *(SensorCell(sensor=s, filter=f, trials=n, approach=a) for a in ("rbar", "vbar")
+      for s, f, n in (("exact", "none", 1), ("laser", "none", 2), ("laser", "cw-kalman", 2))),
+    SensorCell(sensor="laser+camera", filter="cw-kalman", trials=1, approach="rbar"),
+]
+"""The `architectures` study's cells: both grids with the exact sensor, the laser and the laser with the 6-state
+filter; the R-bar grid also with laser and camera fused."""
 
 
 def builtin(name: str) -> StudySpec:
@@ -613,13 +638,15 @@ def builtin(name: str) -> StudySpec:
         ),
         "paper-camera": lambda: spec(name="paper-camera", sensors=_CAMERA, chunk_trials=10),
         "paper-full": lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA),
+        "architectures": lambda: StudySpec(name="architectures", archs=_ARCHITECTURES, grid=_PAPER_GRID,
+                                           sensors=_ARCHITECTURE_CELLS, chunk_trials=27),
     }
     if name not in studies:
         raise SpecError(f"unknown study {name!r}: not a file, and not a built-in study ({', '.join(studies)}).")
     return studies[name]()
 
 
-BUILTIN = ("paper", "paper-vbar", "quick", "paper-camera", "paper-full")
+BUILTIN = ("paper", "paper-vbar", "quick", "paper-camera", "paper-full", "architectures")
 
 
 def resolve(name_or_file: str) -> StudySpec:

@@ -294,7 +294,7 @@ class SceneViewer:
             self._port_labels = gui.add_checkbox("Labels at the port", initial_value=False, hint="Docking port and ruler labels (on with the port close-up)")
             self._port_labels.on_update(lambda _: self._set_port_labels(self._port_labels.value))
         self._camera_feed = None
-        if cfg.sensor.startswith("camera"):
+        if "camera" in cfg.sensor:
             with gui.add_folder("Inspector camera"):
                 handle = gui.add_image(np.zeros((CAMERA_VIEW_PX[1], CAMERA_VIEW_PX[0], 3), np.uint8), label="lights on", format="jpeg")
             self._camera_feed = _CameraFeed(handle, cfg.camera_target)

@@ -1,0 +1,84 @@
+"""`proxops tune`: a small search that resumes, writes its outputs, holds states out, and refuses bad settings."""
+
+import json
+import tomllib
+
+import pyarrow.parquet as pq
+import pytest
+from typer.testing import CliRunner
+
+from proxops.cli import app
+from proxops.study.spec import from_dict
+from toml_helpers import to_toml
+
+cli = CliRunner()
+
+STUDY = {
+    "name": "tune-small", "seed": 3, "profiles": ["physical"], "archs": ["reactive"],
+    "grid": {"approach_cm": [254.0, 762.0], "lateral_cm": [0.0, 127.0], "cross_cm": [94.0]},
+    "sensors": [{"sensor": "exact", "trials": 1}],
+}
+ARGS = ["--budget", "8", "--pop-size", "4", "--workers", "1", "--space", "a=0.9:0.99", "--space", "b=5:20"]
+
+
+def flat(output: str) -> str:
+    return " ".join(output.translate({ord(c): " " for c in "│╭╮╰╯─"}).split())
+
+
+@pytest.fixture()
+def study(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text(to_toml(STUDY))
+    return path
+
+
+def test_a_tune_writes_its_front_best_entry_and_report_and_resumes(tmp_path, study):
+    out = tmp_path / "t"
+    res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
+    assert res.exit_code == 0, res.output
+    front = pq.read_table(out / "front.parquet").to_pylist()
+    assert len(front) == 8 and {"a", "b", "fuel", "time", "capture_rate", "on_front"} <= set(front[0])
+    assert all(0.9 <= r["a"] <= 0.99 and 5 <= r["b"] <= 20 for r in front)
+    on = [r for r in front if r["on_front"]]
+    assert on and all(r["feasible"] for r in on)
+    for r in on:  # no evaluated feasible candidate dominates a front member
+        assert not any(o["feasible"] and o["fuel"] <= r["fuel"] and o["time"] <= r["time"]
+                       and (o["fuel"] < r["fuel"] or o["time"] < r["time"]) for o in front)
+    best = tomllib.loads((out / "best.toml").read_text())["archs"][0]
+    assert best["name"] == "reactive" and best["params"]["a"] == min((r for r in front if r["feasible"]),
+                                                                     key=lambda r: r["fuel"])["a"]
+    spec = from_dict({**STUDY, "archs": [best]})  # the entry loads in any study
+    assert spec.archs[0].label == "reactive-tuned"
+    summary = json.loads((out / "tune.json").read_text())["result"]
+    held = set(summary["held_out_states"])
+    assert held and len(held) < 4  # some of the four states were held out of the search
+    assert [h["label"] for h in summary["held_out"]] == ["starting settings", "tuned"]
+    assert "Pareto front" in (out / "tune.html").read_text()
+
+    again = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
+    assert again.exit_code == 0, again.output
+    assert pq.read_table(out / "front.parquet").to_pylist() == front  # replayed from the stored evaluations
+    more = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out),
+                            *[x if x != "8" else "12" for x in ARGS]])
+    assert more.exit_code == 0, more.output
+    grown = pq.read_table(out / "front.parquet").to_pylist()
+    assert len(grown) == 12 and grown[:8] == [r | {"on_front": g["on_front"]} for r, g in zip(front, grown[:8])]
+
+
+@pytest.mark.parametrize("extra,words", [
+    (["--objective", "fule"], "unknown objective(s) fule"),
+    (["--space", "nothing=1:2"], "is not a float parameter"),
+    (["--space", "a=2:1"], "finite LOW < HIGH"),
+    (["--space", "a=x"], "NAME=LOW:HIGH"),
+    (["--budget", "2"], "less than one generation"),
+])
+def test_bad_tune_settings_exit_2_writing_nothing(tmp_path, study, extra, words):
+    out = tmp_path / "t"
+    res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), "--pop-size", "4", *extra])
+    assert res.exit_code == 2 and words in flat(res.output), res.output
+    assert not out.exists()
+
+
+def test_a_controller_without_parameters_has_an_empty_search_space(tmp_path, study):
+    res = cli.invoke(app, ["tune", "none", "--study", str(study), "--out", str(tmp_path / "t")])
+    assert res.exit_code == 2 and "nothing to tune" in flat(res.output), res.output
