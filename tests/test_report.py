@@ -333,3 +333,26 @@ def test_velocity_axis_does_not_magnify_ripple():
 def test_min_span_limits_stay_nonnegative():
     lo, hi = min_span_limits(np.array([0.01, 0.012]), floor=0.5, nonnegative=True)
     assert lo == 0.0 and hi == pytest.approx(0.5)
+
+
+def test_ranking_pools_initial_conditions_and_orders_by_capture_then_fuel():
+    from proxops.report.tables import rankings
+
+    g = np.random.default_rng(5)
+    cells = []
+    for ic in (0, 1):  # two initial conditions, pooled by the ranking
+        cells.append({"label": "frugal", "ic_index": ic, "n": 20, "fuel_l1_mps": g.normal(0.02, 0.001, 20)})
+        cells.append({"label": "thirsty", "ic_index": ic, "n": 20, "fuel_l1_mps": g.normal(0.05, 0.001, 20)})
+        cells.append({"label": "clumsy", "ic_index": ic, "n": 20, "fuel_l1_mps": g.normal(0.01, 0.001, 20),
+                      "outcome": ["docked"] * 15 + ["collision"] * 5})
+    table = trials_table(cells)
+    (group,) = rankings(connect_table(table))
+    rows = {r["label"]: r for r in group["rows"]}
+    assert [r["label"] for r in group["rows"]] == ["frugal", "thirsty", "clumsy"]  # full capture first, then less fuel
+    assert rows["clumsy"]["n_trials"] == 40 and rows["clumsy"]["capture_rate"] == 0.75
+    assert rows["clumsy"]["fuel_l1_cm_s__rank"] == 1 and rows["clumsy"]["capture_rate__rank"] == 2
+    fuel = table.column("fuel_l1_mps").to_numpy()[np.array(table.column("label").to_pylist()) == "frugal"] * 100
+    lo, hi = rows["frugal"]["fuel_l1_cm_s__ci95"]
+    half = 1.959963984540054 * fuel.std(ddof=1) / np.sqrt(fuel.size)
+    assert rows["frugal"]["fuel_l1_cm_s"] == pytest.approx(fuel.mean()) and hi - lo == pytest.approx(2 * half)
+    assert rows["clumsy"]["capture_rate_ci95"] == pytest.approx(list(wilson_interval(30, 40)))

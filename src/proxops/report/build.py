@@ -347,6 +347,13 @@ def build_report(root: Path) -> tuple[Path, Path]:
     for c in cells:
         groups.setdefault(group_key(c)[:4], []).append(c)
     comp_figs = {g: comparison_figures(con, gc, dispersed) for g, gc in groups.items()}
+    nav_errors, nav_figs = [], {}
+    for profile, approach in sorted({(c["profile"], c["approach"]) for c in cells}):
+        rows = figures.navigation_errors(con, VIEW, profile, approach)
+        nav_errors += [{"profile": profile, "approach": approach} | r for r in rows]
+        png = figures.navigation_error_figure(rows, f"navigation error of the stored trajectories, {profile}, {approach}")
+        if png is not None:
+            nav_figs.setdefault(profile, []).append((f"Navigation error per sensor and filter ({profile}, {approach})", png))
     pairs_by_group: dict[tuple, list[dict]] = {}
     for p in paired["pairs"]:
         pairs_by_group.setdefault((p["profile"], p["approach"], p["sensor"], p["filter"]), []).append(p)
@@ -371,6 +378,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
         "cells": cells,
         "paired": paired["pairs"],
         "ranking": list(ranked.values()),
+        "navigation_error": nav_errors,
         "paired_note": paired["note"],
         "environment": manifest["environment"],
         "figures": figure_titles,
@@ -432,6 +440,9 @@ def build_report(root: Path) -> tuple[Path, Path]:
                              + _paired_html(pairs_by_group[g], show_ic))
             for title, png in comp_figs[g]:
                 parts.append(_img(title, png))
+        for title, png in nav_figs.get(profile, []):
+            parts.append(_img(title, png) + "<p>RMS distance between the navigation estimate and the truth over every "
+                         "stored step after the first fix (the trials each cell stored; the exact sensor's is zero).</p>")
     if paired["note"]:
         parts.append(f"<p class='meta'>No paired differences: {_esc(paired['note'])}.</p>")
     if camera_fig is not None:

@@ -364,3 +364,43 @@ def label_speed_profiles(trajs: dict[str, dict], approach: str, title: str) -> b
     ax.legend(fontsize=8)
     ax.set_title(title, fontsize=10)
     return _png(fig)
+
+
+def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]:
+    """RMS position error of the navigation estimate over every stored trajectory step after the first fix,
+    per (label, sensor, filter) of one profile and approach (the exact sensor left out: its error is zero)."""
+    try:
+        con.execute("SELECT 1 FROM trajectories LIMIT 1")
+    except Exception:  # the study stored no trajectories
+        return []
+    rel = con.execute(f"""
+        SELECT t.label, t.sensor, t.filter, count(DISTINCT t.trial_id) AS n_trials, count(*) AS n_steps,
+               sqrt(avg((j.est_x_m - j.x_m) ^ 2 + (j.est_y_m - j.y_m) ^ 2 + (j.est_z_m - j.z_m) ^ 2)) AS rms_m
+        FROM trajectories j JOIN {view} t ON j.trial_id = t.trial_id
+        WHERE t.profile = ? AND t.approach = ? AND t.sensor <> 'exact' AND NOT isnan(j.est_x_m)
+        GROUP BY ALL ORDER BY t.label, t.sensor, t.filter""", [profile, approach])
+    names = [d[0] for d in rel.description]
+    return [dict(zip(names, r)) for r in rel.fetchall()]
+
+
+def navigation_error_figure(rows: list[dict], title: str) -> bytes | None:
+    """Grouped bars: RMS position error per sensor/filter, one bar per label (log axis); None with fewer than two cells."""
+    cells = list(dict.fromkeys((r["sensor"], r["filter"]) for r in rows))
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    if len(cells) < 2:
+        return None
+    colours = label_colours(labels)
+    width = 0.8 / len(labels)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(cells) + 2), 3.8))
+    by = {(r["label"], r["sensor"], r["filter"]): r for r in rows}
+    for i, lab in enumerate(labels):
+        xs = [k for k, c in enumerate(cells) if (lab, *c) in by]
+        ys = [by[(lab, *cells[k])]["rms_m"] * 100 for k in xs]
+        ax.bar(np.array(xs) + (i - (len(labels) - 1) / 2) * width, ys, width, color=colours[lab], label=lab)
+    ax.set_xticks(range(len(cells)), [s if f == "none" else f"{s}+{f}" for s, f in cells], fontsize=8)
+    ax.set_yscale("log")
+    ax.set_ylabel("RMS position error (cm)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=7, ncol=min(3, len(labels)))
+    return _png(fig)
