@@ -385,7 +385,9 @@ def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]
 
 def navigation_error_figure(rows: list[dict], title: str) -> bytes | None:
     """Grouped bars: RMS position error per sensor/filter, one bar per label (log axis); None with fewer than two cells."""
-    cells = list(dict.fromkeys((r["sensor"], r["filter"]) for r in rows))
+    filters = {"none": 0, "kalman": 1, "cw-kalman": 2}  # simplest first, fused sensors last
+    cells = sorted(dict.fromkeys((r["sensor"], r["filter"]) for r in rows),
+                   key=lambda c: (c[0].count("+"), c[0], filters.get(c[1], 3), c[1]))
     labels = list(dict.fromkeys(r["label"] for r in rows))
     if len(cells) < 2:
         return None
@@ -402,5 +404,5 @@ def navigation_error_figure(rows: list[dict], title: str) -> bytes | None:
     ax.set_ylabel("RMS position error (cm)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=7, ncol=min(3, len(labels)))
+    ax.legend(fontsize=7, ncol=min(6, len(labels)), loc="upper center", bbox_to_anchor=(0.5, -0.12))
     return _png(fig)

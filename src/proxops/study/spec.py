@@ -614,10 +614,13 @@ _ARCHITECTURES = ["deliberative", "reactive", "hybrid", "reactive-axis", "glides
 _ARCHITECTURE_CELLS = [
     *(SensorCell(sensor=s, filter=f, trials=n, approach=a) for a in ("rbar", "vbar")
       for s, f, n in (("exact", "none", 1), ("laser", "none", 2), ("laser", "cw-kalman", 2))),
+    SensorCell(sensor="laser", filter="kalman", trials=2, approach="rbar"),
+    SensorCell(sensor="camera", filter="cw-kalman", trials=1, approach="rbar"),
     SensorCell(sensor="laser+camera", filter="cw-kalman", trials=1, approach="rbar"),
 ]
 """The `architectures` study's cells: both grids with the exact sensor, the laser and the laser with the 6-state
-filter; the R-bar grid also with laser and camera fused."""
+filter; the R-bar grid also with the laser and the paper's filter, the camera alone, and laser and camera fused
+(so the report compares the filters and the fusion on the same initial conditions)."""
 
 
 def builtin(name: str) -> StudySpec:
