@@ -356,3 +356,23 @@ def test_ranking_pools_initial_conditions_and_orders_by_capture_then_fuel():
     half = 1.959963984540054 * fuel.std(ddof=1) / np.sqrt(fuel.size)
     assert rows["frugal"]["fuel_l1_cm_s"] == pytest.approx(fuel.mean()) and hi - lo == pytest.approx(2 * half)
     assert rows["clumsy"]["capture_rate_ci95"] == pytest.approx(list(wilson_interval(30, 40)))
+
+
+def test_navigation_error_is_the_rms_estimate_error_per_cell():
+    table = trials_table([{"label": "d", "sensor": "laser", "filter": "none", "n": 2},
+                          {"label": "d", "sensor": "laser", "filter": "cw-kalman", "n": 2},
+                          {"label": "d", "sensor": "exact", "n": 1}])
+    con = connect_table(table)
+    steps, rows = 50, []
+    offsets = {0: 0.01, 1: 0.01, 2: 0.002, 3: 0.002, 4: 0.0}  # per trial: a constant estimate error along y, m
+    for trial, off in offsets.items():
+        x = np.linspace(2.5, 0.2, steps)
+        est = np.where(np.arange(steps) < 3, np.nan, x)  # no estimate before the first fix
+        rows.append({"trial_id": np.full(steps, trial), "x_m": x, "y_m": np.zeros(steps), "z_m": np.zeros(steps),
+                     "est_x_m": est, "est_y_m": np.full(steps, off), "est_z_m": np.zeros(steps)})
+    con.register("trajectories", pa.table({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}))
+    got = {(r["sensor"], r["filter"]): r for r in figures.navigation_errors(con, "trials", "paper", "rbar")}
+    assert set(got) == {("laser", "none"), ("laser", "cw-kalman")}  # the exact sensor is left out
+    assert got[("laser", "none")]["rms_m"] == pytest.approx(0.01) and got[("laser", "cw-kalman")]["rms_m"] == pytest.approx(0.002)
+    assert got[("laser", "none")]["n_steps"] == 2 * (steps - 3)
+    assert figures.navigation_error_figure(list(got.values()), "t")[:8] == b"\x89PNG\r\n\x1a\n"

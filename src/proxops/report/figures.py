@@ -370,8 +370,10 @@ def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]
     """RMS position error of the navigation estimate over every stored trajectory step after the first fix,
     per (label, sensor, filter) of one profile and approach (the exact sensor left out: its error is zero)."""
     try:
-        con.execute("SELECT 1 FROM trajectories LIMIT 1")
+        cols = {r[0] for r in con.execute("DESCRIBE trajectories").fetchall()}
     except Exception:  # the study stored no trajectories
+        return []
+    if not {"est_x_m", "est_y_m", "est_z_m", "x_m", "y_m", "z_m"} <= cols:
         return []
     rel = con.execute(f"""
         SELECT t.label, t.sensor, t.filter, count(DISTINCT t.trial_id) AS n_trials, count(*) AS n_steps,
