@@ -268,3 +268,28 @@ def test_user_target_model_file(sensor, tmp_path):
     bad.write_text(_json.dumps({**d, "colour": "red"}))
     res = runner.invoke(app, ["run", "--sensor", "camera", "--target", str(bad)])
     assert res.exit_code == 2 and "--target" in res.output and "colour" in res.output
+
+
+def test_a_frame_rate_reports_the_latest_frame(sensor):
+    from proxops.rng import Stream, trial_keys
+    from proxops.truth.camera.sensor import CameraOptions
+
+    slow = CameraSensor(CameraOptions(frame_rate_hz=2.0, dt_s=0.1))
+    sensor = CameraSensor()  # the fixture only proves GL works here; this test wants default options
+    r = np.array([[2.6, 0.05, -0.03], [5.0, -0.1, 0.2]])
+    v = np.array([[-0.02, 0.01, 0.0], [-0.03, 0.0, 0.01]])
+    stream = Stream(trial_keys(0, np.arange(2))["sensor"])
+    steps = np.array([7, 10])  # t = 0.7 s: the frame of 0.5 s (0.2 s old); t = 1.0 s: a frame right then
+    np.testing.assert_allclose(slow.frame_age_s(steps), [0.2, 0.0], atol=1e-12)
+    got = slow.measure(r, v, stream, steps)
+    then = sensor.measure(r - v * np.array([[0.2], [0.0]]), v, stream, steps)
+    np.testing.assert_array_equal(got.r_lvlh_m, then.r_lvlh_m)
+    assert not np.array_equal(got.r_lvlh_m[0], sensor.measure(r, v, stream, steps).r_lvlh_m[0])  # the lag shows
+
+
+def test_the_frame_rate_is_a_model_parameter():
+    from proxops import profiles
+
+    prof = profiles.PHYSICAL.with_params({"camera_frame_rate_hz": 5.0})
+    cam = prof.sensor("camera")
+    assert cam.options.frame_rate_hz == 5.0 and cam.options.dt_s == prof.dt_s

@@ -220,6 +220,8 @@ _add("thrust_accel_mps2", "m/s^2", "acceleration the thrusters give the inspecto
      _field("imu", "thrust_accel_mps2", MemsIMU), 0.0, 100.0, lo_open=True, per_trial=_imu_parts("thrust_accel_mps2"))
 _add("camera_max_range_m", "m", "camera: beyond this range the markers are too small (TOO_FAR dropout)",
      _camera("max_range_m", 15.0), 0.0, 1000.0, lo_open=True)
+_add("camera_frame_rate_hz", "Hz", "camera frames per second; a measurement is the latest frame, up to one period old "
+     "(0: a frame exactly when measured)", _camera("frame_rate_hz", 0.0), 0.0, 1000.0)
 _add("camera_centroid_sigma_px", "px", "camera: stated 1-sigma marker centroid error (weighs the measurement)",
      _camera("centroid_sigma_px", 0.3), 0.0, 100.0, lo_open=True)
 _add("camera_sun_intensity", "fraction", "camera: sunlight on the target", _camera("sun_intensity", 0.25), 0.0, 10.0)

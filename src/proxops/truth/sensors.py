@@ -229,6 +229,8 @@ def _camera(name: str):
         settings = dict(profile.camera)
         if camera_target is not None:
             settings["model_path"] = str(camera_target)
+        if settings.get("frame_rate_hz"):
+            settings["dt_s"] = profile.dt_s  # frame times on the simulation clock
         return make_sensor(name, CameraOptions(**settings) if settings else None)
 
     return build

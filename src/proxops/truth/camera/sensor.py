@@ -98,6 +98,11 @@ class CameraOptions:
     """Stated 1-sigma centroid error, only for the `sigma_m` the batch reports to the estimator."""
     region_only: bool = True
     """Render only the window around the markers (same result, faster); False renders full frames."""
+    frame_rate_hz: float = 0.0
+    """Frames per second the camera takes, at t = 0, 1/rate, 2/rate, ...; a measurement reports the latest frame,
+    so it is up to one frame period old. 0: a frame exactly when measured (no latency)."""
+    dt_s: float = 0.1
+    """The simulation time step (the profile's): a measurement at step k is taken at t = k dt."""
 
 
 class CameraSensor:
@@ -165,7 +170,9 @@ class CameraSensor:
         Parameters
         ----------
         r_lvlh_m : (n_trials, 3) true inspector positions, m.
-        v_lvlh_mps, stream, step : unused (the camera adds no noise).
+        v_lvlh_mps, step : with a frame rate, the latest frame shows the inspector where it was one frame age
+            ago, ``r - v * age`` (straight-line motion over less than a frame period).
+        stream : unused (the camera adds no noise).
 
         Returns
         -------
@@ -177,6 +184,8 @@ class CameraSensor:
             raise ValueError(f"r_lvlh_m must have shape (n_trials, 3), got {r_lvlh_m.shape}")
         n = r_lvlh_m.shape[0]
         o = self.options
+        if o.frame_rate_hz > 0.0:
+            r_lvlh_m = r_lvlh_m - np.asarray(v_lvlh_mps, float) * self.frame_age_s(step)[:, None]
         reason, roi = plan_views(r_lvlh_m, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
         r_meas = np.full((n, 3), np.nan)
         for i in np.flatnonzero(reason == Dropout.NONE):
@@ -196,6 +205,15 @@ class CameraSensor:
                 r_meas[i] = est
         valid = reason == Dropout.NONE
         return MeasurementBatch(r_meas, valid, self._sigma(r_meas), reason.astype(np.int8))
+
+    def frame_age_s(self, step) -> np.ndarray:
+        """Age of the latest frame at each trial's step, s (0 without a frame rate)."""
+        o = self.options
+        t = np.asarray(step, np.float64) * o.dt_s
+        if not o.frame_rate_hz > 0.0:
+            return np.zeros_like(t)
+        period = 1.0 / o.frame_rate_hz
+        return t - np.floor(t / period + 1e-9) * period  # a frame due at t itself counts as taken
 
     def _sigma(self, r_lvlh_m: np.ndarray) -> np.ndarray:
         """Stated 1-sigma (n, 3) m at the measured positions (NaN at dropouts), from the centroid
