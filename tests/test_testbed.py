@@ -340,3 +340,12 @@ def test_settings_that_make_docking_impossible_are_refused():
         profiles.PHYSICAL.with_params({"keepout_radius_m": 0.2})
     with pytest.raises(params.ParamError, match="could never fire"):
         profiles.PHYSICAL.with_params({"min_impulse_mps": 0.5})
+
+
+def test_run_notes_settings_the_chosen_sensor_never_reads():
+    res = cli.invoke(app, ["run", "--set", "laser_error=0.3", "--set", "capture_radius_m=0.02"])
+    assert res.exit_code == 0, res.output
+    text = flat(res.output)
+    assert "laser_error is set but the exact sensor" in text and "capture_radius_m" not in text.split("never reads")[0]
+    quiet = cli.invoke(app, ["run", "--sensor", "laser", "--set", "laser_error=0.3"])
+    assert quiet.exit_code == 0 and "never reads" not in quiet.output

@@ -83,6 +83,10 @@ def run(
     from proxops.summary import summarize
 
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target, settings, approach.value, controller)
+    idle = model_params.unused_by(dict(cfg.params), cfg.sensor, cfg.filter)
+    if idle:
+        err.print(f"[yellow]note:[/] {', '.join(idle)} {'is' if len(idle) == 1 else 'are'} set but the {cfg.sensor} sensor "
+                  f"with filter {cfg.filter} never reads {'it' if len(idle) == 1 else 'them'}.", highlight=False)
     r0 = parse_ic(ic, units.value)
     v = parse_v0(v0, units.value)
     if per_trial and not as_json:

@@ -331,6 +331,16 @@ def trial_components(components: dict, trial_params: dict[str, np.ndarray]) -> d
     return components
 
 
+def unused_by(settings, sensor: str, filter: str) -> list[str]:
+    """The names in `settings` that the chosen sensor and filter never read (set, recorded, but without effect)."""
+    unused = []
+    for name in settings:
+        if (name.startswith("laser_") and "laser" not in sensor) or (name.startswith("camera_") and "camera" not in sensor) \
+                or (name.startswith("kalman_") and filter != "kalman"):
+            unused.append(name)
+    return unused
+
+
 def parse_assignment(text: str) -> tuple[str, float | bool]:
     """``NAME=VALUE`` from the command line: VALUE a number, true or false."""
     name, sep, raw = text.partition("=")
