@@ -403,8 +403,8 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     imu = model.profile.imu
     if trial_params:
         imu = model.components(trial_params)["imu"]
-    d_port = l2(r - model.port_lvlh_m)
-    near = d_port <= NEAR_PORT_M
+    zeros = np.zeros(n, np.int64)
+    closest, closest_step, vmax_near, n_cone = _diagnostics(model, r, v, zeros, None, np.full(n, np.inf), zeros, np.zeros(n), zeros)
     state = State(
         trial_id=ids,
         step=np.zeros(n, np.int64),
@@ -423,10 +423,10 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         outcome=np.zeros(n, np.int8),
         collision=np.zeros(n, np.int8),
         params=trial_params,
-        closest_m=d_port,
-        closest_step=np.zeros(n, np.int64),
-        vmax_near_mps=np.where(near, l2(v), 0.0),
-        n_cone_violations=_outside_cone(model, r - model.port_lvlh_m, d_port).astype(np.int64),
+        closest_m=closest,
+        closest_step=closest_step,
+        vmax_near_mps=vmax_near,
+        n_cone_violations=n_cone,
     )
     outcome, collision = _decide(model, state.r_lvlh_m, state.v_lvlh_mps, state.step, state.next_due, state.outcome,
                                  state.collision, None)
@@ -481,11 +481,10 @@ def _contact(prof, r, v, port):
     return near & ~fast, l2(r) < prof.keepout_radius_m, near & fast
 
 
-def _outside_cone(model: Model, rel: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Within the approach-cone range of the port but outside the cone about the docking axis ((n,) mask)."""
-    axis = model.docking_axis
-    along = rel[:, 0] * axis[0] + rel[:, 1] * axis[1] + rel[:, 2] * axis[2]
-    return (d <= model.profile.approach_cone_range_m) & (along < d * model.cone_cos)
+def _diagnostics(model: Model, r, v, steps, running, closest, closest_step, vmax, n_cone):
+    """The running diagnostics (`State.closest_m` ... `n_cone_violations`) updated with the truth at `steps`."""
+    return _track(r, v, model.port_lvlh_m, model.docking_axis, model.cone_cos, model.profile.approach_cone_range_m,
+                  NEAR_PORT_M, steps, running, closest, closest_step, vmax, n_cone)
 
 
 def _track_numpy(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, closest, closest_step, vmax, n_cone):
@@ -658,9 +657,8 @@ def step(model: Model, state: State, controller=None) -> State:
         outcome = outcome.copy()
         outcome[diverged] = _DIVERGED
         running = outcome == _RUNNING
-    closest, closest_step, vmax_near, n_cone = _track(
-        r_next, v_next, model.port_lvlh_m, model.docking_axis, model.cone_cos, prof.approach_cone_range_m, NEAR_PORT_M,
-        k_next, running, state.closest_m, state.closest_step, state.vmax_near_mps, state.n_cone_violations)
+    closest, closest_step, vmax_near, n_cone = _diagnostics(model, r_next, v_next, k_next, running, state.closest_m,
+                                                            state.closest_step, state.vmax_near_mps, state.n_cone_violations)
     outcome, collision = _decide(model, r_next, v_next, k_next, next_due, outcome, state.collision, running)
     return State(
         trial_id=state.trial_id, step=k_next, r_lvlh_m=r_next, v_lvlh_mps=v_next, nav=nav_next,
