@@ -196,14 +196,14 @@ def available_memory_bytes() -> int:
 def check_run(cfg, r0, trials: int, record: bool = False) -> None:
     """Refuse a run that cannot work before it starts: too many steps, a start inside the target,
     more memory than the machine has (exit 2 naming the option)."""
-    from proxops.sim import Model, init_state
+    from proxops.sim import Model, StepCapError, init_state
 
     try:
         model = Model.build(cfg)
-    except ValueError as e:
-        if "steps" not in str(e):
-            raise typer.BadParameter(str(e), param_hint="'--set'") from None
+    except StepCapError as e:
         raise typer.BadParameter(str(e), param_hint="'--max-time' / '--dt'") from None
+    except ValueError as e:
+        raise typer.BadParameter(str(e), param_hint="'--set'") from None
     except Exception as e:  # a controller's own factory refusing (a plugin's, say)
         raise typer.BadParameter(f"controller {cfg.arch!r} cannot be built: {type(e).__name__}: {e}", param_hint="'--arch'") from None
     need = trials * BYTES_PER_TRIAL + (trials * (model.max_steps + 1) * BYTES_PER_RECORDED_STEP if record else 0)

@@ -91,6 +91,10 @@ COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps", "n_cone_violations")
 MAX_STEPS = 10_000_000
 """The most steps one trial may take (its time limit over the time step); more is refused before any work."""
 
+class StepCapError(ValueError):
+    """A time limit over a time step that is more steps than `MAX_STEPS`."""
+
+
 MAX_SEED = 2**63 - 1
 """The largest study seed."""
 
@@ -158,7 +162,7 @@ class Model:
         max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
         steps = max_time / prof.dt_s
         if not (np.isfinite(steps) and steps <= MAX_STEPS):
-            raise ValueError(f"max_time_s / dt_s = {max_time:g} / {prof.dt_s:g} s is {steps:.3g} steps, over the cap of "
+            raise StepCapError(f"max_time_s / dt_s = {max_time:g} / {prof.dt_s:g} s is {steps:.3g} steps, over the cap of "
                              f"{MAX_STEPS:,} steps per trial; use a larger dt or a shorter time limit")
         if cfg.plugin is not None and controller is None:
             from proxops.gnc import plugins
