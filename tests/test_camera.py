@@ -20,7 +20,7 @@ from proxops.scene.target import TargetModel, load_target
 from proxops.sim import Outcome, RunConfig, simulate
 from proxops.truth.camera.detect import colour_classes, detect_markers, fit_range_calibration
 from proxops.truth.camera.geometry import Intrinsics, project
-from proxops.truth.camera.sensor import CameraPnPSensor, CameraSensor
+from proxops.truth.camera.sensor import CameraPnPSensor, CameraSensor, plan_views
 from proxops.truth.sensors import Dropout
 
 RANGES_M = (2.5, 7.6, 12.7)
@@ -293,3 +293,39 @@ def test_the_frame_rate_is_a_model_parameter():
     prof = profiles.PHYSICAL.with_params({"camera_frame_rate_hz": 5.0})
     cam = prof.sensor("camera")
     assert cam.options.frame_rate_hz == 5.0 and cam.options.dt_s == prof.dt_s
+
+
+def test_render_coverage_is_the_targets_sample_fraction(sensor):
+    """Alpha coverage: 1 on the target, 0 where the clear background shows, quarter steps at 4x MSAA edges."""
+    r = _pose(12.7, False)
+    rgb, cov = sensor.renderer.render(r, True, None, with_coverage=True)
+    plain = sensor.renderer.render(r, True, None)
+    np.testing.assert_array_equal(rgb, plain)  # asking for coverage leaves the image alone
+    assert cov.shape == rgb.shape[:2] and cov.dtype == np.float32
+    u, v = project(sensor.model.marker_centers_m, r[None], sensor.k)[0, 0].round().astype(int)
+    assert cov[v, u] == 1.0  # the central marker
+    assert cov[0, 0] == 0.0 and cov[-1, -1] == 0.0  # the target is ~1 m across, ~60 px at 12.7 m
+    assert not rgb[cov == 0.0].any()  # clear background is black
+    edge = np.unique(cov[(cov > 0) & (cov < 1)])
+    np.testing.assert_allclose(edge, [0.25, 0.5, 0.75], atol=1.0 / 255)
+
+
+class _Blinded(CameraSensor):
+    """Image formation that wipes the markers: both paths must go through `form_images`."""
+
+    def form_images(self, on, off, coverage, r_lvlh_m, v_lvlh_mps, stream_or_rng, index):
+        self.seen.append((index, coverage.shape == on.shape[:2], tuple(self.window_origin_px)))
+        return off, off
+
+
+def test_measure_and_detect_go_through_the_overridable_stages(sensor):
+    s = _Blinded()
+    s._renderer = sensor.renderer
+    s.seen = []
+    r = np.array([_pose(2.5, True), (0.128 + 2.5, 3.5, 0.0), _pose(7.6, False)])
+    m = s.measure(r, None, None, 0)
+    assert m.reason.tolist() == [Dropout.NO_MARKERS, Dropout.OUT_OF_VIEW, Dropout.NO_MARKERS]
+    assert [x[:2] for x in s.seen] == [(0, True), (2, True)]
+    assert s.detect(r[0]).reason == Dropout.NO_MARKERS
+    _, roi = plan_views(r[2:], s.model, s.k, s.min_range_m, s.options.max_range_m, s.options.margin_px)
+    assert s.seen[1][2] == tuple(roi[0, :2])

@@ -172,11 +172,22 @@ class Renderer:
             self._fbos[key] = (draw, resolve)
         return self._fbos[key]
 
-    def render(self, camera_lvlh_m, lights_on: bool, roi: tuple[int, int, int, int] | None = None, slot: int = 0) -> np.ndarray:
+    def render(
+        self,
+        camera_lvlh_m,
+        lights_on: bool,
+        roi: tuple[int, int, int, int] | None = None,
+        slot: int = 0,
+        with_coverage: bool = False,
+    ):
         """One RGB image of the pixel window `roi` = (col0, row0, width, height) (default: full frame).
 
         Returns a (height, width, 3) uint8 view into a buffer reused by the next
-        call with the same `slot` (0 or 1: e.g. lights on and lights off).
+        call with the same `slot` (0 or 1: e.g. lights on and lights off). With
+        `with_coverage`, returns ``(rgb, coverage)``: rgb a fresh (height, width, 3)
+        uint8 array and coverage (height, width) float32, the fraction of the
+        pixel's samples the target covers (1 on the target, 0 where the clear
+        background shows, 0.25 steps at 4x multisampled edges).
         """
         import moderngl
 
@@ -191,13 +202,17 @@ class Renderer:
         self.prog["led_intensity"].value = self.led_intensity if lights_on else 0.0
         draw.use()
         self.ctx.viewport = (0, 0, w, h)
-        draw.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
+        draw.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)  # alpha 0: the target writes 1, so alpha is its coverage
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.vao.render(moderngl.TRIANGLES)
         src = draw
         if resolve is not None:
             self.ctx.copy_framebuffer(resolve, draw)
             src = resolve
+        if with_coverage:
+            rgba = np.empty((h, w, 4), np.uint8)
+            src.read_into(rgba, viewport=(0, 0, w, h), components=4, alignment=1)
+            return np.ascontiguousarray(rgba[..., :3]), rgba[..., 3] * np.float32(1.0 / 255.0)
         n = w * h * 3
         out = self._buf[slot * (self._buf.size // 2) :][:n]
         src.read_into(out, viewport=(0, 0, w, h), components=3, alignment=1)

@@ -125,6 +125,8 @@ class CameraSensor:
         self.min_range_m = min_visible_range_m(self.model, self.k, o.margin_px) if o.min_range_m is None else o.min_range_m
         self.classes = colour_classes(self.model)
         self._renderer = None
+        self.window_origin_px = (0, 0)
+        """Full-frame (col, row) of the top-left pixel of the images `form_images` is given."""
 
     def __getstate__(self):
         state = self.__dict__.copy()
@@ -142,26 +144,70 @@ class CameraSensor:
             )
         return self._renderer
 
+    # ---- the overridable stages: form the images, detect, estimate
+    def form_images(self, on, off, coverage, r_lvlh_m, v_lvlh_mps, stream_or_rng, index):
+        """Image formation between the renderer and the detector; this class returns the images unchanged.
+
+        Parameters
+        ----------
+        on, off : (h, w, 3) uint8 lights-on and lights-off renders of the trial's pixel window (the
+            window's top-left full-frame pixel is `self.window_origin_px`).
+        coverage : (h, w) float32 target coverage of each pixel (1 target, 0 clear background,
+            fractional at multisampled edges), the same for both renders.
+        r_lvlh_m : (3,) camera position the frame shows, m; v_lvlh_mps : (3,) its velocity, m/s, or None.
+        stream_or_rng : a `numpy.random.Generator` for this trial and frame (seeded from the trial's
+            stream key and the frame number, so the same frame gets the same draws whatever the batch),
+            or None when the caller gave no stream.
+        index : the trial's row in the measured batch.
+
+        Returns ``(on, off)`` of the same shape and dtype.
+        """
+        return on, off
+
+    def detect_images(self, on, off, origin) -> Detection:
+        """One image pair -> `Detection`; `origin` = (col, row) of the images' top-left pixel in the full frame."""
+        return detect_markers(on, off, self.classes, self.k, origin, self.options.size_ratio_max)
+
+    def estimate(self, det: Detection) -> np.ndarray:
+        """Camera position (3,) LVLH m from a detection (NaN where it cannot)."""
+        return estimate_position(det, self.model, self.k, self.options.calibration)
+
     # ---- one view
-    def render_pair(self, r_lvlh_m: np.ndarray, roi=None) -> tuple[np.ndarray, np.ndarray]:
-        """Lights-on and lights-off images (views into reused buffers) of camera position (3,)."""
+    def render_pair(self, r_lvlh_m: np.ndarray, roi=None, with_coverage: bool = False):
+        """Lights-on and lights-off images of camera position (3,) (views into reused buffers); with
+        `with_coverage` also the target coverage (see `form_images`): ``(on, off, coverage)``."""
         rnd = self.renderer
+        if with_coverage:
+            on, coverage = rnd.render(r_lvlh_m, True, roi, slot=0, with_coverage=True)
+            return on, rnd.render(r_lvlh_m, False, roi, slot=1), coverage
         return rnd.render(r_lvlh_m, True, roi, slot=0), rnd.render(r_lvlh_m, False, roi, slot=1)
 
-    def detect(self, r_lvlh_m: np.ndarray) -> Detection:
-        """Plan, render and detect for one camera position (3,); failures are a `Detection` with a reason."""
+    def detect(self, r_lvlh_m: np.ndarray, v_lvlh_mps=None, rng=None) -> Detection:
+        """Plan, render, form the images and detect for one camera position (3,); failures are a
+        `Detection` with a reason. `v_lvlh_mps` and `rng` go to `form_images` (index 0)."""
         r = np.asarray(r_lvlh_m, float).reshape(1, 3)
         o = self.options
         reason, roi = plan_views(r, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
         if reason[0] != Dropout.NONE:
             return Detection(int(reason[0]), np.full((5, 2), np.nan), np.full(5, np.nan), 0)
         window = tuple(int(v) for v in roi[0]) if o.region_only else None
-        on, off = self.render_pair(r[0], window)
+        on, off, coverage = self.render_pair(r[0], window, with_coverage=True)
         origin = (window[0], window[1]) if window else (0, 0)
-        return detect_markers(on, off, self.classes, self.k, origin, o.size_ratio_max)
+        self.window_origin_px = origin
+        v = None if v_lvlh_mps is None else np.asarray(v_lvlh_mps, float).reshape(3)
+        on, off = self.form_images(on, off, coverage, r[0], v, rng, 0)
+        return self.detect_images(on, off, origin)
 
-    def estimate(self, det: Detection) -> np.ndarray:
-        return estimate_position(det, self.model, self.k, self.options.calibration)
+    def frame_rng(self, stream, step, index: int):
+        """The `form_images` generator of trial `index` at `step`: seeded from the trial's stream key and
+        the number of the frame shown (`step` without a frame rate); None without a stream."""
+        if stream is None:
+            return None
+        s = int(np.broadcast_to(np.asarray(step, np.int64), stream.keys.shape)[index])
+        o = self.options
+        if o.frame_rate_hz > 0.0:
+            s = int(np.floor(s * o.dt_s * o.frame_rate_hz + 1e-9))
+        return np.random.default_rng(np.random.SeedSequence([int(stream.keys[index]), s, 0xCA3E4A]))
 
     # ---- the Sensor protocol
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step) -> MeasurementBatch:
@@ -172,7 +218,7 @@ class CameraSensor:
         r_lvlh_m : (n_trials, 3) true inspector positions, m.
         v_lvlh_mps, step : with a frame rate, the latest frame shows the inspector where it was one frame age
             ago, ``r - v * age`` (straight-line motion over less than a frame period).
-        stream : unused (the camera adds no noise).
+        stream : seeds the per-trial generator `form_images` gets (`frame_rng`); the plain camera draws nothing.
 
         Returns
         -------
@@ -184,15 +230,18 @@ class CameraSensor:
             raise ValueError(f"r_lvlh_m must have shape (n_trials, 3), got {r_lvlh_m.shape}")
         n = r_lvlh_m.shape[0]
         o = self.options
+        v = None if v_lvlh_mps is None else np.asarray(v_lvlh_mps, float)
         if o.frame_rate_hz > 0.0:
-            r_lvlh_m = r_lvlh_m - np.asarray(v_lvlh_mps, float) * self.frame_age_s(step)[:, None]
+            r_lvlh_m = r_lvlh_m - v * self.frame_age_s(step)[:, None]
         reason, roi = plan_views(r_lvlh_m, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
         r_meas = np.full((n, 3), np.nan)
         for i in np.flatnonzero(reason == Dropout.NONE):
-            window = tuple(int(v) for v in roi[i]) if o.region_only else None
-            on, off = self.render_pair(r_lvlh_m[i], window)
+            window = tuple(int(w) for w in roi[i]) if o.region_only else None
+            on, off, coverage = self.render_pair(r_lvlh_m[i], window, with_coverage=True)
             origin = (window[0], window[1]) if window else (0, 0)
-            det = detect_markers(on, off, self.classes, self.k, origin, o.size_ratio_max)
+            self.window_origin_px = origin
+            on, off = self.form_images(on, off, coverage, r_lvlh_m[i], None if v is None else v[i], self.frame_rng(stream, step, i), i)
+            det = self.detect_images(on, off, origin)
             if det.reason != Dropout.NONE:
                 reason[i] = det.reason
                 continue
