@@ -643,9 +643,10 @@ def step(model: Model, state: State, controller=None) -> State:
     else:
         tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], mode, n)
 
-    # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical)
+    # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical),
+    # or dead-reckon only the trials whose sensor is blind (paper)
     r_next, v_next = model.propagator.step(r, v)
-    nav_next = nav if prof.frozen_velocity else model.navigator.propagate(nav)
+    nav_next = model.navigator.coast(nav) if prof.frozen_velocity else model.navigator.propagate(nav)
     outcome = state.outcome
     if running is None:
         k_next = k + 1
