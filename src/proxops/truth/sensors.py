@@ -31,6 +31,8 @@ class Dropout(IntEnum):
     OUT_OF_VIEW = 4
     TOO_CLOSE = 5
     TOO_FAR = 6
+    SUN_GLARE = 7
+    """The camera's lights-off frame is saturated (sunlight in or near the field): nothing can be differenced."""
 
 
 @dataclass(frozen=True)
