@@ -15,13 +15,19 @@ from proxops.truth import thrusters
 numba = pytest.importorskip("numba")
 
 
+def compiled(kernel):
+    """The numba kernel of a `proxops._jit.Kernel` (whatever PROXOPS_NUMBA says, and at any batch size)."""
+    impl = kernel.numba_impl()
+    assert impl is not None
+    return impl
+
+
 def test_cw6_kernel_equals_numpy():
     g = np.random.default_rng(0)
     r, v = g.normal(size=(5000, 3)) * 10, g.normal(size=(5000, 3)) * 0.05
     phi_t = stm(0.0011, 0.1).T.copy()
     a = _rows._cw6_numpy(r, v, phi_t)
-    b = _rows.cw6(r, v, phi_t)
-    assert _rows.cw6 is not _rows._cw6_numpy
+    b = compiled(_rows.cw6)(r, v, phi_t)
     np.testing.assert_array_equal(a[0], b[0])
     np.testing.assert_array_equal(a[1], b[1])
 
@@ -30,9 +36,9 @@ def test_uniform_kernel_equals_numpy():
     keys = rng.trial_keys(7, np.arange(3000))["thruster"]
     for step in (0, 1, 123456789):
         steps = np.full(keys.shape, step, np.int64)
-        np.testing.assert_array_equal(rng._uniform_numpy(keys, steps, 6, 16), rng._uniform(keys, steps, 6, 16))
+        np.testing.assert_array_equal(rng._uniform_numpy(keys, steps, 6, 16), compiled(rng._uniform)(keys, steps, 6, 16))
     mixed = np.arange(keys.size, dtype=np.int64) * 977  # one step per trial (vector environments)
-    np.testing.assert_array_equal(rng._uniform_numpy(keys, mixed, 6, 16), rng._uniform(keys, mixed, 6, 16))
+    np.testing.assert_array_equal(rng._uniform_numpy(keys, mixed, 6, 16), compiled(rng._uniform)(keys, mixed, 6, 16))
 
 
 def test_paper_thruster_kernel_equals_numpy():
@@ -44,7 +50,7 @@ def test_paper_thruster_kernel_equals_numpy():
     v_des = v + g.choice([0.0, 0.3 * m, 0.7 * m, -0.6 * m, 5 * m, 0.05], (n, 3))  # every branch of the rules
     v_des[::7] = g.normal(size=v_des[::7].shape) * 0.05
     u = g.uniform(-1, 1, (n, 6))
-    np.testing.assert_array_equal(th.apply_numpy(v, v_des, u), thrusters._paper_thruster(th, v, v_des, u))
+    np.testing.assert_array_equal(th.apply_numpy(v, v_des, u), compiled(thrusters._paper_thruster)(th, v, v_des, u))
 
 
 SCRIPT = """
@@ -79,8 +85,7 @@ def test_imu_kernel_equals_numpy():
     dv[::5, 1:] = 0.0  # single-axis burns
     scale, bias = g.normal(size=(n, 3)) * 1e-3, g.normal(size=(n, 3)) * 3e-5
     u = g.uniform(-1, 1, (n, 3))
-    assert imu_mod._report is not imu_mod.MemsIMU.report_numpy
-    np.testing.assert_array_equal(imu.report_numpy(dv, scale, bias, u), imu_mod._report(imu, dv, scale, bias, u))
+    np.testing.assert_array_equal(imu.report_numpy(dv, scale, bias, u), compiled(imu_mod._report)(imu, dv, scale, bias, u))
 
 
 def test_physical_thruster_kernel_equals_numpy():
@@ -90,17 +95,17 @@ def test_physical_thruster_kernel_equals_numpy():
     dv = g.normal(size=(n, 3)) * g.choice([0.0, 0.5 * th.min_impulse_mps, 2 * th.min_impulse_mps, 1e-3, 0.1], (n, 3))
     dv[::11] = th.min_impulse_mps  # the threshold itself fires
     u = g.uniform(-1, 1, (n, 6))
-    assert thrusters._physical_thruster is not thrusters.PhysicalThruster.apply_numpy
-    np.testing.assert_array_equal(th.apply_numpy(dv, u), thrusters._physical_thruster(th, dv, u))
+    np.testing.assert_array_equal(th.apply_numpy(dv, u), compiled(thrusters._physical_thruster)(th, dv, u))
 
 
 def test_symmetric_kernel_equals_numpy():
     keys = rng.trial_keys(8, np.arange(3000))["imu"]
     steps = np.arange(keys.size, dtype=np.int64) * 31
     for k, offset in ((3, 0), (6, 0), (2, 4)):
-        np.testing.assert_array_equal(rng._symmetric_numpy(keys, steps, k, offset, 16), rng._symmetric(keys, steps, k, offset, 16))
+        np.testing.assert_array_equal(rng._symmetric_numpy(keys, steps, k, offset, 16), compiled(rng._symmetric)(keys, steps, k, offset, 16))
     # and a draw is the same whether asked as symmetric or as uniform
-    np.testing.assert_array_equal(rng._symmetric(keys, steps, 3, 0, 16), 2.0 * rng._uniform(keys, steps, 3, 16) - 1.0)
+    np.testing.assert_array_equal(compiled(rng._symmetric)(keys, steps, 3, 0, 16),
+                                  2.0 * compiled(rng._uniform)(keys, steps, 3, 16) - 1.0)
 
 
 def test_dominant_behaviour_kernel_equals_argmax():
@@ -109,15 +114,14 @@ def test_dominant_behaviour_kernel_equals_argmax():
     g = np.random.default_rng(5)
     w = g.choice([0.0, 0.5, 1.0, 2.0], (20000, 5))  # many ties: the first maximum wins
     w[::97, 3] = np.nan  # numpy's argmax: the first NaN wins
-    assert reactive._dominant is not reactive._dominant_numpy
-    np.testing.assert_array_equal(reactive._dominant_numpy(w), reactive._dominant(w))
+    np.testing.assert_array_equal(reactive._dominant_numpy(w), compiled(reactive._dominant)(w))
 
 
 @pytest.mark.parametrize("masked", [False, True])
 def test_diagnostics_kernel_equals_numpy(masked):
     from proxops import sim
 
-    assert sim._track is not sim._track_numpy
+    track = compiled(sim._track)
     g = np.random.default_rng(3)
     n = 4000
     port, axis = np.array([0.127, 0.0, 0.0]), np.array([1.0, 0.0, 0.0])
@@ -129,10 +133,119 @@ def test_diagnostics_kernel_equals_numpy(masked):
     cone = g.integers(0, 5, n)
     running = g.random(n) < 0.7 if masked else None
     args = (r, v, port, axis, np.cos(np.radians(30.0)), 1.0, 1.0, step + 1, running, closest, step, vmax, cone)
-    a, b = sim._track_numpy(*args), sim._track(*args)
+    a, b = sim._track_numpy(*args), track(*args)
     for x, y in zip(a, b):
         np.testing.assert_array_equal(x, y)
     assert (a[0] < closest).any() and (a[2] > vmax).any() and (a[3] > cone).any()  # each output changed somewhere
     far = r * 100.0  # nobody near the port: speed and cone arrays come back unchanged
-    c = sim._track(far, v, port, axis, 0.5, 1.0, 1.0, step + 1, running, closest, step, vmax, cone)
+    c = track(far, v, port, axis, 0.5, 1.0, 1.0, step + 1, running, closest, step, vmax, cone)
     assert c[2] is vmax and c[3] is cone
+
+
+CACHE_SCRIPT = """
+import json, os, numpy as np
+from proxops import _rows
+from proxops.cw import stm
+g = np.random.default_rng(4)
+r, v = g.normal(size=(200, 3)), g.normal(size=(200, 3)) * 0.01
+out = _rows.cw6(r, v, stm(0.0011, 0.1).T.copy())
+print(json.dumps({"compiled": _rows.cw6.numba_impl() is not None, "cache": os.environ.get("NUMBA_CACHE_DIR"),
+                  "r": out[0].tolist(), "v": out[1].tolist()}))
+"""
+
+
+def _run_unprivileged(tmp_path, tmpdir, no_temp=False):
+    """CACHE_SCRIPT on a read-only copy of the package with a read-only HOME, as a user who cannot write there.
+
+    Run as root, the child drops the capabilities that let root write anywhere (so file modes bind it
+    as they bind any other user). `no_temp`: the system's temporary folders are read-only too (a
+    private mount namespace; skipped where one cannot be made)."""
+    import shutil
+    from pathlib import Path
+
+    import proxops
+
+    pkg = tmp_path / "site"
+    shutil.copytree(Path(proxops.__file__).parent, pkg / "proxops", ignore=shutil.ignore_patterns("__pycache__"))
+    home = tmp_path / "home"
+    home.mkdir()
+    for d in [home, *pkg.rglob("*"), pkg]:
+        if d.is_dir():
+            d.chmod(0o555)
+    env = {k: val for k, val in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "PYTHONPATH")}
+    env.update(HOME=str(home), TMPDIR=str(tmpdir), PYTHONPATH=str(pkg), PROXOPS_NUMBA="1")
+    cmd = [sys.executable, "-c", CACHE_SCRIPT]
+    if os.geteuid() == 0:
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root without setpriv: cannot run a child that file modes bind")
+        cmd = ["setpriv", "--bounding-set=-dac_override,-dac_read_search", *cmd]
+    if no_temp:
+        if os.geteuid() != 0 or shutil.which("unshare") is None:
+            pytest.skip("needs root and unshare to make the temporary folders read-only")
+        ro = " && ".join(f"mount --bind -o ro {d} {d}" for d in ("/tmp", "/var/tmp") if os.path.isdir(d))
+        if subprocess.run(["unshare", "-m", "sh", "-c", ro], capture_output=True).returncode != 0:
+            pytest.skip("cannot make a private mount namespace here")
+        cmd = ["unshare", "-m", "sh", "-c", ro + ' && exec "$@"', "sh", *cmd]
+    try:
+        probe = subprocess.run([*cmd[:-1], f"open({str(home / 'x')!r}, 'w')"], env=env, capture_output=True)
+        assert probe.returncode != 0, "the child could write into a read-only HOME"
+        return [subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=tmp_path) for _ in range(2)]
+    finally:
+        for d in [home, pkg, *pkg.rglob("*")]:
+            if d.is_dir():
+                d.chmod(0o755)
+
+
+def _expected():
+    g = np.random.default_rng(4)
+    r, v = g.normal(size=(200, 3)), g.normal(size=(200, 3)) * 0.01
+    return _rows._cw6_numpy(r, v, stm(0.0011, 0.1).T.copy())
+
+
+def test_unwritable_home_and_package_cache_in_a_per_user_temporary_folder(tmp_path):
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    first, second = _run_unprivileged(tmp_path, tmpdir)
+    a, b = json.loads(first.stdout), json.loads(second.stdout)
+    assert a["compiled"] and b["compiled"]
+    assert a["cache"] == b["cache"] == str(tmpdir / f"proxops-numba-{os.getuid()}")
+    cached = sorted(p for p in (tmpdir / f"proxops-numba-{os.getuid()}").rglob("*") if p.suffix in (".nbi", ".nbc"))
+    assert cached, "numba cached nothing"
+    r, v = _expected()
+    assert a["r"] == r.tolist() and a["v"] == v.tolist() and b["r"] == a["r"]
+    assert first.stderr == second.stderr == ""
+
+
+def test_no_writable_cache_folder_runs_the_numpy_path_with_one_warning(tmp_path):
+    tmpdir = tmp_path / "tmp"
+    tmpdir.mkdir()
+    first, _ = _run_unprivileged(tmp_path, tmpdir, no_temp=True)
+    out = json.loads(first.stdout)
+    assert not out["compiled"]
+    r, v = _expected()
+    assert out["r"] == r.tolist() and out["v"] == v.tolist()
+    assert first.stderr.count("no writable folder for numba's cache") == 1 and "NUMBA_CACHE_DIR" in first.stderr
+
+
+LAZY_SCRIPT = """
+import json, sys
+import numpy as np
+import proxops.cli
+from proxops.sim import RunConfig, simulate
+heavy = ("numba", "scipy", "cv2", "moderngl", "viser", "dask", "matplotlib", "duckdb", "pyarrow")
+at_import = [m for m in heavy if m in sys.modules]
+one = simulate(RunConfig(), np.array([[2.54, 1.27, 0.94]]), seed=1)
+after_one = "numba" in sys.modules
+many = simulate(RunConfig(), np.tile([[2.54, 1.27, 0.94]], (80, 1)), seed=1, trial_ids=np.zeros(80, np.int64))
+print(json.dumps({"at_import": at_import, "after_one": after_one, "after_many": "numba" in sys.modules,
+                  "one": one.metrics["fuel_l1_mps"].tolist(), "many": many.metrics["fuel_l1_mps"].tolist()}))
+"""
+
+
+def test_start_up_imports_no_heavy_module_and_one_trial_no_numba():
+    env = {k: v for k, v in os.environ.items() if k != "PROXOPS_NUMBA"}
+    out = json.loads(subprocess.run([sys.executable, "-c", LAZY_SCRIPT], env=env, capture_output=True, text=True,
+                                    check=True).stdout)
+    assert out["at_import"] == []
+    assert out["after_one"] is False and out["after_many"] is True  # numba loads for the first large batch only
+    assert set(out["many"]) == set(out["one"])  # same trial (id 0): same bits on either path

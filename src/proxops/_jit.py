@@ -1,19 +1,151 @@
-"""Choosing between a numba kernel and its plain numpy path.
+"""Choosing between a numba kernel and its plain numpy path, and where numba caches its compilations.
 
 Every kernel proxops compiles has a numpy twin giving the same bits (tests compare
-them). The kernel is used when numba imports and ``PROXOPS_NUMBA`` is not "0".
+them), so which one runs is a matter of speed only. ``PROXOPS_NUMBA`` chooses:
+
+- ``0``: always the numpy paths (numba is never imported);
+- ``1``: always the numba kernels (when numba imports);
+- unset (``auto``): the numpy paths for batches smaller than `MIN_BATCH` trials until
+  some kernel has loaded numba, the numba kernels from then on. Importing numba and
+  loading its cached compilations costs about 0.4 s once per process, which a
+  one-trial run (``proxops run --trials 1``) would not earn back.
+
+numba caches compiled kernels beside the package's sources when that folder is
+writable, else in a per-user folder (`cache_dir`); with no writable folder at all
+the numpy paths run, with one warning.
 """
 
 from __future__ import annotations
 
+import functools
 import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+MIN_BATCH = 64
+"""In ``auto`` mode, the smallest batch that loads numba."""
+
+_numba = None
+"""The numba module once loaded, False once found unusable, None before the first try."""
 
 
-def select(numpy_impl, make_numba_impl):
-    """`make_numba_impl()` (which imports numba and builds the kernel) or `numpy_impl`."""
-    if os.environ.get("PROXOPS_NUMBA", "1") == "0":
-        return numpy_impl
+def mode() -> str:
+    """``"0"``, ``"1"`` or ``"auto"`` from ``PROXOPS_NUMBA``."""
+    value = os.environ.get("PROXOPS_NUMBA", "auto")
+    return value if value in ("0", "1") else "auto"
+
+
+def _writable(folder: Path) -> bool:
     try:
-        return make_numba_impl()
-    except ImportError:  # numba missing: the numpy path gives the same results, slower
-        return numpy_impl
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, name = tempfile.mkstemp(dir=folder, prefix=".write-test-")
+        os.close(fd)
+        os.unlink(name)
+        return True
+    except OSError:
+        return False
+
+
+def cache_dir() -> Path | None:
+    """The folder numba should cache in when its own default is not writable; None to keep numba's default.
+
+    numba's default is a ``__pycache__`` beside each source file, then the user's cache
+    folder under HOME; for an installed package a non-root user can often write
+    neither (and numba then refuses to compile a cached kernel at all). The
+    candidates, first writable wins: ``NUMBA_CACHE_DIR`` if set (kept as it is),
+    the package's ``__pycache__``, ``$XDG_CACHE_HOME/proxops/numba`` (or
+    ``~/.cache/proxops/numba``), ``<tmp>/proxops-numba-<uid>``. Raises OSError when none is.
+    """
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return None
+    if _writable(Path(__file__).parent / "__pycache__"):
+        return None
+    tried = [str(Path(__file__).parent / "__pycache__")]
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    candidates = [Path(xdg) / "proxops" / "numba"] if xdg else []
+    try:
+        candidates.append(Path.home() / ".cache" / "proxops" / "numba")
+    except RuntimeError:  # no home directory
+        pass
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    try:
+        candidates.append(Path(tempfile.gettempdir()) / f"proxops-numba-{uid}")
+    except OSError:  # no usable temporary folder either
+        tried.append("the temporary folders")
+    for folder in candidates:
+        if _writable(folder):
+            return folder
+        tried.append(str(folder))
+    raise OSError("no writable folder for numba's cache (tried " + ", ".join(tried) + ")")
+
+
+def numba_module():
+    """numba, imported with a writable cache folder (`cache_dir`); None when it is missing, disabled or cannot cache."""
+    global _numba
+    if _numba is None:
+        _numba = False
+        if mode() != "0":
+            try:
+                folder = cache_dir()
+            except OSError as e:
+                print(f"proxops: {e}; running the plain numpy kernels (same results, slower). Set NUMBA_CACHE_DIR "
+                      "to a writable folder to use the compiled ones.", file=sys.stderr)
+                return None
+            if folder is not None:
+                os.environ["NUMBA_CACHE_DIR"] = str(folder)
+            try:
+                import numba
+            except ImportError:  # numba missing: the numpy paths give the same results, slower
+                return None
+            if folder is not None:  # numba read its configuration before: make sure it took the folder
+                numba.config.CACHE_DIR = str(folder)
+            _numba = numba
+    return _numba or None
+
+
+def numba_loaded() -> bool:
+    return bool(_numba)
+
+
+def _batch(args) -> int:
+    for a in args:
+        if isinstance(a, np.ndarray) and a.ndim:
+            return a.shape[0]
+    return 0
+
+
+class Kernel:
+    """A callable that runs the numba kernel `make_numba_impl()` builds, or the numpy twin (see the module doc)."""
+
+    __slots__ = ("numpy_impl", "_make", "_numba_impl")
+
+    def __init__(self, numpy_impl, make_numba_impl):
+        self.numpy_impl, self._make, self._numba_impl = numpy_impl, make_numba_impl, None
+
+    def numba_impl(self):
+        """The compiled kernel (built on first use), or None where numba cannot run."""
+        if self._numba_impl is None:
+            self._numba_impl = self._make() if numba_module() is not None else False
+        return self._numba_impl or None
+
+    def __call__(self, *args):
+        if self._numba_impl:
+            return self._numba_impl(*args)
+        m = mode()
+        if m == "0" or (m == "auto" and not _numba and _batch(args) < MIN_BATCH):
+            return self.numpy_impl(*args)
+        impl = self.numba_impl()
+        return (impl or self.numpy_impl)(*args)
+
+
+def select(numpy_impl, make_numba_impl) -> Kernel:
+    """A `Kernel` of `numpy_impl` and the numba kernel `make_numba_impl()` builds (importing numba there)."""
+    return Kernel(numpy_impl, make_numba_impl)
+
+
+def once(make):
+    """`make` run at most once (a builder that returns several kernels, shared by the `Kernel`s of each)."""
+    return functools.cache(make)

@@ -79,7 +79,6 @@ def run(
     """Run N trials of one configuration from one initial state and summarise them."""
     from proxops import params as model_params
     from proxops.sim import Collision, simulate
-    from proxops.study.runner import result_rows
     from proxops.summary import summarize
 
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target, settings, approach.value, controller)
@@ -113,6 +112,8 @@ def run(
                          "hard_contact": int((res.collision == Collision.HARD_CONTACT).sum())}
     out["model"] = model_params.values(cfg.resolved_profile())
     if per_trial:
+        from proxops.study.runner import result_rows  # imported here: pyarrow and pydantic cost start-up
+
         ids = res.trial_id
         rows = result_rows(res, cfg, cfg.arch, seed, ids, ids, np.zeros_like(ids), ids, r0s, v0s, {})
         out["trials"] = [dict(zip(rows, vals)) for vals in zip(*(np.asarray(c).tolist() for c in rows.values()))]
@@ -478,6 +479,26 @@ def camera_errors_cmd(
     except RuntimeError as e:  # no EGL context on this machine
         _fail(str(e))
     err.print(f"wrote {paths['png']} and {paths['csv']}")
+
+
+@app.command("camera-calibrate")
+def camera_calibrate_cmd(
+    out: Path = typer.Option(..., "--out", help="The calibration file to write (JSON)."),
+    target: Path | None = typer.Option(None, "--target", help="Target model file (JSON; default: the shipped target)."),
+) -> None:
+    """Fit the circle pipeline's range curve (p0 exp(p1 r) + p2 r^2 + p3 r + p4) on images rendered at known ranges."""
+    check_output_file(out, "--out")
+    if target is not None and not target.is_file():
+        _fail(f"--target: cannot read the target model file {target}")
+    from proxops.truth.camera.calibrate import calibrate
+    from proxops.truth.camera.sensor import CameraOptions
+
+    try:
+        doc = calibrate(CameraOptions(model_path=str(target)) if target is not None else None)
+    except (RuntimeError, ValueError) as e:  # no EGL context; a bad target file
+        _fail(str(e))
+    out.write_text(json.dumps(doc, indent=1) + "\n")
+    err.print(f"wrote {out}: rms range error {doc['rms_error_m']:.3f} m over {len(doc['samples']['range_m'])} ranges")
 
 
 @app.command()

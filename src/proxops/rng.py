@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from proxops._jit import select
+from proxops._jit import once, select
 
 SUBSYSTEMS = ("sensor", "thruster", "dispersion", "imu")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
@@ -66,6 +66,7 @@ def _uniform_numpy(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) 
     return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
 
 
+@once
 def _make_uniform_numba():
     import numba
 
@@ -108,7 +109,8 @@ def _symmetric_numpy(keys, steps, k, offset, max_draws):
     return 2.0 * _uniform_numpy(keys, steps, k + offset, max_draws)[:, offset:] - 1.0
 
 
-_uniform, _symmetric = select((_uniform_numpy, _symmetric_numpy), _make_uniform_numba)
+_uniform = select(_uniform_numpy, lambda: _make_uniform_numba()[0])
+_symmetric = select(_symmetric_numpy, lambda: _make_uniform_numba()[1])
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 from proxops._rows import cw6
 from proxops.cw import MU_EARTH_M3PS2, stm
@@ -48,6 +47,8 @@ def two_body_relative(
     -------
     (6,) array in LVLH.
     """
+    from scipy.integrate import solve_ivp  # imported here: half a second of start-up that a run does not need
+
     n = np.sqrt(mu_m3ps2 / a_m**3)
     x0 = np.asarray(state0_lvlh, dtype=np.float64)
     # Target at (a, 0, 0) moving along +y inertial at t = 0; LVLH axes coincide with inertial then.
