@@ -1,0 +1,151 @@
+"""MkDocs hooks: the parts of the site that are computed while it builds, so they cannot drift.
+
+- ``reference/cli.md`` is written from the `proxops` command tree itself
+  (`typer.main.get_command`): every command, argument and option with its type,
+  default, limits and help.
+- The tutorials in ``examples/tutorials/`` are run at a small size; their figures
+  become ``tutorials/figures/*.png`` and what they print replaces the
+  ``<!-- output: NAME -->`` markers of the tutorial pages.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import os
+import runpy
+import tempfile
+from enum import Enum
+from pathlib import Path
+
+from mkdocs.structure.files import File
+
+ROOT = Path(__file__).resolve().parents[1]
+TUTORIALS = ROOT / "examples" / "tutorials"
+log = logging.getLogger("mkdocs.hooks.proxops")
+
+# name -> (script, keyword arguments of its `tutorial(out_dir, **kw)`): small sizes, so the site builds in about a minute
+RUNS = {
+    "controller-study": ("controller_study.py", {"states": 8}),
+    "gym-policy": ("gym_policy_eval.py", {"episodes": 16, "num_envs": 16}),
+    "camera": ("camera_trial.py", {"sweep_ranges_m": (0.5, 1.0, 2.5, 5.0, 7.6, 12.7)}),
+}
+
+_outputs: dict[str, str] = {}
+_tmp: tempfile.TemporaryDirectory | None = None
+
+
+# ------------------------------------------------------------------ CLI reference
+def _type_text(p) -> str:
+    ann = p.type_descriptor.annotation
+    if isinstance(ann, type) and issubclass(ann, Enum):
+        return "one of " + ", ".join(f"`{m.value}`" for m in ann)
+    if getattr(p, "is_flag", False):
+        return "flag"
+    name = getattr(ann, "__name__", str(ann))
+    if getattr(ann, "__origin__", None) is list:
+        (inner,) = ann.__args__
+        name = inner.__name__
+    return {"int": "integer", "float": "number", "str": "text", "Path": "path", "bool": "flag"}.get(name, name)
+
+
+def _default_text(p) -> str:
+    if p.required:
+        return "required"
+    d = p.default
+    if getattr(p, "is_flag", False):
+        if p.secondary_opts:
+            return f"`{p.opts[0] if d else p.secondary_opts[0]}`"
+        return "off" if not d else "on"
+    if d is None or d == []:
+        return "none"
+    if isinstance(d, Enum):
+        d = d.value
+    if isinstance(d, (list, tuple)):
+        return ", ".join(f"`{x}`" for x in d)
+    return f"`{d}`"
+
+
+def _limits_text(p) -> str:
+    lo, hi = getattr(p, "min", None), getattr(p, "max", None)
+    if lo is None and hi is None:
+        return ""
+    if lo is not None and hi is not None:
+        return f"{lo:,} to {hi:,}"
+    return f"at least {lo:,}" if lo is not None else f"at most {hi:,}"
+
+
+def _cell(text: str) -> str:
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def cli_reference() -> str:
+    """The command-line reference page (Markdown), from the commands themselves."""
+    import typer
+
+    from proxops.cli import app
+
+    group = typer.main.get_command(app)
+    lines = [
+        "# Command line",
+        "",
+        "Every `proxops` command with each of its arguments and options: type, default, limits and meaning. "
+        "This page is generated from the commands themselves when the site is built; `proxops COMMAND --help` "
+        "prints the same. Bad input exits with status 2 and a message naming the option.",
+        "",
+    ]
+    for name, cmd in group.commands.items():
+        lines += [f"## `proxops {name}`", "", _cell(cmd.help or ""), ""]
+        args = [p for p in cmd.params if p.param_type_name == "argument"]
+        opts = [p for p in cmd.params if p.param_type_name == "option"]
+        usage = " ".join([f"proxops {name}", *(p.name.upper() if p.required else f"[{p.name.upper()}]" for p in args), "[OPTIONS]"])
+        lines += ["```", usage, "```", ""]
+        lines += ["| argument or option | type | default | limits | meaning |", "|---|---|---|---|---|"]
+        for p in args + opts:
+            names = p.name.upper() if p.param_type_name == "argument" else " / ".join(f"`{o}`" for o in [*p.opts, *p.secondary_opts])
+            if p.multiple:
+                names += " (repeatable)"
+            lines.append(f"| {names} | {_cell(_type_text(p))} | {_default_text(p)} | {_limits_text(p)} | {_cell(p.help or '')} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------ tutorials
+def run_tutorial(name: str, out_dir: Path) -> tuple[str, dict[str, Path]]:
+    """Run tutorial `name` at its small size into `out_dir`: (what it printed, {figure name: PNG path})."""
+    script, kw = RUNS[name]
+    mod = runpy.run_path(str(TUTORIALS / script), run_name=f"proxops_tutorial_{name.replace('-', '_')}")
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        result = mod["tutorial"](out_dir, **kw)
+    return buf.getvalue(), result["figures"]
+
+
+def on_files(files, config):
+    global _tmp
+    files.append(File.generated(config, "reference/cli.md", content=cli_reference()))
+    _tmp = tempfile.TemporaryDirectory(prefix="proxops-docs-")
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    for name in RUNS:
+        log.info("running tutorial %s", name)
+        out, figures = run_tutorial(name, Path(_tmp.name) / name)
+        _outputs[name] = out
+        for fig, path in figures.items():
+            files.append(File.generated(config, f"tutorials/figures/{name}-{fig}.png", abs_src_path=str(path)))
+    return files
+
+
+def on_page_markdown(markdown, page, config, files):
+    for name, out in _outputs.items():
+        marker = f"<!-- output: {name} -->"
+        if marker in markdown:
+            markdown = markdown.replace(marker, "```text\n" + out.rstrip() + "\n```")
+    return markdown
+
+
+def on_post_build(config):
+    global _tmp
+    if _tmp is not None:
+        _tmp.cleanup()
+        _tmp = None
