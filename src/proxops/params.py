@@ -20,6 +20,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from proxops.cw import MU_EARTH_M3PS2, mean_motion
+from proxops.truth.camera.optics import BACKGROUNDS, Optics, read_distortion_file
 from proxops.truth.imu import MemsIMU
 from proxops.truth.sensors import FusedSensor, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster
@@ -27,6 +28,10 @@ from proxops.units import IN_M
 
 EARTH_RADIUS_M = 6_378_137.0
 """WGS-84 equatorial radius, for `altitude_km`."""
+
+_OPTICS_OFF = Optics()
+_SUN_DEFAULT = (0.3, 0.6, 0.75)
+"""`CameraOptions.sun_dir_lvlh`'s default (107.4 deg from the optical axis: behind the camera, to one side)."""
 
 
 class ParamError(ValueError):
@@ -52,16 +57,30 @@ class Param:
     hi: float
     lo_open: bool = False
     kind: type = float
-    """float or bool."""
+    """float, bool or str."""
     per_trial: Callable | None = None
     """(components dict, (n, 1) values) -> components, for parameters that may differ per trial."""
+    check_text: Callable | None = None
+    """str parameters: raises ValueError (its message names what is wrong) for a value that cannot be used."""
+    text_range: str = "text"
 
-    def check(self, value) -> float | bool:
+    def check(self, value) -> float | bool | str:
         """The value, validated (ParamError naming the parameter otherwise)."""
         if self.kind is bool:
             if not isinstance(value, bool):
                 raise ParamError(f"{self.name} must be true or false, got {value!r}")
             return value
+        if self.kind is str:
+            if not isinstance(value, str):
+                raise ParamError(f"{self.name} must be text ({self.text_range}), got {value!r}")
+            try:
+                if self.check_text is not None:
+                    self.check_text(value)
+            except ValueError as e:
+                raise ParamError(f"{self.name} = {value!r}: {e}") from None
+            return value
+        if isinstance(value, str):
+            raise ParamError(f"{self.name}: expected a number ({self.unit}), got {value!r}")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ParamError(f"{self.name} must be a number ({self.unit}), got {value!r}")
         v = float(value)
@@ -75,6 +94,8 @@ class Param:
     def range_text(self) -> str:
         if self.kind is bool:
             return "true | false"
+        if self.kind is str:
+            return self.text_range
         return f"{'(' if self.lo_open else '['}{self.lo:g}, {self.hi:g}]"
 
 
@@ -178,8 +199,61 @@ def _physical_only(fn):
 _P = []
 
 
-def _add(name, unit, meaning, getset, lo, hi, *, lo_open=False, kind=float, per_trial=None):
-    _P.append(Param(name, unit, meaning, getset[0], getset[1], lo, hi, lo_open, kind, per_trial))
+def _add(name, unit, meaning, getset, lo, hi, *, lo_open=False, kind=float, per_trial=None, check_text=None,
+         text_range="text"):
+    _P.append(Param(name, unit, meaning, getset[0], getset[1], lo, hi, lo_open, kind, per_trial, check_text, text_range))
+
+
+def _optics(field: str):
+    """get/set of one `Optics` field of the camera (`CameraOptions.optics`)."""
+
+    def get(p):
+        return getattr(dict(p.camera).get("optics", _OPTICS_OFF), field)
+
+    def set_(p, v):
+        o = replace(dict(p.camera).get("optics", _OPTICS_OFF), **{field: v})
+        return replace(p, camera=tuple(sorted({**dict(p.camera), "optics": o}.items())))
+
+    return get, set_
+
+
+def _distortion(i: int):
+    get_o, set_o = _optics("distortion")
+
+    def set_(p, v):
+        d = list(get_o(p))
+        d[i] = v
+        return set_o(p, tuple(d))
+
+    return (lambda p: get_o(p)[i]), set_
+
+
+def _distortion_file_set(p, v):
+    o = dict(p.camera).get("optics", _OPTICS_OFF).with_distortion_file(v)
+    return replace(p, camera=tuple(sorted({**dict(p.camera), "optics": o}.items())))
+
+
+def _sun_get(p):
+    s = np.asarray(dict(p.camera).get("sun_dir_lvlh", _SUN_DEFAULT), float)
+    return math.degrees(math.acos(float(np.clip(-s[0] / np.linalg.norm(s), -1.0, 1.0))))  # optical axis: -x
+
+
+def _sun_set(p, v):
+    s = np.asarray(dict(p.camera).get("sun_dir_lvlh", _SUN_DEFAULT), float)
+    az = s[1:] if np.hypot(*s[1:]) > 0 else np.asarray(_SUN_DEFAULT[1:])
+    az = az / np.hypot(*az)
+    t = math.radians(v)
+    d = (-math.cos(t), math.sin(t) * float(az[0]), math.sin(t) * float(az[1]))
+    return replace(p, camera=tuple(sorted({**dict(p.camera), "sun_dir_lvlh": d}.items())))
+
+
+def _check_background(v):
+    if v not in BACKGROUNDS:
+        raise ValueError(f"unknown background; available: {', '.join(BACKGROUNDS)}")
+
+
+def _check_distortion_file(v):
+    read_distortion_file(v)
 
 
 _add("mean_motion_radps", "rad/s", "mean motion n of the target's circular orbit (CW model)", (_orbit_n_get, _top("n_radps")[1]),
@@ -227,6 +301,35 @@ _add("camera_centroid_sigma_px", "px", "camera: stated 1-sigma marker centroid e
 _add("camera_sun_intensity", "fraction", "camera: sunlight on the target", _camera("sun_intensity", 0.25), 0.0, 10.0)
 _add("camera_led_intensity", "fraction", "camera: the inspector's LED on the markers", _camera("led_intensity", 0.9), 0.0, 10.0,
      lo_open=True)
+_add("camera_optics", "", "camera: image formation on the rendered frames (exposure, shot and read noise, saturation, "
+     "blur, background, sun glare, distortion); off: the renders as they are", _optics("enabled"), 0.0, 1.0, kind=bool)
+_add("camera_exposure_s", "s", "camera: exposure time (the renderer's full scale fills the well in 5 ms)",
+     _optics("exposure_s"), 0.0, 1.0, lo_open=True)
+_add("camera_full_well_e", "e-", "camera: pixel full-well capacity (saturation)", _optics("full_well_e"), 0.0, 1e7,
+     lo_open=True)
+_add("camera_read_noise_e", "e-", "camera: read noise, 1-sigma per pixel and frame", _optics("read_noise_e"), 0.0, 1e4)
+_add("camera_gain", "", "camera: analogue gain (1 maps the full well onto the 8-bit ADC's 255)", _optics("gain"),
+     0.0, 1000.0, lo_open=True)
+_add("camera_psf_sigma_px", "px", "camera: Gaussian point-spread function (defocus, diffraction), 1-sigma",
+     _optics("psf_sigma_px"), 0.0, 20.0)
+_add("camera_motion_blur", "", "camera: blur along the target's image motion during the exposure",
+     _optics("motion_blur"), 0.0, 1.0, kind=bool)
+for _i, _k in enumerate(("k1", "k2", "p1", "p2", "k3")):
+    _add(f"camera_{_k}", "", f"camera: lens distortion coefficient {_k} (OpenCV's model; 0 = none)", _distortion(_i),
+         -10.0, 10.0)
+_add("camera_distortion_file", "", "camera: lens distortion (k1, k2, p1, p2, k3) from an OpenCV FileStorage file "
+     "(YAML/XML/JSON with distortion_coefficients)", (lambda p: _optics("distortion_file")[0](p) or "", _distortion_file_set), 0.0, 0.0,
+     kind=str, check_text=_check_distortion_file, text_range="file")
+_add("camera_background", "", "camera: what shows behind the target (the R-bar camera looks down at the Earth)",
+     _optics("background"), 0.0, 0.0, kind=str, check_text=_check_background, text_range=" | ".join(BACKGROUNDS))
+_add("camera_earth_albedo", "fraction", "camera: mean reflectance of the Earth behind the target", _optics("earth_albedo"),
+     0.0, 1.0)
+_add("camera_sun_angle_deg", "deg", "camera: angle between the optical axis and the sun (lights the target and Earth; "
+     "in or near the field: glare)", (_sun_get, _sun_set), 0.0, 180.0)
+_add("camera_sun_glare", "fraction", "camera: veiling glare (fraction of full scale) with the sun at the field's edge",
+     _optics("sun_glare"), 0.0, 100.0)
+_add("camera_sun_glare_falloff_deg", "deg", "camera: outside the field the glare falls tenfold per this angle",
+     _optics("sun_glare_falloff_deg"), 0.0, 90.0, lo_open=True)
 _add("capture_l1_m", "m", "capture: L1 distance to the port below this, no speed condition (paper)",
      (_paper_only(lambda p: p.capture_l1_m), _top("capture_l1_m")[1]), 0.0, 10.0, lo_open=True)
 _add("capture_radius_m", "m", "capture: within this distance of the port (Euclidean)",
@@ -276,7 +379,7 @@ def values(profile) -> dict[str, float | bool]:
 
 
 def _plain(v):
-    return v if isinstance(v, bool) else float(v)
+    return v if isinstance(v, (bool, str)) or v is None else float(v)
 
 
 def check_exclusive(names) -> None:
@@ -352,5 +455,5 @@ def parse_assignment(text: str) -> tuple[str, float | bool]:
     try:
         value = int(raw) if raw.lstrip("+-").isdigit() else float(raw)
     except ValueError:
-        raise ParamError(f"{name}: expected a number, true or false, got {raw!r}") from None
+        return name, raw  # text: the parameter's own check says whether it takes text
     return name, value

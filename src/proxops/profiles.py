@@ -10,6 +10,7 @@ from dataclasses import dataclass, field, replace
 from proxops.cw import mean_motion
 from proxops.gnc.controllers import deliberative, reactive
 from proxops.gnc.estimators import ESTIMATORS, RandomWalkKalman
+from proxops.truth.camera.optics import Optics
 from proxops.truth.imu import MemsIMU, PerfectIMU
 from proxops.truth.sensors import SENSORS, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster, Thruster
@@ -109,6 +110,7 @@ PHYSICAL = Profile(
     kalman=RandomWalkKalman(use_reported_sigma=True),  # R from each measurement's stated sigma
     controller_params={"deliberative": deliberative.PHYSICAL_PARAMS, "reactive": reactive.PHYSICAL_PARAMS},
     keepout_radius_m=4.5 * IN_M,  # the port plate stands 0.5 in proud of a 4.5 in target body
+    camera=(("optics", Optics(enabled=True)),),  # a real camera's exposure, noise, blur, Earth behind the target
 )
 
 PROFILES = {p.name: p for p in (PAPER, PHYSICAL)}

@@ -15,7 +15,7 @@ fraction of a full-frame render.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -29,6 +29,7 @@ from proxops.truth.camera.detect import (
     estimate_position,
 )
 from proxops.truth.camera.geometry import Intrinsics, project
+from proxops.truth.camera.optics import Optics, form_pair, glare_saturated, image_motion_px, undistort_points
 from proxops.truth.sensors import Dropout, MeasurementBatch
 
 
@@ -103,6 +104,14 @@ class CameraOptions:
     so it is up to one frame period old. 0: a frame exactly when measured (no latency)."""
     dt_s: float = 0.1
     """The simulation time step (the profile's): a measurement at step k is taken at t = k dt."""
+    optics: Optics = field(default_factory=Optics)
+    """Image formation on the rendered frames (exposure, noise, blur, background, sun glare, lens distortion;
+    `proxops.truth.camera.optics`); off by default, on in the physical profile."""
+
+    def __post_init__(self):
+        if self.optics.distorted and self.region_only:
+            # the lens moves the markers off their pinhole window: distort whole frames
+            object.__setattr__(self, "region_only", False)
 
 
 class CameraSensor:
@@ -160,13 +169,26 @@ class CameraSensor:
             or None when the caller gave no stream.
         index : the trial's row in the measured batch.
 
-        Returns ``(on, off)`` of the same shape and dtype.
+        Returns ``(on, off)`` of the same shape and dtype: unchanged unless `CameraOptions.optics` is
+        enabled, then the frames the camera would deliver (`proxops.truth.camera.optics.form_pair`).
         """
-        return on, off
+        o = self.options.optics
+        if not o.enabled:
+            return on, off
+        motion = (0.0, 0.0) if v_lvlh_mps is None else image_motion_px(
+            r_lvlh_m, v_lvlh_mps, self.model.central.center_m, self.k, o.exposure_s)
+        return form_pair(on, off, coverage, o, self.k, self.window_origin_px, self.options.sun_dir_lvlh, motion,
+                         stream_or_rng)
 
     def detect_images(self, on, off, origin) -> Detection:
         """One image pair -> `Detection`; `origin` = (col, row) of the images' top-left pixel in the full frame."""
-        return detect_markers(on, off, self.classes, self.k, origin, self.options.size_ratio_max)
+        o = self.options.optics
+        if o.enabled and glare_saturated(off):
+            return Detection(int(Dropout.SUN_GLARE), np.full((5, 2), np.nan), np.full(5, np.nan), 0)
+        det = detect_markers(on, off, self.classes, self.k, origin, self.options.size_ratio_max)
+        if o.distorted and det.reason == Dropout.NONE:  # the centroids back onto the pinhole image
+            det = replace(det, centroids_px=undistort_points(det.centroids_px, self.k, o.distortion))
+        return det
 
     def estimate(self, det: Detection) -> np.ndarray:
         """Camera position (3,) LVLH m from a detection (NaN where it cannot)."""
