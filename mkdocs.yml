@@ -36,7 +36,7 @@ plugins:
             show_source: false
             show_root_heading: true
             show_root_full_path: true
-            show_if_no_docstring: true
+            show_if_no_docstring: false   # tests/test_docs.py checks that every public name has a docstring
             members_order: source
             heading_level: 2
             filters: ["!^_"]

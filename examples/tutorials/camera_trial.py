@@ -14,6 +14,7 @@ The renderer needs a headless EGL OpenGL context (Mesa's llvmpipe on a CPU).
 from __future__ import annotations
 
 import argparse
+import csv
 from collections import Counter
 from pathlib import Path
 
@@ -86,16 +87,34 @@ def plot_trial(trial: dict, png: Path) -> Path:
     return png
 
 
+def on_axis_range_errors(csv_path: Path) -> dict[str, dict[float, float]]:
+    """From ``camera_errors.csv``: {estimator: {range_m: |range error| / range}} on the axis, image formation off."""
+    out: dict[str, dict[float, float]] = {}
+    with open(csv_path, newline="") as f:
+        for row in csv.DictReader(f):
+            if float(row["lateral_deg"]) != 0.0 or row["reason"] != "0" or row.get("noise", "0") != "0" or row.get("draw", "0") != "0":
+                continue
+            r = float(row["range_m"])
+            if "estimator" in row:  # one row per pipeline and estimator
+                ests = {f"{row['pipeline']} {row['estimator']}": float(row["est_x_m"])}
+            else:
+                ests = {"size+offset": float(row["size_x_m"]), "pnp": float(row["pnp_x_m"])}
+            for name, x in ests.items():
+                out.setdefault(name, {})[r] = abs(x - float(row["true_x_m"])) / r
+    return out
+
+
 def sweep(out: Path, ranges_m=DEFAULT_RANGES_M) -> dict:
-    """The error sweep (`proxops camera-errors`); prints the range error of the paper's method at each range."""
+    """The error sweep (`proxops camera-errors`); prints each estimator's range error on the axis."""
     paths = camera_errors(out, ranges_m=ranges_m)
-    rows = [line.split(",") for line in paths["csv"].read_text().splitlines()[1:]]
-    print("camera-errors, on the axis: range (m), range error of size + offset (%), of solvePnP (%)")
-    for r in rows:
-        if float(r[0]) == 0.0 and r[2] == "0":  # on the axis, markers detected
-            range_m, true_x, size_x, pnp_x = float(r[1]), float(r[3]), float(r[6]), float(r[9])
-            print(f"  {range_m:6.2f}  {100 * abs(size_x - true_x) / range_m:8.3f}  {100 * abs(pnp_x - true_x) / range_m:8.3f}")
-    return paths
+    errors = on_axis_range_errors(paths["csv"])
+    names = sorted(errors, key=lambda n: ("size+offset" not in n, n))  # the paper's estimate first
+    w = max(len(n) for n in names) + 2
+    print("camera-errors, on the axis, image formation off: range error, % of range")
+    print(f"  {'range (m)':>9}" + "".join(f"{n:>{w}}" for n in names))
+    for r in sorted({r for e in errors.values() for r in e}):
+        print(f"  {r:9.2f}" + "".join(f"{100 * errors[n][r]:>{w}.3f}" if r in errors[n] else f"{'-':>{w}}" for n in names))
+    return {**paths, "on_axis": errors}
 
 
 def tutorial(out_dir: str | Path, sweep_ranges_m=DEFAULT_RANGES_M, seed: int = 0) -> dict:
