@@ -49,6 +49,10 @@ class Profile:
     """The cone is checked within this distance of the port."""
     camera: tuple[tuple[str, float], ...] = ()
     """Camera sensor settings that differ from `CameraOptions`' defaults, as sorted (name, value) pairs."""
+    camera_pipeline: str = "camera-centroids"
+    """The pipeline the sensor named plain ``camera`` runs: "camera-centroids" or "camera-circles"."""
+    camera_circles: tuple[tuple[str, object], ...] = ()
+    """`CirclesOptions` settings that differ from their defaults (the circle pipeline), as (name, value) pairs."""
 
     def with_params(self, settings: dict) -> Profile:
         """The same profile with named model parameters changed (`proxops.params`; validated)."""
@@ -94,6 +98,8 @@ PAPER = Profile(
     controller_params={"deliberative": deliberative.PAPER_PARAMS, "reactive": reactive.PAPER_PARAMS},
     capture_every_step=False,
     capture_l1_m=0.5 * IN_M,
+    camera_pipeline="camera-circles",  # the authors' pipeline, with its truth-leaking fallback
+    camera_circles=(("fallback", True),),
 )
 
 PAPER_TARGET_SMA_M = 6_667_445.0

@@ -221,6 +221,8 @@ def _laser(profile, camera_target=None):
 
 
 def _camera(name: str):
+    """The build of camera sensor `name`; plain "camera" is the profile's pipeline (`Profile.camera_pipeline`)."""
+
     def build(profile, camera_target=None):
         port = profile.port_lvlh_m
         if not (port[0] > 0 and port[1] == 0 and port[2] == 0):
@@ -233,12 +235,23 @@ def _camera(name: str):
             settings["model_path"] = str(camera_target)
         if settings.get("frame_rate_hz"):
             settings["dt_s"] = profile.dt_s  # frame times on the simulation clock
-        return make_sensor(name, CameraOptions(**settings) if settings else None)
+        options = CameraOptions(**settings) if settings else None
+        pipeline = profile.camera_pipeline if name == "camera" else name
+        if pipeline == "camera-circles":
+            from proxops.truth.camera.circles import CirclesOptions
+
+            return make_sensor(pipeline, options, CirclesOptions(**dict(profile.camera_circles)))
+        return make_sensor(pipeline, options)
 
     return build
 
 
-register_sensor("camera", "rendered camera images, markers detected with OpenCV (range from marker size)")(_camera("camera"))
+register_sensor("camera", "rendered camera images; the profile's pipeline (paper: camera-circles, "
+                          "physical: camera-centroids)")(_camera("camera"))
+register_sensor("camera-centroids", "rendered camera images, sub-pixel marker centroids, range from the markers' "
+                                    "spread with the true intrinsics")(_camera("camera-centroids"))
+register_sensor("camera-circles", "rendered camera images, the authors' enclosing-circle pipeline and calibration "
+                                  "curve (with their fallback in the paper profile)")(_camera("camera-circles"))
 register_sensor("camera-pnp", "rendered camera images, pose from cv2.solvePnP on the five markers")(_camera("camera-pnp"))
 
 
