@@ -47,8 +47,10 @@ from proxops.gnc.records import Command, NavState
 from proxops.sim import OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, step
 
 ENV_ID = "proxops/Docking-v0"
+"""The Gymnasium id that ``import proxops.gym`` registers."""
 
 OBS_DIM = 7
+"""Observation length: estimated position (3, m), velocity (3, m/s), mission time (s)."""
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,9 @@ class EnvOptions:
     r0_lvlh_m : (3,) tuple or None
         A fixed initial offset from the CW origin, m; None draws one per episode
         uniformly in the box `r0_low_m` .. `r0_high_m` (the paper's grid by default).
+    r0_low_m, r0_high_m : (3,) tuple
+        Corners of that box in the target's LVLH frame, m (default: the paper's R-bar grid,
+        2.54 to 12.7 m along x, +-1.27 m along y, +-0.94 m along z).
     progress_per_m, fuel_per_mps, dock_bonus, collision_penalty : float
         Reward weights (see the module docstring).
     """
@@ -84,6 +89,13 @@ class EnvOptions:
 
     @classmethod
     def from_kwargs(cls, kwargs: dict) -> EnvOptions:
+        """The options from `gymnasium.make` keyword arguments, validated.
+
+        Raises
+        ------
+        ValueError
+            Naming an unknown option or a bad value (see `config`).
+        """
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(kwargs) - known)
         if unknown:
@@ -93,6 +105,14 @@ class EnvOptions:
         return opts
 
     def config(self) -> RunConfig:
+        """The engine configuration the environments run (controller ``none``: the agent's actions fly it).
+
+        Raises
+        ------
+        ValueError
+            Naming the option: an unknown profile, sensor, filter or approach, a non-positive time, a
+            start that is not three finite numbers (m), a non-finite reward weight, or an inverted box.
+        """
         from proxops.gnc.estimators import ESTIMATORS
         from proxops.profiles import APPROACH_PORTS_M, PROFILES
         from proxops.truth.sensors import SENSORS
@@ -221,9 +241,23 @@ def _spaces(limit: float):
 
 
 class DockingEnv(gymnasium.Env):
-    """One docking episode at a time (see the module docstring for spaces and reward)."""
+    """One docking episode at a time (see the module docstring for spaces and reward).
+
+    Parameters
+    ----------
+    **options
+        The fields of `EnvOptions` (``profile``, ``sensor``, ``filter``, ...), as given to `gymnasium.make`.
+
+    Attributes
+    ----------
+    observation_space : gymnasium.spaces.Box
+        (7,) float64: estimated position (m) and velocity (m/s) in LVLH, then mission time (s).
+    action_space : gymnasium.spaces.Box
+        (3,) float64: delta-v per axis, m/s, within +-the profile's per-burn limit.
+    """
 
     metadata = {"render_modes": []}
+    """No rendering: watch a trial with `proxops view` instead."""
 
     def __init__(self, **options):
         self._core = _Batch(EnvOptions.from_kwargs(options), 1)
@@ -232,15 +266,30 @@ class DockingEnv(gymnasium.Env):
 
     @property
     def options(self) -> EnvOptions:
+        """The environment's options, as validated."""
         return self._core.opts
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start a new episode; returns (observation (7,), info).
+
+        Parameters
+        ----------
+        seed : int or None
+            Re-seeds the initial-offset draws and the engine's noise (None: continue the current streams).
+        options : None
+            Must be empty: the environment's options are given to `gymnasium.make`.
+        """
         super().reset(seed=seed)
         state = self._core.reset(self.np_random, seed, options, "gymnasium.make")
         self._done = bool(state.outcome[0] != Outcome.RUNNING)
         return self._core.observe(state)[0], self._scalar_info()
 
     def step(self, action):
+        """Fly one time step with a delta-v `action` (3,), m/s in LVLH.
+
+        Returns (observation, reward, terminated, truncated, info); `info` holds the outcome name
+        and the trial's metrics. Raises ValueError for a wrong shape or a non-finite action.
+        """
         core = self._core
         if core.state is None:
             raise RuntimeError(f"{ENV_ID}: call reset() before step()")
@@ -262,9 +311,27 @@ class DockingVectorEnv(VectorEnv):
     An environment that terminates or truncates is reset on the following
     `step` (its action there is ignored and it returns its first observation,
     reward 0), as `gymnasium.vector.AutoresetMode.NEXT_STEP` specifies.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of environments (trials advanced together).
+    **options
+        The fields of `EnvOptions`, as given to `gymnasium.make_vec`.
+
+    Attributes
+    ----------
+    num_envs : int
+        Number of environments.
+    single_observation_space, observation_space : gymnasium.spaces.Box
+        One environment's observation (7,) and the batch's (num_envs, 7): estimated position (m)
+        and velocity (m/s) in LVLH, then mission time (s).
+    single_action_space, action_space : gymnasium.spaces.Box
+        One environment's action (3,) and the batch's (num_envs, 3): delta-v per axis, m/s.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+    """No rendering; next-step autoreset."""
 
     def __init__(self, num_envs: int = 1, **options):
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
@@ -278,15 +345,33 @@ class DockingVectorEnv(VectorEnv):
 
     @property
     def options(self) -> EnvOptions:
+        """The environments' options, as validated."""
         return self._core.opts
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start new episodes in every environment; returns (observations (num_envs, 7), info).
+
+        Parameters
+        ----------
+        seed : int or None
+            Re-seeds the initial-offset draws and the engine's noise: the same seed gives the same
+            episodes (None: continue the current streams).
+        options : None
+            Must be empty: the options are given to `gymnasium.make_vec`.
+        """
         super().reset(seed=seed)
         state = self._core.reset(self.np_random, seed, options, "gymnasium.make_vec")
         self._pending = state.outcome != Outcome.RUNNING
         return self._core.observe(state), self._core.info(state, np.ones(self.num_envs, bool))
 
     def step(self, actions):
+        """Fly one time step of every environment with delta-v `actions` (num_envs, 3), m/s in LVLH.
+
+        Returns (observations, rewards, terminated, truncated, info), each batched; `info` holds
+        arrays of outcome names and metrics with ``_key`` masks. Environments that ended on the
+        previous step are reset instead (their action is ignored). Raises ValueError, stepping no
+        environment, for a wrong shape or a non-finite action.
+        """
         core = self._core
         if core.state is None:
             raise RuntimeError(f"{ENV_ID}: call reset() before step()")
@@ -325,9 +410,17 @@ class ControllerPolicy:
 
     Parameters
     ----------
-    env : DockingVectorEnv or DockingEnv (unwrapped)
+    env : DockingVectorEnv or DockingEnv
+        The environment (wrapped or not) whose observations the policy maps.
     arch : str
         A registered controller name ("deliberative", "reactive", ...).
+
+    Attributes
+    ----------
+    controller : Controller
+        The controller, built with the environment profile's parameters for it.
+    dt_s : float
+        The environment's time step, s.
     """
 
     def __init__(self, env, arch: str):
@@ -343,6 +436,7 @@ class ControllerPolicy:
         self._vector = isinstance(env.unwrapped, VectorEnv)  # next-step autoreset: skip the reset step
 
     def reset(self, mask) -> None:
+        """Start the controller afresh for the environments where `mask` (num_envs,) bool is True."""
         mask = np.asarray(mask, bool).reshape(-1)
         self._wait[mask] = 0
         if self._vector:
@@ -352,6 +446,7 @@ class ControllerPolicy:
             self._memory = {k: _assign(a, mask, fresh[k]) for k, a in self._memory.items()}
 
     def __call__(self, obs) -> np.ndarray:
+        """Actions (n, 3), delta-v in m/s, for observations (n, 7) (or one observation (7,))."""
         obs = np.atleast_2d(np.asarray(obs, dtype=np.float64))
         n = obs.shape[0]
         act = np.zeros((n, 3))

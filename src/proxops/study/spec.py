@@ -90,9 +90,14 @@ def _finite_list(v: list[float], what: str) -> list[float]:
 
 
 class Grid(_Frozen):
+    """The `[grid]` table: initial offsets from the CW origin, cm; every combination of the three lists is a state."""
+
     approach_cm: list[float] = Field(min_length=1)
+    """Offsets along the approach axis (LVLH x for R-bar, y for V-bar), cm."""
     lateral_cm: list[float] = Field(min_length=1)
+    """Offsets along the other in-plane axis (y for R-bar, x for V-bar), cm."""
     cross_cm: list[float] = Field(min_length=1)
+    """Cross-track offsets (LVLH z), cm."""
 
     @field_validator("approach_cm", "lateral_cm", "cross_cm")
     @classmethod
@@ -105,9 +110,14 @@ class Grid(_Frozen):
 
 
 class SensorCell(_Frozen):
+    """One `[[sensors]]` entry: a sensor, a filter and the trials per initial state; one cell per architecture."""
+
     sensor: str
+    """A registered sensor: exact, laser, camera, camera-pnp, laser+camera, ..."""
     filter: str = "none"
+    """A registered estimator: none, kalman, cw-kalman."""
     trials: int = Field(gt=0, le=10_000_000)
+    """Repetitions per initial state (each with its own draws)."""
     approach: Literal["rbar", "vbar"] | None = None
     """This cell's approach (None: the study's); the grid turns with it, drawn states do not."""
 
@@ -122,6 +132,7 @@ class SensorCell(_Frozen):
 
 
 SAMPLERS = ("grid", "uniform", "normal", "lhs", "sobol")
+"""The ways `[ics]` makes initial states."""
 
 MAX_SPEED_CM_S = 1e4
 """The largest initial relative speed, cm/s (100 m/s, as `run --v0`); a velocity sigma may be a tenth of it."""
@@ -148,11 +159,17 @@ class Ics(_Frozen):
     """How the initial states are made: the `[grid]` (default) or drawn, in LVLH (x, y, z) cm."""
 
     sampler: Literal["grid", "uniform", "normal", "lhs", "sobol"] = "grid"
+    """grid (the `[grid]` table), uniform, normal, lhs (Latin hypercube) or sobol (scrambled Sobol points)."""
     n: int | None = Field(default=None, gt=0, le=MAX_STATES)
+    """Drawn samplers: the number of states."""
     center_cm: list[float] | None = None
+    """Drawn samplers: the centre of the box or of the normal distribution, LVLH (x, y, z) cm."""
     half_width_cm: list[float] | None = None
+    """uniform, lhs, sobol: the box is center +- half_width, cm."""
     sigma_cm: list[float] | None = None
+    """normal: the per-axis standard deviation, cm."""
     velocity_sigma_cm_s: list[float] = [0.0, 0.0, 0.0]
+    """Any sampler: each state's initial velocity is drawn N(0, sigma) per LVLH axis, cm/s."""
 
     @field_validator("center_cm", "half_width_cm", "sigma_cm", "velocity_sigma_cm_s")
     @classmethod
@@ -184,9 +201,13 @@ class ArchEntry(_Frozen):
     """One architecture of a study: a registered controller (or one from a plugin file) at a parameter setting."""
 
     name: str = Field(min_length=1)
+    """The registered controller's name (or the name the plugin file registers)."""
     label: str | None = Field(default=None, min_length=1)
+    """The name its rows and report use (default: `name`); labels differ within a study."""
     plugin: str | None = None
+    """A Python file that registers the controller (relative to the study file when loaded from one)."""
     params: dict[str, object] = {}
+    """Settings validated against the controller's declared parameter model, over the profile's preset."""
 
     @property
     def key(self) -> str:
@@ -198,7 +219,9 @@ class Dispersion(_Frozen):
     """A per-trial distribution of one model parameter: ``{ uniform = [lo, hi] }`` or ``{ normal = [mean, sigma] }``."""
 
     uniform: list[float] | None = None
+    """[low, high]: drawn uniformly between them."""
     normal: list[float] | None = None
+    """[mean, sigma]: drawn from a normal distribution (draws outside the parameter's range are refused)."""
 
     @model_validator(mode="after")
     def _one(self):
@@ -234,21 +257,39 @@ def _archs_as_tables(v):
 
 
 class StudySpec(_Frozen):
+    """A validated study file: what to compare (architectures x sensor cells x profiles) over which initial states.
+
+    Loaded with `load` (a TOML file) or `from_dict`; a built-in study with `builtin`. Frozen: derive a
+    variant with `with_profiles` or by validating a changed ``model_dump()``. The keys are those of
+    the study file (`docs/studies.md`).
+    """
+
     name: str = Field(min_length=1)
+    """The study's name (in the report and the manifest)."""
     seed: int = Field(default=2015, ge=0, le=2**63 - 1)
+    """With each trial's draw id, it fixes every random draw of the study."""
     profiles: list[str] = Field(default=["physical"], min_length=1)
+    """The model profiles to run: paper and/or physical."""
     archs: list[ArchEntry] = Field(min_length=1)
+    """The architectures compared (a name alone is a table with only `name`)."""
     approach: Literal["rbar", "vbar"] = "rbar"
+    """The docking axis: rbar (port facing +x) or vbar (+y); a sensor cell may name its own."""
     grid: Grid | None = None
+    """The grid of initial offsets (with the grid sampler)."""
     ics: Ics = Ics()
+    """How the initial states are made: the grid, or drawn."""
     model: dict[str, float | bool] = {}
     """Model parameters set over every profile's values (`proxops params`)."""
     dispersions: dict[str, Dispersion] = {}
     """Model parameters drawn per trial."""
     sensors: list[SensorCell] = Field(min_length=1)
+    """The sensor cells, each with its own trial count."""
     dt_s: float | None = Field(default=None, ge=1e-6, le=10.0)  # the same limits as `--dt` (cli_options.MIN_DT_S, MAX_DT_S)
+    """The time step, s (None: each profile's)."""
     max_time_s: float | None = Field(default=None, gt=0)
+    """The time limit per trial, s (None: each profile's)."""
     chunk_trials: int = Field(default=2700, gt=0)
+    """Trials per chunk: affects speed and resume granularity, never results."""
     trajectory_ics_cm: list[list[float]] = Field(default=[[254.0, 127.0, 94.0]])
     """Initial conditions (x, y, z cm) whose first `trajectories_per_cell` trials store every step.
     Default: the paper's (254, 127, 94) cm cell in the study's approach frame ((127, 254, 94)
@@ -272,6 +313,7 @@ class StudySpec(_Frozen):
             data = {**data, "trajectory_ics_cm": [ic] if inside else []}
         return data
     trajectories_per_cell: int = Field(default=1, ge=0, le=1000)
+    """How many trials per cell store every step (at `trajectory_ics_cm`, or the first drawn states)."""
     camera_target: str | None = None
     """Camera sensors: the target model file (JSON); None for the shipped target."""
 
@@ -469,6 +511,7 @@ class StudySpec(_Frozen):
         return _draw_positions(self.ics, self.seed)
 
     def cell_approach(self, cell: SensorCell) -> str:
+        """The approach ("rbar" or "vbar") a sensor cell flies: its own, else the study's."""
         return cell.approach or self.approach
 
     def approaches(self) -> list[str]:
@@ -504,6 +547,7 @@ class StudySpec(_Frozen):
         return from_dict({**self.model_dump(mode="json"), "profiles": list(profiles)}, source)
 
     def canonical_json(self) -> str:
+        """The spec as JSON with sorted keys: the same study always gives the same text (the digest's input)."""
         return json.dumps(self.model_dump(mode="json"), sort_keys=True)
 
     def input_hashes(self) -> dict[str, str]:
@@ -526,6 +570,7 @@ class StudySpec(_Frozen):
 
     @property
     def n_trials(self) -> int:
+        """The number of trials the study plans: profiles x architectures x initial states x trials per cell."""
         return len(self.profiles) * len(self.archs) * len(self.initial_conditions_cm()) * sum(c.trials for c in self.sensors)
 
 
@@ -575,6 +620,13 @@ def _format_error(e: ValidationError, source: str) -> str:
 
 
 def from_dict(data: dict, source: str = "<dict>") -> StudySpec:
+    """Validate a study given as a dict (the TOML file's tables); `source` names it in errors.
+
+    Raises
+    ------
+    SpecError
+        One paragraph naming every bad field and the source.
+    """
     try:
         return StudySpec.model_validate(data)
     except ValidationError as e:
@@ -650,6 +702,7 @@ def builtin(name: str) -> StudySpec:
 
 
 BUILTIN = ("paper", "paper-vbar", "quick", "paper-camera", "paper-full", "architectures")
+"""The built-in studies' names (`builtin`, `proxops study NAME`)."""
 
 
 def resolve(name_or_file: str) -> StudySpec:

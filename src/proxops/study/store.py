@@ -35,9 +35,13 @@ import proxops
 from proxops.io import TMP_SUFFIX, write_atomic
 
 TRIALS = "trials"
+"""The folder of trial-row chunk files (one Parquet file per chunk), and the view `connect` names after it."""
 TRAJECTORIES = "trajectories"
+"""The folder of stored step-by-step trajectories per chunk, and its view."""
 MANIFEST = "manifest.json"
+"""The study's manifest: spec, digest, seed, versions, CPU and every finished chunk with its hash."""
 LOCK = ".proxops.lock"
+"""The lock file held by the process running a study in the folder."""
 
 _CHUNK_NAME = re.compile(r"^chunk-(\d{9})-(\d{9})$")
 
@@ -50,6 +54,7 @@ class StoreError(ValueError):
 
 
 def write_json_atomic(path: Path, obj) -> None:
+    """Write `obj` as indented JSON to `path` atomically (a temporary name, fsync, rename)."""
     write_atomic(path, lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n"))
 
 
@@ -71,6 +76,7 @@ def is_own_file(name: str) -> bool:
 
 
 def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, as hex."""
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):
@@ -174,6 +180,7 @@ def _entry_ok(name, entry) -> bool:
 
 
 def write_manifest(root: Path, manifest: dict) -> None:
+    """Seal `manifest` (its hash over the content) and write it atomically into the folder `root`."""
     manifest = dict(manifest)
     manifest["seal"] = seal(manifest)
     write_json_atomic(Path(root) / MANIFEST, manifest)

@@ -63,12 +63,34 @@ class ControllerContext:
 
 
 class Controller(Protocol):
+    """What a controller is: a name, optional mode names, its per-trial memory and one batched decision."""
+
     name: str
+    """The controller's name (as registered)."""
     mode_names: tuple[str, ...]
+    """Optional: the names of the codes `Command.mode` takes (recorded at every step)."""
 
-    def init_memory(self, n_trials: int) -> dict[str, np.ndarray]: ...
+    def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
+        """Fresh per-trial memory: arrays with `n_trials` rows (an empty dict for a memoryless controller)."""
+        ...
 
-    def command(self, nav: NavState, memory: dict[str, np.ndarray]) -> Command: ...
+    def command(self, nav: NavState, memory: dict[str, np.ndarray]) -> Command:
+        """Decide for every trial given at once.
+
+        Parameters
+        ----------
+        nav : NavState
+            The navigation estimates of the trials that are due (n, ...): LVLH position (m) and
+            velocity (m/s), time (s), validity. Never the truth.
+        memory : dict of (n, ...) arrays
+            Those trials' rows of the controller's memory; not to be mutated.
+
+        Returns
+        -------
+        Command
+            Desired LVLH velocity (m/s), fire, hold steps and mode per trial, and the new memory if it changed.
+        """
+        ...
 
 
 _REGISTRY: dict[str, Callable[[ControllerContext], Controller]] = {}
