@@ -63,9 +63,11 @@ class HybridParams:
     keepout_speed_mps: float = 0.01
     """Speed the keep-out behaviour proposes away from the target, m/s."""
     keepout_weight: float = 10.0
+    """The keep-out behaviour's weight in the blend (dimensionless)."""
     path_time_s: float = 20.0
     """Path keeping proposes to null the lateral offset in this time, s."""
     path_weight: float = 1.0
+    """Path keeping's weight in the blend (dimensionless)."""
     speed_gain_per_s: float = 0.05
     """Speed limit per metre of distance to the port, 1/s."""
     port_speed_mps: float = 0.015
