@@ -110,6 +110,14 @@ def numba_loaded() -> bool:
     return bool(_numba)
 
 
+def wants_numba(n_trials: int) -> bool:
+    """True where a batch of `n_trials` runs the numba kernels (the module doc's rule) and numba can run."""
+    m = mode()
+    if m == "0" or (m == "auto" and not _numba and n_trials < MIN_BATCH):
+        return False
+    return numba_module() is not None
+
+
 def _batch(args) -> int:
     for a in args:
         if isinstance(a, np.ndarray) and a.ndim:

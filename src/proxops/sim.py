@@ -21,7 +21,7 @@ from functools import cached_property
 
 import numpy as np
 
-from proxops import profiles
+from proxops import _jit, profiles
 from proxops._jit import select
 from proxops._rows import l1, l2
 from proxops.gnc import controllers
@@ -656,7 +656,7 @@ def step(model: Model, state: State, controller=None) -> State:
         nav_next = {key: np.where(running.reshape((-1,) + (1,) * (a.ndim - 1)), a, nav[key]) for key, a in nav_next.items()}
         k_next = np.where(running, k + 1, k)
     if not math.isfinite(r_next.sum() + v_next.sum()):  # any NaN or infinity in the batch (one cheap test)
-        diverged = ~np.isfinite(l1(r_next) + l1(v_next))
+        diverged = ~(np.isfinite(r_next).all(axis=1) & np.isfinite(v_next).all(axis=1))  # a component of its own
         if running is not None:
             diverged &= running
         outcome = outcome.copy()
@@ -672,6 +672,143 @@ def step(model: Model, state: State, controller=None) -> State:
         params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax_near,
         n_cone_violations=n_cone, telemetry=tel,
     )
+
+
+def can_coast(model: Model) -> bool:
+    """True where `coast` can advance this model's waiting trials: navigation propagates only its mean
+    (no estimator with a per-step ``predict``, such as cw-kalman's covariance) and numba can run."""
+    return model.navigator._predict is None and _coast_kernel.numba_impl() is not None
+
+
+def coast(model: Model, state: State) -> State:
+    """Advance every running trial whose controller is not due to the step it is due at (or its outcome).
+
+    Between its controller's calls a trial only propagates (truth and navigation's mean) and has its
+    diagnostics, capture, collision and time limit decided at each step: this runs those steps in one
+    compiled loop per trial, with the same arithmetic in the same order as `step`, so the result is
+    bit for bit that of calling `step` until the trial is due (`tests/test_coast.py`). Sensors and
+    controllers are untouched (they run only when due). Check `can_coast(model)` first.
+    """
+    wait = (state.outcome == _RUNNING) & (state.next_due > state.step)
+    if not wait.any():
+        return state
+    prof, nav = model.profile, state.nav
+    r, v = state.r_lvlh_m.copy(), state.v_lvlh_mps.copy()
+    x, nv, prior, blind = nav["x_m"].copy(), nav["v_mps"].copy(), nav["prior_m"].copy(), nav["blind"]
+    k, outcome, collision = state.step.copy(), state.outcome.copy(), state.collision.copy()
+    closest, closest_step = state.closest_m.copy(), state.closest_step.copy()
+    vmax, n_cone = state.vmax_near_mps.copy(), state.n_cone_violations.copy()
+    keepout = -1.0 if prof.keepout_radius_m is None else prof.keepout_radius_m
+    capture_l1 = -1.0 if prof.capture_l1_m is None else prof.capture_l1_m
+    _coast_kernel.numba_impl()(
+        np.flatnonzero(wait), r, v, x, nv, prior, nav["started"], blind, k, state.next_due, outcome, collision,
+        closest, closest_step, vmax, n_cone, model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
+        model.docking_axis, model.cone_cos, float(prof.approach_cone_range_m), NEAR_PORT_M, bool(prof.frozen_velocity),
+        bool(prof.capture_every_step), prof.capture_l1_m is not None, capture_l1, float(prof.capture_radius_m),
+        float(prof.contact_speed_max_mps), keepout, int(model.max_steps))
+    nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior}
+    return State(
+        trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=nav, ctrl=state.ctrl, imu=state.imu,
+        keys=state.keys, next_due=state.next_due, mode=state.mode, fuel_l1_mps=state.fuel_l1_mps,
+        fuel_l2_mps=state.fuel_l2_mps, n_burns=state.n_burns, n_dropouts=state.n_dropouts, outcome=outcome,
+        collision=collision, params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax,
+        n_cone_violations=n_cone,
+    )
+
+
+def _make_coast_numba():
+    import numba
+
+    # every expression as `step` evaluates it (cw6, _track, _contact, _decide), in the same order, so the
+    # bits are the same; a trial's steps depend on nothing but its own values
+    @numba.njit(cache=True, nogil=True)
+    def kernel(idx, r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax,
+               n_cone, p, q, port, axis, cone_cos, cone_range, near_m, frozen, every_step, paper_capture, capture_l1,
+               capture_radius, contact_max, keepout, max_steps):  # pragma: no cover - compiled
+        reach = max(near_m, cone_range)
+        reach2 = reach * reach
+        for i in idx:
+            r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+            x0, x1, x2, w0, w1, w2 = x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2]
+            if not started[i]:
+                x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+            ki = k[i]
+            out = outcome[i]
+            why = collision[i]
+            while ki < next_due[i]:
+                # truth
+                n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+                if not frozen:
+                    u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
+                    u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
+                    u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
+                    v0, v1, v2 = u0, u1, u2
+                r0, r1, r2 = n0, n1, n2
+                # navigation: the mean (physical), or the blind trials' position (paper)
+                if not frozen or blind[i]:
+                    m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+                    m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+                    m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+                    if not frozen:
+                        e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
+                        e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
+                        e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
+                        w0, w1, w2 = e0, e1, e2
+                    x0, x1, x2 = m0, m1, m2
+                ki += 1
+                # a non-finite state diverges (nothing else is decided for it)
+                if not (np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0) and np.isfinite(v1)
+                        and np.isfinite(v2)):
+                    out = 4
+                    break
+                # diagnostics
+                a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
+                d2 = (a0 * a0 + a1 * a1) + a2 * a2
+                if d2 < closest[i] * closest[i]:
+                    closest[i], closest_step[i] = np.sqrt(d2), ki
+                if d2 <= reach2:
+                    d = np.sqrt(d2)
+                    if d <= near_m:
+                        s = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
+                        if s > vmax[i]:
+                            vmax[i] = s
+                    along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
+                    if d <= cone_range and along < d * cone_cos:
+                        n_cone[i] += 1
+                # capture and collision, then the time limit
+                if paper_capture:
+                    if not every_step and next_due[i] != ki:
+                        pass
+                    elif (abs(a0) + abs(a1)) + abs(a2) < capture_l1:
+                        out = 1
+                else:
+                    dist = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+                    speed = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
+                    near, fast = dist <= capture_radius, speed > contact_max
+                    hit_keepout = np.sqrt((r0 * r0 + r1 * r1) + r2 * r2) < keepout
+                    if (every_step or next_due[i] == ki) and (near or hit_keepout):
+                        if near and not fast:
+                            out, why = 1, 0
+                        else:
+                            out, why = 2, (1 if hit_keepout else 2)
+                if out == 0 and ki >= max_steps:
+                    out = 3
+                if out != 0:
+                    break
+            r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+            if started[i]:
+                x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+            else:
+                prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+            nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+            k[i], outcome[i], collision[i] = ki, out, why
+
+    return kernel
+
+
+_coast_kernel = select(None, _make_coast_numba)
 
 
 def _check_command(cmd: Command, n: int) -> None:
@@ -725,7 +862,8 @@ class TrialResults:
 
 
 def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None, draw_ids=None, params=None,
-             record: bool | np.ndarray = False, progress=None, sensor=None, controller=None) -> TrialResults:
+             record: bool | np.ndarray = False, progress=None, sensor=None, controller=None,
+             coast_jumps: bool = True) -> TrialResults:
     """Run a batch of trials to their outcomes (a driver over `step`).
 
     Parameters
@@ -745,6 +883,11 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         (`TrialResults.trajectory`, columns as in `proxops.trajectory.COLUMNS`).
     progress : callable(steps_done, max_steps, n_active) or None
     sensor, controller : objects to use instead of the ones `cfg` names (your own models).
+    coast_jumps : bool
+        Advance the trials whose controller is waiting in one compiled loop each (`coast`) instead of
+        one `step` call per time step; the results are the same bits. Used where `can_coast` holds,
+        for batches that run the numba kernels (`proxops._jit`), and never while recording. False:
+        the per-step loop throughout (the reference the tests compare against).
     """
     from proxops.trajectory import Recorder
 
@@ -757,6 +900,8 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     pos = np.arange(n)  # each working row's index in the input batch
     record_mask = np.broadcast_to(np.asarray(record, bool), (n,))
     rec = Recorder(model) if record_mask.any() else None
+    jumps = coast_jumps and rec is None and _jit.wants_numba(n) and can_coast(model)
+    reported = -1
     while True:
         if s.outcome.any():  # store the finished trials' results, drop them from the working set
             done = s.outcome != _RUNNING
@@ -769,11 +914,14 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
             s, pos = s.take(~done), pos[~done]
         if len(s) == 0:
             break
-        if progress is not None and s.step[0] % 100 == 0:
-            progress(int(s.step[0]), model.max_steps, len(s))
+        if progress is not None and int(s.step.min()) // 100 > reported:
+            reported = int(s.step.min()) // 100
+            progress(int(s.step.min()), model.max_steps, len(s))
         s = step(model, s)
         if rec is not None:
             rec.add(s.telemetry, s.trial_id, record_mask[pos])
+        if jumps:
+            s = coast(model, s)
     if progress is not None:
         progress(model.max_steps, model.max_steps, 0)
     traj = None if rec is None else rec.columns()

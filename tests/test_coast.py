@@ -1,0 +1,165 @@
+"""Coast jumps: a waiting trial advanced in one compiled loop gives the bits of the per-step loop.
+
+`proxops.sim.coast` runs the steps between a controller's calls (propagation, diagnostics,
+capture, collision, the time limit) for each trial in one compiled loop; `simulate`
+uses it unless `coast_jumps=False`. Everything here compares the two, bit for bit,
+on every grid cell of both profiles and on coasts that end in each outcome.
+"""
+
+import dataclasses
+import itertools
+
+import numpy as np
+import pytest
+
+from proxops.gnc.records import Command
+from proxops.paper_data import GRID_X_CM, GRID_Y_CM, GRID_Z_CM
+from proxops.sim import Collision, Model, Outcome, RunConfig, can_coast, coast, init_state, simulate, step
+
+pytest.importorskip("numba")
+
+GRID_M = np.array(list(itertools.product(GRID_X_CM, GRID_Y_CM, GRID_Z_CM)), float) / 100.0
+
+
+@pytest.fixture(autouse=True)
+def _numba_always(monkeypatch):
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")  # coast jumps at every batch size
+
+
+def _assert_same(a, b):
+    np.testing.assert_array_equal(a.outcome, b.outcome)
+    np.testing.assert_array_equal(a.collision, b.collision)
+    np.testing.assert_array_equal(a.r_final_lvlh_m, b.r_final_lvlh_m)
+    np.testing.assert_array_equal(a.v_final_lvlh_mps, b.v_final_lvlh_mps)
+    assert a.metrics.keys() == b.metrics.keys()
+    for m in a.metrics:
+        np.testing.assert_array_equal(a.metrics[m], b.metrics[m], err_msg=m)
+
+
+def _grid(approach):
+    return GRID_M if approach == "rbar" else GRID_M[:, [1, 0, 2]]  # V-bar: the grid along +y
+
+
+@pytest.mark.parametrize("approach", ["rbar", "vbar"])
+@pytest.mark.parametrize("profile,sensor,filt", [("paper", "exact", "none"), ("paper", "laser", "kalman"),
+                                                 ("physical", "exact", "none"), ("physical", "laser", "kalman"),
+                                                 ("physical", "laser", "none")])
+def test_every_grid_cell_same_with_and_without_coast_jumps(profile, sensor, filt, approach):
+    cfg = RunConfig(profile=profile, arch="deliberative", sensor=sensor, filter=filt, approach=approach)
+    assert can_coast(Model.build(cfg))
+    r0 = np.repeat(_grid(approach), 3, axis=0)
+    ref = simulate(cfg, r0, seed=11, coast_jumps=False)
+    fast = simulate(cfg, r0, seed=11)
+    _assert_same(ref, fast)
+    assert (ref.outcome == Outcome.DOCKED).mean() > 0.5  # the comparison covers whole approaches
+
+
+@pytest.mark.parametrize("arch", ["glideslope", "lqr", "hybrid", "none"])
+def test_other_controllers_same_with_and_without_coast_jumps(arch):
+    for profile in ("paper", "physical"):
+        cfg = RunConfig(profile=profile, arch=arch, sensor="laser", max_time_s=300.0)
+        r0 = GRID_M[::4]
+        _assert_same(simulate(cfg, r0, seed=2, coast_jumps=False), simulate(cfg, r0, seed=2))
+
+
+def _snapshot(state):
+    out = {}
+    for f in dataclasses.fields(state):
+        value = getattr(state, f.name)
+        if isinstance(value, dict):
+            out.update({f"{f.name}.{k}": a for k, a in value.items()})
+        elif isinstance(value, np.ndarray):
+            out[f.name] = value
+    return out
+
+
+class Holder:
+    """A user's numpy controller: fires once toward `v_des` (one per trial, or one for all) at the first
+    call, then coasts `hold` steps per call."""
+
+    name = "holder"
+    mode_names = ("hold",)
+
+    def __init__(self, v_des, hold):
+        self.v_des, self.hold = np.asarray(v_des, float), hold
+
+    def init_memory(self, n):
+        return {"calls": np.zeros(n, np.int64), "v_des": np.broadcast_to(self.v_des, (n, 3)).copy()}
+
+    def command(self, nav, memory):
+        n = nav.r_lvlh_m.shape[0]
+        first = memory["calls"] == 0
+        return Command(memory["v_des"], first, np.full(n, self.hold, np.int64), np.zeros(n, np.int8),
+                       {**memory, "calls": memory["calls"] + 1})
+
+
+def _coast_against_steps(cfg, r0, controller, n_calls=6, v0=None):
+    """After each step, `coast` against `step` repeated until every trial is due again: the same states."""
+    model = Model.build(cfg, controller=controller)
+    s = init_state(model, r0, v0, seed=4)
+    jumped = 0
+    for _ in range(n_calls):
+        s = step(model, s)
+        jump = coast(model, s)
+        for i in range(len(s)):  # each trial alone: `step` until its controller is due (or it finished)
+            ref = s.take(np.array([i]))
+            while ref.outcome[0] == 0 and ref.next_due[0] > ref.step[0]:
+                ref = step(model, ref)
+            a, b = _snapshot(ref), _snapshot(jump.take(np.array([i])))
+            assert a.keys() == b.keys()
+            for key in a:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key} of trial {i}")
+        jumped += int((jump.step - s.step).max())
+        s = jump
+    assert jumped > 0  # the coasts were not empty
+    return s
+
+
+def test_coasts_ending_in_every_outcome_physical():
+    cfg = RunConfig(profile="physical", arch="none", max_time_s=30.0)
+    r0 = np.array([[0.5, 0.0, 0.0], [0.55, 0.0, 0.0], [0.5, 0.05, 0.0], [3.0, 0.0, 0.0], [2.0, 0.3, 0.2]])
+    # docks mid-coast (slow onto the port), hard contact (fast onto it), keep-out (beside it), timeout, and one drifting;
+    # the controller asks for the velocity each trial has (no burn) but the last, which fires
+    v0 = np.array([[-0.02, 0.0, 0.0], [-0.1, 0.0, 0.0], [-0.1, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    v_des = v0.copy()
+    v_des[4] = [-0.01, 0.001, 0.0]
+    s = _coast_against_steps(cfg, r0, Holder(v_des, 37), n_calls=12, v0=v0)
+    assert list(s.outcome[:4]) == [Outcome.DOCKED, Outcome.COLLISION, Outcome.COLLISION, Outcome.TIMEOUT]
+    assert list(s.collision[:3]) == [Collision.NONE, Collision.HARD_CONTACT, Collision.KEEPOUT]
+    assert (s.step[:3] % 37 != 0).all()  # decided inside a coast, not at a controller call
+    assert s.vmax_near_mps[0] > 0 and s.n_cone_violations[2] > 0
+
+
+@pytest.mark.filterwarnings("ignore:overflow encountered")
+def test_coasts_paper_capture_only_at_calls_and_divergence():
+    cfg = RunConfig(profile="paper", arch="none", max_time_s=60.0)
+    r0 = np.array([[0.3, 0.0, 0.0], [0.3, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    v_des = np.array([[-0.0254, 0.0, 0.0], [-0.0254, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    s = _coast_against_steps(cfg, r0, Holder(v_des, 11), n_calls=8)
+    assert s.outcome[0] == Outcome.DOCKED and s.step[0] % 11 == 0  # the paper tests capture when the controller is due
+    # divergence inside a coast: a velocity that overflows the position within the coast
+    model = Model.build(RunConfig(profile="physical", arch="none", max_time_s=100.0), controller=Holder([0.0, 0.0, 0.0], 500))
+    s0 = init_state(model, np.array([[1.0, 0.0, 0.0]]), np.array([[1e307, 0.0, 0.0]]))
+    s1 = step(model, s0)
+    jump, ref = coast(model, s1), s1
+    while ref.outcome[0] == 0 and ref.next_due[0] > ref.step[0]:
+        ref = step(model, ref)
+    assert jump.outcome[0] == ref.outcome[0] == Outcome.DIVERGED and jump.step[0] == ref.step[0] < 500
+    np.testing.assert_array_equal(jump.r_lvlh_m, ref.r_lvlh_m)
+
+
+def test_physical_navigation_before_the_first_fix_and_through_dropouts():
+    cfg = RunConfig(profile="physical", arch="deliberative", sensor="laser",
+                    params=(("laser_dropout_prob", 0.3),))
+    _coast_against_steps(cfg, GRID_M[::3], None, n_calls=20)
+    # a controller that waits whatever navigation knows: some trials coast with no fix yet (the prior is dead-reckoned)
+    cfg = RunConfig(profile="physical", arch="none", sensor="laser", params=(("laser_dropout_prob", 0.8),))
+    s = _coast_against_steps(cfg, GRID_M[::3], Holder([-0.01, 0.0, 0.0], 23), n_calls=2)
+    assert not s.nav["started"].all() and s.nav["started"].any()
+
+
+def test_a_filter_with_per_step_prediction_is_not_jumped():
+    model = Model.build(RunConfig(profile="physical", sensor="laser", filter="cw-kalman"))
+    assert not can_coast(model)
+    cfg = RunConfig(profile="physical", sensor="laser", filter="cw-kalman", max_time_s=100.0)
+    _assert_same(simulate(cfg, GRID_M[:5], coast_jumps=False), simulate(cfg, GRID_M[:5]))
