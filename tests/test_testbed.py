@@ -77,7 +77,7 @@ def test_every_issue_named_parameter_is_listed_with_unit_and_meaning():
     rows = {r["name"]: r for r in json.loads(res.output)}
     for name in ("mean_motion_radps", "altitude_km", "dt_s", "max_time_s", "laser_error", "thruster_error", "min_impulse_mps",
                  "max_dv_per_axis_mps", "imu_vrw_mps_per_sqrt_s", "capture_radius_m", "contact_speed_max_mps",
-                 "keepout_radius_m", "approach_cone_deg", "kalman_q_m2", "camera_centroid_sigma_px"):
+                 "keepout_radius_m", "approach_cone_deg", "kalman_q_m2", "camera_sigma_scale"):
         assert rows[name]["unit"] and rows[name]["meaning"] and rows[name]["range"].startswith(("[", "(")), name
     assert rows["capture_radius_m"]["value"] == pytest.approx(0.01)
     paper = {r["name"] for r in json.loads(cli.invoke(app, ["params", "--profile", "paper", "--json"]).output)}

@@ -469,16 +469,29 @@ def tune_cmd(
 @app.command("camera-errors")
 def camera_errors_cmd(
     out: Path = typer.Option(Path("camera-errors"), "--out", help="Folder for the figure (PNG) and the sweep (CSV)."),
+    profile: ProfileName = typer.Option(ProfileName.physical, help="Model profile whose camera is swept."),
+    settings: list[str] = typer.Option([], "--set", help="Set a model parameter, NAME=VALUE (repeatable)."),
+    draws: int = typer.Option(3, min=1, max=1000, help="Noisy frames per pose with the image formation on."),
+    fit: Path | None = typer.Option(None, "--fit", help="Also fit the camera's covariance model (JSON) to the noisy "
+                                    "centroid sweep and write it to this file."),
 ) -> None:
-    """Render a sweep over range and lateral offset and plot the camera's estimate error (paper Fig. 7)."""
+    """Render a sweep over range and lateral offset and plot the camera's estimate error (paper Fig. 7): both
+    pipelines (camera-centroids, camera-circles), image formation off and on."""
+    from proxops.cli_options import check_output_file, parse_settings
+    from proxops.profiles import PROFILES
     from proxops.truth.camera.figures import camera_errors
 
     check_output_folder(out, "--out")
+    check_output_file(fit, "--fit")
+    base = PROFILES[profile.value]
+    prof = base.with_params(parse_settings(settings, base))
+    command = " ".join(["proxops camera-errors", f"--profile {profile.value}", *(f"--set {s}" for s in settings),
+                        f"--draws {draws}", "--fit FILE"])
     try:
-        paths = camera_errors(out)
+        paths = camera_errors(out, profile=prof, draws=draws, fit=fit, command=command)
     except RuntimeError as e:  # no EGL context on this machine
         _fail(str(e))
-    err.print(f"wrote {paths['png']} and {paths['csv']}")
+    err.print(f"wrote {', '.join(str(paths[k]) for k in ('png', 'csv', 'fit') if k in paths)}")
 
 
 @app.command("camera-calibrate")

@@ -296,8 +296,8 @@ _add("camera_max_range_m", "m", "camera: beyond this range the markers are too s
      _camera("max_range_m", 15.0), 0.0, 1000.0, lo_open=True)
 _add("camera_frame_rate_hz", "Hz", "camera frames per second; a measurement is the latest frame, up to one period old "
      "(0: a frame exactly when measured)", _camera("frame_rate_hz", 0.0), 0.0, 1000.0)
-_add("camera_centroid_sigma_px", "px", "camera: stated 1-sigma marker centroid error (weighs the measurement)",
-     _camera("centroid_sigma_px", 0.3), 0.0, 100.0, lo_open=True)
+_add("camera_sigma_scale", "", "camera: factor on the stated sigma of its calibrated covariance model (weighs the "
+     "measurement in the filter; 1 = the fitted model)", _camera("sigma_scale", 1.0), 0.0, 1000.0, lo_open=True)
 _add("camera_sun_intensity", "fraction", "camera: sunlight on the target", _camera("sun_intensity", 0.25), 0.0, 10.0)
 _add("camera_led_intensity", "fraction", "camera: the inspector's LED on the markers", _camera("led_intensity", 0.9), 0.0, 10.0,
      lo_open=True)

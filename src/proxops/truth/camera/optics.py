@@ -111,9 +111,9 @@ def read_distortion_file(path) -> tuple[float, float, float, float, float]:
         raise ValueError(f"cannot read the distortion file {p!r}: {e.strerror or e}") from None
     try:
         fs = cv2.FileStorage(p, cv2.FILE_STORAGE_READ)
-    except cv2.error as e:
-        raise ValueError(f"the distortion file {p!r} is not an OpenCV FileStorage file (YAML, XML or JSON): "
-                         f"{str(e).strip().splitlines()[-1]}") from None
+    except (cv2.error, SystemError):  # OpenCV's parser raises either on a malformed file
+        raise ValueError(f"the distortion file {p!r} is not an OpenCV FileStorage file (YAML, XML or JSON) "
+                         "that OpenCV can parse") from None
     try:
         if not fs.isOpened():
             raise ValueError(f"the distortion file {p!r} is not an OpenCV FileStorage file (YAML, XML or JSON)")
@@ -122,8 +122,17 @@ def read_distortion_file(path) -> tuple[float, float, float, float, float]:
             node = fs.getNode("dist_coeffs")
         if node.empty():
             raise ValueError(f"the distortion file {p!r} has no distortion_coefficients (or dist_coeffs) entry")
-        m = node.mat()
-        vals = np.asarray(m if m is not None else [node.at(i).real() for i in range(node.size())], float).ravel()
+        try:
+            if node.isSeq():  # a plain list of numbers
+                vals = np.array([node.at(i).real() for i in range(node.size())], float)
+            elif node.isMap():  # an opencv-matrix, as cv2.FileStorage writes an array
+                m = node.mat()
+                vals = np.asarray(m if m is not None else [], float).ravel()
+            else:
+                vals = np.array([node.real()], float)
+        except cv2.error:
+            raise ValueError(f"the distortion file {p!r}: distortion_coefficients is neither a list nor a "
+                             "matrix of numbers") from None
     finally:
         fs.release()
     if vals.size != 5 or not np.isfinite(vals).all():
@@ -148,7 +157,8 @@ def undistort_points(uv_px: np.ndarray, k: Intrinsics, coeffs) -> np.ndarray:
 
     uv = np.asarray(uv_px, np.float64).reshape(-1, 1, 2)
     crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-10)
-    out = cv2.undistortPointsIter(uv, k.matrix, np.asarray(coeffs, np.float64), None, k.matrix, crit)
+    # iterate to convergence: the default five fixed iterations leave errors toward the corners
+    out = cv2.undistortPoints(uv, k.matrix, np.asarray(coeffs, np.float64), None, None, k.matrix, crit)
     return out.reshape(-1, 2)
 
 
@@ -180,8 +190,8 @@ def line_kernel(d_px) -> np.ndarray:
     length = float(np.hypot(*d))
     half = int(math.ceil(0.5 * length)) + 1
     size = 2 * half + 1
-    n = max(2, int(math.ceil(8.0 * length)) + 1)
-    t = np.linspace(-0.5, 0.5, n)
+    n = max(1, int(math.ceil(8.0 * length)))  # sample points 1/8 px apart or closer, at the midpoints of n equal parts
+    t = (np.arange(n) + 0.5) / n - 0.5
     x, y = half + t * d[0], half + t * d[1]
     x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
     fx, fy = x - x0, y - y0
@@ -332,10 +342,10 @@ def sun_offfield_deg(k: Intrinsics, sun_dir_lvlh) -> float:
     s = R_CAM_FROM_LVLH @ (np.asarray(sun_dir_lvlh, float) / np.linalg.norm(sun_dir_lvlh))
     theta = math.degrees(math.acos(float(np.clip(s[2], -1.0, 1.0))))
     az = np.array([s[0], s[1]])  # direction in the normalised image plane
-    if np.hypot(*az) == 0.0:
-        return -theta  # on the axis
-    az = az / np.hypot(*az)
     half_w, half_h = (k.cx_px + 0.5) / k.fx_px, (k.cy_px + 0.5) / k.fy_px  # normalised half extents
+    if np.hypot(*az) < 1e-12:
+        return theta - math.degrees(math.atan(min(half_w, half_h)))  # on the axis: the nearest edge
+    az = az / np.hypot(*az)
     t_edge = min(half_w / abs(az[0]) if az[0] else np.inf, half_h / abs(az[1]) if az[1] else np.inf)
     return theta - math.degrees(math.atan(t_edge))
 

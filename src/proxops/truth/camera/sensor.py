@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from proxops.scene.target import TargetModel, load_target
+from proxops.truth.camera import covariance
 from proxops.truth.camera.detect import (
     Detection,
     RangeCalibration,
@@ -95,8 +96,9 @@ class CameraOptions:
     led_intensity: float = 0.9
     size_ratio_max: float = 3.0
     calibration: RangeCalibration = field(default_factory=RangeCalibration)
-    centroid_sigma_px: float = 0.3
-    """Stated 1-sigma centroid error, only for the `sigma_m` the batch reports to the estimator."""
+    sigma_scale: float = 1.0
+    """Factor on the stated sigma (`sigma_m`, what the estimator weighs the measurement by) of the
+    calibrated covariance model (`proxops.truth.camera.covariance`); 1 = the fitted model."""
     region_only: bool = True
     """Render only the window around the markers (same result, faster); False renders full frames."""
     frame_rate_hz: float = 0.0
@@ -287,14 +289,11 @@ class CameraSensor:
         return t - np.floor(t / period + 1e-9) * period  # a frame due at t itself counts as taken
 
     def _sigma(self, r_lvlh_m: np.ndarray) -> np.ndarray:
-        """Stated 1-sigma (n, 3) m at the measured positions (NaN at dropouts), from the centroid
-        precision: lateral z s/f, range z^2 s / (f spread)."""
-        z = np.maximum(r_lvlh_m[:, 0] - self.model.central.center_m[0], self.min_range_m)
-        s = self.options.centroid_sigma_px
-        f = min(self.k.fx_px, self.k.fy_px)
-        lateral = z * s / f
-        rng = z**2 * s / (f * self.model.outer_spread_m * 2.0)  # 4 markers x 2 axes average the noise
-        return np.stack([rng, lateral, lateral], axis=1)
+        """Stated 1-sigma (n, 3) m at the measured positions (NaN at dropouts): the calibrated per-axis
+        model of the camera's RMS error against the measured range (`proxops.truth.camera.covariance`,
+        fitted to the physical profile's rendered sweep), times `CameraOptions.sigma_scale`."""
+        z = np.clip(r_lvlh_m[:, 0] - self.model.central.center_m[0], self.min_range_m, self.options.max_range_m)
+        return self.options.sigma_scale * covariance.packaged().sigma(z)
 
 
 class CameraPnPSensor(CameraSensor):
