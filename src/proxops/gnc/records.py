@@ -17,16 +17,18 @@ class NavState:
         Mission time of each trial, s.
     step : (n_trials,) int
         Integer step index of each trial (t_s = step * dt_s).
-    r_lvlh_m : (n_trials, 3)
-        Position estimate from the sensor, or the filter when one is used.
-    v_lvlh_mps : (n_trials, 3)
-        Velocity known to navigation: the initial velocity plus the burns the IMU
-        reported, propagated with the CW model (dead reckoning).
+    r_lvlh_m : (n_trials, 3) float
+        Position estimate relative to the CW origin in the target's LVLH frame, m:
+        from the sensor, or the filter when one is used (NaN before a first fix).
+    v_lvlh_mps : (n_trials, 3) float
+        Velocity known to navigation in LVLH, m/s: the initial velocity plus the
+        burns the IMU reported, propagated with the CW model (dead reckoning), or
+        the 6-state filter's estimate.
     valid : (n_trials,) bool
         False until a first measurement arrived.
-    r_plan_lvlh_m : (n_trials, 3) or None
+    r_plan_lvlh_m : (n_trials, 3) float or None
         `paper` profile only: the exact position fix the paper's deliberative
-        planner solved from (SPEC.md); None in the `physical` profile.
+        planner solved from, LVLH, m; None in the `physical` profile.
     """
 
     t_s: np.ndarray
@@ -43,8 +45,9 @@ class Command:
 
     Attributes
     ----------
-    v_des_lvlh_mps : (n_trials, 3)
-        Desired velocity after the burn.
+    v_des_lvlh_mps : (n_trials, 3) float
+        Desired velocity after the burn, LVLH, m/s (the thrusters deliver the change
+        from navigation's velocity, within their limits).
     fire : (n_trials,) bool
         Whether to burn at all.
     hold_steps : (n_trials,) int
