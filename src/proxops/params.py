@@ -40,6 +40,7 @@ class ParamError(ValueError):
     def __init__(self, message: str, name: str | None = None):
         super().__init__(message)
         self.name = name
+        """The parameter's name, where the error concerns one."""
 
 
 @dataclass(frozen=True)
@@ -47,15 +48,21 @@ class Param:
     """One model parameter: its name, unit, meaning, valid range and where it lives in a profile."""
 
     name: str
+    """The name `--set`, `[model]` and `[dispersions]` use."""
     unit: str
+    """Its unit: SI, or a word such as "fraction" (or nothing) for a dimensionless number."""
     meaning: str
+    """One line saying what it is."""
     get: Callable
     """profile -> value, or None where the profile's model has no such parameter."""
     set: Callable
     """(profile, value) -> profile."""
     lo: float
+    """The lower bound of the valid range (in `unit`)."""
     hi: float
+    """The upper bound (inclusive)."""
     lo_open: bool = False
+    """Whether the lower bound is excluded (a positive quantity: (0, hi])."""
     kind: type = float
     """float, bool or str."""
     per_trial: Callable | None = None
@@ -63,6 +70,7 @@ class Param:
     check_text: Callable | None = None
     """str parameters: raises ValueError (its message names what is wrong) for a value that cannot be used."""
     text_range: str = "text"
+    """str parameters: the accepted values, as `proxops params` lists them."""
 
     def check(self, value) -> float | bool | str:
         """The value, validated (ParamError naming the parameter otherwise)."""
@@ -92,6 +100,7 @@ class Param:
 
     @property
     def range_text(self) -> str:
+        """The valid range as `proxops params` prints it ("(0, 1]", "true | false", ...)."""
         if self.kind is bool:
             return "true | false"
         if self.kind is str:
@@ -419,6 +428,7 @@ def apply(profile, settings: dict):
 
 
 def check_dispersible(name: str, profile) -> Param:
+    """The parameter `name` of `profile` if it may be drawn per trial (ParamError naming the ones that may otherwise)."""
     p = lookup(name, profile)
     if p.per_trial is None:
         per = ", ".join(q.name for q in available(profile) if q.per_trial is not None)
