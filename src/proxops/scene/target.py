@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 FORMAT = "proxops-target/1"
+"""The ``format`` a target file must declare."""
 DEFAULT_MODEL_FILE = "target_default.json"
 """The default model's file name inside the ``proxops.data`` package."""
 
@@ -59,9 +60,13 @@ class Material:
     """A Phong material: linear diffuse colour (3,), scalar specular weight and shininess exponent."""
 
     name: str
+    """The name boxes and markers refer to it by."""
     diffuse_rgb: tuple[float, float, float]
+    """Linear diffuse colour, each channel in [0, 1]."""
     specular: float
+    """Specular weight, 0 to 1."""
     shininess: float
+    """Phong shininess exponent."""
 
 
 @dataclass(frozen=True)
@@ -69,9 +74,13 @@ class Box:
     """An axis-aligned box: centre and half sizes (3,) in metres."""
 
     name: str
+    """The box's name (e.g. "body", "port_plate")."""
     center_m: tuple[float, float, float]
+    """Centre in the target body frame (LVLH at the CW origin), m."""
     half_size_m: tuple[float, float, float]
+    """Half sizes along x, y, z, m."""
     material: str
+    """The name of its material."""
 
 
 @dataclass(frozen=True)
@@ -79,10 +88,15 @@ class Marker:
     """A flat circular marker facing +x: centre (3,) m and diameter m."""
 
     name: str
+    """The marker's name."""
     center_m: tuple[float, float, float]
+    """Centre in the target body frame, m."""
     diameter_m: float
+    """Diameter of the disc, m."""
     material: str
+    """The name of its material (its colour is what the detector masks)."""
     role: str  # "central" or "outer"
+    """"central" (exactly one) or "outer" (exactly four)."""
 
 
 @dataclass(frozen=True)
@@ -90,14 +104,20 @@ class TargetModel:
     """The validated target description. Build with `load_target` or `TargetModel.from_dict`."""
 
     name: str
+    """The model's name."""
     materials: tuple[Material, ...]
+    """Its materials."""
     boxes: tuple[Box, ...]
+    """The body and the port plate, as axis-aligned boxes."""
     markers: tuple[Marker, ...]
+    """The five markers."""
     port_m: tuple[float, float, float]
+    """The docking port point (the port plate's face centre) in the target body frame, m."""
 
     # ---- derived views used by the renderer and the detector
     @property
     def central(self) -> Marker:
+        """The central marker."""
         return next(m for m in self.markers if m.role == "central")
 
     @property
@@ -126,6 +146,7 @@ class TargetModel:
         return max(float(np.hypot(m.center_m[1] - c[1], m.center_m[2] - c[2])) + 0.5 * m.diameter_m for m in self.markers)
 
     def material_index(self, name: str) -> int:
+        """The index of material `name` in `materials`."""
         return [m.name for m in self.materials].index(name)
 
     @classmethod
