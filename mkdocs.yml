@@ -93,3 +93,5 @@ nav:
       - Study specs: reference/spec.md
       - Results store: reference/store.md
       - Gymnasium: reference/gym.md
+      - Model parameters: reference/params.md
+      - Target model: reference/target.md
