@@ -6,13 +6,24 @@ loop calling the same engine (same model, same process) once per trial with
 n_trials = 1, timed on a sample of trials and scaled to N.
 
     python benchmarks/bench_engine.py [--profile paper|physical] [--trials 1000 10000] [--loop-sample 27]
+
+``--targets BASELINE_PYTHON`` instead times the speed targets as whole commands (and one
+in-process trial), alternating this tree's interpreter with BASELINE_PYTHON (a second venv
+with the previous commit installed) so machine load affects both sides alike:
+
+    python benchmarks/bench_engine.py --targets /tmp/prev-eng-venv/bin/python [--repeat 3]
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
+import os
 import platform
+import shutil
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
@@ -51,14 +62,73 @@ def bench(cfg: RunConfig, n: int, loop_sample: int) -> dict:
     }
 
 
+ONE_TRIAL = """
+import time, numpy as np
+from proxops.sim import RunConfig, simulate
+cfg, r0 = RunConfig(arch="reactive"), np.array([[12.70, 1.27, 0.94]])
+simulate(cfg, r0)  # warm: models built, kernels loaded
+t = []
+for _ in range(5):
+    t0 = time.perf_counter()
+    simulate(cfg, r0)
+    t.append(time.perf_counter() - t0)
+print(min(t))
+"""
+
+
+def target_commands(out: str) -> dict[str, list[str]]:
+    """The issue's targets: name -> argv after the interpreter."""
+    run = ["-m", "proxops", "run"]
+    return {
+        "run --trials 1 (whole command)": [*run, "--trials", "1"],
+        "run paper deliberative exact 500,50,37 in x10000": [*run, "--profile", "paper", "--arch", "deliberative", "--sensor",
+                                                            "exact", "--ic", "500,50,37", "--units", "in", "--trials", "10000"],
+        "study paper --profile paper, 2 workers": ["-m", "proxops", "study", "paper", "--profile", "paper", "--workers", "2",
+                                                  "--out", os.path.join(out, "s")],
+        "study paper --profile physical, 2 workers": ["-m", "proxops", "study", "paper", "--profile", "physical", "--workers",
+                                                     "2", "--out", os.path.join(out, "s")],
+        "one reactive trial from (1270,127,94) cm, in-process": ["-c", ONE_TRIAL],
+    }
+
+
+def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
+    sides = {"previous": baseline, "now": sys.executable}
+    print(f"# speed targets, {platform.processor() or platform.machine()}, {os.cpu_count()} cores; previous = {baseline}")
+    print(f"{'target':<56}{'previous s':>12}{'now s':>10}{'ratio':>8}")
+    out = tempfile.mkdtemp(prefix="proxops-bench-")
+    try:
+        for name, argv in target_commands(out).items():
+            if only and not any(o in name for o in only):
+                continue
+            best = {side: float("inf") for side in sides}
+            for _ in range(repeat):
+                for side, py in sides.items():  # alternate, so load affects both alike
+                    shutil.rmtree(os.path.join(out, "s"), ignore_errors=True)
+                    t0 = time.perf_counter()
+                    done = subprocess.run([py, *argv], capture_output=True, text=True, cwd=out)
+                    wall = time.perf_counter() - t0
+                    if done.returncode != 0:
+                        raise SystemExit(f"{side}: {' '.join(argv)} failed:\n{done.stderr}")
+                    best[side] = min(best[side], float(done.stdout) if argv[0] == "-c" else wall)
+            print(f"{name:<56}{best['previous']:>12.3f}{best['now']:>10.3f}{best['previous'] / best['now']:>7.1f}x", flush=True)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--targets", metavar="BASELINE_PYTHON", help="time the speed targets against this interpreter")
+    ap.add_argument("--repeat", type=int, default=3, help="with --targets: runs per side (the best counts)")
+    ap.add_argument("--only", nargs="+", help="with --targets: only targets whose name contains one of these")
     ap.add_argument("--profile", default="paper", choices=["paper", "physical"])
     ap.add_argument("--trials", type=int, nargs="+", default=[1000, 10000])
     ap.add_argument("--loop-sample", type=int, default=27)
     ap.add_argument("--archs", nargs="+", default=["deliberative", "reactive"])
     ap.add_argument("--sensors", nargs="+", default=["exact", "laser"])
     a = ap.parse_args()
+    if a.targets:
+        targets(a.targets, a.repeat, a.only)
+        return
     print(f"# proxops engine benchmark, profile {a.profile}, {platform.processor() or platform.machine()}, numpy {np.__version__}")
     print(f"{'arch':<13}{'sensor':<8}{'trials':>7}{'batched s':>11}{'trials/s':>11}{'trial-steps/s':>15}{'loop trials/s':>15}{'speedup':>9}")
     for arch, sensor in itertools.product(a.archs, a.sensors):

@@ -249,3 +249,17 @@ def test_start_up_imports_no_heavy_module_and_one_trial_no_numba():
     assert out["at_import"] == []
     assert out["after_one"] is False and out["after_many"] is True  # numba loads for the first large batch only
     assert set(out["many"]) == set(out["one"])  # same trial (id 0): same bits on either path
+
+
+def test_targeting_kernel_equals_numpy():
+    from proxops import cw
+
+    g = np.random.default_rng(6)
+    n = 20000
+    r0 = g.normal(size=(n, 3)) * g.choice([0.01, 1.0, 12.7], (n, 1))
+    t = g.choice([0.2, 1.0, 5.0, 37.3, 1e-3, 2000.0], n)
+    target = np.broadcast_to([0.127, 0.0, 0.0], (n, 3))
+    a = cw._targeting_numpy(0.0011, t, r0, target)
+    b = compiled(cw._targeting)(0.0011, t, r0, target)
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(a, cw.targeting_velocity(0.0011, t, r0, [0.127, 0.0, 0.0]))

@@ -6,9 +6,11 @@ them), so which one runs is a matter of speed only. ``PROXOPS_NUMBA`` chooses:
 - ``0``: always the numpy paths (numba is never imported);
 - ``1``: always the numba kernels (when numba imports);
 - unset (``auto``): the numpy paths for batches smaller than `MIN_BATCH` trials until
-  some kernel has loaded numba, the numba kernels from then on. Importing numba and
-  loading its cached compilations costs about 0.4 s once per process, which a
-  one-trial run (``proxops run --trials 1``) would not earn back.
+  numba is loaded, the numba kernels from then on. numba loads for the first batch of
+  `MIN_BATCH` trials or more, or once a process has made `MIN_CALLS` small-batch kernel
+  calls. Importing numba and loading its cached compilations costs about 0.4 s once per
+  process, which a short one-trial run (``proxops run --trials 1``) would not earn back;
+  a long or repeated one (a viewer, a tuner, an environment) does.
 
 numba caches compiled kernels beside the package's sources when that folder is
 writable, else in a per-user folder (`cache_dir`); with no writable folder at all
@@ -27,6 +29,11 @@ import numpy as np
 
 MIN_BATCH = 64
 """In ``auto`` mode, the smallest batch that loads numba."""
+
+MIN_CALLS = 20_000
+"""In ``auto`` mode, the small-batch kernel calls after which numba loads (about 0.1-0.2 s of numpy work)."""
+
+_small_calls = 0
 
 _numba = None
 """The numba module once loaded, False once found unusable, None before the first try."""
@@ -110,12 +117,21 @@ def numba_loaded() -> bool:
     return bool(_numba)
 
 
+def _use_numpy(n_trials: int) -> bool:
+    """The module doc's rule: True where a batch of `n_trials` runs the numpy path (counting small calls)."""
+    global _small_calls
+    m = mode()
+    if m == "0":
+        return True
+    if m == "1" or _numba or n_trials >= MIN_BATCH:
+        return False
+    _small_calls += 1
+    return _small_calls < MIN_CALLS
+
+
 def wants_numba(n_trials: int) -> bool:
     """True where a batch of `n_trials` runs the numba kernels (the module doc's rule) and numba can run."""
-    m = mode()
-    if m == "0" or (m == "auto" and not _numba and n_trials < MIN_BATCH):
-        return False
-    return numba_module() is not None
+    return not _use_numpy(n_trials) and numba_module() is not None
 
 
 def _batch(args) -> int:
@@ -142,8 +158,7 @@ class Kernel:
     def __call__(self, *args):
         if self._numba_impl:
             return self._numba_impl(*args)
-        m = mode()
-        if m == "0" or (m == "auto" and not _numba and _batch(args) < MIN_BATCH):
+        if _use_numpy(_batch(args)):
             return self.numpy_impl(*args)
         impl = self.numba_impl()
         return (impl or self.numpy_impl)(*args)
