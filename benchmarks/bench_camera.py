@@ -1,17 +1,37 @@
-"""Camera sensor speed: full frames/s, region frames/s and sense steps/s (two renders + detection).
+"""Camera sensor speed: single views, batched measures and whole camera trials.
 
-Run: python benchmarks/bench_camera.py [--steps N]. Prints one line per measure.
-Timing lives here, never in a test's pass/fail (STYLE.md 8).
+Run:
+  python benchmarks/bench_camera.py [--steps N]
+      full frames/s, region frames/s and sense steps/s of one view (two renders + detection).
+  python benchmarks/bench_camera.py --batched [--compare OTHER_PYTHON] [--repeat R] [--trials N]
+      `CameraSensor.measure` on batches of 1, 10, 100 and 400 trials whose camera positions are
+      those a deliberative camera trial from 254 cm renders (recorded here first), then N camera
+      trials run together (`simulate`, physical profile). With --compare, the same workload runs
+      in the other interpreter (e.g. a venv with the previous commit installed), alternating
+      R times with this one, and the ratios are printed.
+
+Rates are per CPU second of the process (all its threads), so "per core" holds on a shared
+machine; wall-clock rates are printed beside them. Timing lives here, never in a test's
+pass/fail (STYLE.md 8).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
 from proxops.truth.camera.sensor import CameraPnPSensor, CameraSensor
+
+BATCH_SIZES = (1, 10, 100, 400)
+TRIAL_STEPS_PER_SIZE = 400
+IC_M = (2.54, 0.0, 0.0)
 
 
 def _rate(fn, n: int) -> float:
@@ -22,11 +42,7 @@ def _rate(fn, n: int) -> float:
     return n / (time.perf_counter() - t)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--steps", type=int, default=100)
-    args = ap.parse_args()
-    n = args.steps
+def single_views(n: int) -> None:
     sensor = CameraSensor()
     k = sensor.k
     print(f"renderer: {sensor.renderer.ctx.info['GL_RENDERER']}, {k.width_px}x{k.height_px}, samples={sensor.renderer.samples}")
@@ -43,15 +59,102 @@ def main() -> None:
     pnp = CameraPnPSensor()
     r = np.array([[0.128 + 2.5, 0.05, -0.03]])
     print(f"sense step (PnP) @ 2.5 m   : {_rate(lambda: pnp.measure(r, None, None, 0), n):8.1f} steps/s")
-    rb = np.column_stack([0.128 + np.linspace(0.5, 12.0, 32), np.zeros(32), np.zeros(32)])
-    bps = _rate(lambda: sensor.measure(rb, None, None, 0), max(n // 20, 3))
-    print(f"batch of 32 trials         : {32 * bps:8.1f} trial-steps/s")
     from proxops.sim import RunConfig, simulate
 
     for arch in ("deliberative", "reactive"):
         t = time.perf_counter()
-        simulate(RunConfig(profile="physical", arch=arch), np.array([[2.54, 0.0, 0.0]]), sensor=sensor)
-        print(f"camera trial from 254 cm ({arch:12s}): {time.perf_counter() - t:6.1f} s -> {3600 / (time.perf_counter() - t):7.0f} trials/hour/core")
+        simulate(RunConfig(profile="physical", arch=arch), np.array([IC_M]), sensor=sensor)
+        print(f"camera trial from 254 cm ({arch:12s}): {time.perf_counter() - t:6.1f} s -> {3600 / (time.perf_counter() - t):7.0f} trials/hour")
+
+
+def record_trial_poses() -> np.ndarray:
+    """Every camera position `measure` gets in one deliberative camera trial from 254 cm (physical profile)."""
+    from proxops.sim import RunConfig, simulate
+
+    seen = []
+
+    class Recording(CameraSensor):
+        def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+            seen.append(np.array(r_lvlh_m, float))
+            return super().measure(r_lvlh_m, v_lvlh_mps, stream, step)
+
+    simulate(RunConfig(profile="physical", arch="deliberative"), np.array([IC_M]), sensor=Recording())
+    return np.concatenate(seen)
+
+
+def batched(poses: np.ndarray, n_trials: int) -> dict:
+    """The workload one interpreter runs: measures at each batch size, then `n_trials` camera trials together."""
+    sensor = CameraSensor()
+    sensor.measure(poses[:8], None, None, 0)  # warm up
+    out = {"python": sys.executable, "renderer": sensor.renderer.ctx.info["GL_RENDERER"], "steps_per_trial": int(poses.shape[0])}
+    for b in BATCH_SIZES:
+        calls = max(1, TRIAL_STEPS_PER_SIZE // b)
+        batches = [poses[(c * b + np.arange(b)) % poses.shape[0]] for c in range(calls)]
+        cpu, wall = time.process_time(), time.perf_counter()
+        for r in batches:
+            sensor.measure(r, None, None, 0)
+        cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
+        out[f"b{b}"] = {"calls": calls, "cpu_s": cpu, "wall_s": wall}
+    if n_trials:
+        from proxops.sim import RunConfig, simulate
+
+        rng = np.random.default_rng(12)
+        r0 = np.asarray(IC_M) + rng.uniform(-0.1, 0.1, (n_trials, 3)) * np.array([1.0, 0.5, 0.5])
+        cpu, wall = time.process_time(), time.perf_counter()
+        simulate(RunConfig(profile="physical", arch="deliberative"), r0, sensor=sensor)
+        out["trials"] = {"n": n_trials, "cpu_s": time.process_time() - cpu, "wall_s": time.perf_counter() - wall}
+    return out
+
+
+def _print(res: dict) -> None:
+    spt = res["steps_per_trial"]
+    print(f"{res['python']} ({res['renderer']}); a trial = {spt} camera sense steps")
+    for b in BATCH_SIZES:
+        m = res[f"b{b}"]
+        ts_cpu = b * m["calls"] / m["cpu_s"]
+        print(f"  batch {b:4d}: {m['calls'] / m['cpu_s']:8.2f} sense steps/s/core, {ts_cpu:7.1f} trial-steps/s/core"
+              f" ({b * m['calls'] / m['wall_s']:7.1f} wall) -> {3600 * ts_cpu / spt:7.0f} trials/hour/core (render+detect only)")
+    if "trials" in res:
+        t = res["trials"]
+        print(f"  {t['n']} camera trials together (deliberative, 254 cm): {t['cpu_s']:.1f} cpu s ({t['wall_s']:.1f} wall)"
+              f" -> {3600 * t['n'] / t['cpu_s']:7.0f} trials/hour/core")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--batched", action="store_true")
+    ap.add_argument("--compare", help="another interpreter (e.g. the previous commit's venv) to run the same workload")
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--trials", type=int, default=4)
+    ap.add_argument("--worker", help=argparse.SUPPRESS)  # poses .npy: run the workload, print JSON
+    args = ap.parse_args()
+    if args.worker:
+        print(json.dumps(batched(np.load(args.worker), args.trials)))
+        return
+    if not args.batched:
+        single_views(args.steps)
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "poses.npy"
+        np.save(path, record_trial_poses())
+        pythons = [sys.executable] + ([args.compare] if args.compare else [])
+        runs: dict[str, list[dict]] = {p: [] for p in pythons}
+        for _ in range(args.repeat):
+            for p in pythons:  # alternate, so the machine's load falls on both alike
+                cmd = [p, str(Path(__file__).resolve()), "--worker", str(path), "--trials", str(args.trials)]
+                res = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout.strip().splitlines()[-1])
+                _print(res)
+                runs[p].append(res)
+    if args.compare:
+        new, old = runs[sys.executable], runs[args.compare]
+        print(f"ratio (this / {args.compare}), per CPU second, each repeat:")
+        for b in BATCH_SIZES:
+            ratios = [o[f"b{b}"]["cpu_s"] / o[f"b{b}"]["calls"] / (n[f"b{b}"]["cpu_s"] / n[f"b{b}"]["calls"]) for n, o in zip(new, old)]
+            print(f"  batch {b:4d}: " + ", ".join(f"{x:.2f}x" for x in ratios))
+        if args.trials:
+            ratios = [o["trials"]["cpu_s"] / n["trials"]["cpu_s"] for n, o in zip(new, old)]
+            print(f"  {args.trials} camera trials: " + ", ".join(f"{x:.2f}x" for x in ratios))
 
 
 if __name__ == "__main__":

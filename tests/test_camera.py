@@ -329,3 +329,85 @@ def test_measure_and_detect_go_through_the_overridable_stages(sensor):
     assert s.detect(r[0]).reason == Dropout.NO_MARKERS
     _, roi = plan_views(r[2:], s.model, s.k, s.min_range_m, s.options.max_range_m, s.options.margin_px)
     assert s.seen[1][2] == tuple(roi[0, :2])
+
+
+def _varied_poses() -> np.ndarray:
+    """24 camera positions: ranges 0.5-15 m, lateral offsets up to the field's edge, and dropouts mixed in."""
+    rng = np.random.default_rng(20261214)
+    range_m = np.geomspace(0.5, 15.0, 20)
+    lateral = rng.uniform(-1.0, 1.0, (20, 2)) * np.array([0.35, 0.25]) * range_m[:, None]
+    seen = np.column_stack([0.128 + range_m, lateral])
+    unseen = np.array([(0.128 + 2.5, 3.5, 0.0), (0.128 + 20.0, 0.0, 0.0), (0.128 + 0.1, 0.0, 0.0), (0.128 + 1.0, 0.0, 0.7)])
+    return np.concatenate([seen, unseen])[rng.permutation(24)]
+
+
+def test_batched_views_are_bit_identical_to_one_view_at_a_time(sensor):
+    """A trial's images, detection and position do not depend on the other trials measured with it."""
+    r = _varied_poses()
+    o = sensor.options
+    reason, roi = plan_views(r, sensor.model, sensor.k, sensor.min_range_m, o.max_range_m, o.margin_px)
+    due = np.flatnonzero(reason == Dropout.NONE)
+    assert due.size >= 16 and (reason != Dropout.NONE).sum() >= 4
+    seen = set()
+    for j, on, off, coverage in sensor.renderer.render_batch(r[due], roi[due]):
+        alone = sensor.render_pair(r[due[j]], roi[due[j]], with_coverage=True)
+        for got, want in zip((on, off, coverage), alone):
+            np.testing.assert_array_equal(got, want)
+        seen.add(j)
+    assert seen == set(range(due.size))
+    batch = sensor.measure(r, None, None, 0)
+    assert batch.valid.sum() >= 14  # most seen poses detect (a few near the edge may not)
+    for i in range(r.shape[0]):
+        one = sensor.measure(r[i : i + 1], None, None, 0)
+        np.testing.assert_array_equal(one.reason, batch.reason[i : i + 1])
+        np.testing.assert_array_equal(one.r_lvlh_m, batch.r_lvlh_m[i : i + 1])  # NaN where both drop out
+        det = sensor.detect(r[i])
+        if batch.valid[i]:
+            np.testing.assert_array_equal(sensor.estimate(det), batch.r_lvlh_m[i])
+
+
+def test_the_lights_off_image_is_a_render_without_the_led(sensor):
+    """The off attachment of the one draw equals what a renderer whose LED is dark draws as its on image."""
+    from proxops.truth.camera.render import Renderer
+
+    o = sensor.options
+    dark = Renderer(sensor.model, sensor.k, o.sun_dir_lvlh, o.sun_intensity, 0.0, samples=o.samples, ctx=sensor.renderer.ctx)
+    try:
+        for range_m in (0.6, 2.5, 12.7):
+            r = _pose(range_m, True)
+            on, off = sensor.render_pair(r)
+            np.testing.assert_array_equal(off, dark.render(r, True))
+            assert on.astype(int).sum() > off.astype(int).sum()  # the LED adds light
+    finally:
+        dark.release()
+
+
+def test_the_frame_generator_depends_on_the_trial_and_frame_only():
+    from proxops.rng import Stream
+
+    cam = CameraSensor(frame_rate_hz=2.0, dt_s=0.1)
+    keys = np.array([11, 22, 33], np.uint64)
+    a = cam.frame_rng(Stream(keys), 7, 1).random(4)
+    np.testing.assert_array_equal(a, cam.frame_rng(Stream(keys[1:2]), 7, 0).random(4))  # batch-independent
+    np.testing.assert_array_equal(a, cam.frame_rng(Stream(keys), 5, 1).random(4))  # steps 5-9 show frame 1
+    assert not np.array_equal(a, cam.frame_rng(Stream(keys), 10, 1).random(4))  # the next frame
+    assert not np.array_equal(a, cam.frame_rng(Stream(keys), 7, 2).random(4))  # another trial
+    assert cam.frame_rng(None, 7, 1) is None
+
+
+def test_a_view_does_not_depend_on_what_was_rendered_before(sensor):
+    """Neither the framebuffer's size (grown by a full frame) nor another renderer's context made current
+    in between changes a view's pixels."""
+    before = [a.copy() for a in sensor.render_pair(_pose(7.6, False))]
+    fresh = CameraSensor()  # its own context, current once made
+    r = _pose(2.5, True)
+    o = fresh.options
+    _, rois = plan_views(r[None], fresh.model, fresh.k, fresh.min_range_m, o.max_range_m, o.margin_px)
+    roi = tuple(int(v) for v in rois[0])
+    first = [a.copy() for a in fresh.render_pair(r, roi, with_coverage=True)]  # the smallest framebuffer
+    fresh.renderer.render(_pose(0.3, False), True)  # a full frame grows it
+    after = sensor.render_pair(_pose(7.6, False))  # the other context is made current
+    again = fresh.render_pair(r, roi, with_coverage=True)  # and this one again
+    for a, b in zip(first + before, list(again) + list(after)):
+        np.testing.assert_array_equal(a, b)
+    fresh.renderer.release()

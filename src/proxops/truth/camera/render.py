@@ -8,10 +8,23 @@ its area; without it a marker's edge would be a hard point-sampled step).
 Exposure is taken to track the LED's inverse-square fall-off (auto exposure),
 so the LED term carries no 1/r^2: a marker is equally bright at 2.5 m and 12.7 m.
 
-Speed: one context, shader and vertex array for the renderer's life;
-framebuffers are kept per size bucket (~1.5x steps, a few cached) and reused; only the
-pixel window around the predicted port is rasterized and read back, into a
-reused numpy buffer (`render` returns a view of it: copy it if you keep it).
+Speed: one context, shader, vertex array and set of lighting uniforms for the
+renderer's life; one framebuffer, grown when a window does not fit and
+reused; only the pixel window around the predicted port is cleared,
+rasterized, resolved and read back; one draw gives both the lights-on and the lights-off
+image (two colour attachments: the off image is the same fragment without the
+LED term, bit for bit what a separate LED-off draw gives), and its alpha is the
+target's coverage. `render_batch` renders many views with that state.
+
+Why every view is drawn at the framebuffer's origin, not as a tile of a shared
+atlas: llvmpipe's rasterization is not exactly invariant to where in the
+framebuffer a window lies (the viewport transform and the attribute planes are
+float, relative to the framebuffer's corner; a window moved by as little as one pixel
+changed a few edge pixels, by 1 to 53 levels, in 19 of 200 pose and offset pairs tried), which would make a
+trial's measurement depend on which other trials share its batch (and so on the
+chunk size). At the origin a view gets exactly the pixels it gets alone. The
+cost is raster-bound anyway (~80 ns per pixel for the 4x multisampled window;
+the per-draw overhead is ~0.15 ms), so an atlas would save little.
 """
 
 from __future__ import annotations
@@ -54,7 +67,8 @@ in vec3 v_pos;
 in vec3 v_nrm;
 in vec3 v_kd;
 in vec2 v_ks;
-out vec4 f_color;
+layout(location = 0) out vec4 f_on;    // the inspector's LED on
+layout(location = 1) out vec4 f_off;   // and off: the same fragment, without the LED term
 void main() {
     vec3 to_cam = normalize(-v_pos);
     vec3 n = normalize(v_nrm);
@@ -67,16 +81,16 @@ void main() {
         vec3 h = normalize(sun_dir + to_cam);
         c += sun_intensity * (v_kd * nl + ks * pow(max(dot(n, h), 0.0), shin));
     }
+    f_off = vec4(gain * c, 1.0);
     // LED at the camera: light and view directions coincide, h = to_cam
     float nc = max(dot(n, to_cam), 0.0);
     c += led_intensity * (v_kd * nc + ks * pow(nc, shin));
-    f_color = vec4(gain * c, 1.0);
+    f_on = vec4(gain * c, 1.0);
 }
 """
 
 
 _BUCKETS_PX = (64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 3072, 4096)
-_MAX_CACHED = 12
 
 
 def _bucket(n: int) -> int:
@@ -96,6 +110,49 @@ def create_context():
         raise RuntimeError(
             f"no EGL OpenGL context ({exc}); on Debian install: apt-get install -y libegl1 libgl1 libegl-mesa0 libgl1-mesa-dri"
         ) from exc
+
+
+class _Blit:
+    """glBlitFramebuffer of a window, for the multisample resolve (moderngl's `copy_framebuffer` resolves
+    the whole framebuffer, however small the window). Entry points come from EGL."""
+
+    _READ, _DRAW, _ATTACHMENT0, _COLOUR_BIT, _NEAREST = 0x8CA8, 0x8CA9, 0x8CE0, 0x4000, 0x2600
+
+    def __init__(self, bind, read_buffer, draw_buffer, blit):
+        self._bind, self._read_buffer, self._draw_buffer, self._blit = bind, read_buffer, draw_buffer, blit
+
+    @classmethod
+    def load(cls):
+        """The entry points of the current EGL context, or None where they cannot be had (then the caller
+        falls back to `copy_framebuffer`)."""
+        import ctypes
+
+        try:
+            egl = ctypes.CDLL("libEGL.so.1")
+            egl.eglGetProcAddress.restype = ctypes.c_void_p
+            egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+            names = (b"glBindFramebuffer", b"glReadBuffer", b"glDrawBuffer", b"glBlitFramebuffer")
+            addrs = [egl.eglGetProcAddress(n) for n in names]
+        except (OSError, AttributeError):
+            return None
+        if not all(addrs):
+            return None
+        u, i = ctypes.c_uint, ctypes.c_int
+        bind = ctypes.CFUNCTYPE(None, u, u)(addrs[0])
+        read_buffer = ctypes.CFUNCTYPE(None, u)(addrs[1])
+        draw_buffer = ctypes.CFUNCTYPE(None, u)(addrs[2])
+        blit = ctypes.CFUNCTYPE(None, i, i, i, i, i, i, i, i, u, u)(addrs[3])
+        return cls(bind, read_buffer, draw_buffer, blit)
+
+    def resolve(self, src_glo: int, dst_glo: int, w: int, h: int, attachments: int) -> bool:
+        """Resolve the window (0, 0, w, h) of each colour attachment of framebuffer `src_glo` into `dst_glo`."""
+        self._bind(self._READ, src_glo)
+        self._bind(self._DRAW, dst_glo)
+        for a in range(attachments):
+            self._read_buffer(self._ATTACHMENT0 + a)
+            self._draw_buffer(self._ATTACHMENT0 + a)
+            self._blit(0, 0, w, h, 0, 0, w, h, self._COLOUR_BIT, self._NEAREST)
+        return True
 
 
 class Renderer:
@@ -129,48 +186,58 @@ class Renderer:
         self.k = intrinsics
         self.near_m, self.far_m = near_m, far_m
         self.ctx = create_context() if ctx is None else ctx
-        self.samples = 0 if samples <= 1 else min(int(samples), self.ctx.max_samples)
-        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        pos, nrm, mat = model.triangles()
-        kd = np.array([m.diffuse_rgb for m in model.materials], np.float32)[mat]
-        ks = np.array([[m.specular, m.shininess] for m in model.materials], np.float32)[mat]
-        data = np.concatenate([pos, nrm, kd, ks], axis=1).astype(np.float32)
-        self._vbo = self.ctx.buffer(data.tobytes())
-        self.vao = self.ctx.vertex_array(self.prog, [(self._vbo, "3f 3f 3f 2f", "in_pos", "in_nrm", "in_kd", "in_ks")])
-        sun = np.asarray(sun_dir_lvlh, float)
-        self.prog["sun_dir"].value = tuple(R_CAM_FROM_LVLH @ (sun / np.linalg.norm(sun)))
-        self.prog["sun_intensity"].value = sun_intensity
-        self.prog["ambient"].value = ambient
-        self.prog["gain"].value = gain
-        self.prog["rot"].write(R_CAM_FROM_LVLH.T.astype("f4").tobytes())  # GLSL is column-major
-        self.led_intensity = led_intensity
-        self._fbos: dict[tuple[int, int], tuple] = {}
-        self._buf = np.empty(intrinsics.width_px * intrinsics.height_px * 3 * 2, np.uint8)
+        with self.ctx:  # current while the objects are made (several renderers may share a process)
+            self.samples = 0 if samples <= 1 else min(int(samples), self.ctx.max_samples)
+            self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+            pos, nrm, mat = model.triangles()
+            kd = np.array([m.diffuse_rgb for m in model.materials], np.float32)[mat]
+            ks = np.array([[m.specular, m.shininess] for m in model.materials], np.float32)[mat]
+            data = np.concatenate([pos, nrm, kd, ks], axis=1).astype(np.float32)
+            self._vbo = self.ctx.buffer(data.tobytes())
+            self.vao = self.ctx.vertex_array(self.prog, [(self._vbo, "3f 3f 3f 2f", "in_pos", "in_nrm", "in_kd", "in_ks")])
+            sun = np.asarray(sun_dir_lvlh, float)
+            self.prog["sun_dir"].value = tuple(R_CAM_FROM_LVLH @ (sun / np.linalg.norm(sun)))
+            self.prog["sun_intensity"].value = sun_intensity
+            self.prog["ambient"].value = ambient
+            self.prog["gain"].value = gain
+            self.prog["rot"].write(R_CAM_FROM_LVLH.T.astype("f4").tobytes())  # GLSL is column-major
+            self.led_intensity = led_intensity
+            self.prog["led_intensity"].value = led_intensity
+        self._fbo, self._fbo_bufs, self._fbo_size = None, [], (0, 0)
+        self._blit = _Blit.load()
 
     def _targets(self, w: int, h: int):
-        """(draw fbo, resolve fbo or None) for a window of w x h pixels, cached by size bucket.
+        """(draw fbo, resolve fbo or None) holding a window of w x h pixels.
 
-        Buckets grow by ~1.5x per step (`_BUCKETS_PX`), so a trial's shrinking or growing
-        window touches only a few; at most `_MAX_CACHED` are kept (least recently used go).
+        One pair, grown (to the next size bucket, `_BUCKETS_PX`) when a window does
+        not fit: only a window's own pixels are cleared, drawn, resolved and read,
+        so a larger framebuffer costs nothing and gives the same pixels (tested),
+        and windows of every size share it. Both have two colour attachments
+        (0: LED on, 1: LED off).
         """
-        key = (_bucket(w), _bucket(h))
-        if key in self._fbos:
-            self._fbos[key] = self._fbos.pop(key)  # most recently used last
-        else:
-            while len(self._fbos) >= _MAX_CACHED:
-                draw, resolve = self._fbos.pop(next(iter(self._fbos)))
-                draw.release()
-                if resolve is not None:
-                    resolve.release()
+        fw, fh = self._fbo_size
+        if w > fw or h > fh:
+            self._release_targets()
+            key = (max(fw, _bucket(w)), max(fh, _bucket(h)))
             ctx = self.ctx
-            depth = ctx.depth_renderbuffer(key, samples=self.samples)
+            bufs = [ctx.renderbuffer(key, 4, samples=self.samples) for _ in range(2)]
+            bufs.append(ctx.depth_renderbuffer(key, samples=self.samples))
+            draw = ctx.framebuffer(bufs[:2], bufs[2])
+            resolve = None
             if self.samples:
-                draw = ctx.framebuffer(ctx.renderbuffer(key, 4, samples=self.samples), depth)
-                resolve = ctx.framebuffer(ctx.renderbuffer(key, 4))
-            else:
-                draw, resolve = ctx.framebuffer(ctx.renderbuffer(key, 4), depth), None
-            self._fbos[key] = (draw, resolve)
-        return self._fbos[key]
+                bufs += [ctx.renderbuffer(key, 4) for _ in range(2)]
+                resolve = ctx.framebuffer(bufs[3:])
+            self._fbo, self._fbo_bufs, self._fbo_size = (draw, resolve), bufs, key
+        return self._fbo
+
+    def _release_targets(self) -> None:
+        if self._fbo is not None:
+            for fbo in self._fbo:
+                if fbo is not None:
+                    fbo.release()
+            for buf in self._fbo_bufs:
+                buf.release()
+        self._fbo, self._fbo_bufs, self._fbo_size = None, [], (0, 0)
 
     def render(
         self,
@@ -182,48 +249,78 @@ class Renderer:
     ):
         """One RGB image of the pixel window `roi` = (col0, row0, width, height) (default: full frame).
 
-        Returns a (height, width, 3) uint8 view into a buffer reused by the next
-        call with the same `slot` (0 or 1: e.g. lights on and lights off). With
-        `with_coverage`, returns ``(rgb, coverage)``: rgb a fresh (height, width, 3)
-        uint8 array and coverage (height, width) float32, the fraction of the
-        pixel's samples the target covers (1 on the target, 0 where the clear
-        background shows, 0.25 steps at 4x multisampled edges).
+        Returns a fresh (height, width, 3) uint8 array (`slot` is accepted for older
+        callers and ignored). With `with_coverage`, returns ``(rgb, coverage)``:
+        coverage (height, width) float32 is the fraction of the pixel's samples the
+        target covers (1 on the target, 0 where the clear background shows, 0.25
+        steps at 4x multisampled edges). The same pixels as `render_batch`.
         """
-        import moderngl
-
-        c0, r0, w, h = (0, 0, self.k.width_px, self.k.height_px) if roi is None else roi
         cam = np.asarray(camera_lvlh_m, float)
         if cam.shape != (3,):
             raise ValueError(f"camera_lvlh_m must have shape (3,), got {cam.shape}")
+        window = (0, 0, self.k.width_px, self.k.height_px) if roi is None else tuple(int(v) for v in roi)
+        _, on, off, coverage = next(self.render_batch(cam[None], np.array([window])))
+        rgb = on if lights_on else off
+        return (rgb, coverage) if with_coverage else rgb
+
+    def render_batch(self, camera_lvlh_m, roi):
+        """Lights-on image, lights-off image and target coverage of every view, rendered as tiles of atlases.
+
+        Parameters
+        ----------
+        camera_lvlh_m : (n, 3) camera positions, m.
+        roi : (n, 4) int pixel windows (col0, row0, width, height), at most the full frame.
+
+        Yields ``(i, on, off, coverage)`` per view, atlas by atlas (not in input order): i the view's
+        row, then (h, w, 3) uint8, (h, w, 3) uint8, (h, w) float32 (see `render`), fresh arrays. A tile is rendered with its own viewport,
+        scissor and projection exactly as a lone view would be (tests check the pixels are the
+        same); the tiles of one atlas share a clear, a multisample resolve and a read-back,
+        and lights on and off come from one draw (two colour attachments).
+        """
+        cams = np.asarray(camera_lvlh_m, float)
+        rois = np.asarray(roi, np.int64)
+        n = cams.shape[0]
+        if cams.shape != (n, 3) or rois.shape != (n, 4):
+            raise ValueError(f"need (n, 3) positions and (n, 4) windows, got {cams.shape} and {rois.shape}")
+        if n and (rois[:, 2:].min() < 1 or rois[:, 2].max() > self.k.width_px or rois[:, 3].max() > self.k.height_px):
+            raise ValueError("every window must be at least 1 px and at most the full frame")
+        for i in range(n):
+            c0, r0, w, h = (int(v) for v in rois[i])
+            with self.ctx:  # current for this view (another renderer's context may have been made current since)
+                on, off = self._render_tile(cams[i], (c0, r0, w, h))
+            yield i, np.ascontiguousarray(on[..., :3]), off, on[..., 3] * np.float32(1.0 / 255.0)
+
+    def _render_tile(self, cam, roi):
+        """Draw one view at the framebuffer's origin and read both images back: (h, w, 4) and (h, w, 3) uint8."""
+        import moderngl
+
+        ctx = self.ctx
+        c0, r0, w, h = roi
         draw, resolve = self._targets(w, h)
-        proj = gl_projection(self.k, (c0, r0, w, h), self.near_m, self.far_m)
+        proj = gl_projection(self.k, roi, self.near_m, self.far_m)
         self.prog["proj"].write(proj.T.astype("f4").tobytes())
         self.prog["cam_pos"].value = tuple(cam)
-        self.prog["led_intensity"].value = self.led_intensity if lights_on else 0.0
         draw.use()
-        self.ctx.viewport = (0, 0, w, h)
-        draw.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)  # alpha 0: the target writes 1, so alpha is its coverage
-        self.ctx.enable(moderngl.DEPTH_TEST)
+        ctx.viewport = (0, 0, w, h)
+        # only the window is cleared, drawn, resolved and read (the rest of the framebuffer is never looked at);
+        # alpha 0: the target writes 1, so alpha is its coverage
+        draw.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=(0, 0, w, h))
+        ctx.enable(moderngl.DEPTH_TEST)
         self.vao.render(moderngl.TRIANGLES)
         src = draw
         if resolve is not None:
-            self.ctx.copy_framebuffer(resolve, draw)
+            if self._blit is None or not self._blit.resolve(draw.glo, resolve.glo, w, h, 2):
+                ctx.copy_framebuffer(resolve, draw)  # the whole framebuffer
             src = resolve
-        if with_coverage:
-            rgba = np.empty((h, w, 4), np.uint8)
-            src.read_into(rgba, viewport=(0, 0, w, h), components=4, alignment=1)
-            return np.ascontiguousarray(rgba[..., :3]), rgba[..., 3] * np.float32(1.0 / 255.0)
-        n = w * h * 3
-        out = self._buf[slot * (self._buf.size // 2) :][:n]
-        src.read_into(out, viewport=(0, 0, w, h), components=3, alignment=1)
-        return out.reshape(h, w, 3)
+        on = np.empty((h, w, 4), np.uint8)
+        off = np.empty((h, w, 3), np.uint8)
+        src.read_into(on, viewport=(0, 0, w, h), components=4, attachment=0, alignment=1)
+        src.read_into(off, viewport=(0, 0, w, h), components=3, attachment=1, alignment=1)
+        return on, off
 
     def release(self) -> None:
-        for draw, resolve in self._fbos.values():
-            draw.release()
-            if resolve is not None:
-                resolve.release()
-        self._fbos.clear()
-        self.vao.release()
-        self._vbo.release()
-        self.prog.release()
+        with self.ctx:
+            self._release_targets()
+            self.vao.release()
+            self._vbo.release()
+            self.prog.release()

@@ -198,13 +198,11 @@ class CameraSensor:
 
     # ---- one view
     def render_pair(self, r_lvlh_m: np.ndarray, roi=None, with_coverage: bool = False):
-        """Lights-on and lights-off images of camera position (3,) (views into reused buffers); with
+        """Lights-on and lights-off images of camera position (3,) (fresh arrays, one draw); with
         `with_coverage` also the target coverage (see `form_images`): ``(on, off, coverage)``."""
-        rnd = self.renderer
-        if with_coverage:
-            on, coverage = rnd.render(r_lvlh_m, True, roi, slot=0, with_coverage=True)
-            return on, rnd.render(r_lvlh_m, False, roi, slot=1), coverage
-        return rnd.render(r_lvlh_m, True, roi, slot=0), rnd.render(r_lvlh_m, False, roi, slot=1)
+        window = (0, 0, self.k.width_px, self.k.height_px) if roi is None else tuple(int(v) for v in roi)
+        _, on, off, coverage = next(self.renderer.render_batch(np.asarray(r_lvlh_m, float)[None], np.array([window])))
+        return (on, off, coverage) if with_coverage else (on, off)
 
     def detect(self, r_lvlh_m: np.ndarray, v_lvlh_mps=None, rng=None) -> Detection:
         """Plan, render, form the images and detect for one camera position (3,); failures are a
@@ -214,13 +212,26 @@ class CameraSensor:
         reason, roi = plan_views(r, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
         if reason[0] != Dropout.NONE:
             return Detection(int(reason[0]), np.full((5, 2), np.nan), np.full(5, np.nan), 0)
-        window = tuple(int(v) for v in roi[0]) if o.region_only else None
-        on, off, coverage = self.render_pair(r[0], window, with_coverage=True)
-        origin = (window[0], window[1]) if window else (0, 0)
-        self.window_origin_px = origin
-        v = None if v_lvlh_mps is None else np.asarray(v_lvlh_mps, float).reshape(3)
-        on, off = self.form_images(on, off, coverage, r[0], v, rng, 0)
-        return self.detect_images(on, off, origin)
+        v = None if v_lvlh_mps is None else np.asarray(v_lvlh_mps, float).reshape(1, 3)
+        ((_, det),) = self._detect_views(r, v, roi, np.array([0]), lambda i: rng)
+        return det
+
+    def _detect_views(self, r_lvlh_m, v_lvlh_mps, roi, due, rng_of):
+        """Render the views `due` (rows of r_lvlh_m / roi) in one batch, form the images and detect.
+
+        Yields ``(i, Detection)`` per due row, in the renderer's order. Each view is rendered,
+        formed and detected exactly as it would be alone (the batch shares only the GL state).
+        """
+        o = self.options
+        full = np.array([0, 0, self.k.width_px, self.k.height_px])
+        windows = roi[due] if o.region_only else np.broadcast_to(full, (due.size, 4))
+        for j, on, off, coverage in self.renderer.render_batch(r_lvlh_m[due], windows):
+            i = int(due[j])
+            origin = (int(windows[j, 0]), int(windows[j, 1]))
+            self.window_origin_px = origin
+            v = None if v_lvlh_mps is None else v_lvlh_mps[i]
+            on, off = self.form_images(on, off, coverage, r_lvlh_m[i], v, rng_of(i), i)
+            yield i, self.detect_images(on, off, origin)
 
     def frame_rng(self, stream, step, index: int):
         """The `form_images` generator of trial `index` at `step`: seeded from the trial's stream key and
@@ -259,13 +270,8 @@ class CameraSensor:
             r_lvlh_m = r_lvlh_m - v * self.frame_age_s(step)[:, None]
         reason, roi = plan_views(r_lvlh_m, self.model, self.k, self.min_range_m, o.max_range_m, o.margin_px)
         r_meas = np.full((n, 3), np.nan)
-        for i in np.flatnonzero(reason == Dropout.NONE):
-            window = tuple(int(w) for w in roi[i]) if o.region_only else None
-            on, off, coverage = self.render_pair(r_lvlh_m[i], window, with_coverage=True)
-            origin = (window[0], window[1]) if window else (0, 0)
-            self.window_origin_px = origin
-            on, off = self.form_images(on, off, coverage, r_lvlh_m[i], None if v is None else v[i], self.frame_rng(stream, step, i), i)
-            det = self.detect_images(on, off, origin)
+        due = np.flatnonzero(reason == Dropout.NONE)
+        for i, det in self._detect_views(r_lvlh_m, v, roi, due, lambda i: self.frame_rng(stream, step, i)):
             if det.reason != Dropout.NONE:
                 reason[i] = det.reason
                 continue
