@@ -305,7 +305,7 @@ _add("camera_max_range_m", "m", "camera: beyond this range the markers are too s
      _camera("max_range_m", 15.0), 0.0, 1000.0, lo_open=True)
 _add("camera_frame_rate_hz", "Hz", "camera frames per second; a measurement is the latest frame, up to one period old "
      "(0: a frame exactly when measured)", _camera("frame_rate_hz", 0.0), 0.0, 1000.0)
-_add("camera_sigma_scale", "", "camera: factor on the stated sigma of its calibrated covariance model (weighs the "
+_add("camera_sigma_scale", "factor", "camera: factor on the stated sigma of its calibrated covariance model (weighs the "
      "measurement in the filter; 1 = the fitted model)", _camera("sigma_scale", 1.0), 0.0, 1000.0, lo_open=True)
 _add("camera_sun_intensity", "fraction", "camera: sunlight on the target", _camera("sun_intensity", 0.25), 0.0, 10.0)
 _add("camera_led_intensity", "fraction", "camera: the inspector's LED on the markers", _camera("led_intensity", 0.9), 0.0, 10.0,
@@ -317,14 +317,14 @@ _add("camera_exposure_s", "s", "camera: exposure time (the renderer's full scale
 _add("camera_full_well_e", "e-", "camera: pixel full-well capacity (saturation)", _optics("full_well_e"), 0.0, 1e7,
      lo_open=True)
 _add("camera_read_noise_e", "e-", "camera: read noise, 1-sigma per pixel and frame", _optics("read_noise_e"), 0.0, 1e4)
-_add("camera_gain", "", "camera: analogue gain (1 maps the full well onto the 8-bit ADC's 255)", _optics("gain"),
+_add("camera_gain", "factor", "camera: analogue gain (1 maps the full well onto the 8-bit ADC's 255)", _optics("gain"),
      0.0, 1000.0, lo_open=True)
 _add("camera_psf_sigma_px", "px", "camera: Gaussian point-spread function (defocus, diffraction), 1-sigma",
      _optics("psf_sigma_px"), 0.0, 20.0)
 _add("camera_motion_blur", "", "camera: blur along the target's image motion during the exposure",
      _optics("motion_blur"), 0.0, 1.0, kind=bool)
 for _i, _k in enumerate(("k1", "k2", "p1", "p2", "k3")):
-    _add(f"camera_{_k}", "", f"camera: lens distortion coefficient {_k} (OpenCV's model; 0 = none)", _distortion(_i),
+    _add(f"camera_{_k}", "coefficient", f"camera: lens distortion coefficient {_k} (OpenCV's model; 0 = none)", _distortion(_i),
          -10.0, 10.0)
 _add("camera_distortion_file", "", "camera: lens distortion (k1, k2, p1, p2, k3) from an OpenCV FileStorage file "
      "(YAML/XML/JSON with distortion_coefficients)", (lambda p: _optics("distortion_file")[0](p) or "", _distortion_file_set), 0.0, 0.0,

@@ -214,12 +214,14 @@ APPROACH_AXES = {"rbar": ((0, "x (approach axis, cm)"), (1, "y (lateral axis, cm
 """Initial-position map axes per approach: (component index, title) for the horizontal and vertical axes."""
 
 
-def _camera_characterisation(root: Path) -> Path | None:
-    """The camera's error sweep (Fig. 7) into ``root/camera/``; None where no EGL context can be made."""
+def _camera_characterisation(root: Path, profile: str = "physical") -> Path | None:
+    """The camera's error sweep (Fig. 7) of `profile`'s camera into ``root/camera/``: both pipelines, image
+    formation off and on; None where no EGL context can be made."""
     try:
+        from proxops import profiles
         from proxops.truth.camera.figures import camera_errors
 
-        return Path(camera_errors(root / "camera")["png"])
+        return Path(camera_errors(root / "camera", profile=profiles.get(profile))["png"])
     except RuntimeError:  # no EGL/GL on this machine: the report goes without the figure
         return None
 
@@ -360,7 +362,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
 
     camera_fig = None
     if any("camera" in c["sensor"] for c in cells):
-        camera_fig = _camera_characterisation(root)
+        camera_fig = _camera_characterisation(root, next(c["profile"] for c in cells if "camera" in c["sensor"]))
 
     profiles = list(dict.fromkeys(c["profile"] for c in cells))
     figure_titles = {p: [t for t, _ in paper_figs.get(p, [])] + [t for g, f in comp_figs.items() if g[0] == p for t, _ in f]
@@ -448,7 +450,9 @@ def build_report(root: Path) -> tuple[Path, Path]:
     if camera_fig is not None:
         b64 = base64.b64encode(camera_fig.read_bytes()).decode()
         parts.append("<h2>Camera sensor: estimate error against range (Fig. 7)</h2>"
-                     "<p>Rendered sweep over range and off-axis angle (<code>proxops camera-errors</code>).</p>"
+                     "<p>Rendered sweep over range and off-axis angle (<code>proxops camera-errors</code>): RMS error of "
+                     "each pipeline (sub-pixel centroids with the size + offset estimate and with solvePnP, the "
+                     "authors' circles) with the camera's image formation (noise, blur, background) off and on.</p>"
                      f"<img alt='camera error against range' src='data:image/png;base64,{b64}'>")
     parts.append("<h2>Every cell: capture rate, outcomes and means</h2><details><summary>show all cells</summary>"
                  + _cells_html(cells) + "</details>")
