@@ -727,15 +727,16 @@ def _make_coast_numba():
                capture_radius, contact_max, keepout, max_steps):  # pragma: no cover - compiled
         reach = max(near_m, cone_range)
         reach2 = reach * reach
+        capture2 = capture_radius * capture_radius * (1.0 + 1e-6)
+        keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
         for i in idx:
             r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
             x0, x1, x2, w0, w1, w2 = x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2]
             if not started[i]:
                 x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-            ki = k[i]
-            out = outcome[i]
-            why = collision[i]
-            while ki < next_due[i]:
+            ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
+            cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
+            while ki < nd:
                 # truth
                 n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
                 n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
@@ -758,41 +759,41 @@ def _make_coast_numba():
                         w0, w1, w2 = e0, e1, e2
                     x0, x1, x2 = m0, m1, m2
                 ki += 1
-                # a non-finite state diverges (nothing else is decided for it)
-                if not (np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0) and np.isfinite(v1)
-                        and np.isfinite(v2)):
+                # a non-finite state diverges (nothing else is decided for it); the sum is a cheap first test
+                if not np.isfinite(((r0 + r1) + (r2 + v0)) + (v1 + v2)) and not (
+                        np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0)
+                        and np.isfinite(v1) and np.isfinite(v2)):
                     out = 4
                     break
                 # diagnostics
                 a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
                 d2 = (a0 * a0 + a1 * a1) + a2 * a2
-                if d2 < closest[i] * closest[i]:
-                    closest[i], closest_step[i] = np.sqrt(d2), ki
+                if d2 < cl * cl:
+                    cl, cls = np.sqrt(d2), ki
                 if d2 <= reach2:
                     d = np.sqrt(d2)
                     if d <= near_m:
-                        s = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
-                        if s > vmax[i]:
-                            vmax[i] = s
+                        sp = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
+                        if sp > vm:
+                            vm = sp
                     along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
                     if d <= cone_range and along < d * cone_cos:
-                        n_cone[i] += 1
-                # capture and collision, then the time limit
-                if paper_capture:
-                    if not every_step and next_due[i] != ki:
-                        pass
-                    elif (abs(a0) + abs(a1)) + abs(a2) < capture_l1:
-                        out = 1
-                else:
-                    dist = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
-                    speed = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
-                    near, fast = dist <= capture_radius, speed > contact_max
-                    hit_keepout = np.sqrt((r0 * r0 + r1 * r1) + r2 * r2) < keepout
-                    if (every_step or next_due[i] == ki) and (near or hit_keepout):
-                        if near and not fast:
-                            out, why = 1, 0
-                        else:
-                            out, why = 2, (1 if hit_keepout else 2)
+                        nc += 1
+                # capture and collision, then the time limit; a square root only where its test can hold
+                # (above the widened squares, the root is surely above the radius)
+                if every_step or nd == ki:
+                    if paper_capture:
+                        if (abs(a0) + abs(a1)) + abs(a2) < capture_l1:
+                            out = 1
+                    else:
+                        near = d2 <= capture2 and np.sqrt(d2) <= capture_radius
+                        rr = (r0 * r0 + r1 * r1) + r2 * r2
+                        hit_keepout = rr < keepout2 and np.sqrt(rr) < keepout
+                        if near or hit_keepout:
+                            if near and not np.sqrt((v0 * v0 + v1 * v1) + v2 * v2) > contact_max:
+                                out, why = 1, 0
+                            else:
+                                out, why = 2, (1 if hit_keepout else 2)
                 if out == 0 and ki >= max_steps:
                     out = 3
                 if out != 0:
@@ -804,6 +805,7 @@ def _make_coast_numba():
                 prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
             nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
             k[i], outcome[i], collision[i] = ki, out, why
+            closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
 
     return kernel
 
