@@ -15,6 +15,7 @@ theme:
   font: false            # no web fonts: the site works offline
   features:
     - navigation.sections
+    - navigation.indexes   # a section's index page is its link (Tutorials, Reference)
     - navigation.top
     - content.code.copy
   palette:
