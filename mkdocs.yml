@@ -87,6 +87,7 @@ nav:
       - reference/index.md
       - Command line: reference/cli.md
       - Simulation: reference/sim.md
+      - CW model: reference/cw.md
       - Records: reference/records.md
       - Controllers: reference/controllers.md
       - Sensors: reference/sensors.md
