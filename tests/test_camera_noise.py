@@ -298,8 +298,8 @@ def test_a_covariance_file_that_is_not_one_is_refused(tmp_path):
     bad.write_text(json.dumps({"format": covariance.FORMAT, "axes": {"x": {"a": 1}}}))
     with pytest.raises(ValueError, match="c.json"):
         covariance.read_covariance(bad)
-    with pytest.raises(ValueError, match="at least 3"):
-        covariance.fit_covariance([1.0, 2.0], [[1e-3] * 3, [2e-3] * 3])
+    with pytest.raises(ValueError, match="at least 4"):
+        covariance.fit_covariance([1.0, 2.0, 3.0], [[1e-3] * 3, [2e-3] * 3, [3e-3] * 3])
 
 
 # ---- bad camera parameters

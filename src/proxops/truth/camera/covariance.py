@@ -7,10 +7,12 @@ error sweep (off-axis angles x ranges x noisy frames, the physical profile's ima
 formation on), takes per axis and range the RMS error (bias and spread folded
 together) and fits
 
-    sigma_axis(z) = sqrt(floor_axis^2 + (a_axis * z^b_axis)^2)
+    sigma_axis(z) = sqrt(floor_axis^2 + (a_axis * z^b_axis)^2 + (c_axis / z)^2)
 
 (z: range, camera to the marker plane, m) by least squares on the logarithms, so each
-range weighs alike from 0.25 m to 14 m. The fit shipped with the package is
+range weighs alike from 0.25 m to 14 m: the power law is the far field (the markers
+shrink to a few pixels), the 1/z term the near field (a marker hundreds of pixels
+across, unevenly lit by the LED, biases its intensity-weighted centroid). The fit shipped with the package is
 ``proxops/data/camera_covariance.json``; it records the command that regenerates it.
 """
 
@@ -32,11 +34,11 @@ FLOOR_MIN_M = 1e-5
 
 @dataclass(frozen=True)
 class CovarianceModel:
-    """Per-axis 1-sigma against range: ``hypot(floor_m, a * z**b)`` (SI).
+    """Per-axis 1-sigma against range: ``sqrt(floor_m^2 + (a z^b)^2 + (c_m2 / z)^2)`` (SI).
 
     Attributes
     ----------
-    a, b, floor_m : (3,) tuples per LVLH axis (x = range, y and z lateral).
+    a, b, floor_m, c_m2 : (3,) tuples per LVLH axis (x = range, y and z lateral).
     ranges_m, rms_m : the sweep it was fitted to ((k,) and (k, 3), m), kept for the record.
     command, settings : how to regenerate it.
     """
@@ -44,6 +46,7 @@ class CovarianceModel:
     a: tuple[float, float, float]
     b: tuple[float, float, float]
     floor_m: tuple[float, float, float]
+    c_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
     ranges_m: tuple[float, ...] = ()
     rms_m: tuple[tuple[float, float, float], ...] = ()
     command: str = ""
@@ -52,15 +55,19 @@ class CovarianceModel:
     def sigma(self, range_m: np.ndarray) -> np.ndarray:
         """(n, 3) stated 1-sigma, m, at ranges (n,) m."""
         z = np.asarray(range_m, float)[:, None]
-        return np.hypot(np.asarray(self.floor_m)[None, :], np.asarray(self.a)[None, :] * z ** np.asarray(self.b)[None, :])
+        far = np.asarray(self.a)[None, :] * z ** np.asarray(self.b)[None, :]
+        near = np.asarray(self.c_m2)[None, :] / z
+        return np.sqrt(np.asarray(self.floor_m)[None, :] ** 2 + far**2 + near**2)
 
     def to_json(self) -> dict:
         return {
             "format": FORMAT,
-            "model": "sigma(z) = sqrt(floor_m^2 + (a z^b)^2), z = range to the marker plane (m), per LVLH axis",
+            "model": "sigma(z) = sqrt(floor_m^2 + (a z^b)^2 + (c_m2 / z)^2), z = range to the marker plane (m), "
+                     "per LVLH axis",
             "command": self.command,
             "settings": dict(self.settings),
-            "axes": {ax: {"a": self.a[i], "b": self.b[i], "floor_m": self.floor_m[i]} for i, ax in enumerate(AXES)},
+            "axes": {ax: {"a": self.a[i], "b": self.b[i], "floor_m": self.floor_m[i], "c_m2": self.c_m2[i]}
+                     for i, ax in enumerate(AXES)},
             "sweep": {"ranges_m": list(self.ranges_m), "rms_m": [list(r) for r in self.rms_m]},
         }
 
@@ -70,14 +77,14 @@ class CovarianceModel:
             raise ValueError(f"{where}: not a {FORMAT} file")
         try:
             axes = [d["axes"][ax] for ax in AXES]
-            vals = {k: tuple(float(a[k]) for a in axes) for k in ("a", "b", "floor_m")}
+            vals = {k: tuple(float(a[k]) for a in axes) for k in ("a", "b", "floor_m", "c_m2")}
         except (KeyError, TypeError, ValueError) as e:
-            raise ValueError(f"{where}: axes.x/y/z need numbers a, b and floor_m ({e})") from None
-        if not all(np.isfinite(v).all() and min(v) > 0 for k, v in vals.items() if k != "b") \
-                or not np.isfinite(vals["b"]).all():
-            raise ValueError(f"{where}: a and floor_m must be positive and b finite, got {vals}")
+            raise ValueError(f"{where}: axes.x/y/z need numbers a, b, floor_m and c_m2 ({e})") from None
+        if not (np.isfinite(list(vals.values())).all() and min(vals["a"]) > 0 and min(vals["floor_m"]) > 0
+                and min(vals["c_m2"]) >= 0):
+            raise ValueError(f"{where}: a and floor_m must be positive, c_m2 at least 0 and b finite, got {vals}")
         sweep = d.get("sweep", {})
-        return cls(vals["a"], vals["b"], vals["floor_m"], tuple(sweep.get("ranges_m", ())),
+        return cls(vals["a"], vals["b"], vals["floor_m"], vals["c_m2"], tuple(sweep.get("ranges_m", ())),
                    tuple(tuple(r) for r in sweep.get("rms_m", ())), d.get("command", ""),
                    tuple(sorted(d.get("settings", {}).items(), key=lambda kv: kv[0])))
 
@@ -85,7 +92,7 @@ class CovarianceModel:
 def fit_covariance(ranges_m, rms_m, command: str = "", settings: dict | None = None) -> CovarianceModel:
     """Fit `CovarianceModel` per axis to RMS errors (k, 3) m at ranges (k,) m (NaN or zero entries are skipped).
 
-    Least squares on log sigma over (log a, b, log floor); each axis needs three ranges with an error.
+    Least squares on log sigma over (log a, b, log floor, log c); each axis needs four ranges with an error.
     """
     from scipy.optimize import least_squares
 
@@ -93,24 +100,26 @@ def fit_covariance(ranges_m, rms_m, command: str = "", settings: dict | None = N
     rms = np.asarray(rms_m, float)
     if rms.shape != (z.size, 3):
         raise ValueError(f"rms_m must have shape ({z.size}, 3), got {rms.shape}")
-    a, b, floor = [], [], []
+    a, b, floor, near = [], [], [], []
     for i in range(3):
         ok = np.isfinite(rms[:, i]) & (rms[:, i] > 0)
-        if ok.sum() < 3:
-            raise ValueError(f"axis {AXES[i]}: errors at {int(ok.sum())} ranges, need at least 3 to fit")
+        if ok.sum() < 4:
+            raise ValueError(f"axis {AXES[i]}: errors at {int(ok.sum())} ranges, need at least 4 to fit")
         lz, ly = np.log(z[ok]), np.log(rms[ok, i])
         slope, icpt = np.polyfit(lz, ly, 1)
         lo_floor = np.log(FLOOR_MIN_M)
-        x0 = np.array([icpt, slope, max(ly.min() - 1.0, lo_floor + 1e-6)])
+        x0 = np.array([icpt, slope, max(ly.min() - 1.0, lo_floor + 1e-6), ly.min() - 1.0])
 
         def resid(p, lz=lz, ly=ly):
-            return 0.5 * np.logaddexp(2 * p[2], 2 * (p[0] + p[1] * lz)) - ly
+            terms = np.stack([np.full_like(lz, 2 * p[2]), 2 * (p[0] + p[1] * lz), 2 * (p[3] - lz)])
+            return 0.5 * np.logaddexp.reduce(terms, axis=0) - ly
 
-        sol = least_squares(resid, x0, bounds=([-np.inf, -np.inf, lo_floor], [np.inf, np.inf, np.inf]))
+        sol = least_squares(resid, x0, bounds=([-np.inf, -np.inf, lo_floor, -np.inf], [np.inf] * 4))
         a.append(float(np.exp(sol.x[0])))
         b.append(float(sol.x[1]))
         floor.append(float(np.exp(sol.x[2])))
-    return CovarianceModel(tuple(a), tuple(b), tuple(floor), tuple(float(v) for v in z),
+        near.append(float(np.exp(sol.x[3])))
+    return CovarianceModel(tuple(a), tuple(b), tuple(floor), tuple(near), tuple(float(v) for v in z),
                            tuple(tuple(float(v) for v in r) for r in rms), command,
                            tuple(sorted((settings or {}).items())))
 
