@@ -186,23 +186,23 @@ class Renderer:
         self.k = intrinsics
         self.near_m, self.far_m = near_m, far_m
         self.ctx = create_context() if ctx is None else ctx
-        with self.ctx:  # current while the objects are made (several renderers may share a process)
-            self.samples = 0 if samples <= 1 else min(int(samples), self.ctx.max_samples)
-            self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-            pos, nrm, mat = model.triangles()
-            kd = np.array([m.diffuse_rgb for m in model.materials], np.float32)[mat]
-            ks = np.array([[m.specular, m.shininess] for m in model.materials], np.float32)[mat]
-            data = np.concatenate([pos, nrm, kd, ks], axis=1).astype(np.float32)
-            self._vbo = self.ctx.buffer(data.tobytes())
-            self.vao = self.ctx.vertex_array(self.prog, [(self._vbo, "3f 3f 3f 2f", "in_pos", "in_nrm", "in_kd", "in_ks")])
-            sun = np.asarray(sun_dir_lvlh, float)
-            self.prog["sun_dir"].value = tuple(R_CAM_FROM_LVLH @ (sun / np.linalg.norm(sun)))
-            self.prog["sun_intensity"].value = sun_intensity
-            self.prog["ambient"].value = ambient
-            self.prog["gain"].value = gain
-            self.prog["rot"].write(R_CAM_FROM_LVLH.T.astype("f4").tobytes())  # GLSL is column-major
-            self.led_intensity = led_intensity
-            self.prog["led_intensity"].value = led_intensity
+        self.ctx.__enter__()  # current while the objects are made (several renderers may share a process); it stays so
+        self.samples = 0 if samples <= 1 else min(int(samples), self.ctx.max_samples)
+        self.prog = self.ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
+        pos, nrm, mat = model.triangles()
+        kd = np.array([m.diffuse_rgb for m in model.materials], np.float32)[mat]
+        ks = np.array([[m.specular, m.shininess] for m in model.materials], np.float32)[mat]
+        data = np.concatenate([pos, nrm, kd, ks], axis=1).astype(np.float32)
+        self._vbo = self.ctx.buffer(data.tobytes())
+        self.vao = self.ctx.vertex_array(self.prog, [(self._vbo, "3f 3f 3f 2f", "in_pos", "in_nrm", "in_kd", "in_ks")])
+        sun = np.asarray(sun_dir_lvlh, float)
+        self.prog["sun_dir"].value = tuple(R_CAM_FROM_LVLH @ (sun / np.linalg.norm(sun)))
+        self.prog["sun_intensity"].value = sun_intensity
+        self.prog["ambient"].value = ambient
+        self.prog["gain"].value = gain
+        self.prog["rot"].write(R_CAM_FROM_LVLH.T.astype("f4").tobytes())  # GLSL is column-major
+        self.led_intensity = led_intensity
+        self.prog["led_intensity"].value = led_intensity
         self._fbo, self._fbo_bufs, self._fbo_size = None, [], (0, 0)
         self._blit = _Blit.load()
 
@@ -286,8 +286,8 @@ class Renderer:
             raise ValueError("every window must be at least 1 px and at most the full frame")
         for i in range(n):
             c0, r0, w, h = (int(v) for v in rois[i])
-            with self.ctx:  # current for this view (another renderer's context may have been made current since)
-                on, off = self._render_tile(cams[i], (c0, r0, w, h))
+            self.ctx.__enter__()  # current for this view (another renderer's context may have been made current since)
+            on, off = self._render_tile(cams[i], (c0, r0, w, h))
             yield i, np.ascontiguousarray(on[..., :3]), off, on[..., 3] * np.float32(1.0 / 255.0)
 
     def _render_tile(self, cam, roi):
@@ -319,8 +319,8 @@ class Renderer:
         return on, off
 
     def release(self) -> None:
-        with self.ctx:
-            self._release_targets()
-            self.vao.release()
-            self._vbo.release()
-            self.prog.release()
+        self.ctx.__enter__()
+        self._release_targets()
+        self.vao.release()
+        self._vbo.release()
+        self.prog.release()
