@@ -1,6 +1,6 @@
 """Gymnasium environments over the engine's batched step.
 
-``import proxops.gym`` registers ``proxops/Docking-v0``::
+``import proxops.gym`` registers ``proxops/Docking-v0``:
 
     env = gymnasium.make("proxops/Docking-v0", profile="physical", sensor="laser", filter="kalman")
     envs = gymnasium.make_vec("proxops/Docking-v0", num_envs=4096, vectorization_mode="vector_entry_point")

@@ -5,7 +5,7 @@ small JSON file (the default ships as ``proxops/data/target_default.json``);
 users bring their own target by writing another file in the same format.
 
 File format (JSON object, all lengths in metres, target body frame = LVLH at
-the CW origin, the port facing +x)::
+the CW origin, the port facing +x):
 
     {
       "format": "proxops-target/1",

@@ -7,7 +7,7 @@ or drawn (`[ics]`); model parameters can be set (`[model]`) or drawn per trial
 parameter settings (`[[archs]]`). Unknown keys, wrong types and impossible
 values are errors that name the field and the file.
 
-Example (``my-study.toml``)::
+Example (``my-study.toml``):
 
     name = "my-study"
     seed = 7
@@ -26,7 +26,7 @@ Example (``my-study.toml``)::
     filter = "kalman"
     trials = 100
 
-Dispersed (see docs/studies.md)::
+Dispersed (the study file format: the Studies guide):
 
     archs = [{ name = "deliberative" }, { name = "deliberative", label = "slow", params = { approach_speed_mps = 0.01 } },
              { name = "pd-approach", plugin = "my_controller.py" }]

@@ -1,6 +1,6 @@
 """The results store: a manifest and one Parquet file per chunk, written atomically; DuckDB queries.
 
-Layout of a study folder::
+Layout of a study folder:
 
     manifest.json              study spec, digest, seed, versions, CPU, and every finished chunk
     trials/chunk-*.parquet     one row per trial: configuration, seed identity, outcome, metrics

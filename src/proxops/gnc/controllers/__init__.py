@@ -1,7 +1,7 @@
 """Controllers: a small batched protocol and a registry by name.
 
 A controller is a frozen object built from a `ControllerContext` with one
-batched method::
+batched method:
 
     command(nav: NavState, memory: dict[str, ndarray]) -> Command
 
