@@ -36,6 +36,25 @@ def take_snapshot(out: Path) -> dict:
     return {"paths": paths, "reason": reason}
 
 
+def crop_markers(difference_png: Path, images: dict[str, Path], out: Path, margin_px: int = 16, scale: int = 6) -> dict:
+    """Crops of `images` around the markers (the lit pixels of the difference image), enlarged `scale` times.
+
+    A full frame is 1600 x 900 px and the pattern a few dozen pixels across at 5 m: the crops show it.
+    """
+    import cv2
+
+    lit = cv2.imread(str(difference_png), cv2.IMREAD_GRAYSCALE) > 0
+    rows, cols = np.flatnonzero(lit.any(axis=1)), np.flatnonzero(lit.any(axis=0))
+    top, bottom = max(rows[0] - margin_px, 0), rows[-1] + margin_px + 1
+    left, right = max(cols[0] - margin_px, 0), cols[-1] + margin_px + 1
+    crops = {}
+    for name, path in images.items():
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)[top:bottom, left:right]
+        crops[name] = out / f"{name}_crop.png"
+        cv2.imwrite(str(crops[name]), cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST))
+    return crops
+
+
 def camera_trial(seed: int = 0) -> dict:
     """One deliberative trial on the camera (with the 6-state filter), every step recorded."""
     # --8<-- [start:trial]
@@ -124,7 +143,10 @@ def tutorial(out_dir: str | Path, sweep_ranges_m=DEFAULT_RANGES_M, seed: int = 0
     snap = take_snapshot(out_dir / "snapshot")
     trial = camera_trial(seed)
     errors = sweep(out_dir / "camera-errors", sweep_ranges_m)
-    figures = {"detection": snap["paths"]["detection"], "difference": snap["paths"]["difference"],
+    paths = snap["paths"]
+    crops = crop_markers(paths["difference"], {k: paths[k] for k in ("lights_on", "difference", "detection")},
+                         out_dir / "snapshot")
+    figures = {"lights-on": crops["lights_on"], "detection": crops["detection"], "difference": crops["difference"],
                "trial": plot_trial(trial, out_dir / "trial.png"), "errors": errors["png"]}
     return {"snapshot": snap, "trial": trial, "errors": errors, "figures": figures}
 
