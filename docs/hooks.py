@@ -19,6 +19,7 @@ import tempfile
 from enum import Enum
 from pathlib import Path
 
+from mkdocs.exceptions import PluginError
 from mkdocs.structure.files import File
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -129,7 +130,10 @@ def on_files(files, config):
     os.environ.setdefault("MPLBACKEND", "Agg")
     for name in RUNS:
         log.info("running tutorial %s", name)
-        out, figures = run_tutorial(name, Path(_tmp.name) / name)
+        try:
+            out, figures = run_tutorial(name, Path(_tmp.name) / name)
+        except Exception as e:  # the site shows what the tutorials do: one that fails stops the build
+            raise PluginError(f"tutorial {name} (examples/tutorials/{RUNS[name][0]}) failed: {type(e).__name__}: {e}") from e
         _outputs[name] = out
         for fig, path in figures.items():
             files.append(File.generated(config, f"tutorials/figures/{name}-{fig}.png", abs_src_path=str(path)))
