@@ -263,3 +263,46 @@ def test_targeting_kernel_equals_numpy():
     b = compiled(cw._targeting)(0.0011, t, r0, target)
     np.testing.assert_array_equal(a, b)
     np.testing.assert_array_equal(a, cw.targeting_velocity(0.0011, t, r0, [0.127, 0.0, 0.0]))
+
+
+GRID_M = np.array([[x, y, z] for x in (2.54, 7.62, 12.70) for y in (-1.27, 0.0, 1.27) for z in (-0.94, 0.0, 0.94)])
+
+
+@pytest.mark.parametrize("approach", ["rbar", "vbar"])
+@pytest.mark.parametrize("profile,sensor,filt,params", [
+    ("paper", "exact", "none", ()), ("paper", "laser", "kalman", ()), ("paper", "laser", "none", (("laser_dropout_prob", 0.2),)),
+    ("physical", "exact", "none", ()), ("physical", "laser", "kalman", (("laser_dropout_prob", 0.2),)),
+    ("physical", "laser", "none", ()), ("physical", "exact", "kalman", ())])
+def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, filt, params, approach):
+    from proxops import _fused
+    from proxops.sim import Model, RunConfig, init_state, simulate
+
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    cfg = RunConfig(profile=profile, arch="deliberative", sensor=sensor, filter=filt, approach=approach, params=params)
+    r0 = np.repeat(GRID_M if approach == "rbar" else GRID_M[:, [1, 0, 2]], 2, axis=0)
+    model = Model.build(cfg)
+    assert _fused.eligible(model, init_state(model, r0))
+    ref = simulate(cfg, r0, seed=9, coast_jumps=False, fused=False)
+    fused = simulate(cfg, r0, seed=9)
+    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
+        np.testing.assert_array_equal(getattr(ref, name), getattr(fused, name), err_msg=name)
+    for m in ref.metrics:
+        np.testing.assert_array_equal(ref.metrics[m], fused.metrics[m], err_msg=m)
+    assert (ref.metrics["n_burns"] > 10).all()
+    if params:
+        assert ref.metrics["n_dropouts"].sum() > 0
+    # a trial alone gives the bits it gives in the batch
+    alone = simulate(cfg, r0[5:6], seed=9, trial_ids=np.array([5]))
+    for m in ref.metrics:
+        assert alone.metrics[m][0] == fused.metrics[m][5], m
+
+
+def test_fused_path_not_taken_for_what_it_does_not_model():
+    from proxops import _fused
+    from proxops.sim import Model, RunConfig, init_state
+
+    r0 = GRID_M[:2]
+    for cfg, params in ((RunConfig(sensor="laser", filter="cw-kalman"), None), (RunConfig(arch="lqr"), None),
+                        (RunConfig(sensor="laser"), {"laser_error": np.array([0.05, 0.1])})):
+        model = Model.build(cfg)
+        assert not _fused.eligible(model, init_state(model, r0, params=params))

@@ -170,11 +170,12 @@ class Model:
             plugins.load(cfg.plugin)
         ctl_params = controllers.resolve_params(cfg.arch, prof.controller_params.get(cfg.arch), dict(cfg.arch_params))
         ctx = controllers.ControllerContext(prof.name, prof.n_radps, prof.dt_s, prof.port_lvlh_m, ctl_params)
+        sensor = prof.sensor(cfg.sensor, cfg.camera_target) if sensor is None else sensor
         return cls(
             cfg=cfg,
             profile=prof,
-            sensor=prof.sensor(cfg.sensor, cfg.camera_target) if sensor is None else sensor,
-            navigator=Navigator(prof.estimator(cfg.filter), prof.n_radps, prof.dt_s),
+            sensor=sensor,
+            navigator=Navigator.for_sensor(prof.estimator(cfg.filter), prof.n_radps, prof.dt_s, sensor),
             controller=controllers.make(cfg.arch, ctx) if controller is None else controller,
             propagator=CWPropagator(prof.n_radps, prof.dt_s, prof.frozen_velocity),
             max_steps=int(round(max_time / prof.dt_s)),
@@ -677,7 +678,18 @@ def step(model: Model, state: State, controller=None) -> State:
 def can_coast(model: Model) -> bool:
     """True where `coast` can advance this model's waiting trials: navigation propagates only its mean
     (no estimator with a per-step ``predict``, such as cw-kalman's covariance) and numba can run."""
-    return model.navigator._predict is None and _coast_kernel.numba_impl() is not None
+    nav = model.navigator
+    return nav._predict is None and _velocity_check(nav) is not False and _coast_kernel.numba_impl() is not None
+
+
+def _velocity_check(navigator):
+    """Navigation's `VelocityCheck` (None where it has none; False where it has one of another kind)."""
+    from proxops.gnc import navigation
+
+    check = getattr(navigator, "check", None)
+    if check is None:
+        return None
+    return check if type(check) is getattr(navigation, "VelocityCheck", None) else False
 
 
 def coast(model: Model, state: State) -> State:
@@ -700,13 +712,22 @@ def coast(model: Model, state: State) -> State:
     vmax, n_cone = state.vmax_near_mps.copy(), state.n_cone_violations.copy()
     keepout = -1.0 if prof.keepout_radius_m is None else prof.keepout_radius_m
     capture_l1 = -1.0 if prof.capture_l1_m is None else prof.capture_l1_m
+    check = _velocity_check(model.navigator)
+    if check is not None:  # its last fix dead-reckoned each step, the blind trials' position corrected by its error
+        fix_dr, fix_age, v_err_p = nav["fix_dr_m"].copy(), nav["fix_age"].copy(), nav["v_err_p"].copy()
+        v_err, q_check = nav["v_err_mps"], float(check.q_mps2)
+    else:
+        fix_dr, fix_age, v_err_p, v_err, q_check = np.zeros((n := len(state), 3)), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), 0.0
     _coast_kernel.numba_impl()(
+        check is not None, fix_dr, fix_age, v_err, v_err_p, q_check,
         np.flatnonzero(wait), r, v, x, nv, prior, nav["started"], blind, k, state.next_due, outcome, collision,
         closest, closest_step, vmax, n_cone, model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
         model.docking_axis, model.cone_cos, float(prof.approach_cone_range_m), NEAR_PORT_M, bool(prof.frozen_velocity),
         bool(prof.capture_every_step), prof.capture_l1_m is not None, capture_l1, float(prof.capture_radius_m),
         float(prof.contact_speed_max_mps), keepout, int(model.max_steps))
     nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior}
+    if check is not None:
+        nav.update(fix_dr_m=fix_dr, fix_age=fix_age, v_err_p=v_err_p)
     return State(
         trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=nav, ctrl=state.ctrl, imu=state.imu,
         keys=state.keys, next_due=state.next_due, mode=state.mode, fuel_l1_mps=state.fuel_l1_mps,
@@ -719,10 +740,21 @@ def coast(model: Model, state: State) -> State:
 def _make_coast_numba():
     import numba
 
+    @numba.njit(inline="always")
+    def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one float64
+        if a != a:
+            return 0.0
+        if a == np.inf:
+            return 1.7976931348623157e308
+        if a == -np.inf:
+            return -1.7976931348623157e308
+        return a
+
     # every expression as `step` evaluates it (cw6, _track, _contact, _decide), in the same order, so the
     # bits are the same; a trial's steps depend on nothing but its own values
     @numba.njit(cache=True, nogil=True)
-    def kernel(idx, r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax,
+    def kernel(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
+               idx, r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax,
                n_cone, p, q, port, axis, cone_cos, cone_range, near_m, frozen, every_step, paper_capture, capture_l1,
                capture_radius, contact_max, keepout, max_steps):  # pragma: no cover - compiled
         reach = max(near_m, cone_range)
@@ -747,6 +779,19 @@ def _make_coast_numba():
                     u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
                     v0, v1, v2 = u0, u1, u2
                 r0, r1, r2 = n0, n1, n2
+                # navigation (physical): the velocity check's last fix, dead-reckoned with the velocity before this step
+                if checked and not frozen:
+                    f0, f1, f2 = fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2]
+                    g0, g1, g2 = _nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2)
+                    h0 = (g0 * q[0, 0] + g1 * q[1, 0] + g2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+                    h1 = (g0 * q[0, 1] + g1 * q[1, 1] + g2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+                    h2 = (g0 * q[0, 2] + g1 * q[1, 2] + g2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+                    fix_dr[i, 0] = h0 if np.isfinite(f0) else np.nan
+                    fix_dr[i, 1] = h1 if np.isfinite(f1) else np.nan
+                    fix_dr[i, 2] = h2 if np.isfinite(f2) else np.nan
+                    fix_age[i] += 1
+                    for a in range(3):
+                        v_err_p[i, a] = v_err_p[i, a] + q_check
                 # navigation: the mean (physical), or the blind trials' position (paper)
                 if not frozen or blind[i]:
                     m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
@@ -757,6 +802,11 @@ def _make_coast_numba():
                         e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
                         e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
                         w0, w1, w2 = e0, e1, e2
+                    if checked and not frozen and blind[i]:  # moved by the velocity error the fixes showed
+                        c0, c1, c2 = v_err[i, 0], v_err[i, 1], v_err[i, 2]
+                        m0 = m0 + ((0.0 * q[0, 0] + 0.0 * q[1, 0] + 0.0 * q[2, 0]) + (c0 * q[3, 0] + c1 * q[4, 0] + c2 * q[5, 0]))
+                        m1 = m1 + ((0.0 * q[0, 1] + 0.0 * q[1, 1] + 0.0 * q[2, 1]) + (c0 * q[3, 1] + c1 * q[4, 1] + c2 * q[5, 1]))
+                        m2 = m2 + ((0.0 * q[0, 2] + 0.0 * q[1, 2] + 0.0 * q[2, 2]) + (c0 * q[3, 2] + c1 * q[4, 2] + c2 * q[5, 2]))
                     x0, x1, x2 = m0, m1, m2
                 ki += 1
                 # a non-finite state diverges (nothing else is decided for it); the sum is a cheap first test
@@ -865,7 +915,7 @@ class TrialResults:
 
 def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None, draw_ids=None, params=None,
              record: bool | np.ndarray = False, progress=None, sensor=None, controller=None,
-             coast_jumps: bool = True) -> TrialResults:
+             coast_jumps: bool = True, fused: bool = True) -> TrialResults:
     """Run a batch of trials to their outcomes (a driver over `step`).
 
     Parameters
@@ -890,6 +940,10 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         one `step` call per time step; the results are the same bits. Used where `can_coast` holds,
         for batches that run the numba kernels (`proxops._jit`), and never while recording. False:
         the per-step loop throughout (the reference the tests compare against).
+    fused : bool
+        Run whole trials of the built-in models in one compiled loop each (`proxops._fused`) where
+        every part is built in, nothing is recorded and no parameter varies per trial; same
+        bits as the per-step loop (the reactive controller's weights: see `proxops._fused`).
     """
     from proxops.trajectory import Recorder
 
@@ -903,6 +957,11 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     record_mask = np.broadcast_to(np.asarray(record, bool), (n,))
     rec = Recorder(model) if record_mask.any() else None
     jumps = coast_jumps and rec is None and _jit.wants_numba(n) and can_coast(model)
+    if fused and rec is None and _jit.wants_numba(n):
+        from proxops import _fused
+
+        if _fused.eligible(model, s):
+            s = _fused.run(model, s)
     reported = -1
     while True:
         if s.outcome.any():  # store the finished trials' results, drop them from the working set
