@@ -212,3 +212,30 @@ def test_reactive_lands_blind_as_softly_as_seeing(circles, profile, sensor):
     assert dropouts > 50  # it did fly the last centimetres blind (TOO_CLOSE)
     assert cam < profiles.get(profile).contact_speed_max_mps
     assert abs(cam - exact) < 0.1 * CM_M, (cam, exact)  # a stale fix lands at ~2 cm/s; exact ~0.1-0.15
+
+
+def test_velocity_check_learns_the_imu_error_and_coasts_on_it():
+    # physical navigation whose dead-reckoned velocity is off by delta; exact fixes for 30 s, then 30 s blind
+    from proxops.gnc.navigation import VelocityCheck
+    from proxops.truth.dynamics import CWPropagator
+
+    prof = profiles.PHYSICAL
+    truth = CWPropagator(prof.n_radps, prof.dt_s, False)
+    delta = np.array([[1e-4, -2e-4, 3e-4]])
+    r, v = np.array([[1.0, 0.05, -0.03]]), np.array([[-0.01, 0.0005, 0.0]])
+    navs = {"check": Navigator(PassThrough(), prof.n_radps, prof.dt_s, VelocityCheck()),
+            "plain": Navigator(PassThrough(), prof.n_radps, prof.dt_s, None)}
+    mems = {k: n.init_memory(r, v + delta) for k, n in navs.items()}
+    sigma = np.full((1, 3), 1e-4)
+    for step_k in range(600):
+        seen = step_k < 300
+        z = r.copy() if seen else np.full((1, 3), np.nan)
+        meas = MeasurementBatch(z, np.array([seen]), sigma, np.array([0 if seen else Dropout.TOO_CLOSE], np.int8))
+        for k, nav in navs.items():
+            mems[k] = nav.propagate(nav.sense(mems[k], meas))
+        r, v = truth.step(r, v)
+        if step_k == 299:  # what the fixes showed: the velocity error (truth minus navigation)
+            np.testing.assert_allclose(mems["check"]["v_err_mps"], v - mems["check"]["v_mps"], rtol=0, atol=5e-6)
+    err = {k: np.abs(m["x_m"] - r).max() for k, m in mems.items()}
+    assert err["plain"] > 5e-3  # 30 s on a velocity 0.1-0.3 mm/s off
+    assert err["check"] < 5e-4, err

@@ -2,11 +2,74 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from proxops._rows import cw6
 from proxops.cw import stm
 from proxops.gnc.records import NavState
+
+
+@dataclass(frozen=True)
+class VelocityCheck:
+    """How far the IMU's dead-reckoned velocity is off, per axis, as successive fixes show it.
+
+    Between two valid fixes the last fix is dead-reckoned with the navigator's velocity
+    (``fix_dr_m``); at the next, ``(z - fix_dr) / elapsed`` measures the velocity error with
+    variance ``(s_prev^2 + s^2) / elapsed^2`` from the sensors' stated sigmas. A per-axis
+    scalar Kalman filter averages those into ``v_err_mps``, carried between fixes by the
+    CW transition with a random walk on top (``q`` per step: the IMU's velocity random
+    walk and bias). Navigation uses it only to
+    dead-reckon a blind trial's position; the velocity controllers see stays the IMU's.
+
+    Attributes
+    ----------
+    q_mps2 : float
+        Growth of the velocity error's variance per step, (m/s)^2.
+    p0_mps2 : float
+        Initial variance of the velocity error, (m/s)^2.
+    """
+
+    q_mps2: float = (2e-6) ** 2
+    p0_mps2: float = (1e-3) ** 2
+
+    def init_memory(self, n: int) -> dict[str, np.ndarray]:
+        return {
+            "fix_dr_m": np.full((n, 3), np.nan), "fix_sigma_m": np.zeros((n, 3)), "fix_age": np.zeros(n, np.int64),
+            "v_err_mps": np.zeros((n, 3)), "v_err_p": np.full((n, 3), self.p0_mps2),
+        }
+
+    def update(self, mem: dict, meas, dt_s: float) -> dict:
+        valid = meas.valid
+        if not valid.any():
+            return mem
+        seen = valid & np.isfinite(mem["fix_dr_m"][:, 0]) & (mem["fix_age"] > 0)
+        col = seen[:, None]
+        elapsed = np.maximum(mem["fix_age"], 1)[:, None] * dt_s
+        sigma = np.where(valid[:, None], np.nan_to_num(meas.sigma_m), 0.0)
+        y = np.where(col, np.nan_to_num(meas.r_lvlh_m) - np.nan_to_num(mem["fix_dr_m"]), 0.0) / elapsed
+        r = (mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2
+        p = mem["v_err_p"]
+        k = np.where(col, p / (p + r + 1e-300), 0.0)
+        v_err = mem["v_err_mps"] + k * (y - mem["v_err_mps"])
+        vcol = valid[:, None]
+        return {
+            **mem, "v_err_mps": v_err, "v_err_p": (1.0 - k) * p,
+            "fix_dr_m": np.where(vcol, meas.r_lvlh_m, mem["fix_dr_m"]), "fix_sigma_m": np.where(vcol, sigma, mem["fix_sigma_m"]),
+            "fix_age": np.where(valid, 0, mem["fix_age"]),
+        }
+
+    def propagate(self, mem: dict, phi_t: np.ndarray) -> dict:
+        """One dt: the last fix dead-reckoned with the navigator's velocity; the velocity error carried by
+        the CW transition (an error of velocity evolves as a velocity does); its variance grows."""
+        r_new, _ = cw6(np.nan_to_num(mem["fix_dr_m"]), mem["v_mps"], phi_t)
+        _, v_err = cw6(np.zeros_like(r_new), mem["v_err_mps"], phi_t)
+        return {**mem, "fix_dr_m": np.where(np.isfinite(mem["fix_dr_m"]), r_new, np.nan), "v_err_mps": v_err,
+                "fix_age": mem["fix_age"] + 1, "v_err_p": mem["v_err_p"] + self.q_mps2}
+
+
+_DEFAULT_CHECK = VelocityCheck()
 
 
 class Navigator:
@@ -23,7 +86,12 @@ class Navigator:
     a trial whose latest measurement dropped out coasts (`coast`), its position
     dead-reckoned each step with the profile's own motion model, so a
     controller that cannot see does not steer by a fix that grows stale
-    (near the port the camera is blind for the last ~17 cm). Navigation is
+    (near the port the camera is blind for the last ~17 cm). In the
+    `physical` profile a blind trial dead-reckons its position with the IMU's
+    velocity corrected by the velocity error its fixes have shown
+    (`VelocityCheck`): the IMU's integral since deployment drifts by tenths
+    of a millimetre per second, enough to miss a 1 cm capture sphere over the
+    ~30 s a reactive approach flies blind. Navigation is
     given the deployment state (as ground tracking would give it) and uses its
     position only to dead-reckon the velocity until the first fix; controllers
     never see it.
@@ -36,26 +104,41 @@ class Navigator:
 
     Memory (per trial): the estimator's arrays (``x_m`` is the position
     estimate, ``started`` its validity) plus ``v_mps``, ``prior_m`` and
-    ``blind`` (the latest due measurement dropped out after a first fix). Every
-    method is pure: it returns a new memory dict.
+    ``blind`` (the latest due measurement dropped out after a first fix), and
+    `VelocityCheck`'s ``fix_dr_m``, ``fix_age``, ``v_err_mps`` and ``v_err_p``.
+    Every method is pure: it returns a new memory dict.
     """
 
-    def __init__(self, estimator, n_radps: float, dt_s: float):
+    def __init__(self, estimator, n_radps: float, dt_s: float, check: VelocityCheck | None = None):
         self.estimator = estimator
+        self.dt_s = dt_s
         self._phi_t = stm(n_radps, dt_s).T.copy()  # transposed for row batches
         self._predict = getattr(estimator, "predict", None)
         self._burn = getattr(estimator, "burn", None)
+        # an estimator of its own velocity (cw-kalman) needs no check; None: none
+        self.check = check if self._predict is None else None
+
+    @classmethod
+    def for_sensor(cls, estimator, n_radps: float, dt_s: float, sensor) -> Navigator:
+        """The navigator for `sensor`: with the velocity check where the sensor has a blind zone
+        (``sensor.blind_zone``, the camera's last ~17 cm), without it elsewhere (it costs every step)."""
+        return cls(estimator, n_radps, dt_s, _DEFAULT_CHECK if getattr(sensor, "blind_zone", False) else None)
 
     def init_memory(self, r0_lvlh_m: np.ndarray, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
         mem = self.estimator.init_memory(v0_lvlh_mps.shape[0])
         mem["v_mps"] = np.array(v0_lvlh_mps, dtype=np.float64, copy=True)
         mem["prior_m"] = np.array(r0_lvlh_m, dtype=np.float64, copy=True)
-        mem["blind"] = np.zeros(v0_lvlh_mps.shape[0], bool)
+        n = v0_lvlh_mps.shape[0]
+        mem["blind"] = np.zeros(n, bool)
+        if self.check is not None:
+            mem.update(self.check.init_memory(n))
         return mem
 
     def sense(self, mem: dict, meas) -> dict:
         """Feed one measurement batch (for the trials in `mem`) to the estimator; a trial with a fix
         whose measurement dropped out is marked ``blind`` until its next valid one."""
+        if self.check is not None:
+            mem = self.check.update(mem, meas, self.dt_s)
         mem = self.estimator.update(mem, meas)
         return {**mem, "blind": mem["started"] & ~meas.valid}
 
@@ -89,14 +172,25 @@ class Navigator:
         return {**mem, "x_m": np.where(blind[:, None], r_new, mem["x_m"])}
 
     def _propagate_mean(self, mem: dict) -> dict:
+        if self.check is not None:
+            mem = self.check.propagate(mem, self._phi_t)
         if mem["started"].all():  # the common case: every trial has its fix (no prior to carry)
             r_new, v_new = cw6(mem["x_m"], mem["v_mps"], self._phi_t)
-            return {**mem, "v_mps": v_new, "x_m": r_new}
+            return self._blind_position({**mem, "v_mps": v_new, "x_m": r_new}, mem)
         started = mem["started"][:, None]
         r_new, v_new = cw6(self.best_position(mem), mem["v_mps"], self._phi_t)
-        return {
+        out = {
             **mem,
             "v_mps": v_new,
             "x_m": np.where(started, r_new, mem["x_m"]),  # NaN until the first fix
             "prior_m": np.where(started, mem["prior_m"], r_new),
         }
+        return self._blind_position(out, mem)
+
+    def _blind_position(self, new: dict, old: dict) -> dict:
+        """Blind trials: the position moved with the IMU's velocity plus the error the fixes showed."""
+        if self.check is None or not old["blind"].any():
+            return new
+        blind = old["blind"][:, None]
+        r_fix, _ = cw6(np.zeros_like(old["x_m"]), np.where(blind, old["v_err_mps"], 0.0), self._phi_t)
+        return {**new, "x_m": np.where(blind, new["x_m"] + r_fix, new["x_m"])}

@@ -125,6 +125,8 @@ class CameraSensor:
     """
 
     name = "camera"
+    blind_zone = True
+    """Blind near the port (TOO_CLOSE): navigation checks its velocity against the fixes (`Navigator.for_sensor`)."""
 
     def __init__(self, options: CameraOptions | None = None, **kwargs):
         if options is not None and kwargs:
