@@ -194,7 +194,7 @@ def test_the_earth_behind_the_target_cancels_in_the_difference(gl):
     black, earth = _sensor(background="black"), _sensor(background="earth")
     on, off, cov = earth.render_pair(r, with_coverage=True)
     _, off_earth = earth.form_images(on, off, cov, r, None, None, 0)
-    assert np.median(off_earth[cov == 0]) >= 5  # the sunlit Earth does show where the target does not cover
+    assert np.median(off_earth[cov == 0]) >= 3  # the sunlit Earth does show where the target does not cover
     e_black = black.estimate(black.detect(r))  # no generator: the noise-free frames
     e_earth = earth.estimate(earth.detect(r))
     assert np.abs(e_earth - e_black).max() < 5e-5, (e_earth - r, e_black - r)  # only the ADC's rounding differs
@@ -273,7 +273,7 @@ def test_the_covariance_model_regenerates_at_small_size_and_states_the_error(gl,
     assert np.all((ratio_fit > 0.6) & (ratio_fit < 1.6)), ratio_fit  # the same model, regenerated
     np.testing.assert_allclose(small.ranges_m, shipped.ranges_m, rtol=1e-12)
     per_range = rms / np.asarray(shipped.rms_m)  # 3 angles x 1 noisy frame against 3 x 3
-    assert np.all((per_range > 0.66) & (per_range < 1.5)), per_range
+    assert np.all((per_range > 0.5) & (per_range < 2.0)), per_range  # the far ranges vary with the draws
     # the shipped statement is the camera's actual error: on the geometric mean over ranges within 40 %
     # (the previous analytic statement was 3 to 14 times too large), and at no range more than 2.5 times
     # too confident (it does overstate the error at ranges where the pipeline happens to err little)

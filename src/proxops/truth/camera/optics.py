@@ -307,8 +307,9 @@ def star_image(shape: tuple[int, int], origin=(0, 0), density_per_px: float = 4e
     return np.where(star, 0.5 * 10.0 ** (-0.4 * mag), 0.0)
 
 
-def background_image(o: Optics, k: Intrinsics, origin, shape, sun_dir_lvlh) -> np.ndarray:
-    """(h, w, 3) linear radiance behind the target in the window (`o.background`); zeros for black.
+def background_image(o: Optics, k: Intrinsics, origin, shape, sun_dir_lvlh, sun_intensity: float = 0.25) -> np.ndarray:
+    """(h, w, 3) linear radiance behind the target in the window (`o.background`); zeros for black. The Earth is
+    lit by the renderer's sunlight (`sun_intensity`, `CameraOptions.sun_intensity`) from `sun_dir_lvlh`.
 
     The scene is static in the camera's fixed attitude, so it is made once per setting for the whole
     frame (`full_background`) and the window is a slice of it."""
@@ -316,7 +317,7 @@ def background_image(o: Optics, k: Intrinsics, origin, shape, sun_dir_lvlh) -> n
     if o.background == "black":
         return np.zeros((h, w, 3), np.float32)
     sun = np.asarray(sun_dir_lvlh, float)
-    light = max(float(sun[0] / np.linalg.norm(sun)), 0.0) if o.background == "earth" else 0.0
+    light = sun_intensity * max(float(sun[0] / np.linalg.norm(sun)), 0.0) if o.background == "earth" else 0.0
     full = full_background(o.background, float(o.earth_albedo), light, k)
     c0, r0 = int(origin[0]), int(origin[1])
     return full[r0:r0 + h, c0:c0 + w]
@@ -391,6 +392,7 @@ def form_pair(
     k: Intrinsics,
     origin,
     sun_dir_lvlh,
+    sun_intensity: float = 0.25,
     motion_px=(0.0, 0.0),
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -401,7 +403,8 @@ def form_pair(
     on, off : (h, w, 3) uint8 renders (linear, 255 = full scale) of the window whose top-left full-frame pixel
         is `origin` (col, row).
     coverage : (h, w) target coverage per pixel (the background shows through 1 - coverage).
-    o : the settings; k : the intrinsics; sun_dir_lvlh : (3,) toward the sun.
+    o : the settings; k : the intrinsics; sun_dir_lvlh : (3,) toward the sun; sun_intensity : the renderer's
+        sunlight (the Earth's illumination, in the renderer's units).
     motion_px : (dcol, drow) image motion during the exposure.
     rng : noise generator (draws: the lights-on frame's, then the lights-off frame's); None: noise-free.
 
@@ -409,7 +412,7 @@ def form_pair(
     """
     shape = on.shape[:2]
     clear = (1.0 - np.asarray(coverage, np.float32))[..., None]
-    scene = background_image(o, k, origin, shape, sun_dir_lvlh) * clear + np.float32(
+    scene = background_image(o, k, origin, shape, sun_dir_lvlh, sun_intensity) * clear + np.float32(
         sun_glare_level(o, k, sun_dir_lvlh))
     ker = blur_kernel(o.psf_sigma_px, motion_px if o.motion_blur else (0.0, 0.0))
     frames = []

@@ -181,8 +181,8 @@ class CameraSensor:
             return on, off
         motion = (0.0, 0.0) if v_lvlh_mps is None else image_motion_px(
             r_lvlh_m, v_lvlh_mps, self.model.central.center_m, self.k, o.exposure_s)
-        return form_pair(on, off, coverage, o, self.k, self.window_origin_px, self.options.sun_dir_lvlh, motion,
-                         stream_or_rng)
+        return form_pair(on, off, coverage, o, self.k, self.window_origin_px, self.options.sun_dir_lvlh,
+                         self.options.sun_intensity, motion_px=motion, rng=stream_or_rng)
 
     def detect_images(self, on, off, origin) -> Detection:
         """One image pair -> `Detection`; `origin` = (col, row) of the images' top-left pixel in the full frame."""
