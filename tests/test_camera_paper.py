@@ -234,8 +234,9 @@ def test_velocity_check_learns_the_imu_error_and_coasts_on_it():
         for k, nav in navs.items():
             mems[k] = nav.propagate(nav.sense(mems[k], meas))
         r, v = truth.step(r, v)
-        if step_k == 299:  # what the fixes showed: the velocity error (truth minus navigation)
-            np.testing.assert_allclose(mems["check"]["v_err_mps"], v - mems["check"]["v_mps"], rtol=0, atol=5e-6)
+        if step_k == 299:  # what the fixes showed: the velocity error (truth minus navigation), averaged over
+            # the ~30 s in which the CW coupling moved it by up to 1.4e-5 m/s
+            np.testing.assert_allclose(mems["check"]["v_err_mps"], v - mems["check"]["v_mps"], rtol=0, atol=1e-5)
     err = {k: np.abs(m["x_m"] - r).max() for k, m in mems.items()}
     assert err["plain"] > 5e-3  # 30 s on a velocity 0.1-0.3 mm/s off
     assert err["check"] < 5e-4, err

@@ -18,9 +18,9 @@ class VelocityCheck:
     Between two valid fixes the last fix is dead-reckoned with the navigator's velocity
     (``fix_dr_m``); at the next, ``(z - fix_dr) / elapsed`` measures the velocity error with
     variance ``(s_prev^2 + s^2) / elapsed^2`` from the sensors' stated sigmas. A per-axis
-    scalar Kalman filter averages those into ``v_err_mps``, carried between fixes by the
-    CW transition with a random walk on top (``q`` per step: the IMU's velocity random
-    walk and bias). Navigation uses it only to
+    scalar Kalman filter with a random-walk model (``q`` per step: the IMU's velocity
+    random walk and bias) averages those into ``v_err_mps`` (held between fixes: over a
+    blind spell of tens of seconds the CW coupling changes it by a few per cent). Navigation uses it only to
     dead-reckon a blind trial's position; the velocity controllers see stays the IMU's.
 
     Attributes
@@ -61,11 +61,9 @@ class VelocityCheck:
         }
 
     def propagate(self, mem: dict, phi_t: np.ndarray) -> dict:
-        """One dt: the last fix dead-reckoned with the navigator's velocity; the velocity error carried by
-        the CW transition (an error of velocity evolves as a velocity does); its variance grows."""
+        """One dt: the last fix dead-reckoned with the navigator's velocity; the error's variance grows."""
         r_new, _ = cw6(np.nan_to_num(mem["fix_dr_m"]), mem["v_mps"], phi_t)
-        _, v_err = cw6(np.zeros_like(r_new), mem["v_err_mps"], phi_t)
-        return {**mem, "fix_dr_m": np.where(np.isfinite(mem["fix_dr_m"]), r_new, np.nan), "v_err_mps": v_err,
+        return {**mem, "fix_dr_m": np.where(np.isfinite(mem["fix_dr_m"]), r_new, np.nan),
                 "fix_age": mem["fix_age"] + 1, "v_err_p": mem["v_err_p"] + self.q_mps2}
 
 
