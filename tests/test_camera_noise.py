@@ -332,3 +332,30 @@ def test_an_unreadable_distortion_file_exits_2_naming_it(tmp_path, content, word
     assert res.exit_code == 2 and "camera_distortion_file" in flat(res.output) and words in flat(res.output), res.output
     assert "lens.yml" in flat(res.output)
     assert not (tmp_path / "o").exists()
+
+
+def test_a_study_file_takes_the_text_parameters_and_hashes_the_lens_file(tmp_path):
+    from proxops.study import spec
+
+    _write_distortion(tmp_path / "lens.yml", COEFFS)
+    study = tmp_path / "s.toml"
+    study.write_text('name = "lens"\narchs = ["deliberative"]\n[grid]\napproach_cm = [254.0]\nlateral_cm = [0.0]\n'
+                     'cross_cm = [0.0]\n[model]\ncamera_background = "stars"\ncamera_distortion_file = "lens.yml"\n'
+                     '[[sensors]]\nsensor = "camera"\ntrials = 1\n')
+    s = spec.load(study)
+    assert s.model == {"camera_background": "stars", "camera_distortion_file": str(tmp_path / "lens.yml")}
+    before = s.digest()
+    _write_distortion(tmp_path / "lens.yml", (0.0, 0.0, 0.0, 0.0, 0.01))
+    assert spec.load(study).digest() != before  # editing the lens file makes a different study
+    (tmp_path / "lens.yml").unlink()
+    res = CliRunner().invoke(app, ["study", str(study), "--out", str(tmp_path / "o")])
+    assert res.exit_code == 2 and "model.camera_distortion_file" in flat(res.output) and "lens.yml" in flat(res.output)
+    assert not (tmp_path / "o").exists()
+
+
+def test_lens_coefficients_and_a_lens_file_are_not_given_together(tmp_path):
+    from proxops import params
+
+    f = _write_distortion(tmp_path / "lens.yml", COEFFS)
+    with pytest.raises(params.ParamError, match="camera_distortion_file and camera_k1 set the same"):
+        profiles.PHYSICAL.with_params({"camera_distortion_file": str(f), "camera_k1": 0.1})

@@ -361,7 +361,8 @@ _add("kalman_use_reported_sigma", "", "Kalman filter: weigh each measurement by 
 PARAMS: dict[str, Param] = {p.name: p for p in _P}
 """Every model parameter by name."""
 
-_EXCLUSIVE = (("mean_motion_radps", "altitude_km"), ("laser_error", "laser_abs_error_m"), ("laser_error", "laser_rel_error"))
+_EXCLUSIVE = (("mean_motion_radps", "altitude_km"), ("laser_error", "laser_abs_error_m"), ("laser_error", "laser_rel_error"),
+              *(("camera_distortion_file", f"camera_{k}") for k in ("k1", "k2", "p1", "p2", "k3")))
 
 
 def lookup(name: str, profile) -> Param:

@@ -278,8 +278,8 @@ class StudySpec(_Frozen):
     """The grid of initial offsets (with the grid sampler)."""
     ics: Ics = Ics()
     """How the initial states are made: the grid, or drawn."""
-    model: dict[str, float | bool] = {}
-    """Model parameters set over every profile's values (`proxops params`)."""
+    model: dict[str, float | bool | str] = {}
+    """Model parameters set over every profile's values (`proxops params`; text for the few text parameters)."""
     dispersions: dict[str, Dispersion] = {}
     """Model parameters drawn per trial."""
     sensors: list[SensorCell] = Field(min_length=1)
@@ -555,6 +555,9 @@ class StudySpec(_Frozen):
         out = {}
         if self.camera_target is not None:
             out["camera_target"] = hashlib.sha256(Path(self.camera_target).read_bytes()).hexdigest()
+        lens = self.model.get("camera_distortion_file")
+        if isinstance(lens, str):
+            out["camera_distortion_file"] = hashlib.sha256(Path(lens).read_bytes()).hexdigest()
         for a in self.archs:
             if a.plugin is not None:
                 out[f"plugin:{a.plugin}"] = hashlib.sha256(Path(a.plugin).read_bytes()).hexdigest()
@@ -649,6 +652,10 @@ def load(path: Path) -> StudySpec:
     target = data.get("camera_target")
     if isinstance(target, str) and not Path(target).is_absolute():
         data["camera_target"] = str((Path(path).parent / target).resolve())  # relative to the study file's folder
+    model = data.get("model")
+    if isinstance(model, dict) and isinstance(model.get("camera_distortion_file"), str) \
+            and not Path(model["camera_distortion_file"]).is_absolute():
+        model["camera_distortion_file"] = str((Path(path).parent / model["camera_distortion_file"]).resolve())
     archs = _archs_as_tables(data.get("archs"))
     if isinstance(archs, list):
         for a in archs:
