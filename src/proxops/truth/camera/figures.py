@@ -139,6 +139,14 @@ def camera_errors(
                     label=f"range (x), {lab}")
             ax.plot(s["ranges_m"], np.maximum(100 * np.hypot(rms[:, 1], rms[:, 2]), 1e-4), "s" + style, ms=3,
                     color="C1", label=f"lateral (y, z), {lab}")
+        if key == "r_est_m" and name == "camera-centroids":  # what the camera states (its covariance model)
+            from proxops.truth.camera.covariance import packaged
+
+            zz = np.geomspace(s["ranges_m"].min(), s["ranges_m"].max(), 60)
+            sig = packaged().sigma(zz)
+            ax.plot(zz, 100 * sig[:, 0], "-", lw=0.8, color="k", label="stated sigma, range (x)")
+            ax.plot(zz, 100 * np.hypot(sig[:, 1], sig[:, 2]), ":", lw=1.0, color="k", label="stated sigma, lateral")
+            ax.legend(fontsize=7)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("range, camera to marker plane (m)")
