@@ -70,10 +70,11 @@ def _sensor(**optics) -> CameraSensor:
 
 # ---- the sensor: counting statistics
 @pytest.mark.parametrize("read_noise_e", [0.0, 20.0])
-def test_a_flat_fields_mean_and_variance_follow_shot_and_read_noise(read_noise_e):
-    o = replace(ON, read_noise_e=read_noise_e, gain=5.0)  # 0.1275 DN per electron
-    mean_e = 0.05 * o.full_well_e  # radiance 0.05 of full scale in the reference exposure: 500 e-
-    dn = expose(np.full((300, 300, 3), 0.05), o, np.random.default_rng(1)).astype(float)
+@pytest.mark.parametrize("radiance, gain", [(0.05, 5.0), (0.5, 1.0)])  # 500 e- (exact Poisson), 5000 e- (Gaussian)
+def test_a_flat_fields_mean_and_variance_follow_shot_and_read_noise(read_noise_e, radiance, gain):
+    o = replace(ON, read_noise_e=read_noise_e, gain=gain)
+    mean_e = radiance * o.full_well_e  # in the reference exposure, full scale fills the well
+    dn = expose(np.full((300, 300, 3), radiance), o, np.random.default_rng(1)).astype(float)
     per_e = o.gain * 255.0 / o.full_well_e
     assert dn.mean() == pytest.approx(mean_e * per_e, rel=2e-3)
     want_var = (mean_e + read_noise_e**2) * per_e**2 + 1.0 / 12.0  # Poisson + read, then rounding

@@ -368,19 +368,33 @@ def sun_glare_level(o: Optics, k: Intrinsics, sun_dir_lvlh) -> float:
 
 
 # ---- the sensor
+POISSON_EXACT_BELOW_E = 1000.0
+"""Shot noise is drawn exactly (Poisson) below this mean; above it as a Gaussian of the same variance (the
+Poisson's skewness there is under 3 %, and one DN is 39 electrons at the default gain)."""
+
+
 def expose(radiance: np.ndarray, o: Optics, rng: np.random.Generator | None) -> np.ndarray:
     """Linear radiance (.., 3) (1 = the renderer's full scale) -> uint8 frame: electrons for the exposure,
-    Poisson shot noise, Gaussian read noise, full-well clip, gain, 8-bit ADC. Without `rng`, the noise-free
-    expectation (the mean electrons, clipped and quantised)."""
-    mean_e = np.maximum(radiance.astype(np.float64), 0.0) * (o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S)
+    photon shot noise, Gaussian read noise, full-well clip, gain, 8-bit ADC. Without `rng`, the noise-free
+    expectation (the mean electrons, clipped and quantised).
+
+    Draws: one standard normal per pixel (the read noise, and the shot noise of bright pixels, as one
+    Gaussian of variance ``mean + read^2``), then one Poisson per pixel darker than `POISSON_EXACT_BELOW_E`
+    (in the array's order), which replaces the Gaussian shot noise there."""
+    mean_e = np.maximum(radiance.astype(np.float32), np.float32(0.0)) * np.float32(
+        o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S)
     if rng is None:
         e = mean_e
     else:
-        e = rng.poisson(mean_e).astype(np.float64)
-        if o.read_noise_e > 0.0:
-            e += rng.normal(0.0, o.read_noise_e, e.shape)
-    e = np.clip(e, 0.0, o.full_well_e)
-    dn = np.floor(e * (o.gain * 255.0 / o.full_well_e) + 0.5)
+        z = rng.standard_normal(mean_e.shape, dtype=np.float32)
+        read2 = np.float32(o.read_noise_e**2)
+        e = mean_e + np.sqrt(mean_e + read2) * z
+        dark = np.flatnonzero(mean_e < np.float32(POISSON_EXACT_BELOW_E))
+        if dark.size:
+            lam = mean_e.ravel()[dark]
+            e.ravel()[dark] = rng.poisson(lam).astype(np.float32) + np.float32(o.read_noise_e) * z.ravel()[dark]
+    e = np.clip(e, np.float32(0.0), np.float32(o.full_well_e))
+    dn = np.floor(e * np.float32(o.gain * 255.0 / o.full_well_e) + np.float32(0.5))
     return np.clip(dn, 0, 255).astype(np.uint8)
 
 
