@@ -240,3 +240,22 @@ def test_velocity_check_learns_the_imu_error_and_coasts_on_it():
     err = {k: np.abs(m["x_m"] - r).max() for k, m in mems.items()}
     assert err["plain"] > 5e-3  # 30 s on a velocity 0.1-0.3 mm/s off
     assert err["check"] < 5e-4, err
+
+
+# ---- the paper's camera rows (Tables II-III, IC (1270, 127, 94) cm): one trial each, the camera draws nothing
+def _paper_row(arch: str, filt: str) -> dict:
+    cfg = RunConfig(profile="paper", arch=arch, sensor="camera", filter=filt)
+    res = simulate(cfg, np.array([[12.70, 1.27, 0.94]]), seed=7)
+    assert res.outcome[0] == Outcome.DOCKED
+    return {k: float(v[0]) / CM_M for k, v in res.metrics.items() if k in ("fuel_l1_mps", "contact_speed_l1_mps")}
+
+
+@pytest.mark.parametrize("filt, paper_fuel_cm_s", [("none", 2.65), ("kalman", 2.60)])
+def test_deliberative_camera_rows(circles, filt, paper_fuel_cm_s):
+    assert abs(_paper_row("deliberative", filt)["fuel_l1_mps"] - paper_fuel_cm_s) < 0.1
+
+
+def test_reactive_camera_kalman_row(circles):
+    row = _paper_row("reactive", "kalman")
+    assert 26.44 / 2 < row["fuel_l1_mps"] < 26.44 * 2  # Table III: 26.44 cm/s
+    assert row["contact_speed_l1_mps"] < 1.0  # Table III: 0.70 cm/s; exact 0.15
