@@ -306,3 +306,12 @@ def test_fused_path_not_taken_for_what_it_does_not_model():
                         (RunConfig(sensor="laser"), {"laser_error": np.array([0.05, 0.1])})):
         model = Model.build(cfg)
         assert not _fused.eligible(model, init_state(model, r0, params=params))
+
+
+def test_trial_keys_are_numpys_seed_sequence():
+    tids = np.array([0, 1, 2, 12345, 2**31, 2**32 - 1, 2**32, 2**40 + 3, 2**62, 7, 0])
+    for seed in (0, 1, 7, 2**32 - 1, 2**32, 2**40 + 5, 2**63 - 1):
+        keys = rng.trial_keys(seed, tids)
+        for i, t in enumerate(tids.tolist()):
+            want = np.random.SeedSequence([seed, t]).generate_state(len(rng.SUBSYSTEMS), np.uint64)
+            assert [int(keys[name][i]) for name in rng.SUBSYSTEMS] == want.tolist(), (seed, t)

@@ -1,6 +1,7 @@
 """Addressable, counter-based random numbers: one stream per trial and subsystem.
 
-Each trial's randomness comes from ``SeedSequence([study_seed, trial_id])``; that
+Each trial's randomness comes from ``SeedSequence([study_seed, trial_id])`` (numpy's
+algorithm, computed for a whole batch at once); that
 sequence yields one 64-bit key per subsystem (sensor, thruster, ...). A draw is
 a pure function of (key, step, draw index), computed with the SplitMix64
 finaliser, so the numbers a trial sees do not depend on which other trials share
@@ -49,15 +50,75 @@ def trial_keys(seed: int, trial_ids: np.ndarray) -> dict[str, np.ndarray]:
 
     Returns
     -------
-    dict name -> (n_trials,) uint64, one entry per name in `SUBSYSTEMS`.
+    dict name -> (n_trials,) uint64, one entry per name in `SUBSYSTEMS`: the words of
+    ``SeedSequence([seed, trial_id]).generate_state(len(SUBSYSTEMS), np.uint64)``, computed for
+    all trials at once (`_seed_sequence_words`; tested against numpy's SeedSequence).
     """
     trial_ids = np.asarray(trial_ids, dtype=np.int64)
     if trial_ids.ndim != 1:
         raise ValueError(f"trial_ids must be 1-D, got shape {trial_ids.shape}")
-    words = np.empty((trial_ids.size, len(SUBSYSTEMS)), dtype=np.uint64)
-    for i, tid in enumerate(trial_ids.tolist()):
-        words[i] = np.random.SeedSequence([int(seed), int(tid)]).generate_state(len(SUBSYSTEMS), np.uint64)
+    if (trial_ids < 0).any() or int(seed) < 0:
+        raise ValueError("seed and trial ids must be non-negative")
+    words = _seed_sequence_words(int(seed), trial_ids, len(SUBSYSTEMS))
     return {name: words[:, j].copy() for j, name in enumerate(SUBSYSTEMS)}
+
+
+_U32 = np.uint32
+_INIT_A, _MULT_A, _INIT_B, _MULT_B = _U32(0x43B0D7E5), _U32(0x931E8875), _U32(0x8B51F9DD), _U32(0x58F38DED)
+_MIX_L, _MIX_R, _XSHIFT = _U32(0xCA01F9DD), _U32(0x4973F715), _U32(16)
+
+
+def _seed_sequence_words(seed: int, ids: np.ndarray, n_words: int) -> np.ndarray:
+    """``SeedSequence([seed, id]).generate_state(n_words, np.uint64)`` for every id, (n, n_words) uint64.
+
+    numpy's algorithm (entropy as 32-bit words, a pool of four mixed with its hash
+    functions, output words hashed from the pool), written on arrays of trials: one
+    SeedSequence per trial in a Python loop cost 20 us a trial, a tenth of a second per
+    5,000 trials at every start-up.
+    """
+    n = ids.size
+    out = np.empty((n, n_words), np.uint64)
+    seed_words = [seed & 0xFFFFFFFF] + ([seed >> 32] if seed >= 2**32 else [])
+    wide = ids >= 2**32  # ids of two 32-bit words
+    with np.errstate(over="ignore"):
+        for two in (False, True):
+            sel = np.flatnonzero(wide == two)
+            if not sel.size:
+                continue
+            u = ids[sel].astype(np.uint64)
+            entropy = [np.full(sel.size, w, _U32) for w in seed_words] + [(u & np.uint64(0xFFFFFFFF)).astype(_U32)]
+            if two:
+                entropy.append((u >> np.uint64(32)).astype(_U32))
+            h = [_INIT_A]
+
+            def hashmix(value, h=h):
+                value = value ^ h[0]
+                h[0] = h[0] * _MULT_A
+                value = value * h[0]
+                return value ^ (value >> _XSHIFT)
+
+            def mix(x, y):
+                r = _MIX_L * x - _MIX_R * y
+                return r ^ (r >> _XSHIFT)
+
+            pool = [hashmix(entropy[i] if i < len(entropy) else np.zeros(sel.size, _U32)) for i in range(4)]
+            for i_src in range(4):
+                for i_dst in range(4):
+                    if i_src != i_dst:
+                        pool[i_dst] = mix(pool[i_dst], hashmix(pool[i_src]))
+            for i_src in range(4, len(entropy)):
+                for i_dst in range(4):
+                    pool[i_dst] = mix(pool[i_dst], hashmix(entropy[i_src]))
+            hb = _INIT_B
+            state = []
+            for i in range(2 * n_words):
+                d = pool[i % 4] ^ hb
+                hb = hb * _MULT_B
+                d = d * hb
+                state.append(d ^ (d >> _XSHIFT))
+            for w in range(n_words):  # little-endian pairs of 32-bit words
+                out[sel, w] = state[2 * w].astype(np.uint64) | (state[2 * w + 1].astype(np.uint64) << np.uint64(32))
+    return out
 
 
 def _uniform_numpy(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) -> np.ndarray:
