@@ -411,3 +411,20 @@ def test_a_view_does_not_depend_on_what_was_rendered_before(sensor):
     for a, b in zip(first + before, list(again) + list(after)):
         np.testing.assert_array_equal(a, b)
     fresh.renderer.release()
+
+
+def test_the_window_resolve_equals_moderngls_whole_framebuffer_resolve(sensor):
+    """The glBlitFramebuffer of the window gives the pixels `copy_framebuffer` (the fallback) gives."""
+    rnd = sensor.renderer
+    assert rnd._blit is not None  # EGL gives the entry points on Mesa
+    views = [(_pose(0.6, True), (500, 200, 400, 380)), (_pose(7.6, False), (780, 430, 40, 40))]
+    blit = [[a.copy() for a in sensor.render_pair(r, roi, with_coverage=True)] for r, roi in views]
+    saved, rnd._blit = rnd._blit, None
+    try:
+        whole = [sensor.render_pair(r, roi, with_coverage=True) for r, roi in views]
+    finally:
+        rnd._blit = saved
+    for a, b in zip(blit, whole):
+        for x, y in zip(a, b):
+            np.testing.assert_array_equal(x, y)
+    assert blit[0][0].any() and blit[1][0].any()

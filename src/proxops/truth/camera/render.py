@@ -144,7 +144,7 @@ class _Blit:
         blit = ctypes.CFUNCTYPE(None, i, i, i, i, i, i, i, i, u, u)(addrs[3])
         return cls(bind, read_buffer, draw_buffer, blit)
 
-    def resolve(self, src_glo: int, dst_glo: int, w: int, h: int, attachments: int) -> bool:
+    def resolve(self, src_glo: int, dst_glo: int, w: int, h: int, attachments: int) -> None:
         """Resolve the window (0, 0, w, h) of each colour attachment of framebuffer `src_glo` into `dst_glo`."""
         self._bind(self._READ, src_glo)
         self._bind(self._DRAW, dst_glo)
@@ -152,7 +152,6 @@ class _Blit:
             self._read_buffer(self._ATTACHMENT0 + a)
             self._draw_buffer(self._ATTACHMENT0 + a)
             self._blit(0, 0, w, h, 0, 0, w, h, self._COLOUR_BIT, self._NEAREST)
-        return True
 
 
 class Renderer:
@@ -264,18 +263,18 @@ class Renderer:
         return (rgb, coverage) if with_coverage else rgb
 
     def render_batch(self, camera_lvlh_m, roi):
-        """Lights-on image, lights-off image and target coverage of every view, rendered as tiles of atlases.
+        """Lights-on image, lights-off image and target coverage of every view.
 
         Parameters
         ----------
         camera_lvlh_m : (n, 3) camera positions, m.
         roi : (n, 4) int pixel windows (col0, row0, width, height), at most the full frame.
 
-        Yields ``(i, on, off, coverage)`` per view, atlas by atlas (not in input order): i the view's
-        row, then (h, w, 3) uint8, (h, w, 3) uint8, (h, w) float32 (see `render`), fresh arrays. A tile is rendered with its own viewport,
-        scissor and projection exactly as a lone view would be (tests check the pixels are the
-        same); the tiles of one atlas share a clear, a multisample resolve and a read-back,
-        and lights on and off come from one draw (two colour attachments).
+        Yields ``(i, on, off, coverage)`` per view, in input order: i the view's row, then
+        (h, w, 3) uint8, (h, w, 3) uint8, (h, w) float32 (see `render`), fresh arrays. The views
+        share the context, shader, vertex array, lighting and framebuffer; each is one draw (lights
+        on and off as two colour attachments) at the framebuffer's origin, so its pixels are
+        exactly those it gets alone (module docstring; tests check it).
         """
         cams = np.asarray(camera_lvlh_m, float)
         rois = np.asarray(roi, np.int64)
@@ -309,8 +308,10 @@ class Renderer:
         self.vao.render(moderngl.TRIANGLES)
         src = draw
         if resolve is not None:
-            if self._blit is None or not self._blit.resolve(draw.glo, resolve.glo, w, h, 2):
+            if self._blit is None:
                 ctx.copy_framebuffer(resolve, draw)  # the whole framebuffer
+            else:
+                self._blit.resolve(draw.glo, resolve.glo, w, h, 2)
             src = resolve
         on = np.empty((h, w, 4), np.uint8)
         off = np.empty((h, w, 3), np.uint8)
