@@ -267,6 +267,7 @@ def test_the_covariance_model_regenerates_at_small_size_and_states_the_error(gl,
     ranges = DEFAULT_RANGES_M  # the shipped fit's ranges and angles, one noisy frame per pose instead of three
     paths = camera_errors(tmp_path, ranges_m=ranges, pipelines=("camera-centroids",), draws=1, fit=tmp_path / "c.json")
     small = covariance.read_covariance(paths["fit"])
+    assert covariance.read_covariance(paths["fit"], "pnp").a != small.a  # one model per estimator
     shipped = covariance.packaged()
     z = np.asarray(ranges)
     rms = np.asarray(small.rms_m)
@@ -292,6 +293,10 @@ def test_the_camera_states_the_calibrated_sigma(gl):
     np.testing.assert_allclose(m.sigma_m, covariance.packaged().sigma(z), rtol=1e-12)
     scaled = profiles.PHYSICAL.with_params({"camera_sigma_scale": 3.0}).sensor("camera")
     np.testing.assert_allclose(scaled._sigma(m.r_lvlh_m), 3.0 * m.sigma_m, rtol=1e-12)
+    # solvePnP errs far more on this small planar pattern, and says so
+    pnp = profiles.PHYSICAL.sensor("camera-pnp")
+    np.testing.assert_allclose(pnp._sigma(m.r_lvlh_m), covariance.packaged("pnp").sigma(z), rtol=1e-12)
+    assert np.all(pnp._sigma(m.r_lvlh_m)[:, 1:] > 10 * m.sigma_m[:, 1:])
 
 
 def test_a_covariance_file_that_is_not_one_is_refused(tmp_path):

@@ -26,7 +26,10 @@ from importlib import resources
 import numpy as np
 
 FORMAT = "proxops-camera-covariance/1"
+FILE_FORMAT = "proxops-camera-covariances/1"
+"""A file: one model per estimator of the centroid pipeline (``models``: "size+offset", "pnp")."""
 PACKAGED_FILE = "camera_covariance.json"
+ESTIMATORS = ("size+offset", "pnp")
 AXES = ("x", "y", "z")
 FLOOR_MIN_M = 1e-5
 """The smallest floor a fit may give (10 um): a stated sigma never reaches zero."""
@@ -124,19 +127,32 @@ def fit_covariance(ranges_m, rms_m, command: str = "", settings: dict | None = N
                            tuple(sorted((settings or {}).items())))
 
 
-def read_covariance(path) -> CovarianceModel:
-    """A covariance model file (ValueError naming the file if it cannot be used)."""
+def file_json(models: dict[str, CovarianceModel], command: str = "") -> dict:
+    """The file's content: {estimator: model}, with the command that regenerates it."""
+    return {"format": FILE_FORMAT, "command": command, "models": {k: m.to_json() for k, m in models.items()}}
+
+
+def _model_of(d: dict, estimator: str, where: str) -> CovarianceModel:
+    if not isinstance(d, dict) or d.get("format") != FILE_FORMAT or not isinstance(d.get("models"), dict):
+        raise ValueError(f"{where}: not a {FILE_FORMAT} file")
+    if estimator not in d["models"]:
+        raise ValueError(f"{where}: no model for the {estimator} estimator (has {', '.join(d['models'])})")
+    return CovarianceModel.from_json(d["models"][estimator], f"{where}, {estimator}")
+
+
+def read_covariance(path, estimator: str = "size+offset") -> CovarianceModel:
+    """The model of `estimator` in a covariance file (ValueError naming the file if it cannot be used)."""
     p = str(path)
     try:
         with open(p, encoding="utf-8") as f:
             d = json.load(f)
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ValueError(f"cannot read the camera covariance file {p!r}: {e}") from None
-    return CovarianceModel.from_json(d, p)
+    return _model_of(d, estimator, p)
 
 
-@lru_cache(maxsize=1)
-def packaged() -> CovarianceModel:
-    """The model fitted for the package (``proxops/data/camera_covariance.json``)."""
+@lru_cache(maxsize=4)
+def packaged(estimator: str = "size+offset") -> CovarianceModel:
+    """The model of `estimator` ("size+offset" or "pnp") fitted for the package (``proxops/data/camera_covariance.json``)."""
     d = json.loads((resources.files("proxops.data") / PACKAGED_FILE).read_text(encoding="utf-8"))
-    return CovarianceModel.from_json(d, PACKAGED_FILE)
+    return _model_of(d, estimator, PACKAGED_FILE)

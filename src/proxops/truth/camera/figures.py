@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from proxops.truth.camera.covariance import fit_covariance
+from proxops.truth.camera.covariance import file_json, fit_covariance
 from proxops.truth.camera.detect import detect_markers, estimate_pnp
 from proxops.truth.camera.sensor import CameraOptions, CameraSensor, plan_views
 from proxops.truth.sensors import Dropout
@@ -110,8 +110,8 @@ def camera_errors(
 ) -> dict[str, Path]:
     """Render the sweeps, write ``camera_errors.png`` (RMS estimate error against range per pipeline, image
     formation off and on: paper Fig. 7) and ``camera_errors.csv`` (every pose and draw); with `fit`, also the
-    covariance model fitted to the centroid pipeline's noisy sweep (`proxops.truth.camera.covariance`) to that
-    file. `profile`: a `Profile` (default: physical). Returns the written paths by name ("png", "csv"[, "fit"]).
+    covariance models fitted to the centroid pipeline's noisy sweep, one per estimator (size + offset, solvePnP;
+    `proxops.truth.camera.covariance`), to that file. `profile`: a `Profile` (default: physical). Returns the written paths by name ("png", "csv"[, "fit"]).
     """
     import matplotlib
 
@@ -178,11 +178,12 @@ def camera_errors(
         if key not in sw:
             raise ValueError("the covariance fit needs the camera-centroids pipeline in the sweep")
         s = sw[key]
-        model = fit_covariance(s["ranges_m"], rms_by_range(s), command=command,
-                               settings={"profile": prof.name, "lateral_deg": [float(a) for a in lateral_deg],
-                                         "draws": int(draws), "seed": int(seed)})
+        settings = {"profile": prof.name, "lateral_deg": [float(a) for a in lateral_deg], "draws": int(draws),
+                    "seed": int(seed)}
+        models = {est: fit_covariance(s["ranges_m"], rms_by_range(s, k), command=command, settings=settings)
+                  for est, k in (("size+offset", "r_est_m"), ("pnp", "r_pnp_m"))}
         fit = Path(fit)
-        fit.write_text(json.dumps(model.to_json(), indent=1) + "\n")
+        fit.write_text(json.dumps(file_json(models, command), indent=1) + "\n")
         paths["fit"] = fit
     return paths
 

@@ -125,6 +125,8 @@ class CameraSensor:
     """
 
     name = "camera"
+    covariance_estimator = "size+offset"
+    """Which calibrated covariance model (`proxops.truth.camera.covariance`) states this sensor's sigma."""
     blind_zone = True
     """Blind near the port (TOO_CLOSE): navigation checks its velocity against the fixes (`Navigator.for_sensor`)."""
 
@@ -301,13 +303,14 @@ class CameraSensor:
         model of the camera's RMS error against the measured range (`proxops.truth.camera.covariance`,
         fitted to the physical profile's rendered sweep), times `CameraOptions.sigma_scale`."""
         z = np.clip(r_lvlh_m[:, 0] - self.model.central.center_m[0], self.min_range_m, self.options.max_range_m)
-        return self.options.sigma_scale * covariance.packaged().sigma(z)
+        return self.options.sigma_scale * covariance.packaged(self.covariance_estimator).sigma(z)
 
 
 class CameraPnPSensor(CameraSensor):
     """The variant: full relative pose from `cv2.solvePnP` on the five marker centres; reports the position."""
 
     name = "camera-pnp"
+    covariance_estimator = "pnp"
 
     def estimate(self, det: Detection) -> np.ndarray:
         return estimate_pnp(det, self.model, self.k)
