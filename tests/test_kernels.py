@@ -72,7 +72,16 @@ def test_whole_trials_identical_with_and_without_numba():
         env = dict(os.environ, PROXOPS_NUMBA=flag)
         out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
         runs.append(json.loads(out.stdout))
-    assert runs[0] == runs[1]
+    for key in runs[0]:
+        if "reactive" not in key:
+            assert runs[0][key] == runs[1][key], key
+            continue
+        # the reactive weights' pow and exp: the C library's compiled, numpy's own (1 ulp apart) without numba
+        for m, vals in runs[0][key].items():
+            if m in ("n_steps", "n_burns", "n_dropouts", "n_cone_violations", "t_closest_s", "time_s"):
+                assert vals == runs[1][key][m], (key, m)
+            else:
+                np.testing.assert_allclose(vals, runs[1][key][m], rtol=1e-9, atol=1e-15, err_msg=f"{key} {m}")
 
 
 def test_imu_kernel_equals_numpy():
@@ -268,17 +277,33 @@ def test_targeting_kernel_equals_numpy():
 GRID_M = np.array([[x, y, z] for x in (2.54, 7.62, 12.70) for y in (-1.27, 0.0, 1.27) for z in (-0.94, 0.0, 0.94)])
 
 
+def test_pow_exp_kernel_within_one_ulp_of_numpy():
+    g = np.random.default_rng(8)
+    x = np.concatenate([g.uniform(-700.0, 700.0, 20000), g.normal(size=20000) * 5.0])
+    gauss = np.abs(g.normal(size=x.size)) * 20.0
+    p_np, e_np = _rows._pow_exp_numpy(39.0 / 40.0, x, gauss)
+    p_nb, e_nb = compiled(_rows.pow_exp)(39.0 / 40.0, x, gauss)
+    np.testing.assert_array_max_ulp(p_np, p_nb, maxulp=1)
+    np.testing.assert_array_max_ulp(e_np, e_nb, maxulp=1)
+    import math  # the compiled ones are the C library's
+
+    assert p_nb.tolist() == [math.pow(39.0 / 40.0, v) for v in x.tolist()]
+    assert e_nb.tolist() == [math.exp(-v) for v in gauss.tolist()]
+
+
+@pytest.mark.parametrize("arch", ["deliberative", "reactive"])
 @pytest.mark.parametrize("approach", ["rbar", "vbar"])
 @pytest.mark.parametrize("profile,sensor,filt,params", [
     ("paper", "exact", "none", ()), ("paper", "laser", "kalman", ()), ("paper", "laser", "none", (("laser_dropout_prob", 0.2),)),
     ("physical", "exact", "none", ()), ("physical", "laser", "kalman", (("laser_dropout_prob", 0.2),)),
     ("physical", "laser", "none", ()), ("physical", "exact", "kalman", ())])
-def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, filt, params, approach):
+def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, filt, params, approach, arch):
     from proxops import _fused
     from proxops.sim import Model, RunConfig, init_state, simulate
 
     monkeypatch.setenv("PROXOPS_NUMBA", "1")
-    cfg = RunConfig(profile=profile, arch="deliberative", sensor=sensor, filter=filt, approach=approach, params=params)
+    cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, approach=approach, params=params,
+                    max_time_s=None if arch == "deliberative" else 200.0)
     r0 = np.repeat(GRID_M if approach == "rbar" else GRID_M[:, [1, 0, 2]], 2, axis=0)
     model = Model.build(cfg)
     assert _fused.eligible(model, init_state(model, r0))

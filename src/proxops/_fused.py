@@ -12,13 +12,13 @@ Equality with the step loop (`tests/test_kernels.py`):
 
 - deliberative: the same bits (every operation is IEEE arithmetic, a square root, or
   the C library's sine and cosine, which numpy's float64 ones are too);
-- reactive: its weights take a power and an exponential, which numpy computes with its
-  own vectorised routines: those differ from the C library's by at most 1 ulp
-  (measured: a few percent of arguments differ, none by more than 1 ulp), so a reactive
-  trial agrees with the step loop to about 1e-13 relative, not to the bit.
+- reactive: the same bits too; its weights take a power and an exponential, which the
+  step loop computes with the C library's routines wherever numba runs
+  (`proxops._rows.pow_exp`), as this loop does. With ``PROXOPS_NUMBA=0`` numpy's own
+  vectorised routines differ from those by at most 1 ulp on a few per cent of
+  arguments, and a reactive trial then agrees to about 1e-12 relative, not to the bit.
 
-Either way a trial gives the same bits alone, in any batch, chunk or worker, because
-the fused path is chosen from the configuration, never from the batch size.
+Either way a trial gives the same bits alone, in any batch, chunk or worker.
 """
 
 from __future__ import annotations
@@ -36,9 +36,8 @@ from proxops.units import IN_M
 
 _DELIBERATIVE, _REACTIVE = 0, 1
 
-FUSED_CONTROLLERS = (Deliberative,)
-"""The controllers `run` takes (the reactive one's loop is written but waits for its per-step weights to
-use the same power and exponential, so that both paths give the same bits)."""
+FUSED_CONTROLLERS = (Deliberative, Reactive)
+"""The controllers `run` takes."""
 
 
 def _scalars(obj, names) -> bool:

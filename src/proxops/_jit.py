@@ -142,12 +142,17 @@ def _batch(args) -> int:
 
 
 class Kernel:
-    """A callable that runs the numba kernel `make_numba_impl()` builds, or the numpy twin (see the module doc)."""
+    """A callable that runs the numba kernel `make_numba_impl()` builds, or the numpy twin (see the module doc).
 
-    __slots__ = ("numpy_impl", "_make", "_numba_impl")
+    ``same_bits=False``: a kernel whose twin may differ in the last bit (numpy's vectorised
+    exp and pow are not the C library's); it runs compiled at every batch size wherever numba
+    can, so that a trial's bits never depend on its batch."""
 
-    def __init__(self, numpy_impl, make_numba_impl):
+    __slots__ = ("numpy_impl", "_make", "_numba_impl", "_same_bits")
+
+    def __init__(self, numpy_impl, make_numba_impl, same_bits: bool = True):
         self.numpy_impl, self._make, self._numba_impl = numpy_impl, make_numba_impl, None
+        self._same_bits = same_bits
 
     def numba_impl(self):
         """The compiled kernel (built on first use), or None where numba cannot run."""
@@ -158,15 +163,15 @@ class Kernel:
     def __call__(self, *args):
         if self._numba_impl:
             return self._numba_impl(*args)
-        if _use_numpy(_batch(args)):
+        if mode() == "0" or (self._same_bits and _use_numpy(_batch(args))):
             return self.numpy_impl(*args)
         impl = self.numba_impl()
         return (impl or self.numpy_impl)(*args)
 
 
-def select(numpy_impl, make_numba_impl) -> Kernel:
+def select(numpy_impl, make_numba_impl, same_bits: bool = True) -> Kernel:
     """A `Kernel` of `numpy_impl` and the numba kernel `make_numba_impl()` builds (importing numba there)."""
-    return Kernel(numpy_impl, make_numba_impl)
+    return Kernel(numpy_impl, make_numba_impl, same_bits)
 
 
 def once(make):

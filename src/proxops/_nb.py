@@ -129,6 +129,13 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
         closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
 
 
+@numba.njit(cache=True, nogil=True)
+def pow_exp(base, x, g, p, e):  # pragma: no cover - compiled: proxops._rows.pow_exp
+    for i in range(x.shape[0]):
+        p[i] = base ** x[i]
+        e[i] = np.exp(-g[i])
+
+
 @numba.njit(inline="always")
 def sym(key, step, j):  # pragma: no cover - compiled: draw j of a step, U(-1, 1), as proxops.rng draws it
     z = key + (u64(step) * u64(16) + u64(j + 1)) * u64(0x9E3779B97F4A7C15)
@@ -241,7 +248,7 @@ def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat
                     rv[0], rv[1], rv[2] = (e0 - port[0]) / ctlp[5], (e1 - port[1]) / ctlp[5], (e2 - port[2]) / ctlp[5]
                     dx = rv[ax]
                     w0 = np.abs(dx) + 1.0
-                    w1 = ctlp[0] ** max(dx, -700.0)
+                    w1 = ctlp[0] ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
                     if ctlp[3] != 0.0:
                         g = dx * dx / 2.0 * ctlp[2]
                     else:

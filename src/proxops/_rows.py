@@ -65,3 +65,27 @@ cw6 = select(_cw6_numpy, _make_cw6_numba)
 numba-compiled (cached) when available: ten small numpy temporaries per step were the
 largest cost of the `physical` profile (BENCHMARKS.md); set PROXOPS_NUMBA=0 for the
 plain numpy path, which the tests compare against bit for bit."""
+
+
+def _pow_exp_numpy(base: float, x: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    return base**x, np.exp(-g)
+
+
+def _make_pow_exp_numba():
+    from proxops import _nb
+
+    def pow_exp(base, x, g):
+        p, e = np.empty_like(x), np.empty_like(g)
+        _nb.pow_exp(float(base), np.ascontiguousarray(x, np.float64), np.ascontiguousarray(g, np.float64), p, e)
+        return p, e
+
+    return pow_exp
+
+
+pow_exp = select(_pow_exp_numpy, _make_pow_exp_numba, same_bits=False)
+"""``(base ** x, exp(-g))`` elementwise for (n,) arrays: the reactive controller's weights.
+
+Compiled, these are the C library's pow and exp, as the fused reactive loop (`proxops._fused`)
+computes them, at every batch size wherever numba runs; numpy's own vectorised routines
+(``PROXOPS_NUMBA=0``) differ from them by at most 1 ulp on a few per cent of arguments
+(`tests/test_kernels.py`)."""

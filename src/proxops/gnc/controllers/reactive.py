@@ -14,6 +14,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import select
+from proxops._rows import pow_exp
 from proxops.gnc.controllers import ControllerContext, register
 from proxops.gnc.records import Command
 from proxops.units import IN_M
@@ -77,10 +78,11 @@ class Reactive:
         s = np.zeros_like(w)
         w[:, 0] = np.abs(dx) + 1.0  # eq. (5) move closer
         s[:, 0] = -np.sign(dx)
-        w[:, 1] = p.a ** np.maximum(dx, -700.0)  # eq. (6) don't hit (exponent capped against overflow)
         s[:, 1] = np.sign(dx)
         g = dx**2 / 2.0 * p.sigma_in**2 if p.gaussian_as_coded else dx**2 / (2.0 * p.sigma_in**2)
-        w[:, 2] = p.b * np.exp(-g)  # eq. (7) station keeping: proposes zero
+        power, gauss = pow_exp(p.a, np.maximum(dx, -700.0), g)  # the C library's pow and exp (proxops._rows.pow_exp)
+        w[:, 1] = power  # eq. (6) don't hit (exponent capped against overflow)
+        w[:, 2] = p.b * gauss  # eq. (7) station keeping: proposes zero
         for j, axis in ((3, lat1), (4, lat2)):  # eqs. (8), (9)
             e = -d[:, axis]
             w[:, j] = e**2 + np.abs(e)
