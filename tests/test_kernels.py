@@ -163,7 +163,7 @@ print(json.dumps({"compiled": _rows.cw6.numba_impl() is not None, "cache": os.en
 """
 
 
-def _run_unprivileged(tmp_path, tmpdir, no_temp=False):
+def _run_unprivileged(tmp_path, tmpdir, no_temp=False, extra_env=None):
     """CACHE_SCRIPT on a read-only copy of the package with a read-only HOME, as a user who cannot write there.
 
     Run as root, the child drops the capabilities that let root write anywhere (so file modes bind it
@@ -182,7 +182,7 @@ def _run_unprivileged(tmp_path, tmpdir, no_temp=False):
         if d.is_dir():
             d.chmod(0o555)
     env = {k: val for k, val in os.environ.items() if k not in ("NUMBA_CACHE_DIR", "XDG_CACHE_HOME", "PYTHONPATH")}
-    env.update(HOME=str(home), TMPDIR=str(tmpdir), PYTHONPATH=str(pkg), PROXOPS_NUMBA="1")
+    env.update(HOME=str(home), TMPDIR=str(tmpdir), PYTHONPATH=str(pkg), PROXOPS_NUMBA="1", **(extra_env or {}))
     cmd = [sys.executable, "-c", CACHE_SCRIPT]
     if os.geteuid() == 0:
         if shutil.which("setpriv") is None:
@@ -223,6 +223,20 @@ def test_unwritable_home_and_package_cache_in_a_per_user_temporary_folder(tmp_pa
     r, v = _expected()
     assert a["r"] == r.tolist() and a["v"] == v.tolist() and b["r"] == a["r"]
     assert first.stderr == second.stderr == ""
+
+
+def test_unwritable_numba_cache_dir_is_passed_over(tmp_path):
+    tmpdir, ro = tmp_path / "tmp", tmp_path / "ro"
+    tmpdir.mkdir()
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        first, _ = _run_unprivileged(tmp_path, tmpdir, extra_env={"NUMBA_CACHE_DIR": str(ro)})
+    finally:
+        ro.chmod(0o755)
+    out = json.loads(first.stdout)
+    assert out["compiled"] and out["cache"] == str(tmpdir / f"proxops-numba-{os.getuid()}")
+    assert not list(ro.iterdir())
 
 
 def test_no_writable_cache_folder_runs_the_numpy_path_with_one_warning(tmp_path):

@@ -65,12 +65,16 @@ def cache_dir() -> Path | None:
     candidates, first writable wins: ``NUMBA_CACHE_DIR`` if set (kept as it is),
     the package's ``__pycache__``, ``$XDG_CACHE_HOME/proxops/numba`` (or
     ``~/.cache/proxops/numba``), ``<tmp>/proxops-numba-<uid>``. Raises OSError when none is.
+    An unwritable ``NUMBA_CACHE_DIR`` is passed over for the per-user folders.
     """
+    tried = []
     if os.environ.get("NUMBA_CACHE_DIR"):
+        if _writable(Path(os.environ["NUMBA_CACHE_DIR"])):
+            return None
+        tried.append(os.environ["NUMBA_CACHE_DIR"] + " (NUMBA_CACHE_DIR)")
+    elif _writable(Path(__file__).parent / "__pycache__"):
         return None
-    if _writable(Path(__file__).parent / "__pycache__"):
-        return None
-    tried = [str(Path(__file__).parent / "__pycache__")]
+    tried.append(str(Path(__file__).parent / "__pycache__"))
     xdg = os.environ.get("XDG_CACHE_HOME")
     candidates = [Path(xdg) / "proxops" / "numba"] if xdg else []
     try:
