@@ -259,3 +259,14 @@ def test_reactive_camera_kalman_row(circles):
     row = _paper_row("reactive", "kalman")
     assert 26.44 / 2 < row["fuel_l1_mps"] < 26.44 * 2  # Table III: 26.44 cm/s
     assert row["contact_speed_l1_mps"] < 1.0  # Table III: 0.70 cm/s; exact 0.15
+
+
+def test_velocity_check_only_where_fixes_can_show_it():
+    from proxops.sim import Model
+
+    for sensor, checked in (("camera-centroids", True), ("camera-circles", False), ("camera-pnp", False),
+                            ("laser", False), ("exact", False)):
+        nav = Model.build(RunConfig(profile="physical", arch="reactive", sensor=sensor)).navigator
+        assert (nav.check is not None) == checked, sensor
+    nav = Model.build(RunConfig(profile="physical", arch="reactive", sensor="camera", filter="cw-kalman")).navigator
+    assert nav.check is None  # the 6-state filter estimates the velocity from the fixes itself

@@ -17,7 +17,8 @@ class VelocityCheck:
 
     Between two valid fixes the last fix is dead-reckoned with the navigator's velocity
     (``fix_dr_m``); at the next, ``(z - fix_dr) / elapsed`` measures the velocity error with
-    variance ``(s_prev^2 + s^2) / elapsed^2`` from the sensors' stated sigmas. A per-axis
+    variance ``(s_prev^2 + s^2) / elapsed^2`` from the sensors' stated sigmas, or the running
+    mean square of the innovations where that is larger. A per-axis
     scalar Kalman filter with a random-walk model (``q`` per step: the IMU's velocity
     random walk and bias) averages those into ``v_err_mps`` (held between fixes: over a
     blind spell of tens of seconds the CW coupling changes it by a few per cent). Navigation uses it only to
@@ -33,11 +34,13 @@ class VelocityCheck:
 
     q_mps2: float = (2e-6) ** 2
     p0_mps2: float = (1e-3) ** 2
+    innovation_gain: float = 0.05
+    """Weight of each new squared innovation in the running mean (``v_err_s2``) that floors the variance."""
 
     def init_memory(self, n: int) -> dict[str, np.ndarray]:
         return {
             "fix_dr_m": np.full((n, 3), np.nan), "fix_sigma_m": np.zeros((n, 3)), "fix_age": np.zeros(n, np.int64),
-            "v_err_mps": np.zeros((n, 3)), "v_err_p": np.full((n, 3), self.p0_mps2),
+            "v_err_mps": np.zeros((n, 3)), "v_err_p": np.full((n, 3), self.p0_mps2), "v_err_s2": np.zeros((n, 3)),
         }
 
     def update(self, mem: dict, meas, dt_s: float) -> dict:
@@ -49,13 +52,18 @@ class VelocityCheck:
         elapsed = np.maximum(mem["fix_age"], 1)[:, None] * dt_s
         sigma = np.where(valid[:, None], np.nan_to_num(meas.sigma_m), 0.0)
         y = np.where(col, np.nan_to_num(meas.r_lvlh_m) - np.nan_to_num(mem["fix_dr_m"]), 0.0) / elapsed
-        r = (mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2
+        # the variance of y: from the stated sigmas, or what the innovations show where that is more
+        # (a pipeline whose errors exceed its stated sigma, such as solvePnP, is not believed blindly)
+        innov = y - mem["v_err_mps"]
+        s2 = np.where(col, (1.0 - self.innovation_gain) * mem["v_err_s2"] + self.innovation_gain * innov**2,
+                      mem["v_err_s2"])
+        r = np.maximum((mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2, s2)
         p = mem["v_err_p"]
         k = np.where(col, p / (p + r + 1e-300), 0.0)
-        v_err = mem["v_err_mps"] + k * (y - mem["v_err_mps"])
+        v_err = mem["v_err_mps"] + k * innov
         vcol = valid[:, None]
         return {
-            **mem, "v_err_mps": v_err, "v_err_p": (1.0 - k) * p,
+            **mem, "v_err_mps": v_err, "v_err_p": (1.0 - k) * p, "v_err_s2": s2,
             "fix_dr_m": np.where(vcol, meas.r_lvlh_m, mem["fix_dr_m"]), "fix_sigma_m": np.where(vcol, sigma, mem["fix_sigma_m"]),
             "fix_age": np.where(valid, 0, mem["fix_age"]),
         }
@@ -103,7 +111,7 @@ class Navigator:
     Memory (per trial): the estimator's arrays (``x_m`` is the position
     estimate, ``started`` its validity) plus ``v_mps``, ``prior_m`` and
     ``blind`` (the latest due measurement dropped out after a first fix), and
-    `VelocityCheck`'s ``fix_dr_m``, ``fix_age``, ``v_err_mps`` and ``v_err_p``.
+    `VelocityCheck`'s ``fix_dr_m``, ``fix_sigma_m``, ``fix_age``, ``v_err_mps``, ``v_err_p`` and ``v_err_s2``.
     Every method is pure: it returns a new memory dict.
     """
 
@@ -118,9 +126,10 @@ class Navigator:
 
     @classmethod
     def for_sensor(cls, estimator, n_radps: float, dt_s: float, sensor) -> Navigator:
-        """The navigator for `sensor`: with the velocity check where the sensor has a blind zone
-        (``sensor.blind_zone``, the camera's last ~17 cm), without it elsewhere (it costs every step)."""
-        return cls(estimator, n_radps, dt_s, _DEFAULT_CHECK if getattr(sensor, "blind_zone", False) else None)
+        """The navigator for `sensor`: with the velocity check where the sensor asks for it
+        (``sensor.velocity_check``: blind near the port, fixes consistent from frame to frame, as the
+        centroid camera's), without it elsewhere (it costs every step)."""
+        return cls(estimator, n_radps, dt_s, _DEFAULT_CHECK if getattr(sensor, "velocity_check", False) else None)
 
     def init_memory(self, r0_lvlh_m: np.ndarray, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
         mem = self.estimator.init_memory(v0_lvlh_mps.shape[0])

@@ -247,6 +247,8 @@ class CameraCirclesSensor(CameraSensor):
     """
 
     name = "camera-circles"
+    velocity_check = False
+    """Whole-pixel radii step the range by centimetres between frames: no velocity check from its fixes."""
 
     def __init__(self, options=None, circles: CirclesOptions | None = None, **kwargs):
         super().__init__(options, **kwargs)

@@ -127,8 +127,9 @@ class CameraSensor:
     name = "camera"
     covariance_estimator = "size+offset"
     """Which calibrated covariance model (`proxops.truth.camera.covariance`) states this sensor's sigma."""
-    blind_zone = True
-    """Blind near the port (TOO_CLOSE): navigation checks its velocity against the fixes (`Navigator.for_sensor`)."""
+    velocity_check = True
+    """Blind near the port (TOO_CLOSE), and its fixes agree from frame to frame well enough to show how far
+    navigation's dead-reckoned velocity is off: navigation checks it (`Navigator.for_sensor`)."""
 
     def __init__(self, options: CameraOptions | None = None, **kwargs):
         if options is not None and kwargs:
@@ -310,6 +311,8 @@ class CameraPnPSensor(CameraSensor):
     """The variant: full relative pose from `cv2.solvePnP` on the five marker centres; reports the position."""
 
     name = "camera-pnp"
+    velocity_check = False
+    """Its pose error drifts with range by millimetres a frame: that would read as a velocity error."""
     covariance_estimator = "pnp"
 
     def estimate(self, det: Detection) -> np.ndarray:
