@@ -163,3 +163,18 @@ def test_a_filter_with_per_step_prediction_is_not_jumped():
     assert not can_coast(model)
     cfg = RunConfig(profile="physical", sensor="laser", filter="cw-kalman", max_time_s=100.0)
     _assert_same(simulate(cfg, GRID_M[:5], coast_jumps=False), simulate(cfg, GRID_M[:5]))
+
+
+@pytest.mark.parametrize("arch,filt", [("deliberative", "kalman"), ("reactive", "none"), ("lqr", "none")])
+def test_recording_some_trials_changes_no_result(arch, filt):
+    cfg = RunConfig(profile="physical", arch=arch, sensor="laser", filter=filt, max_time_s=200.0)
+    r0 = GRID_M[::2]
+    mask = np.zeros(len(r0), bool)
+    mask[[1, 5]] = True
+    ref = simulate(cfg, r0, seed=3, coast_jumps=False, fused=False)
+    some = simulate(cfg, r0, seed=3, record=mask)
+    _assert_same(ref, some)
+    assert set(np.unique(some.trajectory["trial_id"]).tolist()) == {1, 5}
+    alone = simulate(cfg, r0[[5]], seed=3, trial_ids=np.array([5]), record=True, coast_jumps=False, fused=False)
+    for col, vals in alone.trajectory.items():
+        np.testing.assert_array_equal(vals, some.trajectory[col][some.trajectory["trial_id"] == 5], err_msg=col)

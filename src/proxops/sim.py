@@ -692,16 +692,19 @@ def _velocity_check(navigator):
     return check if type(check) is getattr(navigation, "VelocityCheck", None) else False
 
 
-def coast(model: Model, state: State) -> State:
+def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
     """Advance every running trial whose controller is not due to the step it is due at (or its outcome).
 
     Between its controller's calls a trial only propagates (truth and navigation's mean) and has its
     diagnostics, capture, collision and time limit decided at each step: this runs those steps in one
     compiled loop per trial, with the same arithmetic in the same order as `step`, so the result is
     bit for bit that of calling `step` until the trial is due (`tests/test_coast.py`). Sensors and
-    controllers are untouched (they run only when due). Check `can_coast(model)` first.
+    controllers are untouched (they run only when due). Check `can_coast(model)` first. `only`: a
+    mask of the trials that may jump (the others are left as they are).
     """
     wait = (state.outcome == _RUNNING) & (state.next_due > state.step)
+    if only is not None:
+        wait &= only
     if not wait.any():
         return state
     prof, nav = model.profile, state.nav
@@ -821,12 +824,12 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     coast_jumps : bool
         Advance the trials whose controller is waiting in one compiled loop each (`coast`) instead of
         one `step` call per time step; the results are the same bits. Used where `can_coast` holds,
-        for batches that run the numba kernels (`proxops._jit`), and never while recording. False:
-        the per-step loop throughout (the reference the tests compare against).
+        for batches that run the numba kernels (`proxops._jit`), and for the trials not recorded.
+        False: the per-step loop throughout (the reference the tests compare against).
     fused : bool
         Run whole trials of the built-in models in one compiled loop each (`proxops._fused`) where
-        every part is built in, nothing is recorded and no parameter varies per trial; same
-        bits as the per-step loop (the reactive controller's weights: see `proxops._fused`).
+        every part is built in and no parameter varies per trial (the trials not recorded); the
+        same bits as the per-step loop.
     """
     from proxops.trajectory import Recorder
 
@@ -839,12 +842,17 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     pos = np.arange(n)  # each working row's index in the input batch
     record_mask = np.broadcast_to(np.asarray(record, bool), (n,))
     rec = Recorder(model) if record_mask.any() else None
-    jumps = coast_jumps and rec is None and _jit.wants_numba(n) and can_coast(model)
-    if fused and rec is None and _jit.wants_numba(n):
+    # the trials nothing records take the compiled routes; recorded ones step (the same bits either way)
+    jumps = coast_jumps and _jit.wants_numba(n) and can_coast(model)
+    if fused and _jit.wants_numba(n):
         from proxops import _fused
 
         if _fused.eligible(model, s):
-            s = _fused.run(model, s)
+            if rec is None:
+                s = _fused.run(model, s)
+            elif not record_mask.all():
+                free = np.flatnonzero(~record_mask)
+                s = s.put(free, _fused.run(model, s.take(free)))
     reported = -1
     while True:
         if s.outcome.any():  # store the finished trials' results, drop them from the working set
@@ -865,7 +873,7 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         if rec is not None:
             rec.add(s.telemetry, s.trial_id, record_mask[pos])
         if jumps:
-            s = coast(model, s)
+            s = coast(model, s, None if rec is None else ~record_mask[pos])
     if progress is not None:
         progress(model.max_steps, model.max_steps, 0)
     traj = None if rec is None else rec.columns()
