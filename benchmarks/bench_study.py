@@ -1,7 +1,7 @@
 """Study speed and memory: the paper study's wall time with 1 and 2 workers, the Dask overhead,
 and peak memory of a large study streamed in chunks.
 
-    python benchmarks/bench_study.py [--profile paper|physical] [--memory-trials 1000000]
+    python benchmarks/bench_study.py [--profile paper|physical] [--memory-trials 1000000] [--pool-only]
 """
 
 from __future__ import annotations
@@ -39,9 +39,14 @@ def main() -> None:
     ap.add_argument("--memory-trials", type=int, default=1_000_000)
     ap.add_argument("--skip-dask", action="store_true")
     ap.add_argument("--memory-only", action="store_true", help="run only the memory study (in a fresh process)")
+    ap.add_argument("--pool-only", action="store_true", help="time only the 2-worker process pool (no memory study)")
     a = ap.parse_args()
     spec = builtin("paper").with_profiles([a.profile])
     print(f"# paper study, profile {a.profile}: {spec.n_trials:,} trials, chunks of {spec.chunk_trials}")
+    if a.pool_only:
+        s = timed(spec, executors.ProcessExecutor(2))
+        print(f"process pool, 2 worker(s): {s:6.2f} s  ({spec.n_trials / s:,.0f} trials/s)", flush=True)
+        return
     for w in () if a.memory_only else (1, 2):
         ex = executors.InlineExecutor() if w == 1 else executors.ProcessExecutor(w)
         s = timed(spec, ex)
