@@ -84,6 +84,16 @@ def test_every_issue_named_parameter_is_listed_with_unit_and_meaning():
     assert "capture_l1_m" in paper and "capture_radius_m" not in paper  # each profile lists what its models have
 
 
+@pytest.mark.parametrize("profile", ["physical", "paper"])
+def test_the_params_table_prints_every_kind_of_value(profile):
+    """The table (not --json) prints numbers, flags and text values (a background name) alike; a number format on text once crashed it."""
+    res = cli.invoke(app, ["params", "--profile", profile, "--set", "camera_background=stars"], terminal_width=240)
+    assert res.exit_code == 0, res.output
+    row = next(line for line in res.output.splitlines() if "camera_background" in line)
+    assert "stars" in row
+    assert "true" in next(line for line in res.output.splitlines() if "camera_motion_blur" in line)
+
+
 def test_altitude_sets_the_mean_motion_of_that_circular_orbit():
     prof = profiles.PHYSICAL.with_params({"altitude_km": 500.0})
     assert prof.n_radps == pytest.approx(math.sqrt(MU_EARTH_M3PS2 / (6_378_137.0 + 500e3) ** 3), rel=1e-12)

@@ -179,11 +179,20 @@ def params_cmd(
         t.add_column(col, no_wrap=True)
     t.add_column("meaning", min_width=30)
     for r in rows:
-        t.add_row(r["name"], f"{r['value']:.6g}" if not isinstance(r["value"], bool) else str(r["value"]).lower(),
-                  r["unit"], r["range"], "yes" if r["per_trial"] else "", r["meaning"])
+        t.add_row(r["name"], _param_text(r["value"]), r["unit"], r["range"], "yes" if r["per_trial"] else "", r["meaning"])
     Console().print(t)
     Console().print(escape("Set them with `proxops run --set NAME=VALUE` or a [model] table in a study file; per-trial ones "
                            "can be dispersed in a study's [dispersions] table."), highlight=False)
+
+
+def _param_text(value) -> str:
+    """A parameter value as `proxops params` prints it: numbers to 6 significant digits, flags as true/false,
+    text (a background name, a file) as it is, an unset one as `-`."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, int | float):
+        return f"{value:.6g}"
+    return str(value) if value else "-"
 
 
 def _fail(message: str) -> None:
