@@ -165,9 +165,12 @@ def test_a_filter_with_per_step_prediction_is_not_jumped():
     _assert_same(simulate(cfg, GRID_M[:5], coast_jumps=False), simulate(cfg, GRID_M[:5]))
 
 
-@pytest.mark.parametrize("arch,filt", [("deliberative", "kalman"), ("reactive", "none"), ("lqr", "none")])
-def test_recording_some_trials_changes_no_result(arch, filt):
-    cfg = RunConfig(profile="physical", arch=arch, sensor="laser", filter=filt, max_time_s=200.0)
+@pytest.mark.parametrize("profile,arch,filt", [("physical", "deliberative", "kalman"), ("paper", "reactive", "none"),
+                                               ("physical", "reactive", "kalman"), ("physical", "lqr", "none")])
+def test_recording_some_trials_changes_no_result(profile, arch, filt):
+    """Recorded trials step (or, built in, record from the fused loop); the rest jump: nothing changes."""
+    cfg = RunConfig(profile=profile, arch=arch, sensor="laser", filter=filt, max_time_s=200.0,
+                    params=(("laser_dropout_prob", 0.2),))
     r0 = GRID_M[::2]
     mask = np.zeros(len(r0), bool)
     mask[[1, 5]] = True
@@ -175,6 +178,7 @@ def test_recording_some_trials_changes_no_result(arch, filt):
     some = simulate(cfg, r0, seed=3, record=mask)
     _assert_same(ref, some)
     assert set(np.unique(some.trajectory["trial_id"]).tolist()) == {1, 5}
+    assert (some.trajectory["dropout"] != "").any() and some.trajectory["fire"].any()
     alone = simulate(cfg, r0[[5]], seed=3, trial_ids=np.array([5]), record=True, coast_jumps=False, fused=False)
     for col, vals in alone.trajectory.items():
         np.testing.assert_array_equal(vals, some.trajectory[col][some.trajectory["trial_id"] == 5], err_msg=col)

@@ -73,8 +73,20 @@ def eligible(model, state) -> bool:
     return _kernel.numba_impl() is not None
 
 
-def run(model, state):
-    """Every running trial of `state` advanced to its outcome (a new State; check `eligible` first)."""
+RECORD_BYTES = 512 * 2**20
+"""The most memory `run` takes for the telemetry of recorded trials (more: record them step by step)."""
+
+
+def can_record(model, state, mask) -> bool:
+    """True where `run` can keep every step of the trials `mask` selects within `RECORD_BYTES`."""
+    return int(mask.sum()) * (model.max_steps - int(state.step.min()) + 1) * 21 * 8 <= RECORD_BYTES
+
+
+def run(model, state, record=None, recorder=None):
+    """Every running trial of `state` advanced to its outcome (a new State; check `eligible` first).
+
+    `record` (n,) bool: the trials whose every step goes to `recorder` (a `proxops.trajectory.Recorder`),
+    row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first)."""
     from proxops.sim import NEAR_PORT_M, State, _velocity_check
 
     prof, ctl, nav = model.profile, model.controller, state.nav
@@ -137,12 +149,23 @@ def run(model, state):
         vc = {"fix_dr_m": np.zeros((n, 3)), "fix_sigma_m": np.zeros((n, 3)), "fix_age": np.zeros(n, np.int64),
               "v_err_mps": np.zeros((n, 3)), "v_err_p": np.zeros((n, 3))}
         checkp = np.zeros(3)
+    slot = np.full(n, -1, np.int64)
+    if record is not None and record.any():
+        slot[record] = np.arange(int(record.sum()))
+        buf = np.empty((int(record.sum()), model.max_steps - int(state.step.min()) + 1, 21))
+    else:
+        buf = np.empty((0, 1, 21))
+    rows = np.zeros(buf.shape[0], np.int64)
     _kernel.numba_impl()(
         checkp, vc["fix_dr_m"], vc["fix_sigma_m"], vc["fix_age"], vc["v_err_mps"], vc["v_err_p"],
         idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
         outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
         state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
-        model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps))
+        model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
+        slot, buf, rows)
+    for i in np.flatnonzero(slot >= 0).tolist():
+        b = buf[slot[i], : rows[slot[i]]]
+        recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))
     new_nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior, "started": started, "blind": blind}
     if kalman:
         new_nav["p_m2"] = p_m2
@@ -154,6 +177,17 @@ def run(model, state):
         n_dropouts=drops, outcome=outcome, collision=collision, params=state.params, closest_m=closest,
         closest_step=closest_step, vmax_near_mps=vmax, n_cone_violations=n_cone,
     )
+
+
+class _Rows:
+    """A recorded trial's telemetry rows from the kernel's buffer, as `proxops.sim.Telemetry` names them."""
+
+    def __init__(self, b):
+        self.step, self.r_lvlh_m, self.v_lvlh_mps = b[:, 0].astype(np.int64), b[:, 1:4], b[:, 4:7]
+        self.est_r_lvlh_m, self.est_v_lvlh_mps, self.dv_lvlh_mps = b[:, 7:10], b[:, 10:13], b[:, 13:16]
+        self.mode, self.meas_lvlh_m, self.dropout = b[:, 16].astype(np.int8), b[:, 17:20], b[:, 20].astype(np.int8)
+        d = np.abs(self.dv_lvlh_mps)
+        self.fire = (d[:, 0] + d[:, 1]) + d[:, 2] > 0.0
 
 
 def _make_kernel():

@@ -162,7 +162,7 @@ def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.c
 def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
           n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
-          ctlp, holds, decide, flags, max_steps):  # pragma: no cover - compiled
+          ctlp, holds, decide, flags, max_steps, slot, buf, rows):  # pragma: no cover - compiled
     cone_cos, cone_range, near_m, capture_l1 = decide[0], decide[1], decide[2], decide[3]
     capture_radius, contact_max, keepout = decide[4], decide[5], decide[6]
     frozen, every_step, paper_capture = flags[0], flags[1], flags[2]
@@ -175,7 +175,8 @@ def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         while True:
-            if ki == nd:  # ---- the controller is due: sense, estimate, command, actuate, report
+            due = ki == nd
+            if due:  # ---- the controller is due: sense, estimate, command, actuate, report
                 # sensor
                 valid = True
                 if sens[0] == 0.0:
@@ -357,6 +358,22 @@ def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat
                     drops[i] += 1
                 mode[i] = md
                 nd = ki + max(hold, 1)
+            if slot[i] >= 0:  # a recorded trial: this step's telemetry row (`proxops.sim.Telemetry`)
+                j, row = slot[i], rows[slot[i]]
+                b = buf[j, row]
+                b[0] = ki
+                for a in range(3):
+                    b[1 + a], b[4 + a], b[7 + a], b[10 + a] = r[i, a], v[i, a], x[i, a], nv[i, a]
+                b[16] = mode[i]
+                if due:
+                    b[13], b[14], b[15] = dv0, dv1, dv2
+                    b[17], b[18], b[19] = z0, z1, z2
+                    b[20] = 0.0 if valid else 1.0
+                else:
+                    b[13] = b[14] = b[15] = 0.0
+                    b[17] = b[18] = b[19] = np.nan
+                    b[20] = 0.0
+                rows[j] = row + 1
             # ---- propagate the truth and navigation
             r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])

@@ -850,6 +850,8 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         if _fused.eligible(model, s):
             if rec is None:
                 s = _fused.run(model, s)
+            elif _fused.can_record(model, s, record_mask):
+                s = _fused.run(model, s, record_mask, rec)
             elif not record_mask.all():
                 free = np.flatnonzero(~record_mask)
                 s = s.put(free, _fused.run(model, s.take(free)))
