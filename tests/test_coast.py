@@ -182,3 +182,30 @@ def test_recording_some_trials_changes_no_result(profile, arch, filt):
     alone = simulate(cfg, r0[[5]], seed=3, trial_ids=np.array([5]), record=True, coast_jumps=False, fused=False)
     for col, vals in alone.trajectory.items():
         np.testing.assert_array_equal(vals, some.trajectory[col][some.trajectory["trial_id"] == 5], err_msg=col)
+
+
+def test_coasts_with_navigations_velocity_check():
+    """A sensor that asks for navigation's velocity check (the camera's, here given to a laser with dropouts, so
+    that trials coast blind): the check's dead-reckoned fix and the blind trials' corrected position, bit for bit."""
+    from proxops.gnc.navigation import Navigator, VelocityCheck
+
+    cfg = RunConfig(profile="physical", arch="deliberative", sensor="laser", params=(("laser_dropout_prob", 0.4),))
+    model = Model.build(cfg)
+    nav = Navigator(model.navigator.estimator, model.profile.n_radps, model.dt_s, VelocityCheck())
+    model = dataclasses.replace(model, navigator=nav)
+    assert can_coast(model)
+    s = init_state(model, GRID_M[::3], seed=6)
+    blind_jumps = 0
+    for _ in range(40):
+        s = step(model, s)
+        jump = coast(model, s)
+        blind_jumps += int((s.nav["blind"] & (jump.step > s.step + 1)).sum())
+        for i in range(len(s)):
+            ref = s.take(np.array([i]))
+            while ref.outcome[0] == 0 and ref.next_due[0] > ref.step[0]:
+                ref = step(model, ref)
+            a, b = _snapshot(ref), _snapshot(jump.take(np.array([i])))
+            for key in a:
+                np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key} of trial {i}")
+        s = jump
+    assert blind_jumps > 0 and (s.nav["v_err_mps"] != 0).any()

@@ -2,7 +2,8 @@
 
 Where every part of a configuration is one of proxops's own models with scalar settings
 (the deliberative or reactive controller; the exact or laser sensor; no filter or the
-per-axis Kalman filter; the paper or physical thrusters; the perfect or MEMS IMU), a
+per-axis Kalman filter; the paper or physical thrusters; the perfect or MEMS IMU;
+navigation without the camera's velocity check), a
 trial's steps are the same arithmetic for every trial, so `run` advances each trial
 from its state to its outcome in one numba loop instead of one `proxops.sim.step`
 call per time step: sense, estimate, command, actuate, report, propagate, diagnostics,
@@ -60,9 +61,7 @@ def eligible(model, state) -> bool:
         return False
     if model.navigator._predict is not None or model.navigator._burn is not None:
         return False
-    from proxops.sim import _velocity_check
-
-    if _velocity_check(model.navigator) is False:
+    if getattr(model.navigator, "check", None) is not None:  # navigation's velocity check (camera sensors)
         return False
     if not ((type(th) is PaperThruster and _scalars(th, ("min_speed_mps", "rel_error", "abs_error_mps", "max_speed_l1_mps")))
             or (type(th) is PhysicalThruster
@@ -87,7 +86,7 @@ def run(model, state, record=None, recorder=None):
 
     `record` (n,) bool: the trials whose every step goes to `recorder` (a `proxops.trajectory.Recorder`),
     row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first)."""
-    from proxops.sim import NEAR_PORT_M, State, _velocity_check
+    from proxops.sim import NEAR_PORT_M, State
 
     prof, ctl, nav = model.profile, model.controller, state.nav
     sensor, est, th, imu = model.sensor, model.navigator.estimator, prof.thruster, prof.imu
@@ -140,15 +139,6 @@ def run(model, state, record=None, recorder=None):
     decide = np.array([model.cone_cos, float(prof.approach_cone_range_m), NEAR_PORT_M, capture_l1,
                        float(prof.capture_radius_m), float(prof.contact_speed_max_mps), keepout])
     flags = np.array([prof.frozen_velocity, prof.capture_every_step, prof.capture_l1_m is not None], np.bool_)
-    check = _velocity_check(model.navigator)
-    if check is not None:
-        names = ("fix_dr_m", "fix_sigma_m", "fix_age", "v_err_mps", "v_err_p")
-        vc = {key: nav[key].copy() for key in names}
-        checkp = np.array([1.0, check.q_mps2, model.dt_s])
-    else:
-        vc = {"fix_dr_m": np.zeros((n, 3)), "fix_sigma_m": np.zeros((n, 3)), "fix_age": np.zeros(n, np.int64),
-              "v_err_mps": np.zeros((n, 3)), "v_err_p": np.zeros((n, 3))}
-        checkp = np.zeros(3)
     slot = np.full(n, -1, np.int64)
     if record is not None and record.any():
         slot[record] = np.arange(int(record.sum()))
@@ -157,7 +147,6 @@ def run(model, state, record=None, recorder=None):
         buf = np.empty((0, 1, 21))
     rows = np.zeros(buf.shape[0], np.int64)
     _kernel.numba_impl()(
-        checkp, vc["fix_dr_m"], vc["fix_sigma_m"], vc["fix_age"], vc["v_err_mps"], vc["v_err_p"],
         idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
         outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
         state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
@@ -169,8 +158,6 @@ def run(model, state, record=None, recorder=None):
     new_nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior, "started": started, "blind": blind}
     if kalman:
         new_nav["p_m2"] = p_m2
-    if check is not None:
-        new_nav.update(vc)
     return State(
         trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=new_nav, ctrl=state.ctrl, imu=state.imu,
         keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel1, fuel_l2_mps=fuel2, n_burns=burns,

@@ -159,7 +159,7 @@ def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.c
 
 
 @numba.njit(cache=True, nogil=True)
-def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
+def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
           n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
           ctlp, holds, decide, flags, max_steps, slot, buf, rows):  # pragma: no cover - compiled
@@ -192,24 +192,6 @@ def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat
                     if sens[4] > 0.0 and 0.5 * (sym(k_sensor[i], ki, 6) + 1.0) < sens[4]:
                         valid = False
                         z0 = z1 = z2 = np.nan
-                # navigation's velocity check: the error of the dead-reckoned velocity, from successive fixes
-                if checkp[0] != 0.0 and valid:
-                    seen = np.isfinite(fix_dr[i, 0]) and fix_age[i] > 0
-                    elapsed = max(fix_age[i], 1) * checkp[2]
-                    zs = (z0, z1, z2)
-                    ss = (s0, s1, s2)
-                    for a in range(3):
-                        sa = _nan_to_num(ss[a])
-                        ya = (_nan_to_num(zs[a]) - _nan_to_num(fix_dr[i, a])) if seen else 0.0
-                        ya = ya / elapsed
-                        fs = fix_sigma[i, a]
-                        ra = (fs * fs + sa * sa) / (elapsed * elapsed)
-                        pa = v_err_p[i, a]
-                        ka = pa / ((pa + ra) + 1e-300) if seen else 0.0
-                        v_err[i, a] = v_err[i, a] + ka * (ya - v_err[i, a])
-                        v_err_p[i, a] = (1.0 - ka) * pa
-                        fix_dr[i, a], fix_sigma[i, a] = zs[a], sa
-                    fix_age[i] = 0
                 # estimator
                 if estp[0] == 0.0:
                     if valid:
@@ -386,19 +368,6 @@ def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat
                 v0, v1, v2 = u0, u1, u2
             r0, r1, r2 = n0, n1, n2
             r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-            if checkp[0] != 0.0 and not frozen:  # the check's last fix, with the velocity before this step
-                w0, w1, w2 = nv[i, 0], nv[i, 1], nv[i, 2]
-                f0, f1, f2 = fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2]
-                g0, g1, g2 = _nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2)
-                h0 = (g0 * q[0, 0] + g1 * q[1, 0] + g2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
-                h1 = (g0 * q[0, 1] + g1 * q[1, 1] + g2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
-                h2 = (g0 * q[0, 2] + g1 * q[1, 2] + g2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
-                fix_dr[i, 0] = h0 if np.isfinite(f0) else np.nan
-                fix_dr[i, 1] = h1 if np.isfinite(f1) else np.nan
-                fix_dr[i, 2] = h2 if np.isfinite(f2) else np.nan
-                fix_age[i] += 1
-                for a in range(3):
-                    v_err_p[i, a] = v_err_p[i, a] + checkp[1]
             if not frozen or blind[i]:
                 if frozen or started[i]:
                     x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
@@ -413,11 +382,6 @@ def fused(checkp, fix_dr, fix_sigma, fix_age, v_err, v_err_p, idx, kind, ax, lat
                     e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
                     e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
                     nv[i, 0], nv[i, 1], nv[i, 2] = e0, e1, e2
-                if checkp[0] != 0.0 and not frozen and blind[i]:  # moved by the velocity error the fixes showed
-                    c0, c1, c2 = v_err[i, 0], v_err[i, 1], v_err[i, 2]
-                    m0 = m0 + ((0.0 * q[0, 0] + 0.0 * q[1, 0] + 0.0 * q[2, 0]) + (c0 * q[3, 0] + c1 * q[4, 0] + c2 * q[5, 0]))
-                    m1 = m1 + ((0.0 * q[0, 1] + 0.0 * q[1, 1] + 0.0 * q[2, 1]) + (c0 * q[3, 1] + c1 * q[4, 1] + c2 * q[5, 1]))
-                    m2 = m2 + ((0.0 * q[0, 2] + 0.0 * q[1, 2] + 0.0 * q[2, 2]) + (c0 * q[3, 2] + c1 * q[4, 2] + c2 * q[5, 2]))
                 if frozen or started[i]:
                     x[i, 0], x[i, 1], x[i, 2] = m0, m1, m2
                 else:
