@@ -242,7 +242,7 @@ def test_velocity_check_learns_the_imu_error_and_coasts_on_it():
     assert err["check"] < 5e-4, err
 
 
-# ---- the paper's camera rows (Tables II-III, IC (1270, 127, 94) cm): one trial each, the camera draws nothing
+# ---- the paper's camera rows (Tables II-III, IC (1270, 127, 94) cm): one trial each
 def _paper_row(arch: str, filt: str) -> dict:
     cfg = RunConfig(profile="paper", arch=arch, sensor="camera", filter=filt)
     res = simulate(cfg, np.array([[12.70, 1.27, 0.94]]), seed=7)
@@ -270,3 +270,56 @@ def test_velocity_check_only_where_fixes_can_show_it():
         assert (nav.check is not None) == checked, sensor
     nav = Model.build(RunConfig(profile="physical", arch="reactive", sensor="camera", filter="cw-kalman")).navigator
     assert nav.check is None  # the 6-state filter estimates the velocity from the fixes itself
+
+
+# ---- the image noise fitted to a logged trial (`proxops.truth.camera.calibrate`)
+def test_range_error_stats_by_hand():
+    from proxops.truth.camera.calibrate import range_error_stats
+    from proxops.units import IN_M
+
+    x_in = np.array([150.0, 150.0, 150.0, 250.0, 250.0, 450.0])
+    est_in = np.array([140.0, 144.0, 145.0, 250.0, 254.0, 0.0])  # steps of 4, 1, 105, 4, 254 in: a jump is > 2 in
+    st = range_error_stats(x_in * IN_M, est_in * IN_M, ((100.0, 200.0), (200.0, 300.0), (300.0, 400.0)))
+    np.testing.assert_allclose(st[0], [-7.0, np.std([-10.0, -6.0, -5.0]), 1 / 3], rtol=1e-12)
+    # 250 after 145: a jump; 254 after 250: a jump
+    np.testing.assert_allclose(st[1], [2.0, 2.0, 1.0], rtol=1e-12)
+    assert np.isnan(st[2]).all()  # no step in the band
+
+
+def test_read_log_names_the_file_and_columns(tmp_path):
+    from proxops.truth.camera.calibrate import read_log
+
+    bad = tmp_path / "log.csv"
+    bad.write_text("step_index,x_in\n0,1\n")
+    with pytest.raises(ValueError, match=r"log\.csv.*est_x_in"):
+        read_log(bad)
+    with pytest.raises(ValueError, match="none.csv"):
+        read_log(tmp_path / "none.csv")
+    good = tmp_path / "good.csv"
+    good.write_text("step_index,x_in,y_in,z_in,vx_in_s,vy_in_s,vz_in_s,est_x_in,est_y_in,est_z_in\n"
+                    "3,100,10,-5,-1,0,0,98,10,-5\n")
+    log = read_log(good)
+    np.testing.assert_allclose(log["r_m"], [[2.54, 0.254, -0.127]], rtol=1e-12)
+    np.testing.assert_allclose(log["est_r_m"][0, 0], 2.4892, rtol=1e-12)
+    assert log["step"].tolist() == [3]
+
+
+def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
+    # a "log" made by this camera + filter at one exposure, along a straight approach from 3.5 m;
+    # the fit must pick that exposure out of three an order of magnitude apart
+    from proxops import params
+    from proxops.truth.camera.calibrate import filtered_estimates, fit_exposure
+    from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S
+
+    k = 240
+    x = np.linspace(3.5, 0.6, k)
+    r = np.stack([x, 0.08 + 0.0 * x, -0.05 + 0.0 * x], axis=1)
+    v = np.tile([-(3.5 - 0.6) / (0.1 * k), 0.0, 0.0], (k, 1))
+    step = np.arange(k, dtype=np.int64)
+    true_exposure = 1e-4
+    p = params.apply(profiles.PAPER, {"camera_optics": True, "camera_exposure_s": true_exposure,
+                                      "camera_gain": REFERENCE_EXPOSURE_S / true_exposure})
+    est = filtered_estimates(p.sensor("camera"), p.estimator("kalman"), r, v, step, key=11)
+    log = {"step": step, "r_m": r, "v_mps": v, "est_r_m": est}
+    fit = fit_exposure(profiles.PAPER, log, [5e-3, 1e-4, 1e-5], key=12)  # other frames' noise than the log's
+    assert fit["exposure_s"] == true_exposure, fit["table"]
