@@ -36,6 +36,7 @@ class Collision(IntEnum):
     """Why a trial's outcome is COLLISION."""
 
     NONE = 0
+    """No collision (the trial did not collide)."""
     KEEPOUT = 1
     """It entered the target's keep-out sphere."""
     HARD_CONTACT = 2
@@ -43,6 +44,7 @@ class Collision(IntEnum):
 
 
 COLLISION_NAMES = {c.value: ("" if c is Collision.NONE else c.name.lower()) for c in Collision}
+"""`collision_reason` labels by `Collision` code: "", "keepout", "hard_contact"."""
 
 NEAR_PORT_M = 1.0
 """`max_speed_within_1m_mps` is the highest speed within this distance of the port."""
@@ -52,13 +54,19 @@ class Outcome(IntEnum):
     """How a trial ended."""
 
     RUNNING = 0
+    """Not finished yet."""
     DOCKED = 1
+    """Captured at the port within the profile's capture criteria."""
     COLLISION = 2
+    """Collided: see its `Collision` reason."""
     TIMEOUT = 3
+    """Reached the time limit without docking."""
     DIVERGED = 4
+    """The state became non-finite."""
 
 
 OUTCOME_NAMES = {o.value: o.name.lower() for o in Outcome if o is not Outcome.RUNNING}
+"""Outcome names by code (finished outcomes only): "docked", "collision", "timeout", "diverged"."""
 
 _RUNNING, _DOCKED, _COLLISION, _TIMEOUT, _DIVERGED = (int(o) for o in Outcome)  # plain ints for the hot loop
 
@@ -107,11 +115,17 @@ class RunConfig:
     """One cell of a study: which models run, and for how long."""
 
     profile: str = "physical"
+    """The model profile: "paper" or "physical" (`proxops.profiles`)."""
     arch: str = "deliberative"
+    """A registered controller's name (`proxops.gnc.controllers.available`)."""
     sensor: str = "exact"
+    """A registered sensor's name (`proxops.truth.sensors.SENSORS`)."""
     filter: str = "none"
+    """A registered estimator's name (`proxops.gnc.estimators.ESTIMATORS`)."""
     dt_s: float | None = None
+    """The time step, s (None: the profile's)."""
     max_time_s: float | None = None
+    """The time limit per trial, s (None: the profile's)."""
     approach: str = "rbar"
     """"rbar": the port faces +x (radial), as the authors' code ran the grid; "vbar": +y (along-track)."""
     camera_target: str | None = None
@@ -124,9 +138,11 @@ class RunConfig:
     """A Python file that registers the controller `arch` (`proxops.gnc.plugins`)."""
 
     def resolved_profile(self) -> profiles.Profile:
+        """The profile with this configuration's parameters, time step and approach applied."""
         return profiles.get(self.profile).with_params(dict(self.params)).with_dt(self.dt_s).with_approach(self.approach)
 
     def to_dict(self) -> dict:
+        """The configuration as a JSON-ready dict (parameters as {name: value})."""
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d["params"], d["arch_params"] = dict(self.params), dict(self.arch_params)
         return d
@@ -149,15 +165,38 @@ class Model:
     """
 
     cfg: RunConfig
+    """The configuration it was built from."""
     profile: profiles.Profile
+    """The resolved profile: every model constant, with the configuration's settings applied."""
     sensor: object
+    """The position sensor (``measure(r_lvlh_m, v_lvlh_mps, stream, step) -> MeasurementBatch``)."""
     navigator: Navigator
+    """Navigation: the estimator and the dead-reckoned velocity."""
     controller: object
+    """The controller (`proxops.gnc.controllers.Controller`)."""
     propagator: CWPropagator
+    """The truth propagator (the CW state transition over one step)."""
     max_steps: int
+    """The time limit in steps."""
 
     @classmethod
     def build(cls, cfg: RunConfig, *, sensor=None, controller=None) -> Model:
+        """Build every component of `cfg` once (loading its plugin file if it names one).
+
+        Parameters
+        ----------
+        cfg : RunConfig
+            The configuration.
+        sensor, controller : object, optional
+            Your own sensor or controller object instead of the ones `cfg` names.
+
+        Raises
+        ------
+        StepCapError
+            When the time limit over the time step is more than `MAX_STEPS` steps.
+        ValueError
+            When the controller's parameters are rejected by its parameter model.
+        """
         prof = cfg.resolved_profile()
         max_time = prof.max_time_s if cfg.max_time_s is None else cfg.max_time_s
         steps = max_time / prof.dt_s
@@ -183,6 +222,7 @@ class Model:
 
     @property
     def dt_s(self) -> float:
+        """The time step, s."""
         return self.profile.dt_s
 
     @cached_property
@@ -197,10 +237,12 @@ class Model:
 
     @cached_property
     def cone_cos(self) -> float:
+        """Cosine of the approach cone's half-angle (the cone-violation diagnostic)."""
         return math.cos(math.radians(self.profile.approach_cone_deg))
 
     @property
     def mode_names(self) -> tuple[str, ...]:
+        """The names of the controller's mode codes."""
         return controllers.mode_names(self.controller)
 
     def components(self, trial_params: dict[str, np.ndarray] | None = None) -> dict:
@@ -292,20 +334,35 @@ class State:
     """
 
     trial_id: np.ndarray
+    """(n,) int: each trial's id (as in a study's trials table)."""
     step: np.ndarray
+    """(n,) int: each trial's step count (time = step * dt)."""
     r_lvlh_m: np.ndarray
+    """(n, 3): true position relative to the CW origin, target LVLH frame, m."""
     v_lvlh_mps: np.ndarray
+    """(n, 3): true velocity, LVLH, m/s."""
     nav: dict[str, np.ndarray]
+    """Navigation's memory: the estimator's arrays (``x_m``, ``started``, ...) and the velocity ``v_mps``."""
     ctrl: dict[str, np.ndarray]
+    """The controller's per-trial memory (its ``init_memory``)."""
     imu: dict[str, np.ndarray]
+    """The IMU's per-trial constants (scale factor and bias)."""
     keys: dict[str, np.ndarray]
+    """Per-trial random keys by subsystem (sensor, thruster, IMU): every draw is a function of key, step and index."""
     next_due: np.ndarray
+    """(n,) int: the step at which each trial's controller is called next."""
     mode: np.ndarray
+    """(n,) int8: the controller's last mode code."""
     fuel_l1_mps: np.ndarray
+    """(n,): delta-v delivered so far, sum of per-axis |dv|, m/s."""
     fuel_l2_mps: np.ndarray
+    """(n,): delta-v delivered so far, sum of Euclidean |dv|, m/s."""
     n_burns: np.ndarray
+    """(n,) int: burns delivered so far."""
     n_dropouts: np.ndarray
+    """(n,) int: due measurements that did not arrive so far."""
     outcome: np.ndarray
+    """(n,) int8: the `Outcome` code (RUNNING until decided)."""
     collision: np.ndarray
     """`Collision` code of a trial whose outcome is COLLISION (0 otherwise)."""
     params: dict[str, np.ndarray]
@@ -313,11 +370,13 @@ class State:
     closest_m: np.ndarray
     """Closest approach to the docking port so far, m, and the step it happened at (`closest_step`)."""
     closest_step: np.ndarray
+    """(n,) int: the step of the closest approach."""
     vmax_near_mps: np.ndarray
     """Highest truth speed within `NEAR_PORT_M` of the port so far (0 until the first such step)."""
     n_cone_violations: np.ndarray
     """Steps taken within the profile's approach-cone range of the port but outside the cone."""
     telemetry: Telemetry | None = field(default=None, repr=False)
+    """What happened in the step that made this state (None for an initial state or a selection)."""
 
     def __len__(self) -> int:
         return self.trial_id.size
@@ -786,14 +845,21 @@ class TrialResults:
     """Outcome, metrics and final truth state per trial (arrays of length n_trials)."""
 
     trial_id: np.ndarray
+    """(n,) int: the trial ids."""
     outcome: np.ndarray
+    """(n,) int8: each trial's `Outcome` code."""
     collision: np.ndarray
     """`Collision` code per trial (0 unless the outcome is COLLISION)."""
     metrics: dict[str, np.ndarray]
+    """Each of `METRICS` by name, (n,) per trial, in SI units (the unit is in the name)."""
     r_final_lvlh_m: np.ndarray
+    """(n, 3): true position at the end of each trial, LVLH, m."""
     v_final_lvlh_mps: np.ndarray
+    """(n, 3): true velocity at the end of each trial, LVLH, m/s."""
     trajectory: dict[str, np.ndarray] | None = field(default=None, repr=False)
+    """With ``record``: every step of the recorded trials as columns (`proxops.trajectory.COLUMNS`); else None."""
     mode_names: tuple[str, ...] = ()
+    """The names of the controller's mode codes (the trajectory's ``mode`` column holds these names)."""
 
     def __len__(self) -> int:
         return self.trial_id.size

@@ -39,7 +39,7 @@ class CWKalman:
     the burn's duration, ``s ~ N(0, sigma_s^2)`` the scale-factor error, ``b ~ N(0, sigma_b^2)``
     the bias and ``w`` unit-variance white noise. The velocity error the report adds
     is ``dv_rep - dv = dv s + b tau + vrw sqrt(tau) w``; its variance per axis, with
-    ``dv`` and ``tau`` taken from the report (first order in the IMU errors), is::
+    ``dv`` and ``tau`` taken from the report (first order in the IMU errors), is:
 
         q_axis = (dv_axis sigma_s)^2 + (tau sigma_b)^2 + vrw^2 tau
 
@@ -85,6 +85,7 @@ class CWKalman:
     scale_error: float = 0.0
     thrust_accel_mps2: float = 0.0
     name: str = "cw-kalman"
+    """The estimator's name (`--filter cw-kalman`)."""
 
     @classmethod
     def for_profile(cls, profile) -> CWKalman:

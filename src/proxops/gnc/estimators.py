@@ -1,11 +1,11 @@
 """Position estimators: the paper's per-axis random-walk Kalman filter, pass-through, and the registry.
 
-An estimator is a frozen object with two pure batched methods::
+An estimator is a frozen object with two pure batched methods:
 
     init_memory(n_trials) -> dict[str, ndarray]
     update(memory, meas: MeasurementBatch) -> dict[str, ndarray]   # a new dict
 
-and, where it models the dynamics, two optional hooks the navigator calls::
+and, where it models the dynamics, two optional hooks the navigator calls:
 
     predict(memory) -> dict          # after each step's CW propagation of the mean
     burn(memory, dv_reported) -> dict  # after each reported burn is added to the velocity
@@ -55,8 +55,10 @@ class RandomWalkKalman:
     p0_m2: float = 1.0 * IN_M**2
     use_reported_sigma: bool = False
     name: str = "kalman"
+    """The estimator's name (`--filter kalman`)."""
 
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
+        """Fresh memory: position ``x_m`` (n, 3) m and variance ``p_m2`` (n, 3) m^2, NaN until the first fix."""
         return {
             "x_m": np.full((n_trials, 3), np.nan),
             "p_m2": np.full((n_trials, 3), np.nan),
@@ -116,11 +118,14 @@ class PassThrough:
     """
 
     name: str = "none"
+    """The estimator's name (`--filter none`)."""
 
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
+        """Fresh memory: position ``x_m`` (n, 3) m, NaN until the first fix."""
         return {"x_m": np.full((n_trials, 3), np.nan), "started": np.zeros(n_trials, bool)}
 
     def update(self, mem: dict, meas) -> dict:
+        """The latest valid measurement per trial, the previous estimate where it dropped out."""
         valid = meas.valid
         if valid.all():  # the common case: every trial measured
             return {**mem, "x_m": meas.r_lvlh_m, "started": valid}
@@ -130,7 +135,15 @@ class PassThrough:
 
 @dataclass(frozen=True)
 class EstimatorEntry:
-    """A registered estimator: its one-line meaning and ``build(profile) -> estimator``."""
+    """A registered estimator: its one-line meaning and ``build(profile) -> estimator``.
+
+    Attributes
+    ----------
+    summary : str
+        One line saying what the estimator is.
+    build : callable
+        ``build(profile) -> estimator`` for a `proxops.profiles.Profile` (its tuning).
+    """
 
     summary: str
     build: Callable

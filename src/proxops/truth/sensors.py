@@ -25,12 +25,19 @@ class Dropout(IntEnum):
     """Why a measurement is missing (0 = valid)."""
 
     NONE = 0
+    """A valid measurement."""
     RANDOM = 1
+    """Dropped at random (the laser's `dropout_prob`)."""
     NO_MARKERS = 2
+    """Camera: no marker found in the image."""
     WRONG_COUNT = 3
+    """Camera: not the five markers, or an ambiguous pattern."""
     OUT_OF_VIEW = 4
+    """Camera: a marker is outside the image."""
     TOO_CLOSE = 5
+    """Camera: the pattern no longer fits the image (the last ~17 cm), or the camera is behind the marker plane."""
     TOO_FAR = 6
+    """Camera: beyond its maximum range."""
     SUN_GLARE = 7
     """The camera's lights-off frame is saturated (sunlight in or near the field): nothing can be differenced."""
 
@@ -41,11 +48,15 @@ class MeasurementBatch:
 
     Attributes
     ----------
-    r_lvlh_m : (n_trials, 3) measured position (NaN where invalid).
-    valid : (n_trials,) bool.
-    sigma_m : (n_trials, 3) the sensor's stated 1-sigma noise per axis, computed from the
-        measurement itself (never from the truth): estimators may weigh by it.
-    reason : (n_trials,) int8 `Dropout` code, 0 where valid.
+    r_lvlh_m : (n_trials, 3) float
+        Measured position relative to the CW origin, target LVLH frame, m (NaN where invalid).
+    valid : (n_trials,) bool
+        Whether each trial got a measurement.
+    sigma_m : (n_trials, 3) float
+        The sensor's stated 1-sigma noise per axis, m, computed from the measurement itself
+        (never from the truth): estimators may weigh by it.
+    reason : (n_trials,) int8
+        `Dropout` code, 0 where valid.
     sigma_rel : (n_trials, 3) or None
         Where the noise has a part proportional to the position: its relative 1-sigma per
         axis, so that ``sigma_m^2 = sigma_abs^2 + (sigma_rel * r_lvlh_m)^2``. Evaluated at
@@ -72,8 +83,21 @@ class Sensor(Protocol):
     """A position sensor: ``measure(r_lvlh_m, v_lvlh_mps, stream, step) -> MeasurementBatch``."""
 
     name: str
+    """The sensor's name (as registered)."""
 
-    def measure(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, stream: Stream, step: int) -> MeasurementBatch: ...
+    def measure(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, stream: Stream, step: int) -> MeasurementBatch:
+        """Measure the due trials' true positions.
+
+        Parameters
+        ----------
+        r_lvlh_m, v_lvlh_mps : (n, 3) float
+            True position (m) and velocity (m/s) of the due trials, target LVLH frame.
+        stream : Stream
+            The trials' random streams (a draw is a function of key, step and index).
+        step : int
+            The step number, which keys the draws.
+        """
+        ...
 
 
 def _batch(r: np.ndarray, sigma: np.ndarray, dropped: np.ndarray | None = None, reason: int = Dropout.RANDOM,
@@ -90,8 +114,10 @@ class ExactSensor:
     """Perfect position knowledge: no error, no dropouts (the paper's "exact laser")."""
 
     name: str = "exact"
+    """The sensor's name."""
 
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        """The true positions, with zero stated noise (see `Sensor.measure`)."""
         return _batch(r_lvlh_m.copy(), np.zeros_like(r_lvlh_m))
 
 
@@ -106,9 +132,13 @@ class LaserSensor:
     """
 
     abs_error_m: float = 0.1 * IN_M
+    """Half-width of the additive uniform error, m (the paper's 0.1 in)."""
     rel_error: float = 0.1
+    """Half-width of the multiplicative uniform error, a fraction (the paper's 10 %)."""
     dropout_prob: float = 0.0
+    """Probability that a measurement drops out, per measurement."""
     name: str = "laser"
+    """The sensor's name."""
 
     @classmethod
     def from_paper_error(cls, error: float, dropout_prob: float = 0.0) -> LaserSensor:
@@ -116,6 +146,7 @@ class LaserSensor:
         return cls(abs_error_m=error * IN_M, rel_error=error, dropout_prob=dropout_prob)
 
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        """Noisy positions, m, each with its stated sigma from the measured value (see `Sensor.measure`)."""
         u = stream.symmetric(step, 7)
         r = (r_lvlh_m + self.abs_error_m * u[:, :3]) * (1.0 + self.rel_error * u[:, 3:6])
         # variance of the product of the two uniform steps, to first order, stated from what the
@@ -172,13 +203,16 @@ class FusedSensor:
     Attributes
     ----------
     sensors : tuple of Sensor
+        The sensors, in the order of the batch's `parts`.
     name : str
+        The fused sensor's name.
     """
 
     sensors: tuple
     name: str = "fused"
 
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        """Every sensor's batch, fused (see `Sensor.measure` and `fuse_batches`)."""
         return fuse_batches(tuple(s.measure(r_lvlh_m, v_lvlh_mps, stream, step) for s in self.sensors))
 
 
@@ -188,6 +222,13 @@ class SensorEntry:
 
     ``build(profile, camera_target)`` returns the sensor for a `proxops.profiles.Profile`
     (camera sensors render `camera_target`, a model file, or the default target).
+
+    Attributes
+    ----------
+    summary : str
+        One line saying what the sensor is (listed by the CLI's help and the docs).
+    build : callable
+        ``build(profile, camera_target=None) -> Sensor``.
     """
 
     summary: str

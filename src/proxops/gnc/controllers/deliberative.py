@@ -38,10 +38,13 @@ class DeliberativeParams:
     """Mode thresholds on distance to the CW origin and burn times per mode (paper VI-A2)."""
 
     final_approach_m: float = 50 * IN_M
+    """Final approach at or inside this estimated distance from the CW origin, m (the paper's 50 in)."""
     closing_m: float = 500 * IN_M
+    """Closing at or inside this distance, homing beyond, m (the paper's 500 in)."""
     burn_time_s: tuple[float, float, float] = (5.0, 1.0, 0.2)  # homing, closing, final approach
+    """Burn (planning) time per mode, s: homing, closing, final approach."""
     plan_from_fix: bool = False
-    """Paper profile: solve from the exact planning fix (SPEC.md), the sensed state only picks the mode."""
+    """Paper profile: solve from the exact planning fix (the paper's reading), the sensed state only picks the mode."""
     paper_step_count: bool = False
     """Paper profile: a burn lasts as many steps as the float loop takes; else round(T / dt)."""
     approach_speed_mps: float | None = None

@@ -24,10 +24,16 @@ BEHAVIOURS = ("move closer", "don't hit", "station keeping", "stay on orbit", "s
 
 @dataclass(frozen=True)
 class ReactiveParams:
+    """The behaviours' weights (paper section VI-B, lengths in inches as the paper's equations take them)."""
+
     a: float = 39.0 / 40.0  # eq. (6) base
+    """Base A of "don't hit"'s weight A^d, eq. (6) (dimensionless, in (0, 1))."""
     b: float = 10.0  # eq. (7) amplitude
+    """Amplitude B of "station keeping"'s Gaussian weight, eq. (7) (dimensionless)."""
     sigma_in: float = 2.0  # eq. (7) width
+    """Width sigma of that Gaussian, in."""
     unit_speed_mps: float = 1.0 * IN_M
+    """The speed each behaviour proposes along its axis, m/s (the paper's 1 in/s)."""
     gaussian_as_coded: bool = False
     """Paper profile: the authors' ``exp(-d^2 / 2 * sigma^2)`` (= exp(-2 d^2) for sigma = 2)
     instead of eq. (7)'s ``exp(-d^2 / (2 sigma^2))``."""
