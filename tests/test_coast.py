@@ -12,6 +12,7 @@ import itertools
 import numpy as np
 import pytest
 
+from proxops import sim
 from proxops.gnc.records import Command
 from proxops.paper_data import GRID_X_CM, GRID_Y_CM, GRID_Z_CM
 from proxops.sim import Collision, Model, Outcome, RunConfig, can_coast, coast, init_state, simulate, step
@@ -44,12 +45,16 @@ def _grid(approach):
 @pytest.mark.parametrize("profile,sensor,filt", [("paper", "exact", "none"), ("paper", "laser", "kalman"),
                                                  ("physical", "exact", "none"), ("physical", "laser", "kalman"),
                                                  ("physical", "laser", "none")])
-def test_every_grid_cell_same_with_and_without_coast_jumps(profile, sensor, filt, approach):
+def test_every_grid_cell_same_with_and_without_coast_jumps(profile, sensor, filt, approach, monkeypatch):
     cfg = RunConfig(profile=profile, arch="deliberative", sensor=sensor, filter=filt, approach=approach)
     assert can_coast(Model.build(cfg))
     r0 = np.repeat(_grid(approach), 3, axis=0)
-    ref = simulate(cfg, r0, seed=11, coast_jumps=False)
-    fast = simulate(cfg, r0, seed=11)
+    # fused=False on both sides: these configurations would otherwise run as fused whole trials and never coast
+    ref = simulate(cfg, r0, seed=11, coast_jumps=False, fused=False)
+    calls = []
+    monkeypatch.setattr(sim, "coast", lambda *a, **k: calls.append(1) or coast(*a, **k))
+    fast = simulate(cfg, r0, seed=11, fused=False)
+    assert len(calls) > 10  # the jumps did run
     _assert_same(ref, fast)
     assert (ref.outcome == Outcome.DOCKED).mean() > 0.5  # the comparison covers whole approaches
 
