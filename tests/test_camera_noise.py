@@ -255,9 +255,13 @@ def test_simulated_camera_trials_do_not_depend_on_their_batch(gl):
             np.testing.assert_array_equal(one.trajectory[col], both.trajectory[col][both.trajectory["trial_id"] == tid])
 
 
-def test_the_physical_profile_forms_images_and_the_paper_profile_does_not():
-    assert profiles.PHYSICAL.sensor("camera").options.optics.enabled
-    assert not profiles.PAPER.sensor("camera").options.optics.enabled
+def test_both_profiles_form_images_the_paper_profile_at_its_fitted_exposure():
+    from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S
+
+    assert profiles.PHYSICAL.sensor("camera").options.optics == Optics(enabled=True)
+    o = profiles.PAPER.sensor("camera").options.optics
+    assert o.enabled and o.exposure_s == profiles.PAPER_CAMERA_EXPOSURE_S < REFERENCE_EXPOSURE_S
+    assert o.gain * o.exposure_s == pytest.approx(REFERENCE_EXPOSURE_S, rel=1e-12)  # the same brightness
 
 
 # ---- the stated covariance

@@ -10,7 +10,7 @@ from dataclasses import dataclass, field, replace
 from proxops.cw import mean_motion
 from proxops.gnc.controllers import deliberative, reactive
 from proxops.gnc.estimators import ESTIMATORS, RandomWalkKalman
-from proxops.truth.camera.optics import Optics
+from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S, Optics
 from proxops.truth.imu import MemsIMU, PerfectIMU
 from proxops.truth.sensors import SENSORS, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster, Thruster
@@ -88,6 +88,10 @@ PORT_RBAR_M = (5.0 * IN_M, 0.0, 0.0)
 
 APPROACH_PORTS_M = {"rbar": PORT_RBAR_M, "vbar": (0.0, 5.0 * IN_M, 0.0)}
 
+PAPER_CAMERA_EXPOSURE_S = 3e-4
+"""The paper profile's camera exposure (its gain keeps the 5 ms reference's brightness): the best fit of the
+image noise to the authors' published reactive camera+Kalman log (docs/camera.md)."""
+
 PAPER = Profile(
     name="paper",
     n_radps=0.0011596575,
@@ -100,6 +104,10 @@ PAPER = Profile(
     capture_l1_m=0.5 * IN_M,
     camera_pipeline="camera-circles",  # the authors' pipeline, with its truth-leaking fallback
     camera_circles=(("fallback", True),),
+    # image noise fitted to the authors' published camera+Kalman log (`proxops.truth.camera.calibrate.fit_exposure`):
+    # 0.3 ms at gain 16.7: the 5 ms reference's brightness with 4.1 times its relative shot noise
+    camera=(("optics", Optics(enabled=True, exposure_s=PAPER_CAMERA_EXPOSURE_S,
+                              gain=REFERENCE_EXPOSURE_S / PAPER_CAMERA_EXPOSURE_S)),),
 )
 
 PAPER_TARGET_SMA_M = 6_667_445.0
