@@ -214,3 +214,26 @@ def test_coasts_with_navigations_velocity_check():
                 np.testing.assert_array_equal(a[key], b[key], err_msg=f"{key} of trial {i}")
         s = jump
     assert blind_jumps > 0 and (s.nav["v_err_mps"] != 0).any()
+
+
+def test_the_paper_profiles_frozen_velocity_takes_no_velocity_check():
+    """Its blind trials coast on the frozen-velocity model, which never propagates the check: attaching it
+    would cost every step and do nothing."""
+    physical = Model.build(RunConfig(profile="physical", arch="reactive", sensor="camera-centroids")).navigator
+    paper = Model.build(RunConfig(profile="paper", arch="reactive", sensor="camera-centroids")).navigator
+    assert physical.check is not None and paper.check is None
+
+
+def test_the_velocity_checks_variance_grows_per_second_not_per_step():
+    from proxops.cw import stm
+    from proxops.gnc.navigation import VelocityCheck
+
+    check = VelocityCheck()
+    grown = {}
+    for dt_s in (0.1, 1.0):
+        mem = {**check.init_memory(1), "v_mps": np.zeros((1, 3))}
+        for _ in range(round(10.0 / dt_s)):  # ten seconds
+            mem = check.propagate(mem, stm(0.0011, dt_s).T.copy(), dt_s)
+        grown[dt_s] = mem["v_err_p"][0, 0] - check.p0_m2ps2
+    assert grown[0.1] == pytest.approx(10.0 * check.q_m2ps3, rel=1e-9)
+    assert grown[1.0] == pytest.approx(grown[0.1], rel=1e-9)

@@ -214,7 +214,7 @@ class Model:
             cfg=cfg,
             profile=prof,
             sensor=sensor,
-            navigator=Navigator.for_sensor(prof.estimator(cfg.filter), prof.n_radps, prof.dt_s, sensor),
+            navigator=Navigator.for_sensor(prof.estimator(cfg.filter), prof.n_radps, prof.dt_s, sensor, prof.frozen_velocity),
             controller=controllers.make(cfg.arch, ctx) if controller is None else controller,
             propagator=CWPropagator(prof.n_radps, prof.dt_s, prof.frozen_velocity),
             max_steps=int(round(max_time / prof.dt_s)),
@@ -777,7 +777,7 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
     check = _velocity_check(model.navigator)
     if check is not None:  # its last fix dead-reckoned each step, the blind trials' position corrected by its error
         fix_dr, fix_age, v_err_p = nav["fix_dr_m"].copy(), nav["fix_age"].copy(), nav["v_err_p"].copy()
-        v_err, q_check = nav["v_err_mps"], float(check.q_mps2)
+        v_err, q_check = nav["v_err_mps"], float(check.q_m2ps3 * model.navigator.dt_s)
     else:
         fix_dr, fix_age, v_err_p, v_err, q_check = np.zeros((n := len(state), 3)), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), 0.0
     _coast_kernel.numba_impl()(

@@ -19,28 +19,29 @@ class VelocityCheck:
     (``fix_dr_m``); at the next, ``(z - fix_dr) / elapsed`` measures the velocity error with
     variance ``(s_prev^2 + s^2) / elapsed^2`` from the sensors' stated sigmas, or the running
     mean square of the innovations where that is larger. A per-axis
-    scalar Kalman filter with a random-walk model (``q`` per step: the IMU's velocity
-    random walk and bias) averages those into ``v_err_mps`` (held between fixes: over a
+    scalar Kalman filter with a random-walk model (``q_m2ps3`` per second, of the order of a MEMS
+    IMU's velocity random walk and bias) averages those into ``v_err_mps`` (held between fixes: over a
     blind spell of tens of seconds the CW coupling changes it by a few per cent). Navigation uses it only to
     dead-reckon a blind trial's position; the velocity controllers see stays the IMU's.
 
     Attributes
     ----------
-    q_mps2 : float
-        Growth of the velocity error's variance per step, (m/s)^2.
-    p0_mps2 : float
+    q_m2ps3 : float
+        Growth of the velocity error's variance per second, (m/s)^2/s (a tuning value: a random walk
+        of 6.3 um/s per root second).
+    p0_m2ps2 : float
         Initial variance of the velocity error, (m/s)^2.
     """
 
-    q_mps2: float = (2e-6) ** 2
-    p0_mps2: float = (1e-3) ** 2
+    q_m2ps3: float = 4e-11
+    p0_m2ps2: float = (1e-3) ** 2
     innovation_gain: float = 0.05
     """Weight of each new squared innovation in the running mean (``v_err_s2``) that floors the variance."""
 
     def init_memory(self, n: int) -> dict[str, np.ndarray]:
         return {
             "fix_dr_m": np.full((n, 3), np.nan), "fix_sigma_m": np.zeros((n, 3)), "fix_age": np.zeros(n, np.int64),
-            "v_err_mps": np.zeros((n, 3)), "v_err_p": np.full((n, 3), self.p0_mps2), "v_err_s2": np.zeros((n, 3)),
+            "v_err_mps": np.zeros((n, 3)), "v_err_p": np.full((n, 3), self.p0_m2ps2), "v_err_s2": np.zeros((n, 3)),
         }
 
     def update(self, mem: dict, meas, dt_s: float) -> dict:
@@ -68,11 +69,11 @@ class VelocityCheck:
             "fix_age": np.where(valid, 0, mem["fix_age"]),
         }
 
-    def propagate(self, mem: dict, phi_t: np.ndarray) -> dict:
+    def propagate(self, mem: dict, phi_t: np.ndarray, dt_s: float) -> dict:
         """One dt: the last fix dead-reckoned with the navigator's velocity; the error's variance grows."""
         r_new, _ = cw6(np.nan_to_num(mem["fix_dr_m"]), mem["v_mps"], phi_t)
         return {**mem, "fix_dr_m": np.where(np.isfinite(mem["fix_dr_m"]), r_new, np.nan),
-                "fix_age": mem["fix_age"] + 1, "v_err_p": mem["v_err_p"] + self.q_mps2}
+                "fix_age": mem["fix_age"] + 1, "v_err_p": mem["v_err_p"] + self.q_m2ps3 * dt_s}
 
 
 _DEFAULT_CHECK = VelocityCheck()
@@ -125,11 +126,13 @@ class Navigator:
         self.check = check if self._predict is None else None
 
     @classmethod
-    def for_sensor(cls, estimator, n_radps: float, dt_s: float, sensor) -> Navigator:
+    def for_sensor(cls, estimator, n_radps: float, dt_s: float, sensor, frozen_velocity: bool = False) -> Navigator:
         """The navigator for `sensor`: with the velocity check where the sensor asks for it
         (``sensor.velocity_check``: blind near the port, fixes consistent from frame to frame, as the
-        centroid camera's), without it elsewhere (it costs every step)."""
-        return cls(estimator, n_radps, dt_s, _DEFAULT_CHECK if getattr(sensor, "velocity_check", False) else None)
+        centroid camera's), without it elsewhere (it costs every step) and under the `paper` profile's
+        frozen-velocity model (`frozen_velocity`), whose blind trials `coast` without it."""
+        wanted = getattr(sensor, "velocity_check", False) and not frozen_velocity
+        return cls(estimator, n_radps, dt_s, _DEFAULT_CHECK if wanted else None)
 
     def init_memory(self, r0_lvlh_m: np.ndarray, v0_lvlh_mps: np.ndarray) -> dict[str, np.ndarray]:
         mem = self.estimator.init_memory(v0_lvlh_mps.shape[0])
@@ -180,7 +183,7 @@ class Navigator:
 
     def _propagate_mean(self, mem: dict) -> dict:
         if self.check is not None:
-            mem = self.check.propagate(mem, self._phi_t)
+            mem = self.check.propagate(mem, self._phi_t, self.dt_s)
         if mem["started"].all():  # the common case: every trial has its fix (no prior to carry)
             r_new, v_new = cw6(mem["x_m"], mem["v_mps"], self._phi_t)
             return self._blind_position({**mem, "v_mps": v_new, "x_m": r_new}, mem)
