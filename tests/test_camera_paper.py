@@ -255,10 +255,28 @@ def test_deliberative_camera_rows(circles, filt, paper_fuel_cm_s):
     assert abs(_paper_row("deliberative", filt)["fuel_l1_mps"] - paper_fuel_cm_s) < 0.1
 
 
+def _reactive_fuel_cm_s(sensor: str, filt: str) -> float:
+    res = simulate(RunConfig(profile="paper", arch="reactive", sensor=sensor, filter=filt),
+                   np.array([[12.70, 1.27, 0.94]]), seed=7)
+    return float(res.metrics["fuel_l1_mps"][0]) / CM_M
+
+
 def test_reactive_camera_kalman_row(circles):
     row = _paper_row("reactive", "kalman")
     assert 26.44 / 2 < row["fuel_l1_mps"] < 26.44 * 2  # Table III: 26.44 cm/s
     assert row["contact_speed_l1_mps"] < 1.0  # Table III: 0.70 cm/s; exact 0.15
+    # Table III's order at the filtered end: laser+Kalman > camera+Kalman > exact
+    assert _reactive_fuel_cm_s("laser", "kalman") > row["fuel_l1_mps"] > _reactive_fuel_cm_s("exact", "none")
+
+
+def test_reactive_camera_row_has_the_papers_fuel_and_order(circles):
+    # the image noise fitted to the authors' log is what makes the reactive camera row: noise-free
+    # frames give 30 cm/s, under half the paper's 116.65
+    row = _paper_row("reactive", "none")
+    assert 116.65 / 2 < row["fuel_l1_mps"] < 116.65 * 2  # Table III: 116.65 cm/s
+    assert row["contact_speed_l1_mps"] < 1.0  # Table III: 0.16 cm/s
+    # Table III's order: laser > camera > laser+Kalman
+    assert _reactive_fuel_cm_s("laser", "none") > row["fuel_l1_mps"] > _reactive_fuel_cm_s("laser", "kalman")
 
 
 def test_velocity_check_only_where_fixes_can_show_it():
