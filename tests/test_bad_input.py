@@ -182,3 +182,14 @@ def test_a_study_that_runs_out_of_disk_exits_2_and_keeps_its_chunks(tmp_path):
     assert proc.returncode == 2, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr and "cannot write" in proc.stderr
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+
+
+def test_a_camera_sweep_too_sparse_to_fit_exits_2_and_writes_nothing(tmp_path):
+    """With the markers in view at two ranges only, the covariance model cannot be fitted: exit 2, no folder."""
+    pytest.importorskip("moderngl")
+    out, fit = tmp_path / "errors", tmp_path / "fit.json"
+    res = cli.invoke(app, ["camera-errors", "--out", str(out), "--fit", str(fit), "--draws", "1",
+                           "--set", "camera_max_range_m=0.35"])
+    assert res.exit_code == 2 and "--fit" in res.output and "need at least 4" in res.output, res.output
+    _one_paragraph(res.output)
+    assert not out.exists() and not fit.exists()

@@ -500,6 +500,8 @@ def camera_errors_cmd(
         paths = camera_errors(out, profile=prof, draws=draws, fit=fit, command=command)
     except RuntimeError as e:  # no EGL context on this machine
         _fail(str(e))
+    except ValueError as e:  # a sweep the covariance model cannot be fitted to (too few ranges in view)
+        _fail(f"--fit: {e}")
     err.print(f"wrote {', '.join(str(paths[k]) for k in ('png', 'csv', 'fit') if k in paths)}")
 
 

@@ -122,8 +122,16 @@ def camera_errors(
 
     prof = profiles.PHYSICAL if profile is None else profile
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     sw = sweeps(prof, ranges_m, lateral_deg, pipelines, draws, seed, camera_target)
+    if fit is not None:  # fitted before anything is written: a sweep too sparse to fit writes nothing
+        key = ("camera-centroids", True)
+        if key not in sw:
+            raise ValueError("the covariance fit needs the camera-centroids pipeline in the sweep")
+        s = sw[key]
+        settings = {"profile": prof.name, "lateral_deg": [float(a) for a in lateral_deg], "draws": int(draws),
+                    "seed": int(seed)}
+        models = {est: fit_covariance(s["ranges_m"], rms_by_range(s, k), command=command, settings=settings)
+                  for est, k in (("size+offset", "r_est_m"), ("pnp", "r_pnp_m"))}
     panels = []
     for name in pipelines:
         panels.append((name, "r_est_m", name + (": size + offset" if name == "camera-centroids" else "")))
@@ -143,7 +151,7 @@ def camera_errors(
             from proxops.truth.camera.covariance import packaged
 
             zz = np.geomspace(s["ranges_m"].min(), s["ranges_m"].max(), 60)
-            sig = packaged().sigma(zz)
+            sig = dict(prof.camera).get("sigma_scale", 1.0) * packaged().sigma(zz)  # as the profile's sensor states it
             ax.plot(zz, 100 * sig[:, 0], "-", lw=0.8, color="k", label="stated sigma, range (x)")
             ax.plot(zz, 100 * np.hypot(sig[:, 1], sig[:, 2]), ":", lw=1.0, color="k", label="stated sigma, lateral")
             ax.legend(fontsize=7)
@@ -157,6 +165,7 @@ def camera_errors(
     fig.suptitle(f"camera estimate error against range ({prof.name} profile; {draws} noisy frames per pose, "
                  f"off-axis {', '.join(f'{a:g}' for a in lateral_deg)} deg)", fontsize=10)
     fig.tight_layout()
+    out.mkdir(parents=True, exist_ok=True)
     png = out / "camera_errors.png"
     fig.savefig(png, dpi=110)
     plt.close(fig)
@@ -174,14 +183,6 @@ def camera_errors(
     csv.write_text("\n".join(rows) + "\n")
     paths = {"png": png, "csv": csv}
     if fit is not None:
-        key = ("camera-centroids", True)
-        if key not in sw:
-            raise ValueError("the covariance fit needs the camera-centroids pipeline in the sweep")
-        s = sw[key]
-        settings = {"profile": prof.name, "lateral_deg": [float(a) for a in lateral_deg], "draws": int(draws),
-                    "seed": int(seed)}
-        models = {est: fit_covariance(s["ranges_m"], rms_by_range(s, k), command=command, settings=settings)
-                  for est, k in (("size+offset", "r_est_m"), ("pnp", "r_pnp_m"))}
         fit = Path(fit)
         fit.write_text(json.dumps(file_json(models, command), indent=1) + "\n")
         paths["fit"] = fit
