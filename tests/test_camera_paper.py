@@ -302,6 +302,13 @@ def test_range_error_stats_by_hand():
     # 250 after 145: a jump; 254 after 250: a jump
     np.testing.assert_allclose(st[1], [2.0, 2.0, 1.0], rtol=1e-12)
     assert np.isnan(st[2]).all()  # no step in the band
+    from proxops.truth.camera.calibrate import stats_misfit
+
+    log = np.array([[-7.0, 10.0, 0.5], [2.0, 2.0, 0.0], [np.nan] * 3])  # a log that never reached the third band
+    sim = np.array([[-2.0, 5.0, 0.25], [2.0, 2.0, 0.0], [1.0, 1.0, 1.0]])
+    # first band: ((5/10)^2 + (5/10)^2 + (0.25/0.5)^2); second: 0; the third left out
+    assert stats_misfit(sim, log) == pytest.approx(0.75 / 2, rel=1e-12)
+    assert stats_misfit(np.full((3, 3), np.nan), log) == pytest.approx(1e6, rel=1e-12)
 
 
 def test_read_log_names_the_file_and_columns(tmp_path):

@@ -151,7 +151,12 @@ def range_error_stats(true_x_m, est_x_m, bands_in=LOG_BANDS_IN) -> np.ndarray:
 def stats_misfit(sim: np.ndarray, log: np.ndarray) -> float:
     """How far simulated error statistics are from the logged ones: the mean over bands of the squared
     bias and spread differences in units of the log's spread (at least 5 in), plus the squared jump-rate
-    difference in units of the log's rate (at least 0.05)."""
+    difference in units of the log's rate (at least 0.05). Bands the log does not reach are left out; a band
+    the log reaches and the simulation does not counts 1e6."""
+    seen = np.isfinite(log).all(axis=1)
+    if not seen.any():
+        raise ValueError("the log has no step in any band of range")
+    sim, log = sim[seen], log[seen]
     s = np.maximum(log[:, 1], 5.0)
     j = np.maximum(log[:, 2], 0.05)
     terms = ((sim[:, 0] - log[:, 0]) / s) ** 2 + ((sim[:, 1] - log[:, 1]) / s) ** 2 + ((sim[:, 2] - log[:, 2]) / j) ** 2
