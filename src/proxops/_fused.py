@@ -17,7 +17,7 @@ Equality with the step loop (`tests/test_kernels.py`):
   step loop computes with the C library's routines wherever numba runs
   (`proxops._rows.pow_exp`), as this loop does. With ``PROXOPS_NUMBA=0`` numpy's own
   vectorised routines differ from those by at most 1 ulp on a few per cent of
-  arguments, and a reactive trial then agrees to about 1e-12 relative, not to the bit.
+  arguments, and a reactive trial then agrees to 1e-9 relative (tested), not to the bit.
 
 Either way a trial gives the same bits alone, in any batch, chunk or worker.
 """

@@ -117,10 +117,6 @@ def numba_module():
     return _numba or None
 
 
-def numba_loaded() -> bool:
-    return bool(_numba)
-
-
 def _use_numpy(n_trials: int) -> bool:
     """The module doc's rule: True where a batch of `n_trials` runs the numpy path (counting small calls)."""
     global _small_calls

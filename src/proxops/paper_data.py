@@ -1,4 +1,4 @@
-"""The paper's published numbers (Karasinski, Lorenzen, Stich), as SPEC.md lists them.
+"""The paper's published numbers (Karasinski, Lorenzen, Stich), as the paper prints them.
 
 The paper truncates rather than rounds: a printed 2.53 means a value in [2.53, 2.54).
 """

@@ -1,6 +1,6 @@
 """The named model profiles: `paper` reproduces the published tables, `physical` does the study right.
 
-Each default lives here once; SPEC.md gives the reasons for the `paper` reading.
+Each default lives here once; docs/model.md gives the reasons for the `paper` reading.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class Profile:
 
 
 PORT_RBAR_M = (5.0 * IN_M, 0.0, 0.0)
-"""The docking port: 5 in from the CW origin on x (SPEC.md)."""
+"""The docking port: 5 in from the CW origin on x (the paper's geometry)."""
 
 APPROACH_PORTS_M = {"rbar": PORT_RBAR_M, "vbar": (0.0, 5.0 * IN_M, 0.0)}
 

@@ -890,12 +890,12 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
     coast_jumps : bool
         Advance the trials whose controller is waiting in one compiled loop each (`coast`) instead of
         one `step` call per time step; the results are the same bits. Used where `can_coast` holds,
-        for batches that run the numba kernels (`proxops._jit`), and for the trials not recorded.
+        for batches that run the numba kernels (`proxops._jit`); recorded trials step.
         False: the per-step loop throughout (the reference the tests compare against).
     fused : bool
         Run whole trials of the built-in models in one compiled loop each (`proxops._fused`) where
-        every part is built in and no parameter varies per trial (the trials not recorded); the
-        same bits as the per-step loop.
+        every part is built in and no parameter varies per trial (recorded trials too: the loop
+        writes their telemetry rows); the same bits as the per-step loop.
     """
     from proxops.trajectory import Recorder
 

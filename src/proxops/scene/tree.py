@@ -1,4 +1,4 @@
-"""A scene as a tree of posed nodes (SPEC.md, "The 3D scene").
+"""A scene as a tree of posed nodes (what the renderer and the viewer share).
 
 Every node has a position and an orientation relative to its parent; its world
 pose is the product of the transforms along its chain from the root.

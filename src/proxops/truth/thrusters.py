@@ -31,7 +31,7 @@ def _per_trial(*settings) -> bool:
 
 @dataclass(frozen=True)
 class PaperThruster:
-    """The `paper` profile's thruster, exactly as SPEC.md states it.
+    """The `paper` profile's thruster, exactly as docs/model.md states it.
 
     A command is a desired velocity. If its L1 norm exceeds `max_speed_l1_mps` it
     is scaled down to that norm. Per axis, with min thrust m and errors e:

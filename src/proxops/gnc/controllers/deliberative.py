@@ -62,7 +62,7 @@ class DeliberativeParams:
 
 
 PAPER_PARAMS = DeliberativeParams(plan_from_fix=True, paper_step_count=True)
-"""The `paper` profile's deliberative controller (SPEC.md reading)."""
+"""The `paper` profile's deliberative controller (the paper's reading: docs/model.md)."""
 
 PHYSICAL_PARAMS = DeliberativeParams(approach_speed_mps=1.0 * IN_M)
 """The `physical` profile's: re-plan from the estimate each cycle, over a horizon that

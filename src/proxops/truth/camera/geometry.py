@@ -45,7 +45,7 @@ class Intrinsics:
 
     @classmethod
     def from_fov(cls, width_px: int = 1600, height_px: int = 900, hfov_deg: float = 96.0, vfov_deg: float = 71.0) -> Intrinsics:
-        """Intrinsics of a lens with the given full horizontal and vertical fields of view (SPEC.md)."""
+        """Intrinsics of a lens with the given full horizontal and vertical fields of view (the paper's lens: 96 x 71 deg)."""
         if not (0.0 < hfov_deg < 180.0 and 0.0 < vfov_deg < 180.0):
             raise ValueError(f"fields of view must lie in (0, 180) deg, got {hfov_deg} x {vfov_deg}")
         return cls(

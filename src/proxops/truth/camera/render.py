@@ -243,13 +243,11 @@ class Renderer:
         camera_lvlh_m,
         lights_on: bool,
         roi: tuple[int, int, int, int] | None = None,
-        slot: int = 0,
         with_coverage: bool = False,
     ):
         """One RGB image of the pixel window `roi` = (col0, row0, width, height) (default: full frame).
 
-        Returns a fresh (height, width, 3) uint8 array (`slot` is accepted for older
-        callers and ignored). With `with_coverage`, returns ``(rgb, coverage)``:
+        Returns a fresh (height, width, 3) uint8 array. With `with_coverage`, returns ``(rgb, coverage)``:
         coverage (height, width) float32 is the fraction of the pixel's samples the
         target covers (1 on the target, 0 where the clear background shows, 0.25
         steps at 4x multisampled edges). The same pixels as `render_batch`.

@@ -80,7 +80,7 @@ def plan_views(
 
 @dataclass(frozen=True)
 class CameraOptions:
-    """Camera sensor settings (SI; pixels where named). Defaults are the paper's camera (SPEC.md)."""
+    """Camera sensor settings (SI; pixels where named). Defaults are the paper's camera (docs/camera.md)."""
 
     intrinsics: Intrinsics = field(default_factory=Intrinsics)
     model_path: str | None = None
@@ -124,7 +124,7 @@ class CameraSensor:
     makes its own).
     """
 
-    name = "camera"
+    name = "camera-centroids"
     covariance_estimator = "size+offset"
     """Which calibrated covariance model (`proxops.truth.camera.covariance`) states this sensor's sigma."""
     velocity_check = True
