@@ -369,3 +369,32 @@ def test_lens_coefficients_and_a_lens_file_are_not_given_together(tmp_path):
     f = _write_distortion(tmp_path / "lens.yml", COEFFS)
     with pytest.raises(params.ParamError, match="camera_distortion_file and camera_k1 set the same"):
         profiles.PHYSICAL.with_params({"camera_distortion_file": str(f), "camera_k1": 0.1})
+
+
+def test_the_circle_pipeline_reports_sun_glare_too(gl):
+    from proxops.truth.camera.circles import CameraCirclesSensor
+
+    r = np.array([PLANE_X_M + 2.5, 0.05, 0.0])
+    rng = np.random.default_rng(0)
+    glare, clear = _sun(20.0, background="stars"), _sun(75.0, background="stars")
+    assert CameraCirclesSensor(glare.options).detect(r, None, rng).reason == Dropout.SUN_GLARE
+    assert CameraCirclesSensor(clear.options).detect(r, None, rng).reason == Dropout.NONE
+
+
+def test_the_circle_pipeline_states_its_own_error_not_the_centroids(gl):
+    """Its whole-pixel radii err by centimetres to metres in range: a filter weighing it by the centroid
+    pipeline's sub-millimetre sigma would trust it over the laser."""
+    circles, centroids = profiles.PHYSICAL.sensor("camera-circles"), profiles.PHYSICAL.sensor("camera-centroids")
+    ranges = np.array([1.5, 2.5, 4.0, 6.0, 9.0])
+    err, stated = [], []
+    for deg in (0.0, 10.0, 25.0):  # off-axis angles as the calibration sweep has them
+        lateral = np.tan(np.radians(deg))
+        r = np.stack([PLANE_X_M + ranges, lateral * ranges, np.zeros_like(ranges)], axis=1)
+        m = circles.measure(r, None, Stream(trial_keys(3, np.arange(len(ranges)))["sensor"]), 7)
+        assert m.valid.all()
+        err.append(np.abs(m.r_lvlh_m[:, 0] - r[:, 0]))
+        stated.append(m.sigma_m[:, 0])
+        assert np.all(m.sigma_m[:, 0] > 10 * centroids._sigma(m.r_lvlh_m)[:, 0])
+    rms, stated = np.sqrt(np.mean(np.square(err), axis=0)), np.mean(stated, axis=0)
+    ratio = stated / rms
+    assert np.exp(np.log(ratio).mean()) == pytest.approx(1.0, abs=0.6), ratio  # the range error, as measured here

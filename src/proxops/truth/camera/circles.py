@@ -45,6 +45,7 @@ import cv2
 import numpy as np
 
 from proxops.truth.camera.detect import ColourClass, Detection
+from proxops.truth.camera.optics import glare_saturated
 from proxops.truth.camera.sensor import CameraSensor
 from proxops.truth.sensors import Dropout, MeasurementBatch
 from proxops.units import IN_M
@@ -247,6 +248,8 @@ class CameraCirclesSensor(CameraSensor):
     """
 
     name = "camera-circles"
+    covariance_estimator = "circles"
+    """It states the error its own pipeline makes (whole-pixel radii), not the centroids'."""
     velocity_check = False
     """Whole-pixel radii step the range by centimetres between frames: no velocity check from its fixes."""
 
@@ -256,6 +259,11 @@ class CameraCirclesSensor(CameraSensor):
         self.calibration = calibration(self.circles.calibration)
 
     def detect_images(self, on, off, origin) -> CircleDetection:
+        """`detect_circles` on the pair; a lights-off frame saturated by the sun (with the image formation
+        on) is a SUN_GLARE failure, as for the centroid pipeline. Lens distortion is not undone: the
+        authors' pipeline reads radii and centres on the image as it is."""
+        if self.options.optics.enabled and glare_saturated(off):
+            return _failed(Dropout.SUN_GLARE, 0)
         return detect_circles(on, off, self.classes, origin, self.circles)
 
     def estimate(self, det) -> np.ndarray:

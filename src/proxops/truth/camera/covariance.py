@@ -153,6 +153,6 @@ def read_covariance(path, estimator: str = "size+offset") -> CovarianceModel:
 
 @lru_cache(maxsize=4)
 def packaged(estimator: str = "size+offset") -> CovarianceModel:
-    """The model of `estimator` ("size+offset" or "pnp") fitted for the package (``proxops/data/camera_covariance.json``)."""
+    """The model of `estimator` ("size+offset", "pnp" or "circles") fitted for the package (``proxops/data/camera_covariance.json``)."""
     d = json.loads((resources.files("proxops.data") / PACKAGED_FILE).read_text(encoding="utf-8"))
     return _model_of(d, estimator, PACKAGED_FILE)

@@ -110,8 +110,8 @@ def camera_errors(
 ) -> dict[str, Path]:
     """Render the sweeps, write ``camera_errors.png`` (RMS estimate error against range per pipeline, image
     formation off and on: paper Fig. 7) and ``camera_errors.csv`` (every pose and draw); with `fit`, also the
-    covariance models fitted to the centroid pipeline's noisy sweep, one per estimator (size + offset, solvePnP;
-    `proxops.truth.camera.covariance`), to that file. `profile`: a `Profile` (default: physical). Returns the written paths by name ("png", "csv"[, "fit"]).
+    covariance models fitted to the noisy sweeps, one per estimator (size + offset and solvePnP on the centroids,
+    the circle pipeline where it was swept; `proxops.truth.camera.covariance`), to that file. `profile`: a `Profile` (default: physical). Returns the written paths by name ("png", "csv"[, "fit"]).
     """
     import matplotlib
 
@@ -132,6 +132,9 @@ def camera_errors(
                     "seed": int(seed)}
         models = {est: fit_covariance(s["ranges_m"], rms_by_range(s, k), command=command, settings=settings)
                   for est, k in (("size+offset", "r_est_m"), ("pnp", "r_pnp_m"))}
+        if ("camera-circles", True) in sw:  # the circle pipeline states its own (larger) error
+            c = sw[("camera-circles", True)]
+            models["circles"] = fit_covariance(c["ranges_m"], rms_by_range(c, "r_est_m"), command=command, settings=settings)
     panels = []
     for name in pipelines:
         panels.append((name, "r_est_m", name + (": size + offset" if name == "camera-centroids" else "")))
