@@ -348,3 +348,17 @@ def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
     log = {"step": step, "r_m": r, "v_mps": v, "est_r_m": est}
     fit = fit_exposure(profiles.PAPER, log, [5e-3, 1e-4, 1e-5], key=12)  # other frames' noise than the log's
     assert fit["exposure_s"] == true_exposure, fit["table"]
+
+
+@pytest.mark.parametrize("exposure", ["0", "-1e-3", "1e-6"])  # not positive; a gain past its range
+def test_the_exposure_fit_refuses_impossible_exposures_with_exit_2(tmp_path, exposure):
+    import subprocess
+    import sys
+
+    log = tmp_path / "log.csv"
+    log.write_text("step_index,x_in,y_in,z_in,vx_in_s,vy_in_s,vz_in_s,est_x_in,est_y_in,est_z_in\n"
+                   "3,100,10,-5,-1,0,0,98,10,-5\n")
+    res = subprocess.run([sys.executable, "-m", "proxops.truth.camera.calibrate", str(log), "5e-3", exposure],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2, res.stderr
+    assert "Traceback" not in res.stderr and "exposure" in res.stderr and res.stdout == ""

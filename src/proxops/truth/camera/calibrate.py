@@ -176,10 +176,15 @@ def fit_exposure(profile, log: dict, exposures_s, key: int = 7) -> dict:
     from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S
 
     log_stats = range_error_stats(log["r_m"][:, 0], log["est_r_m"][:, 0])
-    table = []
+    candidates = []  # every candidate checked before any is flown (ValueError / ParamError name the bad one)
     for t in exposures_s:
+        if not float(t) > 0.0:
+            raise ValueError(f"exposure {t!r} s: an exposure must be positive")
         gain = REFERENCE_EXPOSURE_S / float(t)
-        p = params.apply(profile, {"camera_optics": True, "camera_exposure_s": float(t), "camera_gain": gain})
+        candidates.append((float(t), gain, params.apply(profile, {"camera_optics": True, "camera_exposure_s": float(t),
+                                                                  "camera_gain": gain})))
+    table = []
+    for t, gain, p in candidates:
         est = filtered_estimates(p.sensor("camera"), p.estimator("kalman"), log["r_m"], log["v_mps"], log["step"], key)
         st = range_error_stats(log["r_m"][:, 0], est[:, 0])
         table.append({"exposure_s": float(t), "gain": gain, "stats": st.tolist(), "misfit": stats_misfit(st, log_stats)})
@@ -202,4 +207,11 @@ if __name__ == "__main__":  # python -m proxops.truth.camera.calibrate LOG.csv [
     except ValueError as exc:
         print(exc, file=sys.stderr)
         sys.exit(2)
-    print(json.dumps(fit_exposure(profiles.get("paper"), trial_log, candidates), indent=1))
+    from proxops.params import ParamError
+
+    try:
+        fitted = fit_exposure(profiles.get("paper"), trial_log, candidates)
+    except (ValueError, ParamError) as exc:
+        print(f"exposure: {exc}", file=sys.stderr)
+        sys.exit(2)
+    print(json.dumps(fitted, indent=1))
