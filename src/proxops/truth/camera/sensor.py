@@ -108,7 +108,7 @@ class CameraOptions:
     """The simulation time step (the profile's): a measurement at step k is taken at t = k dt."""
     optics: Optics = field(default_factory=Optics)
     """Image formation on the rendered frames (exposure, noise, blur, background, sun glare, lens distortion;
-    `proxops.truth.camera.optics`); off by default, on in the physical profile."""
+    `proxops.truth.camera.optics`); off by default; on in both profiles (the paper profile at its fitted exposure)."""
 
     def __post_init__(self):
         if self.optics.distorted and self.region_only:
