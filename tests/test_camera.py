@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from egl_helpers import renderer_or_skip
 from proxops.scene.target import TargetModel, load_target
 from proxops.sim import Outcome, RunConfig, simulate
 from proxops.truth.camera.detect import colour_classes, detect_markers, fit_range_calibration
@@ -29,12 +30,7 @@ RANGES_M = (2.5, 7.6, 12.7)
 
 @pytest.fixture(scope="module")
 def sensor():
-    s = CameraSensor()
-    try:
-        _ = s.renderer
-    except RuntimeError as exc:
-        pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
-    return s
+    return renderer_or_skip(CameraSensor())
 
 
 @pytest.fixture(scope="module")

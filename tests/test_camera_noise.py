@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from egl_helpers import renderer_or_skip
 from proxops import profiles
 from proxops.cli import app
 from proxops.rng import Stream, trial_keys
@@ -58,10 +59,7 @@ def flat(output: str) -> str:
 
 @pytest.fixture(scope="module")
 def gl():
-    try:
-        _ = CameraSensor().renderer
-    except RuntimeError as exc:
-        pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
+    renderer_or_skip()
 
 
 def _sensor(**optics) -> CameraSensor:

@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from egl_helpers import renderer_or_skip
 from proxops import profiles
 from proxops.cli import app
 from proxops.gnc.estimators import PassThrough
@@ -47,12 +48,7 @@ runner = CliRunner()
 
 @pytest.fixture(scope="module")
 def circles():
-    s = CameraCirclesSensor()
-    try:
-        _ = s.renderer
-    except RuntimeError as exc:
-        pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
-    return s
+    return renderer_or_skip(CameraCirclesSensor())
 
 
 # ---- the grouping rule

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from egl_helpers import renderer_or_skip
+
 ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs"
 TUTORIALS = ROOT / "examples" / "tutorials"
@@ -111,17 +113,8 @@ def test_gym_tutorial_policy_is_a_function_of_the_observation():
 
 
 # ------------------------------------------------------------------ tutorial 3
-def _egl_or_skip():
-    from proxops.truth.camera.sensor import CameraSensor
-
-    try:
-        _ = CameraSensor().renderer
-    except RuntimeError as exc:
-        pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
-
-
 def test_camera_tutorial_from_snapshot_to_camera_errors(tmp_path):
-    _egl_or_skip()
+    renderer_or_skip()
     mod = _tutorial("camera_trial.py")
     res = mod["tutorial"](tmp_path, sweep_ranges_m=(0.5, 2.5, 12.7))
     assert res["snapshot"]["reason"] == 0  # markers detected at (500, 20, -10) cm
@@ -226,7 +219,7 @@ def test_every_public_name_in_the_api_reference_has_a_summary_line():
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     pytest.importorskip("mkdocs")
-    _egl_or_skip()  # the build runs the camera tutorial
+    renderer_or_skip()  # the build runs the camera tutorial
     out = tmp_path_factory.mktemp("site")
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
     proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)], cwd=ROOT, env=env,

@@ -23,6 +23,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.stats import chi2
 
+from egl_helpers import renderer_or_skip
 from proxops import profiles
 from proxops.gnc.cw_kalman import CWKalman, fuse_position, propagate_cov
 from proxops.gnc.estimators import ESTIMATORS, PassThrough, RandomWalkKalman
@@ -265,12 +266,7 @@ def test_laser_dispersions_reach_the_fused_laser():
 
 @pytest.fixture(scope="module")
 def gl_ok():
-    from proxops.truth.camera.sensor import CameraSensor
-
-    try:
-        _ = CameraSensor().renderer
-    except RuntimeError as exc:
-        pytest.skip(f"no headless EGL OpenGL context on this machine: {exc}")
+    renderer_or_skip()
 
 
 def test_laser_camera_docks_and_the_camera_tightens_the_estimate(gl_ok):
