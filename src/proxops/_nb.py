@@ -133,7 +133,7 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
 def pow_exp(base, x, g, p, e):  # pragma: no cover - compiled: proxops._rows.pow_exp
     for i in range(x.shape[0]):
         p[i] = base ** x[i]
-        e[i] = np.exp(-g[i])
+        e[i] = np.exp(-g[i]) if not g[i] >= 746.0 else 0.0  # exactly 0 there; skips libm's slow underflow path
 
 
 @numba.njit(inline="always")
@@ -236,7 +236,9 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                         g = dx * dx / 2.0 * ctlp[2]
                     else:
                         g = dx * dx / ctlp[2]
-                    w2 = ctlp[1] * np.exp(-g)
+                    # exp(-g) is exactly 0 from g = 746 on (below half the smallest subnormal): skip the C
+                    # library's slow underflow path, which most steps far from the port would take
+                    w2 = ctlp[1] * (np.exp(-g) if not g >= 746.0 else 0.0)
                     f1, f2 = -rv[lat1], -rv[lat2]
                     w3, w4 = f1 * f1 + np.abs(f1), f2 * f2 + np.abs(f2)
                     total = (((w0 + w1) + w2) + w3) + w4
