@@ -8,7 +8,8 @@ Run:
       those a deliberative camera trial from 254 cm renders (recorded here first), then N camera
       trials run together (`simulate`, physical profile). With --compare, the same workload runs
       in the other interpreter (e.g. a venv with the previous commit installed), alternating
-      R times with this one, and the ratios are printed.
+      R times with this one, and the ratios are printed. Each run also times the sensor model alone
+      (`optics.expose`, noise on, per pixel value).
 
 Rates are per CPU second of the process (all its threads), so "per core" holds on a shared
 machine; wall-clock rates are printed beside them. Timing lives here, never in a test's
@@ -82,11 +83,31 @@ def record_trial_poses() -> np.ndarray:
     return np.concatenate(seen)
 
 
+def sensor_model_ns() -> dict:
+    """CPU ns per pixel value of the sensor model (`optics.expose`, noise on) on a flat 200 x 200 field at
+    700 e- (about the sunlit Earth's level behind the target) and at 8 e- (the exact Poisson), best of 5."""
+    from proxops.truth.camera.optics import Optics, expose
+
+    o = Optics(enabled=True)
+    out = {}
+    for name, mean_e in (("700e", 700.0), ("8e", 8.0)):
+        field = np.full((200, 200, 3), mean_e / o.full_well_e, np.float32)
+        expose(field, o, np.random.default_rng(0))  # warm up (numba's compile or cache load)
+        best = np.inf
+        for i in range(5):
+            cpu = time.process_time()
+            expose(field, o, np.random.default_rng(i))
+            best = min(best, time.process_time() - cpu)
+        out[name] = 1e9 * best / field.size
+    return out
+
+
 def batched(poses: np.ndarray, n_trials: int) -> dict:
     """The workload one interpreter runs: measures at each batch size, then `n_trials` camera trials together."""
     sensor = CameraSensor()
     sensor.measure(poses[:8], None, None, 0)  # warm up
-    out = {"python": sys.executable, "renderer": sensor.renderer.ctx.info["GL_RENDERER"], "steps_per_trial": int(poses.shape[0])}
+    out = {"python": sys.executable, "renderer": sensor.renderer.ctx.info["GL_RENDERER"], "steps_per_trial": int(poses.shape[0]),
+           "sensor_ns": sensor_model_ns()}
     for b in BATCH_SIZES:
         calls = max(1, TRIAL_STEPS_PER_SIZE // b)
         batches = [poses[(c * b + np.arange(b)) % poses.shape[0]] for c in range(calls)]
@@ -109,6 +130,8 @@ def batched(poses: np.ndarray, n_trials: int) -> dict:
 def _print(res: dict) -> None:
     spt = res["steps_per_trial"]
     print(f"{res['python']} ({res['renderer']}); a trial = {spt} camera sense steps")
+    ns = res["sensor_ns"]
+    print(f"  sensor model: {ns['700e']:6.1f} ns per pixel value at 700 e-, {ns['8e']:6.1f} at 8 e- (CPU)")
     for b in BATCH_SIZES:
         m = res[f"b{b}"]
         ts_cpu = b * m["calls"] / m["cpu_s"]
@@ -149,6 +172,9 @@ def main() -> None:
     if args.compare:
         new, old = runs[sys.executable], runs[args.compare]
         print(f"ratio (this / {args.compare}), per CPU second, each repeat:")
+        for level in ("700e", "8e"):
+            ratios = [o["sensor_ns"][level] / n["sensor_ns"][level] for n, o in zip(new, old)]
+            print(f"  sensor model at {level}: " + ", ".join(f"{x:.2f}x" for x in ratios))
         for b in BATCH_SIZES:
             ratios = [o[f"b{b}"]["cpu_s"] / o[f"b{b}"]["calls"] / (n[f"b{b}"]["cpu_s"] / n[f"b{b}"]["calls"]) for n, o in zip(new, old)]
             print(f"  batch {b:4d}: " + ", ".join(f"{x:.2f}x" for x in ratios))

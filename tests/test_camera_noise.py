@@ -68,7 +68,7 @@ def _sensor(**optics) -> CameraSensor:
 
 # ---- the sensor: counting statistics
 @pytest.mark.parametrize("read_noise_e", [0.0, 20.0])
-@pytest.mark.parametrize("radiance, gain", [(0.05, 5.0), (0.5, 1.0)])  # 500 e- (exact Poisson), 5000 e- (Gaussian)
+@pytest.mark.parametrize("radiance, gain", [(0.05, 5.0), (0.5, 1.0)])  # 500 e-, 5000 e- (the skew-corrected Gaussian)
 def test_a_flat_fields_mean_and_variance_follow_shot_and_read_noise(read_noise_e, radiance, gain):
     o = replace(ON, read_noise_e=read_noise_e, gain=gain)
     mean_e = radiance * o.full_well_e  # in the reference exposure, full scale fills the well
@@ -77,6 +77,179 @@ def test_a_flat_fields_mean_and_variance_follow_shot_and_read_noise(read_noise_e
     assert dn.mean() == pytest.approx(mean_e * per_e, rel=2e-3)
     want_var = (mean_e + read_noise_e**2) * per_e**2 + 1.0 / 12.0  # Poisson + read, then rounding
     assert dn.var() == pytest.approx(want_var, rel=0.03)
+
+
+ONE_DN_PER_E = replace(ON, gain=ON.full_well_e / 255.0)
+"""A gain of one DN per electron: the ADC's output is the electron count itself (up to 255)."""
+
+
+def _counts(mean_e: float, o: Optics, seed: int = 11, shape=(240, 250)) -> np.ndarray:
+    dn = expose(np.full((*shape, 3), mean_e / o.full_well_e, np.float32), o, np.random.default_rng(seed))
+    assert np.float32(o.gain * 255.0 / o.full_well_e) == 1.0
+    return dn.ravel().astype(np.int64)
+
+
+def _chi2_pvalue(counts: np.ndarray, pmf: np.ndarray) -> float:
+    """Pearson's chi-square p-value of integer `counts` against `pmf` (over 0..len-1, the rest lumped into
+    the last bin), merging tail bins until each expects at least 20."""
+    from scipy import stats
+
+    n = counts.size
+    observed = np.bincount(np.minimum(counts, len(pmf) - 1), minlength=len(pmf)).astype(float)
+    expected = np.append(pmf[:-1], 1.0 - pmf[:-1].sum()) * n
+    obs, exp, acc_o, acc_e = [], [], 0.0, 0.0
+    for o_, e_ in zip(observed, expected):
+        acc_o, acc_e = acc_o + o_, acc_e + e_
+        if acc_e >= 20.0:
+            obs.append(acc_o)
+            exp.append(acc_e)
+            acc_o = acc_e = 0.0
+    obs[-1] += acc_o
+    exp[-1] += acc_e
+    return float(stats.chisquare(obs, exp).pvalue)
+
+
+@pytest.mark.parametrize("mean_e", [0.3, 2.5, 8.0, 17.0])
+def test_shot_noise_at_small_means_is_poisson(mean_e):
+    """Below `POISSON_EXACT_BELOW_E` the electrons are an exact Poisson draw: without read noise and at one DN
+    per electron, the counts pass a chi-square test against the Poisson pmf that the Gaussian of the same
+    mean and variance (rounded to whole electrons) and a Poisson of a 5 % larger mean both fail."""
+    from scipy import stats
+
+    from proxops.truth.camera.optics import POISSON_EXACT_BELOW_E
+
+    assert mean_e < POISSON_EXACT_BELOW_E
+    counts = _counts(mean_e, replace(ONE_DN_PER_E, read_noise_e=0.0))
+    k = np.arange(int(mean_e + 12 * np.sqrt(mean_e) + 12))
+    assert _chi2_pvalue(counts, stats.poisson.pmf(k, mean_e)) > 1e-3
+    gauss = np.diff(stats.norm.cdf(np.append(k - 0.5, k[-1] + 0.5), mean_e, np.sqrt(mean_e)))
+    gauss[0] += stats.norm.cdf(-0.5, mean_e, np.sqrt(mean_e))  # negative draws clip to zero electrons
+    assert _chi2_pvalue(counts, gauss) < 1e-6
+    if mean_e > 1.0:  # at 0.3 e- a 5 % shift is within what 180,000 draws can resolve
+        assert _chi2_pvalue(counts, stats.poisson.pmf(k, 1.05 * mean_e)) < 1e-6
+
+
+def _poisson_plus_read_pmf(mean_e: float, read_e: float, k: np.ndarray) -> np.ndarray:
+    """Exact pmf of round(Poisson(mean) + N(0, read^2)) clipped at zero, at integers k (the ADC at one DN/e)."""
+    from scipy import stats
+
+    n = np.arange(int(mean_e + 15 * np.sqrt(mean_e) + 30))
+    pois = stats.poisson.pmf(n, mean_e)
+    upper = stats.norm.cdf((k[:, None] + 0.5 - n[None, :]) / read_e)
+    lower = np.where(k[:, None] == 0, 0.0, stats.norm.cdf((k[:, None] - 0.5 - n[None, :]) / read_e))
+    return ((upper - lower) * pois[None, :]).sum(axis=1)
+
+
+@pytest.mark.parametrize("mean_e", [20.0, 45.0, 150.0])
+def test_above_the_threshold_the_skew_corrected_gaussian_matches_poisson_plus_read_noise(mean_e):
+    """At and above `POISSON_EXACT_BELOW_E` one skew-corrected Gaussian stands for shot plus read noise: its
+    counts (one DN per electron, 3 e- read noise) pass a chi-square test against the exact distribution of
+    Poisson plus Gaussian read noise; mean, variance and skewness are the theory's."""
+    from scipy import stats
+
+    o = ONE_DN_PER_E
+    counts = _counts(mean_e, o, seed=5)
+    k = np.arange(int(mean_e + 12 * np.sqrt(mean_e) + 20))
+    assert _chi2_pvalue(counts, _poisson_plus_read_pmf(mean_e, o.read_noise_e, k)) > 1e-3
+    var_e = mean_e + o.read_noise_e**2
+    n = counts.size
+    assert counts.mean() == pytest.approx(mean_e, abs=4 * np.sqrt(var_e / n))
+    assert counts.var() == pytest.approx(var_e + 1 / 12, rel=4 * np.sqrt(2 / n))  # + the ADC's rounding
+    skew = mean_e / var_e**1.5  # the third cumulant is the Poisson's (mean); the read noise adds none
+    assert stats.skew(counts) == pytest.approx(skew, abs=4 * np.sqrt(6 / n))
+    assert stats.skew(counts) > 0.5 * skew  # a plain Gaussian (skewness 0) fails this at these means
+
+
+def _cornish_fisher_cdf(x, mean_e, read_e):
+    """CDF of ``m + s (z + g (z^2 - 1)) c`` (the approximation `expose` documents), by solving for z."""
+    from scipy import stats
+
+    s = np.sqrt(mean_e + read_e**2)
+    g = mean_e / (6 * s**3)
+    c = 1 - g * g + 1.5 * g**4
+    w = (np.asarray(x, float) - mean_e) / (s * c)
+    disc = 1 + 4 * g * (g + w)
+    z = np.where(disc > 0, (-1 + np.sqrt(np.maximum(disc, 0))) / (2 * g), -np.inf)
+    return stats.norm.cdf(z)
+
+
+@pytest.mark.parametrize("read_e", [0.0, 3.0])
+def test_the_gaussian_approximations_quantiles_are_within_an_electron_of_the_exact(read_e):
+    """The documented bound on the approximation above the threshold: every quantile (1e-5 to 1 - 1e-5) lies
+    within one electron of the exact Poisson-plus-read-noise distribution's, far below one DN (39 e- at the
+    default gain, 2.4 e- at the paper profile's); the unskewed Gaussian misses by several electrons."""
+    from scipy import stats
+
+    from proxops.truth.camera.optics import POISSON_EXACT_BELOW_E
+
+    qs = np.linspace(1e-5, 1 - 1e-5, 2001)
+    for mean_e in (POISSON_EXACT_BELOW_E, 50.0, 700.0, 5000.0):
+        s = np.sqrt(mean_e + read_e**2)
+        x = np.linspace(mean_e - 7 * s, mean_e + 8 * s, 6001)
+        n = np.arange(int(mean_e + 30 * np.sqrt(mean_e) + 60))
+        pois = stats.poisson.pmf(n, mean_e)
+        if read_e > 0:
+            exact = (pois[None, :] * stats.norm.cdf((x[:, None] - n[None, :]) / read_e)).sum(axis=1)
+        else:
+            exact = np.cumsum(pois)[np.clip(np.floor(x).astype(int), 0, n[-1])] * (x >= 0)
+        q_exact = x[np.minimum(np.searchsorted(exact, qs), x.size - 1)]
+        q_cf = np.interp(qs, _cornish_fisher_cdf(x, mean_e, read_e), x)
+        assert np.abs(q_cf - q_exact).max() < 1.0, mean_e
+        q_plain = np.interp(qs, stats.norm.cdf(x, mean_e, s), x)
+        assert np.abs(q_plain - q_exact).max() > 1.5, mean_e
+
+
+def test_a_pixels_noise_depends_on_its_full_frame_position_seed_and_frame_only():
+    """Counter-based noise: a window exposed at its full-frame origin gets exactly the pixels the whole
+    frame gets there; the lights-off frame and another seed draw afresh."""
+    rng = np.random.default_rng(2)
+    lin = rng.uniform(0.0, 0.8, (90, 120, 3)).astype(np.float32)
+    lin[:30, :40] *= 1e-3  # dark values: the exact Poisson branch
+    whole = expose(lin, ON, None, (0, 0), 0, seed=99)
+    part = expose(lin[20:70, 30:100], ON, None, (30, 20), 0, seed=99)
+    np.testing.assert_array_equal(part, whole[20:70, 30:100])
+    assert np.mean(expose(lin, ON, None, (0, 0), 1, seed=99) != whole) > 0.3
+    assert np.mean(expose(lin, ON, None, (0, 0), 0, seed=100) != whole) > 0.3
+    # the generator form: one draw from it, so the same generator state gives the same frame
+    np.testing.assert_array_equal(expose(lin, ON, np.random.default_rng(4)), expose(lin, ON, np.random.default_rng(4)))
+
+
+def test_the_compiled_sensor_kernels_give_the_numpy_twins_bits():
+    pytest.importorskip("numba")
+    from proxops.truth.camera import optics
+
+    rng = np.random.default_rng(8)
+    lin = (rng.uniform(0.0, 1.0, (70, 90, 3)) ** 3).astype(np.float32)
+    lin[:20] *= 3e-3  # 0 to 30 e-: the Poisson inversion and the threshold
+    lin[20:25] = 0.0
+    lin[25:30] = 1.7  # past the full well
+    lin[30:32] = -0.1  # negative light clips to zero
+    for o in (ON, replace(ON, read_noise_e=0.0), profiles.PAPER.sensor("camera").options.optics):
+        for seed, origin, frame in ((7, (0, 0), 0), (2**63 - 5, (1500, 800), 1), (None, (3, 4), 0)):
+            args = optics._expose_args(lin, o, seed, origin, frame)
+            a, b = np.empty(lin.shape, np.uint8), np.empty(lin.shape, np.uint8)
+            optics._expose_kernel.numba_impl()(*args, a)
+            optics._expose_kernel.numpy_impl(*args, b)
+            np.testing.assert_array_equal(a, b)
+    img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    cov = rng.uniform(0.0, 1.0, (40, 50)).astype(np.float32)
+    bg = rng.uniform(0.0, 0.2, (60, 80, 3)).astype(np.float32)[10:50, 5:55]  # a window of the frame's background
+    for has_bg in (True, False):
+        a, b = np.empty((40, 50, 3), np.float32), np.empty((40, 50, 3), np.float32)
+        optics._compose_kernel.numba_impl()(img, cov, bg, has_bg, np.float32(0.013), a)
+        optics._compose_kernel.numpy_impl(img, cov, bg, has_bg, np.float32(0.013), b)
+        np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))
+
+
+def test_the_earth_backgrounds_grid_is_the_per_pixel_texture_to_the_bit():
+    from proxops.truth.camera.optics import earth_radiance
+
+    cols, rows = np.arange(300.0, 520.0), np.arange(100.0, 230.0)
+    xn, yn = (cols - K.cx_px) / K.fx_px, (rows - K.cy_px) / K.fy_px
+    grid = earth_radiance(xn, yn, 0.3, 0.2)
+    per_pixel = earth_radiance(*np.meshgrid(xn, yn), 0.3, 0.2)
+    assert grid.shape == (130, 220, 3)
+    np.testing.assert_array_equal(grid, per_pixel)
 
 
 def test_exposure_scales_the_light_and_the_full_well_clips_before_the_adc():

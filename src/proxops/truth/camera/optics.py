@@ -14,8 +14,9 @@ camera would deliver, in this order:
    (defocus and diffraction) and motion blur, a line kernel along the image
    motion of the target during the exposure (from the relative velocity);
 4. the sensor: exposure time scales the light into electrons, photon shot
-   noise (Poisson), read noise (Gaussian), saturation at the full well, then
-   the analogue gain and an 8-bit ADC (rounding, clipping at 255).
+   noise (Poisson; exact below `POISSON_EXACT_BELOW_E`, a skew-corrected Gaussian
+   above), read noise (Gaussian), saturation at the full well, then the analogue
+   gain and an 8-bit ADC (rounding, clipping at 255).
 
 Each colour channel is treated as its own pixel (no Bayer mosaic). The lights-on
 and lights-off frames are two exposures of the same scene: the background and
@@ -24,8 +25,14 @@ noise; a lights-off frame saturated over more than `GLARE_SATURATED_FRACTION`
 of its window cannot be differenced and is a `Dropout.SUN_GLARE`.
 
 Every function here is pure (arrays and a `numpy.random.Generator` in, arrays
-out); the generator the sensor passes is seeded per trial and frame, so a frame's
-noise does not depend on the batch it was measured in.
+out); the generator the sensor passes is seeded per trial and frame, and a frame
+pair takes one seed from it; each pixel value's noise is a counter-based draw keyed
+by that seed, its full-frame position, channel and frame (`expose`), so it depends
+neither on the batch it was measured in nor on the window it was rendered in.
+
+Speed: the per-pixel work (composing the scene, the sensor) runs in numba kernels
+(`_optics_nb`) wherever numba can, each with a numpy twin here that gives the same
+bits (tested); the blur and distortion are OpenCV's.
 """
 
 from __future__ import annotations
@@ -36,6 +43,8 @@ from functools import lru_cache
 
 import numpy as np
 
+from proxops import _jit
+from proxops._jit import select
 from proxops.truth.camera.geometry import R_CAM_FROM_LVLH, Intrinsics
 
 REFERENCE_EXPOSURE_S = 5e-3
@@ -268,13 +277,35 @@ def _value_noise(x: np.ndarray, y: np.ndarray, seed: int) -> np.ndarray:
     return (a + (b - a) * sx) + ((c + (d - c) * sx) - (a + (b - a) * sx)) * sy
 
 
+def _value_noise_grid(x_cols: np.ndarray, y_rows: np.ndarray, seed: int) -> np.ndarray:
+    """`_value_noise` on the grid of every (x_cols[j], y_rows[i]), shape (h, w), to the same bits: the lattice
+    values are hashed once per lattice point (not four times per pixel) and interpolated along x on each
+    lattice row before the rows are interpolated along y, which is the order `_value_noise` adds in."""
+    x0, y0 = np.floor(x_cols), np.floor(y_rows)
+    fx, fy = x_cols - x0, y_rows - y0
+    sx, sy = fx * fx * (3 - 2 * fx), fy * fy * (3 - 2 * fy)
+    ix, iy = x0.astype(np.int64) + (1 << 40), y0.astype(np.int64) + (1 << 40)
+    lat_x = np.arange(ix.min(), ix.max() + 2, dtype=np.int64)
+    lat_y = np.arange(iy.min(), iy.max() + 2, dtype=np.int64)
+    lattice = _hash2(lat_x[None, :], lat_y[:, None], seed)
+    ci, ri = ix - lat_x[0], iy - lat_y[0]
+    along_x = lattice[:, ci] + (lattice[:, ci + 1] - lattice[:, ci]) * sx  # (lattice rows, w)
+    a, c = along_x[ri], along_x[ri + 1]
+    return a + (c - a) * sy[:, None]
+
+
 def earth_texture(xn: np.ndarray, yn: np.ndarray) -> np.ndarray:
     """Reflectance pattern in [0, 1] of the ground seen along normalised image rays (xn, yn): fractal value
-    noise (five octaves, 20 km to 1.25 km) laid on the ground `EARTH_ALTITUDE_M` below."""
+    noise (five octaves, 20 km to 1.25 km) laid on the ground `EARTH_ALTITUDE_M` below. Given 1-D `xn` (w,)
+    and `yn` (h,), the (h, w) grid of every pair (the same values, made much faster)."""
+    grid = np.ndim(xn) == 1 and np.ndim(yn) == 1
     gx, gy = EARTH_ALTITUDE_M * xn / 20e3, EARTH_ALTITUDE_M * yn / 20e3
-    t, amp, total = np.zeros_like(gx), 1.0, 0.0
+    t, amp, total = np.zeros((len(yn), len(xn)) if grid else np.shape(gx)), 1.0, 0.0
     for octave in range(5):
-        t += amp * _value_noise(gx * 2**octave, gy * 2**octave, 7 + octave)
+        if grid:
+            t += amp * _value_noise_grid(gx * 2**octave, gy * 2**octave, 7 + octave)
+        else:
+            t += amp * _value_noise(gx * 2**octave, gy * 2**octave, 7 + octave)
         total += amp
         amp *= 0.5
     return t / total
@@ -287,7 +318,8 @@ _CLOUD_RGB = np.array([1.0, 1.0, 1.0])
 def earth_radiance(xn: np.ndarray, yn: np.ndarray, albedo: float, sun_light: float) -> np.ndarray:
     """(.., 3) linear radiance of the Earth along rays (xn, yn), in renderer units: the renderer's Lambert model
     (reflectance x sunlight x cos of the sun's zenith angle, `sun_light`) with a reflectance averaging `albedo`,
-    ocean-blue where the texture is low and white cloud where it is high."""
+    ocean-blue where the texture is low and white cloud where it is high. 1-D `xn` (w,) and `yn` (h,): the
+    (h, w, 3) grid of every pair (`earth_texture`)."""
     t = earth_texture(xn, yn)
     cloud = np.clip((t - 0.45) / 0.2, 0.0, 1.0)[..., None]
     tint = _OCEAN_RGB * (1.0 - cloud) + _CLOUD_RGB * cloud
@@ -330,7 +362,7 @@ def full_background(kind: str, albedo: float, sun_light: float, k: Intrinsics) -
     if kind == "stars":
         img = np.repeat(star_image(shape)[..., None], 3, axis=2).astype(np.float32)
     else:
-        cols, rows = np.meshgrid(np.arange(k.width_px), np.arange(k.height_px))
+        cols, rows = np.arange(k.width_px), np.arange(k.height_px)
         # the camera looks at the nadir (-x): the ground below is lit at the cosine of the sun's zenith angle
         img = earth_radiance((cols - k.cx_px) / k.fx_px, (rows - k.cy_px) / k.fy_px, albedo, sun_light).astype(np.float32)
     img.flags.writeable = False
@@ -368,34 +400,261 @@ def sun_glare_level(o: Optics, k: Intrinsics, sun_dir_lvlh) -> float:
 
 
 # ---- the sensor
-POISSON_EXACT_BELOW_E = 1000.0
-"""Shot noise is drawn exactly (Poisson) below this mean; above it as a Gaussian of the same variance (the
-Poisson's skewness there is under 3 %, and one DN is 39 electrons at the default gain)."""
+POISSON_EXACT_BELOW_E = 20.0
+"""Shot noise is drawn exactly (Poisson, by inversion) below this mean, in electrons; at and above it from
+the skew-corrected Gaussian of the same mean and variance (`expose`), rounded to whole electrons. That
+approximation's total-variation distance from the Poisson is under 7e-4 at 20 e- and falls as 1/mean, and
+every quantile is within one electron of the Poisson's (tested): far below one DN (39 e- at the default
+gain, 2.4 e- at the paper profile's)."""
+
+_MAX_POISSON_K = 200.0
+"""Safety stop of the Poisson inversion (a mean under 20 e- never gets near it)."""
+
+# Every constant the noise kernels use, passed to the numba kernels as one array (`_optics_nb`'s module doc).
+# Normal quantiles: Acklam's rational approximation of the inverse normal CDF (relative error under 1.2e-9);
+# its tails need a logarithm, and the Poisson inversion exp(-mean): both are written here with arithmetic only
+# (frexp/ldexp and polynomials), so that numpy and numba give the same bits on every machine (their own
+# vectorised log and exp differ from the C library's in the last bit on some).
+_ACKLAM_A = (-3.969683028665376e+01, 2.209460984245205e+02, -2.759285104469687e+02, 1.383577518672690e+02,
+             -3.066479806614716e+01, 2.506628277459239e+00)
+_ACKLAM_B = (-5.447609879822406e+01, 1.615858368580409e+02, -1.556989798598866e+02, 6.680131188771972e+01,
+             -1.328068155288572e+01)
+_ACKLAM_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e+00, -2.549732539343734e+00,
+             4.374664141464968e+00, 2.938163982698783e+00)
+_ACKLAM_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e+00, 3.754408661907416e+00)
+_INV_K = 51
+"""Offset in `_NOISE_COEF` of 1/k, k = 0..200 (k = 0 unused) for the Poisson inversion."""
+_POW2 = _INV_K + 201
+"""Offset in `_NOISE_COEF` of 2^-n, n = 0..63 (exact)."""
+_NOISE_COEF = np.array(
+    [math.sqrt(0.5), math.log(2.0)]  # 0, 1
+    + [1.0 / (2 * i + 1) for i in range(7)]  # 2..8: log(m) = 2 s (1 + s^2/3 + s^4/5 + ...), s = (m-1)/(m+1)
+    + [1.0 / math.log(2.0), 6.93147180369123816490e-01, 1.90821492927058770002e-10]  # 9..11: 1/ln2, ln2 hi, lo
+    + [1.0 / math.factorial(i) for i in range(11)] + [0.0, 0.0]  # 12..24: exp(r), |r| <= ln2 / 2, degree 10
+    + list(_ACKLAM_A) + list(_ACKLAM_B) + list(_ACKLAM_C) + list(_ACKLAM_D)  # 25..45
+    + [0.02425, POISSON_EXACT_BELOW_E, 1.0 / 6.0, 2.0**-32, _MAX_POISSON_K]  # 46..50
+    + [0.0] + [1.0 / k for k in range(1, 201)]  # _INV_K + k
+    + [2.0**-n for n in range(64)],  # _POW2 + n
+    np.float64)
+_NOISE_COEF.flags.writeable = False
+_C = _NOISE_COEF
+
+def _mix(z: np.ndarray) -> np.ndarray:
+    """SplitMix64's finaliser (Stafford's mix 13) of uint64 values."""
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return z ^ (z >> np.uint64(31))
 
 
-def expose(radiance: np.ndarray, o: Optics, rng: np.random.Generator | None) -> np.ndarray:
-    """Linear radiance (.., 3) (1 = the renderer's full scale) -> uint8 frame: electrons for the exposure,
-    photon shot noise, Gaussian read noise, full-well clip, gain, 8-bit ADC. Without `rng`, the noise-free
-    expectation (the mean electrons, clipped and quantised).
+def noise_keys(seed: int) -> np.ndarray:
+    """The four 32-bit keys (as uint64) of a frame pair's noise, from the seed drawn for it (SplitMix64)."""
+    s = np.array([seed], np.uint64)
+    m1, m2 = _mix(s)[0], _mix(s ^ np.uint64(0xD1B54A32D192ED03))[0]
+    low = np.uint64(0xFFFFFFFF)
+    return np.array([m1 & low, m1 >> np.uint64(32), m2 & low, m2 >> np.uint64(32)], np.uint64)
 
-    Draws: one standard normal per pixel (the read noise, and the shot noise of bright pixels, as one
-    Gaussian of variance ``mean + read^2``), then one Poisson per pixel darker than `POISSON_EXACT_BELOW_E`
-    (in the array's order), which replaces the Gaussian shot noise there."""
-    mean_e = np.maximum(radiance.astype(np.float32), np.float32(0.0)) * np.float32(
-        o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S)
-    if rng is None:
-        e = mean_e
+
+_LOW32 = np.uint64(0xFFFFFFFF)
+
+
+def _h32(x: np.ndarray) -> np.ndarray:
+    """Wellons' "lowbias32" integer hash of 32-bit values held in uint64."""
+    x = x ^ (x >> np.uint64(16))
+    x = (x * np.uint64(0x7FEB352D)) & _LOW32
+    x = x ^ (x >> np.uint64(15))
+    x = (x * np.uint64(0x846CA68B)) & _LOW32
+    return x ^ (x >> np.uint64(16))
+
+
+def noise_counters(rows, cols, channels, frame: int) -> np.ndarray:
+    """The counter (uint64, under 2^32 for frames up to 8192 px wide) of full-frame pixel values (broadcast
+    `rows`, `cols`, `channels`) in frame `frame` (0 lights-on, 1 lights-off):
+    ``((row * 8192 + col) * 3 + channel) * 2 + frame``."""
+    rows, cols, channels = (np.asarray(v, np.int64) for v in (rows, cols, channels))
+    return (((rows * 8192 + cols) * 3 + channels).astype(np.uint64) << np.uint64(1)) | np.uint64(frame)
+
+
+def noise_hash(counter: np.ndarray, key_a, key_b) -> np.ndarray:
+    """32-bit draws (uint64) of `counter` under two keys: ``h(h(counter ^ key_a) + key_b)`` (`_h32`), one
+    Feistel-free keyed permutation of the 32-bit counters per key pair."""
+    return _h32((_h32(counter ^ key_a) + key_b) & _LOW32)
+
+
+def _log_numpy(x: np.ndarray) -> np.ndarray:
+    """Natural log of positive finite values, arithmetic only (see `_NOISE_COEF`); error ~1e-16 relative."""
+    m, e = np.frexp(x)
+    low = m < _C[0]
+    m = np.where(low, m * 2.0, m)
+    e = np.where(low, e - 1, e)
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    t = np.full_like(s, _C[8])
+    for i in range(7, 1, -1):
+        t = t * s2 + _C[i]
+    return e * _C[1] + (2.0 * s) * t
+
+
+def _exp_neg_numpy(lam: np.ndarray) -> np.ndarray:
+    """exp(-lam) for 0 <= lam < 40, arithmetic only: Cody-Waite reduction to |r| <= ln2 / 2 and a degree-10
+    Taylor polynomial (relative error ~3e-13), times an exact power of two."""
+    x = -lam
+    n = np.floor(x * _C[9] + 0.5)
+    r = (x - n * _C[10]) - n * _C[11]
+    p = np.full_like(r, _C[22])
+    for i in range(9, -1, -1):
+        p = p * r + _C[12 + i]
+    return p * _C[_POW2 + (-n).astype(np.int64)]
+
+
+def _ppnd_numpy(p: np.ndarray) -> np.ndarray:
+    """Standard normal quantiles of p in (0, 1) (Acklam's approximation; see `_NOISE_COEF`)."""
+    a, b, c, d = (_C[i:i + n] for i, n in ((25, 6), (31, 5), (36, 6), (42, 4)))
+    q = p - 0.5
+    r = q * q
+    out = ((((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q
+           / (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + 1.0))
+    lo, hi = p < _C[46], p > 1.0 - _C[46]
+    for mask, sign in ((lo, 1.0), (hi, -1.0)):
+        if mask.any():
+            pt = p[mask] if sign > 0 else 1.0 - p[mask]
+            qt = np.sqrt(-2.0 * _log_numpy(pt))
+            tail = ((((((c[0] * qt + c[1]) * qt + c[2]) * qt + c[3]) * qt + c[4]) * qt + c[5])
+                    / ((((d[0] * qt + d[1]) * qt + d[2]) * qt + d[3]) * qt + 1.0))
+            out[mask] = tail if sign > 0 else -tail
+    return out
+
+
+def _poisson_inversion_numpy(lam: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Poisson(lam) counts (float64) from uniforms u: the smallest k whose CDF reaches u (sequential search)."""
+    p = _exp_neg_numpy(lam)
+    cdf = p.copy()
+    k = np.zeros_like(lam)
+    active = np.flatnonzero(u > cdf)
+    while active.size:
+        k[active] = k[active] + 1.0
+        p[active] = (p[active] * lam[active]) * _C[_INV_K + k[active].astype(np.int64)]
+        cdf[active] = cdf[active] + p[active]
+        active = active[(u[active] > cdf[active]) & (k[active] < _C[50])]
+    return k
+
+
+def _bright_e(lam, z, read2, sixth, one, three_halves, small_e):
+    """The skew-corrected Gaussian's electrons of mean `lam` at the standard normal quantile `z` (float32)."""
+    lam_g = np.maximum(lam, small_e)  # below it the value is redone: keep s > 0
+    s = np.sqrt(lam_g + read2)
+    g = (lam_g * sixth) / ((s * s) * s)
+    g2 = g * g
+    return lam + s * ((z + g * (z * z - one)) * ((one - g2) + (three_halves * g2) * g2))
+
+
+def _expose_numpy(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0, frame, noisy, c, c32, out):
+    """`_optics_nb.expose`'s numpy twin (same arguments, same bits): see `expose`."""
+    h, w = lin.shape[:2]
+    zero, half, one, top = np.float32(0.0), np.float32(0.5), np.float32(1.0), np.float32(255.0)
+    inv24, read2, sixth, three_halves = c32[0], c32[1], c32[2], c32[3]
+    a, b = c32[4:10], c32[10:15]
+    q_tail, small_e = c32[15], c32[16]
+    lam = (np.maximum(lin, zero) * scale_e).reshape(h, 3 * w)
+    if noisy:
+        base = (((np.arange(h, dtype=np.int64) + row0) * 8192 + col0) * 3).astype(np.uint64)
+        counter = ((base[:, None] + np.arange(3 * w, dtype=np.uint64)[None, :]) << np.uint64(1)) | np.uint64(frame)
+        h1 = noise_hash(counter, keys[0], keys[1])
+        u = ((h1 >> np.uint64(8)).astype(np.int32).astype(np.float32) + half) * inv24
+        q = u - half
+        r = q * q
+        z = ((((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q
+             / (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + one))
+        e = _bright_e(lam, z, read2, sixth, one, three_halves, small_e)
+        redo = np.flatnonzero((np.abs(q) > q_tail) | (lam < small_e))
+        if redo.size:
+            e = e.ravel()
+            lam_r, h1_r = lam.ravel()[redo], h1.ravel()[redo]
+            u_shot = (h1_r.astype(np.int64).astype(np.float64) + 0.5) * c[49]
+            dark = lam_r < small_e
+            lam64 = lam_r[dark].astype(np.float64)
+            shot = np.zeros_like(lam64)
+            lit = lam64 > 0.0
+            shot[lit] = _poisson_inversion_numpy(lam64[lit], u_shot[dark][lit])
+            h2 = noise_hash(counter.ravel()[redo][dark], keys[2], keys[3])
+            u_read = (h2.astype(np.int64).astype(np.float64) + 0.5) * c[49]
+            redone = np.empty(redo.size, np.float32)
+            redone[dark] = (shot + read_e * _ppnd_numpy(u_read)).astype(np.float32)
+            tail = ~dark
+            redone[tail] = _bright_e(lam_r[tail], _ppnd_numpy(u_shot[tail]).astype(np.float32), read2, sixth, one,
+                                     three_halves, small_e)
+            e[redo] = redone
+            e = e.reshape(h, 3 * w)
     else:
-        z = rng.standard_normal(mean_e.shape, dtype=np.float32)
-        read2 = np.float32(o.read_noise_e**2)
-        e = mean_e + np.sqrt(mean_e + read2) * z
-        dark = np.flatnonzero(mean_e < np.float32(POISSON_EXACT_BELOW_E))
-        if dark.size:
-            lam = mean_e.ravel()[dark]
-            e.ravel()[dark] = rng.poisson(lam).astype(np.float32) + np.float32(o.read_noise_e) * z.ravel()[dark]
-    e = np.clip(e, np.float32(0.0), np.float32(o.full_well_e))
-    dn = np.floor(e * np.float32(o.gain * 255.0 / o.full_well_e) + np.float32(0.5))
-    return np.clip(dn, 0, 255).astype(np.uint8)
+        e = lam
+    e = np.minimum(np.maximum(e, zero), full_well_e)
+    dn = np.minimum(np.maximum(np.floor(e * dn_per_e + half), zero), top)
+    out[...] = dn.astype(np.uint8).reshape(out.shape)
+
+
+def _compose_numpy(img, coverage, background, has_background, glare, out):
+    """`_optics_nb.compose`'s numpy twin: out = img / 255 + background * (1 - coverage) + glare (float32)."""
+    clear = (np.float32(1.0) - coverage)[..., None]
+    scene = (background if has_background else np.float32(0.0)) * clear + glare
+    out[...] = img.astype(np.float32) * np.float32(1.0 / 255.0) + scene
+
+
+def _make_numba():
+    from proxops.truth.camera import _optics_nb
+
+    return _optics_nb
+
+
+_expose_kernel = select(_expose_numpy, lambda: _make_numba().expose)
+_compose_kernel = select(_compose_numpy, lambda: _make_numba().compose)
+
+
+def _impl(kernel):
+    """The compiled kernel wherever numba can run, else the numpy twin (same bits). An image is many thousands
+    of pixels, so loading numba (~0.4 s once per process) pays from the first frames; ``PROXOPS_NUMBA=0``
+    runs the numpy twins."""
+    if _jit.mode() == "0":
+        return kernel.numpy_impl
+    return kernel.numba_impl() or kernel.numpy_impl
+
+
+def draw_noise_seed(rng: np.random.Generator) -> int:
+    """The one draw a frame pair takes from its generator: the 64-bit seed of its counter-based noise."""
+    return int(rng.integers(0, 2**63, dtype=np.int64))
+
+
+def _expose_args(lin: np.ndarray, o: Optics, seed: int | None, origin, frame: int) -> tuple:
+    """The arguments of the expose kernels (both twins) before `out`."""
+    if seed is not None and int(origin[0]) + lin.shape[1] > 8192:
+        raise ValueError("the noise counters cover frames up to 8192 pixels wide")
+    keys = noise_keys(seed) if seed is not None else np.zeros(4, np.uint64)
+    c32 = np.array([2.0**-24, o.read_noise_e**2, 1.0 / 6.0, 1.5, *_ACKLAM_A, *_ACKLAM_B, 0.5 - 0.02425,
+                    POISSON_EXACT_BELOW_E], np.float32)
+    return (lin, np.float32(o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S), np.float32(o.full_well_e),
+            np.float32(o.gain * 255.0 / o.full_well_e), float(o.read_noise_e), keys, int(origin[1]),
+            int(origin[0]), int(frame), seed is not None, _NOISE_COEF, c32)
+
+
+def expose(radiance: np.ndarray, o: Optics, rng: np.random.Generator | None, origin=(0, 0), frame: int = 0,
+           seed: int | None = None) -> np.ndarray:
+    """Linear radiance (h, w, 3) (1 = the renderer's full scale) -> uint8 frame: electrons for the exposure,
+    photon shot noise, Gaussian read noise, full-well clip, gain, 8-bit ADC. Without `rng` (and `seed`), the
+    noise-free expectation (the mean electrons, clipped and quantised).
+
+    Noise: each pixel and channel draws a shot-noise and a read-noise uniform from a counter-based generator
+    keyed by the frame pair's seed (one draw from `rng`, `draw_noise_seed`, or `seed` itself), its full-frame
+    position (`origin` is the window's top-left (col, row)), channel and `frame` (0 lights-on, 1 lights-off)
+    (`noise_uniforms`); `sensor_electrons` makes the electrons of them: exact Poisson shot noise plus Gaussian
+    read noise below `POISSON_EXACT_BELOW_E`, the skew-corrected Gaussian of the same mean, variance and
+    skewness above.
+    A pixel's value does not depend on the window or batch it is exposed in."""
+    lin = np.ascontiguousarray(radiance, np.float32)
+    if lin.ndim != 3 or lin.shape[2] != 3:
+        raise ValueError(f"radiance must have shape (h, w, 3), got {lin.shape}")
+    if seed is None and rng is not None:
+        seed = draw_noise_seed(rng)
+    out = np.empty(lin.shape, np.uint8)
+    _impl(_expose_kernel)(*_expose_args(lin, o, seed, origin, frame), out)
+    return out
 
 
 def form_pair(
@@ -420,21 +679,26 @@ def form_pair(
     o : the settings; k : the intrinsics; sun_dir_lvlh : (3,) toward the sun; sun_intensity : the renderer's
         sunlight (the Earth's illumination, in the renderer's units).
     motion_px : (dcol, drow) image motion during the exposure.
-    rng : noise generator (draws: the lights-on frame's, then the lights-off frame's); None: noise-free.
+    rng : noise generator: one draw, the seed of both frames' counter-based noise (`expose`); None: noise-free.
 
     Returns ``(on, off)`` uint8 frames of the same shape.
     """
-    shape = on.shape[:2]
-    clear = (1.0 - np.asarray(coverage, np.float32))[..., None]
-    scene = background_image(o, k, origin, shape, sun_dir_lvlh, sun_intensity) * clear + np.float32(
-        sun_glare_level(o, k, sun_dir_lvlh))
+    h, w = on.shape[:2]
+    cov = np.ascontiguousarray(coverage, np.float32)
+    if cov.shape != (h, w) or on.shape != (h, w, 3) or off.shape != (h, w, 3):
+        raise ValueError(f"on, off must be (h, w, 3) and coverage (h, w); got {on.shape}, {off.shape}, {cov.shape}")
+    bg = background_image(o, k, origin, (h, w), sun_dir_lvlh, sun_intensity)
+    glare = np.float32(sun_glare_level(o, k, sun_dir_lvlh))
     ker = blur_kernel(o.psf_sigma_px, motion_px if o.motion_blur else (0.0, 0.0))
+    seed = None if rng is None else draw_noise_seed(rng)  # one draw per frame pair; the frame index tells them apart
+    compose = _impl(_compose_kernel)
     frames = []
-    for img in (on, off):
-        lin = img.astype(np.float32) * np.float32(1.0 / 255.0) + scene
+    for frame, img in enumerate((on, off)):
+        lin = np.empty((h, w, 3), np.float32)
+        compose(np.ascontiguousarray(img, np.uint8), cov, bg, o.background != "black", glare, lin)
         if o.distorted:
             lin = distort_image(lin, k, o.distortion, origin)
-        frames.append(expose(apply_kernel(lin, ker), o, rng))
+        frames.append(expose(apply_kernel(lin, ker), o, None, origin, frame, seed))
     return frames[0], frames[1]
 
 

@@ -1,0 +1,168 @@
+"""The numba kernels of image formation (`proxops.truth.camera.optics`): composing a window, exposing it.
+
+A separate module, imported only where numba runs: each kernel is a module-level function (numba's
+cache reloads those across processes). Each evaluates, per pixel and channel, exactly the
+expressions its numpy twin in `optics` evaluates, in the same order and precision, so the bits are
+the same (tests compare them). The numeric coefficients come in as arrays (`optics._NOISE_COEF` and
+the float32 ones `optics._expose_args` builds), not as globals: numba freezes globals into its cache,
+which would go stale if they were edited; the few structural ones left here (hash multipliers, table
+offsets) mirror `optics`, and the bit-equality test would catch a mismatch. The expose kernel uses
+numpy's error model (no zero-division checks), without which LLVM does not vectorise its first pass.
+"""
+
+import math
+
+import numba
+import numpy as np
+
+_U1 = np.uint64(1)
+_U8 = np.uint64(8)
+_LOW32 = np.uint64(0xFFFFFFFF)
+_H1 = np.uint64(0x7FEB352D)
+_H2 = np.uint64(0x846CA68B)
+_U15 = np.uint64(15)
+_U16 = np.uint64(16)
+_INV_K = 51  # optics._INV_K
+_POW2 = _INV_K + 201  # optics._POW2
+
+
+@numba.njit(inline="always")
+def _log(x, c):  # pragma: no cover - compiled: optics._log_numpy for one value
+    m, e = math.frexp(x)
+    if m < c[0]:
+        m = m * 2.0
+        e = e - 1
+    s = (m - 1.0) / (m + 1.0)
+    s2 = s * s
+    t = c[8]
+    for i in range(7, 1, -1):
+        t = t * s2 + c[i]
+    return e * c[1] + (2.0 * s) * t
+
+
+@numba.njit(inline="always")
+def _exp_neg(lam, c):  # pragma: no cover - compiled: optics._exp_neg_numpy for one value
+    x = -lam
+    n = np.floor(x * c[9] + 0.5)
+    r = (x - n * c[10]) - n * c[11]
+    p = c[22]
+    for i in range(9, -1, -1):
+        p = p * r + c[12 + i]
+    return p * c[_POW2 + int(-n)]
+
+
+@numba.njit(inline="always")
+def _ppnd(p, c):  # pragma: no cover - compiled: optics._ppnd_numpy for one value
+    a, b, cc, d = 25, 31, 36, 42
+    if p < c[46]:
+        q = math.sqrt(-2.0 * _log(p, c))
+        return ((((((c[cc] * q + c[cc + 1]) * q + c[cc + 2]) * q + c[cc + 3]) * q + c[cc + 4]) * q + c[cc + 5])
+                / ((((c[d] * q + c[d + 1]) * q + c[d + 2]) * q + c[d + 3]) * q + 1.0))
+    if p > 1.0 - c[46]:
+        q = math.sqrt(-2.0 * _log(1.0 - p, c))
+        return -((((((c[cc] * q + c[cc + 1]) * q + c[cc + 2]) * q + c[cc + 3]) * q + c[cc + 4]) * q + c[cc + 5])
+                 / ((((c[d] * q + c[d + 1]) * q + c[d + 2]) * q + c[d + 3]) * q + 1.0))
+    q = p - 0.5
+    r = q * q
+    return ((((((c[a] * r + c[a + 1]) * r + c[a + 2]) * r + c[a + 3]) * r + c[a + 4]) * r + c[a + 5]) * q
+            / (((((c[b] * r + c[b + 1]) * r + c[b + 2]) * r + c[b + 3]) * r + c[b + 4]) * r + 1.0))
+
+
+@numba.njit(cache=True, nogil=True)
+def compose(img, coverage, background, has_background, glare, out):  # pragma: no cover - compiled
+    """out = img / 255 + background * (1 - coverage) + glare, float32 as optics._compose_numpy."""
+    inv255 = np.float32(1.0 / 255.0)
+    one = np.float32(1.0)
+    h, w = img.shape[0], img.shape[1]
+    for i in range(h):
+        for j in range(w):
+            clear = one - coverage[i, j]
+            for ch in range(3):
+                scene = (background[i, j, ch] * clear + glare) if has_background else (np.float32(0.0) * clear + glare)
+                out[i, j, ch] = np.float32(img[i, j, ch]) * inv255 + scene
+
+
+@numba.njit(inline="always")
+def _h32(x):  # pragma: no cover - compiled: optics._h32 (numba widens uint32 products to 64 bits: mask them)
+    x = x ^ (x >> _U16)
+    x = (x * _H1) & _LOW32
+    x = x ^ (x >> _U15)
+    x = (x * _H2) & _LOW32
+    return x ^ (x >> _U16)
+
+
+@numba.njit(inline="always")
+def _bright_e(lam, z, read2, sixth, one, three_halves, small_e):  # pragma: no cover - compiled: optics._bright_e
+    lam_g = max(lam, small_e)  # below it the value is redone (pass 2): keep s > 0
+    s = np.sqrt(lam_g + read2)
+    g = (lam_g * sixth) / ((s * s) * s)
+    g2 = g * g
+    return lam + s * ((z + g * (z * z - one)) * ((one - g2) + (three_halves * g2) * g2))
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def expose(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0, frame, noisy, c, c32, out):  # pragma: no cover
+    """The sensor, as optics._expose_numpy: electrons, shot and read noise keyed per pixel, full well, ADC.
+
+    Pass 1 (one branch-free loop per row, which LLVM vectorises) gives every value the skew-corrected
+    Gaussian's central quantile; pass 2 redoes the values it flagged: Acklam's tails, and the exact Poisson
+    below the threshold."""
+    h, w = lin.shape[0], lin.shape[1]
+    n_row = 3 * w
+    flat = lin.reshape(h, n_row)
+    dst = out.reshape(h, n_row)
+    zero, half, one = np.float32(0.0), np.float32(0.5), np.float32(1.0)
+    inv24, read2, sixth, three_halves = c32[0], c32[1], c32[2], c32[3]
+    a0, a1, a2, a3, a4, a5 = c32[4], c32[5], c32[6], c32[7], c32[8], c32[9]
+    b0, b1, b2, b3, b4 = c32[10], c32[11], c32[12], c32[13], c32[14]
+    q_tail, small_e, full, top = c32[15], c32[16], full_well_e, np.float32(255.0)
+    k1, k2, k3, k4 = keys[0], keys[1], keys[2], keys[3]
+    fr = np.uint64(frame)
+    flag = np.zeros(n_row, np.bool_)
+    for i in range(h):
+        # the counter of value (row, col, channel, frame): ((row * 8192 + col) * 3 + channel) * 2 + frame
+        base = np.uint64(((row0 + i) * 8192 + col0) * 3)
+        src = flat[i]
+        row_out = dst[i]
+        any_flag = False
+        for j in range(n_row):
+            lam = max(src[j], zero) * scale_e
+            if noisy:
+                h1 = _h32((_h32((((base + np.uint64(j)) << _U1) | fr) ^ k1) + k2) & _LOW32)
+                u = (np.float32(np.int32(h1 >> _U8)) + half) * inv24
+                q = u - half
+                r = q * q
+                z = ((((((a0 * r + a1) * r + a2) * r + a3) * r + a4) * r + a5) * q
+                     / (((((b0 * r + b1) * r + b2) * r + b3) * r + b4) * r + one))
+                e = _bright_e(lam, z, read2, sixth, one, three_halves, small_e)
+                f = (abs(q) > q_tail) | (lam < small_e)
+                flag[j] = f
+                any_flag = any_flag | f
+            else:
+                e = lam
+            e = min(max(e, zero), full)
+            row_out[j] = np.uint8(min(max(np.floor(e * dn_per_e + half), zero), top))
+        if any_flag:
+            for j in range(n_row):
+                if not flag[j]:
+                    continue
+                lam = max(src[j], zero) * scale_e
+                counter = ((base + np.uint64(j)) << _U1) | fr
+                h1 = _h32((_h32(counter ^ k1) + k2) & _LOW32)
+                u_shot = (float(np.int64(h1)) + 0.5) * c[49]
+                if lam < small_e:  # exact Poisson (inversion by sequential search) plus read noise
+                    lam64 = float(lam)
+                    shot = 0.0
+                    if lam64 > 0.0:
+                        p = _exp_neg(lam64, c)
+                        cdf = p
+                        while u_shot > cdf and shot < c[50]:
+                            shot = shot + 1.0
+                            p = (p * lam64) * c[_INV_K + int(shot)]
+                            cdf = cdf + p
+                    h2 = _h32((_h32(counter ^ k3) + k4) & _LOW32)
+                    e = np.float32(shot + read_e * _ppnd((float(np.int64(h2)) + 0.5) * c[49], c))
+                else:  # a tail quantile of the Gaussian
+                    e = _bright_e(lam, np.float32(_ppnd(u_shot, c)), read2, sixth, one, three_halves, small_e)
+                e = min(max(e, zero), full)
+                row_out[j] = np.uint8(min(max(np.floor(e * dn_per_e + half), zero), top))
