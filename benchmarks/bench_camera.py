@@ -4,9 +4,10 @@ Run:
   python benchmarks/bench_camera.py [--steps N]
       full frames/s, region frames/s and sense steps/s of one view (two renders + detection).
   python benchmarks/bench_camera.py --batched [--compare OTHER_PYTHON] [--repeat R] [--trials N]
-      `CameraSensor.measure` on batches of 1, 10, 100 and 400 trials whose camera positions are
-      those a deliberative camera trial from 254 cm renders (recorded here first), then N camera
-      trials run together (`simulate`, physical profile). With --compare, the same workload runs
+      `CameraSensor.measure` of the physical profile's camera (image formation and noise on) on
+      batches of 1, 10, 100 and 400 trials whose camera positions are those a deliberative camera
+      trial from 254 cm renders (recorded here first), then N camera trials run together
+      (`simulate`, physical profile). With --compare, the same workload runs
       in the other interpreter (e.g. a venv with the previous commit installed), alternating
       R times with this one, and the ratios are printed. Each run also times the sensor model alone
       (`optics.expose`, noise on, per pixel value).
@@ -79,7 +80,7 @@ def record_trial_poses() -> np.ndarray:
             seen.append(np.array(r_lvlh_m, float))
             return super().measure(r_lvlh_m, v_lvlh_mps, stream, step)
 
-    simulate(RunConfig(profile="physical", arch="deliberative"), np.array([IC_M]), sensor=Recording())
+    simulate(RunConfig(profile="physical", arch="deliberative"), np.array([IC_M]), sensor=Recording(physical_camera().options))
     return np.concatenate(seen)
 
 
@@ -102,18 +103,31 @@ def sensor_model_ns() -> dict:
     return out
 
 
+def physical_camera() -> CameraSensor:
+    """The camera a physical-profile trial flies: image formation on (noise, blur, the Earth behind the target)."""
+    from proxops import profiles
+
+    return profiles.PHYSICAL.sensor("camera")
+
+
 def batched(poses: np.ndarray, n_trials: int) -> dict:
-    """The workload one interpreter runs: measures at each batch size, then `n_trials` camera trials together."""
-    sensor = CameraSensor()
-    sensor.measure(poses[:8], None, None, 0)  # warm up
+    """The workload one interpreter runs: measures at each batch size, then `n_trials` camera trials together.
+
+    Both with the physical profile's camera (`physical_camera`): each measure forms its frames with noise
+    drawn from per-trial streams, as in a trial."""
+    from proxops.rng import Stream, trial_keys
+
+    sensor = physical_camera()
+    streams = {b: Stream(trial_keys(0, np.arange(b))["sensor"]) for b in BATCH_SIZES}
+    sensor.measure(poses[:8], None, Stream(trial_keys(0, np.arange(8))["sensor"]), 0)  # warm up
     out = {"python": sys.executable, "renderer": sensor.renderer.ctx.info["GL_RENDERER"], "steps_per_trial": int(poses.shape[0]),
            "sensor_ns": sensor_model_ns()}
     for b in BATCH_SIZES:
         calls = max(1, TRIAL_STEPS_PER_SIZE // b)
         batches = [poses[(c * b + np.arange(b)) % poses.shape[0]] for c in range(calls)]
         cpu, wall = time.process_time(), time.perf_counter()
-        for r in batches:
-            sensor.measure(r, None, None, 0)
+        for step, r in enumerate(batches):
+            sensor.measure(r, None, streams[b], step)
         cpu, wall = time.process_time() - cpu, time.perf_counter() - wall
         out[f"b{b}"] = {"calls": calls, "cpu_s": cpu, "wall_s": wall}
     if n_trials:
@@ -136,7 +150,7 @@ def _print(res: dict) -> None:
         m = res[f"b{b}"]
         ts_cpu = b * m["calls"] / m["cpu_s"]
         print(f"  batch {b:4d}: {m['calls'] / m['cpu_s']:8.2f} sense steps/s/core, {ts_cpu:7.1f} trial-steps/s/core"
-              f" ({b * m['calls'] / m['wall_s']:7.1f} wall) -> {3600 * ts_cpu / spt:7.0f} trials/hour/core (render+detect only)")
+              f" ({b * m['calls'] / m['wall_s']:7.1f} wall) -> {3600 * ts_cpu / spt:7.0f} trials/hour/core (sense steps only)")
     if "trials" in res:
         t = res["trials"]
         print(f"  {t['n']} camera trials together (deliberative, 254 cm): {t['cpu_s']:.1f} cpu s ({t['wall_s']:.1f} wall)"

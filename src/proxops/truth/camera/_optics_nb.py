@@ -45,10 +45,24 @@ def _exp_neg(lam, c):  # pragma: no cover - compiled: optics._exp_neg_numpy for 
     x = -lam
     n = np.floor(x * c[9] + 0.5)
     r = (x - n * c[10]) - n * c[11]
-    p = c[22]
-    for i in range(9, -1, -1):
-        p = p * r + c[12 + i]
-    return p * c[_POW2 + int(-n)]
+    r2 = r * r
+    r4 = r2 * r2
+    s0 = (c[12] + c[13] * r) + (c[14] + c[15] * r) * r2
+    s1 = (c[16] + c[17] * r) + (c[18] + c[19] * r) * r2
+    s2 = (c[20] + c[21] * r) + c[22] * r2
+    return ((s0 + s1 * r4) + s2 * (r4 * r4)) * c[_POW2 + int(-n)]
+
+
+@numba.njit(inline="always")
+def _z32(u_bits, c32, c):  # pragma: no cover - compiled: optics._z32_numpy for one value
+    half, one = np.float32(0.5), np.float32(1.0)
+    u = (np.float32(np.int32(u_bits >> _U8)) + half) * c32[0]
+    q = u - half
+    if abs(q) > c32[15]:
+        return np.float32(_ppnd((float(np.int64(u_bits)) + 0.5) * c[49], c))
+    r = q * q
+    return ((((((c32[4] * r + c32[5]) * r + c32[6]) * r + c32[7]) * r + c32[8]) * r + c32[9]) * q
+            / (((((c32[10] * r + c32[11]) * r + c32[12]) * r + c32[13]) * r + c32[14]) * r + one))
 
 
 @numba.njit(inline="always")
@@ -161,7 +175,7 @@ def expose(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0, frame,
                             p = (p * lam64) * c[_INV_K + int(shot)]
                             cdf = cdf + p
                     h2 = _h32((_h32(counter ^ k3) + k4) & _LOW32)
-                    e = np.float32(shot + read_e * _ppnd((float(np.int64(h2)) + 0.5) * c[49], c))
+                    e = np.float32(shot) + c32[17] * _z32(h2, c32, c)
                 else:  # a tail quantile of the Gaussian
                     e = _bright_e(lam, np.float32(_ppnd(u_shot, c)), read2, sixth, one, three_halves, small_e)
                 e = min(max(e, zero), full)

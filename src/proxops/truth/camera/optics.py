@@ -496,14 +496,34 @@ def _log_numpy(x: np.ndarray) -> np.ndarray:
 
 def _exp_neg_numpy(lam: np.ndarray) -> np.ndarray:
     """exp(-lam) for 0 <= lam < 40, arithmetic only: Cody-Waite reduction to |r| <= ln2 / 2 and a degree-10
-    Taylor polynomial (relative error ~3e-13), times an exact power of two."""
+    Taylor polynomial (relative error ~3e-13; Estrin's scheme, a short dependency chain), times an exact
+    power of two."""
+    c = _C
     x = -lam
-    n = np.floor(x * _C[9] + 0.5)
-    r = (x - n * _C[10]) - n * _C[11]
-    p = np.full_like(r, _C[22])
-    for i in range(9, -1, -1):
-        p = p * r + _C[12 + i]
-    return p * _C[_POW2 + (-n).astype(np.int64)]
+    n = np.floor(x * c[9] + 0.5)
+    r = (x - n * c[10]) - n * c[11]
+    r2 = r * r
+    r4 = r2 * r2
+    s0 = (c[12] + c[13] * r) + (c[14] + c[15] * r) * r2
+    s1 = (c[16] + c[17] * r) + (c[18] + c[19] * r) * r2
+    s2 = (c[20] + c[21] * r) + c[22] * r2
+    return ((s0 + s1 * r4) + s2 * (r4 * r4)) * c[_POW2 + (-n).astype(np.int64)]
+
+
+def _z32_numpy(u_bits: np.ndarray, c32: np.ndarray) -> np.ndarray:
+    """float32 standard normal quantiles of 32-bit draws: Acklam's central branch in float32 from the top
+    24 bits, the tails (|u - 1/2| > 0.47575) in float64 from all 32 (`_ppnd_numpy`)."""
+    half, one = np.float32(0.5), np.float32(1.0)
+    u = ((u_bits >> np.uint64(8)).astype(np.int32).astype(np.float32) + half) * c32[0]
+    q = u - half
+    r = q * q
+    a, b = c32[4:10], c32[10:15]
+    z = ((((((a[0] * r + a[1]) * r + a[2]) * r + a[3]) * r + a[4]) * r + a[5]) * q
+         / (((((b[0] * r + b[1]) * r + b[2]) * r + b[3]) * r + b[4]) * r + one))
+    tail = np.abs(q) > c32[15]
+    if tail.any():
+        z[tail] = _ppnd_numpy((u_bits[tail].astype(np.int64).astype(np.float64) + 0.5) * _C[49]).astype(np.float32)
+    return z
 
 
 def _ppnd_numpy(p: np.ndarray) -> np.ndarray:
@@ -576,9 +596,8 @@ def _expose_numpy(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0,
             lit = lam64 > 0.0
             shot[lit] = _poisson_inversion_numpy(lam64[lit], u_shot[dark][lit])
             h2 = noise_hash(counter.ravel()[redo][dark], keys[2], keys[3])
-            u_read = (h2.astype(np.int64).astype(np.float64) + 0.5) * c[49]
             redone = np.empty(redo.size, np.float32)
-            redone[dark] = (shot + read_e * _ppnd_numpy(u_read)).astype(np.float32)
+            redone[dark] = shot.astype(np.float32) + c32[17] * _z32_numpy(h2, c32)
             tail = ~dark
             redone[tail] = _bright_e(lam_r[tail], _ppnd_numpy(u_shot[tail]).astype(np.float32), read2, sixth, one,
                                      three_halves, small_e)
@@ -628,7 +647,7 @@ def _expose_args(lin: np.ndarray, o: Optics, seed: int | None, origin, frame: in
         raise ValueError("the noise counters cover frames up to 8192 pixels wide")
     keys = noise_keys(seed) if seed is not None else np.zeros(4, np.uint64)
     c32 = np.array([2.0**-24, o.read_noise_e**2, 1.0 / 6.0, 1.5, *_ACKLAM_A, *_ACKLAM_B, 0.5 - 0.02425,
-                    POISSON_EXACT_BELOW_E], np.float32)
+                    POISSON_EXACT_BELOW_E, o.read_noise_e], np.float32)
     return (lin, np.float32(o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S), np.float32(o.full_well_e),
             np.float32(o.gain * 255.0 / o.full_well_e), float(o.read_noise_e), keys, int(origin[1]),
             int(origin[0]), int(frame), seed is not None, _NOISE_COEF, c32)
