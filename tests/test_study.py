@@ -223,3 +223,22 @@ def test_report_paper_profile_table_i(tmp_path):
     assert f"{t1['254,0,0']['deliberative_time_s']['value']:.2f}" in html
     cells = rep["cells"]
     assert all(c["capture_rate"] == 1.0 for c in cells) and len(cells) == 24
+
+
+def test_a_worker_running_a_chunk_imports_neither_the_spec_nor_the_store():
+    # a pool worker unpickles a ChunkTask and runs it: pydantic (the spec) and pyarrow/DuckDB (the store) are the
+    # driver's alone, and cost every worker a quarter of a second of start-up
+    script = """
+import pickle, sys
+from proxops.study import runner
+from proxops.study.spec import builtin
+blob = pickle.dumps(runner.plan(builtin("quick"))[0])
+import subprocess
+code = "import pickle, sys; t = pickle.loads(sys.stdin.buffer.read()); from proxops.study.chunk import run_chunk; "
+code += "name, rows, _ = run_chunk(t); "
+code += "print(name, len(rows['trial_id']), sorted(m for m in ('pydantic', 'pyarrow', 'duckdb', 'proxops.study.spec', "
+code += "'proxops.study.store') if m in sys.modules))"
+print(subprocess.run([sys.executable, "-c", code], input=blob, capture_output=True, check=True).stdout.decode())
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.split()
+    assert out[1] == "7" and out[2:] == ["[]"], out

@@ -22,10 +22,12 @@ import numpy as np
 from proxops import params as model_params
 from proxops.gnc import controllers, plugins
 from proxops.io import write_table
-from proxops.sim import COLLISION_NAMES, OUTCOME_NAMES, RunConfig, simulate
+from proxops.sim import RunConfig
 from proxops.study import store
+from proxops.study.chunk import PARAM_PREFIX, ChunkTask, result_rows, run_chunk
 from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
-from proxops.study.store import PARAM_PREFIX
+
+__all__ = ["ChunkTask", "result_rows", "run_chunk", "plan", "run_study", "rerun_trial", "stored_trial", "trial_task"]
 
 
 @dataclass(frozen=True)
@@ -44,25 +46,6 @@ class Group:
     @property
     def n_trials(self) -> int:
         return len(self.ics_m) * self.trials_per_ic
-
-
-@dataclass(frozen=True)
-class ChunkTask:
-    """A picklable unit of work for an executor (it carries a plugin's text, so workers need not have the file)."""
-
-    name: str
-    cfg: RunConfig
-    label: str
-    seed: int
-    trial_ids: np.ndarray
-    draw_ids: np.ndarray
-    ic_index: np.ndarray
-    rep: np.ndarray
-    r0_m: np.ndarray
-    v0_mps: np.ndarray
-    params: dict[str, np.ndarray]
-    record: np.ndarray
-    plugin_source: str | None = None
 
 
 def groups(spec: StudySpec) -> list[Group]:
@@ -110,56 +93,6 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
             tasks.append(ChunkTask(name, g.cfg, g.label, spec.seed, ids[sl], draw_ids[sl], ic_index[sl], rep[sl],
                                    g.ics_m[ic_index[sl]], g.v0_mps[ic_index[sl]], values, record[sl], g.plugin_source))
     return tasks
-
-
-def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
-    """Simulate one chunk; returns (name, trial rows, trajectory rows or None). Runs on workers."""
-    cfg = task.cfg
-    if task.plugin_source is not None:
-        plugins.load(cfg.plugin, source=task.plugin_source)
-    res = simulate(cfg, task.r0_m, task.v0_mps, seed=task.seed, trial_ids=task.trial_ids, draw_ids=task.draw_ids,
-                   params=task.params, record=task.record)
-    rows = result_rows(res, cfg, task.label, task.seed, task.trial_ids, task.draw_ids, task.ic_index, task.rep,
-                       task.r0_m, task.v0_mps, task.params)
-    traj = res.trajectory if task.record.any() else None
-    return task.name, rows, traj
-
-
-def result_rows(res, cfg: RunConfig, label: str, seed: int, trial_ids, draw_ids, ic_index, rep, r0_m, v0_mps,
-                params: dict) -> dict[str, np.ndarray]:
-    """The trials-table columns of simulated trials (one naming scheme for studies and `proxops run --json`)."""
-    n = len(res)
-    rows = {
-        "trial_id": np.asarray(trial_ids, np.int64),
-        "draw_id": np.asarray(draw_ids, np.int64),
-        "profile": np.full(n, cfg.profile),
-        "arch": np.full(n, cfg.arch),
-        "label": np.full(n, label),
-        "sensor": np.full(n, cfg.sensor),
-        "filter": np.full(n, cfg.filter),
-        "approach": np.full(n, cfg.approach),
-        "ic_index": np.asarray(ic_index, np.int64),
-        "rep": np.asarray(rep, np.int64),
-    }
-    for j, a in enumerate("xyz"):
-        rows[f"{a}0_m"] = r0_m[:, j]
-    for j, a in enumerate("xyz"):
-        rows[f"v{a}0_mps"] = v0_mps[:, j]
-    rows |= {
-        "seed": np.full(n, seed, np.int64),
-        "outcome": res.outcome.astype(np.int8),
-        "outcome_name": np.array([OUTCOME_NAMES[int(o)] for o in res.outcome]),
-        "collision_reason": np.array([COLLISION_NAMES[int(c)] for c in res.collision]),
-    }
-    for m, vals in res.metrics.items():
-        rows[m] = vals
-    for j, a in enumerate("xyz"):
-        rows[f"{a}f_m"] = res.r_final_lvlh_m[:, j]
-    for j, a in enumerate("xyz"):
-        rows[f"v{a}f_mps"] = res.v_final_lvlh_mps[:, j]
-    for name, vals in params.items():
-        rows[PARAM_PREFIX + name] = np.asarray(vals, np.float64)
-    return rows
 
 
 class StudyFolderError(SpecError):

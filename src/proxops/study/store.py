@@ -224,8 +224,7 @@ def completed_chunks(root: Path) -> set[str]:
     return set() if manifest is None else set(verify_chunks(root, manifest)[0])
 
 
-PARAM_PREFIX = "param__"
-"""Trials-table columns holding each trial's value of a dispersed model parameter."""
+from proxops.study.chunk import PARAM_PREFIX  # noqa: E402, F401 - defined where workers write the columns
 
 FORMAT = 2
 """The results format this proxops writes: 2 keys draws on draw ids and names trajectories' trial column trial_id."""
