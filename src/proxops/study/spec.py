@@ -699,7 +699,9 @@ def builtin(name: str) -> StudySpec:
             chunk_trials=7,
         ),
         "paper-camera": lambda: spec(name="paper-camera", sensors=_CAMERA, chunk_trials=10),
-        "paper-full": lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA),
+        # chunks of 27 trials: a camera trial costs seconds, so a camera cell (270 trials) in one chunk would
+        # keep one worker busy for most of an hour and resume only whole cells
+        "paper-full": lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA, chunk_trials=27),
         "architectures": lambda: StudySpec(name="architectures", archs=_ARCHITECTURES, grid=_PAPER_GRID,
                                            sensors=_ARCHITECTURE_CELLS, chunk_trials=27),
     }
