@@ -17,12 +17,13 @@ class VelocityCheck:
 
     Between two valid fixes the last fix is dead-reckoned with the navigator's velocity
     (``fix_dr_m``); at the next, ``(z - fix_dr) / elapsed`` measures the velocity error with
-    variance ``(s_prev^2 + s^2) / elapsed^2`` from the sensors' stated sigmas, or the running
-    mean square of the innovations where that is larger. A per-axis
+    the running mean square of the innovations as its variance (``(s_prev^2 + s^2) / elapsed^2``
+    from the sensors' stated sigmas before the first innovation). A per-axis
     scalar Kalman filter with a random-walk model (``q_m2ps3`` per second, of the order of a MEMS
     IMU's velocity random walk and bias) averages those into ``v_err_mps`` (held between fixes: over a
-    blind spell of tens of seconds the CW coupling changes it by a few per cent). Navigation uses it only to
-    dead-reckon a blind trial's position; the velocity controllers see stays the IMU's.
+    blind spell of tens of seconds the CW coupling changes it by a few per cent). Navigation moves a blind
+    trial's position with it, and takes it into the dead-reckoned velocity when the trial goes blind
+    (`Navigator.sense`); while the trial sees, the velocity controllers see stays the IMU's.
 
     Attributes
     ----------
@@ -35,8 +36,12 @@ class VelocityCheck:
 
     q_m2ps3: float = 4e-11
     p0_m2ps2: float = (1e-3) ** 2
+    q_burn_mps: float = (0.008 / 60.0) ** 2 / 0.05
+    """Growth of the velocity error's variance per m/s of a reported burn's largest axis, (m/s)^2 per m/s:
+    a MEMS IMU's velocity random walk (0.008 m/s/sqrt(h)) over the thrust arc of a 0.05 m/s^2 thruster
+    (the `physical` profile's `MemsIMU`), so the check follows the errors burns add instead of lagging them."""
     innovation_gain: float = 0.05
-    """Weight of each new squared innovation in the running mean (``v_err_s2``) that floors the variance."""
+    """Weight of each new squared innovation in their running mean (``v_err_s2``), the measurement variance."""
 
     def init_memory(self, n: int) -> dict[str, np.ndarray]:
         return {
@@ -53,12 +58,17 @@ class VelocityCheck:
         elapsed = np.maximum(mem["fix_age"], 1)[:, None] * dt_s
         sigma = np.where(valid[:, None], np.nan_to_num(meas.sigma_m), 0.0)
         y = np.where(col, np.nan_to_num(meas.r_lvlh_m) - np.nan_to_num(mem["fix_dr_m"]), 0.0) / elapsed
-        # the variance of y: from the stated sigmas, or what the innovations show where that is more
-        # (a pipeline whose errors exceed its stated sigma, such as solvePnP, is not believed blindly)
+        # the variance of y: what the innovations show (their running mean square, from the first one on),
+        # the stated sigmas only until there is one. A fix-to-fix difference sees the pipeline's jitter, not
+        # the slowly varying part of its error that the stated sigma also covers: at the camera's last
+        # 40 cm the stated sigma is several times the jitter, and a check weighing by it lags the errors
+        # the braking burns there add by tens of seconds (up to 0.07 mm/s off as the camera goes blind).
+        # A pipeline whose errors exceed its stated sigma, such as solvePnP, is not believed blindly either.
         innov = y - mem["v_err_mps"]
-        s2 = np.where(col, (1.0 - self.innovation_gain) * mem["v_err_s2"] + self.innovation_gain * innov**2,
-                      mem["v_err_s2"])
-        r = np.maximum((mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2, s2)
+        prev = mem["v_err_s2"]
+        s2 = np.where(col, np.where(prev > 0.0, (1.0 - self.innovation_gain) * prev + self.innovation_gain * innov**2,
+                                    innov**2), prev)
+        r = np.where(s2 > 0.0, s2, (mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2)
         p = mem["v_err_p"]
         k = np.where(col, p / (p + r + 1e-300), 0.0)
         v_err = mem["v_err_mps"] + k * innov
@@ -68,6 +78,11 @@ class VelocityCheck:
             "fix_dr_m": np.where(vcol, meas.r_lvlh_m, mem["fix_dr_m"]), "fix_sigma_m": np.where(vcol, sigma, mem["fix_sigma_m"]),
             "fix_age": np.where(valid, 0, mem["fix_age"]),
         }
+
+    def burn(self, mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
+        """A reported burn: the velocity error's variance grows by the IMU's random walk over its arc."""
+        arc = np.abs(dv_reported_lvlh_mps).max(axis=1, keepdims=True)
+        return {**mem, "v_err_p": mem["v_err_p"] + self.q_burn_mps * arc}
 
     def propagate(self, mem: dict, phi_t: np.ndarray, dt_s: float) -> dict:
         """One dt: the last fix dead-reckoned with the navigator's velocity; the error's variance grows."""
@@ -98,7 +113,10 @@ class Navigator:
     velocity corrected by the velocity error its fixes have shown
     (`VelocityCheck`): the IMU's integral since deployment drifts by tenths
     of a millimetre per second, enough to miss a 1 cm capture sphere over the
-    ~30 s a reactive approach flies blind. Navigation is
+    ~30 s a reactive approach flies blind. As a trial goes blind, that error is
+    taken into its dead-reckoned velocity (so the burns it makes blind start from
+    the corrected velocity), and its blind fixes are counted (``blind_fixes``,
+    `NavState.blind_fixes`). Navigation is
     given the deployment state (as ground tracking would give it) and uses its
     position only to dead-reckon the velocity until the first fix; controllers
     never see it.
@@ -112,7 +130,8 @@ class Navigator:
     Memory (per trial): the estimator's arrays (``x_m`` is the position
     estimate, ``started`` its validity) plus ``v_mps``, ``prior_m`` and
     ``blind`` (the latest due measurement dropped out after a first fix), and
-    `VelocityCheck`'s ``fix_dr_m``, ``fix_sigma_m``, ``fix_age``, ``v_err_mps``, ``v_err_p`` and ``v_err_s2``.
+    `VelocityCheck`'s ``fix_dr_m``, ``fix_sigma_m``, ``fix_age``, ``v_err_mps``, ``v_err_p`` and ``v_err_s2``
+    and ``blind_fixes`` (the due measurements in a row that dropped out) where the check is kept.
     Every method is pure: it returns a new memory dict.
     """
 
@@ -142,6 +161,7 @@ class Navigator:
         mem["blind"] = np.zeros(n, bool)
         if self.check is not None:
             mem.update(self.check.init_memory(n))
+            mem["blind_fixes"] = np.zeros(n, np.int64)
         return mem
 
     def sense(self, mem: dict, meas) -> dict:
@@ -150,16 +170,30 @@ class Navigator:
         if self.check is not None:
             mem = self.check.update(mem, meas, self.dt_s)
         mem = self.estimator.update(mem, meas)
-        return {**mem, "blind": mem["started"] & ~meas.valid}
+        blind = mem["started"] & ~meas.valid
+        if self.check is None:
+            return {**mem, "blind": blind}
+        # A trial going blind takes the velocity error its fixes showed into the velocity it dead-reckons
+        # (an error-state reset), so the burns it makes from here on start from the corrected velocity;
+        # its position moves the same way as before (with v_mps + v_err, now v_err = 0).
+        going = blind & (mem["blind_fixes"] == 0)
+        mem = {**mem, "blind": blind, "blind_fixes": np.where(blind, mem["blind_fixes"] + 1, 0)}
+        if going.any():
+            col = going[:, None]
+            mem["v_mps"] = np.where(col, mem["v_mps"] + mem["v_err_mps"], mem["v_mps"])
+            mem["v_err_mps"] = np.where(col, 0.0, mem["v_err_mps"])
+        return mem
 
     def burn(self, mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
         """Add a reported velocity change to the dead-reckoned velocity (and its uncertainty, where modelled)."""
         mem = {**mem, "v_mps": mem["v_mps"] + dv_reported_lvlh_mps}
+        if self.check is not None:
+            mem = self.check.burn(mem, dv_reported_lvlh_mps)
         return mem if self._burn is None else self._burn(mem, dv_reported_lvlh_mps)
 
     @staticmethod
     def state(mem: dict, t_s, step, r_plan=None) -> NavState:
-        return NavState(t_s, step, mem["x_m"], mem["v_mps"], mem["started"], r_plan)
+        return NavState(t_s, step, mem["x_m"], mem["v_mps"], mem["started"], r_plan, mem.get("blind_fixes"))
 
     @staticmethod
     def best_position(mem: dict) -> np.ndarray:

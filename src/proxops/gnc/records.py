@@ -29,6 +29,11 @@ class NavState:
     r_plan_lvlh_m : (n_trials, 3) float or None
         `paper` profile only: the exact position fix the paper's deliberative
         planner solved from, LVLH, m; None in the `physical` profile.
+    blind_fixes : (n_trials,) int or None
+        How many due measurements in a row have dropped out since the latest
+        valid fix (0: this step's arrived), so the position is dead-reckoned;
+        None where navigation does not count them (it does where it keeps the
+        camera's velocity check, `proxops.gnc.navigation.VelocityCheck`).
     """
 
     t_s: np.ndarray
@@ -37,6 +42,7 @@ class NavState:
     v_lvlh_mps: np.ndarray
     valid: np.ndarray
     r_plan_lvlh_m: np.ndarray | None = None
+    blind_fixes: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
