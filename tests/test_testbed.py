@@ -3,6 +3,9 @@ parameter models, and the bad input each of them can meet (exit 2 naming the fil
 
 import json
 import math
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -359,3 +362,31 @@ def test_run_notes_settings_the_chosen_sensor_never_reads():
     assert "laser_error is set but the exact sensor" in text and "capture_radius_m" not in text.split("never reads")[0]
     quiet = cli.invoke(app, ["run", "--sensor", "laser", "--set", "laser_error=0.3"])
     assert quiet.exit_code == 0 and "never reads" not in quiet.output
+
+
+EP_SCRIPT = """
+import sys
+import numpy as np
+from proxops.gnc import controllers
+from proxops.sim import RunConfig, simulate
+builtin = simulate(RunConfig(arch="deliberative"), np.array([[2.54, 1.27, 0.94]]), seed=0)
+scanned_for_builtin = "importlib.metadata" in sys.modules
+res = simulate(RunConfig(arch="ep-coast"), np.array([[2.54, 1.27, 0.94]]), seed=0)
+print(scanned_for_builtin, "ep-coast" in controllers.available(), int(res.metrics["n_burns"][0]))
+"""
+
+
+def test_a_controller_an_installed_package_declares_loads_by_its_entry_point_name(tmp_path):
+    # a package on the path declaring `ep-coast` in the proxops.controllers entry-point group, as pip installs one
+    pkg = tmp_path / "epctl"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text(PLUGIN.replace("{name}", "ep-coast"))
+    info = tmp_path / "epctl-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: epctl\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text("[proxops.controllers]\nep-coast = epctl:make\n")
+    env = {**os.environ, "PYTHONPATH": f"{tmp_path}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    out = subprocess.run([sys.executable, "-c", EP_SCRIPT], env=env, capture_output=True, text=True, check=True)
+    scanned, listed, burns = out.stdout.split()
+    # a built-in name is served without scanning the installed packages (start-up); the declared one loads by name
+    assert scanned == "False" and listed == "True" and int(burns) > 0

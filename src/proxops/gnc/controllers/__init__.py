@@ -29,7 +29,6 @@ import dataclasses
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
-from importlib.metadata import entry_points
 from typing import Protocol
 
 import numpy as np
@@ -142,7 +141,7 @@ def _is_pydantic(cls) -> bool:
 
 def params_model(name: str) -> type | None:
     """The parameter model the controller `name` declared (None if it declared none)."""
-    _load_entry_points()
+    _load_entry_points(name)
     return _PARAMS.get(name)
 
 
@@ -203,7 +202,14 @@ def resolve_params(name: str, base, settings: dict):
         raise ValueError(f"controller {name!r} parameters rejected: {type(e).__name__}: {e}") from None
 
 
-def _load_entry_points() -> None:
+def _load_entry_points(name: str | None = None) -> None:
+    """Register the controllers installed packages declare (entry-point group ``proxops.controllers``), unless
+    `name` is already registered: a registered name wins over an entry point anyway, and the scan of every
+    installed distribution (and importing importlib.metadata) is start-up a built-in controller need not pay."""
+    if name is not None and name in _REGISTRY:
+        return
+    from importlib.metadata import entry_points
+
     for ep in entry_points(group="proxops.controllers"):
         if ep.name not in _REGISTRY:
             _REGISTRY[ep.name] = ep.load()
@@ -217,7 +223,7 @@ def available() -> list[str]:
 
 def make(name: str, ctx: ControllerContext) -> Controller:
     """Build the controller registered as `name` for the given context."""
-    _load_entry_points()
+    _load_entry_points(name)
     if name not in _REGISTRY:
         raise KeyError(f"unknown controller {name!r}; available: {', '.join(sorted(_REGISTRY))}")
     return _REGISTRY[name](ctx)
