@@ -274,6 +274,25 @@ def test_start_up_imports_no_heavy_module_and_one_trial_no_numba():
     assert set(out["many"]) == set(out["one"])  # same trial (id 0): same bits on either path
 
 
+RUN_ONE_SCRIPT = """
+import contextlib, io, sys
+from proxops.cli import app
+with contextlib.redirect_stdout(io.StringIO()) as out:
+    app(["run", "--trials", "1"], standalone_mode=False)
+assert "captured" in out.getvalue()
+print(" ".join(m for m in ("numba", "scipy", "pydantic", "pyarrow", "importlib.metadata", "rich.progress")
+               if m in sys.modules))
+"""
+
+
+def test_run_of_one_trial_imports_no_start_up_weight():
+    # a one-trial command: no compiler, no validation library (typer 0.29 built one per option), no scan of the
+    # installed packages' entry points (only a name not built in needs it), no progress bar (not a terminal)
+    env = {k: v for k, v in os.environ.items() if k != "PROXOPS_NUMBA"}
+    out = subprocess.run([sys.executable, "-c", RUN_ONE_SCRIPT], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == []
+
+
 def test_targeting_kernel_equals_numpy():
     from proxops import cw
 

@@ -11,7 +11,6 @@ import numpy as np
 import typer
 from rich.console import Console
 from rich.markup import escape
-from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from proxops.cli_options import (
@@ -41,6 +40,8 @@ def _root() -> None:
 def _progress_callback(enabled: bool):
     if not enabled:
         return None, None
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn  # only for a terminal: start-up
+
     prog = Progress(
         TextColumn("[bold]simulating"), BarColumn(), TextColumn("step {task.completed}/{task.total}"),
         TextColumn("{task.fields[active]} active"), TimeRemainingColumn(), console=err, transient=True,
@@ -242,6 +243,8 @@ def study(
         _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
     where = f"Dask cluster ({executor.workers} threads)" if scheduler or scheduler_file else f"{executor.workers} local worker(s)"
     err.print(f"study [bold]{spec.name}[/]: {spec.n_trials:,} trials, profiles {', '.join(spec.profiles)}, on {where} -> {out}")
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     prog = Progress(
         TextColumn("[bold]trials"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f}"),
         TextColumn("{task.fields[rate]}"), TimeRemainingColumn(), console=err,
@@ -448,6 +451,8 @@ def tune_cmd(
     executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     err.print(f"tune [bold]{arch}[/] on {escape(spec.name)}: {budget} candidates over "
               + escape(", ".join(f"{k} [{a:g}, {b:g}]" for k, (a, b) in box.items())) + f" -> {out}", highlight=False)
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
     prog = Progress(TextColumn("[bold]candidates"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                     TimeRemainingColumn(), console=err)
     task = prog.add_task("tune", total=budget)

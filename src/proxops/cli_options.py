@@ -160,7 +160,7 @@ def check_arch(arch: str) -> None:
     """Reject an architecture no controller is registered under (exit 2, naming --arch)."""
     from proxops.gnc import controllers
 
-    if arch not in controllers.available():
+    if not controllers.is_registered(arch):
         raise typer.BadParameter(f"unknown architecture {arch!r}; available: {', '.join(controllers.available())} "
                                  "(a controller in your own file: --controller FILE.py)", param_hint="'--arch'")
 

@@ -215,6 +215,12 @@ def _load_entry_points(name: str | None = None) -> None:
             _REGISTRY[ep.name] = ep.load()
 
 
+def is_registered(name: str) -> bool:
+    """True where a controller is registered as `name` (by proxops, a file, or an installed package)."""
+    _load_entry_points(name)
+    return name in _REGISTRY
+
+
 def available() -> list[str]:
     """Names of all registered controllers."""
     _load_entry_points()
