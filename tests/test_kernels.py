@@ -355,6 +355,25 @@ def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, fi
         assert alone.metrics[m][0] == fused.metrics[m][5], m
 
 
+@pytest.mark.parametrize("arch,profile,sensor,filt", [("deliberative", "paper", "laser", "kalman"),
+                                                       ("reactive", "physical", "laser", "none")])
+def test_fused_trials_spread_over_threads_give_the_serial_bits(monkeypatch, arch, profile, sensor, filt):
+    from proxops import _fused
+    from proxops.sim import RunConfig, simulate
+
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, max_time_s=150.0)
+    r0 = np.repeat(GRID_M, 12, axis=0)  # 324 trials of unequal lengths
+    serial = simulate(cfg, r0, seed=4, parallel=False)
+    monkeypatch.setattr(_fused, "_threads", lambda: 3)  # 24 shares, whatever the machine's cores
+    spread = simulate(cfg, r0, seed=4, parallel=True)
+    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
+        np.testing.assert_array_equal(getattr(serial, name), getattr(spread, name), err_msg=name)
+    for m in serial.metrics:
+        np.testing.assert_array_equal(serial.metrics[m], spread.metrics[m], err_msg=m)
+    assert len(set(serial.metrics["n_steps"].tolist())) > 3  # the shares really differ in length
+
+
 def test_fused_path_not_taken_for_what_it_does_not_model():
     from proxops import _fused
     from proxops.sim import Model, RunConfig, init_state

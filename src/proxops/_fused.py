@@ -81,11 +81,19 @@ def can_record(model, state, mask) -> bool:
     return int(mask.sum()) * (model.max_steps - int(state.step.min()) + 1) * 21 * 8 <= RECORD_BYTES
 
 
-def run(model, state, record=None, recorder=None):
+PARALLEL_MIN_TRIALS = 256
+"""The smallest batch `run` spreads over numba's threads when asked to (below it, starting them does not pay)."""
+
+PARTS_PER_THREAD = 8
+"""Shares of the batch per thread (trials differ in length: more, smaller shares even the threads' loads)."""
+
+
+def run(model, state, record=None, recorder=None, parallel: bool = False):
     """Every running trial of `state` advanced to its outcome (a new State; check `eligible` first).
 
     `record` (n,) bool: the trials whose every step goes to `recorder` (a `proxops.trajectory.Recorder`),
-    row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first)."""
+    row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first).
+    `parallel`: spread a batch of `PARALLEL_MIN_TRIALS` or more over numba's threads (the same bits)."""
     from proxops.sim import NEAR_PORT_M, State
 
     prof, ctl, nav = model.profile, model.controller, state.nav
@@ -146,8 +154,10 @@ def run(model, state, record=None, recorder=None):
     else:
         buf = np.empty((0, 1, 21))
     rows = np.zeros(buf.shape[0], np.int64)
-    _kernel.numba_impl()(
-        idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
+    threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
+    kernel, lead = (_kernel.numba_impl(), ()) if threads == 1 else (_parallel_kernel(), (threads * PARTS_PER_THREAD,))
+    kernel(
+        *lead, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
         outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
         state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
         model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
@@ -184,3 +194,14 @@ def _make_kernel():
 
 
 _kernel = _jit.select(None, _make_kernel)
+
+
+def _parallel_kernel():
+    from proxops import _nb
+
+    return _nb.fused_parallel
+
+
+def _threads() -> int:
+    """numba's thread count (`NUMBA_NUM_THREADS`, default the machine's cores)."""
+    return int(_jit.numba_module().get_num_threads())

@@ -427,3 +427,19 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                 break
         k[i], next_due[i], outcome[i], collision[i] = ki, nd, out, why
         closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
+
+
+@numba.njit(cache=True, nogil=True, parallel=True)
+def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
+                   blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest,
+                   closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis,
+                   n_radps, sens, estp, thp, imup, ctlp, holds, decide, flags, max_steps, slot, buf,
+                   rows):  # pragma: no cover - compiled
+    # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
+    # (every array row it touches is its own), so the bits are those of `fused` over all of them
+    m = idx.shape[0]
+    for c in numba.prange(parts):
+        fused(idx[m * c // parts: m * (c + 1) // parts], kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind,
+              p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
+              n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp,
+              imup, ctlp, holds, decide, flags, max_steps, slot, buf, rows)

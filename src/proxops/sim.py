@@ -867,7 +867,7 @@ class TrialResults:
 
 def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, trial_ids=None, draw_ids=None, params=None,
              record: bool | np.ndarray = False, progress=None, sensor=None, controller=None,
-             coast_jumps: bool = True, fused: bool = True) -> TrialResults:
+             coast_jumps: bool = True, fused: bool = True, parallel: bool = True) -> TrialResults:
     """Run a batch of trials to their outcomes (a driver over `step`).
 
     Parameters
@@ -896,6 +896,10 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         Run whole trials of the built-in models in one compiled loop each (`proxops._fused`) where
         every part is built in and no parameter varies per trial (recorded trials too: the loop
         writes their telemetry rows); the same bits as the per-step loop.
+    parallel : bool
+        Spread a fused batch of `proxops._fused.PARALLEL_MIN_TRIALS` trials or more over numba's threads
+        (``NUMBA_NUM_THREADS``, default every core); the same bits. A study's chunks pass False: its
+        executor already runs one chunk per core.
     """
     from proxops.trajectory import Recorder
 
@@ -915,12 +919,12 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
 
         if _fused.eligible(model, s):
             if rec is None:
-                s = _fused.run(model, s)
+                s = _fused.run(model, s, parallel=parallel)
             elif _fused.can_record(model, s, record_mask):
-                s = _fused.run(model, s, record_mask, rec)
+                s = _fused.run(model, s, record_mask, rec, parallel=parallel)
             elif not record_mask.all():
                 free = np.flatnonzero(~record_mask)
-                s = s.put(free, _fused.run(model, s.take(free)))
+                s = s.put(free, _fused.run(model, s.take(free), parallel=parallel))
     reported = -1
     while True:
         if s.outcome.any():  # store the finished trials' results, drop them from the working set

@@ -43,7 +43,7 @@ def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
     if task.plugin_source is not None:
         plugins.load(cfg.plugin, source=task.plugin_source)
     res = simulate(cfg, task.r0_m, task.v0_mps, seed=task.seed, trial_ids=task.trial_ids, draw_ids=task.draw_ids,
-                   params=task.params, record=task.record)
+                   params=task.params, record=task.record, parallel=False)  # the executor runs a chunk per core
     rows = result_rows(res, cfg, task.label, task.seed, task.trial_ids, task.draw_ids, task.ic_index, task.rep,
                        task.r0_m, task.v0_mps, task.params)
     traj = res.trajectory if task.record.any() else None
