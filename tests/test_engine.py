@@ -134,7 +134,7 @@ def test_workers_one_and_two_give_identical_rows_and_rerun_reproduces_them(tmp_p
 
 
 def test_rerun_exits_0_on_sampled_trials_of_the_paper_study_in_both_profiles(tmp_path):
-    # The README's main job (32,400 trials, chunks of 2,700 mixing initial conditions), then
+    # The README's main job (32,400 trials, chunks of 900 mixing initial conditions), then
     # `proxops rerun` on trials of every cell kind: each alone equals its stored row.
     from typer.testing import CliRunner
 

@@ -689,8 +689,10 @@ def builtin(name: str) -> StudySpec:
         return StudySpec(archs=_ARCHS, grid=_PAPER_GRID, **kw)
 
     studies = {
-        "paper": lambda: spec(name="paper", sensors=_NONCAMERA),
-        "paper-vbar": lambda: spec(name="paper-vbar", sensors=_NONCAMERA, approach="vbar"),
+        # chunks of a third of a cell (nine initial states): a reactive chunk costs several deliberative ones, and
+        # smaller chunks even out what each worker gets
+        "paper": lambda: spec(name="paper", sensors=_NONCAMERA, chunk_trials=900),
+        "paper-vbar": lambda: spec(name="paper-vbar", sensors=_NONCAMERA, approach="vbar", chunk_trials=900),
         "quick": lambda: StudySpec(
             name="quick",
             archs=_ARCHS,
