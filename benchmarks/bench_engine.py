@@ -76,6 +76,22 @@ print(min(t))
 """
 
 
+POOL_STUDY = """
+import shutil, tempfile, time
+from pathlib import Path
+from proxops.study import executors, runner
+from proxops.study.spec import builtin
+spec, out = builtin("paper").with_profiles(["{profile}"]), Path(tempfile.mkdtemp()) / "s"
+ex = executors.ProcessExecutor(2)
+t0 = time.perf_counter()
+runner.run_study(spec, out, ex)
+print(time.perf_counter() - t0)
+ex.close()
+shutil.rmtree(out.parent)
+"""
+"""The paper study's trials on a 2-worker pool, without the CLI and the report (as `bench_study.py --pool-only`)."""
+
+
 def target_commands(out: str) -> dict[str, list[str]]:
     """The issue's targets: name -> argv after the interpreter."""
     run = ["-m", "proxops", "run"]
@@ -87,6 +103,8 @@ def target_commands(out: str) -> dict[str, list[str]]:
                                                   "--out", os.path.join(out, "s")],
         "study paper --profile physical, 2 workers": ["-m", "proxops", "study", "paper", "--profile", "physical", "--workers",
                                                      "2", "--out", os.path.join(out, "s")],
+        "paper study, profile paper, 2-worker pool (no CLI, report)": ["-c", POOL_STUDY.format(profile="paper")],
+        "paper study, profile physical, 2-worker pool (no CLI, report)": ["-c", POOL_STUDY.format(profile="physical")],
         "one reactive trial from (1270,127,94) cm, in-process": ["-c", ONE_TRIAL],
     }
 
@@ -94,7 +112,7 @@ def target_commands(out: str) -> dict[str, list[str]]:
 def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
     sides = {"previous": baseline, "now": sys.executable}
     print(f"# speed targets, {platform.processor() or platform.machine()}, {os.cpu_count()} cores; previous = {baseline}")
-    print(f"{'target':<56}{'previous s':>12}{'now s':>10}{'ratio':>8}")
+    print(f"{'target':<64}{'previous s':>12}{'now s':>10}{'ratio':>8}")
     out = tempfile.mkdtemp(prefix="proxops-bench-")
     try:
         for name, argv in target_commands(out).items():
@@ -110,7 +128,7 @@ def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
                     if done.returncode != 0:
                         raise SystemExit(f"{side}: {' '.join(argv)} failed:\n{done.stderr}")
                     best[side] = min(best[side], float(done.stdout) if argv[0] == "-c" else wall)
-            print(f"{name:<56}{best['previous']:>12.3f}{best['now']:>10.3f}{best['previous'] / best['now']:>7.1f}x", flush=True)
+            print(f"{name:<64}{best['previous']:>12.3f}{best['now']:>10.3f}{best['previous'] / best['now']:>7.1f}x", flush=True)
     finally:
         shutil.rmtree(out, ignore_errors=True)
 
