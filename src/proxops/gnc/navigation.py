@@ -61,8 +61,9 @@ class VelocityCheck:
         # the variance of y: what the innovations show (their running mean square, from the first one on),
         # the stated sigmas only until there is one. A fix-to-fix difference sees the pipeline's jitter, not
         # the slowly varying part of its error that the stated sigma also covers: at the camera's last
-        # 40 cm the stated sigma is several times the jitter, and a check weighing by it lags the errors
-        # the braking burns there add by tens of seconds (up to 0.07 mm/s off as the camera goes blind).
+        # 40 cm it states 0.14-0.33 mm laterally where the jitter is about 0.01 mm, and a check weighing by
+        # that lags the errors the braking burns there add by tens of seconds (up to 0.07 mm/s off as the
+        # camera goes blind).
         # A pipeline whose errors exceed its stated sigma, such as solvePnP, is not believed blindly either.
         innov = y - mem["v_err_mps"]
         prev = mem["v_err_s2"]
