@@ -54,18 +54,6 @@ def _exp_neg(lam, c):  # pragma: no cover - compiled: optics._exp_neg_numpy for 
 
 
 @numba.njit(inline="always")
-def _z32(u_bits, c32, c):  # pragma: no cover - compiled: optics._z32_numpy for one value
-    half, one = np.float32(0.5), np.float32(1.0)
-    u = (np.float32(np.int32(u_bits >> _U8)) + half) * c32[0]
-    q = u - half
-    if abs(q) > c32[15]:
-        return np.float32(_ppnd((float(np.int64(u_bits)) + 0.5) * c[49], c))
-    r = q * q
-    return ((((((c32[4] * r + c32[5]) * r + c32[6]) * r + c32[7]) * r + c32[8]) * r + c32[9]) * q
-            / (((((c32[10] * r + c32[11]) * r + c32[12]) * r + c32[13]) * r + c32[14]) * r + one))
-
-
-@numba.njit(inline="always")
 def _ppnd(p, c):  # pragma: no cover - compiled: optics._ppnd_numpy for one value
     a, b, cc, d = 25, 31, 36, 42
     if p < c[46]:
@@ -118,9 +106,10 @@ def _bright_e(lam, z, read2, sixth, one, three_halves, small_e):  # pragma: no c
 def expose(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0, frame, noisy, c, c32, out):  # pragma: no cover
     """The sensor, as optics._expose_numpy: electrons, shot and read noise keyed per pixel, full well, ADC.
 
-    Pass 1 (one branch-free loop per row, which LLVM vectorises) gives every value the skew-corrected
-    Gaussian's central quantile; pass 2 redoes the values it flagged: Acklam's tails, and the exact Poisson
-    below the threshold."""
+    Per row: pass 1 (one branch-free loop, which LLVM vectorises) gives every value the skew-corrected
+    Gaussian at its central quantile and flags the rest; pass 2 redoes the flagged ones: Acklam's tails one
+    by one, and the values below the threshold together (exact Poisson by inversion in lock step, then
+    their read noise), in loops that vectorise too."""
     h, w = lin.shape[0], lin.shape[1]
     n_row = 3 * w
     flat = lin.reshape(h, n_row)
@@ -133,6 +122,10 @@ def expose(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0, frame,
     k1, k2, k3, k4 = keys[0], keys[1], keys[2], keys[3]
     fr = np.uint64(frame)
     flag = np.zeros(n_row, np.bool_)
+    d_idx = np.empty(n_row, np.int64)
+    d_lam, d_u, d_p, d_cdf, d_k = np.empty(n_row), np.empty(n_row), np.empty(n_row), np.empty(n_row), np.empty(n_row)
+    d_h2, d_z, d_tail = np.empty(n_row, np.uint64), np.empty(n_row, np.float32), np.empty(n_row, np.bool_)
+    read32 = c32[17]
     for i in range(h):
         # the counter of value (row, col, channel, frame): ((row * 8192 + col) * 3 + channel) * 2 + frame
         base = np.uint64(((row0 + i) * 8192 + col0) * 3)
@@ -156,27 +149,64 @@ def expose(lin, scale_e, full_well_e, dn_per_e, read_e, keys, row0, col0, frame,
                 e = lam
             e = min(max(e, zero), full)
             row_out[j] = np.uint8(min(max(np.floor(e * dn_per_e + half), zero), top))
-        if any_flag:
-            for j in range(n_row):
-                if not flag[j]:
-                    continue
-                lam = max(src[j], zero) * scale_e
-                counter = ((base + np.uint64(j)) << _U1) | fr
-                h1 = _h32((_h32(counter ^ k1) + k2) & _LOW32)
-                u_shot = (float(np.int64(h1)) + 0.5) * c[49]
-                if lam < small_e:  # exact Poisson (inversion by sequential search) plus read noise
-                    lam64 = float(lam)
-                    shot = 0.0
-                    if lam64 > 0.0:
-                        p = _exp_neg(lam64, c)
-                        cdf = p
-                        while u_shot > cdf and shot < c[50]:
-                            shot = shot + 1.0
-                            p = (p * lam64) * c[_INV_K + int(shot)]
-                            cdf = cdf + p
-                    h2 = _h32((_h32(counter ^ k3) + k4) & _LOW32)
-                    e = np.float32(shot) + c32[17] * _z32(h2, c32, c)
-                else:  # a tail quantile of the Gaussian
-                    e = _bright_e(lam, np.float32(_ppnd(u_shot, c)), read2, sixth, one, three_halves, small_e)
-                e = min(max(e, zero), full)
-                row_out[j] = np.uint8(min(max(np.floor(e * dn_per_e + half), zero), top))
+        if not any_flag:
+            continue
+        n_dark = 0
+        for j in range(n_row):
+            if not flag[j]:
+                continue
+            lam = max(src[j], zero) * scale_e
+            h1 = _h32((_h32((((base + np.uint64(j)) << _U1) | fr) ^ k1) + k2) & _LOW32)
+            u_shot = (float(np.int64(h1)) + 0.5) * c[49]
+            if lam < small_e:  # the exact Poisson, below
+                d_idx[n_dark] = j
+                d_lam[n_dark] = float(lam)
+                d_u[n_dark] = u_shot
+                n_dark += 1
+                continue
+            # a tail quantile of the Gaussian
+            e = _bright_e(lam, np.float32(_ppnd(u_shot, c)), read2, sixth, one, three_halves, small_e)
+            e = min(max(e, zero), full)
+            row_out[j] = np.uint8(min(max(np.floor(e * dn_per_e + half), zero), top))
+        if n_dark == 0:
+            continue
+        # Poisson inversion by sequential search (optics._poisson_inversion_numpy), the row's dark values in
+        # lock step so that the loop vectorises: the count is the number of k whose CDF before it is below u
+        for t in range(n_dark):
+            p = _exp_neg(d_lam[t], c)
+            d_p[t] = p
+            d_cdf[t] = p
+            d_k[t] = 0.0
+        for k in range(1, 201):  # optics._MAX_POISSON_K
+            inv_k = c[_INV_K + k]
+            n_active = 0
+            for t in range(n_dark):
+                below = d_u[t] > d_cdf[t]
+                d_k[t] = d_k[t] + (1.0 if below else 0.0)
+                n_active += 1 if below else 0
+                p = (d_p[t] * d_lam[t]) * inv_k
+                d_p[t] = p
+                d_cdf[t] = d_cdf[t] + p
+            if n_active == 0:
+                break
+        # their read noise: the central quantiles (vectorised, as _z32), then the tails
+        n_tail = 0
+        for t in range(n_dark):
+            h2 = _h32((_h32((((base + np.uint64(d_idx[t])) << _U1) | fr) ^ k3) + k4) & _LOW32)
+            d_h2[t] = h2
+            u = (np.float32(np.int32(h2 >> _U8)) + half) * inv24
+            q = u - half
+            r = q * q
+            d_z[t] = ((((((a0 * r + a1) * r + a2) * r + a3) * r + a4) * r + a5) * q
+                      / (((((b0 * r + b1) * r + b2) * r + b3) * r + b4) * r + one))
+            tail = abs(q) > q_tail
+            d_tail[t] = tail
+            n_tail += 1 if tail else 0
+        if n_tail:
+            for t in range(n_dark):
+                if d_tail[t]:
+                    d_z[t] = np.float32(_ppnd((float(np.int64(d_h2[t])) + 0.5) * c[49], c))
+        for t in range(n_dark):
+            e = np.float32(d_k[t]) + read32 * d_z[t]
+            e = min(max(e, zero), full)
+            row_out[d_idx[t]] = np.uint8(min(max(np.floor(e * dn_per_e + half), zero), top))
