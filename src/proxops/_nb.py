@@ -187,8 +187,12 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     z0 = (r[i, 0] + ab * sym(k_sensor[i], ki, 0)) * (1.0 + rel * sym(k_sensor[i], ki, 3))
                     z1 = (r[i, 1] + ab * sym(k_sensor[i], ki, 1)) * (1.0 + rel * sym(k_sensor[i], ki, 4))
                     z2 = (r[i, 2] + ab * sym(k_sensor[i], ki, 2)) * (1.0 + rel * sym(k_sensor[i], ki, 5))
-                    t0, t1, t2 = z0 * rel, z1 * rel, z2 * rel
-                    s0, s1, s2 = np.sqrt(ab2 + t0 * t0 / 3.0), np.sqrt(ab2 + t1 * t1 / 3.0), np.sqrt(ab2 + t2 * t2 / 3.0)
+                    if estp[4] != 0.0:  # the reported sigma: only a filter weighing it reads it
+                        t0, t1, t2 = z0 * rel, z1 * rel, z2 * rel
+                        s0, s1, s2 = (np.sqrt(ab2 + t0 * t0 / 3.0), np.sqrt(ab2 + t1 * t1 / 3.0),
+                                      np.sqrt(ab2 + t2 * t2 / 3.0))
+                    else:
+                        s0 = s1 = s2 = 0.0
                     if sens[4] > 0.0 and 0.5 * (sym(k_sensor[i], ki, 6) + 1.0) < sens[4]:
                         valid = False
                         z0 = z1 = z2 = np.nan
