@@ -372,6 +372,20 @@ def test_the_earth_behind_the_target_cancels_in_the_difference(gl):
     assert np.abs(e_earth - e_black).max() < 5e-5, (e_earth - r, e_black - r)  # only the ADC's rounding differs
 
 
+def test_glare_saturation_counts_pixels_with_any_channel_at_full_scale():
+    from proxops.truth.camera.optics import GLARE_SATURATED_FRACTION, glare_saturated
+
+    off = np.full((100, 100, 3), 40, np.uint8)
+    n_limit = int(GLARE_SATURATED_FRACTION * off.shape[0] * off.shape[1])  # 200 pixels
+    flat = off.reshape(-1, 3)
+    flat[:n_limit, 1] = 255  # one channel each: exactly the limit, not over it
+    assert not glare_saturated(off)
+    flat[:n_limit, [0, 2]] = 255  # the same pixels in every channel: still 200 pixels
+    assert not glare_saturated(off)
+    flat[n_limit, 2] = 255  # one more pixel, in its blue channel only
+    assert glare_saturated(off)
+
+
 def _sun(angle_deg: float, **optics) -> CameraSensor:
     prof = profiles.PHYSICAL.with_params({"camera_sun_angle_deg": angle_deg})
     o = dict(prof.camera)

@@ -723,4 +723,5 @@ def form_pair(
 
 def glare_saturated(off: np.ndarray) -> bool:
     """The lights-off frame is saturated (any channel at 255) over more than `GLARE_SATURATED_FRACTION` of it."""
-    return bool(np.count_nonzero((off == 255).any(axis=-1)) > GLARE_SATURATED_FRACTION * off.shape[0] * off.shape[1])
+    saturated = (off[..., 0] == 255) | (off[..., 1] == 255) | (off[..., 2] == 255)  # numpy's any(axis=-1) is slow
+    return bool(np.count_nonzero(saturated) > GLARE_SATURATED_FRACTION * off.shape[0] * off.shape[1])
