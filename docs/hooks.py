@@ -39,16 +39,18 @@ _tmp: tempfile.TemporaryDirectory | None = None
 
 # ------------------------------------------------------------------ CLI reference
 def _type_text(p) -> str:
-    ann = p.type_descriptor.annotation
-    if isinstance(ann, type) and issubclass(ann, Enum):
-        return "one of " + ", ".join(f"`{m.value}`" for m in ann)
+    """The option's type in words, from its click parameter type (what the command line accepts)."""
     if getattr(p, "is_flag", False):
         return "flag"
-    name = getattr(ann, "__name__", str(ann))
-    if getattr(ann, "__origin__", None) is list:
-        (inner,) = ann.__args__
-        name = inner.__name__
-    return {"int": "integer", "float": "number", "str": "text", "Path": "path", "bool": "flag"}.get(name, name)
+    t = p.type
+    choices = getattr(t, "choices", None)
+    if choices:
+        return "one of " + ", ".join(f"`{getattr(c, 'value', c)}`" for c in choices)
+    name = getattr(t, "name", str(t))
+    words = {"integer": "integer", "int": "integer", "integer range": "integer", "int range": "integer",
+             "float": "number", "float range": "number", "text": "text", "str": "text", "path": "path",
+             "boolean": "flag", "bool": "flag"}
+    return words.get(name, name)
 
 
 def _default_text(p) -> str:
@@ -68,8 +70,14 @@ def _default_text(p) -> str:
     return f"`{d}`"
 
 
+def _limits(p) -> tuple:
+    """The option's (min, max), each None where unbounded: on the option or on its click range type."""
+    return tuple(getattr(p, k, None) if getattr(p, k, None) is not None else getattr(p.type, k, None)
+                 for k in ("min", "max"))
+
+
 def _limits_text(p) -> str:
-    lo, hi = getattr(p, "min", None), getattr(p, "max", None)
+    lo, hi = _limits(p)
     if lo is None and hi is None:
         return ""
     if lo is not None and hi is not None:

@@ -152,10 +152,12 @@ def test_cli_reference_lists_every_option_with_its_default_and_limits():
             cells = [c.strip() for c in re.split(r"(?<!\\)\|", row)[1:-1]]
             if p.param_type_name == "option":
                 assert all(f"`{o}`" in cells[0] for o in p.opts + p.secondary_opts), (name, p.name, row)
-            if p.min is not None:
-                assert f"{p.min:,}" in cells[3], (name, p.name, row)
-            if p.max is not None:
-                assert f"{p.max:,}" in cells[3], (name, p.name, row)
+            lo, hi = (getattr(p, k, None) if getattr(p, k, None) is not None else getattr(p.type, k, None)
+                      for k in ("min", "max"))  # on the option or on its click range type
+            if lo is not None:
+                assert f"{lo:,}" in cells[3], (name, p.name, row)
+            if hi is not None:
+                assert f"{hi:,}" in cells[3], (name, p.name, row)
             if p.required:
                 assert cells[2] == "required"
     run = sections[0]
