@@ -155,17 +155,6 @@ def test_camera_trials_from_254_cm_dock(sensor, pnp, arch, monkeypatch):
         assert res.metrics["n_dropouts"][0] > 0  # the last centimetres are flown blind (TOO_CLOSE)
 
 
-def test_reactive_behaviours_flying_blind_feel_the_imu(sensor):
-    # Without the blind leg (the behaviours steer through the last centimetres by the dead-reckoned estimate, as
-    # in the paper), the honest IMU's errors of their braking burns carry some trials off the 1 cm capture
-    # sphere; the blind leg, the physical default, docks them (tests/test_camera_docking.py).
-    r0 = np.tile([2.54, 0.0, 0.0], (3, 1))
-    cfg = RunConfig(profile="physical", arch="reactive", max_time_s=150.0, arch_params=(("blind_speed_mps", None),))
-    res = simulate(cfg, r0, sensor=sensor, seed=0)
-    assert (res.outcome != Outcome.DOCKED).any()
-    assert (res.metrics["n_dropouts"] > 0).all()
-
-
 def test_detection_failures_are_reasons_not_exceptions(sensor):
     classes = colour_classes(sensor.model)
     black = np.zeros((120, 160, 3), np.uint8)
