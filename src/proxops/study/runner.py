@@ -27,7 +27,10 @@ from proxops.study import store
 from proxops.study.chunk import PARAM_PREFIX, ChunkTask, result_rows, run_chunk
 from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
 
-__all__ = ["ChunkTask", "result_rows", "run_chunk", "plan", "run_study", "rerun_trial", "stored_trial", "trial_task"]
+__all__ = [  # ChunkTask, run_chunk and result_rows live in proxops.study.chunk (what workers import), re-exported here
+    "ChunkTask", "Group", "StudyFolderError", "groups", "plan", "prepare", "rerun_trial", "result_rows", "run_chunk",
+    "run_study", "stored_trial", "trial_task", "used_settings",
+]
 
 
 @dataclass(frozen=True)
