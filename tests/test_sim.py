@@ -107,8 +107,10 @@ def test_controller_sees_only_estimates(arch, monkeypatch):
 
             def command(self, nav, memory):
                 assert isinstance(nav, NavState)
-                assert {f.name for f in dataclasses.fields(nav)} == {"t_s", "step", "r_lvlh_m", "v_lvlh_mps", "valid", "r_plan_lvlh_m"}
+                assert {f.name for f in dataclasses.fields(nav)} == {"t_s", "step", "r_lvlh_m", "v_lvlh_mps", "valid", "r_plan_lvlh_m",
+                                                                    "blind_fixes"}
                 assert nav.r_plan_lvlh_m is None  # physical profile: no planning fix from the truth
+                assert nav.blind_fixes is None  # counted only with the camera's velocity check
                 cmd = inner.command(nav, memory)
                 seen.append((nav.step, nav.r_lvlh_m.copy(), nav.v_lvlh_mps.copy(), cmd.v_des_lvlh_mps.copy()))
                 return cmd
