@@ -3,7 +3,8 @@
 `proxops.sim.coast` runs the steps between a controller's calls (propagation, diagnostics,
 capture, collision, the time limit) for each trial in one compiled loop; `simulate`
 uses it unless `coast_jumps=False`. Everything here compares the two, bit for bit,
-on every grid cell of both profiles and on coasts that end in each outcome.
+on every grid cell of both profiles and on coasts that end in each outcome. The last
+tests check the fused loop's quiet coasts (`proxops._nb.quiet`) against stepped truth.
 """
 
 import dataclasses
@@ -11,6 +12,8 @@ import itertools
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
 from proxops import sim
 from proxops.gnc.records import Command
@@ -237,3 +240,74 @@ def test_the_velocity_checks_variance_grows_per_second_not_per_step():
         grown[dt_s] = mem["v_err_p"][0, 0] - check.p0_m2ps2
     assert grown[0.1] == pytest.approx(10.0 * check.q_m2ps3, rel=1e-9)
     assert grown[1.0] == pytest.approx(grown[0.1], rel=1e-9)
+
+
+# ---- quiet coasts in the fused loop: the steps between the first and the last decide nothing
+
+
+def _event_radius_m(model):
+    prof = model.profile
+    return max(sim.NEAR_PORT_M, prof.approach_cone_range_m, prof.capture_radius_m, prof.capture_l1_m or 0.0)
+
+
+def _coast_truth(model, r, v, steps):
+    """The truth over `steps` steps of a coast, each as `step` propagates it: (steps + 1, 3) positions."""
+    out = [r]
+    for _ in range(steps):
+        r_next, v_next = model.propagator.step(r[None], v[None])
+        r, v = r_next[0], (v if model.profile.frozen_velocity else v_next[0])
+        out.append(r)
+    return np.array(out)
+
+
+@pytest.mark.parametrize("profile", ["paper", "physical"])
+@given(direction=st.tuples(*[st.floats(-1.0, 1.0)] * 3), range_m=st.floats(0.5, 20.0),
+       velocity=st.tuples(*[st.floats(-0.2, 0.2)] * 3), steps=st.integers(2, 51))
+@settings(max_examples=300, deadline=None)
+def test_a_coast_cleared_as_quiet_decides_nothing_inside(profile, direction, range_m, velocity, steps):
+    from proxops import _fused, _nb
+
+    model = Model.build(RunConfig(profile=profile, arch="deliberative"))
+    u = np.array(direction)
+    assume(np.linalg.norm(u) > 0.1)
+    r0 = model.port_lvlh_m + range_m * u / np.linalg.norm(u)
+    v0 = np.array(velocity)
+    bnd = _fused.coast_bounds(model.propagator._phi_t, model.profile.frozen_velocity, 51)
+    n = _coast_truth(model, r0, v0, 1)[1]
+    keepout = model.profile.keepout_radius_m or -1.0
+    quiet = _nb.quiet(*r0, *v0, *n, model.port_lvlh_m, bnd, steps, _event_radius_m(model), keepout)
+    if not quiet:
+        return
+    path = _coast_truth(model, r0, v0, steps)
+    d = np.linalg.norm(path - model.port_lvlh_m, axis=1)
+    assert (d > _event_radius_m(model)).all()  # no capture, speed near the port, cone or collision test can hold
+    if keepout > 0:
+        assert (np.linalg.norm(path, axis=1) > keepout).all()
+    steps_d = np.diff(d * d)
+    assert (steps_d < 0).all() or (steps_d > 0).all()  # the closest approach is the first or the last step's
+
+
+@pytest.mark.parametrize("profile", ["paper", "physical"])
+def test_most_coasts_of_a_deliberative_approach_are_quiet(profile):
+    """What the fused loop's quiet coasts save is real: most of a trial's coast steps far from the port clear."""
+    from proxops import _fused, _nb
+
+    cfg = RunConfig(profile=profile, arch="deliberative", sensor="exact")
+    model = Model.build(cfg)
+    tr = simulate(cfg, np.array([[12.7, 1.27, 0.94]]), record=True, fused=False).trajectory
+    r = np.column_stack([tr["x_m"], tr["y_m"], tr["z_m"]])
+    v = np.column_stack([tr["vx_mps"], tr["vy_mps"], tr["vz_mps"]])
+    due = np.flatnonzero(np.isfinite(tr["meas_x_m"]))
+    bnd = _fused.coast_bounds(model.propagator._phi_t, model.profile.frozen_velocity, 51)
+    keepout = model.profile.keepout_radius_m or -1.0
+    cleared = coasting = 0
+    for a, b in zip(due[:-1], due[1:]):
+        start = a + 1  # the coast's first waiting step; `b - start` steps to the next call
+        if b - start < 2:
+            continue
+        coasting += b - start
+        n = r[start + 1]
+        if _nb.quiet(*r[start], *v[start], *n, model.port_lvlh_m, bnd, b - start, _event_radius_m(model), keepout):
+            cleared += b - start
+    assert coasting > 3000
+    assert cleared > 0.6 * coasting

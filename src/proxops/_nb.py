@@ -147,8 +147,11 @@ def sym(key, step, j):  # pragma: no cover - compiled: draw j of a step, U(-1, 1
 @numba.njit(inline="always")
 def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.cw.targeting_velocity
     nt = n * t
-    s, c = np.sin(nt), np.cos(nt)
-    h = np.sin(0.5 * nt)
+    return aimed(n, nt, np.sin(nt), np.cos(nt), np.sin(0.5 * nt), x0, y0, z0, port)
+
+
+@numba.njit(inline="always")
+def aimed(n, nt, s, c, h, x0, y0, z0, port):  # pragma: no cover - compiled: `targeting` with its sines given
     one_minus_c = 2.0 * (h * h)
     b1 = port[0] - (4.0 - 3.0 * c) * x0
     b2 = port[1] - (6.0 * (s - nt) * x0 + y0)
@@ -158,11 +161,80 @@ def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.c
     return (d * b1 - b * b2) / det, (a * b2 + b * b1) / det, b3 / a
 
 
+
+@numba.njit(inline="always")
+def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):  # pragma: no cover - compiled
+    # True where the `span` steps of a coast from (r, v), whose first step ends at n, can decide nothing but the
+    # closest approach, and that only at their last step: every step stays farther than `event_m` from the port
+    # and outside the keep-out sphere, and the distance to the port moves one way throughout (so its least value
+    # over the steps is the first's or the last's). `bnd[j]`: the largest norms over 1..j steps of the
+    # displacement maps (position from position less one, from velocity; velocity from position, less one).
+    rn = np.sqrt((r0 * r0 + r1 * r1) + r2 * r2)
+    vn = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
+    moved = (bnd[span, 0] * rn + bnd[span, 1] * vn) * (1.0 + 1e-6) + 1e-9  # |r_j - r_0| over the coast
+    turned = (bnd[span, 2] * rn + bnd[span, 3] * vn) * (1.0 + 1e-6) + 1e-12  # |v_j - v_0|
+    e0, e1, e2 = r0 - port[0], r1 - port[1], r2 - port[2]
+    d0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
+    if not d0 - moved > event_m:  # (a NaN fails too)
+        return False
+    if keepout > 0.0 and not rn - moved > keepout:
+        return False
+    # f_j = |r_j - port|^2 steps by 2 e_j . D_j + |D_j|^2 (D_j the j-th step's displacement), which differs from
+    # the first step's by at most `wobble` (D_j - D_0 is at most `drift`); a first step larger than that sets the sign
+    c0, c1, c2 = n0 - r0, n1 - r1, n2 - r2
+    dn = np.sqrt((c0 * c0 + c1 * c1) + c2 * c2)
+    drift = (bnd[1, 0] * moved + bnd[1, 1] * turned) * (1.0 + 1e-6)
+    first = 2.0 * ((e0 * c0 + e1 * c1) + e2 * c2) + dn * dn
+    wobble = 2.0 * d0 * drift + 2.0 * moved * dn + 2.0 * moved * drift + 2.0 * dn * drift + drift * drift
+    return np.abs(first) > wobble + 1e-12 * (d0 * d0)
+
+
+
+@numba.njit(inline="always")
+def glide(i, steps, r, v, x, nv, prior, started, blind, p, q, frozen):  # pragma: no cover - compiled
+    # trial i's truth and navigation advanced `steps` steps, each as `fused` (and `proxops.sim.step`) propagates one
+    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+    navigate = not frozen or blind
+    own = frozen or started
+    if own:
+        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+    else:
+        x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+    w0, w1, w2 = nv[i, 0], nv[i, 1], nv[i, 2]
+    for _ in range(steps):
+        n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+        n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+        n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+        if not frozen:
+            u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
+            u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
+            u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
+            v0, v1, v2 = u0, u1, u2
+        r0, r1, r2 = n0, n1, n2
+        if navigate:
+            m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+            m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+            m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+            if not frozen:
+                e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
+                e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
+                e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
+                w0, w1, w2 = e0, e1, e2
+            x0, x1, x2 = m0, m1, m2
+    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+    if navigate:
+        if own:
+            x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+        else:
+            prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+
+
 @numba.njit(cache=True, nogil=True)
 def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
           n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
-          ctlp, holds, decide, flags, max_steps, slot, buf, rows):  # pragma: no cover - compiled
+          ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd, jumps):  # pragma: no cover - compiled
     cone_cos, cone_range, near_m, capture_l1 = decide[0], decide[1], decide[2], decide[3]
     capture_radius, contact_max, keepout = decide[4], decide[5], decide[6]
     frozen, every_step, paper_capture = flags[0], flags[1], flags[2]
@@ -170,7 +242,12 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
     reach2 = reach * reach
     capture2 = capture_radius * capture_radius * (1.0 + 1e-6)
     keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
+    event_m = max(reach, capture_radius, capture_l1)  # nothing but the closest approach is decided farther out
     rv = np.empty(6)
+    trig = np.empty((3, 4))  # the deliberative modes' fixed horizons: n t and its sines, once for all trials
+    for md in range(3):
+        nt = n_radps * ctlp[2 + md]
+        trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3] = nt, np.sin(nt), np.cos(nt), np.sin(0.5 * nt)
     for i in idx:
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
@@ -267,8 +344,9 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     dist0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
                     md = 2 if dist0 <= ctlp[0] else (1 if dist0 <= ctlp[1] else 0)
                     burn_t = ctlp[2 + md]
-                    if ctlp[5] != 0.0:  # plan from the exact fix
-                        d0, d1, d2v = targeting(n_radps, burn_t, r[i, 0], r[i, 1], r[i, 2], port)
+                    if ctlp[5] != 0.0:  # plan from the exact fix, over the mode's fixed horizon
+                        d0, d1, d2v = aimed(n_radps, trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3], r[i, 0],
+                                            r[i, 1], r[i, 2], port)
                     else:
                         c0, c1, c2 = e0 - port[0], e1 - port[1], e2 - port[2]
                         horizon = max(burn_t, np.sqrt((c0 * c0 + c1 * c1) + c2 * c2) / ctlp[6])
@@ -362,6 +440,18 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     b[17] = b[18] = b[19] = np.nan
                     b[20] = 0.0
                 rows[j] = row + 1
+            # ---- a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between
+            # them (the same arithmetic as a step's, so the same bits as the step loop)
+            if jumps and not due and slot[i] < 0:
+                left = min(nd, max_steps) - ki
+                if 2 <= left < bnd.shape[0]:
+                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                    n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                    n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                    n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, left, event_m, keepout):
+                        glide(i, left - 1, r, v, x, nv, prior, started[i], blind[i], p, q, frozen)
+                        ki += left - 1
             # ---- propagate the truth and navigation
             r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
@@ -438,7 +528,7 @@ def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started
                    blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest,
                    closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis,
                    n_radps, sens, estp, thp, imup, ctlp, holds, decide, flags, max_steps, slot, buf,
-                   rows):  # pragma: no cover - compiled
+                   rows, bnd, jumps):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
@@ -446,4 +536,4 @@ def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started
         fused(idx[m * c // parts: m * (c + 1) // parts], kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind,
               p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
               n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp,
-              imup, ctlp, holds, decide, flags, max_steps, slot, buf, rows)
+              imup, ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd, jumps)
