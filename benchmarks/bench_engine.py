@@ -12,6 +12,11 @@ in-process trial), alternating this tree's interpreter with BASELINE_PYTHON (a s
 with the previous commit installed) so machine load affects both sides alike:
 
     python benchmarks/bench_engine.py --targets /tmp/prev-eng-venv/bin/python [--repeat 3]
+
+``--kernels BASELINE_PYTHON`` times batches in-process on one thread (CPU seconds of
+`simulate` after a warm-up, kernels loaded), the two sides alternating the same way:
+
+    python benchmarks/bench_engine.py --kernels /tmp/prev-eng-venv/bin/python [--repeat 3]
 """
 
 from __future__ import annotations
@@ -92,6 +97,43 @@ shutil.rmtree(out.parent)
 """The paper study's trials on a 2-worker pool, without the CLI and the report (as `bench_study.py --pool-only`)."""
 
 
+KERNEL_BATCH = """
+import time, numpy as np
+from proxops.sim import RunConfig, simulate
+cfg = RunConfig(profile="{profile}", arch="{arch}", sensor="{sensor}")
+r0 = np.tile([[12.70, 1.27, 0.94]], ({trials}, 1))
+simulate(cfg, r0[:64], parallel=False)  # warm: models built, kernels loaded
+t0 = time.process_time()
+res = simulate(cfg, r0, parallel=False)
+print(time.process_time() - t0, int(res.metrics["n_steps"].sum()))
+"""
+"""One batch from (1270, 127, 94) cm in-process, on one thread: CPU seconds and trial-steps."""
+
+KERNEL_CASES = (("paper", "deliberative", "exact", 10000), ("physical", "deliberative", "exact", 3000),
+                ("physical", "deliberative", "laser", 3000), ("paper", "reactive", "exact", 3000),
+                ("physical", "reactive", "laser", 1000), ("physical", "glideslope", "laser", 1000),
+                ("physical", "lqr", "laser", 1000))
+
+
+def kernels(baseline: str, repeat: int) -> None:
+    sides = {"previous": baseline, "now": sys.executable}
+    env = dict(os.environ, PROXOPS_NUMBA="1", NUMBA_NUM_THREADS="1")
+    print(f"# in-process batches, one thread, {platform.processor() or platform.machine()}; previous = {baseline}")
+    print(f"{'profile':<10}{'arch':<14}{'sensor':<8}{'trials':>7}{'previous ns/step':>18}{'now ns/step':>13}{'ratio':>8}")
+    for profile, arch, sensor, trials in KERNEL_CASES:
+        best = {side: float("inf") for side in sides}
+        code = KERNEL_BATCH.format(profile=profile, arch=arch, sensor=sensor, trials=trials)
+        for _ in range(repeat):
+            for side, py in sides.items():  # alternate, so load affects both alike
+                done = subprocess.run([py, "-c", code], capture_output=True, text=True, env=env)
+                if done.returncode != 0:
+                    raise SystemExit(f"{side}: {profile} {arch} {sensor} failed:\n{done.stderr}")
+                cpu_s, steps = done.stdout.split()
+                best[side] = min(best[side], float(cpu_s) / int(steps) * 1e9)
+        print(f"{profile:<10}{arch:<14}{sensor:<8}{trials:>7}{best['previous']:>18.1f}{best['now']:>13.1f}"
+              f"{best['previous'] / best['now']:>7.2f}x", flush=True)
+
+
 def target_commands(out: str) -> dict[str, list[str]]:
     """The issue's targets: name -> argv after the interpreter."""
     run = ["-m", "proxops", "run"]
@@ -136,7 +178,8 @@ def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--targets", metavar="BASELINE_PYTHON", help="time the speed targets against this interpreter")
-    ap.add_argument("--repeat", type=int, default=3, help="with --targets: runs per side (the best counts)")
+    ap.add_argument("--kernels", metavar="BASELINE_PYTHON", help="time in-process batches against this interpreter")
+    ap.add_argument("--repeat", type=int, default=3, help="with --targets or --kernels: runs per side (the best counts)")
     ap.add_argument("--only", nargs="+", help="with --targets: only targets whose name contains one of these")
     ap.add_argument("--profile", default="paper", choices=["paper", "physical"])
     ap.add_argument("--trials", type=int, nargs="+", default=[1000, 10000])
@@ -146,6 +189,9 @@ def main() -> None:
     a = ap.parse_args()
     if a.targets:
         targets(a.targets, a.repeat, a.only)
+        return
+    if a.kernels:
+        kernels(a.kernels, a.repeat)
         return
     print(f"# proxops engine benchmark, profile {a.profile}, {platform.processor() or platform.machine()}, numpy {np.__version__}")
     print(f"{'arch':<13}{'sensor':<8}{'trials':>7}{'batched s':>11}{'trials/s':>11}{'trial-steps/s':>15}{'loop trials/s':>15}{'speedup':>9}")

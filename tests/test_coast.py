@@ -265,14 +265,14 @@ def _coast_truth(model, r, v, steps):
        velocity=st.tuples(*[st.floats(-0.2, 0.2)] * 3), steps=st.integers(2, 51))
 @settings(max_examples=300, deadline=None)
 def test_a_coast_cleared_as_quiet_decides_nothing_inside(profile, direction, range_m, velocity, steps):
-    from proxops import _fused, _nb
+    from proxops import _nb
 
     model = Model.build(RunConfig(profile=profile, arch="deliberative"))
     u = np.array(direction)
     assume(np.linalg.norm(u) > 0.1)
     r0 = model.port_lvlh_m + range_m * u / np.linalg.norm(u)
     v0 = np.array(velocity)
-    bnd = _fused.coast_bounds(model.propagator._phi_t, model.profile.frozen_velocity, 51)
+    bnd = model.coast_bounds
     n = _coast_truth(model, r0, v0, 1)[1]
     keepout = model.profile.keepout_radius_m or -1.0
     quiet = _nb.quiet(*r0, *v0, *n, model.port_lvlh_m, bnd, steps, _event_radius_m(model), keepout)
@@ -290,7 +290,7 @@ def test_a_coast_cleared_as_quiet_decides_nothing_inside(profile, direction, ran
 @pytest.mark.parametrize("profile", ["paper", "physical"])
 def test_most_coasts_of_a_deliberative_approach_are_quiet(profile):
     """What the fused loop's quiet coasts save is real: most of a trial's coast steps far from the port clear."""
-    from proxops import _fused, _nb
+    from proxops import _nb
 
     cfg = RunConfig(profile=profile, arch="deliberative", sensor="exact")
     model = Model.build(cfg)
@@ -298,7 +298,7 @@ def test_most_coasts_of_a_deliberative_approach_are_quiet(profile):
     r = np.column_stack([tr["x_m"], tr["y_m"], tr["z_m"]])
     v = np.column_stack([tr["vx_mps"], tr["vy_mps"], tr["vz_mps"]])
     due = np.flatnonzero(np.isfinite(tr["meas_x_m"]))
-    bnd = _fused.coast_bounds(model.propagator._phi_t, model.profile.frozen_velocity, 51)
+    bnd = model.coast_bounds
     keepout = model.profile.keepout_radius_m or -1.0
     cleared = coasting = 0
     for a, b in zip(due[:-1], due[1:]):

@@ -13,9 +13,9 @@ Quiet coasts: between a deliberative controller's calls a trial only propagates.
 coast can decide nothing but the closest approach before its last step (it stays farther
 from the port than every test that reads the distance, outside the keep-out sphere, and
 its distance to the port moves one way, so the least distance is the first or the last
-step's; `_nb.quiet` proves this from the step map's norms, `coast_bounds`), its steps but
-the last propagate in a tight loop with no test between them, and the last step is
-decided as any other. The arithmetic of each step is unchanged, so the bits are too.
+step's; `_nb.quiet` proves this from the step map's norms, `proxops.sim.Model.coast_bounds`),
+its steps but the last propagate in a tight loop with no test between them, and the last
+step is decided as any other. The arithmetic of each step is unchanged, so the bits are too.
 
 Equality with the step loop (`tests/test_kernels.py`):
 
@@ -96,28 +96,6 @@ PARTS_PER_THREAD = 8
 """Shares of the batch per thread (trials differ in length: more, smaller shares even the threads' loads)."""
 
 
-def coast_bounds(phi_t: np.ndarray, frozen: bool, longest: int) -> np.ndarray:
-    """How far a coast of 1..`longest` steps can move a state: what `_nb.quiet` needs to clear a coast.
-
-    Returns a (longest + 1, 4) array whose row j holds the largest Frobenius norms, over 1..j steps of the
-    step map `phi_t` (a row state ``[r_m, v_mps]`` advances as ``state @ phi_t``), of its position-from-position
-    block less the identity, position-from-velocity, velocity-from-position and velocity-from-velocity less the
-    identity. So over any k <= j steps ``|r_k - r_0| <= b[j, 0] |r_0| + b[j, 1] |v_0|`` and
-    ``|v_k - v_0| <= b[j, 2] |r_0| + b[j, 3] |v_0|``. With `frozen` (the paper's velocity held between burns)
-    a step keeps the velocity, and the last two columns are 0.
-    """
-    step_map = np.array(phi_t, float)
-    if frozen:
-        step_map[:3, 3:], step_map[3:, 3:] = 0.0, np.eye(3)
-    m, eye3 = np.eye(6), np.eye(3)
-    norms = np.zeros((longest + 1, 4))
-    for j in range(1, longest + 1):
-        m = m @ step_map
-        norms[j] = (np.linalg.norm(m[:3, :3] - eye3), np.linalg.norm(m[3:, :3]), np.linalg.norm(m[:3, 3:]),
-                    np.linalg.norm(m[3:, 3:] - eye3))
-    return np.maximum.accumulate(norms, axis=0)
-
-
 def run(model, state, record=None, recorder=None, parallel: bool = False, jumps: bool = True):
     """Every running trial of `state` advanced to its outcome (a new State; check `eligible` first).
 
@@ -126,7 +104,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     `parallel`: spread a batch of `PARALLEL_MIN_TRIALS` or more over numba's threads (the same bits).
     `jumps`: where nothing but the closest approach can be decided inside an unrecorded trial's coast (it stays
     far from the port and the keep-out sphere and its distance to the port moves one way: `_nb.quiet`, with
-    `coast_bounds`), propagate the coast's steps without deciding anything between them. The same bits
+    `Model.coast_bounds`), propagate the coast's steps without deciding anything between them. The same bits
     either way; False checks every step."""
     from proxops.sim import NEAR_PORT_M, State
 
@@ -188,8 +166,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     else:
         buf = np.empty((0, 1, 21))
     rows = np.zeros(buf.shape[0], np.int64)
-    longest = int(holds.max()) if jumps else 0
-    bnd = coast_bounds(model.propagator._phi_t, prof.frozen_velocity, longest)
+    bnd = model.coast_bounds if jumps else np.zeros((1, 4))
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
     kernel, lead = (_kernel.numba_impl(), ()) if threads == 1 else (_parallel_kernel(), (threads * PARTS_PER_THREAD,))
     kernel(
@@ -197,7 +174,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
         state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
         model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
-        slot, buf, rows, bnd, longest >= 2)
+        slot, buf, rows, bnd, jumps)
     for i in np.flatnonzero(slot >= 0).tolist():
         b = buf[slot[i], : rows[slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))

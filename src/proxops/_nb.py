@@ -27,11 +27,12 @@ def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one fl
 def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
           idx, r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax,
           n_cone, p, q, port, axis, cone_cos, cone_range, near_m, frozen, every_step, paper_capture, capture_l1,
-          capture_radius, contact_max, keepout, max_steps):  # pragma: no cover - compiled
+          capture_radius, contact_max, keepout, max_steps, bnd):  # pragma: no cover - compiled
     reach = max(near_m, cone_range)
     reach2 = reach * reach
     capture2 = capture_radius * capture_radius * (1.0 + 1e-6)
     keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
+    event_m = max(reach, capture_radius, capture_l1)  # nothing but the closest approach is decided farther out
     for i in idx:
         r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
         x0, x1, x2, w0, w1, w2 = x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2]
@@ -40,6 +41,17 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         while ki < nd:
+            # a quiet coast (`quiet`) without the velocity check: its steps but the last propagated with nothing
+            # decided between them (the same arithmetic as below, so the same bits)
+            span = min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
+            if not checked and span >= 2:
+                n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+                if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
+                    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                        span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen, not frozen or blind[i])
+                    ki += span - 1
             # truth
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
             n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
@@ -191,16 +203,10 @@ def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout)
 
 
 @numba.njit(inline="always")
-def glide(i, steps, r, v, x, nv, prior, started, blind, p, q, frozen):  # pragma: no cover - compiled
-    # trial i's truth and navigation advanced `steps` steps, each as `fused` (and `proxops.sim.step`) propagates one
-    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-    navigate = not frozen or blind
-    own = frozen or started
-    if own:
-        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-    else:
-        x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-    w0, w1, w2 = nv[i, 0], nv[i, 1], nv[i, 2]
+def glide(steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen,
+          navigate):  # pragma: no cover - compiled
+    # `steps` steps of the truth (r, v) and, where `navigate`, of navigation's mean (x, w), each propagated as
+    # `proxops.sim.step` propagates one (with `frozen`, the paper's: the velocities held)
     for _ in range(steps):
         n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
         n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
@@ -221,13 +227,7 @@ def glide(i, steps, r, v, x, nv, prior, started, blind, p, q, frozen):  # pragma
                 e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
                 w0, w1, w2 = e0, e1, e2
             x0, x1, x2 = m0, m1, m2
-    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-    if navigate:
-        if own:
-            x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
-        else:
-            prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+    return r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2
 
 
 @numba.njit(cache=True, nogil=True)
@@ -442,16 +442,30 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                 rows[j] = row + 1
             # ---- a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between
             # them (the same arithmetic as a step's, so the same bits as the step loop)
-            if jumps and not due and slot[i] < 0:
-                left = min(nd, max_steps) - ki
-                if 2 <= left < bnd.shape[0]:
-                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-                    n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-                    n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-                    n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, left, event_m, keepout):
-                        glide(i, left - 1, r, v, x, nv, prior, started[i], blind[i], p, q, frozen)
-                        ki += left - 1
+            span = min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
+            if jumps and not due and slot[i] < 0 and span >= 2:
+                r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+                if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
+                    own = frozen or started[i]
+                    if own:
+                        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+                    else:
+                        x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                    navigate = not frozen or blind[i]
+                    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                        span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
+                        navigate)
+                    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+                    if navigate:
+                        if own:
+                            x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                        else:
+                            prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+                        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+                    ki += span - 1
             # ---- propagate the truth and navigation
             r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])

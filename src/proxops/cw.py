@@ -155,3 +155,25 @@ def _make_targeting_numba():
 
 
 _targeting = select(_targeting_numpy, _make_targeting_numba)
+
+
+def coast_bounds(phi_t: np.ndarray, frozen: bool, longest: int) -> np.ndarray:
+    """How far a coast of 1..`longest` steps can move a state: what `proxops._nb.quiet` needs to clear a coast.
+
+    Returns a (longest + 1, 4) array whose row j holds the largest Frobenius norms, over 1..j steps of the
+    step map `phi_t` (a row state ``[r_m, v_mps]`` advances as ``state @ phi_t``), of its position-from-position
+    block less the identity, position-from-velocity, velocity-from-position and velocity-from-velocity less the
+    identity. So over any k <= j steps ``|r_k - r_0| <= b[j, 0] |r_0| + b[j, 1] |v_0|`` and
+    ``|v_k - v_0| <= b[j, 2] |r_0| + b[j, 3] |v_0|``. With `frozen` (the paper's velocity held between burns)
+    a step keeps the velocity, and the last two columns are 0.
+    """
+    step_map = np.array(phi_t, float)
+    if frozen:
+        step_map[:3, 3:], step_map[3:, 3:] = 0.0, np.eye(3)
+    m, eye3 = np.eye(6), np.eye(3)
+    norms = np.zeros((longest + 1, 4))
+    for j in range(1, longest + 1):
+        m = m @ step_map
+        norms[j] = (np.linalg.norm(m[:3, :3] - eye3), np.linalg.norm(m[3:, :3]), np.linalg.norm(m[:3, 3:]),
+                    np.linalg.norm(m[3:, 3:] - eye3))
+    return np.maximum.accumulate(norms, axis=0)

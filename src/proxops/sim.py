@@ -49,6 +49,9 @@ COLLISION_NAMES = {c.value: ("" if c is Collision.NONE else c.name.lower()) for 
 NEAR_PORT_M = 1.0
 """`max_speed_within_1m_mps` is the highest speed within this distance of the port."""
 
+GLIDE_STEPS = 128
+"""The longest coast the compiled loops clear in one piece (a longer one is cleared piece by piece)."""
+
 
 class Outcome(IntEnum):
     """How a trial ended."""
@@ -234,6 +237,14 @@ class Model:
     def docking_axis(self) -> np.ndarray:
         """Unit vector from the CW origin through the port: the approach cone's axis."""
         return self.port_lvlh_m / np.linalg.norm(self.port_lvlh_m)
+
+    @cached_property
+    def coast_bounds(self) -> np.ndarray:
+        """How far coasts of up to `GLIDE_STEPS` steps can move a state (`proxops.cw.coast_bounds`): what the
+        compiled loops need to tell a coast with nothing to decide before its last step (`proxops._nb.quiet`)."""
+        from proxops.cw import coast_bounds
+
+        return coast_bounds(self.propagator._phi_t, self.profile.frozen_velocity, GLIDE_STEPS)
 
     @cached_property
     def cone_cos(self) -> float:
@@ -757,8 +768,10 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
     Between its controller's calls a trial only propagates (truth and navigation's mean) and has its
     diagnostics, capture, collision and time limit decided at each step: this runs those steps in one
     compiled loop per trial, with the same arithmetic in the same order as `step`, so the result is
-    bit for bit that of calling `step` until the trial is due (`tests/test_coast.py`). Sensors and
-    controllers are untouched (they run only when due). Check `can_coast(model)` first. `only`: a
+    bit for bit that of calling `step` until the trial is due (`tests/test_coast.py`). Where the rest of
+    a coast can decide nothing before its last step (`proxops._nb.quiet`), the steps before the last
+    propagate without the tests (not with navigation's velocity check, which runs at every step). Sensors
+    and controllers are untouched (they run only when due). Check `can_coast(model)` first. `only`: a
     mask of the trials that may jump (the others are left as they are).
     """
     wait = (state.outcome == _RUNNING) & (state.next_due > state.step)
@@ -786,7 +799,7 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
         closest, closest_step, vmax, n_cone, model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
         model.docking_axis, model.cone_cos, float(prof.approach_cone_range_m), NEAR_PORT_M, bool(prof.frozen_velocity),
         bool(prof.capture_every_step), prof.capture_l1_m is not None, capture_l1, float(prof.capture_radius_m),
-        float(prof.contact_speed_max_mps), keepout, int(model.max_steps))
+        float(prof.contact_speed_max_mps), keepout, int(model.max_steps), model.coast_bounds)
     nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior}
     if check is not None:
         nav.update(fix_dr_m=fix_dr, fix_age=fix_age, v_err_p=v_err_p)
