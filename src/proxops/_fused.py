@@ -102,10 +102,10 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     `record` (n,) bool: the trials whose every step goes to `recorder` (a `proxops.trajectory.Recorder`),
     row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first).
     `parallel`: spread a batch of `PARALLEL_MIN_TRIALS` or more over numba's threads (the same bits).
-    `jumps`: where nothing but the closest approach can be decided inside an unrecorded trial's coast (it stays
-    far from the port and the keep-out sphere and its distance to the port moves one way: `_nb.quiet`, with
-    `Model.coast_bounds`), propagate the coast's steps without deciding anything between them. The same bits
-    either way; False checks every step."""
+    `jumps`: where nothing but the closest approach can be decided inside an unrecorded deliberative trial's
+    coast (it stays far from the port and the keep-out sphere and its distance to the port moves one way:
+    `_nb.quiet`, with `Model.coast_bounds`), propagate the coast's steps without deciding anything between
+    them. The same bits either way; False checks every step (a reactive trial is due at every step)."""
     from proxops.sim import NEAR_PORT_M, State
 
     prof, ctl, nav = model.profile, model.controller, state.nav
@@ -166,7 +166,6 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     else:
         buf = np.empty((0, 1, 21))
     rows = np.zeros(buf.shape[0], np.int64)
-    bnd = model.coast_bounds if jumps else np.zeros((1, 4))
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
     kernel, lead = (_kernel.numba_impl(), ()) if threads == 1 else (_parallel_kernel(), (threads * PARTS_PER_THREAD,))
     kernel(
@@ -174,7 +173,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
         state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
         model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
-        slot, buf, rows, bnd, jumps)
+        slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
     for i in np.flatnonzero(slot >= 0).tolist():
         b = buf[slot[i], : rows[slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))

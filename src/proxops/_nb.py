@@ -234,7 +234,7 @@ def glide(steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen,
 def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
           n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
-          ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd, jumps):  # pragma: no cover - compiled
+          ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd):  # pragma: no cover - compiled
     cone_cos, cone_range, near_m, capture_l1 = decide[0], decide[1], decide[2], decide[3]
     capture_radius, contact_max, keepout = decide[4], decide[5], decide[6]
     frozen, every_step, paper_capture = flags[0], flags[1], flags[2]
@@ -441,31 +441,33 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     b[20] = 0.0
                 rows[j] = row + 1
             # ---- a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between
-            # them (the same arithmetic as a step's, so the same bits as the step loop)
-            span = min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
-            if jumps and not due and slot[i] < 0 and span >= 2:
-                r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-                n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-                n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-                n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-                if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
-                    own = frozen or started[i]
-                    if own:
-                        x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-                    else:
-                        x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-                    navigate = not frozen or blind[i]
-                    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                        span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
-                        navigate)
-                    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-                    if navigate:
+            # them (the same arithmetic as a step's, so the same bits as the step loop). `bnd` None: never (a
+            # compiled version of its own, without this code, so a reactive trial's loop stays as it was)
+            if bnd is not None:
+                span = 0 if due or slot[i] >= 0 else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
+                if span >= 2:
+                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                    n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                    n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                    n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
+                        own = frozen or started[i]
                         if own:
-                            x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                            x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
                         else:
-                            prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-                        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-                    ki += span - 1
+                            x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                        navigate = not frozen or blind[i]
+                        r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                            span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
+                            navigate)
+                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+                        if navigate:
+                            if own:
+                                x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                            else:
+                                prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+                            nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+                        ki += span - 1
             # ---- propagate the truth and navigation
             r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
@@ -542,7 +544,7 @@ def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started
                    blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest,
                    closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis,
                    n_radps, sens, estp, thp, imup, ctlp, holds, decide, flags, max_steps, slot, buf,
-                   rows, bnd, jumps):  # pragma: no cover - compiled
+                   rows, bnd):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
@@ -550,4 +552,4 @@ def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started
         fused(idx[m * c // parts: m * (c + 1) // parts], kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind,
               p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
               n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp,
-              imup, ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd, jumps)
+              imup, ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd)
