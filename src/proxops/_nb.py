@@ -41,32 +41,57 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         while ki < nd:
-            # one step, or (without the velocity check) a whole quiet coast (`quiet`), whose steps before the
-            # last have nothing to decide (the same arithmetic step by step, so the same bits)
-            steps = 1
+            # a quiet coast (`quiet`) without the velocity check: its steps but the last propagated with nothing
+            # decided between them (the same arithmetic as below, so the same bits)
             span = min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
             if not checked and span >= 2:
-                n0, n1, n2 = ahead(r0, r1, r2, v0, v1, v2, p)
+                n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
                 if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
-                    steps = span
+                    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                        span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen, not frozen or blind[i])
+                    ki += span - 1
+            # truth
+            n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+            n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+            n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+            if not frozen:
+                u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
+                u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
+                u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
+                v0, v1, v2 = u0, u1, u2
+            r0, r1, r2 = n0, n1, n2
             # navigation (physical): the velocity check's last fix, dead-reckoned with the velocity before this step
             if checked and not frozen:
                 f0, f1, f2 = fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2]
-                h0, h1, h2 = ahead(_nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2), w0, w1, w2, q)
+                g0, g1, g2 = _nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2)
+                h0 = (g0 * q[0, 0] + g1 * q[1, 0] + g2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+                h1 = (g0 * q[0, 1] + g1 * q[1, 1] + g2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+                h2 = (g0 * q[0, 2] + g1 * q[1, 2] + g2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
                 fix_dr[i, 0] = h0 if np.isfinite(f0) else np.nan
                 fix_dr[i, 1] = h1 if np.isfinite(f1) else np.nan
                 fix_dr[i, 2] = h2 if np.isfinite(f2) else np.nan
                 fix_age[i] += 1
                 for a in range(3):
                     v_err_p[i, a] = v_err_p[i, a] + q_check
-            # the truth; navigation's mean (physical), or the blind trials' position (paper)
-            navigate = not frozen or blind[i]
-            r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen, navigate)
-            if checked and not frozen and blind[i]:  # moved by the velocity error the fixes showed
-                c0, c1, c2 = ahead(0.0, 0.0, 0.0, v_err[i, 0], v_err[i, 1], v_err[i, 2], q)
-                x0, x1, x2 = x0 + c0, x1 + c1, x2 + c2
-            ki += steps
+            # navigation: the mean (physical), or the blind trials' position (paper)
+            if not frozen or blind[i]:
+                m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+                m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+                m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+                if not frozen:
+                    e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
+                    e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
+                    e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
+                    w0, w1, w2 = e0, e1, e2
+                if checked and not frozen and blind[i]:  # moved by the velocity error the fixes showed
+                    c0, c1, c2 = v_err[i, 0], v_err[i, 1], v_err[i, 2]
+                    m0 = m0 + ((0.0 * q[0, 0] + 0.0 * q[1, 0] + 0.0 * q[2, 0]) + (c0 * q[3, 0] + c1 * q[4, 0] + c2 * q[5, 0]))
+                    m1 = m1 + ((0.0 * q[0, 1] + 0.0 * q[1, 1] + 0.0 * q[2, 1]) + (c0 * q[3, 1] + c1 * q[4, 1] + c2 * q[5, 1]))
+                    m2 = m2 + ((0.0 * q[0, 2] + 0.0 * q[1, 2] + 0.0 * q[2, 2]) + (c0 * q[3, 2] + c1 * q[4, 2] + c2 * q[5, 2]))
+                x0, x1, x2 = m0, m1, m2
+            ki += 1
             # a non-finite state diverges (nothing else is decided for it); the sum is a cheap first test
             if not np.isfinite(((r0 + r1) + (r2 + v0)) + (v1 + v2)) and not (
                     np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0)
@@ -178,33 +203,30 @@ def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout)
 
 
 @numba.njit(inline="always")
-def column(a0, a1, a2, b0, b1, b2, m, c):  # pragma: no cover - compiled: column c of [a, b] @ m, `step`'s sums
-    return (a0 * m[0, c] + a1 * m[1, c] + a2 * m[2, c]) + (b0 * m[3, c] + b1 * m[4, c] + b2 * m[5, c])
-
-
-@numba.njit(inline="always")
-def ahead(a0, a1, a2, b0, b1, b2, m):  # pragma: no cover - compiled: the position part of [a, b] @ m
-    return column(a0, a1, a2, b0, b1, b2, m, 0), column(a0, a1, a2, b0, b1, b2, m, 1), column(a0, a1, a2, b0, b1, b2, m, 2)
-
-
-@numba.njit(inline="always")
-def advance(a0, a1, a2, b0, b1, b2, m, frozen):  # pragma: no cover - compiled: one step of a state [a, b]
-    n0, n1, n2 = ahead(a0, a1, a2, b0, b1, b2, m)
-    if not frozen:
-        b0, b1, b2 = (column(a0, a1, a2, b0, b1, b2, m, 3), column(a0, a1, a2, b0, b1, b2, m, 4),
-                      column(a0, a1, a2, b0, b1, b2, m, 5))
-    return n0, n1, n2, b0, b1, b2
-
-
-@numba.njit(inline="always")
 def glide(steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen,
           navigate):  # pragma: no cover - compiled
     # `steps` steps of the truth (r, v) and, where `navigate`, of navigation's mean (x, w), each propagated as
     # `proxops.sim.step` propagates one (with `frozen`, the paper's: the velocities held)
     for _ in range(steps):
-        r0, r1, r2, v0, v1, v2 = advance(r0, r1, r2, v0, v1, v2, p, frozen)
+        n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+        n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+        n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+        if not frozen:
+            u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
+            u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
+            u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
+            v0, v1, v2 = u0, u1, u2
+        r0, r1, r2 = n0, n1, n2
         if navigate:
-            x0, x1, x2, w0, w1, w2 = advance(x0, x1, x2, w0, w1, w2, q, frozen)
+            m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+            m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+            m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+            if not frozen:
+                e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
+                e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
+                e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
+                w0, w1, w2 = e0, e1, e2
+            x0, x1, x2 = m0, m1, m2
     return r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2
 
 
@@ -418,34 +440,65 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     b[17] = b[18] = b[19] = np.nan
                     b[20] = 0.0
                 rows[j] = row + 1
-            # ---- propagate the truth and navigation: one step, or a whole quiet coast (`quiet`), whose steps
-            # before the last have nothing to decide (the same arithmetic step by step, so the same bits).
-            # `bnd` None: one step always (a compiled version of its own, so a reactive trial's loop is as it was)
-            steps = 1
+            # ---- a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between
+            # them (the same arithmetic as a step's, so the same bits as the step loop). `bnd` None: never (a
+            # compiled version of its own, without this code, so a reactive trial's loop stays as it was)
             if bnd is not None:
                 span = 0 if due or slot[i] >= 0 else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
                 if span >= 2:
                     r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-                    n0, n1, n2 = ahead(r0, r1, r2, v0, v1, v2, p)
+                    n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                    n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                    n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
                     if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
-                        steps = span
-            own = frozen or started[i]
-            if own:
-                x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-            else:
-                x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-            navigate = not frozen or blind[i]
-            r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                steps, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2],
-                p, q, frozen, navigate)
+                        own = frozen or started[i]
+                        if own:
+                            x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+                        else:
+                            x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                        navigate = not frozen or blind[i]
+                        r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                            span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
+                            navigate)
+                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+                        if navigate:
+                            if own:
+                                x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                            else:
+                                prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+                            nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+                        ki += span - 1
+            # ---- propagate the truth and navigation
+            r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+            n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+            n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+            n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+            if not frozen:
+                u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
+                u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
+                u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
+                v0, v1, v2 = u0, u1, u2
+            r0, r1, r2 = n0, n1, n2
             r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-            if navigate:
-                if own:
-                    x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+            if not frozen or blind[i]:
+                if frozen or started[i]:
+                    x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
                 else:
-                    prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-                nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-            ki += steps
+                    x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                w0, w1, w2 = nv[i, 0], nv[i, 1], nv[i, 2]
+                m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
+                m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
+                m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+                if not frozen:
+                    e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
+                    e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
+                    e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
+                    nv[i, 0], nv[i, 1], nv[i, 2] = e0, e1, e2
+                if frozen or started[i]:
+                    x[i, 0], x[i, 1], x[i, 2] = m0, m1, m2
+                else:
+                    prior[i, 0], prior[i, 1], prior[i, 2] = m0, m1, m2
+            ki += 1
             # ---- divergence, diagnostics, capture and collision, the time limit (as proxops.sim.coast)
             if not np.isfinite(((r0 + r1) + (r2 + v0)) + (v1 + v2)) and not (
                     np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0)
