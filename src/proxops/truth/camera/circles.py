@@ -252,6 +252,9 @@ class CameraCirclesSensor(CameraSensor):
     """It states the error its own pipeline makes (whole-pixel radii), not the centroids'."""
     velocity_check = False
     """Whole-pixel radii step the range by centimetres between frames: no velocity check from its fixes."""
+    # It renders the union window, not each marker's (`CameraSensor.uses_marker_windows`): every contour in the
+    # window enters its radius list, and in the paper profile's noise a few port-plate pixels between the
+    # markers pass the colour mask each frame, which changes the outer group it picks.
 
     def __init__(self, options=None, circles: CirclesOptions | None = None, **kwargs):
         super().__init__(options, **kwargs)

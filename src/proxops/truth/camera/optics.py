@@ -687,6 +687,7 @@ def form_pair(
     sun_intensity: float = 0.25,
     motion_px=(0.0, 0.0),
     rng: np.random.Generator | None = None,
+    seed: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The camera's lights-on and lights-off frames of a rendered window.
 
@@ -699,6 +700,8 @@ def form_pair(
         sunlight (the Earth's illumination, in the renderer's units).
     motion_px : (dcol, drow) image motion during the exposure.
     rng : noise generator: one draw, the seed of both frames' counter-based noise (`expose`); None: noise-free.
+    seed : that seed itself, in place of `rng` (the windows of one frame pair share it: each pixel's noise is
+        keyed by the seed and its full-frame position, so a window's pixels equal those of any larger window).
 
     Returns ``(on, off)`` uint8 frames of the same shape.
     """
@@ -709,7 +712,8 @@ def form_pair(
     bg = background_image(o, k, origin, (h, w), sun_dir_lvlh, sun_intensity)
     glare = np.float32(sun_glare_level(o, k, sun_dir_lvlh))
     ker = blur_kernel(o.psf_sigma_px, motion_px if o.motion_blur else (0.0, 0.0))
-    seed = None if rng is None else draw_noise_seed(rng)  # one draw per frame pair; the frame index tells them apart
+    if seed is None and rng is not None:
+        seed = draw_noise_seed(rng)  # one draw per frame pair; the frame index tells them apart
     compose = _impl(_compose_kernel)
     frames = []
     for frame, img in enumerate((on, off)):
@@ -725,3 +729,47 @@ def glare_saturated(off: np.ndarray) -> bool:
     """The lights-off frame is saturated (any channel at 255) over more than `GLARE_SATURATED_FRACTION` of it."""
     saturated = (off[..., 0] == 255) | (off[..., 1] == 255) | (off[..., 2] == 255)  # numpy's any(axis=-1) is slow
     return bool(np.count_nonzero(saturated) > GLARE_SATURATED_FRACTION * off.shape[0] * off.shape[1])
+
+
+def blur_half_px(o: Optics, motion_px=(0.0, 0.0)) -> int:
+    """Half-size (px) of the blur kernel `form_pair` applies: how far a pixel's formed value reaches from the
+    pixels it is computed from (0 with the image formation off)."""
+    if not o.enabled:
+        return 0
+    return blur_kernel(o.psf_sigma_px, motion_px if o.motion_blur else (0.0, 0.0)).shape[0] // 2
+
+
+NOISE_Z_BOUND = 6.5
+"""No normal quantile the sensor noise draws exceeds this in magnitude: the central branch takes 24-bit uniforms
+(|z| under 2), the tails 32-bit ones, whose most extreme, (0.5 / 2^32), has |z| = 6.47."""
+
+
+def lights_off_max_dn(o: Optics, k: Intrinsics, off_radiance_max: float, sun_dir_lvlh, sun_intensity: float = 0.25) -> int:
+    """An upper bound on any pixel value (DN) of a lights-off frame, whatever the pose, window and noise.
+
+    The render is at most `off_radiance_max` (1 = full scale), the background at most its brightest
+    pixel and the glare its level; the blur (a non-negative kernel summing to one) does not raise the
+    maximum; the noise adds at most ``NOISE_Z_BOUND`` standard deviations plus the skew term above
+    `POISSON_EXACT_BELOW_E`, and below it an exact Poisson count under `_MAX_POISSON_K`; the full well clips.
+    With the image formation off, the render itself (255 at most)."""
+    if not o.enabled:
+        return int(math.ceil(255 * min(float(off_radiance_max), 1.0)))
+    bg = 0.0
+    if o.background != "black":
+        full = background_image(o, k, (0, 0), (k.height_px, k.width_px), sun_dir_lvlh, sun_intensity)
+        bg = float(full.max())
+    lin = (min(float(off_radiance_max), 1.0) + bg + sun_glare_level(o, k, sun_dir_lvlh)) * (1.0 + 1e-5)
+    lam = lin * o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S
+    z = NOISE_Z_BOUND
+    skew = 1.0 / (6.0 * math.sqrt(POISSON_EXACT_BELOW_E))  # g = lam / (6 s^3) at most, at the smallest mean
+    bright = lam + math.sqrt(lam + o.read_noise_e**2) * (z + skew * z * z)
+    dark = _MAX_POISSON_K + z * o.read_noise_e
+    e = min(max(bright, dark), o.full_well_e)
+    return int(min(math.floor(e * o.gain * 255.0 / o.full_well_e + 0.5), 255))
+
+
+def lights_off_can_saturate(o: Optics, k: Intrinsics, off_radiance_max: float, sun_dir_lvlh,
+                            sun_intensity: float = 0.25) -> bool:
+    """Whether any pixel value of a lights-off frame could reach 255 (`glare_saturated`'s test): False means
+    none can, whatever the pose, the window and the noise (`lights_off_max_dn`)."""
+    return o.enabled and lights_off_max_dn(o, k, off_radiance_max, sun_dir_lvlh, sun_intensity) >= 255

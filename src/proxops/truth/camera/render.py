@@ -8,23 +8,29 @@ its area; without it a marker's edge would be a hard point-sampled step).
 Exposure is taken to track the LED's inverse-square fall-off (auto exposure),
 so the LED term carries no 1/r^2: a marker is equally bright at 2.5 m and 12.7 m.
 
-Speed: one context, shader, vertex array and set of lighting uniforms for the
-renderer's life; one framebuffer, grown when a window does not fit and
-reused; only the pixel window around the predicted port is cleared,
-rasterized, resolved and read back; one draw gives both the lights-on and the lights-off
-image (two colour attachments: the off image is the same fragment without the
-LED term, bit for bit what a separate LED-off draw gives), and its alpha is the
-target's coverage. `render_batch` renders many views with that state.
+Speed: one context, shader, vertex array, lighting and projection for the
+renderer's life; one full-frame framebuffer; only the pixel window asked for
+is cleared, rasterized, resolved and read back; one draw gives both the
+lights-on and the lights-off image (two colour attachments: the off image is the
+same fragment without the LED term, bit for bit what a separate LED-off draw
+gives), and its alpha is the target's coverage. `render_batch` renders many
+views with that state.
 
-Why every view is drawn at the framebuffer's origin, not as a tile of a shared
-atlas: llvmpipe's rasterization is not exactly invariant to where in the
-framebuffer a window lies (the viewport transform and the attribute planes are
-float, relative to the framebuffer's corner; a window moved by as little as one pixel
-changed a few edge pixels, by 1 to 53 levels, in 19 of 200 pose and offset pairs tried), which would make a
-trial's measurement depend on which other trials share its batch (and so on the
-chunk size). At the origin a view gets exactly the pixels it gets alone. The
-cost is raster-bound anyway (~80 ns per pixel for the 4x multisampled window;
-the per-draw overhead is ~0.15 ms), so an atlas would save little.
+Why a window is a scissor rectangle of the full frame's draw: every window is
+drawn with the full frame's projection and viewport, and the scissor test keeps
+the rasterizer to the window's pixels, so a window's pixels are the full
+frame's, bit for bit, whatever its size and position (tested): llvmpipe
+rasterizes a pixel from the triangle's setup and the pixel's position alone,
+and neither changes with the window. A window drawn instead at the
+framebuffer's origin through its own sub-frustum (this renderer until
+2026-12-20) moves the float viewport transform and attribute planes: over 60
+views at 0.3-12 m, 150 of 1.7 million window pixel values differed from the
+full frame's, by 1 to 41 levels (a multisample flipping between a marker or the
+body and the port plate at an edge), so two windows of one view did not agree
+where they overlapped. For the same reason views are not tiles of a shared
+atlas (a window moved by one pixel changed edge pixels by 1 to 53 levels). The
+scissored draw costs what the sub-frustum draw did (raster-bound, ~250 ns per
+window pixel with 4x multisampling, ~0.15 ms per draw).
 """
 
 from __future__ import annotations
@@ -90,14 +96,15 @@ void main() {
 """
 
 
-_BUCKETS_PX = (64, 96, 128, 192, 256, 384, 512, 768, 1024, 1536, 2048, 3072, 4096)
+AMBIENT = 0.02
+"""The renderer's ambient light (fraction of full scale times the diffuse reflectance)."""
 
 
-def _bucket(n: int) -> int:
-    for b in _BUCKETS_PX:
-        if n <= b:
-            return b
-    return -(-n // 1024) * 1024
+def lights_off_radiance_max(model: TargetModel, sun_intensity: float, ambient: float = AMBIENT, gain: float = 1.0) -> float:
+    """An upper bound (1 = full scale) on any channel of the lights-off render: the shader's
+    ``gain * (ambient kd + sun (kd (n.l) + ks (n.h)^shininess))`` with both cosines at their largest, 1."""
+    worst = max(max(m.diffuse_rgb) * (ambient + sun_intensity) + sun_intensity * m.specular for m in model.materials)
+    return float(gain * worst)
 
 
 def create_context():
@@ -144,14 +151,16 @@ class _Blit:
         blit = ctypes.CFUNCTYPE(None, i, i, i, i, i, i, i, i, u, u)(addrs[3])
         return cls(bind, read_buffer, draw_buffer, blit)
 
-    def resolve(self, src_glo: int, dst_glo: int, w: int, h: int, attachments: int) -> None:
-        """Resolve the window (0, 0, w, h) of each colour attachment of framebuffer `src_glo` into `dst_glo`."""
+    def resolve(self, src_glo: int, dst_glo: int, window, attachments: int) -> None:
+        """Resolve the window (col0, row0, w, h) of each colour attachment of framebuffer `src_glo` into the same
+        pixels of `dst_glo`."""
+        c0, r0, w, h = window
         self._bind(self._READ, src_glo)
         self._bind(self._DRAW, dst_glo)
         for a in range(attachments):
             self._read_buffer(self._ATTACHMENT0 + a)
             self._draw_buffer(self._ATTACHMENT0 + a)
-            self._blit(0, 0, w, h, 0, 0, w, h, self._COLOUR_BIT, self._NEAREST)
+            self._blit(c0, r0, c0 + w, r0 + h, c0, r0, c0 + w, r0 + h, self._COLOUR_BIT, self._NEAREST)
 
 
 class Renderer:
@@ -174,7 +183,7 @@ class Renderer:
         sun_dir_lvlh=(0.3, 0.6, 0.75),
         sun_intensity: float = 0.25,
         led_intensity: float = 0.9,
-        ambient: float = 0.02,
+        ambient: float = AMBIENT,
         gain: float = 1.0,
         samples: int = 4,
         near_m: float = 0.02,
@@ -202,23 +211,20 @@ class Renderer:
         self.prog["rot"].write(R_CAM_FROM_LVLH.T.astype("f4").tobytes())  # GLSL is column-major
         self.led_intensity = led_intensity
         self.prog["led_intensity"].value = led_intensity
-        self._fbo, self._fbo_bufs, self._fbo_size = None, [], (0, 0)
+        self._fbo, self._fbo_bufs = None, []
+        proj = gl_projection(intrinsics, (0, 0, intrinsics.width_px, intrinsics.height_px), near_m, far_m)
+        self.prog["proj"].write(proj.T.astype("f4").tobytes())  # every window is drawn with the full frame's
         self._blit = _Blit.load()
 
-    def _targets(self, w: int, h: int):
-        """(draw fbo, resolve fbo or None) holding a window of w x h pixels.
+    def _targets(self):
+        """(draw fbo, resolve fbo or None) of the full frame, made on first use.
 
-        One pair, grown (to the next size bucket, `_BUCKETS_PX`) when a window does
-        not fit: only a window's own pixels are cleared, drawn, resolved and read,
-        so a larger framebuffer costs nothing and gives the same pixels (tested),
-        and windows of every size share it. Both have two colour attachments
-        (0: LED on, 1: LED off).
+        Only a window's own pixels are cleared, drawn, resolved and read. Both have two colour
+        attachments (0: LED on, 1: LED off).
         """
-        fw, fh = self._fbo_size
-        if w > fw or h > fh:
-            self._release_targets()
-            key = (max(fw, _bucket(w)), max(fh, _bucket(h)))
+        if self._fbo is None:
             ctx = self.ctx
+            key = (self.k.width_px, self.k.height_px)
             bufs = [ctx.renderbuffer(key, 4, samples=self.samples) for _ in range(2)]
             bufs.append(ctx.depth_renderbuffer(key, samples=self.samples))
             draw = ctx.framebuffer(bufs[:2], bufs[2])
@@ -226,7 +232,7 @@ class Renderer:
             if self.samples:
                 bufs += [ctx.renderbuffer(key, 4) for _ in range(2)]
                 resolve = ctx.framebuffer(bufs[3:])
-            self._fbo, self._fbo_bufs, self._fbo_size = (draw, resolve), bufs, key
+            self._fbo, self._fbo_bufs = (draw, resolve), bufs
         return self._fbo
 
     def _release_targets(self) -> None:
@@ -236,7 +242,7 @@ class Renderer:
                     fbo.release()
             for buf in self._fbo_bufs:
                 buf.release()
-        self._fbo, self._fbo_bufs, self._fbo_size = None, [], (0, 0)
+        self._fbo, self._fbo_bufs = None, []
 
     def render(
         self,
@@ -271,8 +277,9 @@ class Renderer:
         Yields ``(i, on, off, coverage)`` per view, in input order: i the view's row, then
         (h, w, 3) uint8, (h, w, 3) uint8, (h, w) float32 (see `render`), fresh arrays. The views
         share the context, shader, vertex array, lighting and framebuffer; each is one draw (lights
-        on and off as two colour attachments) at the framebuffer's origin, so its pixels are
-        exactly those it gets alone (module docstring; tests check it).
+        on and off as two colour attachments) of the full frame, scissored to the window, so its
+        pixels are the full frame's, whatever the window and the views before it (module
+        docstring; tests check it).
         """
         cams = np.asarray(camera_lvlh_m, float)
         rois = np.asarray(roi, np.int64)
@@ -288,33 +295,36 @@ class Renderer:
             yield i, np.ascontiguousarray(on[..., :3]), off, on[..., 3] * np.float32(1.0 / 255.0)
 
     def _render_tile(self, cam, roi):
-        """Draw one view at the framebuffer's origin and read both images back: (h, w, 4) and (h, w, 3) uint8."""
+        """Draw one view's window (the full frame's draw, scissored) and read both images back: (h, w, 4) and
+        (h, w, 3) uint8."""
         import moderngl
 
         ctx = self.ctx
         c0, r0, w, h = roi
-        draw, resolve = self._targets(w, h)
-        proj = gl_projection(self.k, roi, self.near_m, self.far_m)
-        self.prog["proj"].write(proj.T.astype("f4").tobytes())
+        draw, resolve = self._targets()
         self.prog["cam_pos"].value = tuple(cam)
         draw.use()
-        ctx.viewport = (0, 0, w, h)
+        ctx.viewport = (0, 0, self.k.width_px, self.k.height_px)
         # only the window is cleared, drawn, resolved and read (the rest of the framebuffer is never looked at);
         # alpha 0: the target writes 1, so alpha is its coverage
-        draw.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=(0, 0, w, h))
+        draw.clear(0.0, 0.0, 0.0, 0.0, depth=1.0, viewport=(c0, r0, w, h))
+        ctx.scissor = (c0, r0, w, h)
         ctx.enable(moderngl.DEPTH_TEST)
-        self.vao.render(moderngl.TRIANGLES)
+        try:
+            self.vao.render(moderngl.TRIANGLES)
+        finally:
+            ctx.scissor = None
         src = draw
         if resolve is not None:
             if self._blit is None:
                 ctx.copy_framebuffer(resolve, draw)  # the whole framebuffer
             else:
-                self._blit.resolve(draw.glo, resolve.glo, w, h, 2)
+                self._blit.resolve(draw.glo, resolve.glo, (c0, r0, w, h), 2)
             src = resolve
         on = np.empty((h, w, 4), np.uint8)
         off = np.empty((h, w, 3), np.uint8)
-        src.read_into(on, viewport=(0, 0, w, h), components=4, attachment=0, alignment=1)
-        src.read_into(off, viewport=(0, 0, w, h), components=3, attachment=1, alignment=1)
+        src.read_into(on, viewport=(c0, r0, w, h), components=4, attachment=0, alignment=1)
+        src.read_into(off, viewport=(c0, r0, w, h), components=3, attachment=1, alignment=1)
         return on, off
 
     def release(self) -> None:

@@ -8,9 +8,12 @@ Before rendering, `plan_views` decides from the true geometry (a truth model
 may look at the truth) whether the camera can see all five markers; if not the
 measurement is a dropout with the reason (TOO_CLOSE, TOO_FAR, OUT_OF_VIEW) and
 nothing is rendered. Otherwise only the pixel window holding the markers (plus
-a margin) is rendered: the markers' pixels are exactly those of a full frame,
-so the detection is unchanged (tests check it) while a sense step costs a
-fraction of a full-frame render.
+a margin) is rendered: its pixels are exactly those of a full frame (a
+scissored full-frame draw, `render`), so the detection is unchanged (tests
+check it) while a sense step costs a fraction of a full-frame render. Close in,
+where that union covers much of the image, each marker's own window is
+rendered instead (`marker_windows`, `CameraSensor.uses_marker_windows`), with
+the same detection (tests check it) from fewer pixels.
 """
 
 from __future__ import annotations
@@ -30,7 +33,17 @@ from proxops.truth.camera.detect import (
     estimate_position,
 )
 from proxops.truth.camera.geometry import Intrinsics, project
-from proxops.truth.camera.optics import Optics, form_pair, glare_saturated, image_motion_px, undistort_points
+from proxops.truth.camera.optics import (
+    Optics,
+    blur_half_px,
+    draw_noise_seed,
+    form_pair,
+    glare_saturated,
+    image_motion_px,
+    lights_off_can_saturate,
+    undistort_points,
+)
+from proxops.truth.camera.render import lights_off_radiance_max
 from proxops.truth.sensors import Dropout, MeasurementBatch
 
 
@@ -78,6 +91,66 @@ def plan_views(
     return reason, np.stack([c0, r0, c1 - c0 + 1, r1 - r0 + 1], axis=1)
 
 
+WINDOW_COST_PX = 2000
+"""What one more render window costs beyond its own pixels (the draw, resolve, read-back and image-formation
+calls, ~0.5 ms), in window pixels (~250 ns each): marker windows are rendered only where their pixels plus
+this per window are fewer than the union's."""
+
+MIN_IGNORED_BLOB_PX = 50.0
+"""Marker windows are used only where a third of the smallest outer marker's area (`size_ratio_max`) is over
+this many pixels: a blob the union holds outside the windows would have to be that large (connected pixels of
+a marker's colour on the port plate) to change the centroid pipeline's detection."""
+
+MAX_BLUR_HALF_PX = 5
+"""Largest blur kernel half-size (11 x 11) for which marker windows are used: OpenCV's `filter2D` convolves
+larger float kernels through the DFT, whose rounding depends on the whole image, so a window would not give
+its pixels the union's bits."""
+
+
+def marker_windows(
+    r_lvlh_m: np.ndarray, union_px, model: TargetModel, k: Intrinsics, margin_px: int, pad_px: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The render windows of one view's markers, each marker's own, instead of the union `plan_views` gives.
+
+    Each marker's window is its projected disc grown by ``max(margin_px, pad_px + 2)`` (the part kept: what the
+    detector reads of it, the disc's multisampled edge, the blur's reach and the one-pixel box round a blob) plus
+    `pad_px` (the blur kernel's half-size: the pixels whose blur reads past the window's edge), clipped to the
+    union window. Windows may overlap: every window holds the full frame's pixels (`render`), and a pixel
+    kept by two windows is the same in both.
+
+    Parameters
+    ----------
+    r_lvlh_m : (3,) camera position, m (all five markers in view: `plan_views` gave no dropout).
+    union_px : (4,) the union window (col0, row0, width, height) `plan_views` gave, px.
+    pad_px : the blur kernel's half-size, px (`optics.blur_half_px`; 0 without image formation).
+
+    Returns
+    -------
+    windows : (5, 4) int64 pixel windows (col0, row0, width, height), the markers' in the model's order
+        (central first), inside the union.
+    keep : (5, 4) int64 the part of each window whose formed pixels equal the union's: the window less
+        `pad_px` on every side that is not on the union's edge (there both replicate the same border pixels).
+    """
+    centers = model.marker_centers_m
+    radii = 0.5 * np.array([model.central.diameter_m] + [m.diameter_m for m in model.outer])
+    r = np.asarray(r_lvlh_m, float).reshape(1, 3)
+    range_m = float(r[0, 0] - centers[0, 0])
+    uv = project(centers, r, k)[0]  # (5, 2)
+    grow = max(margin_px, pad_px + 2) + pad_px
+    rx, ry = k.fx_px * radii / range_m + grow, k.fy_px * radii / range_m + grow
+    u0, v0, uw, uh = (int(x) for x in union_px)
+    u1, v1 = u0 + uw - 1, v0 + uh - 1  # inclusive
+    rects = np.stack([np.clip(np.floor(uv[:, 0] - rx), u0, u1), np.clip(np.floor(uv[:, 1] - ry), v0, v1),
+                      np.clip(np.ceil(uv[:, 0] + rx), u0, u1), np.clip(np.ceil(uv[:, 1] + ry), v0, v1)],
+                     axis=1).astype(np.int64).tolist()  # inclusive (c0, r0, c1, r1)
+    w = np.array(rects, np.int64)
+    keep = np.stack([np.where(w[:, 0] > u0, w[:, 0] + pad_px, w[:, 0]), np.where(w[:, 1] > v0, w[:, 1] + pad_px, w[:, 1]),
+                     np.where(w[:, 2] < u1, w[:, 2] - pad_px, w[:, 2]), np.where(w[:, 3] < v1, w[:, 3] - pad_px, w[:, 3])],
+                    axis=1)
+    as_roi = lambda x: np.stack([x[:, 0], x[:, 1], x[:, 2] - x[:, 0] + 1, x[:, 3] - x[:, 1] + 1], axis=1)  # noqa: E731
+    return as_roi(w), as_roi(keep)
+
+
 @dataclass(frozen=True)
 class CameraOptions:
     """Camera sensor settings (SI; pixels where named). Defaults are the paper's camera (docs/camera.md)."""
@@ -101,6 +174,10 @@ class CameraOptions:
     calibrated covariance model (`proxops.truth.camera.covariance`); 1 = the fitted model."""
     region_only: bool = True
     """Render only the window around the markers (same result, faster); False renders full frames."""
+    marker_windows: bool = True
+    """With `region_only`: render each marker's own window (`marker_windows`) where that is fewer pixels than
+    their union and gives the detector the union's pixels (`CameraSensor.uses_marker_windows`); the pixels
+    between the windows are left black. False: always the union."""
     frame_rate_hz: float = 0.0
     """Frames per second the camera takes, at t = 0, 1/rate, 2/rate, ...; a measurement reports the latest frame,
     so it is up to one frame period old. 0: a frame exactly when measured (no latency)."""
@@ -141,6 +218,7 @@ class CameraSensor:
         self.min_range_m = min_visible_range_m(self.model, self.k, o.margin_px) if o.min_range_m is None else o.min_range_m
         self.classes = colour_classes(self.model)
         self._renderer = None
+        self._windows_ok = None
         self.window_origin_px = (0, 0)
         """Full-frame (col, row) of the top-left pixel of the images `form_images` is given."""
 
@@ -182,10 +260,40 @@ class CameraSensor:
         o = self.options.optics
         if not o.enabled:
             return on, off
-        motion = (0.0, 0.0) if v_lvlh_mps is None else image_motion_px(
-            r_lvlh_m, v_lvlh_mps, self.model.central.center_m, self.k, o.exposure_s)
         return form_pair(on, off, coverage, o, self.k, self.window_origin_px, self.options.sun_dir_lvlh,
-                         self.options.sun_intensity, motion_px=motion, rng=stream_or_rng)
+                         self.options.sun_intensity, motion_px=self._motion_px(r_lvlh_m, v_lvlh_mps), rng=stream_or_rng)
+
+    def _motion_px(self, r_lvlh_m, v_lvlh_mps):
+        """The central marker's image motion (dcol, drow) px over the exposure (zero without a velocity)."""
+        if v_lvlh_mps is None:
+            return (0.0, 0.0)
+        return image_motion_px(r_lvlh_m, v_lvlh_mps, self.model.central.center_m, self.k, self.options.optics.exposure_s)
+
+    @property
+    def uses_marker_windows(self) -> bool:
+        """Whether a sense step may render each marker's own window (`marker_windows`) instead of their union.
+
+        Every window holds the full frame's pixels (`render`), the noise is keyed on full-frame positions
+        and a window keeps only the pixels its blur computes from its own, so inside the markers' windows
+        the detector sees the union's pixels bit for bit; between them it sees black. What the union holds
+        there (close in: the port plate between the markers) passes no colour mask but for noise, and the
+        centroid pipeline ignores a blob smaller than a third of an outer marker (`_marker_plan` keeps the
+        windows to where that is over `MIN_IGNORED_BLOB_PX`), so its detection is the union's (tests).
+        Used where `CameraOptions.marker_windows` and `region_only` are set, the image formation and the
+        detector are `CameraSensor`'s own (a subclass overriding `form_images` or `detect_images`, the circle
+        pipeline among them, gets the union), the lens is undistorted, and no lights-off pixel can saturate
+        (`optics.lights_off_can_saturate`: the glare test counts saturated pixels over the whole window).
+        """
+        if self._windows_ok is None:
+            o = self.options
+            ok = (o.region_only and o.marker_windows and type(self).form_images is CameraSensor.form_images
+                  and type(self).detect_images in _WINDOW_DETECTORS)
+            if ok and o.optics.enabled:
+                ok = not o.optics.distorted and not lights_off_can_saturate(
+                    o.optics, self.k, lights_off_radiance_max(self.model, o.sun_intensity), o.sun_dir_lvlh,
+                    o.sun_intensity)
+            self._windows_ok = bool(ok)
+        return self._windows_ok
 
     def detect_images(self, on, off, origin) -> Detection:
         """One image pair -> `Detection`; `origin` = (col, row) of the images' top-left pixel in the full frame."""
@@ -230,13 +338,70 @@ class CameraSensor:
         o = self.options
         full = np.array([0, 0, self.k.width_px, self.k.height_px])
         windows = roi[due] if o.region_only else np.broadcast_to(full, (due.size, 4))
-        for j, on, off, coverage in self.renderer.render_batch(r_lvlh_m[due], windows):
-            i = int(due[j])
-            origin = (int(windows[j, 0]), int(windows[j, 1]))
-            self.window_origin_px = origin
-            v = None if v_lvlh_mps is None else v_lvlh_mps[i]
-            on, off = self.form_images(on, off, coverage, r_lvlh_m[i], v, rng_of(i), i)
-            yield i, self.detect_images(on, off, origin)
+        if not self.uses_marker_windows:
+            for j, on, off, coverage in self.renderer.render_batch(r_lvlh_m[due], windows):
+                i = int(due[j])
+                origin = (int(windows[j, 0]), int(windows[j, 1]))
+                self.window_origin_px = origin
+                v = None if v_lvlh_mps is None else v_lvlh_mps[i]
+                on, off = self.form_images(on, off, coverage, r_lvlh_m[i], v, rng_of(i), i)
+                yield i, self.detect_images(on, off, origin)
+            return
+        plans, cams, views = [], [], []
+        for j, i in enumerate(due):
+            plan = self._marker_plan(r_lvlh_m[i], None if v_lvlh_mps is None else v_lvlh_mps[i], windows[j])
+            plans.append(plan)
+            win = windows[j:j + 1] if plan is None else plan[0]
+            cams.append(np.repeat(r_lvlh_m[i][None], win.shape[0], axis=0))
+            views.append(win)
+        if not plans:
+            return
+        rendered = self.renderer.render_batch(np.concatenate(cams), np.concatenate(views))
+        for j, i in enumerate(due):
+            i, v = int(i), None if v_lvlh_mps is None else v_lvlh_mps[i]
+            c0, r0, w, h = (int(x) for x in windows[j])
+            if plans[j] is None:
+                _, on, off, coverage = next(rendered)
+                self.window_origin_px = (c0, r0)
+                on, off = self.form_images(on, off, coverage, r_lvlh_m[i], v, rng_of(i), i)
+                yield i, self.detect_images(on, off, (c0, r0))
+                continue
+            win, keep, motion = plans[j]
+            rng = rng_of(i) if o.optics.enabled else None
+            seed = None if rng is None else draw_noise_seed(rng)  # the frame pair's one draw, for every window
+            on_all, off_all = np.zeros((h, w, 3), np.uint8), np.zeros((h, w, 3), np.uint8)
+            for m in range(win.shape[0]):
+                _, on, off, coverage = next(rendered)
+                wc, wr = int(win[m, 0]), int(win[m, 1])
+                self.window_origin_px = (wc, wr)
+                if o.optics.enabled:
+                    on, off = form_pair(on, off, coverage, o.optics, self.k, (wc, wr), o.sun_dir_lvlh,
+                                        o.sun_intensity, motion_px=motion, seed=seed)
+                kc, kr, kw, kh = (int(x) for x in keep[m])
+                src = (slice(kr - wr, kr - wr + kh), slice(kc - wc, kc - wc + kw))
+                dst = (slice(kr - r0, kr - r0 + kh), slice(kc - c0, kc - c0 + kw))
+                on_all[dst], off_all[dst] = on[src], off[src]
+            self.window_origin_px = (c0, r0)
+            yield i, self.detect_images(on_all, off_all, (c0, r0))
+
+    def _marker_plan(self, r_lvlh_m, v_lvlh_mps, union_px):
+        """``(windows, keep, motion_px)`` of one view's marker windows (`marker_windows`), or None where the
+        union is fewer pixels (counting `WINDOW_COST_PX` per window beyond the first), the blur is too
+        wide (`MAX_BLUR_HALF_PX`) or the outer markers too small (`MIN_IGNORED_BLOB_PX`)."""
+        o = self.options
+        motion = self._motion_px(r_lvlh_m, v_lvlh_mps)
+        pad = blur_half_px(o.optics, motion)
+        if pad > MAX_BLUR_HALF_PX:
+            return None
+        range_m = float(r_lvlh_m[0] - self.model.central.center_m[0])
+        outer_px2 = min(np.pi * (0.5 * m.diameter_m) ** 2 for m in self.model.outer) * self.k.fx_px * self.k.fy_px / range_m**2
+        if outer_px2 / o.size_ratio_max <= MIN_IGNORED_BLOB_PX:
+            return None
+        win, keep = marker_windows(r_lvlh_m, union_px, self.model, self.k, o.margin_px, pad)
+        cost = int(np.sum(win[:, 2] * win[:, 3])) + WINDOW_COST_PX * (win.shape[0] - 1)
+        if cost >= int(union_px[2]) * int(union_px[3]):
+            return None
+        return win, keep, motion
 
     def frame_rng(self, stream, step, index: int):
         """The `form_images` generator of trial `index` at `step`: seeded from the trial's stream key and
@@ -305,6 +470,10 @@ class CameraSensor:
         fitted to the physical profile's rendered sweep), times `CameraOptions.sigma_scale`."""
         z = np.clip(r_lvlh_m[:, 0] - self.model.central.center_m[0], self.min_range_m, self.options.max_range_m)
         return self.options.sigma_scale * covariance.packaged(self.covariance_estimator).sigma(z)
+
+
+_WINDOW_DETECTORS = {CameraSensor.detect_images}
+"""The `detect_images` whose results marker windows leave unchanged (`CameraSensor.uses_marker_windows`)."""
 
 
 class CameraPnPSensor(CameraSensor):
