@@ -211,6 +211,31 @@ def test_lights_off_bound_holds_and_gates_the_marker_windows(sensor):
     assert glare_saturated(f_off)  # the bound is not idle: that sun does saturate the frame
 
 
+@pytest.mark.parametrize("size", [7, 9, 11])
+def test_opencvs_blur_is_position_independent_for_the_kernels_windows_use(size):
+    """A pixel blurred by `optics.apply_kernel` (OpenCV's filter2D, replicated border) gets the same bits in any
+    window holding its kernel's reach: what lets a marker window's kept pixels equal the union's. (Not true of
+    3 x 3 and 5 x 5 kernels on OpenCV's vectorised path: `EXACT_BLUR_HALF_PX`.)"""
+    from proxops.truth.camera.optics import apply_kernel
+
+    rng = np.random.default_rng(size)
+    img = rng.random((900, 1600, 3)).astype(np.float32)
+    ker = rng.random((size, size))
+    ker /= ker.sum()
+    full = apply_kernel(img, ker)
+    h = size // 2
+    for _ in range(60):
+        w, ht = (int(x) for x in rng.integers(size, 300, 2))
+        c0, r0 = int(rng.integers(0, 1600 - w)), int(rng.integers(0, 900 - ht))
+        part = apply_kernel(np.ascontiguousarray(img[r0:r0 + ht, c0:c0 + w]), ker)
+        np.testing.assert_array_equal(part[h:ht - h, h:w - h], full[r0 + h:r0 + ht - h, c0 + h:c0 + w - h])
+    cam = profiles.PHYSICAL.sensor("camera")
+    r = np.array([PLANE_X_M + 0.35, 0.01, 0.02])
+    _, roi = plan_views(r[None], cam.model, cam.k, cam.min_range_m, cam.options.max_range_m, cam.options.margin_px)
+    assert cam._marker_plan(r, None, roi[0]) is None  # no velocity: the 5 x 5 PSF alone, the union
+    assert cam._marker_plan(r, np.array([-0.02, 0.01, 0.0]), roi[0]) is not None  # with one: 9 x 9, windows
+
+
 class _Formed(CameraSensor):
     def form_images(self, on, off, coverage, r_lvlh_m, v_lvlh_mps, stream_or_rng, index):
         return super().form_images(on, off, coverage, r_lvlh_m, v_lvlh_mps, stream_or_rng, index)

@@ -101,10 +101,12 @@ MIN_IGNORED_BLOB_PX = 50.0
 this many pixels: a blob the union holds outside the windows would have to be that large (connected pixels of
 a marker's colour on the port plate) to change the centroid pipeline's detection."""
 
-MAX_BLUR_HALF_PX = 5
-"""Largest blur kernel half-size (11 x 11) for which marker windows are used: OpenCV's `filter2D` convolves
-larger float kernels through the DFT, whose rounding depends on the whole image, so a window would not give
-its pixels the union's bits."""
+EXACT_BLUR_HALF_PX = (3, 5)
+"""Blur kernel half-sizes (7 x 7 to 11 x 11) for which marker windows are used, besides no blur at all: OpenCV's
+`filter2D` gives such float kernels the same bits at a pixel whatever the image it lies in (tested), but not
+3 x 3 or 5 x 5 ones (its vectorised loop treats the last few columns of a row apart: about 1 in 10,000 values
+differ in the last bit), and past 11 x 11 it may convolve through the DFT, whose rounding spans the image.
+The default blur is 5 x 5 without a velocity and 9 x 9 with one (a trial's measures)."""
 
 
 def marker_windows(
@@ -140,10 +142,9 @@ def marker_windows(
     rx, ry = k.fx_px * radii / range_m + grow, k.fy_px * radii / range_m + grow
     u0, v0, uw, uh = (int(x) for x in union_px)
     u1, v1 = u0 + uw - 1, v0 + uh - 1  # inclusive
-    rects = np.stack([np.clip(np.floor(uv[:, 0] - rx), u0, u1), np.clip(np.floor(uv[:, 1] - ry), v0, v1),
-                      np.clip(np.ceil(uv[:, 0] + rx), u0, u1), np.clip(np.ceil(uv[:, 1] + ry), v0, v1)],
-                     axis=1).astype(np.int64).tolist()  # inclusive (c0, r0, c1, r1)
-    w = np.array(rects, np.int64)
+    w = np.stack([np.clip(np.floor(uv[:, 0] - rx), u0, u1), np.clip(np.floor(uv[:, 1] - ry), v0, v1),
+                  np.clip(np.ceil(uv[:, 0] + rx), u0, u1), np.clip(np.ceil(uv[:, 1] + ry), v0, v1)],
+                 axis=1).astype(np.int64)  # inclusive (c0, r0, c1, r1)
     keep = np.stack([np.where(w[:, 0] > u0, w[:, 0] + pad_px, w[:, 0]), np.where(w[:, 1] > v0, w[:, 1] + pad_px, w[:, 1]),
                      np.where(w[:, 2] < u1, w[:, 2] - pad_px, w[:, 2]), np.where(w[:, 3] < v1, w[:, 3] - pad_px, w[:, 3])],
                     axis=1)
@@ -386,12 +387,13 @@ class CameraSensor:
 
     def _marker_plan(self, r_lvlh_m, v_lvlh_mps, union_px):
         """``(windows, keep, motion_px)`` of one view's marker windows (`marker_windows`), or None where the
-        union is fewer pixels (counting `WINDOW_COST_PX` per window beyond the first), the blur is too
-        wide (`MAX_BLUR_HALF_PX`) or the outer markers too small (`MIN_IGNORED_BLOB_PX`)."""
+        union is fewer pixels (counting `WINDOW_COST_PX` per window beyond the first), the blur kernel's
+        size is not one OpenCV convolves position-independently (`EXACT_BLUR_HALF_PX`) or the outer markers
+        are too small (`MIN_IGNORED_BLOB_PX`)."""
         o = self.options
         motion = self._motion_px(r_lvlh_m, v_lvlh_mps)
         pad = blur_half_px(o.optics, motion)
-        if pad > MAX_BLUR_HALF_PX:
+        if pad and not EXACT_BLUR_HALF_PX[0] <= pad <= EXACT_BLUR_HALF_PX[1]:
             return None
         range_m = float(r_lvlh_m[0] - self.model.central.center_m[0])
         outer_px2 = min(np.pi * (0.5 * m.diameter_m) ** 2 for m in self.model.outer) * self.k.fx_px * self.k.fy_px / range_m**2
