@@ -91,10 +91,11 @@ def plan_views(
     return reason, np.stack([c0, r0, c1 - c0 + 1, r1 - r0 + 1], axis=1)
 
 
-WINDOW_COST_PX = 2000
-"""What one more render window costs beyond its own pixels (the draw, resolve, read-back and image-formation
-calls, ~0.5 ms), in window pixels (~250 ns each): marker windows are rendered only where their pixels plus
-this per window are fewer than the union's."""
+WINDOW_COST_PX = 3000
+"""What one more render window costs beyond its own pixels, in window pixels: measured on llvmpipe with the
+physical profile's image formation, a window costs ~1 ms (the draw, resolve, read-back and formation calls)
+plus ~330 ns per pixel. Marker windows are rendered only where their pixels plus this per window are fewer
+than the union's."""
 
 MIN_IGNORED_BLOB_PX = 50.0
 """Marker windows are used only where a third of the smallest outer marker's area (`size_ratio_max`) is over
