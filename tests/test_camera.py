@@ -93,13 +93,18 @@ def test_pnp_position_error_is_bounded(pnp, range_m, bound):
 
 
 def test_region_rendering_gives_the_full_frame_result(sensor):
+    """The window is a scissored part of the full frame's draw: the same pixels, so the same blobs and centroids
+    (marker windows close in included)."""
     full = CameraSensor(region_only=False)
     full._renderer = sensor.renderer
-    for range_m in (0.6, 2.5, 12.7):
-        r = _pose(range_m, True)
+    rng = np.random.default_rng(4)  # the sub-frustum windows of before differed at 4 of these 40 (by <= 0.003 px)
+    for range_m in np.geomspace(0.3, 12.0, 40):
+        r = np.array([0.128 + range_m, *(rng.uniform(-1.0, 1.0, 2) * np.array([0.3, 0.2]) * range_m)])
         a, b = sensor.detect(r), full.detect(r)
         assert a.reason == b.reason == Dropout.NONE
-        assert np.abs(a.centroids_px - b.centroids_px).max() < 0.02
+        np.testing.assert_array_equal(a.areas_px, b.areas_px)  # the same blobs, pixel for pixel
+        # the same moments; only where the window's origin is added differs, in the last bit
+        np.testing.assert_allclose(a.centroids_px, b.centroids_px, rtol=0, atol=1e-9)
 
 
 @pytest.mark.parametrize(
