@@ -40,11 +40,13 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
             x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
+        tried = checked  # a coast is tried once (and again after each quiet piece); never with the velocity check
         while ki < nd:
-            # a quiet coast (`quiet`) without the velocity check: its steps but the last propagated with nothing
-            # decided between them (the same arithmetic as below, so the same bits)
+            # a quiet coast (`quiet`): its steps but the last propagated with nothing decided between them (the
+            # same arithmetic as below, so the same bits)
             span = min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
-            if not checked and span >= 2:
+            if not tried and span >= 2:
+                tried = True
                 n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
                 n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
                 n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
@@ -52,6 +54,7 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
                     r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
                         span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen, not frozen or blind[i])
                     ki += span - 1
+                    tried = False
             # truth
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
             n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
@@ -251,6 +254,7 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
     for i in idx:
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
+        fresh = True  # the coast under way has not been tried for quiet
         while True:
             due = ki == nd
             if due:  # ---- the controller is due: sense, estimate, command, actuate, report
@@ -424,6 +428,7 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     drops[i] += 1
                 mode[i] = md
                 nd = ki + max(hold, 1)
+                fresh = True
             if slot[i] >= 0:  # a recorded trial: this step's telemetry row (`proxops.sim.Telemetry`)
                 j, row = slot[i], rows[slot[i]]
                 b = buf[j, row]
@@ -444,30 +449,32 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
             # them (the same arithmetic as a step's, so the same bits as the step loop). `bnd` None: never (a
             # compiled version of its own, without this code, so a reactive trial's loop stays as it was)
             if bnd is not None:
-                span = 0 if due or slot[i] >= 0 else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
-                if span >= 2:
-                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-                    n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-                    n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-                    n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
-                        own = frozen or started[i]
-                        if own:
-                            x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-                        else:
-                            x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-                        navigate = not frozen or blind[i]
-                        r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                            span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
-                            navigate)
-                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-                        if navigate:
+                if fresh and not due:  # a coast is tried once, at its first step
+                    fresh = False
+                    span = 0 if slot[i] >= 0 else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
+                    if span >= 2:
+                        r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                        n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
+                        n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
+                        n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
+                        if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
+                            own = frozen or started[i]
                             if own:
-                                x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                                x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
                             else:
-                                prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-                            nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-                        ki += span - 1
+                                x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                            navigate = not frozen or blind[i]
+                            r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                                span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
+                                navigate)
+                            r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+                            if navigate:
+                                if own:
+                                    x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                                else:
+                                    prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+                                nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+                            ki += span - 1
             # ---- propagate the truth and navigation
             r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
             n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
