@@ -176,7 +176,6 @@ def aimed(n, nt, s, c, h, x0, y0, z0, port):  # pragma: no cover - compiled: `ta
     return (d * b1 - b * b2) / det, (a * b2 + b * b1) / det, b3 / a
 
 
-
 @numba.njit(inline="always")
 def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):  # pragma: no cover - compiled
     # True where the `span` steps of a coast from (r, v), whose first step ends at n, can decide nothing but the
@@ -202,7 +201,6 @@ def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout)
     first = 2.0 * ((e0 * c0 + e1 * c1) + e2 * c2) + dn * dn
     wobble = 2.0 * d0 * drift + 2.0 * moved * dn + 2.0 * moved * drift + 2.0 * dn * drift + drift * drift
     return np.abs(first) > wobble + 1e-12 * (d0 * d0)
-
 
 
 @numba.njit(inline="always")
