@@ -44,8 +44,8 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
         while ki < nd:
             # a quiet coast (`quiet`): its steps but the last propagated with nothing decided between them (the
             # same arithmetic as below, so the same bits)
-            span = min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
-            if not tried and span >= 2:
+            span = 0 if tried else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
+            if span >= 2:
                 tried = True
                 n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
                 n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
