@@ -293,6 +293,47 @@ def test_run_of_one_trial_imports_no_start_up_weight():
     assert out.stdout.split() == []
 
 
+BLAS_SCRIPT = """
+import json, sys
+import numpy as np
+from proxops.sim import RunConfig, simulate
+simulate(RunConfig(), np.tile([[2.54, 1.27, 0.94]], (64, 1)), seed=1)  # loads numba and the kernels
+loaded = {"numba": "numba" in sys.modules, "linalg": "scipy.linalg" in sys.modules,
+          "blas": "scipy.linalg.cython_blas" in sys.modules}
+import numba
+@numba.njit
+def product(a, b):
+    return np.dot(a, b)  # numba's BLAS call, through the module it found loaded
+a = np.arange(1.0, 26.0).reshape(5, 5)
+dot_ok = bool(np.array_equal(product(a, a), a @ a))
+import scipy.linalg
+from scipy.linalg import cython_blas
+same = cython_blas is sys.modules["scipy.linalg.cython_blas"] and hasattr(cython_blas, "__pyx_capi__")
+print(json.dumps({**loaded, "dot": dot_ok, "same": same, "inv": scipy.linalg.inv(np.eye(2) * 2.0).tolist()}))
+"""
+
+
+def test_loading_numba_does_not_import_scipy_linalg_and_blas_still_works():
+    env = {k: v for k, v in os.environ.items() if k != "PROXOPS_NUMBA"}
+    out = json.loads(subprocess.run([sys.executable, "-c", BLAS_SCRIPT], env=env, capture_output=True, text=True,
+                                    check=True).stdout)
+    assert out["numba"] and out["blas"] and not out["linalg"]  # numba's BLAS check passed without the package init
+    assert out["dot"] and out["same"] and out["inv"] == [[0.5, 0.0], [0.0, 0.5]]
+
+
+def test_blas_module_not_found_leaves_nothing_behind(monkeypatch):
+    import importlib.machinery
+
+    from proxops import _jit
+
+    monkeypatch.delitem(sys.modules, _jit.BLAS_MODULE, raising=False)
+    monkeypatch.delitem(sys.modules, "scipy.linalg", raising=False)
+    monkeypatch.setattr(importlib.machinery.ExtensionFileLoader, "exec_module",
+                        lambda self, module: (_ for _ in ()).throw(ImportError("broken build")))
+    _jit._load_blas_module()
+    assert _jit.BLAS_MODULE not in sys.modules  # numba will import scipy.linalg itself, as without the preload
+
+
 def test_targeting_kernel_equals_numpy():
     from proxops import cw
 

@@ -93,6 +93,44 @@ def cache_dir() -> Path | None:
     raise OSError("no writable folder for numba's cache (tried " + ", ".join(tried) + ")")
 
 
+BLAS_MODULE = "scipy.linalg.cython_blas"
+"""The module numba imports, as it loads, to find a BLAS (`_load_blas_module`)."""
+
+
+def _load_blas_module() -> None:
+    """Import `BLAS_MODULE` without running ``scipy.linalg``'s package init, ahead of numba.
+
+    Importing numba's array functions checks that a BLAS is there with ``import
+    scipy.linalg.cython_blas``, and importing that submodule first imports all of
+    ``scipy.linalg`` (0.3-0.4 s here, a third of loading numba), which no proxops kernel
+    uses. The extension module itself needs nothing of its package: loaded here, from
+    scipy's own file and under its own name, numba's check (and numba's BLAS calls, if a
+    kernel of yours makes them) find it in `sys.modules`; a later ``import scipy.linalg``
+    runs the package init as usual and finds its submodule loaded. Where anything about
+    this fails, nothing is left behind and numba imports scipy.linalg itself.
+    """
+    if BLAS_MODULE in sys.modules or "scipy.linalg" in sys.modules:
+        return
+    import importlib.machinery
+    import importlib.util
+
+    try:
+        import scipy
+
+        spec = importlib.machinery.PathFinder.find_spec("cython_blas", [str(Path(scipy.__file__).parent / "linalg")])
+        if spec is None or not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
+            return
+        loader = importlib.machinery.ExtensionFileLoader(BLAS_MODULE, spec.origin)
+        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(BLAS_MODULE, spec.origin,
+                                                                                          loader=loader))
+        sys.modules[BLAS_MODULE] = module
+        loader.exec_module(module)
+        if not getattr(module, "__pyx_capi__", None):
+            raise ImportError(f"{BLAS_MODULE} exports no functions")
+    except Exception:  # noqa: BLE001 - any failure: leave the import to numba, as if this had not run
+        sys.modules.pop(BLAS_MODULE, None)
+
+
 def numba_module():
     """numba, imported with a writable cache folder (`cache_dir`); None when it is missing, disabled or cannot cache."""
     global _numba
@@ -107,6 +145,7 @@ def numba_module():
                 return None
             if folder is not None:
                 os.environ["NUMBA_CACHE_DIR"] = str(folder)
+            _load_blas_module()
             try:
                 import numba
             except ImportError:  # numba missing: the numpy paths give the same results, slower
