@@ -56,6 +56,32 @@ def test_chunk_size_and_executor_invariance(tmp_path):
     assert len(store.completed_chunks(tmp_path / "b")) > len(store.completed_chunks(tmp_path / "a"))
 
 
+class _OrderSpy(executors.InlineExecutor):
+    """The inline executor, noting the order it is handed chunks in."""
+
+    def __init__(self):
+        self.order = []
+
+    def map_unordered(self, fn, tasks):
+        for t in tasks:
+            self.order.append(t.name)
+            yield fn(t)
+
+
+def test_chunks_start_longest_first(tmp_path):
+    spec = from_dict({**SMALL, "grid": {"approach_cm": [254.0, 1270.0], "lateral_cm": [0.0], "cross_cm": [94.0]},
+                      "sensors": [{"sensor": "exact", "trials": 2}], "chunk_trials": 2})
+    tasks = {t.name: t for t in runner.plan(spec)}
+    spy = _OrderSpy()
+    runner.run_study(spec, tmp_path / "s", spy)
+    order = [(tasks[n].cfg.arch, round(float(tasks[n].r0_m[0, 0]), 2)) for n in spy.order]
+    # the reactive controller acts at every step: its chunks first, each arch's far initial condition first
+    assert order == [("reactive", 12.7), ("reactive", 2.54), ("deliberative", 12.7), ("deliberative", 2.54)]
+    camera = runner.plan(from_dict({**SMALL, "sensors": [{"sensor": "camera-centroids", "trials": 1}], "chunk_trials": 1}))
+    assert min(map(runner.expected_work, camera)) > max(map(runner.expected_work, tasks.values()))
+    assert len(rows_of(tmp_path / "s")) == spec.n_trials
+
+
 def test_dask_local_cluster_matches_process_pool(tmp_path):
     from distributed import LocalCluster
 

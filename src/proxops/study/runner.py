@@ -98,6 +98,20 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
     return tasks
 
 
+def expected_work(task: ChunkTask) -> float:
+    """A rough measure of a chunk's work, to start the longest chunks first (it orders, it never changes results).
+
+    The trials' summed distance to the port (a trial's steps grow with it) times a step's cost: rendering
+    camera sensors about a thousand times a laser step, controllers that act at every step (all but the
+    deliberative one, which coasts between burns) about six times the deliberative controller's (measured on the paper study).
+    Started longest first, the chunks leave no worker with a long chunk to finish alone at the end.
+    """
+    cfg = task.cfg
+    per_step = 1000.0 if "camera" in cfg.sensor else 1.0
+    per_step *= 1.0 if cfg.arch == "deliberative" else 6.0
+    return per_step * float(np.sqrt((task.r0_m * task.r0_m).sum(axis=1)).sum())
+
+
 class StudyFolderError(SpecError):
     """The output folder cannot hold this study."""
 
@@ -177,6 +191,7 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
         done = total - sum(t.trial_ids.size for t in missing)
         if progress:
             progress(done, total)
+        missing = sorted(missing, key=expected_work, reverse=True)  # longest first; ties in plan order
         for name, rows, traj in executor.map_unordered(run_chunk, missing):
             entry = {"trajectories": None}
             if traj is not None:
