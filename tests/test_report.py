@@ -4,6 +4,7 @@ differences, which sections a study gets, and figure axes that do not magnify ri
 from __future__ import annotations
 
 import json
+import re
 
 import duckdb
 import matplotlib.pyplot as plt
@@ -301,6 +302,38 @@ def test_dispersed_study_report_has_the_map(tmp_path):
     assert any("initial positions" in t for t in rep["figures"]["paper"])
     assert rep["cells"][0]["n_keepout"] == n // 10
     assert rep["parameters"]["laser_error"] == {"min": pytest.approx(laser_error.min()), "max": pytest.approx(laser_error.max())}
+
+
+def _images(html_path) -> list[str]:
+    return re.findall(r"data:image/png;base64,([^']+)'", html_path.read_text())
+
+
+def test_figures_drawn_by_worker_processes_are_the_figures_drawn_here(tmp_path):
+    n = 40
+    rng = np.random.default_rng(5)
+    r0 = np.column_stack([rng.uniform(2, 4, n), rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)])
+    cells = [{"label": lab, "n": n, "ic_index": np.arange(n), "r0_m": r0, "outcome": np.full(n, "docked")}
+             for lab in ("deliberative", "reactive")]
+    root = write_study(tmp_path / "disp", trials_table(cells),
+                       {"name": "disp", "archs": ["deliberative", "reactive"], "ics": {"sampler": "sobol"}, "profiles": ["paper"]})
+    here = _images(build_report(root, workers=1)[0])
+    pooled = _images(build_report(root, workers=2)[0])
+    assert len(here) >= 4 and pooled == here
+
+
+def test_a_figure_whose_worker_failed_is_drawn_here():
+    import pickle
+    from concurrent.futures import Future
+    from concurrent.futures.process import BrokenProcessPool
+
+    def figure():
+        fig, ax = plt.subplots(figsize=(3, 2))
+        ax.plot([0, 1, 2], [1, 0, 2])
+        return fig
+
+    failed = Future()
+    failed.set_exception(BrokenProcessPool("a worker was killed"))
+    assert bytes(figures.Rendering(failed, pickle.dumps(figure()))) == figures._png(figure())
 
 
 # ---- figures and their axes

@@ -201,8 +201,8 @@ def _cells_html(cells: list[dict]) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def _img(title: str, png: bytes) -> str:
-    b64 = base64.b64encode(png).decode()
+def _img(title: str, png: bytes | figures.Rendering) -> str:
+    b64 = base64.b64encode(bytes(png)).decode()
     return f"<h4>{_esc(title)}</h4><img alt='{_esc(title)}' src='data:image/png;base64,{b64}'>"
 
 
@@ -320,16 +320,23 @@ PROFILE_NOTES = {
 }
 
 
-def build_report(root: Path) -> tuple[Path, Path]:
-    """Write ``root/report.html`` and ``root/report.json``; returns their paths."""
-    root = Path(root)
+def build_report(root: Path, workers: int | None = None) -> tuple[Path, Path]:
+    """Write ``root/report.html`` and ``root/report.json``; returns their paths.
+
+    The figures are drawn by `workers` processes (`figures.rendering_pool`: by default one per
+    core, at most four; 1 draws them here) while the tables are computed; the files are the same.
+    """
+    with figures.rendering_pool(workers):
+        return _build_report(Path(root))
+
+
+def _build_report(root: Path) -> tuple[Path, Path]:
     manifest = store.read_manifest(root)
     st = manifest["study"]
     dispersed = is_dispersed(st)
     con = store.connect(root)
     cells = cell_stats(con, st)
     ranked = {(r["profile"], r["approach"], r["sensor"], r["filter"]): r for r in rankings(con, st)}
-    paired = paired_differences(con, st)
     tables = paper_tables(cells, st)
     n_rows = con.execute("SELECT count(*) FROM trials").fetchone()[0]
     parameters = dispersed_parameters(con)
@@ -356,6 +363,7 @@ def build_report(root: Path) -> tuple[Path, Path]:
         png = figures.navigation_error_figure(rows, f"navigation error of the stored trajectories, {profile}, {approach}")
         if png is not None:
             nav_figs.setdefault(profile, []).append((f"Navigation error per sensor and filter ({profile}, {approach})", png))
+    paired = paired_differences(con, st)  # after the figures: computed while the pool draws them
     pairs_by_group: dict[tuple, list[dict]] = {}
     for p in paired["pairs"]:
         pairs_by_group.setdefault((p["profile"], p["approach"], p["sensor"], p["filter"]), []).append(p)

@@ -3,7 +3,10 @@ paper's Figs. 8-12 from a study's stored trajectories."""
 
 from __future__ import annotations
 
+import contextlib
 import io
+import os
+import pickle
 
 import matplotlib
 
@@ -28,11 +31,81 @@ SCATTER_MAX_POINTS = 20_000
 """Scatter plots draw at most this many points per label (a fixed-seed sample; fronts use every point)."""
 
 
-def _png(fig) -> bytes:
+RENDER_WORKERS_MAX = 4
+"""`rendering_pool` uses at most this many worker processes (and no more than the machine's cores)."""
+
+_pool = None
+"""The worker pool while a `rendering_pool` is open, else None (figures render where they are made)."""
+
+
+def _png(fig) -> bytes | Rendering:
+    """The figure as PNG bytes; inside a `rendering_pool`, a `Rendering` a worker fills in (the figure is closed either way)."""
+    if _pool is not None:
+        data = pickle.dumps(fig)
+        plt.close(fig)
+        return Rendering(_pool.submit(_render_pickled, data), data)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
     plt.close(fig)
     return buf.getvalue()
+
+
+def _render_pickled(data: bytes) -> bytes:
+    """A pickled figure's PNG (run by the pool's workers; the same bytes as rendering the figure itself)."""
+    return _png(pickle.loads(data))
+
+
+def _ready() -> None:
+    """Nothing: sent to each worker as it starts, so that it imports matplotlib while the report is computed."""
+
+
+class Rendering:
+    """A figure's PNG that a `rendering_pool` worker is drawing; ``bytes(r)`` waits for it.
+
+    Where the worker failed (it was killed, say), the figure renders here instead, so a report
+    never goes without a figure it would have had."""
+
+    __slots__ = ("_future", "_data")
+
+    def __init__(self, future, data: bytes):
+        self._future, self._data = future, data
+
+    def __bytes__(self) -> bytes:
+        try:
+            return self._future.result()
+        except Exception:  # noqa: BLE001 - the pool broke: draw it in this process
+            return _png(pickle.loads(self._data))
+
+
+@contextlib.contextmanager
+def rendering_pool(workers: int | None = None):
+    """Render the figures made inside this block in worker processes, while this one goes on.
+
+    Drawing (matplotlib's Agg, twice per figure for the tight bounding box) is most of a
+    report's time, and one figure does not depend on another: each is pickled as it is made
+    and drawn by a worker (the same PNG bytes as drawn here; `tests/test_report.py`). The
+    workers start on entry, importing matplotlib while the report's tables are computed.
+    `workers` defaults to the machine's cores, at most `RENDER_WORKERS_MAX`; with one, figures
+    render where they are made. Every `Rendering` made inside must be read before the block ends.
+    """
+    global _pool
+    n = min(RENDER_WORKERS_MAX, os.cpu_count() or 1) if workers is None else workers
+    if n < 2 or _pool is not None:
+        yield
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method))
+    for _ in range(n):
+        pool.submit(_ready)
+    _pool = pool
+    try:
+        yield
+    finally:
+        _pool = None
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def load_sample_trajectories(con, profile: str, ic_cm) -> dict:
@@ -189,7 +262,8 @@ def distributions(samples: dict[str, dict[str, np.ndarray]], metrics: list[tuple
     if not any(np.isfinite(v).any() for s in samples.values() for v in s.values()):
         return None
     colours = label_colours(list(samples))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(3.3 * len(metrics), 3.0), squeeze=False)
+    # the tight layout as an engine: computed when the figure is drawn (by a `rendering_pool` worker)
+    fig, axes = plt.subplots(1, len(metrics), figsize=(3.3 * len(metrics), 3.0), squeeze=False, layout="tight")
     for ax, (key, axis_title) in zip(axes[0], metrics):
         drawn = []
         for lab, s in samples.items():
@@ -208,7 +282,6 @@ def distributions(samples: dict[str, dict[str, np.ndarray]], metrics: list[tuple
     axes[0][0].set_ylabel("fraction of docked trials")
     axes[0][0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout()
     return _png(fig)
 
 
