@@ -303,13 +303,12 @@ loaded = {"numba": "numba" in sys.modules, "linalg": "scipy.linalg" in sys.modul
 import numba
 @numba.njit
 def product(a, b):
-    return np.dot(a, b)  # numba's BLAS call, through the module it found loaded
+    return np.dot(a, b)  # numba's BLAS call: it imports scipy.linalg now, as it would have
 a = np.arange(1.0, 26.0).reshape(5, 5)
 dot_ok = bool(np.array_equal(product(a, a), a @ a))
 import scipy.linalg
-from scipy.linalg import cython_blas
-same = cython_blas is sys.modules["scipy.linalg.cython_blas"] and hasattr(cython_blas, "__pyx_capi__")
-print(json.dumps({**loaded, "dot": dot_ok, "same": same, "inv": scipy.linalg.inv(np.eye(2) * 2.0).tolist()}))
+print(json.dumps({**loaded, "dot": dot_ok, "attr": hasattr(scipy.linalg.cython_blas, "__pyx_capi__"),
+                  "inv": scipy.linalg.inv(np.eye(2) * 2.0).tolist()}))
 """
 
 
@@ -317,11 +316,12 @@ def test_loading_numba_does_not_import_scipy_linalg_and_blas_still_works():
     env = {k: v for k, v in os.environ.items() if k != "PROXOPS_NUMBA"}
     out = json.loads(subprocess.run([sys.executable, "-c", BLAS_SCRIPT], env=env, capture_output=True, text=True,
                                     check=True).stdout)
-    assert out["numba"] and out["blas"] and not out["linalg"]  # numba's BLAS check passed without the package init
-    assert out["dot"] and out["same"] and out["inv"] == [[0.5, 0.0], [0.0, 0.5]]
+    assert out["numba"] and not out["linalg"]  # numba's BLAS check passed without the package init
+    assert not out["blas"]  # and the module left sys.modules again: scipy.linalg imports as it always does
+    assert out["dot"] and out["attr"] and out["inv"] == [[0.5, 0.0], [0.0, 0.5]]
 
 
-def test_blas_module_not_found_leaves_nothing_behind(monkeypatch):
+def test_blas_module_that_fails_to_load_leaves_nothing_behind(monkeypatch):
     import importlib.machinery
 
     from proxops import _jit
@@ -330,8 +330,9 @@ def test_blas_module_not_found_leaves_nothing_behind(monkeypatch):
     monkeypatch.delitem(sys.modules, "scipy.linalg", raising=False)
     monkeypatch.setattr(importlib.machinery.ExtensionFileLoader, "exec_module",
                         lambda self, module: (_ for _ in ()).throw(ImportError("broken build")))
-    _jit._load_blas_module()
-    assert _jit.BLAS_MODULE not in sys.modules  # numba will import scipy.linalg itself, as without the preload
+    with _jit._blas_module_for_numba():
+        assert _jit.BLAS_MODULE not in sys.modules  # numba will import scipy.linalg itself, as without it
+    assert _jit.BLAS_MODULE not in sys.modules
 
 
 def test_targeting_kernel_equals_numpy():

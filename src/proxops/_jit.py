@@ -19,6 +19,7 @@ the numpy paths run, with one warning.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import os
 import sys
@@ -94,41 +95,49 @@ def cache_dir() -> Path | None:
 
 
 BLAS_MODULE = "scipy.linalg.cython_blas"
-"""The module numba imports, as it loads, to find a BLAS (`_load_blas_module`)."""
+"""The module numba imports, as it registers its implementations, to find a BLAS (`_blas_module_for_numba`)."""
 
 
-def _load_blas_module() -> None:
-    """Import `BLAS_MODULE` without running ``scipy.linalg``'s package init, ahead of numba.
+@contextlib.contextmanager
+def _blas_module_for_numba():
+    """`BLAS_MODULE` in `sys.modules` for the block, imported without running ``scipy.linalg``'s package init.
 
-    Importing numba's array functions checks that a BLAS is there with ``import
-    scipy.linalg.cython_blas``, and importing that submodule first imports all of
-    ``scipy.linalg`` (0.3-0.4 s here, a third of loading numba), which no proxops kernel
-    uses. The extension module itself needs nothing of its package: loaded here, from
-    scipy's own file and under its own name, numba's check (and numba's BLAS calls, if a
-    kernel of yours makes them) find it in `sys.modules`; a later ``import scipy.linalg``
-    runs the package init as usual and finds its submodule loaded. Where anything about
-    this fails, nothing is left behind and numba imports scipy.linalg itself.
+    As numba registers its array functions (at the first kernel it loads) it checks that a
+    BLAS is there with ``import scipy.linalg.cython_blas``, and importing that submodule first
+    imports all of ``scipy.linalg`` (0.3-0.4 s here, a third of loading numba), which no proxops
+    kernel uses. The extension module itself needs nothing of its package: loaded here, from
+    scipy's own file and under its own name, numba's check finds it. After the block it leaves
+    `sys.modules` again (unless ``scipy.linalg`` was imported meanwhile), so a later ``import
+    scipy.linalg`` (or a kernel of yours that calls BLAS) imports the package as usual, and gets
+    this same module object as its ``cython_blas``. Where loading it fails, nothing is left
+    behind and numba imports scipy.linalg itself.
     """
-    if BLAS_MODULE in sys.modules or "scipy.linalg" in sys.modules:
-        return
-    import importlib.machinery
-    import importlib.util
+    inserted = False
+    if BLAS_MODULE not in sys.modules and "scipy.linalg" not in sys.modules:
+        import importlib.machinery
+        import importlib.util
 
+        try:
+            import scipy
+
+            spec = importlib.machinery.PathFinder.find_spec("cython_blas", [str(Path(scipy.__file__).parent / "linalg")])
+            if spec is not None and isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
+                loader = importlib.machinery.ExtensionFileLoader(BLAS_MODULE, spec.origin)
+                module = importlib.util.module_from_spec(
+                    importlib.util.spec_from_file_location(BLAS_MODULE, spec.origin, loader=loader))
+                sys.modules[BLAS_MODULE] = module
+                inserted = True
+                loader.exec_module(module)
+                if not getattr(module, "__pyx_capi__", None):
+                    raise ImportError(f"{BLAS_MODULE} exports no functions")
+        except Exception:  # noqa: BLE001 - any failure: leave the import to numba, as if this had not run
+            sys.modules.pop(BLAS_MODULE, None)
+            inserted = False
     try:
-        import scipy
-
-        spec = importlib.machinery.PathFinder.find_spec("cython_blas", [str(Path(scipy.__file__).parent / "linalg")])
-        if spec is None or not isinstance(spec.loader, importlib.machinery.ExtensionFileLoader):
-            return
-        loader = importlib.machinery.ExtensionFileLoader(BLAS_MODULE, spec.origin)
-        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(BLAS_MODULE, spec.origin,
-                                                                                          loader=loader))
-        sys.modules[BLAS_MODULE] = module
-        loader.exec_module(module)
-        if not getattr(module, "__pyx_capi__", None):
-            raise ImportError(f"{BLAS_MODULE} exports no functions")
-    except Exception:  # noqa: BLE001 - any failure: leave the import to numba, as if this had not run
-        sys.modules.pop(BLAS_MODULE, None)
+        yield
+    finally:
+        if inserted and "scipy.linalg" not in sys.modules:
+            sys.modules.pop(BLAS_MODULE, None)
 
 
 def numba_module():
@@ -145,9 +154,12 @@ def numba_module():
                 return None
             if folder is not None:
                 os.environ["NUMBA_CACHE_DIR"] = str(folder)
-            _load_blas_module()
             try:
-                import numba
+                with _blas_module_for_numba():
+                    import numba
+                    from numba.core.registry import cpu_target
+
+                    cpu_target.target_context.refresh()  # numba's implementations, registered now (its BLAS check)
             except ImportError:  # numba missing: the numpy paths give the same results, slower
                 return None
             if folder is not None:  # numba read its configuration before: make sure it took the folder
