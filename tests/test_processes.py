@@ -1,4 +1,4 @@
-"""No orphans: a study's pool workers die with their driver, and SIGTERM stops a study like Ctrl-C."""
+"""No orphans: a study's pool workers and a report's figure workers die with their driver, and SIGTERM stops a study like Ctrl-C."""
 
 import signal
 import subprocess
@@ -79,3 +79,35 @@ def test_pool_workers_die_when_the_driver_is_killed_and_not_yet_reaped(tmp_path)
         assert not alive, f"orphaned processes while the driver is a zombie: {alive}"
     finally:
         proc.wait()
+
+
+SMALL = {
+    "name": "small", "seed": 3, "archs": ["deliberative", "reactive"], "max_time_s": 400.0,
+    "grid": {"approach_cm": [254.0], "lateral_cm": [0.0], "cross_cm": [94.0]},
+    "sensors": [{"sensor": "exact", "trials": 2}],
+}
+
+
+def test_report_figure_workers_die_when_the_report_is_killed(tmp_path):
+    toml = tmp_path / "small.toml"
+    toml.write_text(to_toml(SMALL))
+    out = tmp_path / "out"
+    subprocess.run([sys.executable, "-m", "proxops", "study", str(toml), "--out", str(out), "--workers", "1", "--no-report"],
+                   check=True, capture_output=True)
+    proc = subprocess.Popen([sys.executable, "-m", "proxops", "report", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline, kids = time.monotonic() + 60, []
+    while time.monotonic() < deadline and proc.poll() is None:  # wait for the figure workers to start
+        kids = psutil.Process(proc.pid).children(recursive=True)
+        if len(kids) >= 3:  # the forkserver and its two workers
+            break
+        time.sleep(0.05)
+    if proc.poll() is not None:
+        pytest.skip("the report finished before its workers could be seen (a machine with one core has none)")
+    proc.kill()
+    proc.wait()
+    alive = _gone_within(kids, 5.0)
+    for pid in alive:
+        psutil.Process(pid).kill()
+    assert not alive, f"orphaned report workers after SIGKILL of the report: {alive}"
+    assert not (out / "report.html").exists()

@@ -96,8 +96,11 @@ def rendering_pool(workers: int | None = None):
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
 
+    from proxops.study.executors import watch_driver
+
     method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method))
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=watch_driver,
+                               initargs=(os.getpid(),))  # a killed report leaves no worker behind
     for _ in range(n):
         pool.submit(_ready)
     _pool = pool

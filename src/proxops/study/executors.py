@@ -42,7 +42,7 @@ WATCHDOG_PERIOD_S = 0.5
 """How often a pool worker checks that the process driving it is still alive."""
 
 
-def _watch_driver(driver_pid: int) -> None:
+def watch_driver(driver_pid: int) -> None:
     """Pool worker initializer: exit as soon as the driver is gone, however it died (SIGKILL included).
 
     The driver is not the worker's parent (the forkserver is), so the worker polls
@@ -71,14 +71,14 @@ def _watch_driver(driver_pid: int) -> None:
 class ProcessExecutor:
     """A local process pool (forkserver where available, else spawn) using `workers` cores.
 
-    Its workers exit within about a second of the driver's death (`_watch_driver`).
+    Its workers exit within about a second of the driver's death (`watch_driver`).
     """
 
     def __init__(self, workers: int):
         method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.workers = workers
         self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
-                                         initializer=_watch_driver, initargs=(os.getpid(),))
+                                         initializer=watch_driver, initargs=(os.getpid(),))
 
     def map_unordered(self, fn, tasks):
         pending = iter(tasks)
