@@ -201,7 +201,7 @@ def _cells_html(cells: list[dict]) -> str:
     return f"<table>{head}{''.join(rows)}</table>"
 
 
-def _img(title: str, png: bytes | figures.Rendering) -> str:
+def _img(title: str, png: figures.PNG) -> str:
     b64 = base64.b64encode(bytes(png)).decode()
     return f"<h4>{_esc(title)}</h4><img alt='{_esc(title)}' src='data:image/png;base64,{b64}'>"
 

@@ -1,5 +1,6 @@
 """Report figures as PNG bytes (matplotlib, Agg): the comparison figures of any study, and the
-paper's Figs. 8-12 from a study's stored trajectories."""
+paper's Figs. 8-12 from a study's stored trajectories. Inside a `rendering_pool` each figure function
+returns a `Rendering` of its PNG instead (``bytes(r)`` gives the bytes)."""
 
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ _pool = None
 """The worker pool while a `rendering_pool` is open, else None (figures render where they are made)."""
 
 
-def _png(fig) -> bytes | Rendering:
+def _png(fig) -> PNG:
     """The figure as PNG bytes; inside a `rendering_pool`, a `Rendering` a worker fills in (the figure is closed either way)."""
     if _pool is not None:
         data = pickle.dumps(fig)
@@ -111,6 +112,10 @@ def rendering_pool(workers: int | None = None):
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+PNG = bytes | Rendering
+"""A figure's PNG: its bytes, or inside a `rendering_pool` the `Rendering` that holds them."""
+
+
 def load_sample_trajectories(con, profile: str, ic_cm) -> dict:
     """The first stored trajectory of each (arch, sensor, filter) cell at one initial condition.
 
@@ -158,7 +163,7 @@ def velocity_axis_limits(values_cm_s: np.ndarray, nonnegative: bool = False) -> 
     return min_span_limits(values_cm_s, floor=SPEED_FLOOR_CM_S, fraction=SPEED_SPAN_FRACTION, nonnegative=nonnegative)
 
 
-def velocity_profiles(trajs: dict, which: list[tuple], quantity: str, title: str) -> bytes | None:
+def velocity_profiles(trajs: dict, which: list[tuple], quantity: str, title: str) -> PNG | None:
     """x-velocity (`quantity`="vx") or total speed ("speed") against distance to the port (Figs. 9-12), as PNG."""
     fig = velocity_profile_figure(trajs, which, quantity, title)
     return None if fig is None else _png(fig)
@@ -194,7 +199,7 @@ def velocity_profile_figure(trajs: dict, which: list[tuple], quantity: str, titl
     return fig
 
 
-def sensor_error(trajs: dict, arch: str, sensor: str, title: str) -> bytes | None:
+def sensor_error(trajs: dict, arch: str, sensor: str, title: str) -> PNG | None:
     """Estimate error against distance, filtered and unfiltered (Fig. 8; Fig. 7 for the sensor alone)."""
     cells = [(arch, sensor, "none"), (arch, sensor, "kalman")]
     present = [k for k in cells if k in trajs]
@@ -219,7 +224,7 @@ def sensor_error(trajs: dict, arch: str, sensor: str, title: str) -> bytes | Non
     return _png(fig)
 
 
-def paper_figures(trajs: dict, ic_label: str) -> list[tuple[str, bytes]]:
+def paper_figures(trajs: dict, ic_label: str) -> list[tuple[str, PNG]]:
     """The paper's Figs. 8-12 for one profile, those the stored trajectories allow."""
     ex = ("exact", "none")
     la = ("laser", "none")
@@ -256,7 +261,7 @@ def label_colours(labels: list[str]) -> dict[str, str]:
     return {lab: COLOURS[lab] if lab in COLOURS else free[others.index(lab) % len(free)] for lab in labels}
 
 
-def distributions(samples: dict[str, dict[str, np.ndarray]], metrics: list[tuple[str, str]], title: str) -> bytes | None:
+def distributions(samples: dict[str, dict[str, np.ndarray]], metrics: list[tuple[str, str]], title: str) -> PNG | None:
     """Empirical CDFs, one panel per metric and one line per label.
 
     `samples` is {label: {metric key: values (n,)}} over the trials to draw (docked);
@@ -292,7 +297,7 @@ def _sample(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.arange(n) if n <= SCATTER_MAX_POINTS else np.sort(rng.choice(n, SCATTER_MAX_POINTS, replace=False))
 
 
-def fuel_time_pareto(samples: dict[str, dict[str, np.ndarray]], title: str) -> bytes | None:
+def fuel_time_pareto(samples: dict[str, dict[str, np.ndarray]], title: str) -> PNG | None:
     """Fuel (L1, cm/s) against time (s) of docked trials, with each label's Pareto front (least fuel, least time).
 
     `samples` is {label: {"fuel_l1_cm_s": (n,), "time_s": (n,)}}.
@@ -323,7 +328,7 @@ def fuel_time_pareto(samples: dict[str, dict[str, np.ndarray]], title: str) -> b
     return _png(fig)
 
 
-def capture_rates(rows: list[tuple[str, str, float, tuple[float, float]]], title: str) -> bytes | None:
+def capture_rates(rows: list[tuple[str, str, float, tuple[float, float]]], title: str) -> PNG | None:
     """Capture rate with its 95 % interval: rows of (name, label, rate, (lo, hi)), one bar each."""
     if not rows:
         return None
@@ -345,7 +350,7 @@ def capture_rates(rows: list[tuple[str, str, float, tuple[float, float]]], title
 OUTCOME_MARKERS = {"docked": "o", "keepout": "x", "hard_contact": "^", "collision": "x", "timeout": "s", "diverged": "D"}
 
 
-def dispersion_map(points: dict[str, dict[str, np.ndarray]], axes_titles: tuple[str, str], title: str) -> bytes | None:
+def dispersion_map(points: dict[str, dict[str, np.ndarray]], axes_titles: tuple[str, str], title: str) -> PNG | None:
     """Initial positions of a dispersed study, one panel per label: docked trials coloured by fuel
     (L1, cm/s), the others drawn in grey with a marker per outcome.
 
@@ -418,7 +423,7 @@ def load_label_trajectories(con, view: str, profile: str, approach: str, sensor:
     return out
 
 
-def label_speed_profiles(trajs: dict[str, dict], approach: str, title: str) -> bytes | None:
+def label_speed_profiles(trajs: dict[str, dict], approach: str, title: str) -> PNG | None:
     """Total speed against distance to the docking port, one line per label (its first stored trial)."""
     if not trajs:
         return None
@@ -461,7 +466,7 @@ def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]
     return [dict(zip(names, r)) for r in rel.fetchall()]
 
 
-def navigation_error_figure(rows: list[dict], title: str) -> bytes | None:
+def navigation_error_figure(rows: list[dict], title: str) -> PNG | None:
     """Grouped bars: RMS position error per sensor/filter, one bar per label (log axis); None with fewer than two cells."""
     filters = {"none": 0, "kalman": 1, "cw-kalman": 2}  # simplest first, fused sensors last
     cells = sorted(dict.fromkeys((r["sensor"], r["filter"]) for r in rows),
