@@ -94,14 +94,9 @@ def rendering_pool(workers: int | None = None):
     if n < 2 or _pool is not None:
         yield
         return
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
+    from proxops.study.executors import watched_pool
 
-    from proxops.study.executors import watch_driver
-
-    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context(method), initializer=watch_driver,
-                               initargs=(os.getpid(),))  # a killed report leaves no worker behind
+    pool = watched_pool(n)  # a killed report leaves no worker behind
     for _ in range(n):
         pool.submit(_ready)
     _pool = pool

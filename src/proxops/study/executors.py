@@ -68,17 +68,20 @@ def watch_driver(driver_pid: int) -> None:
     threading.Thread(target=watch, name="proxops-driver-watchdog", daemon=True).start()
 
 
-class ProcessExecutor:
-    """A local process pool (forkserver where available, else spawn) using `workers` cores.
+def watched_pool(workers: int) -> ProcessPoolExecutor:
+    """A process pool of `workers` (forkserver where available, else spawn) whose workers exit within
+    about a second of this process's death (`watch_driver`): the study's and the report's."""
+    method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+    return ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method), initializer=watch_driver,
+                               initargs=(os.getpid(),))
 
-    Its workers exit within about a second of the driver's death (`watch_driver`).
-    """
+
+class ProcessExecutor:
+    """A local process pool (`watched_pool`) using `workers` cores."""
 
     def __init__(self, workers: int):
-        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         self.workers = workers
-        self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context(method),
-                                         initializer=watch_driver, initargs=(os.getpid(),))
+        self._pool = watched_pool(workers)
 
     def map_unordered(self, fn, tasks):
         pending = iter(tasks)
