@@ -32,9 +32,11 @@ Either way a trial gives the same bits alone, in any batch, chunk or worker.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
-from proxops import _jit
+from proxops import _aot, _jit
 from proxops.gnc.controllers.deliberative import Deliberative
 from proxops.gnc.controllers.reactive import Reactive
 from proxops.gnc.estimators import PassThrough, RandomWalkKalman
@@ -90,7 +92,7 @@ def can_record(model, state, mask) -> bool:
 
 
 PARALLEL_MIN_TRIALS = 256
-"""The smallest batch `run` spreads over numba's threads when asked to (below it, starting them does not pay)."""
+"""The smallest batch `run` spreads over threads when asked to (below it, starting them does not pay)."""
 
 PARTS_PER_THREAD = 8
 """Shares of the batch per thread (trials differ in length: more, smaller shares even the threads' loads)."""
@@ -101,7 +103,8 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
 
     `record` (n,) bool: the trials whose every step goes to `recorder` (a `proxops.trajectory.Recorder`),
     row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first).
-    `parallel`: spread a batch of `PARALLEL_MIN_TRIALS` or more over numba's threads (the same bits).
+    `parallel`: spread a batch of `PARALLEL_MIN_TRIALS` or more over `_threads()` threads (numba's, or Python's
+    with the ahead-of-time build: the same bits).
     `jumps`: where nothing but the closest approach can be decided inside an unrecorded deliberative trial's
     coast (it stays far from the port and the keep-out sphere and its distance to the port moves one way:
     `_nb.quiet`, with `Model.coast_bounds`), propagate the coast's steps without deciding anything between
@@ -166,14 +169,21 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     else:
         buf = np.empty((0, 1, 21))
     rows = np.zeros(buf.shape[0], np.int64)
+    rest = (kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
+            outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
+            state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
+            model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
+            slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
-    kernel, lead = (_kernel.numba_impl(), ()) if threads == 1 else (_parallel_kernel(), (threads * PARTS_PER_THREAD,))
-    kernel(
-        *lead, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
-        outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
-        state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
-        model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
-        slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
+    kernel = _kernel.numba_impl()
+    if threads == 1:
+        kernel(idx, *rest)
+    elif not isinstance(kernel, _aot.Function):  # numba's JIT kernel: numba's threads
+        from proxops import _nb
+
+        _nb.fused_parallel(threads * PARTS_PER_THREAD, idx, *rest)
+    else:  # the ahead-of-time build: no numba threads without numba
+        _on_threads(kernel, threads, idx, rest)
     for i in np.flatnonzero(slot >= 0).tolist():
         b = buf[slot[i], : rows[slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))
@@ -199,21 +209,27 @@ class _Rows:
         self.fire = (d[:, 0] + d[:, 1]) + d[:, 2] > 0.0
 
 
-def _make_kernel():
-    from proxops import _nb
-
-    return _nb.fused
-
-
-_kernel = _jit.select(None, _make_kernel)
-
-
-def _parallel_kernel():
-    from proxops import _nb
-
-    return _nb.fused_parallel
+_kernel = _jit.select(None, lambda: _jit.compiled("fused"), aot=True)
 
 
 def _threads() -> int:
-    """numba's thread count (`NUMBA_NUM_THREADS`, default the machine's cores)."""
-    return int(_jit.numba_module().get_num_threads())
+    """The threads a parallel batch uses: numba's count once numba is loaded, else ``NUMBA_NUM_THREADS``, else
+    the cores this process may run on (numba's default)."""
+    if _jit._numba:
+        return int(_jit._numba.get_num_threads())
+    if os.environ.get("NUMBA_NUM_THREADS", "").isdigit():
+        return max(1, int(os.environ["NUMBA_NUM_THREADS"]))
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def _on_threads(kernel, threads: int, idx, rest) -> None:
+    """`kernel(share, *rest)` on `threads` Python threads, over `threads * PARTS_PER_THREAD` contiguous shares of
+    `idx`: the ahead-of-time kernel releases the GIL, and a trial's arithmetic is its own (every array row it
+    touches is its own), so the bits are those of one call over all of them (as `proxops._nb.fused_parallel`)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    parts, m = threads * PARTS_PER_THREAD, idx.size
+    shares = [idx[m * c // parts: m * (c + 1) // parts] for c in range(parts)]
+    with ThreadPoolExecutor(threads, thread_name_prefix="proxops-fused") as pool:
+        for _ in pool.map(lambda share: kernel(share, *rest), shares):
+            pass

@@ -15,12 +15,16 @@ them), so which one runs is a matter of speed only. ``PROXOPS_NUMBA`` chooses:
 numba caches compiled kernels beside the package's sources when that folder is
 writable, else in a per-user folder (`cache_dir`); with no writable folder at all
 the numpy paths run, with one warning.
+
+Ahead of time: where ``proxops compile`` has built the kernels of `proxops._nb` for this
+machine (`proxops._aot`), those kernels (the draws, the diagnostics, coasts, the reactive
+weights, fused trials) run from that build at every batch size, and numba is not imported
+for them. ``PROXOPS_AOT=0`` ignores the build.
 """
 
 from __future__ import annotations
 
 import contextlib
-import functools
 import os
 import sys
 import tempfile
@@ -38,6 +42,12 @@ _small_calls = 0
 
 _numba = None
 """The numba module once loaded, False once found unusable, None before the first try."""
+
+_aot_build = None
+"""The ahead-of-time build once loaded (`proxops._aot.Build`), False where there is none, None before the first look."""
+
+_kernels: list = []
+"""Every `Kernel` made, so that `force_jit` can drop the compiled implementations they hold."""
 
 
 def mode() -> str:
@@ -168,6 +178,48 @@ def numba_module():
     return _numba or None
 
 
+def aot_build():
+    """The ahead-of-time build of the kernels for this machine (`proxops._aot.load`), or None (also with
+    ``PROXOPS_AOT=0`` or ``PROXOPS_NUMBA=0``)."""
+    global _aot_build
+    if _aot_build is None:
+        _aot_build = False
+        if mode() != "0" and os.environ.get("PROXOPS_AOT") != "0":
+            from proxops import _aot
+
+            _aot_build = _aot.load() or False
+    return _aot_build or None
+
+
+def compiled(name: str):
+    """The compiled kernel ``proxops._nb.<name>``: from the ahead-of-time build where there is one, else numba's JIT."""
+    build = aot_build()
+    if build is not None and name in build:
+        return build.function(name)
+    if numba_module() is None:
+        raise RuntimeError(f"the compiled kernel {name} needs numba, which cannot run here")
+    from proxops import _nb
+
+    return getattr(_nb, name)
+
+
+def force_jit():
+    """Ignore the ahead-of-time build from now on (`proxops._aot.build` warms the JIT up): a token for `restore`."""
+    global _aot_build
+    saved, _aot_build = _aot_build, False
+    for k in _kernels:
+        k._numba_impl = None
+    return saved
+
+
+def restore(token) -> None:
+    """Undo `force_jit`."""
+    global _aot_build
+    _aot_build = token
+    for k in _kernels:
+        k._numba_impl = None
+
+
 def _use_numpy(n_trials: int) -> bool:
     """The module doc's rule: True where a batch of `n_trials` runs the numpy path (counting small calls)."""
     global _small_calls
@@ -181,8 +233,9 @@ def _use_numpy(n_trials: int) -> bool:
 
 
 def wants_numba(n_trials: int) -> bool:
-    """True where a batch of `n_trials` runs the numba kernels (the module doc's rule) and numba can run."""
-    return not _use_numpy(n_trials) and numba_module() is not None
+    """True where a batch of `n_trials` runs the compiled kernels (the module doc's rule): always where the
+    ahead-of-time build is there, else where the rule picks numba and numba can run."""
+    return aot_build() is not None or (not _use_numpy(n_trials) and numba_module() is not None)
 
 
 def _batch(args) -> int:
@@ -197,34 +250,36 @@ class Kernel:
 
     ``same_bits=False``: a kernel whose twin may differ in the last bit (numpy's vectorised
     exp and pow are not the C library's); it runs compiled at every batch size wherever numba
-    can, so that a trial's bits never depend on its batch."""
+    can, so that a trial's bits never depend on its batch.
+    ``aot=True``: `make_numba_impl` calls only `compiled` kernels; with the ahead-of-time build
+    it runs compiled at every batch size, without importing numba."""
 
-    __slots__ = ("numpy_impl", "_make", "_numba_impl", "_same_bits")
+    __slots__ = ("numpy_impl", "_make", "_numba_impl", "_same_bits", "_aot")
 
-    def __init__(self, numpy_impl, make_numba_impl, same_bits: bool = True):
+    def __init__(self, numpy_impl, make_numba_impl, same_bits: bool = True, aot: bool = False):
         self.numpy_impl, self._make, self._numba_impl = numpy_impl, make_numba_impl, None
-        self._same_bits = same_bits
+        self._same_bits, self._aot = same_bits, aot
+        _kernels.append(self)
+
+    def _ahead(self) -> bool:
+        return self._aot and aot_build() is not None
 
     def numba_impl(self):
-        """The compiled kernel (built on first use), or None where numba cannot run."""
+        """The compiled kernel (built on first use), or None where neither the build nor numba can run it."""
         if self._numba_impl is None:
-            self._numba_impl = self._make() if numba_module() is not None else False
+            self._numba_impl = self._make() if self._ahead() or numba_module() is not None else False
         return self._numba_impl or None
 
     def __call__(self, *args):
         if self._numba_impl:
             return self._numba_impl(*args)
-        if mode() == "0" or (self._same_bits and _use_numpy(_batch(args))):
+        if mode() == "0" or (self._same_bits and not self._ahead() and _use_numpy(_batch(args))):
             return self.numpy_impl(*args)
         impl = self.numba_impl()
         return (impl or self.numpy_impl)(*args)
 
 
-def select(numpy_impl, make_numba_impl, same_bits: bool = True) -> Kernel:
-    """A `Kernel` of `numpy_impl` and the numba kernel `make_numba_impl()` builds (importing numba there)."""
-    return Kernel(numpy_impl, make_numba_impl, same_bits)
-
-
-def once(make):
-    """`make` run at most once (a builder that returns several kernels, shared by the `Kernel`s of each)."""
-    return functools.cache(make)
+def select(numpy_impl, make_numba_impl, same_bits: bool = True, aot: bool = False) -> Kernel:
+    """A `Kernel` of `numpy_impl` and the numba kernel `make_numba_impl()` builds (importing numba there,
+    or taking `compiled` kernels with ``aot=True``)."""
+    return Kernel(numpy_impl, make_numba_impl, same_bits, aot)

@@ -1,7 +1,10 @@
-"""The numba kernels of whole coasts (`proxops.sim.coast`) and whole fused trials (`proxops._fused`).
+"""The numba kernels of the counter-based draws (`proxops.rng`), the running diagnostics
+(`proxops.sim._track`), whole coasts (`proxops.sim.coast`) and whole fused trials (`proxops._fused`).
 
-A separate module, imported only where numba runs: every kernel and helper is a module-level
-function, so that numba's cache (keyed on a function's closure) reloads them across processes.
+A separate module, imported only where numba's JIT runs: every kernel and helper is a module-level
+function, so that numba's cache (keyed on a function's closure) reloads them across processes, and
+so that `proxops compile` can build the kernels ahead of time (`proxops._aot`, `AOT_KERNELS`); a
+process with that build never imports this module.
 """
 
 import numba
@@ -19,6 +22,71 @@ def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one fl
     if a == -np.inf:
         return -1.7976931348623157e308
     return a
+
+
+AOT_KERNELS = ("uniform", "symmetric", "closest", "near", "coast", "pow_exp", "fused")
+"""The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
+replaced there by `fused` on threads)."""
+
+
+@numba.njit(cache=True, nogil=True)
+def uniform(keys, steps, k, max_draws, out):  # pragma: no cover - compiled: proxops.rng's uniform draws
+    for i in range(keys.shape[0]):
+        base = np.uint64(steps[i]) * np.uint64(max_draws)
+        for j in range(k):
+            z = keys[i] + (base + np.uint64(j + 1)) * np.uint64(0x9E3779B97F4A7C15)
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            z = z ^ (z >> np.uint64(31))
+            out[i, j] = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16  # 2**-53
+
+
+@numba.njit(cache=True, nogil=True)
+def symmetric(keys, steps, k, offset, max_draws, out):  # pragma: no cover - compiled: proxops.rng's U(-1, 1) draws
+    for i in range(keys.shape[0]):
+        base = np.uint64(steps[i]) * np.uint64(max_draws)
+        for j in range(k):
+            z = keys[i] + (base + np.uint64(offset + j + 1)) * np.uint64(0x9E3779B97F4A7C15)
+            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+            z = z ^ (z >> np.uint64(31))
+            out[i, j] = 2.0 * (np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16) - 1.0
+
+
+# `proxops.sim._track_numpy`'s arithmetic in the same order, so both give identical bits
+@numba.njit(cache=True, nogil=True)
+def closest(r, port, k_next, running, all_running, closest, closest_step, reach2, o_closest, o_step):  # pragma: no cover
+    near_any = False
+    for i in range(r.shape[0]):
+        a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
+        d2 = (a0 * a0 + a1 * a1) + a2 * a2
+        c = closest[i]
+        run = all_running or running[i]
+        if run and d2 < c * c:
+            o_closest[i], o_step[i] = np.sqrt(d2), k_next[i]
+        else:
+            o_closest[i], o_step[i] = c, closest_step[i]
+        if run and d2 <= reach2:
+            near_any = True
+    return near_any
+
+
+@numba.njit(cache=True, nogil=True)
+def near(r, v, port, axis, cone_cos, cone_range, near_m, running, all_running, vmax, n_cone,
+         o_vmax, o_cone):  # pragma: no cover - compiled
+    for i in range(r.shape[0]):
+        a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
+        d = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
+        along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
+        run = all_running or running[i]
+        o_vmax[i], o_cone[i] = vmax[i], n_cone[i]
+        if run and d <= near_m:
+            b0, b1, b2 = v[i, 0] * v[i, 0], v[i, 1] * v[i, 1], v[i, 2] * v[i, 2]
+            s = np.sqrt((b0 + b1) + b2)
+            if s > vmax[i]:
+                o_vmax[i] = s
+        if run and d <= cone_range and along < d * cone_cos:
+            o_cone[i] += 1
 
 
 # every expression as `step` evaluates it (cw6, _track, _contact, _decide), in the same order, so the

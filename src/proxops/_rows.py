@@ -8,6 +8,7 @@ trial bit-identical results whatever batch it is in (batched equals single-trial
 
 import numpy as np
 
+from proxops import _jit
 from proxops._jit import select
 
 
@@ -72,17 +73,17 @@ def _pow_exp_numpy(base: float, x: np.ndarray, g: np.ndarray) -> tuple[np.ndarra
 
 
 def _make_pow_exp_numba():
-    from proxops import _nb
+    kernel = _jit.compiled("pow_exp")
 
     def pow_exp(base, x, g):
         p, e = np.empty_like(x), np.empty_like(g)
-        _nb.pow_exp(float(base), np.ascontiguousarray(x, np.float64), np.ascontiguousarray(g, np.float64), p, e)
+        kernel(float(base), np.ascontiguousarray(x, np.float64), np.ascontiguousarray(g, np.float64), p, e)
         return p, e
 
     return pow_exp
 
 
-pow_exp = select(_pow_exp_numpy, _make_pow_exp_numba, same_bits=False)
+pow_exp = select(_pow_exp_numpy, _make_pow_exp_numba, same_bits=False, aot=True)
 """``(base ** x, exp(-g))`` elementwise for (n,) arrays: the reactive controller's weights.
 
 Compiled, these are the C library's pow and exp, as the fused reactive loop (`proxops._fused`)

@@ -552,6 +552,35 @@ def snapshot(
     err.print("markers detected" if reason == Dropout.NONE else f"no measurement: {reason.name.lower().replace('_', ' ')}")
 
 
+@app.command("compile")
+def compile_cmd(
+    force: bool = typer.Option(False, "--force", help="Build again even where a current build exists."),
+) -> None:
+    """Build the engine's compiled kernels ahead of time, so that every later command starts without numba.
+
+    About a minute, once per machine and proxops version (a changed kernel, numba or CPU makes
+    the build stale, and the JIT runs until this runs again). The results are the same bits."""
+    import time
+
+    from proxops import _aot, _jit
+
+    where = _aot.folder()
+    if where is None:
+        _fail("no writable folder for the build: set PROXOPS_AOT_DIR (or NUMBA_CACHE_DIR) to one.")
+    if not force and os.environ.get("PROXOPS_AOT") != "0" and _jit.mode() != "0":
+        current = _aot.load(where)
+        if current is not None:
+            err.print(f"up to date: {current.path}")
+            return
+    t0 = time.perf_counter()
+    try:
+        with err.status("compiling") as status:
+            path = _aot.build(where, status=lambda text: status.update(text))
+    except _aot.BuildError as e:
+        _fail(str(e))
+    err.print(f"wrote {path} in {time.perf_counter() - t0:.0f} s")
+
+
 # `proxops view` lives in the viewer package (it imports this module's option types, so it comes last);
 # viser itself loads only when the command runs.
 from proxops.viewer.cli import view as _view  # noqa: E402

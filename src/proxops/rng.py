@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from proxops._jit import once, select
+from proxops import _jit
+from proxops._jit import select
 
 SUBSYSTEMS = ("sensor", "thruster", "dispersion", "imu")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
@@ -127,51 +128,34 @@ def _uniform_numpy(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) 
     return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
 
 
-@once
 def _make_uniform_numba():
-    import numba
-
-    @numba.njit(cache=True, nogil=True)
-    def kernel(keys, steps, k, max_draws, out):  # pragma: no cover - compiled
-        for i in range(keys.shape[0]):
-            base = np.uint64(steps[i]) * np.uint64(max_draws)
-            for j in range(k):
-                z = keys[i] + (base + np.uint64(j + 1)) * np.uint64(0x9E3779B97F4A7C15)
-                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-                z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-                z = z ^ (z >> np.uint64(31))
-                out[i, j] = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16  # 2**-53
-
-    @numba.njit(cache=True, nogil=True)
-    def symmetric_kernel(keys, steps, k, offset, max_draws, out):  # pragma: no cover - compiled
-        for i in range(keys.shape[0]):
-            base = np.uint64(steps[i]) * np.uint64(max_draws)
-            for j in range(k):
-                z = keys[i] + (base + np.uint64(offset + j + 1)) * np.uint64(0x9E3779B97F4A7C15)
-                z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-                z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-                z = z ^ (z >> np.uint64(31))
-                out[i, j] = 2.0 * (np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16) - 1.0
+    kernel = _jit.compiled("uniform")
 
     def uniform(keys, steps, k, max_draws):
         out = np.empty((keys.shape[0], k))
         kernel(np.ascontiguousarray(keys), np.ascontiguousarray(steps), int(k), int(max_draws), out)
         return out
 
+    return uniform
+
+
+def _make_symmetric_numba():
+    kernel = _jit.compiled("symmetric")
+
     def symmetric(keys, steps, k, offset, max_draws):
         out = np.empty((keys.shape[0], k))
-        symmetric_kernel(np.ascontiguousarray(keys), np.ascontiguousarray(steps), int(k), int(offset), int(max_draws), out)
+        kernel(np.ascontiguousarray(keys), np.ascontiguousarray(steps), int(k), int(offset), int(max_draws), out)
         return out
 
-    return uniform, symmetric
+    return symmetric
 
 
 def _symmetric_numpy(keys, steps, k, offset, max_draws):
     return 2.0 * _uniform_numpy(keys, steps, k + offset, max_draws)[:, offset:] - 1.0
 
 
-_uniform = select(_uniform_numpy, lambda: _make_uniform_numba()[0])
-_symmetric = select(_symmetric_numpy, lambda: _make_uniform_numba()[1])
+_uniform = select(_uniform_numpy, _make_uniform_numba, aot=True)
+_symmetric = select(_symmetric_numpy, _make_symmetric_numba, aot=True)
 
 
 @dataclass(frozen=True)

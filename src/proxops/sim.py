@@ -589,41 +589,7 @@ def _track_numpy(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running
 
 
 def _make_track_numba():
-    import numba
-
-    # the numpy path's arithmetic in the same order, so both give identical bits
-    @numba.njit(cache=True, nogil=True)
-    def closest_kernel(r, port, k_next, running, all_running, closest, closest_step, reach2, o_closest, o_step):  # pragma: no cover
-        near_any = False
-        for i in range(r.shape[0]):
-            a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
-            d2 = (a0 * a0 + a1 * a1) + a2 * a2
-            c = closest[i]
-            run = all_running or running[i]
-            if run and d2 < c * c:
-                o_closest[i], o_step[i] = np.sqrt(d2), k_next[i]
-            else:
-                o_closest[i], o_step[i] = c, closest_step[i]
-            if run and d2 <= reach2:
-                near_any = True
-        return near_any
-
-    @numba.njit(cache=True, nogil=True)
-    def near_kernel(r, v, port, axis, cone_cos, cone_range, near_m, running, all_running, vmax, n_cone,
-                    o_vmax, o_cone):  # pragma: no cover - compiled
-        for i in range(r.shape[0]):
-            a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
-            d = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
-            along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
-            run = all_running or running[i]
-            o_vmax[i], o_cone[i] = vmax[i], n_cone[i]
-            if run and d <= near_m:
-                b0, b1, b2 = v[i, 0] * v[i, 0], v[i, 1] * v[i, 1], v[i, 2] * v[i, 2]
-                s = np.sqrt((b0 + b1) + b2)
-                if s > vmax[i]:
-                    o_vmax[i] = s
-            if run and d <= cone_range and along < d * cone_cos:
-                o_cone[i] += 1
+    closest_kernel, near_kernel = _jit.compiled("closest"), _jit.compiled("near")
 
     def track(r, v, port, axis, cone_cos, cone_range, near_m, k_next, running, closest, closest_step, vmax, n_cone):
         n = r.shape[0]
@@ -639,7 +605,7 @@ def _make_track_numba():
     return track
 
 
-_track = select(_track_numpy, _make_track_numba)
+_track = select(_track_numpy, _make_track_numba, aot=True)
 
 
 def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
@@ -812,13 +778,7 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
     )
 
 
-def _make_coast_numba():
-    from proxops import _nb
-
-    return _nb.coast
-
-
-_coast_kernel = select(None, _make_coast_numba)
+_coast_kernel = select(None, lambda: _jit.compiled("coast"), aot=True)
 
 
 def _check_command(cmd: Command, n: int) -> None:

@@ -1,0 +1,329 @@
+"""Ahead-of-time builds of proxops's numba kernels: the same machine code, loaded without numba.
+
+Importing numba and building its target context costs every process about 0.7-1 s (the
+CLI, and each pool worker of a study), more than the trials of a small run. ``proxops
+compile`` (`build`) compiles the kernels `proxops._nb.AOT_KERNELS` names, for the argument
+types proxops passes them, into a CPython extension module with numba's own ahead-of-time
+compiler (``numba.pycc``), for this machine's CPU as the JIT compiles. A process that finds a
+build made for this machine and these sources (`identity`) calls it and never imports numba;
+it imports in under a millisecond.
+
+- The same bits as the JIT's kernels: the same LLVM code from the same sources (tested on
+  both profiles' built-in models).
+- Every exported function releases the GIL, so `proxops._fused` spreads a large batch over
+  Python threads (numba's own threads need numba).
+- A call whose argument types the build lacks goes to numba's JIT (the same bits again).
+- A build is keyed on the kernels' source, numba's and llvmlite's versions, the Python ABI
+  and the CPU (`identity`); any change makes it stale, and the JIT runs until ``proxops
+  compile`` runs again. It lives in numba's cache folder (`proxops._jit.cache_dir`), or in
+  ``PROXOPS_AOT_DIR``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import importlib.machinery
+import importlib.util
+import json
+import os
+import platform
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from proxops import _jit
+
+PREFIX = "_proxops_kernels_"
+"""The file names of builds start with this (a build's module is ``PREFIX + tag``)."""
+
+_SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
+
+
+def _file_hash(path: Path | None) -> str:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16] if path is not None else "missing"
+    except OSError:
+        return "missing"
+
+
+def _package_file(package: str, name: str) -> Path | None:
+    """A file of an installed package, found without importing the package."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.origin:
+        return None
+    return Path(spec.origin).parent / name
+
+
+def _cpu() -> str:
+    """The CPU the JIT compiles for: its model and feature flags (Linux), else what `platform` knows."""
+    try:
+        lines = []
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if not line.strip():
+                    break
+                if line.split(":")[0].strip() in ("vendor_id", "model name", "flags", "Features", "CPU part"):
+                    lines.append(line.strip())
+        if lines:
+            return hashlib.sha256("\n".join(lines).encode()).hexdigest()[:16]
+    except OSError:
+        pass
+    return f"{platform.machine()} {platform.processor()}"
+
+
+def identity() -> dict[str, str]:
+    """What a build depends on: the kernels' source, numba's and llvmlite's versions, the Python ABI, the CPU."""
+    return {
+        "kernels": _file_hash(Path(__file__).with_name("_nb.py")),
+        "numba": _file_hash(_package_file("numba", "_version.py")),
+        "llvmlite": _file_hash(_package_file("llvmlite", "_version.py")),
+        "python": f"{sys.implementation.cache_tag} {_SUFFIX}",
+        "cpu": _cpu(),
+    }
+
+
+def _tag(ident: dict[str, str]) -> str:
+    return hashlib.sha256(json.dumps(ident, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def folder() -> Path | None:
+    """Where builds live: ``PROXOPS_AOT_DIR``, else numba's cache folder (`proxops._jit.cache_dir`); None if none is usable."""
+    if os.environ.get("PROXOPS_AOT_DIR"):
+        return Path(os.environ["PROXOPS_AOT_DIR"])
+    try:
+        chosen = _jit.cache_dir()
+    except OSError:
+        return None
+    if chosen is not None:
+        return chosen
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return Path(os.environ["NUMBA_CACHE_DIR"])
+    return Path(_jit.__file__).parent / "__pycache__"
+
+
+def arg_key(a):
+    """The part of numba's type of argument `a` a compiled function is specialised on (None: none the build has)."""
+    if isinstance(a, np.ndarray):
+        f = a.flags
+        if not f.aligned:
+            return None
+        return ("array", a.dtype.name, a.ndim, "C" if f.c_contiguous else "F" if f.f_contiguous else "A", bool(f.writeable))
+    if a is None:
+        return "none"
+    t = type(a)
+    if t is bool or t is np.bool_:
+        return "bool"
+    if t is int:
+        return "int64" if -(2**63) <= a < 2**63 else None
+    if t is float:
+        return "float64"
+    if isinstance(a, np.generic):
+        return a.dtype.name
+    return None
+
+
+def _type_key(t):
+    """`arg_key` of an argument numba types as `t` (a build exports only signatures this can name)."""
+    from numba.core import types
+
+    if isinstance(t, types.Array):
+        return ("array", str(t.dtype), t.ndim, t.layout, bool(t.mutable)) if t.aligned else None
+    if isinstance(t, types.NoneType):
+        return "none"
+    if isinstance(t, types.Boolean):
+        return "bool"
+    if isinstance(t, (types.Integer, types.Float)):
+        return str(t)
+    return None
+
+
+def _freeze(key):
+    return tuple(tuple(k) if isinstance(k, list) else k for k in key)
+
+
+class Function:
+    """A kernel of a build: the exported function for the arguments' types, else numba's JIT kernel."""
+
+    __slots__ = ("name", "_table", "_jit_kernel")
+
+    def __init__(self, name: str, table: dict):
+        self.name, self._table, self._jit_kernel = name, table, None
+
+    def __call__(self, *args):
+        f = self._table.get(tuple(map(arg_key, args)))
+        if f is None:
+            f = self._jit_kernel
+            if f is None:
+                _jit.numba_module()
+                from proxops import _nb
+
+                f = self._jit_kernel = getattr(_nb, self.name)
+        return f(*args)
+
+
+class Build:
+    """A loaded build: `function(name)` for each kernel it holds."""
+
+    def __init__(self, module, exports: list[dict], path: Path):
+        self.path = path
+        self._tables: dict[str, dict] = {}
+        for e in exports:
+            self._tables.setdefault(e["kernel"], {})[_freeze(e["key"])] = getattr(module, e["export"])
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._tables
+
+    def function(self, name: str) -> Function:
+        return Function(name, self._tables[name])
+
+
+def _paths(where: Path, tag: str) -> tuple[Path, Path]:
+    return where / f"{PREFIX}{tag}{_SUFFIX}", where / f"{PREFIX}{tag}.json"
+
+
+def load(where: Path | None = None) -> Build | None:
+    """The build for this machine and these sources in `where` (default `folder()`), or None."""
+    where = folder() if where is None else where
+    if where is None:
+        return None
+    ident = identity()
+    tag = _tag(ident)
+    so, manifest = _paths(where, tag)
+    try:
+        meta = json.loads(manifest.read_text())
+    except (OSError, ValueError):
+        return None
+    if meta.get("identity") != ident or not so.is_file():
+        return None
+    name = PREFIX + tag
+    try:
+        loader = importlib.machinery.ExtensionFileLoader(name, str(so))
+        module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, so, loader=loader))
+        loader.exec_module(module)
+        return Build(module, meta["exports"], so)
+    except Exception:  # noqa: BLE001 - an unusable build: the JIT runs, as without one
+        return None
+
+
+def _warm_up() -> None:
+    """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
+    both profiles, both controllers, each built-in sensor and filter, fused and stepped, recorded or not,
+    one trial (whose broadcast arrays are read-only) and many."""
+    from proxops.sim import RunConfig, simulate
+
+    many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
+    record = np.zeros(len(many), bool)
+    record[0] = True
+    for profile in ("paper", "physical"):
+        for arch in ("deliberative", "reactive"):
+            for sensor, filt in (("exact", "none"), ("laser", "none"), ("laser", "kalman")):
+                cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, max_time_s=60.0)
+                for fused in (True, False):
+                    simulate(cfg, many, fused=fused, parallel=False)
+                    simulate(cfg, many, fused=fused, parallel=False, record=record)
+                    simulate(cfg, many[1:2], fused=fused)
+
+
+def _signatures() -> dict[str, list]:
+    """(kernel: [(numba signature, arg keys)]) of the JIT-compiled kernels, after `_warm_up` in this process."""
+    from proxops import _nb
+
+    out = {}
+    for name in _nb.AOT_KERNELS:
+        disp = getattr(_nb, name)
+        for args in disp.signatures:
+            keys = [_type_key(t) for t in args]
+            if None not in keys:
+                out.setdefault(name, []).append((disp.overloads[args].signature, keys))
+    return out
+
+
+@contextlib.contextmanager
+def _exports_release_gil():
+    """numba.pycc's exported wrappers, made to release the GIL around each call as ``nogil=True`` JIT kernels do."""
+    from numba.pycc import compiler
+
+    base = compiler.Flags
+
+    class ReleaseGIL(base):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    compiler.Flags = ReleaseGIL
+    try:
+        yield
+    finally:
+        compiler.Flags = base
+
+
+class BuildError(RuntimeError):
+    """A build that cannot be made here (no C compiler, an unwritable folder)."""
+
+
+def build(where: Path | None = None, status=None) -> Path:
+    """Compile the kernels ahead of time into `where` (default `folder()`): the path of the new build.
+
+    `status(text)` is told each stage. Older builds in the folder are removed. Takes about a
+    minute (numba compiles each kernel again; a C compiler links the module)."""
+    say = status or (lambda text: None)
+    where = folder() if where is None else where
+    if where is None:
+        raise BuildError("no writable folder for the build (set PROXOPS_AOT_DIR)")
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BuildError(f"cannot create {where}: {e.strerror or e}") from None
+    saved, numba_mode = _jit.force_jit(), os.environ.get("PROXOPS_NUMBA")
+    os.environ["PROXOPS_NUMBA"] = "1"  # the warm-up's small batches compiled too
+    try:
+        if _jit.numba_module() is None:
+            raise BuildError("numba cannot run here (is it installed?)")
+        from numba.pycc import CC
+
+        from proxops import _nb
+
+        say("running the kernels through numba's JIT for their argument types")
+        _warm_up()
+        signatures = _signatures()
+        ident = identity()
+        tag = _tag(ident)
+        name = PREFIX + tag
+        exports = []
+        cc = CC(name)
+        cc.target_cpu = "host"  # as the JIT compiles (the build is keyed on the CPU)
+        cc.verbose = False
+        for kernel, sigs in signatures.items():
+            for i, (sig, keys) in enumerate(sigs):
+                export = f"{kernel}_{i}"
+                cc.export(export, sig)(getattr(_nb, kernel).py_func)
+                exports.append({"kernel": kernel, "export": export, "key": keys})
+        n = len(exports)
+        say(f"compiling {n} kernel variants ahead of time (about a minute)")
+        with tempfile.TemporaryDirectory(prefix="proxops-aot-", dir=where) as tmp:
+            cc.output_dir = tmp
+            try:
+                with _exports_release_gil():
+                    cc.compile()
+            except Exception as e:  # noqa: BLE001 - the compiler's or linker's failure, said in one line
+                raise BuildError(f"numba.pycc could not build the kernels ({type(e).__name__}: {e}); "
+                                 "it needs a C compiler (cc) and Python's headers") from None
+            so, manifest = _paths(where, tag)
+            os.replace(Path(tmp) / cc.output_file, so)
+            part = Path(tmp) / manifest.name
+            part.write_text(json.dumps({"identity": ident, "exports": exports}, indent=1))
+            os.replace(part, manifest)  # last: a build without its manifest is never loaded
+        for old in where.glob(PREFIX + "*"):
+            if old.name not in (so.name, manifest.name) and old.is_file():
+                with contextlib.suppress(OSError):
+                    old.unlink()
+        return so
+    finally:
+        _jit.restore(saved)
+        if numba_mode is None:
+            os.environ.pop("PROXOPS_NUMBA", None)
+        else:
+            os.environ["PROXOPS_NUMBA"] = numba_mode

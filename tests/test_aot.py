@@ -1,0 +1,140 @@
+"""Kernels built ahead of time (`proxops compile`) give the JIT's bits, without importing numba."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+
+def _env(**extra) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("PROXOPS_AOT", "PROXOPS_AOT_DIR", "PROXOPS_NUMBA")}
+    return {**env, **extra}
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory):
+    """A build made by `proxops compile` into a folder of its own."""
+    where = tmp_path_factory.mktemp("aot")
+    done = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(where)),
+                          capture_output=True, text=True, timeout=900)
+    assert done.returncode == 0, done.stderr
+    assert "wrote" in done.stderr
+    return where
+
+
+SCRIPT = """
+import json, sys
+import numpy as np
+from proxops import _fused
+from proxops.sim import RunConfig, simulate
+grid = np.array([[x, y, z] for x in (2.54, 7.62, 12.70) for y in (-1.27, 0.0, 1.27) for z in (-0.94, 0.0, 0.94)])
+out = {}
+for profile in ("paper", "physical"):
+    for arch in ("deliberative", "reactive"):
+        for sensor, filt in (("exact", "none"), ("laser", "none"), ("laser", "kalman")):
+            cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt,
+                            max_time_s=None if arch == "deliberative" else 150.0)
+            runs = {"threads": simulate(cfg, np.repeat(grid, 12, axis=0), seed=5),  # 324 trials on threads
+                    "one": simulate(cfg, grid[4:5], seed=5, trial_ids=np.array([48]))}
+            if sensor == "laser" and filt == "none":  # the step loop: draws, diagnostics, coasts, reactive weights
+                runs["stepped"] = simulate(cfg, grid[::3], seed=5, fused=False)
+            for name, res in runs.items():
+                out[f"{profile} {arch} {sensor} {filt} {name}"] = {
+                    "outcome": res.outcome.tolist(), "r": res.r_final_lvlh_m.tolist(),
+                    **{m: v.tolist() for m, v in res.metrics.items()}}
+print(json.dumps({"runs": out, "numba": "numba" in sys.modules, "threads": _fused._threads()}))
+"""
+
+
+def test_build_gives_the_jit_bits_and_never_imports_numba(build):
+    ahead = subprocess.run([sys.executable, "-c", SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build), NUMBA_NUM_THREADS="3"),
+                           capture_output=True, text=True, check=True)
+    jit = subprocess.run([sys.executable, "-c", SCRIPT], env=_env(PROXOPS_AOT="0", PROXOPS_NUMBA="1", NUMBA_NUM_THREADS="3"),
+                         capture_output=True, text=True, check=True)
+    a, j = json.loads(ahead.stdout), json.loads(jit.stdout)
+    assert a["numba"] is False and j["numba"] is True
+    assert a["threads"] == j["threads"] == 3  # both spread the 324-trial batches over three threads
+    assert a["runs"].keys() == j["runs"].keys()
+    for key in j["runs"]:
+        assert a["runs"][key] == j["runs"][key], key  # every value, to the bit (JSON floats round-trip exactly)
+    reactive = [v for k, v in j["runs"].items() if "reactive" in k and k.endswith("threads")]
+    assert all(max(r["n_steps"]) > 100 for r in reactive)  # the reactive trials ran (and drew, and weighed)
+
+
+def test_a_stale_build_is_not_loaded(build, tmp_path):
+    from proxops import _aot
+
+    assert _aot.load(build) is not None
+    manifest = next(build.glob(_aot.PREFIX + "*.json"))
+    for field in ("kernels", "numba", "cpu"):
+        copy = tmp_path / field
+        copy.mkdir()
+        for f in build.glob(_aot.PREFIX + "*"):
+            shutil.copy(f, copy / f.name)
+        meta = json.loads(manifest.read_text())
+        meta["identity"][field] = "something else"
+        (copy / manifest.name).write_text(json.dumps(meta))
+        assert _aot.load(copy) is None, field
+
+
+MISMATCH_SCRIPT = """
+import json, sys
+import numpy as np
+from proxops import _jit, rng
+keys = np.ascontiguousarray(rng.trial_keys(3, np.arange(50))["sensor"])
+steps = np.arange(50, dtype=np.int64) * 7
+ro = keys.copy()
+ro.flags.writeable = False  # a read-only array is another numba type: not one the build holds
+kernel = _jit.compiled("uniform")
+out = np.empty((50, 4))
+kernel(keys, steps, 4, 16, out)
+before = "numba" in sys.modules
+out_ro = np.empty((50, 4))
+kernel(ro, steps, 4, 16, out_ro)
+print(json.dumps({"ahead": type(kernel).__module__, "before": before, "after": "numba" in sys.modules,
+                  "same": bool(np.array_equal(out, out_ro)),
+                  "numpy": bool(np.array_equal(out, rng._uniform_numpy(keys, steps, 4, 16)))}))
+"""
+
+
+def test_arguments_the_build_lacks_go_to_the_jit(build):
+    out = json.loads(subprocess.run([sys.executable, "-c", MISMATCH_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
+                                    capture_output=True, text=True, check=True).stdout)
+    assert out["ahead"] == "proxops._aot"
+    assert out["before"] is False and out["after"] is True  # the read-only keys loaded numba
+    assert out["same"] and out["numpy"]
+
+
+def test_arg_keys_name_numbas_types():
+    """The key a call is dispatched on tells apart what numba's types tell apart."""
+    from numba import typeof
+
+    from proxops import _aot
+
+    a = np.zeros((4, 3))
+    ro = a.copy()
+    ro.flags.writeable = False
+    cases = [a, a[:, 0], a.T, ro, np.zeros(4, np.int64), np.zeros(4, np.uint64), np.zeros(4, bool), None, True, 3, 2.5,
+             np.float64(1.0), np.int64(2)]
+    for x in cases:
+        assert _aot.arg_key(x) == _aot._type_key(typeof(x)), x
+    arrays = [_aot.arg_key(x) for x in cases[:7]]
+    assert len(set(arrays)) == len(arrays)
+
+
+def test_compile_again_is_up_to_date_and_an_unusable_folder_exits_2(build, tmp_path):
+    again = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(build)),
+                           capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0 and "up to date" in again.stderr
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    bad = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(blocker / "sub")),
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2
+    assert "cannot create" in bad.stderr and str(blocker / "sub") in bad.stderr.replace("\n", "")
