@@ -13,6 +13,11 @@ with the previous commit installed) so machine load affects both sides alike:
 
     python benchmarks/bench_engine.py --targets /tmp/prev-eng-venv/bin/python [--repeat 3]
 
+``--targets jit`` times this tree against itself without its ahead-of-time build
+(``PROXOPS_AOT=0``: numba's JIT), which is what ``proxops compile`` buys:
+
+    proxops compile && python benchmarks/bench_engine.py --targets jit
+
 ``--kernels BASELINE_PYTHON`` times batches in-process on one thread (CPU seconds of
 `simulate` after a warm-up, kernels loaded), the two sides alternating the same way:
 
@@ -152,8 +157,10 @@ def target_commands(out: str) -> dict[str, list[str]]:
 
 
 def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
-    sides = {"previous": baseline, "now": sys.executable}
-    print(f"# speed targets, {platform.processor() or platform.machine()}, {os.cpu_count()} cores; previous = {baseline}")
+    jit = baseline == "jit"  # this tree without its ahead-of-time build
+    sides = {"previous": sys.executable if jit else baseline, "now": sys.executable}
+    envs = {"previous": dict(os.environ, PROXOPS_AOT="0") if jit else None, "now": None}
+    print(f"# speed targets, {platform.processor() or platform.machine()}, {os.cpu_count()} cores; previous = {'this tree, PROXOPS_AOT=0' if jit else baseline}")
     print(f"{'target':<64}{'previous s':>12}{'now s':>10}{'ratio':>8}")
     out = tempfile.mkdtemp(prefix="proxops-bench-")
     try:
@@ -165,7 +172,7 @@ def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
                 for side, py in sides.items():  # alternate, so load affects both alike
                     shutil.rmtree(os.path.join(out, "s"), ignore_errors=True)
                     t0 = time.perf_counter()
-                    done = subprocess.run([py, *argv], capture_output=True, text=True, cwd=out)
+                    done = subprocess.run([py, *argv], capture_output=True, text=True, cwd=out, env=envs[side])
                     wall = time.perf_counter() - t0
                     if done.returncode != 0:
                         raise SystemExit(f"{side}: {' '.join(argv)} failed:\n{done.stderr}")
@@ -177,7 +184,8 @@ def targets(baseline: str, repeat: int, only: list[str] | None) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--targets", metavar="BASELINE_PYTHON", help="time the speed targets against this interpreter")
+    ap.add_argument("--targets", metavar="BASELINE_PYTHON",
+                    help="time the speed targets against this interpreter ('jit': this tree without its ahead-of-time build)")
     ap.add_argument("--kernels", metavar="BASELINE_PYTHON", help="time in-process batches against this interpreter")
     ap.add_argument("--repeat", type=int, default=3, help="with --targets or --kernels: runs per side (the best counts)")
     ap.add_argument("--only", nargs="+", help="with --targets: only targets whose name contains one of these")

@@ -260,6 +260,22 @@ def _exports_release_gil():
         compiler.Flags = base
 
 
+def _remove_superseded(where: Path, ident: dict, tag: str) -> None:
+    """Remove the folder's older builds for this Python and CPU (those for another stay: a shared cache folder)."""
+    for manifest in where.glob(PREFIX + "*.json"):
+        old = manifest.name[len(PREFIX):-len(".json")]
+        if old == tag:
+            continue
+        try:
+            theirs = json.loads(manifest.read_text()).get("identity", {})
+        except (OSError, ValueError):
+            continue
+        if theirs.get("python") == ident["python"] and theirs.get("cpu") == ident["cpu"]:
+            for f in _paths(where, old):
+                with contextlib.suppress(OSError):
+                    f.unlink()
+
+
 class BuildError(RuntimeError):
     """A build that cannot be made here (no C compiler, an unwritable folder)."""
 
@@ -267,7 +283,7 @@ class BuildError(RuntimeError):
 def build(where: Path | None = None, status=None) -> Path:
     """Compile the kernels ahead of time into `where` (default `folder()`): the path of the new build.
 
-    `status(text)` is told each stage. Older builds in the folder are removed. Takes about a
+    `status(text)` is told each stage. Older builds in the folder for this Python and CPU are removed. Takes about a
     minute (numba compiles each kernel again; a C compiler links the module)."""
     say = status or (lambda text: None)
     where = folder() if where is None else where
@@ -316,10 +332,7 @@ def build(where: Path | None = None, status=None) -> Path:
             part = Path(tmp) / manifest.name
             part.write_text(json.dumps({"identity": ident, "exports": exports}, indent=1))
             os.replace(part, manifest)  # last: a build without its manifest is never loaded
-        for old in where.glob(PREFIX + "*"):
-            if old.name not in (so.name, manifest.name) and old.is_file():
-                with contextlib.suppress(OSError):
-                    old.unlink()
+        _remove_superseded(where, ident, tag)
         return so
     finally:
         _jit.restore(saved)

@@ -870,8 +870,9 @@ def simulate(cfg: RunConfig, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         every part is built in and no parameter varies per trial (recorded trials too: the loop
         writes their telemetry rows); the same bits as the per-step loop.
     parallel : bool
-        Spread a fused batch of `proxops._fused.PARALLEL_MIN_TRIALS` trials or more over numba's threads
-        (``NUMBA_NUM_THREADS``, default every core); the same bits. A study's chunks pass False: its
+        Spread a fused batch of `proxops._fused.PARALLEL_MIN_TRIALS` trials or more over threads
+        (``NUMBA_NUM_THREADS``, default every core: numba's, or Python's with the kernels built ahead
+        of time by ``proxops compile``); the same bits. A study's chunks pass False: its
         executor already runs one chunk per core.
     """
     from proxops.trajectory import Recorder
