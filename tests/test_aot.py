@@ -138,3 +138,23 @@ def test_compile_again_is_up_to_date_and_an_unusable_folder_exits_2(build, tmp_p
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2
     assert "cannot create" in bad.stderr and str(blocker / "sub") in bad.stderr.replace("\n", "")
+
+
+STUDY_SCRIPT = """
+import sys, tempfile
+from pathlib import Path
+from proxops.study import executors, runner, store
+from proxops.study.spec import builtin
+for name in ("quick", "paper-vbar"):
+    spec = builtin(name)
+    if name == "paper-vbar":  # a study's chunk as a pool worker runs it, for each cell of both profiles
+        spec = spec.with_profiles(["paper", "physical"])
+    runner.run_study(spec, Path(tempfile.mkdtemp()) / "s", executors.InlineExecutor())
+print("numba" in sys.modules)
+"""
+
+
+def test_study_chunks_run_from_the_build(build):
+    out = subprocess.run([sys.executable, "-c", STUDY_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
+                         capture_output=True, text=True, check=True, timeout=600)
+    assert out.stdout.split() == ["False"]  # no argument types the build lacks, no numba to load
