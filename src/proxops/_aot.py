@@ -6,7 +6,7 @@ compile`` (`build`) compiles the kernels `proxops._nb.AOT_KERNELS` names, for th
 types proxops passes them, into a CPython extension module with numba's own ahead-of-time
 compiler (``numba.pycc``), for this machine's CPU as the JIT compiles. A process that finds a
 build made for this machine and these sources (`identity`) calls it and never imports numba;
-it imports in under a millisecond.
+finding and loading it takes a few milliseconds.
 
 - The same bits as the JIT's kernels: the same LLVM code from the same sources (tested on
   both profiles' built-in models).
