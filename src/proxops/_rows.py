@@ -8,8 +8,7 @@ trial bit-identical results whatever batch it is in (batched equals single-trial
 
 import numpy as np
 
-from proxops import _jit
-from proxops._jit import select
+from proxops._jit import compiled, select
 
 
 def l1(a: np.ndarray) -> np.ndarray:
@@ -73,7 +72,7 @@ def _pow_exp_numpy(base: float, x: np.ndarray, g: np.ndarray) -> tuple[np.ndarra
 
 
 def _make_pow_exp_numba():
-    kernel = _jit.compiled("pow_exp")
+    kernel = compiled("pow_exp")
 
     def pow_exp(base, x, g):
         p, e = np.empty_like(x), np.empty_like(g)

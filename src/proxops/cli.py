@@ -562,16 +562,15 @@ def compile_cmd(
     the build stale, and the JIT runs until this runs again). The results are the same bits."""
     import time
 
-    from proxops import _aot, _jit
+    from proxops import _aot
 
     where = _aot.folder()
     if where is None:
         _fail("no writable folder for the build: set PROXOPS_AOT_DIR (or NUMBA_CACHE_DIR) to one.")
-    if not force and os.environ.get("PROXOPS_AOT") != "0" and _jit.mode() != "0":
-        current = _aot.load(where)
-        if current is not None:
-            err.print(f"up to date: {current.path}")
-            return
+    current = None if force else _aot.load(where)
+    if current is not None:
+        err.print(f"up to date: {current.path}")
+        return
     t0 = time.perf_counter()
     try:
         with err.status("compiling") as status:

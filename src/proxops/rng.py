@@ -19,8 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from proxops import _jit
-from proxops._jit import select
+from proxops._jit import compiled, select
 
 SUBSYSTEMS = ("sensor", "thruster", "dispersion", "imu")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
@@ -129,7 +128,7 @@ def _uniform_numpy(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) 
 
 
 def _make_uniform_numba():
-    kernel = _jit.compiled("uniform")
+    kernel = compiled("uniform")
 
     def uniform(keys, steps, k, max_draws):
         out = np.empty((keys.shape[0], k))
@@ -140,7 +139,7 @@ def _make_uniform_numba():
 
 
 def _make_symmetric_numba():
-    kernel = _jit.compiled("symmetric")
+    kernel = compiled("symmetric")
 
     def symmetric(keys, steps, k, offset, max_draws):
         out = np.empty((keys.shape[0], k))
