@@ -70,6 +70,7 @@ nav:
   - The model: model.md
   - Guides:
       - The engine: engine.md
+      - Adding a component: components.md
       - Controllers: controllers.md
       - Navigation: navigation.md
       - Studies: studies.md
@@ -87,6 +88,7 @@ nav:
       - reference/index.md
       - Command line: reference/cli.md
       - Simulation: reference/sim.md
+      - Models: reference/models.md
       - CW model: reference/cw.md
       - Records: reference/records.md
       - Controllers: reference/controllers.md

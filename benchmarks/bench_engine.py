@@ -105,29 +105,40 @@ shutil.rmtree(out.parent)
 KERNEL_BATCH = """
 import time, numpy as np
 from proxops.sim import RunConfig, simulate
-cfg = RunConfig(profile="{profile}", arch="{arch}", sensor="{sensor}")
+cfg = RunConfig(profile="{profile}", arch="{arch}", sensor="{sensor}", filter="{filt}")
 r0 = np.tile([[12.70, 1.27, 0.94]], ({trials}, 1))
-simulate(cfg, r0[:64], parallel=False)  # warm: models built, kernels loaded
+params = {{"laser_rel_error": np.random.default_rng(0).uniform(0.0, 0.2, {trials})}} if {dispersed} else None
+take = lambda p, k: None if p is None else {{n: v[:k] for n, v in p.items()}}
+simulate(cfg, r0[:64], params=take(params, 64), parallel=False)  # warm: models built, kernels loaded
 t0 = time.process_time()
-res = simulate(cfg, r0, parallel=False)
+res = simulate(cfg, r0, params=params, parallel=False)
 print(time.process_time() - t0, int(res.metrics["n_steps"].sum()))
 """
-"""One batch from (1270, 127, 94) cm in-process, on one thread: CPU seconds and trial-steps."""
+"""One batch from (1270, 127, 94) cm in-process, on one thread: CPU seconds and trial-steps (`dispersed`: the laser's
+relative error drawn per trial)."""
 
-KERNEL_CASES = (("paper", "deliberative", "exact", 10000), ("physical", "deliberative", "exact", 3000),
-                ("physical", "deliberative", "laser", 3000), ("paper", "reactive", "exact", 3000),
-                ("physical", "reactive", "laser", 1000), ("physical", "glideslope", "laser", 1000),
-                ("physical", "lqr", "laser", 1000))
+KERNEL_CASES = (("paper", "deliberative", "exact", "none", False, 10000),
+                ("physical", "deliberative", "exact", "none", False, 3000),
+                ("physical", "deliberative", "laser", "none", False, 3000),
+                ("physical", "deliberative", "laser", "kalman", False, 3000),
+                ("physical", "deliberative", "laser", "kalman", True, 1000),
+                ("paper", "reactive", "exact", "none", False, 3000),
+                ("physical", "reactive", "laser", "none", False, 1000),
+                ("physical", "reactive", "laser", "kalman", True, 300),
+                ("physical", "glideslope", "laser", "none", False, 1000),
+                ("physical", "lqr", "laser", "none", False, 1000),
+                ("physical", "deliberative", "laser", "cw-kalman", False, 300))
 
 
 def kernels(baseline: str, repeat: int) -> None:
     sides = {"previous": baseline, "now": sys.executable}
     env = dict(os.environ, PROXOPS_NUMBA="1", NUMBA_NUM_THREADS="1")
     print(f"# in-process batches, one thread, {platform.processor() or platform.machine()}; previous = {baseline}")
-    print(f"{'profile':<10}{'arch':<14}{'sensor':<8}{'trials':>7}{'previous ns/step':>18}{'now ns/step':>13}{'ratio':>8}")
-    for profile, arch, sensor, trials in KERNEL_CASES:
+    print(f"{'profile':<10}{'arch':<14}{'sensor':<8}{'filter':<11}{'dispersed':<11}{'trials':>7}{'previous ns/step':>18}"
+          f"{'now ns/step':>13}{'ratio':>8}")
+    for profile, arch, sensor, filt, dispersed, trials in KERNEL_CASES:
         best = {side: float("inf") for side in sides}
-        code = KERNEL_BATCH.format(profile=profile, arch=arch, sensor=sensor, trials=trials)
+        code = KERNEL_BATCH.format(profile=profile, arch=arch, sensor=sensor, filt=filt, dispersed=dispersed, trials=trials)
         for _ in range(repeat):
             for side, py in sides.items():  # alternate, so load affects both alike
                 done = subprocess.run([py, "-c", code], capture_output=True, text=True, env=env)
@@ -135,7 +146,8 @@ def kernels(baseline: str, repeat: int) -> None:
                     raise SystemExit(f"{side}: {profile} {arch} {sensor} failed:\n{done.stderr}")
                 cpu_s, steps = done.stdout.split()
                 best[side] = min(best[side], float(cpu_s) / int(steps) * 1e9)
-        print(f"{profile:<10}{arch:<14}{sensor:<8}{trials:>7}{best['previous']:>18.1f}{best['now']:>13.1f}"
+        print(f"{profile:<10}{arch:<14}{sensor:<8}{filt:<11}{'yes' if dispersed else 'no':<11}{trials:>7}"
+              f"{best['previous']:>18.1f}{best['now']:>13.1f}"
               f"{best['previous'] / best['now']:>7.2f}x", flush=True)
 
 

@@ -55,7 +55,7 @@ def test_every_grid_cell_same_with_and_without_coast_jumps(profile, sensor, filt
     # fused=False on both sides: these configurations would otherwise run as fused whole trials and never coast
     ref = simulate(cfg, r0, seed=11, coast_jumps=False, fused=False)
     calls = []
-    monkeypatch.setattr(sim, "coast", lambda *a, **k: calls.append(1) or coast(*a, **k))
+    monkeypatch.setattr(sim.driver, "coast", lambda *a, **k: calls.append(1) or coast(*a, **k))
     fast = simulate(cfg, r0, seed=11, fused=False)
     assert len(calls) > 10  # the jumps did run
     _assert_same(ref, fast)

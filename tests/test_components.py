@@ -49,7 +49,7 @@ def test_paper_thruster_rules():
     des[3] = [0.5 * m, 0.0, 0.0]  # desired below m: U(-e_abs, e_abs)
     des[4] = [1.0, 1.0, 0.0]  # L1 above 1 in/s: scaled to 1 in/s
     des[5] = [-0.01, 0.0, 0.0]
-    out = th.apply(v, des, stream(6).symmetric(0, 6))
+    out, _ = th.actuate(v, v, des, np.ones(6, bool), stream(6), 0)
     assert abs(out[0, 0] / 0.02 - 1) <= 1e-5
     assert out[1, 0] == 0.01
     assert abs((out[2, 0] - 0.01) / m - 1) <= 1e-5
@@ -62,7 +62,7 @@ def test_paper_thruster_rules():
 def test_physical_thruster_limits():
     th = PhysicalThruster()
     dv = np.array([[0.5 * th.min_impulse_mps, 0.001, -1.0]])
-    out = th.apply(dv, stream(1).symmetric(0, 6))
+    out, _ = th.actuate(np.zeros((1, 3)), np.zeros((1, 3)), dv, np.ones(1, bool), stream(1), 0)
     assert out[0, 0] == 0.0  # below the minimum impulse bit
     assert abs(out[0, 1] - 0.001) <= 1e-5 * 0.001 + th.abs_error_mps
     assert abs(out[0, 2] + th.max_dv_per_burn_mps) <= 1e-5 * th.max_dv_per_burn_mps + th.abs_error_mps

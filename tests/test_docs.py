@@ -238,7 +238,7 @@ def test_site_builds_strictly_with_generated_pages(site):
     for png in ("controller-study-fuel-time", "gym-policy-return-fuel", "camera-trial", "camera-errors"):
         assert (site / "tutorials" / "figures" / f"{png}.png").read_bytes()[:4] == b"\x89PNG"
     api = (site / "reference" / "sim" / "index.html").read_text()
-    assert 'id="proxops.sim.simulate"' in api and 'id="proxops.sim.step"' in api
+    assert 'id="proxops.sim.driver.simulate"' in api and 'id="proxops.sim.step.step"' in api
     search = json.loads((site / "search" / "search_index.json").read_text())
     assert any(d["location"].startswith("tutorials/camera/") for d in search["docs"])
 

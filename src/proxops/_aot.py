@@ -29,12 +29,11 @@ import json
 import os
 import platform
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from proxops import _jit
+from proxops import _cache
 
 PREFIX = "_proxops_kernels_"
 """The file names of builds start with this (a build's module is ``PREFIX + tag``)."""
@@ -74,10 +73,17 @@ def _cpu() -> str:
     return f"{platform.machine()} {platform.processor()}"
 
 
+def _kernel_sources() -> list[Path]:
+    """The files the kernels are compiled from (`proxops._nb.SOURCES`, found without importing numba)."""
+    from proxops import models
+
+    return [Path(__file__).with_name("_nb.py")] + models.sources()
+
+
 def identity() -> dict[str, str]:
     """What a build depends on: the kernels' source, numba's and llvmlite's versions, the Python ABI, the CPU."""
     return {
-        "kernels": _file_hash(Path(__file__).with_name("_nb.py")),
+        "kernels": hashlib.sha256("".join(_file_hash(p) for p in _kernel_sources()).encode()).hexdigest()[:16],
         "numba": _file_hash(_package_file("numba", "_version.py")),
         "llvmlite": _file_hash(_package_file("llvmlite", "_version.py")),
         "python": f"{sys.implementation.cache_tag} {_SUFFIX}",
@@ -94,14 +100,14 @@ def folder() -> Path | None:
     if os.environ.get("PROXOPS_AOT_DIR"):
         return Path(os.environ["PROXOPS_AOT_DIR"])
     try:
-        chosen = _jit.cache_dir()
+        chosen = _cache.cache_dir()
     except OSError:
         return None
     if chosen is not None:
         return chosen
     if os.environ.get("NUMBA_CACHE_DIR"):
         return Path(os.environ["NUMBA_CACHE_DIR"])
-    return Path(_jit.__file__).parent / "__pycache__"
+    return Path(__file__).parent / "__pycache__"
 
 
 def arg_key(a):
@@ -145,30 +151,27 @@ def _freeze(key):
 
 
 class Function:
-    """A kernel of a build: the exported function for the arguments' types, else numba's JIT kernel."""
+    """A kernel of a build: the exported function for the arguments' types, else numba's JIT kernel (``jit(name)``)."""
 
-    __slots__ = ("name", "_table", "_jit_kernel")
+    __slots__ = ("name", "_table", "_jit", "_jit_kernel")
 
-    def __init__(self, name: str, table: dict):
-        self.name, self._table, self._jit_kernel = name, table, None
+    def __init__(self, name: str, table: dict, jit):
+        self.name, self._table, self._jit, self._jit_kernel = name, table, jit, None
 
     def __call__(self, *args):
         f = self._table.get(tuple(map(arg_key, args)))
         if f is None:
             f = self._jit_kernel
             if f is None:
-                _jit.numba_module()
-                from proxops import _nb
-
-                f = self._jit_kernel = getattr(_nb, self.name)
+                f = self._jit_kernel = self._jit(self.name)
         return f(*args)
 
 
 class Build:
     """A loaded build: `function(name)` for each kernel it holds."""
 
-    def __init__(self, module, exports: list[dict], path: Path):
-        self.path = path
+    def __init__(self, module, exports: list[dict], path: Path, jit):
+        self.path, self._jit = path, jit
         self._tables: dict[str, dict] = {}
         for e in exports:
             self._tables.setdefault(e["kernel"], {})[_freeze(e["key"])] = getattr(module, e["export"])
@@ -177,15 +180,16 @@ class Build:
         return name in self._tables
 
     def function(self, name: str) -> Function:
-        return Function(name, self._tables[name])
+        return Function(name, self._tables[name], self._jit)
 
 
 def _paths(where: Path, tag: str) -> tuple[Path, Path]:
     return where / f"{PREFIX}{tag}{_SUFFIX}", where / f"{PREFIX}{tag}.json"
 
 
-def load(where: Path | None = None) -> Build | None:
-    """The build for this machine and these sources in `where` (default `folder()`), or None."""
+def load(where: Path | None = None, jit=None) -> Build | None:
+    """The build for this machine and these sources in `where` (default `folder()`), or None. `jit(name)`: numba's
+    JIT kernel of that name, for calls whose argument types the build lacks (`proxops._jit` passes it)."""
     where = folder() if where is None else where
     if where is None:
         return None
@@ -203,64 +207,12 @@ def load(where: Path | None = None) -> Build | None:
         loader = importlib.machinery.ExtensionFileLoader(name, str(so))
         module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, so, loader=loader))
         loader.exec_module(module)
-        return Build(module, meta["exports"], so)
+        return Build(module, meta["exports"], so, jit)
     except Exception:  # noqa: BLE001 - an unusable build: the JIT runs, as without one
         return None
 
 
-def _warm_up() -> None:
-    """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
-    both profiles, both controllers, each built-in sensor and filter, fused and stepped, recorded or not,
-    one trial (whose broadcast arrays are read-only) and many."""
-    from proxops.sim import RunConfig, simulate
-
-    many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
-    record = np.zeros(len(many), bool)
-    record[0] = True
-    for profile in ("paper", "physical"):
-        for arch in ("deliberative", "reactive"):
-            for sensor, filt in (("exact", "none"), ("laser", "none"), ("laser", "kalman")):
-                cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, max_time_s=60.0)
-                for fused in (True, False):
-                    simulate(cfg, many, fused=fused, parallel=False)
-                    simulate(cfg, many, fused=fused, parallel=False, record=record)
-                    simulate(cfg, many[1:2], fused=fused)
-
-
-def _signatures() -> dict[str, list]:
-    """(kernel: [(numba signature, arg keys)]) of the JIT-compiled kernels, after `_warm_up` in this process."""
-    from proxops import _nb
-
-    out = {}
-    for name in _nb.AOT_KERNELS:
-        disp = getattr(_nb, name)
-        for args in disp.signatures:
-            keys = [_type_key(t) for t in args]
-            if None not in keys:
-                out.setdefault(name, []).append((disp.overloads[args].signature, keys))
-    return out
-
-
-@contextlib.contextmanager
-def _exports_release_gil():
-    """numba.pycc's exported wrappers, made to release the GIL around each call as ``nogil=True`` JIT kernels do."""
-    from numba.pycc import compiler
-
-    base = compiler.Flags
-
-    class ReleaseGIL(base):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.release_gil = True
-
-    compiler.Flags = ReleaseGIL
-    try:
-        yield
-    finally:
-        compiler.Flags = base
-
-
-def _remove_superseded(where: Path, ident: dict, tag: str) -> None:
+def remove_superseded(where: Path, ident: dict, tag: str) -> None:
     """Remove the folder's older builds for this Python and CPU (those for another stay: a shared cache folder)."""
     for manifest in where.glob(PREFIX + "*.json"):
         old = manifest.name[len(PREFIX):-len(".json")]
@@ -274,69 +226,3 @@ def _remove_superseded(where: Path, ident: dict, tag: str) -> None:
             for f in _paths(where, old):
                 with contextlib.suppress(OSError):
                     f.unlink()
-
-
-class BuildError(RuntimeError):
-    """A build that cannot be made here (no C compiler, an unwritable folder)."""
-
-
-def build(where: Path | None = None, status=None) -> Path:
-    """Compile the kernels ahead of time into `where` (default `folder()`): the path of the new build.
-
-    `status(text)` is told each stage. Older builds in the folder for this Python and CPU are removed. Takes about a
-    minute (numba compiles each kernel again; a C compiler links the module)."""
-    say = status or (lambda text: None)
-    where = folder() if where is None else where
-    if where is None:
-        raise BuildError("no writable folder for the build (set PROXOPS_AOT_DIR)")
-    try:
-        where.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise BuildError(f"cannot create {where}: {e.strerror or e}") from None
-    saved, numba_mode = _jit.force_jit(), os.environ.get("PROXOPS_NUMBA")
-    os.environ["PROXOPS_NUMBA"] = "1"  # the warm-up's small batches compiled too
-    try:
-        if _jit.numba_module() is None:
-            raise BuildError("numba cannot run here (is it installed?)")
-        from numba.pycc import CC
-
-        from proxops import _nb
-
-        say("running the kernels through numba's JIT for their argument types")
-        _warm_up()
-        signatures = _signatures()
-        ident = identity()
-        tag = _tag(ident)
-        name = PREFIX + tag
-        exports = []
-        cc = CC(name)
-        cc.target_cpu = "host"  # as the JIT compiles (the build is keyed on the CPU)
-        cc.verbose = False
-        for kernel, sigs in signatures.items():
-            for i, (sig, keys) in enumerate(sigs):
-                export = f"{kernel}_{i}"
-                cc.export(export, sig)(getattr(_nb, kernel).py_func)
-                exports.append({"kernel": kernel, "export": export, "key": keys})
-        n = len(exports)
-        say(f"compiling {n} kernel variants ahead of time (about a minute)")
-        with tempfile.TemporaryDirectory(prefix="proxops-aot-", dir=where) as tmp:
-            cc.output_dir = tmp
-            try:
-                with _exports_release_gil():
-                    cc.compile()
-            except Exception as e:  # noqa: BLE001 - the compiler's or linker's failure, said in one line
-                raise BuildError(f"numba.pycc could not build the kernels ({type(e).__name__}: {e}); "
-                                 "it needs a C compiler (cc) and Python's headers") from None
-            so, manifest = _paths(where, tag)
-            os.replace(Path(tmp) / cc.output_file, so)
-            part = Path(tmp) / manifest.name
-            part.write_text(json.dumps({"identity": ident, "exports": exports}, indent=1))
-            os.replace(part, manifest)  # last: a build without its manifest is never loaded
-        _remove_superseded(where, ident, tag)
-        return so
-    finally:
-        _jit.restore(saved)
-        if numba_mode is None:
-            os.environ.pop("PROXOPS_NUMBA", None)
-        else:
-            os.environ["PROXOPS_NUMBA"] = numba_mode

@@ -56,10 +56,10 @@ def _scalars(obj, names) -> bool:
 
 
 def eligible(model, state) -> bool:
-    """True where `run` can advance this model's trials (every part built in, scalar settings, no per-trial
-    parameters, navigation without filter hooks) and numba can run."""
+    """True where `run` can advance this model's trials (every part built in, with scalar settings or per-trial
+    values of the dispersible ones, navigation without filter hooks) and numba can run."""
     prof, ctl = model.profile, model.controller
-    if state.params or state.ctrl or type(ctl) not in FUSED_CONTROLLERS:
+    if state.ctrl or type(ctl) not in FUSED_CONTROLLERS:
         return False
     if type(ctl) is Deliberative and not (ctl.params.plan_from_fix or ctl.params.approach_speed_mps is not None):
         return False
@@ -109,10 +109,11 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     coast (it stays far from the port and the keep-out sphere and its distance to the port moves one way:
     `_nb.quiet`, with `Model.coast_bounds`), propagate the coast's steps without deciding anything between
     them. The same bits either way; False checks every step (a reactive trial is due at every step)."""
-    from proxops.sim import NEAR_PORT_M, State
+    from proxops.sim.state import State
 
     prof, ctl, nav = model.profile, model.controller, state.nav
-    sensor, est, th, imu = model.sensor, model.navigator.estimator, prof.thruster, prof.imu
+    parts = model.components(state.params)  # per-trial values of dispersed settings as (n, 1) columns
+    sensor, est, th, imu = parts["sensor"], model.navigator.estimator, parts["thruster"], parts["imu"]
     n = len(state)
     idx = np.flatnonzero(state.outcome == 0)
     r, v = state.r_lvlh_m.copy(), state.v_lvlh_mps.copy()
@@ -129,17 +130,16 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     imu_scale = state.imu["imu_scale"] if mems else np.zeros((n, 3))
     imu_bias = state.imu["imu_bias_mps2"] if mems else np.zeros((n, 3))
     laser = type(sensor) is LaserSensor
-    # sensor: kind (0 exact, 1 laser), abs error, rel error, abs^2 / 3, dropout probability
-    sens = np.array([1.0 if laser else 0.0, sensor.abs_error_m if laser else 0.0, sensor.rel_error if laser else 0.0,
-                     (sensor.abs_error_m**2 / 3.0) if laser else 0.0, sensor.dropout_prob if laser else 0.0])
+    # sensor: kind (0 exact, 1 laser), abs error, rel error, dropout probability
+    sens = _table(n, 1.0 if laser else 0.0, sensor.abs_error_m if laser else 0.0, sensor.rel_error if laser else 0.0,
+                  sensor.dropout_prob if laser else 0.0)
     # estimator: kind (0 none, 1 kalman), q, r, p0, reported sigma
     estp = np.array([1.0 if kalman else 0.0, est.q_m2 if kalman else 0.0, est.r_m2 if kalman else 0.0,
                      est.p0_m2 if kalman else 0.0, 1.0 if kalman and est.use_reported_sigma else 0.0])
     paper_th = type(th) is PaperThruster
-    thp = np.array([1.0 if paper_th else 0.0, th.min_speed_mps if paper_th else th.min_impulse_mps, th.rel_error,
-                    th.abs_error_mps, th.max_speed_l1_mps if paper_th else th.max_dv_per_burn_mps])
-    imup = np.array([1.0 if mems else 0.0, imu.thrust_accel_mps2 if mems else 1.0,
-                     (float(np.sqrt(3.0)) * imu.vrw_mps_per_sqrt_s) if mems else 0.0])
+    thp = _table(n, 1.0 if paper_th else 0.0, th.min_speed_mps if paper_th else th.min_impulse_mps, th.rel_error,
+                 th.abs_error_mps, th.max_speed_l1_mps if paper_th else th.max_dv_per_burn_mps)
+    imup = _table(n, 1.0 if mems else 0.0, imu.thrust_accel_mps2 if mems else 1.0, imu.vrw_mps_per_sqrt_s if mems else 0.0)
     ax, lat1, lat2 = ((int(np.argmax(np.abs(ctl.ctx.port_lvlh_m))),) * 3)
     if type(ctl) is Reactive:
         kind = _REACTIVE
@@ -157,11 +157,6 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
                          dp.burn_time_s[2], 1.0 if dp.plan_from_fix else 0.0,
                          0.0 if dp.approach_speed_mps is None else dp.approach_speed_mps, 0.0, 0.0, 0.0, 0.0])
         holds = np.asarray(ctl.hold_steps, np.int64)
-    keepout = -1.0 if prof.keepout_radius_m is None else prof.keepout_radius_m
-    capture_l1 = -1.0 if prof.capture_l1_m is None else prof.capture_l1_m
-    decide = np.array([model.cone_cos, float(prof.approach_cone_range_m), NEAR_PORT_M, capture_l1,
-                       float(prof.capture_radius_m), float(prof.contact_speed_max_mps), keepout])
-    flags = np.array([prof.frozen_velocity, prof.capture_every_step, prof.capture_l1_m is not None], np.bool_)
     slot = np.full(n, -1, np.int64)
     if record is not None and record.any():
         slot[record] = np.arange(int(record.sum()))
@@ -172,8 +167,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     rest = (kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
             outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
             state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
-            model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, decide, flags, int(model.max_steps),
-            slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
+            model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, *model.decisions, slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
     kernel = _kernel.numba_impl()
     if threads == 1:
@@ -196,6 +190,14 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         n_dropouts=drops, outcome=outcome, collision=collision, params=state.params, closest_m=closest,
         closest_step=closest_step, vmax_near_mps=vmax, n_cone_violations=n_cone,
     )
+
+
+def _table(n: int, *settings) -> np.ndarray:
+    """A component's settings as the rows `_nb.fused` reads: (1, k) where every setting holds for all trials, else
+    (n, k), one row per trial (a dispersed setting is an (n, 1) column, `proxops.params.trial_components`)."""
+    if not any(np.ndim(x) for x in settings):
+        return np.array([settings], np.float64)
+    return np.column_stack([np.broadcast_to(np.reshape(np.asarray(x, np.float64), -1), (n,)) for x in settings])
 
 
 class _Rows:

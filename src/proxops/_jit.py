@@ -27,10 +27,11 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from proxops._cache import cache_dir
 
 MIN_BATCH = 64
 """In ``auto`` mode, the smallest batch that loads numba."""
@@ -54,54 +55,6 @@ def mode() -> str:
     """``"0"``, ``"1"`` or ``"auto"`` from ``PROXOPS_NUMBA``."""
     value = os.environ.get("PROXOPS_NUMBA", "auto")
     return value if value in ("0", "1") else "auto"
-
-
-def _writable(folder: Path) -> bool:
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        fd, name = tempfile.mkstemp(dir=folder, prefix=".write-test-")
-        os.close(fd)
-        os.unlink(name)
-        return True
-    except OSError:
-        return False
-
-
-def cache_dir() -> Path | None:
-    """The folder numba should cache in when its own default is not writable; None to keep numba's default.
-
-    numba's default is a ``__pycache__`` beside each source file, then the user's cache
-    folder under HOME; for an installed package a non-root user can often write
-    neither (and numba then refuses to compile a cached kernel at all). The
-    candidates, first writable wins: ``NUMBA_CACHE_DIR`` if set (kept as it is),
-    the package's ``__pycache__``, ``$XDG_CACHE_HOME/proxops/numba`` (or
-    ``~/.cache/proxops/numba``), ``<tmp>/proxops-numba-<uid>``. Raises OSError when none is.
-    An unwritable ``NUMBA_CACHE_DIR`` is passed over for the per-user folders.
-    """
-    tried = []
-    if os.environ.get("NUMBA_CACHE_DIR"):
-        if _writable(Path(os.environ["NUMBA_CACHE_DIR"])):
-            return None
-        tried.append(os.environ["NUMBA_CACHE_DIR"] + " (NUMBA_CACHE_DIR)")
-    elif _writable(Path(__file__).parent / "__pycache__"):
-        return None
-    tried.append(str(Path(__file__).parent / "__pycache__"))
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    candidates = [Path(xdg) / "proxops" / "numba"] if xdg else []
-    try:
-        candidates.append(Path.home() / ".cache" / "proxops" / "numba")
-    except RuntimeError:  # no home directory
-        pass
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    try:
-        candidates.append(Path(tempfile.gettempdir()) / f"proxops-numba-{uid}")
-    except OSError:  # no usable temporary folder either
-        tried.append("the temporary folders")
-    for folder in candidates:
-        if _writable(folder):
-            return folder
-        tried.append(str(folder))
-    raise OSError("no writable folder for numba's cache (tried " + ", ".join(tried) + ")")
 
 
 BLAS_MODULE = "scipy.linalg.cython_blas"
@@ -187,8 +140,16 @@ def aot_build():
         if mode() != "0" and os.environ.get("PROXOPS_AOT") != "0":
             from proxops import _aot
 
-            _aot_build = _aot.load() or False
+            _aot_build = _aot.load(jit=_jit_kernel) or False
     return _aot_build or None
+
+
+def _jit_kernel(name: str):
+    """numba's JIT kernel ``proxops._nb.<name>`` (what a build's function falls back to for arguments it lacks)."""
+    numba_module()
+    from proxops import _nb
+
+    return getattr(_nb, name)
 
 
 def compiled(name: str):
@@ -204,7 +165,7 @@ def compiled(name: str):
 
 
 def force_jit():
-    """Ignore the ahead-of-time build from now on (`proxops._aot.build` warms the JIT up): a token for `restore`."""
+    """Ignore the ahead-of-time build from now on (`proxops.build` warms the JIT up): a token for `restore`."""
     global _aot_build
     saved, _aot_build = _aot_build, False
     for k in _kernels:
@@ -283,3 +244,23 @@ def select(numpy_impl, make_numba_impl, same_bits: bool = True, aot: bool = Fals
     """A `Kernel` of `numpy_impl` and the numba kernel `make_numba_impl()` builds (importing numba there,
     or taking `compiled` kernels with ``aot=True``)."""
     return Kernel(numpy_impl, make_numba_impl, same_bits, aot)
+
+
+def loop(name: str) -> Kernel:
+    """A `Kernel` of the batched step's loop ``proxops.models.batch.<name>``: compiled where numba runs (the
+    module doc's rule), else the same loop as plain Python."""
+    from proxops.models import batch
+
+    fn = getattr(batch, name)
+
+    def plain(*args):
+        with np.errstate(over="ignore", invalid="ignore"):  # wrapping draws, and overflow as in compiled code
+            return fn(*args)
+
+    return select(plain, lambda: compiled(name))
+
+
+def per_trial(n: int, *settings) -> tuple[np.ndarray, ...]:
+    """Each model setting as an (n,) float64 array for the batched loops: a per-trial column (`proxops.params`)
+    as it is, a single value broadcast to every trial."""
+    return tuple(np.broadcast_to(np.reshape(np.asarray(x, np.float64), -1), (n,)) for x in settings)

@@ -1,16 +1,56 @@
-"""The numba kernels of the counter-based draws (`proxops.rng`), the running diagnostics
-(`proxops.sim._track`), whole coasts (`proxops.sim.coast`) and whole fused trials (`proxops._fused`).
+"""The compiled kernels: `proxops.models`' per-trial functions inlined into numba loops.
 
-A separate module, imported only where numba's JIT runs: every kernel and helper is a module-level
-function, so that numba's cache (keyed on a function's closure) reloads them across processes, and
-so that `proxops compile` can build the kernels ahead of time (`proxops._aot`, `AOT_KERNELS`); a
+Imported only where numba's JIT runs. The batched step's loops (`proxops.models.batch`) are compiled
+as they are; whole coasts (`coast`, `proxops.sim.coast`) and whole fused trials (`fused`,
+`proxops._fused`) are the routes written here, each composed from the same per-trial functions. Every
+kernel is a module-level function, so that numba's cache reloads it across processes, and so that
+``proxops compile`` can build the ones Python calls ahead of time (`AOT_KERNELS`, `proxops._aot`); a
 process with that build never imports this module.
+
+numba's cache checks only the file a cached function is defined in; here a kernel's code comes from
+several files, so every kernel of proxops's is stamped with the digest of all of them (`_stamp`):
+a change to any model recompiles them all.
 """
+
+import hashlib
+import os
+from pathlib import Path
 
 import numba
 import numpy as np
+from numba.core import caching
 
-u64 = np.uint64
+from proxops import models
+from proxops.models import batch, cw, decisions, estimators, imu, sensors, thrusters
+
+SOURCES = [Path(__file__)] + models.sources()
+"""Every file the kernels here are compiled from."""
+
+
+def _stamp() -> None:
+    """Stamp the cache of every kernel defined in `SOURCES` with all of their digest (numba's own stamp is
+    the digest of the defining file alone, which would reload a kernel compiled from an older model)."""
+    digest = hashlib.sha256(b"".join(p.read_bytes() for p in SOURCES)).digest()
+    ours = {os.path.realpath(p) for p in SOURCES}
+
+    def stamped(base):
+        class Locator(base):
+            def get_source_stamp(self):
+                return digest
+
+            @classmethod
+            def from_function(cls, py_func, py_file):
+                return super().from_function(py_func, py_file) if os.path.realpath(py_file) in ours else None
+
+        Locator.__name__ = f"Proxops{base.__name__}"
+        return Locator
+
+    bases = (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator, caching.UserWideCacheLocator)
+    caching.CacheImpl._locator_classes[:0] = [stamped(b) for b in bases]
+
+
+_stamp()
+models.register(numba)
 
 
 @numba.njit(inline="always")
@@ -24,83 +64,35 @@ def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one fl
     return a
 
 
-AOT_KERNELS = ("uniform", "symmetric", "closest", "near", "coast", "pow_exp", "fused")
+AOT_KERNELS = ("uniform", "symmetric", "after_step", "coast", "pow_exp", "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
 replaced there by `fused` on threads)."""
 
 
+def _kernel(fn):
+    return numba.njit(cache=True, nogil=True)(fn)
+
+
+uniform = _kernel(batch.uniform)
+symmetric = _kernel(batch.symmetric)
+after_step = _kernel(batch.after_step)
+cw_step = _kernel(batch.cw_step)
+paper_thruster = _kernel(batch.paper_thruster)
+physical_thruster = _kernel(batch.physical_thruster)
+mems_report = _kernel(batch.mems_report)
+laser = _kernel(batch.laser)
+hold = _kernel(batch.hold)
+random_walk = _kernel(batch.random_walk)
+
+
+# whole coasts: `step`'s per-trial functions, step after step, for a trial whose controller is not due; a trial's
+# steps depend on nothing but its own values
 @numba.njit(cache=True, nogil=True)
-def uniform(keys, steps, k, max_draws, out):  # pragma: no cover - compiled: proxops.rng's uniform draws
-    for i in range(keys.shape[0]):
-        base = np.uint64(steps[i]) * np.uint64(max_draws)
-        for j in range(k):
-            z = keys[i] + (base + np.uint64(j + 1)) * np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            z = z ^ (z >> np.uint64(31))
-            out[i, j] = np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16  # 2**-53
-
-
-@numba.njit(cache=True, nogil=True)
-def symmetric(keys, steps, k, offset, max_draws, out):  # pragma: no cover - compiled: proxops.rng's U(-1, 1) draws
-    for i in range(keys.shape[0]):
-        base = np.uint64(steps[i]) * np.uint64(max_draws)
-        for j in range(k):
-            z = keys[i] + (base + np.uint64(offset + j + 1)) * np.uint64(0x9E3779B97F4A7C15)
-            z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
-            z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-            z = z ^ (z >> np.uint64(31))
-            out[i, j] = 2.0 * (np.float64(z >> np.uint64(11)) * 1.1102230246251565e-16) - 1.0
-
-
-# `proxops.sim._track_numpy`'s arithmetic in the same order, so both give identical bits
-@numba.njit(cache=True, nogil=True)
-def closest(r, port, k_next, running, all_running, closest, closest_step, reach2, o_closest, o_step):  # pragma: no cover
-    near_any = False
-    for i in range(r.shape[0]):
-        a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
-        d2 = (a0 * a0 + a1 * a1) + a2 * a2
-        c = closest[i]
-        run = all_running or running[i]
-        if run and d2 < c * c:
-            o_closest[i], o_step[i] = np.sqrt(d2), k_next[i]
-        else:
-            o_closest[i], o_step[i] = c, closest_step[i]
-        if run and d2 <= reach2:
-            near_any = True
-    return near_any
-
-
-@numba.njit(cache=True, nogil=True)
-def near(r, v, port, axis, cone_cos, cone_range, near_m, running, all_running, vmax, n_cone,
-         o_vmax, o_cone):  # pragma: no cover - compiled
-    for i in range(r.shape[0]):
-        a0, a1, a2 = r[i, 0] - port[0], r[i, 1] - port[1], r[i, 2] - port[2]
-        d = np.sqrt((a0 * a0 + a1 * a1) + a2 * a2)
-        along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
-        run = all_running or running[i]
-        o_vmax[i], o_cone[i] = vmax[i], n_cone[i]
-        if run and d <= near_m:
-            b0, b1, b2 = v[i, 0] * v[i, 0], v[i, 1] * v[i, 1], v[i, 2] * v[i, 2]
-            s = np.sqrt((b0 + b1) + b2)
-            if s > vmax[i]:
-                o_vmax[i] = s
-        if run and d <= cone_range and along < d * cone_cos:
-            o_cone[i] += 1
-
-
-# every expression as `step` evaluates it (cw6, _track, _contact, _decide), in the same order, so the
-# bits are the same; a trial's steps depend on nothing but its own values
-@numba.njit(cache=True, nogil=True)
-def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
-          idx, r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax,
-          n_cone, p, q, port, axis, cone_cos, cone_range, near_m, frozen, every_step, paper_capture, capture_l1,
-          capture_radius, contact_max, keepout, max_steps, bnd):  # pragma: no cover - compiled
-    reach = max(near_m, cone_range)
-    reach2 = reach * reach
-    capture2 = capture_radius * capture_radius * (1.0 + 1e-6)
-    keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
-    event_m = max(reach, capture_radius, capture_l1)  # nothing but the closest approach is decided farther out
+def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, prior, started, blind, k, next_due,
+          outcome, collision, closest, closest_step, vmax, n_cone, p, q, values, flags, port, axis,
+          bnd):  # pragma: no cover - compiled
+    lim = decisions.limits(values, flags, port, axis)
+    frozen = lim.frozen
     for i in idx:
         r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
         x0, x1, x2, w0, w1, w2 = x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2]
@@ -110,36 +102,21 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         tried = checked  # a coast is tried once (and again after each quiet piece); never with the velocity check
         while ki < nd:
-            # a quiet coast (`quiet`): its steps but the last propagated with nothing decided between them (the
-            # same arithmetic as below, so the same bits)
-            span = 0 if tried else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
+            # a quiet coast (`quiet`): its steps but the last propagated with nothing decided between them
+            span = 0 if tried else min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
             if span >= 2:
                 tried = True
-                n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-                n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-                n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-                if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
+                n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
+                if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
                     r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
                         span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen, not frozen or blind[i])
                     ki += span - 1
                     tried = False
-            # truth
-            n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-            n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-            n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-            if not frozen:
-                u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
-                u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
-                u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
-                v0, v1, v2 = u0, u1, u2
-            r0, r1, r2 = n0, n1, n2
+            r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r0, r1, r2, v0, v1, v2)
             # navigation (physical): the velocity check's last fix, dead-reckoned with the velocity before this step
             if checked and not frozen:
                 f0, f1, f2 = fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2]
-                g0, g1, g2 = _nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2)
-                h0 = (g0 * q[0, 0] + g1 * q[1, 0] + g2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
-                h1 = (g0 * q[0, 1] + g1 * q[1, 1] + g2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
-                h2 = (g0 * q[0, 2] + g1 * q[1, 2] + g2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
+                h0, h1, h2 = cw.position(q, _nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2), w0, w1, w2)
                 fix_dr[i, 0] = h0 if np.isfinite(f0) else np.nan
                 fix_dr[i, 1] = h1 if np.isfinite(f1) else np.nan
                 fix_dr[i, 2] = h2 if np.isfinite(f2) else np.nan
@@ -148,58 +125,14 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check,
                     v_err_p[i, a] = v_err_p[i, a] + q_check
             # navigation: the mean (physical), or the blind trials' position (paper)
             if not frozen or blind[i]:
-                m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
-                m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
-                m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
-                if not frozen:
-                    e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
-                    e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
-                    e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
-                    w0, w1, w2 = e0, e1, e2
+                m0, m1, m2, w0, w1, w2 = cw.propagate(q, frozen, x0, x1, x2, w0, w1, w2)
                 if checked and not frozen and blind[i]:  # moved by the velocity error the fixes showed
-                    c0, c1, c2 = v_err[i, 0], v_err[i, 1], v_err[i, 2]
-                    m0 = m0 + ((0.0 * q[0, 0] + 0.0 * q[1, 0] + 0.0 * q[2, 0]) + (c0 * q[3, 0] + c1 * q[4, 0] + c2 * q[5, 0]))
-                    m1 = m1 + ((0.0 * q[0, 1] + 0.0 * q[1, 1] + 0.0 * q[2, 1]) + (c0 * q[3, 1] + c1 * q[4, 1] + c2 * q[5, 1]))
-                    m2 = m2 + ((0.0 * q[0, 2] + 0.0 * q[1, 2] + 0.0 * q[2, 2]) + (c0 * q[3, 2] + c1 * q[4, 2] + c2 * q[5, 2]))
+                    c0, c1, c2 = cw.position(q, 0.0, 0.0, 0.0, v_err[i, 0], v_err[i, 1], v_err[i, 2])
+                    m0, m1, m2 = m0 + c0, m1 + c1, m2 + c2
                 x0, x1, x2 = m0, m1, m2
             ki += 1
-            # a non-finite state diverges (nothing else is decided for it); the sum is a cheap first test
-            if not np.isfinite(((r0 + r1) + (r2 + v0)) + (v1 + v2)) and not (
-                    np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0)
-                    and np.isfinite(v1) and np.isfinite(v2)):
-                out = 4
-                break
-            # diagnostics
-            a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
-            d2 = (a0 * a0 + a1 * a1) + a2 * a2
-            if d2 < cl * cl:
-                cl, cls = np.sqrt(d2), ki
-            if d2 <= reach2:
-                d = np.sqrt(d2)
-                if d <= near_m:
-                    sp = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
-                    if sp > vm:
-                        vm = sp
-                along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
-                if d <= cone_range and along < d * cone_cos:
-                    nc += 1
-            # capture and collision, then the time limit; a square root only where its test can hold
-            # (above the widened squares, the root is surely above the radius)
-            if every_step or nd == ki:
-                if paper_capture:
-                    if (abs(a0) + abs(a1)) + abs(a2) < capture_l1:
-                        out = 1
-                else:
-                    near = d2 <= capture2 and np.sqrt(d2) <= capture_radius
-                    rr = (r0 * r0 + r1 * r1) + r2 * r2
-                    hit_keepout = rr < keepout2 and np.sqrt(rr) < keepout
-                    if near or hit_keepout:
-                        if near and not np.sqrt((v0 * v0 + v1 * v1) + v2 * v2) > contact_max:
-                            out, why = 1, 0
-                        else:
-                            out, why = 2, (1 if hit_keepout else 2)
-            if out == 0 and ki >= max_steps:
-                out = 3
+            out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r0, r1, r2, v0, v1, v2, cl, cls,
+                                                             vm, nc)
             if out != 0:
                 break
         r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
@@ -218,14 +151,6 @@ def pow_exp(base, x, g, p, e):  # pragma: no cover - compiled: proxops._rows.pow
         p[i] = base ** x[i]
         e[i] = np.exp(-g[i]) if not g[i] >= 746.0 else 0.0  # exactly 0 there; skips libm's slow underflow path
 
-
-@numba.njit(inline="always")
-def sym(key, step, j):  # pragma: no cover - compiled: draw j of a step, U(-1, 1), as proxops.rng draws it
-    z = key + (u64(step) * u64(16) + u64(j + 1)) * u64(0x9E3779B97F4A7C15)
-    z = (z ^ (z >> u64(30))) * u64(0xBF58476D1CE4E5B9)
-    z = (z ^ (z >> u64(27))) * u64(0x94D049BB133111EB)
-    z = z ^ (z >> u64(31))
-    return 2.0 * (np.float64(z >> u64(11)) * 1.1102230246251565e-16) - 1.0
 
 @numba.njit(inline="always")
 def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.cw.targeting_velocity
@@ -277,41 +202,199 @@ def glide(steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen,
     # `steps` steps of the truth (r, v) and, where `navigate`, of navigation's mean (x, w), each propagated as
     # `proxops.sim.step` propagates one (with `frozen`, the paper's: the velocities held)
     for _ in range(steps):
-        n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-        n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-        n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-        if not frozen:
-            u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
-            u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
-            u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
-            v0, v1, v2 = u0, u1, u2
-        r0, r1, r2 = n0, n1, n2
+        r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r0, r1, r2, v0, v1, v2)
         if navigate:
-            m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
-            m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
-            m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
-            if not frozen:
-                e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
-                e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
-                e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
-                w0, w1, w2 = e0, e1, e2
-            x0, x1, x2 = m0, m1, m2
+            x0, x1, x2, w0, w1, w2 = cw.propagate(q, frozen, x0, x1, x2, w0, w1, w2)
     return r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2
 
 
+@numba.njit(inline="always")
+def _measure(sp, reported, key, ki, r0, r1, r2):  # pragma: no cover - compiled
+    # the sensor of settings row `sp` (kind: 0 exact, 1 laser; abs error, rel error, dropout probability):
+    # (z, its stated sigma where a filter weighs it, valid)
+    if sp[0] == 0.0:
+        return r0, r1, r2, 0.0, 0.0, 0.0, True
+    ab, rel = sp[1], sp[2]
+    z0 = sensors.laser_axis(r0, key, ki, 0, ab, rel)
+    z1 = sensors.laser_axis(r1, key, ki, 1, ab, rel)
+    z2 = sensors.laser_axis(r2, key, ki, 2, ab, rel)
+    s0 = s1 = s2 = 0.0
+    if reported:
+        s0, s1, s2 = sensors.laser_sigma(z0, ab, rel), sensors.laser_sigma(z1, ab, rel), sensors.laser_sigma(z2, ab, rel)
+    if sensors.laser_dropped(key, ki, sp[3]):
+        return np.nan, np.nan, np.nan, s0, s1, s2, False
+    return z0, z1, z2, s0, s1, s2, True
+
+
+@numba.njit(inline="always")
+def _estimate(estp, x, p_m2, i, started, zs, ss, valid):  # pragma: no cover - compiled
+    # the estimator (estp: kind 0 none, 1 random-walk Kalman; q, r, p0, weighs the reported sigma) on row i of
+    # x and p_m2: whether the trial has a fix now
+    if estp[0] == 0.0:
+        for a in range(3):
+            x[i, a] = estimators.hold_axis(x[i, a], zs[a], valid)
+        return started or valid
+    first = valid and not started
+    started = started or valid
+    update = started and valid
+    for a in range(3):
+        xa, pa = estimators.random_walk_start(x[i, a], p_m2[i, a], zs[a], first, estp[3])
+        pa = estimators.random_walk_predict(pa, started, estp[1])
+        ra = estimators.random_walk_variance(ss[a], update, estp[2], estp[4] != 0.0)
+        x[i, a], p_m2[i, a] = estimators.random_walk_update(xa, pa, zs[a], ra, update)
+    return started
+
+
+@numba.njit(inline="always")
+def _reactive(ctlp, ax, lat1, lat2, port, ok, e0, e1, e2, rv):  # pragma: no cover - compiled
+    # the reactive law (`proxops.gnc.controllers.reactive`; ctlp: a, b, the Gaussian's scale, as coded, the unit
+    # speed, the inch) from the estimate e: (desired velocity, mode, fire)
+    if not ok:
+        e0 = e1 = e2 = 0.0
+    rv[0], rv[1], rv[2] = (e0 - port[0]) / ctlp[5], (e1 - port[1]) / ctlp[5], (e2 - port[2]) / ctlp[5]
+    dx = rv[ax]
+    w0 = np.abs(dx) + 1.0
+    w1 = ctlp[0] ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
+    if ctlp[3] != 0.0:
+        g = dx * dx / 2.0 * ctlp[2]
+    else:
+        g = dx * dx / ctlp[2]
+    # exp(-g) is exactly 0 from g = 746 on (below half the smallest subnormal): skip the C
+    # library's slow underflow path, which most steps far from the port would take
+    w2 = ctlp[1] * (np.exp(-g) if not g >= 746.0 else 0.0)
+    f1, f2 = -rv[lat1], -rv[lat2]
+    w3, w4 = f1 * f1 + np.abs(f1), f2 * f2 + np.abs(f2)
+    total = (((w0 + w1) + w2) + w3) + w4
+    rv[3 + ax] = (w0 * -np.sign(dx) + w1 * np.sign(dx)) / total
+    rv[3 + lat1] = w3 * np.sign(f1) / total
+    rv[3 + lat2] = w4 * np.sign(f2) / total
+    # the dominant behaviour (numpy's argmax: the first maximum, a NaN first)
+    best, md = w0, 0
+    if best == best:
+        for j, wj in enumerate((w1, w2, w3, w4)):
+            if wj != wj:
+                md = j + 1
+                break
+            if wj > best:
+                best, md = wj, j + 1
+    return rv[3] * ctlp[4], rv[4] * ctlp[4], rv[5] * ctlp[4], (md if ok else 0), ok
+
+
+@numba.njit(inline="always")
+def _deliberative(ctlp, trig, holds, n_radps, port, e0, e1, e2, t0, t1, t2):  # pragma: no cover - compiled
+    # the deliberative planner (`proxops.gnc.controllers.deliberative`; ctlp: the final-approach and closing
+    # distances, the modes' burn times, plans from the exact fix t, the approach speed) from the estimate e:
+    # (desired velocity, mode, hold)
+    dist0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
+    md = 2 if dist0 <= ctlp[0] else (1 if dist0 <= ctlp[1] else 0)
+    if ctlp[5] != 0.0:  # plan from the exact fix, over the mode's fixed horizon
+        d0, d1, d2 = aimed(n_radps, trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3], t0, t1, t2, port)
+    else:
+        c0, c1, c2 = e0 - port[0], e1 - port[1], e2 - port[2]
+        horizon = max(ctlp[2 + md], np.sqrt((c0 * c0 + c1 * c1) + c2 * c2) / ctlp[6])
+        d0, d1, d2 = targeting(n_radps, horizon, e0, e1, e2, port)
+        speed = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+        f = min(1.0, ctlp[6] / max(speed, 1e-300))
+        d0, d1, d2 = d0 * f, d1 * f, d2 * f
+    return d0, d1, d2, md, holds[md]
+
+
+@numba.njit(inline="always")
+def _actuate(tp, key, ki, fire, d0, d1, d2, v, nv, i):  # pragma: no cover - compiled
+    # the thrusters of settings row tp (kind: 1 paper, 0 physical; minimum, rel error, abs error, saturation)
+    # on row i of v: the delivered change
+    m, rel_e, abs_e, vcap = tp[1], tp[2], tp[3], tp[4]
+    if tp[0] != 0.0:  # paper: the desired velocity against the true one
+        if not fire:
+            return 0.0, 0.0, 0.0
+        scale = thrusters.paper_scale(d0, d1, d2, vcap)
+        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
+        v[i, 0] = thrusters.paper_axis(v0, d0 * scale, key, ki, 0, m, rel_e, abs_e)
+        v[i, 1] = thrusters.paper_axis(v1, d1 * scale, key, ki, 1, m, rel_e, abs_e)
+        v[i, 2] = thrusters.paper_axis(v2, d2 * scale, key, ki, 2, m, rel_e, abs_e)
+        return v[i, 0] - v0, v[i, 1] - v1, v[i, 2] - v2
+    # physical: the change from the velocity navigation knows
+    c0, c1, c2 = (d0 - nv[i, 0], d1 - nv[i, 1], d2 - nv[i, 2]) if fire else (0.0, 0.0, 0.0)
+    dv0 = thrusters.physical_axis(c0, key, ki, 0, m, rel_e, abs_e, vcap)
+    dv1 = thrusters.physical_axis(c1, key, ki, 1, m, rel_e, abs_e, vcap)
+    dv2 = thrusters.physical_axis(c2, key, ki, 2, m, rel_e, abs_e, vcap)
+    v[i, 0], v[i, 1], v[i, 2] = v[i, 0] + dv0, v[i, 1] + dv1, v[i, 2] + dv2
+    return dv0, dv1, dv2
+
+
+@numba.njit(inline="always")
+def _report(ip, key, ki, dv0, dv1, dv2, scale, bias, i):  # pragma: no cover - compiled
+    # the IMU of settings row ip (kind: 1 MEMS, 0 perfect; thrust acceleration, random walk): the reported change
+    if ip[0] == 0.0:
+        return dv0, dv1, dv2
+    if not (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2) > 0.0:
+        return 0.0, 0.0, 0.0
+    tau = imu.burn_time(dv0, dv1, dv2, ip[1])
+    return (imu.mems_axis(dv0, tau, scale[i, 0], bias[i, 0], key, ki, 0, ip[2]),
+            imu.mems_axis(dv1, tau, scale[i, 1], bias[i, 1], key, ki, 1, ip[2]),
+            imu.mems_axis(dv2, tau, scale[i, 2], bias[i, 2], key, ki, 2, ip[2]))
+
+
+@numba.njit(inline="always")
+def _record(b, ki, r, v, x, nv, i, md, due, dv, z, valid):  # pragma: no cover - compiled
+    # a recorded trial's telemetry row b of step ki (`proxops.sim.Telemetry`'s fields)
+    b[0] = ki
+    for a in range(3):
+        b[1 + a], b[4 + a], b[7 + a], b[10 + a] = r[i, a], v[i, a], x[i, a], nv[i, a]
+    b[16] = md
+    if due:
+        b[13], b[14], b[15] = dv[0], dv[1], dv[2]
+        b[17], b[18], b[19] = z[0], z[1], z[2]
+        b[20] = 0.0 if valid else 1.0
+    else:
+        b[13] = b[14] = b[15] = 0.0
+        b[17] = b[18] = b[19] = np.nan
+        b[20] = 0.0
+
+
+@numba.njit(inline="always")
+def _quiet_coast(lim, i, ki, nd, r, v, x, prior, nv, started, blind, p, q, bnd):  # pragma: no cover - compiled
+    # a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between them
+    # (the same arithmetic as a step's, so the same bits as the step loop): the step it reaches
+    span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
+    if span < 2:
+        return ki
+    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
+    if not quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, lim.port, bnd, span, lim.event_m, lim.keepout):
+        return ki
+    own = lim.frozen or started[i]
+    mean = x if own else prior
+    navigate = not lim.frozen or blind[i]
+    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+        span - 1, r0, r1, r2, v0, v1, v2, mean[i, 0], mean[i, 1], mean[i, 2], nv[i, 0], nv[i, 1], nv[i, 2], p, q,
+        lim.frozen, navigate)
+    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+    if navigate:
+        mean[i, 0], mean[i, 1], mean[i, 2] = x0, x1, x2
+        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+    return ki + span - 1
+
+
+@numba.njit(inline="always")
+def _propagate(frozen, i, r, v, x, prior, nv, started, blind, p, q):  # pragma: no cover - compiled
+    # one step of row i's truth, and of navigation's mean (physical) or the blind trials' position (paper)
+    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = cw.propagate(
+        p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+    if not frozen or blind[i]:
+        mean = x if frozen or started[i] else prior
+        mean[i, 0], mean[i, 1], mean[i, 2], nv[i, 0], nv[i, 1], nv[i, 2] = cw.propagate(
+            q, frozen, mean[i, 0], mean[i, 1], mean[i, 2], nv[i, 0], nv[i, 1], nv[i, 2])
+
+
+# whole trials of the built-in models: every part of a step in the step's order, each the per-trial function
+# the batched step calls (settings rows of `_fused.run`'s tables); a trial's steps depend only on its own values
 @numba.njit(cache=True, nogil=True)
 def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
           n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
-          ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd):  # pragma: no cover - compiled
-    cone_cos, cone_range, near_m, capture_l1 = decide[0], decide[1], decide[2], decide[3]
-    capture_radius, contact_max, keepout = decide[4], decide[5], decide[6]
-    frozen, every_step, paper_capture = flags[0], flags[1], flags[2]
-    reach = max(near_m, cone_range)
-    reach2 = reach * reach
-    capture2 = capture_radius * capture_radius * (1.0 + 1e-6)
-    keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
-    event_m = max(reach, capture_radius, capture_l1)  # nothing but the closest approach is decided farther out
+          ctlp, holds, values, flags, slot, buf, rows, bnd):  # pragma: no cover - compiled
+    lim = decisions.limits(values, flags, port, axis)
     rv = np.empty(6)
     trig = np.empty((3, 4))  # the deliberative modes' fixed horizons: n t and its sines, once for all trials
     for md in range(3):
@@ -321,171 +404,32 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         fresh = True  # the coast under way has not been tried for quiet
+        dv0 = dv1 = dv2 = 0.0  # (a recorded row of a step that is not due reads none of these)
+        z0 = z1 = z2 = np.nan
+        valid = True
         while True:
             due = ki == nd
             if due:  # ---- the controller is due: sense, estimate, command, actuate, report
-                # sensor
-                valid = True
-                if sens[0] == 0.0:
-                    z0, z1, z2 = r[i, 0], r[i, 1], r[i, 2]
-                    s0 = s1 = s2 = 0.0
-                else:
-                    ab, rel, ab2 = sens[1], sens[2], sens[3]
-                    z0 = (r[i, 0] + ab * sym(k_sensor[i], ki, 0)) * (1.0 + rel * sym(k_sensor[i], ki, 3))
-                    z1 = (r[i, 1] + ab * sym(k_sensor[i], ki, 1)) * (1.0 + rel * sym(k_sensor[i], ki, 4))
-                    z2 = (r[i, 2] + ab * sym(k_sensor[i], ki, 2)) * (1.0 + rel * sym(k_sensor[i], ki, 5))
-                    if estp[4] != 0.0:  # the reported sigma: only a filter weighing it reads it
-                        t0, t1, t2 = z0 * rel, z1 * rel, z2 * rel
-                        s0, s1, s2 = (np.sqrt(ab2 + t0 * t0 / 3.0), np.sqrt(ab2 + t1 * t1 / 3.0),
-                                      np.sqrt(ab2 + t2 * t2 / 3.0))
-                    else:
-                        s0 = s1 = s2 = 0.0
-                    if sens[4] > 0.0 and 0.5 * (sym(k_sensor[i], ki, 6) + 1.0) < sens[4]:
-                        valid = False
-                        z0 = z1 = z2 = np.nan
-                # estimator
-                if estp[0] == 0.0:
-                    if valid:
-                        x[i, 0], x[i, 1], x[i, 2] = z0, z1, z2
-                        started[i] = True
-                else:
-                    first = valid and not started[i]
-                    started[i] = started[i] or valid
-                    zs = (z0, z1, z2)
-                    ss = (s0, s1, s2)
-                    for a in range(3):
-                        xa, pa = x[i, a], p_m2[i, a]
-                        if first:
-                            xa, pa = zs[a], estp[3]
-                        if started[i]:
-                            pa = pa + estp[1]
-                        upd = started[i] and valid
-                        if estp[4] != 0.0:
-                            sa = ss[a] if upd else 0.0
-                            ra = sa * sa
-                        else:
-                            ra = estp[2]
-                        ka = pa / (pa + ra)
-                        if upd:
-                            xa = xa + ka * (zs[a] - xa)
-                            pa = (1.0 - ka) * pa
-                        x[i, a], p_m2[i, a] = xa, pa
+                z0, z1, z2, s0, s1, s2, valid = _measure(sens[i if sens.shape[0] > 1 else 0], estp[4] != 0.0,
+                                                         k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
+                started[i] = _estimate(estp, x, p_m2, i, started[i], (z0, z1, z2), (s0, s1, s2), valid)
                 blind[i] = started[i] and not valid
                 ok = started[i]
                 e0, e1, e2 = x[i, 0], x[i, 1], x[i, 2]
-                # controller
                 fire, hold, md = False, 1, 0
-                d0 = d1 = d2v = 0.0
-                if kind == 1:  # reactive
-                    if not ok:
-                        e0 = e1 = e2 = 0.0
-                    rv[0], rv[1], rv[2] = (e0 - port[0]) / ctlp[5], (e1 - port[1]) / ctlp[5], (e2 - port[2]) / ctlp[5]
-                    dx = rv[ax]
-                    w0 = np.abs(dx) + 1.0
-                    w1 = ctlp[0] ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
-                    if ctlp[3] != 0.0:
-                        g = dx * dx / 2.0 * ctlp[2]
-                    else:
-                        g = dx * dx / ctlp[2]
-                    # exp(-g) is exactly 0 from g = 746 on (below half the smallest subnormal): skip the C
-                    # library's slow underflow path, which most steps far from the port would take
-                    w2 = ctlp[1] * (np.exp(-g) if not g >= 746.0 else 0.0)
-                    f1, f2 = -rv[lat1], -rv[lat2]
-                    w3, w4 = f1 * f1 + np.abs(f1), f2 * f2 + np.abs(f2)
-                    total = (((w0 + w1) + w2) + w3) + w4
-                    rv[3 + ax] = (w0 * -np.sign(dx) + w1 * np.sign(dx)) / total
-                    rv[3 + lat1] = w3 * np.sign(f1) / total
-                    rv[3 + lat2] = w4 * np.sign(f2) / total
-                    d0, d1, d2v = rv[3] * ctlp[4], rv[4] * ctlp[4], rv[5] * ctlp[4]
-                    # the dominant behaviour (numpy's argmax: the first maximum, a NaN first)
-                    best, md = w0, 0
-                    if best == best:
-                        for j, wj in enumerate((w1, w2, w3, w4)):
-                            if wj != wj:
-                                md = j + 1
-                                break
-                            if wj > best:
-                                best, md = wj, j + 1
-                    if ok:
-                        fire = True
-                    else:
-                        md = 0
-                elif ok:  # deliberative
-                    dist0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
-                    md = 2 if dist0 <= ctlp[0] else (1 if dist0 <= ctlp[1] else 0)
-                    burn_t = ctlp[2 + md]
-                    if ctlp[5] != 0.0:  # plan from the exact fix, over the mode's fixed horizon
-                        d0, d1, d2v = aimed(n_radps, trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3], r[i, 0],
-                                            r[i, 1], r[i, 2], port)
-                    else:
-                        c0, c1, c2 = e0 - port[0], e1 - port[1], e2 - port[2]
-                        horizon = max(burn_t, np.sqrt((c0 * c0 + c1 * c1) + c2 * c2) / ctlp[6])
-                        d0, d1, d2v = targeting(n_radps, horizon, e0, e1, e2, port)
-                        speed = np.sqrt((d0 * d0 + d1 * d1) + d2v * d2v)
-                        f = min(1.0, ctlp[6] / max(speed, 1e-300))
-                        d0, d1, d2v = d0 * f, d1 * f, d2v * f
-                    fire, hold = True, holds[md]
-                # thrusters
-                m, rel_e, abs_e, vcap = thp[1], thp[2], thp[3], thp[4]
-                dv0 = dv1 = dv2 = 0.0
-                if thp[0] != 0.0:  # paper: the desired velocity against the true one
-                    if fire:
-                        norm = (np.abs(d0) + np.abs(d1)) + np.abs(d2v)
-                        scale = vcap / norm if norm > vcap else 1.0
-                        des = (d0, d1, d2v)
-                        for a in range(3):
-                            da = des[a] * scale
-                            gain = 1.0 + rel_e * sym(k_thruster[i], ki, a)
-                            va = v[i, a]
-                            change = da - va
-                            if np.abs(da) < m:
-                                nva = abs_e * sym(k_thruster[i], ki, 3 + a)
-                            elif np.abs(change) < m:
-                                if np.abs(change) >= 0.5 * m:
-                                    nva = va + (np.sign(change) * m) * gain
-                                else:
-                                    nva = va
-                            else:
-                                nva = da * gain
-                            dva = nva - va
-                            v[i, a] = nva
-                            if a == 0:
-                                dv0 = dva
-                            elif a == 1:
-                                dv1 = dva
-                            else:
-                                dv2 = dva
-                else:  # physical: the change from the velocity navigation knows
-                    cmd = (d0 - nv[i, 0], d1 - nv[i, 1], d2v - nv[i, 2])
-                    for a in range(3):
-                        ca = cmd[a] if fire else 0.0
-                        if np.abs(ca) >= m:
-                            dd = min(max(ca, -vcap), vcap)
-                            dva = dd * (1.0 + rel_e * sym(k_thruster[i], ki, a)) + abs_e * sym(k_thruster[i], ki, 3 + a)
-                        else:
-                            dva = 0.0
-                        v[i, a] = v[i, a] + dva
-                        if a == 0:
-                            dv0 = dva
-                        elif a == 1:
-                            dv1 = dva
-                        else:
-                            dv2 = dva
-                # the IMU's report to navigation
-                l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
-                if imup[0] != 0.0:
-                    if l1dv > 0.0:
-                        tau = max(max(np.abs(dv0), np.abs(dv1)), np.abs(dv2)) / imup[1]
-                        amp = imup[2] * np.sqrt(tau)
-                        q0 = (dv0 * (1.0 + imu_scale[i, 0]) + imu_bias[i, 0] * tau) + amp * sym(k_imu[i], ki, 0)
-                        q1 = (dv1 * (1.0 + imu_scale[i, 1]) + imu_bias[i, 1] * tau) + amp * sym(k_imu[i], ki, 1)
-                        q2 = (dv2 * (1.0 + imu_scale[i, 2]) + imu_bias[i, 2] * tau) + amp * sym(k_imu[i], ki, 2)
-                    else:
-                        q0 = q1 = q2 = 0.0
-                else:
-                    q0, q1, q2 = dv0, dv1, dv2
+                d0 = d1 = d2 = 0.0
+                if kind == 1:
+                    d0, d1, d2, md, fire = _reactive(ctlp, ax, lat1, lat2, port, ok, e0, e1, e2, rv)
+                elif ok:
+                    d0, d1, d2, md, hold = _deliberative(ctlp, trig, holds, n_radps, port, e0, e1, e2, r[i, 0], r[i, 1],
+                                                         r[i, 2])
+                    fire = True
+                dv0, dv1, dv2 = _actuate(thp[i if thp.shape[0] > 1 else 0], k_thruster[i], ki, fire, d0, d1, d2, v, nv, i)
+                q0, q1, q2 = _report(imup[i if imup.shape[0] > 1 else 0], k_imu[i], ki, dv0, dv1, dv2, imu_scale,
+                                     imu_bias, i)
                 nv[i, 0], nv[i, 1], nv[i, 2] = nv[i, 0] + q0, nv[i, 1] + q1, nv[i, 2] + q2
                 # counters
+                l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
                 fuel1[i] = fuel1[i] + l1dv
                 fuel2[i] = fuel2[i] + np.sqrt((dv0 * dv0 + dv1 * dv1) + dv2 * dv2)
                 if l1dv > 0.0:
@@ -495,117 +439,20 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                 mode[i] = md
                 nd = ki + max(hold, 1)
                 fresh = True
-            if slot[i] >= 0:  # a recorded trial: this step's telemetry row (`proxops.sim.Telemetry`)
-                j, row = slot[i], rows[slot[i]]
-                b = buf[j, row]
-                b[0] = ki
-                for a in range(3):
-                    b[1 + a], b[4 + a], b[7 + a], b[10 + a] = r[i, a], v[i, a], x[i, a], nv[i, a]
-                b[16] = mode[i]
-                if due:
-                    b[13], b[14], b[15] = dv0, dv1, dv2
-                    b[17], b[18], b[19] = z0, z1, z2
-                    b[20] = 0.0 if valid else 1.0
-                else:
-                    b[13] = b[14] = b[15] = 0.0
-                    b[17] = b[18] = b[19] = np.nan
-                    b[20] = 0.0
-                rows[j] = row + 1
-            # ---- a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between
-            # them (the same arithmetic as a step's, so the same bits as the step loop). `bnd` None: never (a
-            # compiled version of its own, without this code, so a reactive trial's loop stays as it was)
-            if bnd is not None:
-                if fresh and not due:  # a coast is tried once, at its first step
-                    fresh = False
-                    span = 0 if slot[i] >= 0 else min(min(nd, max_steps) - ki, bnd.shape[0] - 1)
-                    if span >= 2:
-                        r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-                        n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-                        n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-                        n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-                        if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):
-                            own = frozen or started[i]
-                            if own:
-                                x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-                            else:
-                                x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-                            navigate = not frozen or blind[i]
-                            r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                                span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
-                                navigate)
-                            r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-                            if navigate:
-                                if own:
-                                    x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
-                                else:
-                                    prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-                                nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-                            ki += span - 1
-            # ---- propagate the truth and navigation
-            r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-            n0 = (r0 * p[0, 0] + r1 * p[1, 0] + r2 * p[2, 0]) + (v0 * p[3, 0] + v1 * p[4, 0] + v2 * p[5, 0])
-            n1 = (r0 * p[0, 1] + r1 * p[1, 1] + r2 * p[2, 1]) + (v0 * p[3, 1] + v1 * p[4, 1] + v2 * p[5, 1])
-            n2 = (r0 * p[0, 2] + r1 * p[1, 2] + r2 * p[2, 2]) + (v0 * p[3, 2] + v1 * p[4, 2] + v2 * p[5, 2])
-            if not frozen:
-                u0 = (r0 * p[0, 3] + r1 * p[1, 3] + r2 * p[2, 3]) + (v0 * p[3, 3] + v1 * p[4, 3] + v2 * p[5, 3])
-                u1 = (r0 * p[0, 4] + r1 * p[1, 4] + r2 * p[2, 4]) + (v0 * p[3, 4] + v1 * p[4, 4] + v2 * p[5, 4])
-                u2 = (r0 * p[0, 5] + r1 * p[1, 5] + r2 * p[2, 5]) + (v0 * p[3, 5] + v1 * p[4, 5] + v2 * p[5, 5])
-                v0, v1, v2 = u0, u1, u2
-            r0, r1, r2 = n0, n1, n2
-            r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-            if not frozen or blind[i]:
-                if frozen or started[i]:
-                    x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-                else:
-                    x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-                w0, w1, w2 = nv[i, 0], nv[i, 1], nv[i, 2]
-                m0 = (x0 * q[0, 0] + x1 * q[1, 0] + x2 * q[2, 0]) + (w0 * q[3, 0] + w1 * q[4, 0] + w2 * q[5, 0])
-                m1 = (x0 * q[0, 1] + x1 * q[1, 1] + x2 * q[2, 1]) + (w0 * q[3, 1] + w1 * q[4, 1] + w2 * q[5, 1])
-                m2 = (x0 * q[0, 2] + x1 * q[1, 2] + x2 * q[2, 2]) + (w0 * q[3, 2] + w1 * q[4, 2] + w2 * q[5, 2])
-                if not frozen:
-                    e0 = (x0 * q[0, 3] + x1 * q[1, 3] + x2 * q[2, 3]) + (w0 * q[3, 3] + w1 * q[4, 3] + w2 * q[5, 3])
-                    e1 = (x0 * q[0, 4] + x1 * q[1, 4] + x2 * q[2, 4]) + (w0 * q[3, 4] + w1 * q[4, 4] + w2 * q[5, 4])
-                    e2 = (x0 * q[0, 5] + x1 * q[1, 5] + x2 * q[2, 5]) + (w0 * q[3, 5] + w1 * q[4, 5] + w2 * q[5, 5])
-                    nv[i, 0], nv[i, 1], nv[i, 2] = e0, e1, e2
-                if frozen or started[i]:
-                    x[i, 0], x[i, 1], x[i, 2] = m0, m1, m2
-                else:
-                    prior[i, 0], prior[i, 1], prior[i, 2] = m0, m1, m2
+            if slot[i] >= 0:  # a recorded trial: this step's telemetry row
+                j = slot[i]
+                _record(buf[j, rows[j]], ki, r, v, x, nv, i, mode[i], due, (dv0, dv1, dv2), (z0, z1, z2), valid)
+                rows[j] += 1
+            # `bnd` None: never a quiet coast (a compiled version of its own, without this code, so a reactive
+            # trial's loop stays as it was); a coast is tried once, at its first step
+            elif bnd is not None and fresh and not due:
+                fresh = False
+                ki = _quiet_coast(lim, i, ki, nd, r, v, x, prior, nv, started, blind, p, q, bnd)
+            _propagate(lim.frozen, i, r, v, x, prior, nv, started, blind, p, q)
             ki += 1
-            # ---- divergence, diagnostics, capture and collision, the time limit (as proxops.sim.coast)
-            if not np.isfinite(((r0 + r1) + (r2 + v0)) + (v1 + v2)) and not (
-                    np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0)
-                    and np.isfinite(v1) and np.isfinite(v2)):
-                out = 4
-                break
-            a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
-            dd2 = (a0 * a0 + a1 * a1) + a2 * a2
-            if dd2 < cl * cl:
-                cl, cls = np.sqrt(dd2), ki
-            if dd2 <= reach2:
-                dd = np.sqrt(dd2)
-                if dd <= near_m:
-                    sp = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
-                    if sp > vm:
-                        vm = sp
-                along = (a0 * axis[0] + a1 * axis[1]) + a2 * axis[2]
-                if dd <= cone_range and along < dd * cone_cos:
-                    nc += 1
-            if every_step or nd == ki:
-                if paper_capture:
-                    if (np.abs(a0) + np.abs(a1)) + np.abs(a2) < capture_l1:
-                        out = 1
-                else:
-                    near = dd2 <= capture2 and np.sqrt(dd2) <= capture_radius
-                    rr = (r0 * r0 + r1 * r1) + r2 * r2
-                    hit_keepout = rr < keepout2 and np.sqrt(rr) < keepout
-                    if near or hit_keepout:
-                        if near and not np.sqrt((v0 * v0 + v1 * v1) + v2 * v2) > contact_max:
-                            out, why = 1, 0
-                        else:
-                            out, why = 2, (1 if hit_keepout else 2)
-            if out == 0 and ki >= max_steps:
-                out = 3
+            # ---- divergence, diagnostics, capture and collision, the time limit
+            out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r[i, 0], r[i, 1], r[i, 2],
+                                                             v[i, 0], v[i, 1], v[i, 2], cl, cls, vm, nc)
             if out != 0:
                 break
         k[i], next_due[i], outcome[i], collision[i] = ki, nd, out, why
@@ -616,8 +463,8 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
 def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                    blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest,
                    closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis,
-                   n_radps, sens, estp, thp, imup, ctlp, holds, decide, flags, max_steps, slot, buf,
-                   rows, bnd):  # pragma: no cover - compiled
+                   n_radps, sens, estp, thp, imup, ctlp, holds, values, flags, slot, buf, rows,
+                   bnd):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
@@ -625,4 +472,4 @@ def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started
         fused(idx[m * c // parts: m * (c + 1) // parts], kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind,
               p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
               n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp,
-              imup, ctlp, holds, decide, flags, max_steps, slot, buf, rows, bnd)
+              imup, ctlp, holds, values, flags, slot, buf, rows, bnd)

@@ -9,6 +9,7 @@ trial bit-identical results whatever batch it is in (batched equals single-trial
 import numpy as np
 
 from proxops._jit import compiled, select
+from proxops.models import cw
 
 
 def l1(a: np.ndarray) -> np.ndarray:
@@ -28,26 +29,23 @@ def rowmap(a: np.ndarray, m: np.ndarray) -> np.ndarray:
     return a[:, 0:1] * m[0] + a[:, 1:2] * m[1] + a[:, 2:3] * m[2]
 
 
-def _cw6_numpy(r: np.ndarray, v: np.ndarray, phi_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rows of ``[r v] @ phi_t`` for a (6, 6) transposed transition: the plain numpy path."""
-    r_new = rowmap(r, phi_t[:3, :3]) + rowmap(v, phi_t[3:, :3])
-    v_new = rowmap(r, phi_t[:3, 3:]) + rowmap(v, phi_t[3:, 3:])
-    return r_new, v_new
+COLUMNS_FROM = 16
+"""On the plain route, the batch size from which the CW step runs on whole columns (below, trial by trial: a few
+trials' scalar arithmetic costs less than numpy's per-call overhead of the column form)."""
+
+
+def _cw6_plain(r: np.ndarray, v: np.ndarray, phi_t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """`proxops.models.cw.propagate` of the batch: of whole columns at once (no branch, so arrays broadcast), or of
+    each trial's floats for a small batch; the same IEEE arithmetic, so the same bits."""
+    if r.shape[0] < COLUMNS_FROM:
+        out = np.array([cw.propagate(phi_t, False, *row) for row in np.hstack((r, v)).tolist()]).reshape(-1, 6)
+        return out[:, :3], out[:, 3:]
+    n0, n1, n2, u0, u1, u2 = cw.propagate(phi_t, False, r[:, 0], r[:, 1], r[:, 2], v[:, 0], v[:, 1], v[:, 2])
+    return np.column_stack((n0, n1, n2)), np.column_stack((u0, u1, u2))
 
 
 def _make_cw6_numba():
-    import numba
-
-    @numba.njit(cache=True, nogil=True)
-    def kernel(r, v, p, r_new, v_new):  # pragma: no cover - compiled
-        for i in range(r.shape[0]):
-            r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-            for k in range(3):
-                # the same operation order as the numpy path, so both give identical bits
-                r_new[i, k] = (r0 * p[0, k] + r1 * p[1, k] + r2 * p[2, k]) + (v0 * p[3, k] + v1 * p[4, k] + v2 * p[5, k])
-                v_new[i, k] = (r0 * p[0, k + 3] + r1 * p[1, k + 3] + r2 * p[2, k + 3]) + (
-                    v0 * p[3, k + 3] + v1 * p[4, k + 3] + v2 * p[5, k + 3]
-                )
+    kernel = compiled("cw_step")
 
     def cw6(r, v, phi_t):
         r = np.ascontiguousarray(r, dtype=np.float64)
@@ -59,12 +57,12 @@ def _make_cw6_numba():
     return cw6
 
 
-cw6 = select(_cw6_numpy, _make_cw6_numba)
-"""``(r_new, v_new)`` = rows of ``[r v] @ phi_t``: the CW step of a batch, (n, 3) each.
+cw6 = select(_cw6_plain, _make_cw6_numba)
+"""``(r_new, v_new)`` = rows of ``[r v] @ phi_t``: the CW step of a batch, (n, 3) each (`proxops.models.cw`).
 
 numba-compiled (cached) when available: ten small numpy temporaries per step were the
-largest cost of the `physical` profile (BENCHMARKS.md); set PROXOPS_NUMBA=0 for the
-plain numpy path, which the tests compare against bit for bit."""
+largest cost of the `physical` profile (BENCHMARKS.md); the plain route applies the same
+function to whole columns, with the same bits."""
 
 
 def _pow_exp_numpy(base: float, x: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -562,7 +562,7 @@ def compile_cmd(
     the build stale, and the JIT runs until this runs again). The results are the same bits."""
     import time
 
-    from proxops import _aot
+    from proxops import _aot, build
 
     where = _aot.folder()
     if where is None:
@@ -574,8 +574,8 @@ def compile_cmd(
     t0 = time.perf_counter()
     try:
         with err.status("compiling") as status:
-            path = _aot.build(where, status=lambda text: status.update(text))
-    except _aot.BuildError as e:
+            path = build.build(where, status=lambda text: status.update(text))
+    except build.BuildError as e:
         _fail(str(e))
     err.print(f"wrote {path} in {time.perf_counter() - t0:.0f} s")
 

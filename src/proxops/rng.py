@@ -9,8 +9,9 @@ its batch, on chunk sizes, worker counts or order. This is why a batched run
 equals the same trials run one at a time, and why any trial can be re-run alone.
 
 Hand-written (rather than numpy Generators) because a Generator per trial would
-need a Python loop over trials at every step. The draws are numba-compiled when
-numba is present (set PROXOPS_NUMBA=0 for the numpy path); both give the same bits.
+need a Python loop over trials at every step. One definition (`proxops.models.draws`),
+numba-compiled when numba runs, applied to whole arrays where it does not; both give
+the same bits.
 """
 
 from __future__ import annotations
@@ -20,23 +21,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from proxops._jit import compiled, select
+from proxops.models import draws
 
 SUBSYSTEMS = ("sensor", "thruster", "dispersion", "imu")
 """Subsystem names, in the order their keys are drawn from a trial's SeedSequence."""
-
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31, _S11 = (np.uint64(s) for s in (30, 27, 31, 11))
-_TWO_M53 = 2.0**-53
-
-
-def _splitmix64(z: np.ndarray) -> np.ndarray:
-    """SplitMix64 output function of an unsigned 64-bit array (wrapping arithmetic)."""
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    return z ^ (z >> _S31)
-
 
 def trial_keys(seed: int, trial_ids: np.ndarray) -> dict[str, np.ndarray]:
     """Per-subsystem 64-bit keys for each trial.
@@ -121,10 +109,13 @@ def _seed_sequence_words(seed: int, ids: np.ndarray, n_words: int) -> np.ndarray
     return out
 
 
-def _uniform_numpy(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) -> np.ndarray:
-    counter = steps.astype(np.uint64)[:, None] * np.uint64(max_draws) + np.arange(1, k + 1, dtype=np.uint64)[None, :]
-    z = keys[:, None] + counter * _GOLDEN
-    return (_splitmix64(z) >> _S11).astype(np.float64) * _TWO_M53
+def _uniform_plain(keys: np.ndarray, steps: np.ndarray, k: int, max_draws: int) -> np.ndarray:
+    """`proxops.models.draws.unit` of a whole batch at once (the plain route: no branch, so arrays broadcast)."""
+    return draws.unit(keys[:, None], draws.counter(steps[:, None], np.arange(k)[None, :], max_draws))
+
+
+def _symmetric_plain(keys, steps, k, offset, max_draws):
+    return 2.0 * _uniform_plain(keys, steps, k + offset, max_draws)[:, offset:] - 1.0
 
 
 def _make_uniform_numba():
@@ -149,12 +140,8 @@ def _make_symmetric_numba():
     return symmetric
 
 
-def _symmetric_numpy(keys, steps, k, offset, max_draws):
-    return 2.0 * _uniform_numpy(keys, steps, k + offset, max_draws)[:, offset:] - 1.0
-
-
-_uniform = select(_uniform_numpy, _make_uniform_numba, aot=True)
-_symmetric = select(_symmetric_numpy, _make_symmetric_numba, aot=True)
+_uniform = select(_uniform_plain, _make_uniform_numba, aot=True)
+_symmetric = select(_symmetric_plain, _make_symmetric_numba, aot=True)
 
 
 @dataclass(frozen=True)
@@ -170,7 +157,8 @@ class Stream:
     keys: np.ndarray  # (n_trials,) uint64
     max_draws: int = 16
 
-    def _steps(self, step, k: int) -> np.ndarray:
+    def steps(self, step, k: int) -> np.ndarray:
+        """`step` as one non-negative int64 per trial, checked for `k` draws."""
         if k > self.max_draws:
             raise ValueError(f"at most {self.max_draws} draws per step, asked for {k}")
         if isinstance(step, np.ndarray) and step.dtype == np.int64 and step.shape == self.keys.shape:
@@ -181,11 +169,11 @@ class Stream:
         return steps
 
     def uniform(self, step, k: int) -> np.ndarray:
-        return _uniform(self.keys, self._steps(step, k), k, self.max_draws)
+        return _uniform(self.keys, self.steps(step, k), k, self.max_draws)
 
     def symmetric(self, step, k: int, offset: int = 0) -> np.ndarray:
         """Draws from U(-1, 1), shape (n_trials, k); `offset` skips the first draws of the step."""
-        return _symmetric(self.keys, self._steps(step, k + offset), k, offset, self.max_draws)
+        return _symmetric(self.keys, self.steps(step, k + offset), k, offset, self.max_draws)
 
     def normal(self, step, k: int) -> np.ndarray:
         """Standard normal draws, shape (n_trials, k), by the Box-Muller transform of 2k uniforms of the step."""

@@ -58,7 +58,7 @@ class Recorder:
             ))
 
     def columns(self) -> dict[str, np.ndarray]:
-        from proxops.sim import DROPOUT_NAMES
+        from proxops.truth.measurements import DROPOUT_NAMES
 
         if not self._parts:
             return empty_columns()
@@ -98,7 +98,7 @@ def empty_columns() -> dict[str, np.ndarray]:
 
 def run_metadata(cfg, seed: int, results) -> dict:
     """The description a trajectory file carries: configuration, seed and each recorded trial's result."""
-    from proxops.sim import OUTCOME_NAMES
+    from proxops.sim.outcomes import OUTCOME_NAMES
 
     traj = results.trajectory
     kept = set(np.unique(traj["trial_id"]).tolist()) if traj is not None else set()

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops._jit import loop, per_trial
 from proxops.gnc.cw_kalman import CWKalman
 from proxops.units import IN_M
 
@@ -71,42 +72,16 @@ class RandomWalkKalman:
         The first valid measurement becomes the prior (x = z, P = P0) and is then
         processed like every later one; this reading reproduces the paper's
         filtered rows (Tables II-III) better than skipping that first update.
+        A fused batch (several parts) is initialised on its first valid part, predicted once, then
+        updated with every valid part in order (sequential scalar updates, each with its own variance).
         """
-        parts = getattr(meas, "parts", ())
-        if parts:  # a fused batch: one predict, then each part's update with its own variance
-            return self._update_parts(mem, parts)
-        z_m, valid = meas.r_lvlh_m, meas.valid
-        first = (valid & ~mem["started"])[:, None]
-        started = mem["started"] | valid
-        x = np.where(first, z_m, mem["x_m"])
-        p = np.where(first, self.p0_m2, mem["p_m2"])
-        p = np.where(started[:, None], p + self.q_m2, p)  # predict (random walk)
-        upd = (started & valid)[:, None]
-        r = np.where(upd, meas.sigma_m, 0.0) ** 2 if self.use_reported_sigma else self.r_m2
-        k = p / (p + r)
-        x = np.where(upd, x + k * (np.where(upd, z_m, 0.0) - x), x)
-        p = np.where(upd, (1.0 - k) * p, p)
-        return {**mem, "x_m": x, "p_m2": p, "started": started}
-
-    def _update_parts(self, mem: dict, parts) -> dict:
-        """One filter call fusing several measurement parts: initialise on the first valid one,
-        predict once, then update with every valid part in order (sequential scalar updates)."""
-        started, x, p = mem["started"], mem["x_m"], mem["p_m2"]
-        valid_any = np.zeros_like(started)
-        for part in parts:  # the prior: the first valid part of a trial that had no fix
-            first = (part.valid & ~started & ~valid_any)[:, None]
-            x = np.where(first, part.r_lvlh_m, x)
-            p = np.where(first, self.p0_m2, p)
-            valid_any = valid_any | part.valid
-        started = started | valid_any
-        p = np.where(started[:, None], p + self.q_m2, p)
-        for part in parts:
-            upd = (started & part.valid)[:, None]
-            r = np.where(upd, part.sigma_m, 0.0) ** 2 if self.use_reported_sigma else self.r_m2
-            k = p / (p + r)
-            x = np.where(upd, x + k * (np.where(upd, part.r_lvlh_m, 0.0) - x), x)
-            p = np.where(upd, (1.0 - k) * p, p)
-        return {**mem, "x_m": x, "p_m2": p, "started": started}
+        parts = getattr(meas, "parts", ()) or (meas,)
+        x, n = mem["x_m"], mem["x_m"].shape[0]
+        x_new, p_new, started = np.empty_like(x), np.empty_like(x), np.empty(n, np.bool_)
+        _random_walk(x, mem["p_m2"], mem["started"], np.stack([b.r_lvlh_m for b in parts]),
+                     np.stack([b.sigma_m for b in parts]), np.stack([b.valid for b in parts]),
+                     *per_trial(n, self.q_m2, self.r_m2, self.p0_m2), bool(self.use_reported_sigma), x_new, p_new, started)
+        return {**mem, "x_m": x_new, "p_m2": p_new, "started": started}
 
 
 @dataclass(frozen=True)
@@ -126,11 +101,14 @@ class PassThrough:
 
     def update(self, mem: dict, meas) -> dict:
         """The latest valid measurement per trial, the previous estimate where it dropped out."""
-        valid = meas.valid
-        if valid.all():  # the common case: every trial measured
-            return {**mem, "x_m": meas.r_lvlh_m, "started": valid}
-        x = np.where(valid[:, None], meas.r_lvlh_m, mem["x_m"])
-        return {**mem, "x_m": x, "started": mem["started"] | valid}
+        x = mem["x_m"]
+        x_new, started = np.empty_like(x), np.empty(x.shape[0], np.bool_)
+        _hold(x, mem["started"], meas.r_lvlh_m, meas.valid, x_new, started)
+        return {**mem, "x_m": x_new, "started": started}
+
+
+_random_walk = loop("random_walk")
+_hold = loop("hold")
 
 
 @dataclass(frozen=True)

@@ -12,11 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from proxops._jit import select
-from proxops._rows import l1
+from proxops._jit import loop, per_trial
 from proxops.rng import Stream
 
-_SQRT3 = float(np.sqrt(3.0))
 _CONSTANTS_STEP = 2**40
 """The stream step whose draws fix each trial's constant IMU errors (no trial runs this many steps)."""
 
@@ -83,44 +81,12 @@ class MemsIMU:
         return {"imu_scale": self.scale_error * z[:, :3], "imu_bias_mps2": self.bias_mps2 * z[:, 3:]}
 
     def report(self, dv_lvlh_mps: np.ndarray, memory: dict, stream: Stream, step) -> np.ndarray:
-        """The reported delta-v (n_trials, 3) of the delivered `dv_lvlh_mps` (n_trials, 3)."""
-        return _report(self, dv_lvlh_mps, memory["imu_scale"], memory["imu_bias_mps2"], stream.symmetric(step, 3))
-
-    def report_numpy(self, dv_lvlh_mps, scale, bias_mps2, u) -> np.ndarray:
-        """The plain numpy path of `report`, given three U(-1, 1) draws per trial."""
-        b = np.abs(dv_lvlh_mps)
-        tau = (np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2]) / np.reshape(self.thrust_accel_mps2, -1))[:, None]
-        noise = (_SQRT3 * self.vrw_mps_per_sqrt_s) * np.sqrt(tau) * u
-        rep = dv_lvlh_mps * (1.0 + scale) + bias_mps2 * tau + noise
-        return np.where((l1(dv_lvlh_mps) > 0.0)[:, None], rep, 0.0)
-
-
-def _make_report_numba():
-    import numba
-
-    @numba.njit(cache=True, nogil=True)
-    def kernel(dv, scale, bias, u, accel, c, out):  # pragma: no cover - compiled
-        # the numpy path's arithmetic in the same order, so both give identical bits
-        for i in range(dv.shape[0]):
-            b0, b1, b2 = abs(dv[i, 0]), abs(dv[i, 1]), abs(dv[i, 2])
-            if (b0 + b1) + b2 > 0.0:
-                tau = max(max(b0, b1), b2) / accel
-                amp = c * np.sqrt(tau)
-                for a in range(3):
-                    out[i, a] = (dv[i, a] * (1.0 + scale[i, a]) + bias[i, a] * tau) + amp * u[i, a]
-            else:
-                for a in range(3):
-                    out[i, a] = 0.0
-
-    def report(imu, dv, scale, bias, u):
-        if np.ndim(imu.thrust_accel_mps2) or np.ndim(imu.vrw_mps_per_sqrt_s):  # per-trial settings: the numpy path
-            return imu.report_numpy(dv, scale, bias, u)
-        out = np.empty_like(dv)
-        kernel(np.ascontiguousarray(dv), np.ascontiguousarray(scale), np.ascontiguousarray(bias), u,
-               imu.thrust_accel_mps2, _SQRT3 * imu.vrw_mps_per_sqrt_s, out)
+        """The reported delta-v (n_trials, 3) of the delivered `dv_lvlh_mps` (n_trials, 3) (`proxops.models.imu`)."""
+        out = np.empty_like(dv_lvlh_mps)
+        accel, vrw = per_trial(dv_lvlh_mps.shape[0], self.thrust_accel_mps2, self.vrw_mps_per_sqrt_s)
+        _report(dv_lvlh_mps, memory["imu_scale"], memory["imu_bias_mps2"], stream.keys, stream.steps(step, 3), accel, vrw,
+                out)
         return out
 
-    return report
 
-
-_report = select(MemsIMU.report_numpy, _make_report_numba)
+_report = loop("mems_report")

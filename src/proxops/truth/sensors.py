@@ -10,103 +10,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import IntEnum
-from typing import Protocol
 
 import numpy as np
 
-from proxops.rng import Stream
+from proxops._jit import loop, per_trial
+from proxops.truth.measurements import Dropout as Dropout  # re-exported: where sensors' users look for it
+from proxops.truth.measurements import MeasurementBatch as MeasurementBatch
+from proxops.truth.measurements import Sensor as Sensor
+from proxops.truth.measurements import _batch
 from proxops.units import IN_M
 
 _SQRT3 = float(np.sqrt(3.0))
-
-
-class Dropout(IntEnum):
-    """Why a measurement is missing (0 = valid)."""
-
-    NONE = 0
-    """A valid measurement."""
-    RANDOM = 1
-    """Dropped at random (the laser's `dropout_prob`)."""
-    NO_MARKERS = 2
-    """Camera: no marker found in the image."""
-    WRONG_COUNT = 3
-    """Camera: not the five markers, or an ambiguous pattern."""
-    OUT_OF_VIEW = 4
-    """Camera: a marker is outside the image."""
-    TOO_CLOSE = 5
-    """Camera: the pattern no longer fits the image (the last ~17 cm), or the camera is behind the marker plane."""
-    TOO_FAR = 6
-    """Camera: beyond its maximum range."""
-    SUN_GLARE = 7
-    """The camera's lights-off frame is saturated (sunlight in or near the field): nothing can be differenced."""
-
-
-@dataclass(frozen=True)
-class MeasurementBatch:
-    """A batch of position measurements in LVLH.
-
-    Attributes
-    ----------
-    r_lvlh_m : (n_trials, 3) float
-        Measured position relative to the CW origin, target LVLH frame, m (NaN where invalid).
-    valid : (n_trials,) bool
-        Whether each trial got a measurement.
-    sigma_m : (n_trials, 3) float
-        The sensor's stated 1-sigma noise per axis, m, computed from the measurement itself
-        (never from the truth): estimators may weigh by it.
-    reason : (n_trials,) int8
-        `Dropout` code, 0 where valid.
-    sigma_rel : (n_trials, 3) or None
-        Where the noise has a part proportional to the position: its relative 1-sigma per
-        axis, so that ``sigma_m^2 = sigma_abs^2 + (sigma_rel * r_lvlh_m)^2``. Evaluated at
-        the measured position, that part grows with the measurement's own error and a
-        filter weighing by it leans toward small readings; an estimator may evaluate it at
-        its own predicted position instead (`proxops.gnc.cw_kalman`). None: no such part.
-    parts : tuple of MeasurementBatch
-        A fused batch (several sensors measuring at once, `FusedSensor`): one batch per
-        sensor, in the sensor's order. The batch's own fields are then, per trial, those of
-        the valid part with the smallest stated variance (``sum(sigma_m^2)``; the first on a
-        tie): valid where any part is, with the first part's reason where none is. Empty
-        for a single sensor.
-    """
-
-    r_lvlh_m: np.ndarray
-    valid: np.ndarray
-    sigma_m: np.ndarray
-    reason: np.ndarray
-    sigma_rel: np.ndarray | None = None
-    parts: tuple = ()
-
-
-class Sensor(Protocol):
-    """A position sensor: ``measure(r_lvlh_m, v_lvlh_mps, stream, step) -> MeasurementBatch``."""
-
-    name: str
-    """The sensor's name (as registered)."""
-
-    def measure(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, stream: Stream, step: int) -> MeasurementBatch:
-        """Measure the due trials' true positions.
-
-        Parameters
-        ----------
-        r_lvlh_m, v_lvlh_mps : (n, 3) float
-            True position (m) and velocity (m/s) of the due trials, target LVLH frame.
-        stream : Stream
-            The trials' random streams (a draw is a function of key, step and index).
-        step : int
-            The step number, which keys the draws.
-        """
-        ...
-
-
-def _batch(r: np.ndarray, sigma: np.ndarray, dropped: np.ndarray | None = None, reason: int = Dropout.RANDOM,
-           sigma_rel: np.ndarray | None = None):
-    n = r.shape[0]
-    if dropped is None:
-        return MeasurementBatch(r, np.ones(n, bool), sigma, np.zeros(n, np.int8), sigma_rel)
-    r = np.where(dropped[:, None], np.nan, r)
-    return MeasurementBatch(r, ~dropped, sigma, np.where(dropped, np.int8(reason), np.int8(0)), sigma_rel)
 
 
 @dataclass(frozen=True)
@@ -125,7 +39,8 @@ class ExactSensor:
 class LaserSensor:
     """The paper's laser range finder with its two-step uniform noise (section V-B2).
 
-    Per axis independently: ``(p + U(-abs_error, abs_error)) * U(1 - rel_error, 1 + rel_error)``.
+    Per axis independently: ``(p + U(-abs_error, abs_error)) * U(1 - rel_error, 1 + rel_error)``
+    (`proxops.models.sensors`), stated with the sigma of that product to first order at the measured value.
     The paper's code uses one number, ``error = 0.1``, for both steps with
     positions in inches: 0.1 in additive and 10 % multiplicative; `from_paper_error`
     builds that. `dropout_prob` drops a measurement at random (0 in the paper).
@@ -147,16 +62,18 @@ class LaserSensor:
 
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
         """Noisy positions, m, each with its stated sigma from the measured value (see `Sensor.measure`)."""
-        u = stream.symmetric(step, 7)
-        r = (r_lvlh_m + self.abs_error_m * u[:, :3]) * (1.0 + self.rel_error * u[:, 3:6])
-        # variance of the product of the two uniform steps, to first order, stated from what the
-        # sensor measured (a sensor does not know the true position it errs from)
-        sigma = np.sqrt(self.abs_error_m**2 / 3.0 + (r * self.rel_error) ** 2 / 3.0)
+        n = r_lvlh_m.shape[0]
+        r, sigma, dropped = np.empty_like(r_lvlh_m), np.empty_like(r_lvlh_m), np.empty(n, np.bool_)
+        _laser_kernel(r_lvlh_m, stream.keys, stream.steps(step, 7), *per_trial(n, self.abs_error_m, self.rel_error,
+               self.dropout_prob), r, sigma, dropped)
         # the multiplicative step's share, for estimators that evaluate it at their own prediction
         sigma_rel = np.broadcast_to(self.rel_error / _SQRT3, r.shape)
         if np.any(self.dropout_prob > 0.0):  # settings may be (n, 1) per-trial columns (`proxops.params`)
-            return _batch(r, sigma, 0.5 * (u[:, 6] + 1.0) < np.reshape(self.dropout_prob, -1), sigma_rel=sigma_rel)
+            return _batch(r, sigma, dropped, sigma_rel=sigma_rel)
         return _batch(r, sigma, sigma_rel=sigma_rel)
+
+
+_laser_kernel = loop("laser")
 
 
 def fuse_batches(parts: tuple[MeasurementBatch, ...]) -> MeasurementBatch:

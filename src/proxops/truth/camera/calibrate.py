@@ -120,7 +120,7 @@ def filtered_estimates(sensor, estimator, r_m, v_mps, step, key: int = 7) -> np.
     trajectory (k steps, one trial: each frame's noise seeded by the trial `key` and its step, as in a
     simulated trial), one filter call per step."""
     from proxops.rng import Stream
-    from proxops.truth.sensors import MeasurementBatch
+    from proxops.truth.measurements import MeasurementBatch
 
     step = np.asarray(step, np.int64)
     m = sensor.measure(np.asarray(r_m, float), np.asarray(v_mps, float),

@@ -47,7 +47,7 @@ import numpy as np
 from proxops.truth.camera.detect import ColourClass, Detection
 from proxops.truth.camera.optics import glare_saturated
 from proxops.truth.camera.sensor import CameraSensor
-from proxops.truth.sensors import Dropout, MeasurementBatch
+from proxops.truth.measurements import Dropout, MeasurementBatch
 from proxops.units import IN_M
 
 PAPER_FOCAL_PX = 566.89611163

@@ -33,7 +33,7 @@ import numpy as np
 
 from proxops.scene.target import TargetModel
 from proxops.truth.camera.geometry import R_CAM_FROM_LVLH, Intrinsics
-from proxops.truth.sensors import Dropout
+from proxops.truth.measurements import Dropout
 
 
 @dataclass(frozen=True)

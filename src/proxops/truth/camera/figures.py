@@ -22,7 +22,7 @@ import numpy as np
 from proxops.truth.camera.covariance import file_json, fit_covariance
 from proxops.truth.camera.detect import detect_markers, estimate_pnp
 from proxops.truth.camera.sensor import CameraOptions, CameraSensor, plan_views
-from proxops.truth.sensors import Dropout
+from proxops.truth.measurements import Dropout
 
 DEFAULT_RANGES_M = tuple(np.round(np.geomspace(0.25, 14.0, 24), 3))
 DEFAULT_LATERAL_DEG = (0.0, 10.0, 25.0)

@@ -44,7 +44,7 @@ from proxops.truth.camera.optics import (
     undistort_points,
 )
 from proxops.truth.camera.render import lights_off_radiance_max
-from proxops.truth.sensors import Dropout, MeasurementBatch
+from proxops.truth.measurements import Dropout, MeasurementBatch
 
 
 def min_visible_range_m(model: TargetModel, k: Intrinsics, margin_px: float) -> float:

@@ -1,0 +1,141 @@
+"""``proxops compile``: the engine's kernels built ahead of time (`proxops._aot` loads the build).
+
+The build runs every kernel `proxops._nb.AOT_KERNELS` names through numba's JIT with the argument types
+proxops passes it (`_warm_up`: real runs of the built-in models), then compiles each signature the JIT
+made with numba's ahead-of-time compiler, ``numba.pycc``, into one extension module.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from proxops import _aot, _jit
+from proxops._aot import PREFIX, folder, identity
+
+
+def _warm_up() -> None:
+    """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
+    both profiles, both controllers, each built-in sensor and filter, fused and stepped, recorded or not,
+    one trial (whose broadcast arrays are read-only) and many."""
+    from proxops.sim import RunConfig, simulate
+
+    many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
+    record = np.zeros(len(many), bool)
+    record[0] = True
+    for profile in ("paper", "physical"):
+        for arch in ("deliberative", "reactive"):
+            for sensor, filt in (("exact", "none"), ("laser", "none"), ("laser", "kalman")):
+                cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, max_time_s=60.0)
+                for fused in (True, False):
+                    simulate(cfg, many, fused=fused, parallel=False)
+                    simulate(cfg, many, fused=fused, parallel=False, record=record)
+                    simulate(cfg, many[1:2], fused=fused)
+
+
+def _signatures() -> dict[str, list]:
+    """(kernel: [(numba signature, arg keys)]) of the JIT-compiled kernels, after `_warm_up` in this process."""
+    from proxops import _nb
+
+    out = {}
+    for name in _nb.AOT_KERNELS:
+        disp = getattr(_nb, name)
+        for args in disp.signatures:
+            keys = [_aot._type_key(t) for t in args]
+            if None not in keys:
+                out.setdefault(name, []).append((disp.overloads[args].signature, keys))
+    return out
+
+
+@contextlib.contextmanager
+def _exports_release_gil():
+    """numba.pycc's exported wrappers, made to release the GIL around each call as ``nogil=True`` JIT kernels do."""
+    from numba.pycc import compiler
+
+    base = compiler.Flags
+
+    class ReleaseGIL(base):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.release_gil = True
+
+    compiler.Flags = ReleaseGIL
+    try:
+        yield
+    finally:
+        compiler.Flags = base
+
+
+class BuildError(RuntimeError):
+    """A build that cannot be made here (no C compiler, an unwritable folder)."""
+
+
+def build(where: Path | None = None, status=None) -> Path:
+    """Compile the kernels ahead of time into `where` (default `folder()`): the path of the new build.
+
+    `status(text)` is told each stage. Older builds in the folder for this Python and CPU are removed. Takes about a
+    minute (numba compiles each kernel again; a C compiler links the module)."""
+    say = status or (lambda text: None)
+    where = folder() if where is None else where
+    if where is None:
+        raise BuildError("no writable folder for the build (set PROXOPS_AOT_DIR)")
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BuildError(f"cannot create {where}: {e.strerror or e}") from None
+    saved, numba_mode = _jit.force_jit(), os.environ.get("PROXOPS_NUMBA")
+    os.environ["PROXOPS_NUMBA"] = "1"  # the warm-up's small batches compiled too
+    try:
+        if _jit.numba_module() is None:
+            raise BuildError("numba cannot run here (is it installed?)")
+        try:
+            from numba.pycc import CC
+        except ImportError:  # numba marks numba.pycc as pending deprecation: a later one may not have it
+            raise BuildError("this numba has no ahead-of-time compiler (numba.pycc); the kernels run from numba's "
+                             "JIT and its cache instead, with the same results") from None
+
+        from proxops import _nb
+
+        say("running the kernels through numba's JIT for their argument types")
+        _warm_up()
+        signatures = _signatures()
+        ident = identity()
+        tag = _aot._tag(ident)
+        name = PREFIX + tag
+        exports = []
+        cc = CC(name)
+        cc.target_cpu = "host"  # as the JIT compiles (the build is keyed on the CPU)
+        cc.verbose = False
+        for kernel, sigs in signatures.items():
+            for i, (sig, keys) in enumerate(sigs):
+                export = f"{kernel}_{i}"
+                cc.export(export, sig)(getattr(_nb, kernel).py_func)
+                exports.append({"kernel": kernel, "export": export, "key": keys})
+        n = len(exports)
+        say(f"compiling {n} kernel variants ahead of time (about a minute)")
+        with tempfile.TemporaryDirectory(prefix="proxops-aot-", dir=where) as tmp:
+            cc.output_dir = tmp
+            try:
+                with _exports_release_gil():
+                    cc.compile()
+            except Exception as e:  # noqa: BLE001 - the compiler's or linker's failure, said in one line
+                raise BuildError(f"numba.pycc could not build the kernels ({type(e).__name__}: {e}); "
+                                 "it needs a C compiler (cc) and Python's headers") from None
+            so, manifest = _aot._paths(where, tag)
+            os.replace(Path(tmp) / cc.output_file, so)
+            part = Path(tmp) / manifest.name
+            part.write_text(json.dumps({"identity": ident, "exports": exports}, indent=1))
+            os.replace(part, manifest)  # last: a build without its manifest is never loaded
+        _aot.remove_superseded(where, ident, tag)
+        return so
+    finally:
+        _jit.restore(saved)
+        if numba_mode is None:
+            os.environ.pop("PROXOPS_NUMBA", None)
+        else:
+            os.environ["PROXOPS_NUMBA"] = numba_mode

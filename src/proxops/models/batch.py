@@ -1,0 +1,130 @@
+"""The batched step's loops: each model of `proxops.models` over the trials of a batch, trial by trial.
+
+`proxops._nb` compiles each loop into one numba kernel; where numba does not run, the batched step
+calls these same loops as plain Python (`proxops._jit`). Arrays are (n_trials, ...) and the outputs
+are written in place; per-trial settings are (n_trials,) arrays (a setting shared by every trial is
+broadcast).
+"""
+
+import numpy as np
+
+from proxops.models import cw, decisions, estimators, imu, sensors, thrusters
+from proxops.models.draws import counter, unit
+
+KERNELS = ()
+"""Loops are kernels of their own, not inlined into others."""
+
+
+def cw_step(r, v, p, r_new, v_new):
+    """`cw.propagate` (the full map) of every trial."""
+    for i in range(r.shape[0]):
+        r_new[i, 0], r_new[i, 1], r_new[i, 2], v_new[i, 0], v_new[i, 1], v_new[i, 2] = cw.propagate(
+            p, False, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+
+
+def uniform(keys, steps, k, max_draws, out):
+    """Draws 0..k-1 of each trial's step, U[0, 1)."""
+    for i in range(keys.shape[0]):
+        for j in range(k):
+            out[i, j] = unit(keys[i], counter(steps[i], j, max_draws))
+
+
+def symmetric(keys, steps, k, offset, max_draws, out):
+    """Draws `offset`..`offset` + k - 1 of each trial's step, U(-1, 1)."""
+    for i in range(keys.shape[0]):
+        for j in range(k):
+            out[i, j] = 2.0 * unit(keys[i], counter(steps[i], offset + j, max_draws)) - 1.0
+
+
+def after_step(k, next_due, r, v, running, outcome, collision, closest, closest_step, vmax, n_cone, values, flags,
+               port, axis, finite_check):
+    """`decisions.after_step` of every trial where `running`, in place: its outcome and collision codes and
+    its diagnostics (`values`, `flags`, `port`, `axis`: `decisions.limits`')."""
+    lim = decisions.limits(values, flags, port, axis)
+    for i in range(r.shape[0]):
+        if running[i]:
+            out, why, closest[i], closest_step[i], vmax[i], n_cone[i] = decisions.after_step(
+                lim, k[i], next_due[i] == k[i], finite_check, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                closest[i], closest_step[i], vmax[i], n_cone[i])
+            if out != 0:
+                outcome[i], collision[i] = out, why
+
+
+def paper_thruster(v, v_des, fire, keys, steps, min_speed, rel_error, abs_error, max_speed_l1, v_new, dv):
+    """The `paper` thrusters of every trial: new true velocity and delivered change (trials not firing: kept)."""
+    for i in range(v.shape[0]):
+        if not fire[i]:
+            for a in range(3):
+                v_new[i, a], dv[i, a] = v[i, a], 0.0
+            continue
+        scale = thrusters.paper_scale(v_des[i, 0], v_des[i, 1], v_des[i, 2], max_speed_l1[i])
+        for a in range(3):
+            v_new[i, a] = thrusters.paper_axis(v[i, a], v_des[i, a] * scale, keys[i], steps[i], a, min_speed[i],
+                                               rel_error[i], abs_error[i])
+            dv[i, a] = v_new[i, a] - v[i, a]
+
+
+def physical_thruster(v, v_known, v_des, fire, keys, steps, min_impulse, rel_error, abs_error, max_dv, v_new, dv):
+    """The `physical` thrusters of every trial, commanded the desired velocity less the one navigation knows."""
+    for i in range(v.shape[0]):
+        for a in range(3):
+            cmd = v_des[i, a] - v_known[i, a] if fire[i] else 0.0
+            dv[i, a] = thrusters.physical_axis(cmd, keys[i], steps[i], a, min_impulse[i], rel_error[i], abs_error[i],
+                                               max_dv[i])
+            v_new[i, a] = v[i, a] + dv[i, a]
+
+
+def mems_report(dv, scale, bias, keys, steps, thrust_accel, vrw, out):
+    """The MEMS IMU's report of every trial's burn (nothing where it did not burn)."""
+    for i in range(dv.shape[0]):
+        d0, d1, d2 = dv[i, 0], dv[i, 1], dv[i, 2]
+        if (np.abs(d0) + np.abs(d1)) + np.abs(d2) > 0.0:
+            tau = imu.burn_time(d0, d1, d2, thrust_accel[i])
+            for a in range(3):
+                out[i, a] = imu.mems_axis(dv[i, a], tau, scale[i, a], bias[i, a], keys[i], steps[i], a, vrw[i])
+        else:
+            for a in range(3):
+                out[i, a] = 0.0
+
+
+def laser(r, keys, steps, abs_error, rel_error, dropout_prob, z, sigma, dropped):
+    """The laser's measurement of every trial: values, stated sigmas and dropouts."""
+    for i in range(r.shape[0]):
+        for a in range(3):
+            z[i, a] = sensors.laser_axis(r[i, a], keys[i], steps[i], a, abs_error[i], rel_error[i])
+            sigma[i, a] = sensors.laser_sigma(z[i, a], abs_error[i], rel_error[i])
+        dropped[i] = sensors.laser_dropped(keys[i], steps[i], dropout_prob[i])
+
+
+def hold(x, started, z, valid, x_new, started_new):
+    """No filter, for every trial: the latest valid measurement."""
+    for i in range(x.shape[0]):
+        for a in range(3):
+            x_new[i, a] = estimators.hold_axis(x[i, a], z[i, a], valid[i])
+        started_new[i] = started[i] or valid[i]
+
+
+def random_walk(x, p, started, z, sigma, valid, q, r, p0, reported, x_new, p_new, started_new):
+    """The random-walk Kalman filter's call for every trial, fusing the measurement parts `z`, `sigma`
+    (m, n, 3) and `valid` (m, n) in turn: the prior from the first valid part of a trial without a fix, one
+    prediction, then each valid part's update (one part: the filter's usual call)."""
+    for i in range(x.shape[0]):
+        s, any_valid = started[i], False
+        for a in range(3):
+            x_new[i, a], p_new[i, a] = x[i, a], p[i, a]
+        for j in range(z.shape[0]):
+            first = valid[j, i] and not s and not any_valid
+            for a in range(3):
+                x_new[i, a], p_new[i, a] = estimators.random_walk_start(x_new[i, a], p_new[i, a], z[j, i, a], first,
+                                                                        p0[i])
+            any_valid = any_valid or valid[j, i]
+        s = s or any_valid
+        for a in range(3):
+            p_new[i, a] = estimators.random_walk_predict(p_new[i, a], s, q[i])
+        for j in range(z.shape[0]):
+            update = s and valid[j, i]
+            for a in range(3):
+                var = estimators.random_walk_variance(sigma[j, i, a], update, r[i], reported)
+                x_new[i, a], p_new[i, a] = estimators.random_walk_update(x_new[i, a], p_new[i, a], z[j, i, a], var,
+                                                                         update)
+        started_new[i] = s

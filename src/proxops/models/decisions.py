@@ -1,0 +1,102 @@
+"""What a step decides for one trial: divergence, the running diagnostics, capture, collision, the time limit.
+
+Outcome and collision codes are `proxops.sim.Outcome` and `Collision`'s: 0 running, 1 docked,
+2 collision, 3 timeout, 4 diverged; collision 1 keep-out, 2 hard contact.
+"""
+
+from collections import namedtuple
+
+import numpy as np
+
+KERNELS = ("limits", "diverged", "track", "contact", "decide", "after_step")
+"""The functions compiled code may call (`proxops.models.register`)."""
+
+Limits = namedtuple("Limits", "cone_cos cone_range near_m capture_l1 capture_radius contact_max keepout max_steps "
+                              "frozen every_step paper_capture port axis reach2 capture2 keepout2 event_m")
+"""A configuration's decisions (`limits` builds it): the approach cone's cosine and range, the `near_m` of
+the speed diagnostic, the paper's L1 capture distance (< 0: none), the capture radius, the contact speed
+limit, the keep-out radius (< 0: none), the time limit in steps; whether velocities are frozen (paper),
+capture is tested at every step (physical) and by the L1 distance (paper); the port and the docking
+axis (3,); and what follows: the square of the diagnostics' reach, the widened squares of the capture and
+keep-out radii, and `event_m`, the distance beyond which nothing but the closest approach is decided."""
+
+def limits(values, flags, port, axis):
+    """`Limits` from its first eight fields (`values`, floats, in order), the next three (`flags`), the port
+    and the axis (`proxops.sim.Model.decisions` builds `values` and `flags`)."""
+    cone_cos, cone_range, near_m, capture_l1 = values[0], values[1], values[2], values[3]
+    capture_radius, contact_max, keepout, max_steps = values[4], values[5], values[6], int(values[7])
+    reach = max(near_m, cone_range)
+    keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
+    return Limits(cone_cos, cone_range, near_m, capture_l1, capture_radius, contact_max, keepout, max_steps,
+                  flags[0], flags[1], flags[2], port, axis, reach * reach,
+                  capture_radius * capture_radius * (1.0 + 1e-6), keepout2, max(reach, capture_radius, capture_l1))
+
+
+def diverged(r0, r1, r2, v0, v1, v2):
+    """True where a component of the state is not finite (their sum first: one test for a finite state)."""
+    if np.isfinite(((r0 + r1) + (r2 + v0)) + (v1 + v2)):
+        return False
+    return not (np.isfinite(r0) and np.isfinite(r1) and np.isfinite(r2) and np.isfinite(v0) and np.isfinite(v1)
+                and np.isfinite(v2))
+
+
+def track(lim, k, r0, r1, r2, v0, v1, v2, closest, closest_step, vmax, n_cone):
+    """The diagnostics after the truth reached (r, v) at step `k`: the closest approach to the port and its
+    step, the highest speed within `near_m` of the port, the steps inside the cone's range but outside it."""
+    port = lim.port
+    a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
+    d2 = (a0 * a0 + a1 * a1) + a2 * a2
+    if d2 < closest * closest:
+        closest, closest_step = np.sqrt(d2), k
+    if d2 <= lim.reach2:
+        d = np.sqrt(d2)
+        if d <= lim.near_m:
+            speed = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
+            if speed > vmax:
+                vmax = speed
+        along = (a0 * lim.axis[0] + a1 * lim.axis[1]) + a2 * lim.axis[2]
+        if d <= lim.cone_range and along < d * lim.cone_cos:
+            n_cone += 1
+    return closest, closest_step, vmax, n_cone
+
+
+def contact(lim, r0, r1, r2, v0, v1, v2):
+    """(outcome, collision) of the truth at (r, v) by the capture and collision tests alone: docked within
+    the capture criteria, else a collision in the keep-out sphere or at the port too fast, else running.
+    A square root only where its test can hold (above the widened squares, the root is surely above)."""
+    port = lim.port
+    a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
+    if lim.paper_capture:
+        return (1 if (np.abs(a0) + np.abs(a1)) + np.abs(a2) < lim.capture_l1 else 0), 0
+    d2 = (a0 * a0 + a1 * a1) + a2 * a2
+    near = d2 <= lim.capture2 and np.sqrt(d2) <= lim.capture_radius
+    rr = (r0 * r0 + r1 * r1) + r2 * r2
+    keepout = rr < lim.keepout2 and np.sqrt(rr) < lim.keepout
+    if not (near or keepout):
+        return 0, 0
+    if near and not np.sqrt((v0 * v0 + v1 * v1) + v2 * v2) > lim.contact_max:
+        return 1, 0
+    return 2, (1 if keepout else 2)
+
+
+def decide(lim, k, due, r0, r1, r2, v0, v1, v2):
+    """(outcome, collision) of a running trial after the step that reached step `k`: capture and collision
+    (at every step, or where the controller is `due` at `k` with the paper's criteria), then the time limit."""
+    out, why = 0, 0
+    if lim.every_step or due:
+        out, why = contact(lim, r0, r1, r2, v0, v1, v2)
+    if out == 0 and k >= lim.max_steps:
+        out = 3
+    return out, why
+
+
+def after_step(lim, k, due, finite_check, r0, r1, r2, v0, v1, v2, closest, closest_step, vmax, n_cone):
+    """Everything decided after a running trial's step reached step `k`, in order: divergence (where
+    `finite_check`: a non-finite state diverges, and nothing else is decided), the diagnostics, then capture,
+    collision and the time limit. Returns (outcome, collision, closest, closest_step, vmax, n_cone)."""
+    if finite_check and diverged(r0, r1, r2, v0, v1, v2):
+        return 4, 0, closest, closest_step, vmax, n_cone
+    closest, closest_step, vmax, n_cone = track(lim, k, r0, r1, r2, v0, v1, v2, closest, closest_step, vmax,
+                                                n_cone)
+    out, why = decide(lim, k, due, r0, r1, r2, v0, v1, v2)
+    return out, why, closest, closest_step, vmax, n_cone

@@ -1,0 +1,29 @@
+"""The laser range finder of one trial, one axis at a time (`proxops.truth.sensors.LaserSensor` states it).
+
+It draws from the trial's sensor stream (`key`) at `step`: draws 0-2 the axes' additive errors,
+3-5 their multiplicative errors, 6 the dropout.
+"""
+
+import math
+
+from proxops.models.draws import symmetric
+
+KERNELS = ("laser_axis", "laser_sigma", "laser_dropped")
+"""The functions compiled code may call (`proxops.models.register`)."""
+
+
+def laser_axis(r, key, step, a, abs_error, rel_error):
+    """The measured position on axis `a`: ``(r + U(-abs_error, abs_error)) * U(1 - rel_error, 1 + rel_error)``."""
+    return (r + abs_error * symmetric(key, step, a)) * (1.0 + rel_error * symmetric(key, step, 3 + a))
+
+
+def laser_sigma(z, abs_error, rel_error):
+    """The stated 1-sigma of a measured value `z`: the two uniform steps' variances, to first order, at `z`
+    (a sensor does not know the true position it errs from)."""
+    t = z * rel_error
+    return math.sqrt(abs_error * abs_error / 3.0 + t * t / 3.0)
+
+
+def laser_dropped(key, step, dropout_prob):
+    """True where the measurement of `step` drops out (with probability `dropout_prob`)."""
+    return dropout_prob > 0.0 and 0.5 * (symmetric(key, step, 6) + 1.0) < dropout_prob

@@ -1,0 +1,78 @@
+"""The compiled routes a driver may take besides `step`: whole coasts (`coast`); whole fused trials are
+`proxops._fused`'s."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from proxops import _jit
+from proxops._jit import select
+from proxops.sim.model import Model
+from proxops.sim.outcomes import _RUNNING
+from proxops.sim.state import State
+
+
+def can_coast(model: Model) -> bool:
+    """True where `coast` can advance this model's waiting trials: navigation propagates only its mean
+    (no estimator with a per-step ``predict``, such as cw-kalman's covariance) and numba can run."""
+    nav = model.navigator
+    return nav._predict is None and _velocity_check(nav) is not False and _coast_kernel.numba_impl() is not None
+
+
+def _velocity_check(navigator):
+    """Navigation's `VelocityCheck` (None where it has none; False where it has one of another kind)."""
+    from proxops.gnc import navigation
+
+    check = getattr(navigator, "check", None)
+    if check is None:
+        return None
+    return check if type(check) is getattr(navigation, "VelocityCheck", None) else False
+
+
+def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
+    """Advance every running trial whose controller is not due to the step it is due at (or its outcome).
+
+    Between its controller's calls a trial only propagates (truth and navigation's mean) and has its
+    diagnostics, capture, collision and time limit decided at each step: this runs those steps in one
+    compiled loop per trial, with the same arithmetic in the same order as `step`, so the result is
+    bit for bit that of calling `step` until the trial is due (`tests/test_coast.py`). Where the rest of
+    a coast can decide nothing before its last step (`proxops._nb.quiet`), the steps before the last
+    propagate without the tests (not with navigation's velocity check, which runs at every step). Sensors
+    and controllers are untouched (they run only when due). Check `can_coast(model)` first. `only`: a
+    mask of the trials that may jump (the others are left as they are).
+    """
+    wait = (state.outcome == _RUNNING) & (state.next_due > state.step)
+    if only is not None:
+        wait &= only
+    if not wait.any():
+        return state
+    nav = state.nav
+    r, v = state.r_lvlh_m.copy(), state.v_lvlh_mps.copy()
+    x, nv, prior, blind = nav["x_m"].copy(), nav["v_mps"].copy(), nav["prior_m"].copy(), nav["blind"]
+    k, outcome, collision = state.step.copy(), state.outcome.copy(), state.collision.copy()
+    closest, closest_step = state.closest_m.copy(), state.closest_step.copy()
+    vmax, n_cone = state.vmax_near_mps.copy(), state.n_cone_violations.copy()
+    check = _velocity_check(model.navigator)
+    if check is not None:  # its last fix dead-reckoned each step, the blind trials' position corrected by its error
+        fix_dr, fix_age, v_err_p = nav["fix_dr_m"].copy(), nav["fix_age"].copy(), nav["v_err_p"].copy()
+        v_err, q_check = nav["v_err_mps"], float(check.q_m2ps3 * model.navigator.dt_s)
+    else:
+        fix_dr, fix_age, v_err_p, v_err, q_check = np.zeros((n := len(state), 3)), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), 0.0
+    _coast_kernel.numba_impl()(
+        check is not None, fix_dr, fix_age, v_err, v_err_p, q_check,
+        np.flatnonzero(wait), r, v, x, nv, prior, nav["started"], blind, k, state.next_due, outcome, collision,
+        closest, closest_step, vmax, n_cone, model.propagator._phi_t, model.navigator._phi_t, *model.decisions,
+        model.port_lvlh_m, model.docking_axis, model.coast_bounds)
+    nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior}
+    if check is not None:
+        nav.update(fix_dr_m=fix_dr, fix_age=fix_age, v_err_p=v_err_p)
+    return State(
+        trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=nav, ctrl=state.ctrl, imu=state.imu,
+        keys=state.keys, next_due=state.next_due, mode=state.mode, fuel_l1_mps=state.fuel_l1_mps,
+        fuel_l2_mps=state.fuel_l2_mps, n_burns=state.n_burns, n_dropouts=state.n_dropouts, outcome=outcome,
+        collision=collision, params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax,
+        n_cone_violations=n_cone,
+    )
+
+
+_coast_kernel = select(None, lambda: _jit.compiled("coast"), aot=True)

@@ -1,0 +1,196 @@
+"""Each per-trial model of `proxops.models`, through both routes the batched step runs it by (compiled, and the
+same functions as plain Python), against an independent numpy oracle (`oracles.py`), bit for bit."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+
+import oracles
+from proxops import _rows, rng, sim
+from proxops._jit import per_trial
+from proxops.cw import stm
+from proxops.gnc import estimators
+from proxops.truth import imu as imu_mod
+from proxops.truth import sensors, thrusters
+
+pytest.importorskip("numba")
+
+FAST = settings(max_examples=40, deadline=None)
+
+
+def routes(kernel):
+    """The plain-Python and the compiled implementation of a `proxops._jit.Kernel`."""
+    impl = kernel.numba_impl()
+    assert impl is not None
+    return {"plain": kernel.numpy_impl, "compiled": impl}
+
+
+def rows(n_max=40, scales=(0.0, 1e-6, 1e-3, 0.1, 10.0)):
+    """(n, 3) float arrays whose rows mix magnitudes (branch thresholds sit between them)."""
+    return st.integers(1, n_max).flatmap(lambda n: st.tuples(
+        hnp.arrays(np.float64, (n, 3), elements=st.floats(-1, 1)),
+        hnp.arrays(np.float64, (n, 3), elements=st.sampled_from(scales)))).map(lambda t: t[0] * t[1])
+
+
+def keys_steps(n, seed):
+    g = np.random.default_rng(seed)
+    return rng.trial_keys(seed, np.arange(n))["thruster"], g.integers(0, 10**9, n).astype(np.int64)
+
+
+@FAST
+@given(r=rows(), v=rows(), dt=st.sampled_from([0.1, 1.0, 60.0]))
+def test_cw_step(r, v, dt):
+    v = v[: len(r)] if len(v) >= len(r) else np.resize(v, r.shape)
+    phi_t = stm(0.0011, dt).T.copy()
+    ref = oracles.cw6(r, v, phi_t)
+    for name, f in routes(_rows.cw6).items():
+        out = f(r, v, phi_t)
+        np.testing.assert_array_equal(out[0], ref[0], err_msg=name)
+        np.testing.assert_array_equal(out[1], ref[1], err_msg=name)
+
+
+@FAST
+@given(n=st.integers(1, 50), seed=st.integers(0, 2**40), k=st.integers(1, 7), offset=st.integers(0, 9))
+def test_draws(n, seed, k, offset):
+    keys, steps = keys_steps(n, seed)
+    for name, f in routes(rng._uniform).items():
+        np.testing.assert_array_equal(f(keys, steps, k, 16), oracles.uniform(keys, steps, k), err_msg=name)
+    for name, f in routes(rng._symmetric).items():
+        np.testing.assert_array_equal(f(keys, steps, k, offset, 16), oracles.symmetric(keys, steps, k, offset), err_msg=name)
+
+
+def _thruster_cases(v, seed, m):
+    g = np.random.default_rng(seed)
+    des = v + g.choice([0.0, 0.3 * m, 0.7 * m, -0.6 * m, 5 * m, 0.05, 1.0], v.shape)  # every branch of the rules
+    fire = g.random(len(v)) < 0.8
+    return des, fire
+
+
+@FAST
+@given(v=rows(), seed=st.integers(0, 2**31))
+def test_paper_thruster(v, seed):
+    th = thrusters.PaperThruster()
+    des, fire = _thruster_cases(v, seed, th.min_speed_mps)
+    keys, steps = keys_steps(len(v), seed)
+    u = oracles.symmetric(keys, steps, 6)
+    ref = np.where(fire[:, None], oracles.paper_thruster(v, des, u, th.min_speed_mps, th.rel_error, th.abs_error_mps,
+                                                         th.max_speed_l1_mps), v)
+    for name, f in routes(thrusters._paper).items():
+        v_new, dv = np.empty_like(v), np.empty_like(v)
+        f(v, des, fire, keys, steps, *per_trial(len(v), th.min_speed_mps, th.rel_error, th.abs_error_mps,
+                                                          th.max_speed_l1_mps), v_new, dv)
+        np.testing.assert_array_equal(v_new, ref, err_msg=name)
+        np.testing.assert_array_equal(dv, ref - v, err_msg=name)
+
+
+@FAST
+@given(v=rows(), known=rows(), seed=st.integers(0, 2**31))
+def test_physical_thruster(v, known, seed):
+    th = thrusters.PhysicalThruster()
+    known = np.resize(known, v.shape)
+    des, fire = _thruster_cases(known, seed, th.min_impulse_mps)
+    keys, steps = keys_steps(len(v), seed)
+    u = oracles.symmetric(keys, steps, 6)
+    dv_ref = oracles.physical_thruster(np.where(fire[:, None], des - known, 0.0), u, th.min_impulse_mps, th.rel_error,
+                                       th.abs_error_mps, th.max_dv_per_burn_mps)
+    for name, f in routes(thrusters._physical).items():
+        v_new, dv = np.empty_like(v), np.empty_like(v)
+        f(v, known, des, fire, keys, steps, *per_trial(len(v), th.min_impulse_mps, th.rel_error,
+                                                                 th.abs_error_mps, th.max_dv_per_burn_mps), v_new, dv)
+        np.testing.assert_array_equal(dv, dv_ref, err_msg=name)
+        np.testing.assert_array_equal(v_new, v + dv_ref, err_msg=name)
+
+
+@FAST
+@given(dv=rows(scales=(0.0, 1e-6, 1e-3, 0.02)), seed=st.integers(0, 2**31))
+def test_mems_imu(dv, seed):
+    imu = imu_mod.MemsIMU()
+    g = np.random.default_rng(seed)
+    scale, bias = g.normal(size=dv.shape) * 1e-3, g.normal(size=dv.shape) * 3e-5
+    keys, steps = keys_steps(len(dv), seed)
+    ref = oracles.mems_report(dv, scale, bias, oracles.symmetric(keys, steps, 3), imu.thrust_accel_mps2,
+                              imu.vrw_mps_per_sqrt_s)
+    for name, f in routes(imu_mod._report).items():
+        out = np.empty_like(dv)
+        f(dv, scale, bias, keys, steps, *per_trial(len(dv), imu.thrust_accel_mps2, imu.vrw_mps_per_sqrt_s), out)
+        np.testing.assert_array_equal(out, ref, err_msg=name)
+
+
+@FAST
+@given(r=rows(scales=(0.0, 0.1, 3.0, 300.0)), seed=st.integers(0, 2**31), prob=st.sampled_from([0.0, 0.3, 1.0]))
+def test_laser(r, seed, prob):
+    laser = sensors.LaserSensor(dropout_prob=prob)
+    keys, steps = keys_steps(len(r), seed)
+    z_ref, s_ref, d_ref = oracles.laser(r, oracles.symmetric(keys, steps, 7), laser.abs_error_m, laser.rel_error, prob)
+    for name, f in routes(sensors._laser_kernel).items():
+        z, s, d = np.empty_like(r), np.empty_like(r), np.empty(len(r), bool)
+        f(r, keys, steps, *per_trial(len(r), laser.abs_error_m, laser.rel_error, prob), z, s, d)
+        np.testing.assert_array_equal(z, z_ref, err_msg=name)
+        np.testing.assert_array_equal(s, s_ref, err_msg=name)
+        np.testing.assert_array_equal(d, d_ref, err_msg=name)
+
+
+@FAST
+@given(z=rows(scales=(0.01, 1.0, 10.0)), seed=st.integers(0, 2**31), reported=st.booleans())
+def test_random_walk_kalman(z, seed, reported):
+    kf = estimators.RandomWalkKalman(use_reported_sigma=reported)
+    g = np.random.default_rng(seed)
+    n = len(z)
+    started = g.random(n) < 0.5
+    x = np.where(started[:, None], z + g.normal(size=z.shape), np.nan)
+    p = np.where(started[:, None], np.abs(g.normal(size=z.shape)) * 1e-3, np.nan)
+    valid = g.random(n) < 0.7
+    zm = np.where(valid[:, None], z, np.nan)
+    sigma = np.abs(g.normal(size=z.shape)) * 1e-2
+    ref = oracles.random_walk(x, p, started, zm, sigma, valid, kf.q_m2, kf.r_m2, kf.p0_m2, reported)
+    for name, f in routes(estimators._random_walk).items():
+        x_new, p_new, s_new = np.empty_like(x), np.empty_like(p), np.empty(n, bool)
+        f(x, p, started, zm[None], sigma[None], valid[None], *per_trial(n, kf.q_m2, kf.r_m2, kf.p0_m2), reported,
+          x_new, p_new, s_new)
+        for a, b in zip((x_new, p_new, s_new), ref):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+@pytest.mark.parametrize("profile", ["paper", "physical"])
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 60))
+@FAST
+def test_decisions(profile, seed, n):
+    model = sim.Model.build(sim.RunConfig(profile=profile, sensor="exact", max_time_s=100.0))
+    prof, port = model.profile, model.port_lvlh_m
+    g = np.random.default_rng(seed)
+    r = port + g.normal(size=(n, 3)) * g.choice([0.01, 0.05, 0.5, 5.0], size=(n, 1))  # at, near and far from the port
+    v = g.normal(size=(n, 3)) * g.choice([0.001, 0.02, 0.2], size=(n, 1))
+    r[g.random(n) < 0.1] = g.normal(size=3) * 0.1  # some inside the keep-out sphere
+    closest = np.abs(g.normal(size=n)) * 2.0
+    k = g.integers(model.max_steps - 3, model.max_steps + 1, n)  # some at the time limit
+    next_due = np.where(g.random(n) < 0.5, k, k + 1)
+    step0 = k - 1
+    vmax = np.where(g.random(n) < 0.5, 0.0, np.abs(g.normal(size=n)) * 0.02)
+    cone = g.integers(0, 5, n)
+    running = g.random(n) < 0.8
+    zeros = np.zeros(n, np.int8)
+    res = sim._after_step(model, k, next_due, r, v, running, zeros, zeros, closest, step0, vmax, cone)
+    ref = oracles.track(r, v, port, model.docking_axis, model.cone_cos, prof.approach_cone_range_m, sim.NEAR_PORT_M, k,
+                        closest, step0, vmax, cone)
+    checked = running & ((next_due == k) | prof.capture_every_step)
+    out, why = oracles.contact(r, v, port, prof.capture_l1_m, prof.capture_radius_m, prof.contact_speed_max_mps,
+                               -1.0 if prof.keepout_radius_m is None else prof.keepout_radius_m)
+    out, why = np.where(checked, out, 0), np.where(checked, why, 0)
+    out = np.where(running & (out == 0) & (k >= model.max_steps), 3, out)
+    np.testing.assert_array_equal(res[0], out)
+    np.testing.assert_array_equal(res[1], why)
+    for got, want, was in zip(res[2:], ref, (closest, step0, vmax, cone)):
+        np.testing.assert_array_equal(got, np.where(running, want, was))
+
+
+def test_a_non_finite_state_diverges_and_nothing_else_is_decided():
+    model = sim.Model.build(sim.RunConfig(profile="physical", max_time_s=100.0))
+    r = np.array([[np.nan, 0.0, 0.0], [1e308, 1e308, 0.0], [0.1, 0.0, 0.0]])
+    v = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, np.inf, 0.0]])
+    z = np.zeros(3, np.int64)
+    out = sim._after_step(model, z + 1, z + 1, r, v, None, np.zeros(3, np.int8), np.zeros(3, np.int8),
+                          np.full(3, np.inf), z, np.zeros(3), z)
+    np.testing.assert_array_equal(out[0], [4, 0, 4])  # the finite sum overflowing to inf is no divergence
+    assert np.isinf(out[2][0]) and np.isinf(out[2][2])  # diverged trials get no diagnostics
