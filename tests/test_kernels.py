@@ -332,10 +332,35 @@ def test_fused_path_not_taken_for_what_it_does_not_model():
     from proxops.sim import Model, RunConfig, init_state
 
     r0 = GRID_M[:2]
-    for cfg, params in ((RunConfig(sensor="laser", filter="cw-kalman"), None), (RunConfig(arch="lqr"), None),
-                        (RunConfig(sensor="laser"), {"laser_error": np.array([0.05, 0.1])})):
+    for cfg in (RunConfig(sensor="laser", filter="cw-kalman"), RunConfig(arch="lqr")):
         model = Model.build(cfg)
-        assert not _fused.eligible(model, init_state(model, r0, params=params))
+        assert not _fused.eligible(model, init_state(model, r0))
+
+
+@pytest.mark.parametrize("profile", ["paper", "physical"])
+def test_dispersed_trials_run_fused_with_the_step_loops_bits(profile, monkeypatch):
+    from proxops import _fused
+    from proxops.sim import Model, RunConfig, init_state, simulate
+
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    g = np.random.default_rng(8)
+    n = 24
+    params = {"laser_error": g.uniform(0.0, 0.3, n), "thruster_error": g.uniform(0.0, 1e-3, n)}
+    if profile == "physical":
+        params["imu_thrust_accel_mps2"] = g.uniform(0.02, 0.2, n)
+    r0 = GRID_M[np.arange(n) % len(GRID_M)]
+    for arch in ("deliberative", "reactive"):
+        cfg = RunConfig(profile=profile, arch=arch, sensor="laser", filter="kalman", max_time_s=2000.0)
+        model = Model.build(cfg)
+        assert _fused.eligible(model, init_state(model, r0, params=params))
+        fused = simulate(cfg, r0, seed=6, params=params)
+        stepped = simulate(cfg, r0, seed=6, params=params, fused=False, coast_jumps=False)
+        np.testing.assert_array_equal(fused.outcome, stepped.outcome)
+        for m in fused.metrics:
+            np.testing.assert_array_equal(fused.metrics[m], stepped.metrics[m], err_msg=f"{arch} {m}")
+        # the dispersed values reach the fused loop: undispersed, the same trials fly otherwise
+        plain = simulate(cfg, r0, seed=6)
+        assert not np.array_equal(plain.metrics["fuel_l1_mps"], fused.metrics["fuel_l1_mps"])
 
 
 def test_trial_keys_are_numpys_seed_sequence():
