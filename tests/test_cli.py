@@ -65,3 +65,25 @@ def test_bad_input_exits_2_naming_option(args, option, tmp_path, monkeypatch):
     assert res.exit_code == 2
     assert option in res.output
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("columns", [80, 100, 250])
+def test_params_shows_every_column_whole_at_any_width(columns, monkeypatch):
+    """`proxops params` in an 80-column or piped terminal keeps every parameter's value, unit, range and
+    meaning whole, and no line is wider than the terminal."""
+    rows = json.loads(runner.invoke(app, ["params", "--json"]).stdout)
+    monkeypatch.setenv("COLUMNS", str(columns))
+    res = runner.invoke(app, ["params"])
+    assert res.exit_code == 0, res.output
+    lines = res.stdout.splitlines()
+    assert max(len(line) for line in lines) <= columns
+    assert "\u2026" not in res.stdout  # rich's ellipsis: a cut value or column
+    text = " ".join(" ".join(lines).replace("\u2502", " ").split())  # table cells and wrapped lines, as one run of words
+    for r in rows:
+        assert r["name"] in text and r["unit"] in text and r["range"] in text, r["name"]
+        if isinstance(r["value"], float) and not isinstance(r["value"], bool):
+            after = text.split(r["name"], 1)[1].replace("=", " ").split()
+            assert float(after[0]) == pytest.approx(r["value"], rel=1e-5), r["name"]  # six significant digits
+    if columns < 120:  # a narrow terminal has no room for a table's meaning column: every meaning is there whole
+        for r in rows:
+            assert " ".join(r["meaning"].split()) in text, r["name"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import sys
@@ -175,15 +176,47 @@ def params_cmd(
     if as_json:
         typer.echo(json.dumps(rows))
         return
-    t = Table(title=f"model parameters of the {prof.name} profile")
-    for col in ("name", "value", "unit", "range", "per trial"):
-        t.add_column(col, no_wrap=True)
-    t.add_column("meaning", min_width=30)
-    for r in rows:
-        t.add_row(r["name"], _param_text(r["value"]), r["unit"], r["range"], "yes" if r["per_trial"] else "", r["meaning"])
-    Console().print(t)
-    Console().print(escape("Set them with `proxops run --set NAME=VALUE` or a [model] table in a study file; per-trial ones "
-                           "can be dispersed in a study's [dispersions] table."), highlight=False)
+    console = Console()
+    cells = [(r["name"], _param_text(r["value"]), r["unit"], r["range"], "yes" if r["per_trial"] else "", r["meaning"]) for r in rows]
+    if console.width >= _params_table_width(cells):
+        t = Table(title=f"model parameters of the {prof.name} profile")
+        for col in ("name", "value", "unit", "range", "per trial"):
+            t.add_column(col, no_wrap=True)
+        t.add_column("meaning", min_width=PARAMS_MEANING_MIN_WIDTH)
+        for c in cells:
+            t.add_row(*c)
+        console.print(t)
+    else:  # a narrow or piped terminal: one block per parameter, so no column is lost and no value cut
+        typer.echo(f"model parameters of the {prof.name} profile")
+        for block in _params_blocks(cells, console.width):
+            typer.echo(block)
+    console.print(escape("Set them with `proxops run --set NAME=VALUE` or a [model] table in a study file; per-trial ones "
+                         "can be dispersed in a study's [dispersions] table."), highlight=False)
+
+
+PARAMS_MEANING_MIN_WIDTH = 30
+"""The least width of the meaning column of `proxops params`'s table; narrower terminals get one block per parameter."""
+
+
+def _params_table_width(cells: list[tuple[str, ...]]) -> int:
+    """The terminal width `proxops params`'s table needs to show every name, value, unit and range whole."""
+    heads = ("name", "value", "unit", "range", "per trial")
+    fixed = sum(max(len(h), *(len(c[i]) for c in cells)) for i, h in enumerate(heads))
+    return fixed + PARAMS_MEANING_MIN_WIDTH + 3 * (len(heads) + 1) + 1  # rich's box: a border and a pad each side per column
+
+
+def _params_blocks(cells: list[tuple[str, ...]], width: int) -> list[str]:
+    """`proxops params` for a narrow terminal: per parameter, ``name = value unit, range R[, per trial]`` and its
+    meaning below, indented, wrapped to `width` between words (a value or a range is never split)."""
+    import textwrap
+
+    wrap = functools.partial(textwrap.fill, width=max(width, 40), subsequent_indent="    ", break_long_words=False,
+                             break_on_hyphens=False)
+    out = []
+    for name, value, unit, rng, per_trial, meaning in cells:
+        head = f"{name} = {value}" + (f" {unit}" if unit else "") + f", range {rng}" + (", per trial" if per_trial else "")
+        out.append(wrap(head) + "\n" + wrap(meaning, initial_indent="    "))
+    return out
 
 
 def _param_text(value) -> str:
