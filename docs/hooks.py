@@ -14,6 +14,7 @@ import contextlib
 import io
 import logging
 import os
+import re
 import runpy
 import tempfile
 from enum import Enum
@@ -62,7 +63,10 @@ def _default_text(p) -> str:
             return f"`{p.opts[0] if d else p.secondary_opts[0]}`"
         return "off" if not d else "on"
     if d is None or d == []:
-        return "none"
+        # no value of its own: the command picks one when the option is left out, as its help says ("X (default)",
+        # "(default: X)"); never "none", which reads as the `none` controller or filter
+        said = re.search(r"(\w[\w-]*) \(default\)|\(default:? ([^)]+)\)", p.help or "")
+        return _cell(next(g for g in said.groups() if g)) if said else "not set"
     if isinstance(d, Enum):
         d = d.value
     if isinstance(d, (list, tuple)):

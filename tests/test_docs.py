@@ -170,6 +170,49 @@ def test_cli_reference_lists_every_option_with_its_default_and_limits():
     assert "| NAME | text | required |" in study
 
 
+def test_cli_reference_never_gives_an_unset_option_the_default_none():
+    """An option without a value of its own shows the default its help names, not `none` (which reads as the
+    `none` controller or filter): `proxops run --arch` flies the deliberative controller when left out."""
+    pytest.importorskip("mkdocs")
+    import typer
+
+    from proxops.cli import app
+
+    page = runpy.run_path(str(DOCS / "hooks.py"))["cli_reference"]()
+    run = re.split(r"^## ", page, flags=re.M)[1]
+    arch = next(r for r in run.splitlines() if r.startswith("| `--arch` |"))
+    assert [c.strip() for c in arch.split("|")[1:-1]][2] == "deliberative"
+    unset = {o for cmd in typer.main.get_command(app).commands.values() for p in cmd.params
+             if p.param_type_name == "option" and p.default is None and not getattr(p, "is_flag", False) for o in p.opts}
+    for row in page.splitlines():
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", row)[1:-1]]
+        if row.startswith("| `") and any(f"`{o}`" in cells[0] for o in unset):
+            assert cells[2].strip("`") != "none", row
+
+
+def test_docs_say_how_to_open_the_built_site():
+    """With directory URLs every link of the built site is a folder, which only a web server resolves: no page tells
+    users to open site/index.html as a file, and the build instructions say how to serve it."""
+    yml = (ROOT / "mkdocs.yml").read_text()
+    directory_urls = re.search(r"^use_directory_urls:\s*(\w+)", yml, re.M)
+    if directory_urls is not None and directory_urls.group(1) == "false":
+        pytest.skip("the site is built with file links")
+    pages = {"README.md": (ROOT / "README.md").read_text(), "docs/index.md": (DOCS / "index.md").read_text()}
+    for name, text in pages.items():
+        flat = " ".join(text.split())
+        assert not re.search(r"\bopen\s+`?site/index\.html", flat, re.I), name
+        assert "http.server -d site" in flat, name
+
+
+def test_studies_page_lists_every_registered_sensor_and_filter():
+    from proxops.gnc.estimators import ESTIMATORS
+    from proxops.truth.sensors import SENSORS
+
+    rows = re.findall(r"^\| `([\w+-]+)` \|", (DOCS / "studies.md").read_text(), re.M)
+    assert set(SENSORS) <= set(rows), set(SENSORS) - set(rows)
+    assert set(ESTIMATORS) <= set(rows), set(ESTIMATORS) - set(rows)
+
+
 # ------------------------------------------------------------------ API reference: every public name has a summary
 def _documented_objects():
     for md in sorted((DOCS / "reference").glob("*.md")):
