@@ -409,3 +409,127 @@ def test_navigation_error_is_the_rms_estimate_error_per_cell():
     assert got[("laser", "none")]["rms_m"] == pytest.approx(0.01) and got[("laser", "cw-kalman")]["rms_m"] == pytest.approx(0.002)
     assert got[("laser", "none")]["n_steps"] == 2 * (steps - 3)
     assert figures.navigation_error_figure(list(got.values()), "t")[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+# ---- a report people can read: summary, contents, compact cells, fronts per starting state, dispersions
+
+
+def _dispersed_study(tmp_path, n=400, seed=8):
+    """A dispersed study of two labels on common draws: capture depends on laser_error alone (docked below 0.5),
+    fuel on thruster_error alone (fuel = thruster_error + noise + 5 cm/s, noise chosen so that S1 = 0.8)."""
+    rng = np.random.default_rng(seed)
+    laser = rng.uniform(0.0, 1.0, n)
+    thruster = rng.uniform(0.0, 1.0, n)
+    r0 = np.column_stack([rng.uniform(2, 4, n), rng.uniform(-1, 1, n), rng.uniform(-1, 1, n)])
+    outcome = np.where(laser < 0.5, "docked", "timeout")
+    noise_sd = np.sqrt(1 / 48)  # var(thruster) = 1/12: S1 = (1/12) / (1/12 + 1/48) = 0.8
+    cells = [{"label": lab, "profile": "physical", "n": n, "ic_index": np.arange(n), "r0_m": r0, "outcome": outcome,
+              "fuel_l1_mps": (thruster + rng.normal(0, noise_sd, n) + 5.0 + extra) / 100,
+              "params": {"laser_error": laser, "thruster_error": thruster}} for lab, extra in (("alpha", 0.0), ("beta", 1.0))]
+    study = {"name": "disp", "archs": [{"name": "deliberative", "label": "alpha"}, {"name": "deliberative", "label": "beta"}],
+             "ics": {"sampler": "sobol"}, "profiles": ["physical"]}
+    return write_study(tmp_path / "disp", trials_table(cells), study), laser, thruster, outcome, cells
+
+
+def test_report_opens_with_a_summary_and_a_table_of_contents(tmp_path):
+    root, *_ = _dispersed_study(tmp_path)
+    html_path, js_path = build_report(root)
+    page, rep = html_path.read_text(), json.loads(js_path.read_text())
+    ids = re.findall(r"<h[23] id='([^']+)'>", page)
+    toc = page[page.index("<nav class='toc'>"):page.index("</nav>")]
+    assert ids and re.findall(r"href='#([^']+)'", toc) == ids  # every section, in page order
+    summary = page[page.index("id='summary'"):page.index("<h2", page.index("id='summary'"))]
+    assert page.index("<nav class='toc'>") < page.index("id='summary'") < page.index("id='profile-physical'")
+    (group,) = rep["ranking"]
+    assert [lab for lab in re.findall(r"<td class='l'[^>]*>([^<]+)</td>", summary)] == [r["label"] for r in group["rows"]]
+    assert [r["label"] for r in group["rows"]] == ["alpha", "beta"]  # the same capture, alpha spends 1 cm/s less
+
+
+def test_mean_and_standard_error_cells_do_not_wrap(tmp_path):
+    root, *_ = _dispersed_study(tmp_path)
+    page = build_report(root)[0].read_text()
+    cells = re.findall(r"<td[^>]*>([^<]*&plusmn;[^<]*)</td>", page)
+    assert cells and not [c for c in cells if re.search(r"\s&plusmn;|&plusmn;\s", c)]  # no breakable space around the sign
+    assert re.search(r"td\{[^}]*white-space:nowrap", page)
+
+
+def test_pareto_fronts_compare_labels_per_initial_condition(tmp_path):
+    # at the near state "quick" beats "slow" in both; at the far one "slow" is cheaper and "quick" faster; "waste"
+    # is beaten everywhere. Pooled single trials would put the near state's trials on every front.
+    ics_m = ((2.54, 0.0, 0.0), (12.7, 0.0, 0.0))
+    means = {("quick", 0): (100.0, 0.02), ("slow", 0): (120.0, 0.03), ("waste", 0): (130.0, 0.05),
+             ("quick", 1): (500.0, 0.04), ("slow", 1): (560.0, 0.025), ("waste", 1): (600.0, 0.05)}
+    g = np.random.default_rng(1)
+    cells = [{"label": lab, "ic_index": ic, "r0_m": ics_m[ic], "n": 30, "draw_id": ic * 30 + np.arange(30),
+              "time_s": t + g.normal(0, 1.0, 30), "fuel_l1_mps": f + g.normal(0, 0.0005, 30)} for (lab, ic), (t, f) in means.items()]
+    root = write_study(tmp_path / "grid", trials_table(cells), {"name": "grid", "archs": ["quick", "slow", "waste"]})
+    html_path, js_path = build_report(root)
+    rep = json.loads(js_path.read_text())
+    fronts = {f["ic_label"]: f["front"] for f in rep["pareto"]}
+    assert fronts == {"254,0,0": ["quick"], "1270,0,0": ["quick", "slow"]}
+    assert any("Pareto front" in t for t in rep["figures"]["paper"])
+
+
+def test_navigation_error_is_the_mean_over_recorded_trials_with_an_interval():
+    from scipy import stats
+
+    table = trials_table([{"label": "d", "sensor": "laser", "filter": "kalman", "n": 4}])
+    con = connect_table(table)
+    offsets_m, steps = [0.01, 0.02, 0.03, 0.06], [10, 40, 20, 30]  # a constant error per trial, unequal lengths
+    rows = [{"trial_id": np.full(s, i), "x_m": np.linspace(2.5, 0.2, s), "y_m": np.zeros(s), "z_m": np.zeros(s),
+             "est_x_m": np.linspace(2.5, 0.2, s), "est_y_m": np.full(s, off), "est_z_m": np.zeros(s)}
+            for i, (off, s) in enumerate(zip(offsets_m, steps))]
+    con.register("trajectories", pa.table({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}))
+    (got,) = figures.navigation_errors(con, "trials", "paper", "rbar")
+    lo, hi = stats.t.interval(0.95, 3, loc=np.mean(offsets_m), scale=stats.sem(offsets_m))
+    assert got["n_trials"] == 4 and got["rms_m"] == pytest.approx(np.mean(offsets_m))  # each trial weighs the same
+    assert got["rms_m__ci95"] == pytest.approx([lo, hi])
+    assert (got["rms_m__min"], got["rms_m__max"]) == pytest.approx((0.01, 0.06))
+
+
+def test_capture_and_fuel_per_bin_of_each_dispersed_parameter(tmp_path):
+    from proxops.report.dispersion import parameter_effects
+
+    root, laser, thruster, outcome, cells = _dispersed_study(tmp_path)
+    rep = json.loads(build_report(root)[1].read_text())
+    by_input = {e["input"]: e for e in rep["parameter_effects"]}
+    assert {"laser_error", "thruster_error", "x0_cm"} <= set(by_input)
+    laser_bins = by_input["laser_error"]["labels"]["alpha"]
+    assert sum(b["n_trials"] for b in laser_bins) == laser.size
+    for b in laser_bins:
+        inside = (laser >= b["lo"]) & ((laser < b["hi"]) | (b["hi"] == laser.max()))
+        assert b["n_trials"] == inside.sum() and b["n_docked"] == (inside & (outcome == "docked")).sum()
+        assert b["capture_rate_ci95"] == pytest.approx(list(wilson_interval(b["n_docked"], b["n_trials"])))
+        if b["hi"] <= 0.5:
+            assert b["capture_rate"] == 1.0
+        if b["lo"] >= 0.5:
+            assert b["capture_rate"] == 0.0 and b["fuel_l1_cm_s"] is None
+    fuel_cm_s = cells[0]["fuel_l1_mps"] * 100
+    for b in by_input["thruster_error"]["labels"]["alpha"]:
+        inside = (thruster >= b["lo"]) & ((thruster < b["hi"]) | (b["hi"] == thruster.max())) & (outcome == "docked")
+        assert b["fuel_l1_cm_s"] == pytest.approx(fuel_cm_s[inside].mean())
+    assert {"Capture rate against each drawn input", "Fuel against each drawn input"} <= {
+        t.split(" (")[0] for t in rep["figures"]["physical"]}
+    assert parameter_effects(connect_table(trials_table([{"label": "a", "n": 5}])), {}) == []  # nothing drawn, nothing binned
+
+
+def test_sensitivity_finds_the_input_each_metric_depends_on(tmp_path):
+    root, _, _, outcome, _ = _dispersed_study(tmp_path)
+    html_path, js_path = build_report(root)
+    sens = json.loads(js_path.read_text())["sensitivity"]
+    assert sens["note"] is None and "RBD-FAST" in sens["method"]
+    assert {c["label"] for c in sens["cells"]} == {"alpha", "beta"}
+    for c in sens["cells"]:
+        captured, fuel = c["metrics"]["captured"]["S1"], c["metrics"]["fuel_l1_cm_s"]["S1"]
+        assert captured["laser_error"] > 0.8 and abs(captured["thruster_error"]) < 0.1  # a step in laser_error alone
+        assert fuel["thruster_error"] == pytest.approx(0.8, abs=0.1) and abs(fuel["laser_error"]) < 0.1
+        assert c["metrics"]["captured"]["n"] == outcome.size and c["metrics"]["fuel_l1_cm_s"]["n"] == (outcome == "docked").sum()
+    page = html_path.read_text()
+    assert "id='sensitivity'" in page and "<code>thruster_error</code>" in page
+
+
+def test_a_study_that_draws_nothing_has_no_sensitivity(tmp_path):
+    cells = _paper_like_cells([("deliberative", "deliberative"), ("reactive", "reactive")])
+    root = write_study(tmp_path / "grid", trials_table(cells), {"name": "grid", "archs": ["deliberative", "reactive"]})
+    rep = json.loads(build_report(root)[1].read_text())
+    assert rep["sensitivity"]["cells"] == [] and rep["sensitivity"]["note"] and rep["parameter_effects"] == []

@@ -5,6 +5,7 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 import time
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import numpy as np
 
 from proxops.io import write_atomic
 from proxops.paper_data import TABLE_COLUMNS, TABLES_IC_CM
-from proxops.report import figures
+from proxops.report import dispersion, figures
 from proxops.report.stats import wilson_interval
 from proxops.report.tables import (
     METRIC_BY_KEY,
@@ -27,6 +28,7 @@ from proxops.report.tables import (
     paired_differences,
     paper_cells,
     paper_tables,
+    pareto_fronts,
     rankings,
     row_label,
 )
@@ -43,14 +45,23 @@ HEADLINE = ("fuel_l1_cm_s", "fuel_l2_cm_s", "time_s", "contact_speed_l1_cm_s", "
 DISTRIBUTION_FIGURE = (("fuel_l1_cm_s", "fuel, L1 (cm/s)"), ("time_s", "time (s)"), ("contact_speed_l1_cm_s", "contact speed, L1 (cm/s)"))
 
 CSS = """
-body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1100px;color:#222;padding:0 1em}
-h1{font-size:1.6em}h2{font-size:1.25em;margin-top:2em;border-bottom:1px solid #ddd}h3{font-size:1.05em}h4{font-size:.98em}
-table{border-collapse:collapse;margin:.6em 0;font-size:.86em}
-th,td{border:1px solid #d4d4d4;padding:3px 7px;text-align:right}th{background:#f3f5f8}
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:1180px;color:#222;padding:0 1em}
+h1{font-size:1.6em}h2{font-size:1.25em;margin-top:2em;border-bottom:1px solid #ddd}h3{font-size:1.05em;margin-top:1.6em}h4{font-size:.98em}
+.scroll{overflow-x:auto;max-width:100%}
+table{border-collapse:collapse;margin:.6em 0;font-size:.84em}
+th,td{border:1px solid #d4d4d4;padding:2px 6px;text-align:right}th{background:#f3f5f8;font-weight:600}
+td{white-space:nowrap}
 td.l,th.l{text-align:left}.paper{color:#666}.bad{color:#b00020;font-weight:600}.ok{color:#1b7f3b}
 .meta{color:#555;font-size:.9em}img{max-width:100%;border:1px solid #eee;margin:.4em 0}
 details summary{cursor:pointer;color:#1f5fa8}
+nav.toc{background:#f7f8fa;border:1px solid #e2e4e8;padding:.4em 1.2em;margin:1em 0;font-size:.9em}
+nav.toc ul{margin:.2em 0;padding-left:1.2em}nav.toc li{margin:.1em 0}nav.toc a{color:#1f5fa8;text-decoration:none}
+td.top{font-weight:600}tr.group td{background:#fafbfc;text-align:left;font-weight:600}
 """
+
+
+PM = "&nbsp;&plusmn;&nbsp;"
+"""Between a mean and its standard error: non-breaking, so a `mean ± se` cell never wraps."""
 
 
 def _fmt(v, nd=2):
@@ -62,14 +73,19 @@ def _fmt(v, nd=2):
 def _mse(c: dict, key: str, nd=2) -> str:
     """Mean &plusmn; standard error of a cell's metric."""
     se = c[key + "__se"]
-    return _fmt(c[key], nd) + ("" if se is None else f" &plusmn; {se:.{nd}f}")
+    return _fmt(c[key], nd) + ("" if se is None else f"{PM}{se:.{nd}f}")
 
 
 def _ci(lo_hi, pct=True) -> str:
     if lo_hi is None:
         return "&ndash;"
     lo, hi = lo_hi
-    return f"[{lo:.0%}, {hi:.0%}]" if pct else f"[{lo:.2f}, {hi:.2f}]"
+    return f"[{lo:.0%},&nbsp;{hi:.0%}]" if pct else f"[{lo:.2f},&nbsp;{hi:.2f}]"
+
+
+def _table(head: str, rows: list[str]) -> str:
+    """A table in a box that scrolls sideways where the table is wider than the page (its cells never wrap)."""
+    return f"<div class='scroll'><table>{head}{''.join(rows)}</table></div>"
 
 
 def _esc(s) -> str:
@@ -84,7 +100,7 @@ def _cell(e, nd=2):
     """Our value with standard error, the paper's value, and the difference."""
     if e is None:
         return "<td></td><td></td><td></td>"
-    se = "" if e["stderr"] is None else f" &plusmn; {e['stderr']:.{nd}f}"
+    se = "" if e["stderr"] is None else f"{PM}{e['stderr']:.{nd}f}"
     return f"<td>{_fmt(e['value'], nd)}{se}</td><td class='paper'>{_fmt(e['paper'], nd)}</td><td>{_fmt(e['diff'], nd)}</td>"
 
 
@@ -99,7 +115,7 @@ def _table_i_html(t1: dict) -> str:
     for ic, row in t1.items():
         cells = "".join(_cell(row.get(f"{a}_{c}")) for a in archs for c in ("time_s", "fuel_l1_cm_s"))
         rows.append(f"<tr><td class='l'>{ic}</td>{cells}</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+    return _table(head, rows)
 
 
 def _table_ii_html(t: dict) -> str:
@@ -110,7 +126,7 @@ def _table_ii_html(t: dict) -> str:
     for label, row in t.items():
         cells = "".join(_cell(row[c]) for c in TABLE_COLUMNS)
         rows.append(f"<tr><td class='l'>{label}</td><td>{row['n_trials']}</td><td>{row['capture_rate']:.0%}</td>{cells}</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+    return _table(head, rows)
 
 
 def _label_cell(c: dict, show_arch: bool) -> str:
@@ -137,23 +153,75 @@ def _headline_html(cells: list[dict], show_ic: bool, show_arch: bool) -> str:
     for c in cells:
         ic = f"<td class='l'>{c['ic_label']}</td>" if show_ic else ""
         rows.append(f"<tr>{ic}{_label_cell(c, show_arch)}{_outcome_cells(c)}" + "".join(f"<td>{_mse(c, k)}</td>" for k in HEADLINE) + "</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+    return _table(head, rows)
 
 
-def _ranking_html(rank: dict, pooled: bool) -> str:
-    """Labels in rank order (capture rate, then fuel), each metric's mean with its 95 % interval and its rank."""
-    titles = {"fuel_l1_cm_s": "fuel, L1 (cm/s)", "time_s": "time (s)", "contact_speed_l2_cm_s": "contact speed, L2 (cm/s)"}
-    head = ("<tr><th>rank</th><th class='l'>label</th><th>n</th><th>capture (95 % interval)</th>"
-            + "".join(f"<th>{t}: mean (95 % interval)</th>" for t in titles.values()) + "</tr>")
+RANK_TITLES = {"fuel_l1_cm_s": "fuel, L1 (cm/s)", "time_s": "time (s)", "contact_speed_l2_cm_s": "contact speed, L2 (cm/s)"}
+
+
+def _summary_html(ranking: list[dict], anchors: dict[tuple, str]) -> str:
+    """Every comparison's labels in rank order (capture rate, then fuel) in one table: each metric's mean with its
+    95 % interval and the label's rank in that column; each group's row links to its section."""
+    head = ("<tr><th>rank</th><th class='l'>label</th><th>n</th><th>capture</th><th>95 % interval</th>"
+            + "".join(f"<th>{t}: mean</th><th>95 % interval</th>" for t in RANK_TITLES.values()) + "</tr>")
     rows = []
-    for r in rank["rows"]:
-        cap = f"{r['capture_rate']:.0%} {_ci(r['capture_rate_ci95'])} <span class='meta'>#{r['capture_rate__rank']}</span>"
-        vals = "".join(f"<td>{_fmt(r[k])} {_ci(r[k + '__ci95'], pct=False) if r[k + '__ci95'] else ''} "
-                       f"<span class='meta'>#{r[k + '__rank']}</span></td>" for k in titles)
-        rows.append(f"<tr><td>{r['rank']}</td><td class='l'>{_esc(r['label'])}</td><td>{r['n_trials']}</td><td>{cap}</td>{vals}</tr>")
-    what = "pooled over every initial condition of the group" if pooled else "over the group's trials"
-    return (f"<p>Ranking, {what} (means over docked trials; #n: the label's rank in that column, 1 = best):</p>"
-            f"<table>{head}{''.join(rows)}</table>")
+    width = 5 + 2 * len(RANK_TITLES)
+    for rank in ranking:
+        key = (rank["profile"], rank["approach"], rank["sensor"], rank["filter"])
+        name = f"{_esc(rank['profile'])}, {_esc(rank['approach'])}, {_esc(row_label(rank['sensor'], rank['filter']))}"
+        link = f"<a href='#{anchors[key]}'>{name}</a>" if key in anchors else name
+        rows.append(f"<tr class='group'><td colspan={width}>{link}</td></tr>")
+        for r in rank["rows"]:
+            top = " class='top'" if r["rank"] == 1 and len(rank["rows"]) > 1 else ""
+            cap = (f"<td>{r['capture_rate']:.0%} <span class='meta'>#{r['capture_rate__rank']}</span></td>"
+                   f"<td>{_ci(r['capture_rate_ci95'])}</td>")
+            vals = "".join(f"<td>{_fmt(r[k])} <span class='meta'>#{r[k + '__rank']}</span></td><td>{_ci(r[k + '__ci95'], pct=False)}</td>"
+                           for k in RANK_TITLES)
+            rows.append(f"<tr><td{top}>{r['rank']}</td><td class='l'{top}>{_esc(r['label'])}</td><td>{r['n_trials']}</td>{cap}{vals}</tr>")
+    return _table(head, rows)
+
+
+def _sensitivity_html(cells: list[dict], inputs: list[str], outcomes: dict[str, str]) -> str:
+    """One row per label and drawn input: its first-order index for each outcome metric, with the bootstrap half-width;
+    each label's largest index per metric in bold."""
+    head = ("<tr><th class='l'>label</th><th class='l'>drawn input</th>"
+            + "".join(f"<th>{_esc(t)}</th>" for t in outcomes.values()) + "</tr>")
+    rows = []
+    for c in cells:
+        best = {}
+        for k, m in c["metrics"].items():
+            if m.get("S1"):
+                best[k] = max(m["S1"], key=lambda name: -1.0 if m["S1"][name] is None else m["S1"][name])
+        for name in inputs:
+            tds = []
+            for k in outcomes:
+                m = c["metrics"].get(k, {})
+                v = (m.get("S1") or {}).get(name)
+                if "note" in m:
+                    tds.append(f"<td class='meta' title='{_esc(m['note'])}'>&ndash;</td>")
+                elif v is None:
+                    tds.append("<td>&ndash;</td>")
+                else:
+                    conf = m["S1_conf"].get(name)
+                    text = f"{max(v, 0.0):.2f}" + ("" if conf is None else f"{PM}{conf:.2f}")
+                    tds.append(f"<td{' class=top' if best.get(k) == name and v > 0 else ''}>{text}</td>")
+            rows.append(f"<tr><td class='l'>{_esc(c['label'])}</td><td class='l'><code>{_esc(name)}</code></td>{''.join(tds)}</tr>")
+    return _table(head, rows)
+
+
+def _strongest_inputs(cells: list[dict], outcomes: dict[str, str]) -> list[str]:
+    """Per label, each metric's most influential drawn input where its index clearly exceeds zero (lower bound > 0.05)."""
+    out = []
+    for c in cells:
+        said = []
+        for k, title in outcomes.items():
+            m = c["metrics"].get(k, {})
+            ranked = sorted(((v, name) for name, v in (m.get("S1") or {}).items() if v is not None), reverse=True)
+            if ranked and ranked[0][0] - (m["S1_conf"].get(ranked[0][1]) or 0.0) > 0.05:
+                said.append(f"{_esc(title)}: <code>{_esc(ranked[0][1])}</code> (S1 {ranked[0][0]:.2f})")
+        if said:
+            out.append(f"<li>{_esc(c['label'])} ({_esc(row_label(c['sensor'], c['filter']))}): {'; '.join(said)}</li>")
+    return out
 
 
 def _distribution_html(cells: list[dict], show_ic: bool) -> str:
@@ -169,7 +237,7 @@ def _distribution_html(cells: list[dict], show_ic: bool) -> str:
             over = ", all trials" if m.all_trials else ""
             rows.append(f"<tr>{ic}<td class='l'>{_esc(c['label'])}</td><td class='l'>{_esc(m.title)}{over}</td><td>{n}</td>"
                         f"<td>{_mse(c, m.key)}</td>{stats}</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+    return _table(head, rows)
 
 
 def _paired_html(pairs: list[dict], show_ic: bool) -> str:
@@ -182,7 +250,7 @@ def _paired_html(pairs: list[dict], show_ic: bool) -> str:
         diffs = "".join(f"<td>{_fmt(p[k]['mean'])}</td><td>{_ci(p[k]['ci95'], pct=False)}</td>" for k in PAIRED_METRICS)
         rows.append(f"<tr>{ic}<td class='l'>{_esc(p['label_b'])} &minus; {_esc(p['label_a'])}</td><td>{p['n_common']}</td>"
                     f"<td>{p['n_both_docked']}</td><td>{p['n_only_a_docked']}</td><td>{p['n_only_b_docked']}</td>{diffs}</tr>")
-    return f"<table>{head}{''.join(rows)}</table>"
+    return _table(head, rows)
 
 
 def _cells_html(cells: list[dict]) -> str:
@@ -198,7 +266,7 @@ def _cells_html(cells: list[dict]) -> str:
             f"<td class='l'>{c['approach']}</td><td class='l'>{c['ic_label']}</td>{_outcome_cells(c)}"
             + "".join(f"<td>{_mse(c, m.key)}</td>" for m in METRICS) + "</tr>"
         )
-    return f"<table>{head}{''.join(rows)}</table>"
+    return _table(head, rows)
 
 
 def _img(title: str, png: figures.PNG) -> str:
@@ -258,8 +326,11 @@ CAPTURE_FIGURE_MAX_ICS = 6
 """With more initial conditions than this, the capture-rate figure pools them per label."""
 
 
-def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tuple[str, bytes]]:
-    """Capture rates, distributions, fuel-time fronts (and the dispersion map) of one (profile, approach, sensor)."""
+def comparison_figures(con, group_cells: list[dict], dispersed: bool, fronts: list[dict],
+                       effects: list[dict]) -> list[tuple[str, bytes]]:
+    """Capture rates, distributions, the fuel-time fronts of cell means (`fronts`: `pareto_fronts`'s entries of this
+    group), and for drawn inputs the dispersion map and capture and fuel per bin of each input (`effects`:
+    `dispersion.parameter_effects`'s entries of this group) of one (profile, approach, sensor, filter)."""
     c0 = group_cells[0]
     where = f"{c0['profile']}, {c0['approach']}, {_sensor(c0)}"
     n_ics = len({c["ic_group"] for c in group_cells})
@@ -287,9 +358,11 @@ def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tu
     png = figures.distributions(docked, list(DISTRIBUTION_FIGURE), f"docked trials, {where}{pooled}")
     if png is not None:
         out.append((f"Distributions of fuel, time and contact speed per label ({where}{pooled})", png))
-    png = figures.fuel_time_pareto(docked, f"fuel against time, docked trials, {where}{pooled}")
+    points = [p | {"ic_label": f["ic_label"]} for f in fronts for p in f["points"]]
+    per_ic = "each initial condition's" if n_ics > 1 else "the"
+    png = figures.cell_means_pareto(points, f"mean fuel against mean time per cell, {where}")
     if png is not None:
-        out.append((f"Fuel against time with each label's Pareto front ({where}{pooled})", png))
+        out.append((f"Mean fuel against mean time per label with {per_ic} Pareto front ({where})", png))
     trajs = figures.load_label_trajectories(con, VIEW, c0["profile"], c0["approach"], c0["sensor"], c0["filter"])
     trajs = {lab: trajs[lab] for lab in labels if lab in trajs}
     if trajs:
@@ -309,6 +382,13 @@ def comparison_figures(con, group_cells: list[dict], dispersed: bool) -> list[tu
         png = figures.dispersion_map(points, (ta, tb), f"outcome and fuel over the initial positions, {where}")
         if png is not None:
             out.append((f"Outcome and fuel over the drawn initial positions ({where})", png))
+    if effects:
+        png = figures.binned_effects(effects, "capture_rate", f"capture rate per bin of each drawn input (Wilson 95 % intervals), {where}")
+        if png is not None:
+            out.append((f"Capture rate against each drawn input ({where})", png))
+        png = figures.binned_effects(effects, "fuel_l1_cm_s", f"mean fuel per bin of each drawn input (95 % intervals), {where}")
+        if png is not None:
+            out.append((f"Fuel against each drawn input ({where})", png))
     return out
 
 
@@ -336,12 +416,15 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     dispersed = is_dispersed(st)
     con = store.connect(root)
     cells = cell_stats(con, st)
-    ranked = {(r["profile"], r["approach"], r["sensor"], r["filter"]): r for r in rankings(con, st)}
+    ranking = rankings(con, st)
     tables = paper_tables(cells, st)
     n_rows = con.execute("SELECT count(*) FROM trials").fetchone()[0]
     parameters = dispersed_parameters(con)
     outcome_totals = dict(con.execute("SELECT outcome_name, count(*) FROM trials GROUP BY ALL ORDER BY ALL").fetchall())
     complete = n_rows == manifest["n_trials"]
+    fronts = pareto_fronts(cells)
+    inputs = dispersion.drawn_inputs(con, st)
+    effects = dispersion.parameter_effects(con, st, inputs)
 
     # the paper's figures use the trial from (254, 127, 94) cm; else the first IC with stored trajectories
     stored_ics = [tuple(float(v) for v in ic) for ic in (st.get("trajectory_ics_cm") or [])]
@@ -355,15 +438,22 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     groups: dict[tuple, list[dict]] = {}  # (profile, approach, sensor, filter) -> cells, in order
     for c in cells:
         groups.setdefault(group_key(c)[:4], []).append(c)
-    comp_figs = {g: comparison_figures(con, gc, dispersed) for g, gc in groups.items()}
+
+    def of_group(entries, g):
+        return [e for e in entries if (e["profile"], e["approach"], e["sensor"], e["filter"]) == g]
+
+    comp_figs = {g: comparison_figures(con, gc, dispersed, of_group(fronts, g), of_group(effects, g)) for g, gc in groups.items()}
     nav_errors, nav_figs = [], {}
     for profile, approach in sorted({(c["profile"], c["approach"]) for c in cells}):
         rows = figures.navigation_errors(con, VIEW, profile, approach)
         nav_errors += [{"profile": profile, "approach": approach} | r for r in rows]
-        png = figures.navigation_error_figure(rows, f"navigation error of the stored trajectories, {profile}, {approach}")
+        png = figures.navigation_error_figure(rows, f"navigation error of the recorded trials, {profile}, {approach}")
         if png is not None:
-            nav_figs.setdefault(profile, []).append((f"Navigation error per sensor and filter ({profile}, {approach})", png))
-    paired = paired_differences(con, st)  # after the figures: computed while the pool draws them
+            nav_figs.setdefault(profile, []).append(
+                ((profile, approach), f"Navigation error per sensor and filter ({profile}, {approach})", png, rows))
+    # after the figures: computed while the pool draws them
+    paired = paired_differences(con, st)
+    sens = dispersion.sensitivity(con, st, inputs)
     pairs_by_group: dict[tuple, list[dict]] = {}
     for p in paired["pairs"]:
         pairs_by_group.setdefault((p["profile"], p["approach"], p["sensor"], p["filter"]), []).append(p)
@@ -374,7 +464,7 @@ def _build_report(root: Path) -> tuple[Path, Path]:
 
     profiles = list(dict.fromkeys(c["profile"] for c in cells))
     figure_titles = {p: [t for t, _ in paper_figs.get(p, [])] + [t for g, f in comp_figs.items() if g[0] == p for t, _ in f]
-                     for p in profiles}
+                     + [t for _, t, _, _ in nav_figs.get(p, [])] for p in profiles}
     report = {
         "study": st["name"],
         "digest": manifest["digest"],
@@ -387,8 +477,11 @@ def _build_report(root: Path) -> tuple[Path, Path]:
         "tables": tables,
         "cells": cells,
         "paired": paired["pairs"],
-        "ranking": list(ranked.values()),
+        "ranking": ranking,
+        "pareto": fronts,
         "navigation_error": nav_errors,
+        "parameter_effects": effects,
+        "sensitivity": sens,
         "paired_note": paired["note"],
         "environment": manifest["environment"],
         "figures": figure_titles,
@@ -398,11 +491,94 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     js_path = root / "report.json"
     store.write_json_atomic(js_path, report)
 
+    toc: list[tuple[int, str, str]] = []  # (level, anchor, title) of every section, in page order
+
+    def heading(level: int, title: str, anchor: str) -> str:
+        anchor = f"{anchor}-{len(toc)}" if any(a == anchor for _, a, _ in toc) else anchor
+        toc.append((level, anchor, title))
+        return f"<h{level} id='{anchor}'>{title}</h{level}>"
+
+    group_anchor = {g: "cmp-" + "-".join(_slug(k) for k in g) for g in groups}
     env = manifest["environment"]
     approaches = ", ".join(dict.fromkeys(c["approach"] for c in cells))
     ic_desc = (f"initial states drawn by the {_esc(st['ics']['sampler'])} sampler" if dispersed
                else f"{len({c['ic_group'] for c in cells})} grid initial condition(s)")
-    parts = [
+    body = [heading(2, "Summary", "summary"),
+            "<p>Every comparison's labels in rank order: by capture rate (higher first), then by fuel. Means are over "
+            "docked trials, pooled over the comparison's initial conditions, with 95 % intervals (capture rate: Wilson; "
+            "means: &plusmn; 1.96 standard errors); #n is the label's rank in that column (1 = best).</p>",
+            _summary_html(ranking, group_anchor)]
+    strongest = _strongest_inputs(sens["cells"], sens["outcomes"])
+    if strongest:
+        body.append("<p>The drawn input each metric depends on most (first-order sensitivity index S1, "
+                    "<a href='#sensitivity'>below</a>):</p><ul>" + "".join(strongest) + "</ul>")
+    for profile in profiles:
+        body.append(heading(2, f"Profile <code>{_esc(profile)}</code>", f"profile-{_slug(profile)}"))
+        if profile in PROFILE_NOTES:
+            body.append(f"<p>{PROFILE_NOTES[profile]}</p>")
+        tabs = tables.get(profile)
+        if tabs:
+            body.append("<p><span class='paper'>Grey</span> columns are the paper's published values, which it truncates "
+                        "rather than rounds (2.53 stands for [2.53, 2.54)).</p>")
+            if tabs["table_I"]:
+                body.append(heading(3, "Table I: exact sensor, noisy thrusters", f"table-i-{profile}") + _table_i_html(tabs["table_I"]))
+            ic = ic_label(*TABLES_IC_CM)
+            if tabs["table_II"]:
+                body.append(heading(3, f"Table II: deliberative, all sensors, IC {ic} cm", f"table-ii-{profile}")
+                            + _table_ii_html(tabs["table_II"]))
+            if tabs["table_III"]:
+                body.append(heading(3, f"Table III: reactive, all sensors, IC {ic} cm", f"table-iii-{profile}")
+                            + _table_ii_html(tabs["table_III"]))
+        if paper_figs.get(profile):
+            body.append(heading(3, "The paper's figures", f"paper-figures-{profile}"))
+        for title, png in paper_figs.get(profile, []):
+            body.append(_img(title, png))
+        for g, gc in groups.items():
+            if g[0] != profile:
+                continue
+            show_ic = not dispersed and len({c["ic_group"] for c in gc}) > 1
+            show_arch = any(c["label"] != c["arch"] for c in gc)
+            ic_text = "dispersed initial states" if dispersed else (f"IC {gc[0]['ic_label']} cm" if not show_ic else "per initial condition")
+            body.append(heading(3, f"Comparison: {_esc(g[1])} approach, sensor {_esc(_sensor(gc[0]))}, {ic_text}", group_anchor[g]))
+            body.append(_headline_html(gc, show_ic, show_arch))
+            body.append("<details><summary>distributions of every metric (sd, percentiles, max)</summary>"
+                        + _distribution_html(gc, show_ic) + "</details>")
+            if g in pairs_by_group:
+                body.append("<h4>Paired differences on common trials (bootstrap 95 % intervals)</h4>"
+                            + _paired_html(pairs_by_group[g], show_ic))
+            for title, png in comp_figs[g]:
+                body.append(_img(title, png))
+            sens_cells = of_group(sens["cells"], g)
+            if sens_cells:
+                body.append("<h4>Sensitivity of each metric to the drawn inputs (RBD-FAST first-order indices)</h4>"
+                            + _sensitivity_html(sens_cells, [d.name for d in inputs], sens["outcomes"]))
+        for (_, approach), title, png, rows in nav_figs.get(profile, []):
+            body.append(heading(3, f"Navigation error, {_esc(approach)}", f"nav-{_slug(profile)}-{_slug(approach)}"))
+            body.append(_img(title, png) + "<p>RMS distance between the navigation estimate and the truth over each recorded "
+                        "trial's steps after the first fix; the point is the mean over the recorded trials (n) with its "
+                        "Student-t 95 % interval (the exact sensor's error is zero).</p>" + _navigation_html(rows))
+    if sens["cells"]:
+        body.append(heading(2, "Sensitivity to the drawn inputs", "sensitivity")
+                    + f"<p>{_esc(sens['method'])}: the share of each metric's variance over the trials that one drawn input "
+                    "explains alone (0: none, 1: all), estimated from the trials as run (Tarantola et al. 2006, with "
+                    "Tissot and Prieur's bias correction), &plusmn; the half-width of a 95 % bootstrap interval; each label's "
+                    "largest index in bold. Metrics over docked trials are analysed on the docked trials; a dash: too few "
+                    "trials, or a metric that does not vary (hover for why). The indices of all inputs add up to at most 1; "
+                    "what is left is interaction and noise. Per comparison in its section above, and in report.json under "
+                    "<code>sensitivity</code>.</p>")
+    if paired["note"]:
+        body.append(f"<p class='meta'>No paired differences: {_esc(paired['note'])}.</p>")
+    if camera_fig is not None:
+        b64 = base64.b64encode(camera_fig.read_bytes()).decode()
+        body.append(heading(2, "Camera sensor: estimate error against range (Fig. 7)", "camera")
+                    + "<p>Rendered sweep over range and off-axis angle (<code>proxops camera-errors</code>): RMS error of "
+                    "each pipeline (sub-pixel centroids with the size + offset estimate and with solvePnP, the "
+                    "authors' circles) with the camera's image formation (noise, blur, background) off and on.</p>"
+                    f"<img alt='camera error against range' src='data:image/png;base64,{b64}'>")
+    body.append(heading(2, "Every cell: capture rate, outcomes and means", "cells")
+                + "<details><summary>show all cells</summary>" + _cells_html(cells) + "</details>")
+
+    head = [
         f"<!doctype html><html><head><meta charset='utf-8'><title>proxops report: {_esc(st['name'])}</title><style>{CSS}</style></head><body>",
         f"<h1>proxops study <em>{_esc(st['name'])}</em></h1>",
         f"<p class='meta'>{n_rows:,} of {manifest['n_trials']:,} trials{'' if complete else ' (incomplete: resume the study to finish)'}; "
@@ -414,61 +590,51 @@ def _build_report(root: Path) -> tuple[Path, Path]:
         "<p>Outcomes: " + ", ".join(f"{k} {v:,}" for k, v in outcome_totals.items()) + ". Means are over captured (docked) trials "
         "(closest approach: over all trials), &plusmn; one standard error; capture-rate intervals are Wilson 95 % score intervals. "
         "Paired differences compare two labels on the same initial state and noise draws.</p>",
+        _toc_html(toc),
     ]
-    for profile in profiles:
-        parts.append(f"<h2>Profile <code>{_esc(profile)}</code></h2>")
-        if profile in PROFILE_NOTES:
-            parts.append(f"<p>{PROFILE_NOTES[profile]}</p>")
-        tabs = tables.get(profile)
-        if tabs:
-            parts.append("<p><span class='paper'>Grey</span> columns are the paper's published values, which it truncates "
-                         "rather than rounds (2.53 stands for [2.53, 2.54)).</p>")
-            if tabs["table_I"]:
-                parts.append("<h3>Table I: exact sensor, noisy thrusters</h3>" + _table_i_html(tabs["table_I"]))
-            ic = ic_label(*TABLES_IC_CM)
-            if tabs["table_II"]:
-                parts.append(f"<h3>Table II: deliberative, all sensors, IC {ic} cm</h3>" + _table_ii_html(tabs["table_II"]))
-            if tabs["table_III"]:
-                parts.append(f"<h3>Table III: reactive, all sensors, IC {ic} cm</h3>" + _table_ii_html(tabs["table_III"]))
-        for title, png in paper_figs.get(profile, []):
-            parts.append(_img(title, png))
-        for g, gc in groups.items():
-            if g[0] != profile:
-                continue
-            show_ic = not dispersed and len({c["ic_group"] for c in gc}) > 1
-            show_arch = any(c["label"] != c["arch"] for c in gc)
-            ic_text = "dispersed initial states" if dispersed else (f"IC {gc[0]['ic_label']} cm" if not show_ic else "per initial condition")
-            parts.append(f"<h3>Comparison: {_esc(g[1])} approach, sensor {_esc(_sensor(gc[0]))}, {ic_text}</h3>")
-            rank = ranked.get(g[:4])
-            if rank is not None and len(rank["rows"]) > 1:
-                parts.append(_ranking_html(rank, pooled=show_ic))
-            parts.append(_headline_html(gc, show_ic, show_arch))
-            parts.append("<details><summary>distributions of every metric (sd, percentiles, max)</summary>"
-                         + _distribution_html(gc, show_ic) + "</details>")
-            if g in pairs_by_group:
-                parts.append("<h4>Paired differences on common trials (bootstrap 95 % intervals)</h4>"
-                             + _paired_html(pairs_by_group[g], show_ic))
-            for title, png in comp_figs[g]:
-                parts.append(_img(title, png))
-        for title, png in nav_figs.get(profile, []):
-            parts.append(_img(title, png) + "<p>RMS distance between the navigation estimate and the truth over every "
-                         "stored step after the first fix (the trials each cell stored; the exact sensor's is zero).</p>")
-    if paired["note"]:
-        parts.append(f"<p class='meta'>No paired differences: {_esc(paired['note'])}.</p>")
-    if camera_fig is not None:
-        b64 = base64.b64encode(camera_fig.read_bytes()).decode()
-        parts.append("<h2>Camera sensor: estimate error against range (Fig. 7)</h2>"
-                     "<p>Rendered sweep over range and off-axis angle (<code>proxops camera-errors</code>): RMS error of "
-                     "each pipeline (sub-pixel centroids with the size + offset estimate and with solvePnP, the "
-                     "authors' circles) with the camera's image formation (noise, blur, background) off and on.</p>"
-                     f"<img alt='camera error against range' src='data:image/png;base64,{b64}'>")
-    parts.append("<h2>Every cell: capture rate, outcomes and means</h2><details><summary>show all cells</summary>"
-                 + _cells_html(cells) + "</details>")
-    parts.append("</body></html>")
     html_path = root / "report.html"
-    text = "\n".join(parts)
+    text = "\n".join(head + body + ["</body></html>"])
     write_atomic(html_path, lambda tmp: Path(tmp).write_text(text))
     return html_path, js_path
+
+
+def _slug(text: str) -> str:
+    """An HTML id made of `text`'s letters and digits."""
+    return re.sub(r"[^a-z0-9]+", "-", str(text).lower()).strip("-") or "x"
+
+
+def _toc_html(toc: list[tuple[int, str, str]]) -> str:
+    """The table of contents: the page's h2 sections, each with its h3 sections nested."""
+    items, open_sub = [], False
+    for level, anchor, title in toc:
+        link = f"<a href='#{anchor}'>{title}</a>"
+        if level == 2:
+            if open_sub:
+                items.append("</ul></li>")
+                open_sub = False
+            elif items:
+                items.append("</li>")
+            items.append(f"<li>{link}")
+        else:
+            if not open_sub:
+                items.append("<ul>")
+                open_sub = True
+            items.append(f"<li>{link}</li>")
+    items.append("</ul></li>" if open_sub else "</li>")
+    return "<nav class='toc'><strong>Contents</strong><ul>" + "".join(items) + "</ul></nav>"
+
+
+def _navigation_html(rows: list[dict]) -> str:
+    head = ("<tr><th class='l'>label</th><th class='l'>sensor</th><th>recorded trials</th><th>steps</th>"
+            "<th>RMS error (cm): mean</th><th>95 % interval</th><th>least trial</th><th>largest trial</th></tr>")
+    out = []
+    for r in rows:
+        ci = r["rms_m__ci95"]
+        out.append(f"<tr><td class='l'>{_esc(r['label'])}</td><td class='l'>{_esc(row_label(r['sensor'], r['filter']))}</td>"
+                   f"<td>{r['n_trials']}</td><td>{r['n_steps']:,}</td><td>{r['rms_m'] * 100:.3f}</td>"
+                   f"<td>{'&ndash;' if ci is None else f'[{ci[0] * 100:.3f},&nbsp;{ci[1] * 100:.3f}]'}</td>"
+                   f"<td>{r['rms_m__min'] * 100:.3f}</td><td>{r['rms_m__max'] * 100:.3f}</td></tr>")
+    return _table(head, out)
 
 
 def load_report(root: Path) -> dict:

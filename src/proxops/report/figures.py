@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from proxops.profiles import APPROACH_PORTS_M, PORT_RBAR_M  # noqa: E402  (the paper's figures show R-bar trials)
-from proxops.report.stats import min_span_limits, pareto_front  # noqa: E402
+from proxops.report.stats import mean_interval, min_span_limits  # noqa: E402
 
 COLOURS = {"deliberative": "#1f5fa8", "reactive": "#d0621b"}
 STYLES = {("exact", "none"): "-", ("laser", "none"): ":", ("laser", "kalman"): "--", ("camera", "none"): "-.", ("camera", "kalman"): (0, (5, 1))}
@@ -292,37 +292,6 @@ def _sample(n: int, rng: np.random.Generator) -> np.ndarray:
     return np.arange(n) if n <= SCATTER_MAX_POINTS else np.sort(rng.choice(n, SCATTER_MAX_POINTS, replace=False))
 
 
-def fuel_time_pareto(samples: dict[str, dict[str, np.ndarray]], title: str) -> PNG | None:
-    """Fuel (L1, cm/s) against time (s) of docked trials, with each label's Pareto front (least fuel, least time).
-
-    `samples` is {label: {"fuel_l1_cm_s": (n,), "time_s": (n,)}}.
-    """
-    if not any(s["time_s"].size for s in samples.values()):
-        return None
-    colours = label_colours(list(samples))
-    rng = np.random.default_rng(0)
-    fig, ax = plt.subplots(figsize=(7.0, 4.0))
-    for lab, s in samples.items():
-        t, f = s["time_s"], s["fuel_l1_cm_s"]
-        if t.size == 0:
-            continue
-        keep = _sample(t.size, rng)
-        ax.scatter(t[keep], f[keep], s=6, alpha=0.35, color=colours[lab], lw=0, rasterized=True)
-        front = pareto_front(t, f)
-        ax.plot(t[front], f[front], "-o", ms=3, color=colours[lab], lw=1.4, label=f"{lab}: front of {front.size}")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("fuel, L1 (cm/s)")
-    for key, set_lim in (("fuel_l1_cm_s", ax.set_ylim), ("time_s", ax.set_xlim)):
-        lim = min_span_limits(np.concatenate([s[key] for s in samples.values()]), floor=0.0,
-                              fraction=ECDF_SPAN_FRACTION, nonnegative=True)
-        if lim is not None and lim[1] > lim[0]:
-            set_lim(*lim)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title, fontsize=10)
-    return _png(fig)
-
-
 def capture_rates(rows: list[tuple[str, str, float, tuple[float, float]]], title: str) -> PNG | None:
     """Capture rate with its 95 % interval: rows of (name, label, rate, (lo, hi)), one bar each."""
     if not rows:
@@ -443,44 +412,151 @@ def label_speed_profiles(trajs: dict[str, dict], approach: str, title: str) -> P
 
 
 def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]:
-    """RMS position error of the navigation estimate over every stored trajectory step after the first fix,
-    per (label, sensor, filter) of one profile and approach (the exact sensor left out: its error is zero)."""
+    """RMS position error of the navigation estimate per (label, sensor, filter) of one profile and approach, over
+    every trial whose trajectory the study recorded (the exact sensor left out: its error is zero).
+
+    Each trial's RMS is over its recorded steps after the first fix; ``rms_m`` is the mean of the trials' RMS
+    (each trial weighs the same), ``rms_m__ci95`` its Student-t 95 % interval over the trials (None for one
+    trial), ``rms_m__min``/``rms_m__max`` the least and largest trial's; ``n_trials``, ``n_steps`` what it is over.
+    """
     try:
         cols = {r[0] for r in con.execute("DESCRIBE trajectories").fetchall()}
     except Exception:  # the study stored no trajectories
         return []
     if not {"est_x_m", "est_y_m", "est_z_m", "x_m", "y_m", "z_m"} <= cols:
         return []
-    rel = con.execute(f"""
-        SELECT t.label, t.sensor, t.filter, count(DISTINCT t.trial_id) AS n_trials, count(*) AS n_steps,
+    res = con.execute(f"""
+        SELECT t.label, t.sensor, t.filter, j.trial_id, count(*) AS n_steps,
                sqrt(avg((j.est_x_m - j.x_m) ^ 2 + (j.est_y_m - j.y_m) ^ 2 + (j.est_z_m - j.z_m) ^ 2)) AS rms_m
         FROM trajectories j JOIN {view} t ON j.trial_id = t.trial_id
         WHERE t.profile = ? AND t.approach = ? AND t.sensor <> 'exact' AND NOT isnan(j.est_x_m)
-        GROUP BY ALL ORDER BY t.label, t.sensor, t.filter""", [profile, approach])
-    names = [d[0] for d in rel.description]
-    return [dict(zip(names, r)) for r in rel.fetchall()]
+        GROUP BY ALL ORDER BY t.label, t.sensor, t.filter, j.trial_id""", [profile, approach]).fetchall()
+    per_cell: dict[tuple, list] = {}
+    for label, sensor, filt, _, n_steps, rms in res:
+        per_cell.setdefault((label, sensor, filt), []).append((n_steps, rms))
+    out = []
+    for (label, sensor, filt), trials in per_cell.items():
+        rms = np.array([r for _, r in trials], dtype=np.float64)
+        ci = mean_interval(rms)
+        out.append({"label": label, "sensor": sensor, "filter": filt, "n_trials": len(trials), "n_steps": sum(n for n, _ in trials),
+                    "rms_m": float(rms.mean()), "rms_m__ci95": None if ci is None else list(ci),
+                    "rms_m__min": float(rms.min()), "rms_m__max": float(rms.max())})
+    return out
 
 
 def navigation_error_figure(rows: list[dict], title: str) -> PNG | None:
-    """Grouped bars: RMS position error per sensor/filter, one bar per label (log axis); None with fewer than two cells."""
+    """Mean RMS position error per sensor/filter with its 95 % interval over the recorded trials, one point per label
+    marked with its number of trials (on a log axis where the errors span more than `NAV_LOG_SPAN`); None without a row."""
     filters = {"none": 0, "kalman": 1, "cw-kalman": 2}  # simplest first, fused sensors last
     cells = sorted(dict.fromkeys((r["sensor"], r["filter"]) for r in rows),
                    key=lambda c: (c[0].count("+"), c[0], filters.get(c[1], 3), c[1]))
     labels = list(dict.fromkeys(r["label"] for r in rows))
-    if len(cells) < 2:
+    if not cells:
         return None
     colours = label_colours(labels)
-    width = 0.8 / len(labels)
+    step = 0.8 / len(labels)
     fig, ax = plt.subplots(figsize=(max(6.0, 1.1 * len(cells) + 2), 3.8))
     by = {(r["label"], r["sensor"], r["filter"]): r for r in rows}
     for i, lab in enumerate(labels):
-        xs = [k for k, c in enumerate(cells) if (lab, *c) in by]
-        ys = [by[(lab, *cells[k])]["rms_m"] * 100 for k in xs]
-        ax.bar(np.array(xs) + (i - (len(labels) - 1) / 2) * width, ys, width, color=colours[lab], label=lab)
+        xs, ys, lo, hi, ns = [], [], [], [], []
+        for k, c in enumerate(cells):
+            r = by.get((lab, *c))
+            if r is None:
+                continue
+            mean = r["rms_m"] * 100
+            ci = r["rms_m__ci95"]
+            xs.append(k + (i - (len(labels) - 1) / 2) * step)
+            ys.append(mean)
+            lo.append(0.0 if ci is None else mean - max(ci[0] * 100, 1e-9))
+            hi.append(0.0 if ci is None else ci[1] * 100 - mean)
+            ns.append(r["n_trials"])
+        ax.errorbar(xs, ys, yerr=[lo, hi], fmt="o", ms=5, capsize=3, color=colours[lab], label=lab)
+        for x, y, n in zip(xs, ys, ns):
+            ax.annotate(f"n={n}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=6, color=colours[lab])
+    values = [r["rms_m"] * 100 for r in rows if r["rms_m"] > 0]
+    if values and max(values) / min(values) > NAV_LOG_SPAN:
+        ax.set_yscale("log")
+    else:
+        ax.set_ylim(bottom=0)
     ax.set_xticks(range(len(cells)), [s if f == "none" else f"{s}+{f}" for s, f in cells], fontsize=8)
-    ax.set_yscale("log")
+    ax.set_xlim(-0.6, len(cells) - 0.4)
     ax.set_ylabel("RMS position error (cm)")
     ax.set_title(title, fontsize=9)
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7, ncol=min(6, len(labels)), loc="upper center", bbox_to_anchor=(0.5, -0.12))
+    return _png(fig)
+
+
+NAV_LOG_SPAN = 30.0
+"""The navigation-error figure uses a log axis where its largest mean error is more than this times its least."""
+
+
+def cell_means_pareto(points: list[dict], title: str) -> PNG | None:
+    """Mean fuel against mean time of each cell (docked trials) with 95 % intervals, and each initial-condition group's
+    Pareto front over its labels' means (filled markers, joined by a line; hollow: beaten in both by another label).
+
+    `points` is [{"label", "ic_label", "time_s", "time_s__ci95", "fuel_l1_cm_s", "fuel_l1_cm_s__ci95", "on_front"}].
+    """
+    if not points:
+        return None
+    labels = list(dict.fromkeys(p["label"] for p in points))
+    colours = label_colours(labels)
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    for ic in dict.fromkeys(p["ic_label"] for p in points):
+        front = sorted((p for p in points if p["ic_label"] == ic and p["on_front"]), key=lambda p: p["time_s"])
+        if len(front) > 1:
+            ax.plot([p["time_s"] for p in front], [p["fuel_l1_cm_s"] for p in front], "-", color="#888888", lw=0.8, zorder=1)
+    for lab in labels:
+        mine = [p for p in points if p["label"] == lab]
+        for p in mine:
+            t, f = p["time_s"], p["fuel_l1_cm_s"]
+            tci, fci = p["time_s__ci95"], p["fuel_l1_cm_s__ci95"]
+            ax.errorbar(t, f, xerr=None if tci is None else [[t - tci[0]], [tci[1] - t]],
+                        yerr=None if fci is None else [[f - fci[0]], [fci[1] - f]], fmt="none", ecolor=colours[lab], lw=0.8,
+                        alpha=0.7, zorder=2)
+            ax.plot(t, f, "o", ms=5, color=colours[lab], mfc=colours[lab] if p["on_front"] else "white", zorder=3)
+        ax.plot([], [], "o", color=colours[lab], label=f"{lab}: on {sum(p['on_front'] for p in mine)} of {len(mine)} fronts")
+    ax.set_xlabel("mean time (s), docked trials")
+    ax.set_ylabel("mean fuel, L1 (cm/s), docked trials")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(title, fontsize=10)
+    return _png(fig)
+
+
+def binned_effects(entries: list[dict], quantity: str, title: str) -> PNG | None:
+    """Capture rate (`quantity` = "capture_rate") or mean fuel ("fuel_l1_cm_s") per bin of each drawn input, with 95 %
+    intervals: one panel per input (`proxops.report.dispersion.parameter_effects`'s entries of one group), one line per
+    label, each point at its bin's median value."""
+    if not entries:
+        return None
+    labels = list(dict.fromkeys(lab for e in entries for lab in e["labels"]))
+    colours = label_colours(labels)
+    ncols = min(4, len(entries))
+    nrows = -(-len(entries) // ncols)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.2 * ncols, 2.7 * nrows), squeeze=False, layout="tight")
+    for ax, e in zip(axes.flat, entries):
+        for lab, bins in e["labels"].items():
+            got = [b for b in bins if b[quantity] is not None]
+            if not got:
+                continue
+            x = np.array([b["centre"] for b in got])
+            y = np.array([b[quantity] for b in got]) * (100 if quantity == "capture_rate" else 1)
+            ci = [b[quantity + "_ci95" if quantity == "capture_rate" else quantity + "__ci95"] for b in got]
+            scale = 100 if quantity == "capture_rate" else 1
+            lo = [0.0 if c is None else yi - c[0] * scale for yi, c in zip(y, ci)]
+            hi = [0.0 if c is None else c[1] * scale - yi for yi, c in zip(y, ci)]
+            ax.errorbar(x, y, yerr=[lo, hi], fmt="-o", ms=3, lw=1.1, capsize=2, color=colours[lab], label=lab)
+        for edge in e["edges"][1:-1]:
+            ax.axvline(edge, color="#dddddd", lw=0.6, zorder=0)
+        ax.set_xlabel(e["title"], fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3, axis="y")
+        if quantity == "capture_rate":
+            ax.set_ylim(-3, 103)
+    for ax in axes.flat[len(entries):]:
+        ax.set_visible(False)
+    axes[0][0].set_ylabel("capture rate (%)" if quantity == "capture_rate" else "mean fuel, L1 (cm/s), docked", fontsize=8)
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     return _png(fig)

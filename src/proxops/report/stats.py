@@ -102,3 +102,36 @@ def min_span_limits(values: np.ndarray, floor: float, fraction: float = 0.25, no
     if nonnegative and lo < 0 <= v.min():
         lo, hi = 0.0, hi - lo
     return lo, hi
+
+
+def mean_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float] | None:
+    """Student-t interval of the mean of `values` (shape (n,), non-finite values dropped); None when n < 2."""
+    from scipy import stats  # only the report needs it
+
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 1:
+        raise ValueError(f"values must be one-dimensional, got shape {v.shape}")
+    v = v[np.isfinite(v)]
+    if v.size < 2:
+        return None
+    half = stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
+    return float(v.mean() - half), float(v.mean() + half)
+
+
+def quantile_bins(values: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
+    """Equal-count bins of `values` (shape (n,), finite): (edges (k + 1,), bin index of each value (n,)).
+
+    The edges are the values' quantiles, so each bin holds about n / `n_bins` values; repeated
+    quantiles (a value drawn many times) merge their bins, so k <= `n_bins`. Bin i holds
+    edges[i] <= v < edges[i + 1], the last one also its upper edge.
+    """
+    v = np.asarray(values, dtype=np.float64)
+    if v.ndim != 1 or not np.isfinite(v).all():
+        raise ValueError("values must be a one-dimensional array of finite numbers")
+    if n_bins < 1:
+        raise ValueError(f"n_bins must be at least 1, got {n_bins}")
+    edges = np.unique(np.quantile(v, np.linspace(0.0, 1.0, n_bins + 1)))
+    if edges.size < 2:  # a constant: one bin
+        edges = np.array([edges[0], edges[0]])
+    index = np.clip(np.searchsorted(edges, v, side="right") - 1, 0, edges.size - 2)
+    return edges, index

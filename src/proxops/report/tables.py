@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from proxops.paper_data import TABLE_COLUMNS, TABLE_I, TABLE_II, TABLE_III, TABLES_IC_CM
-from proxops.report.stats import Z95, bootstrap_mean_interval, wilson_interval
+from proxops.report.stats import Z95, bootstrap_mean_interval, pareto_front, wilson_interval
 
 SENSOR_ROWS = (("exact", "none"), ("laser", "none"), ("laser", "kalman"), ("camera", "none"), ("camera", "kalman"))
 PAPER_ARCHS = ("deliberative", "reactive")
@@ -381,3 +381,35 @@ def _rank(rows: list[dict], key: str, reverse: bool = False) -> None:
     pos = {v: i + 1 for i, v in enumerate(values)}
     for r in rows:
         r[key + "__rank"] = pos.get(r[key], len(values) + 1)
+
+
+def pareto_fronts(cells: list[dict]) -> list[dict]:
+    """Per (profile, approach, sensor, filter, initial-condition group): the labels whose mean time and mean fuel (L1,
+    over docked trials) no other label of the group beats in both.
+
+    A front compares controllers on the same starting states (a grid's initial condition, or a dispersed study's
+    drawn states), not single trials pooled over starting distances. Each entry: the group's keys, ``ic_label``,
+    ``front`` (labels on the front, by mean time) and ``points``: [{"label", "time_s", "time_s__ci95",
+    "fuel_l1_cm_s", "fuel_l1_cm_s__ci95", "on_front"}] (+- 1.96 standard errors; cells without a docked trial
+    are left out).
+    """
+    groups: dict[tuple, list[dict]] = {}
+    for c in cells:
+        if c["time_s"] is not None and c["fuel_l1_cm_s"] is not None:
+            groups.setdefault(group_key(c), []).append(c)
+    out = []
+    for key, gc in groups.items():
+        front = pareto_front(np.array([c["time_s"] for c in gc]), np.array([c["fuel_l1_cm_s"] for c in gc]))
+        on = set(front.tolist())
+        points = [{"label": c["label"], "time_s": c["time_s"], "time_s__ci95": _ci95(c, "time_s"),
+                   "fuel_l1_cm_s": c["fuel_l1_cm_s"], "fuel_l1_cm_s__ci95": _ci95(c, "fuel_l1_cm_s"), "on_front": i in on}
+                  for i, c in enumerate(gc)]
+        out.append({"profile": key[0], "approach": key[1], "sensor": key[2], "filter": key[3], "ic_group": key[4],
+                    "ic_label": gc[0]["ic_label"], "front": [gc[i]["label"] for i in front], "points": points})
+    return out
+
+
+def _ci95(c: dict, key: str) -> list[float] | None:
+    """A cell metric's mean +- 1.96 standard errors; None without a standard error."""
+    se = c[key + "__se"]
+    return None if se is None else [c[key] - Z95 * se, c[key] + Z95 * se]
