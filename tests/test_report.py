@@ -471,8 +471,6 @@ def test_pareto_fronts_compare_labels_per_initial_condition(tmp_path):
 
 
 def test_navigation_error_is_the_mean_over_recorded_trials_with_an_interval():
-    from scipy import stats
-
     table = trials_table([{"label": "d", "sensor": "laser", "filter": "kalman", "n": 4}])
     con = connect_table(table)
     offsets_m, steps = [0.01, 0.02, 0.03, 0.06], [10, 40, 20, 30]  # a constant error per trial, unequal lengths
@@ -481,9 +479,10 @@ def test_navigation_error_is_the_mean_over_recorded_trials_with_an_interval():
             for i, (off, s) in enumerate(zip(offsets_m, steps))]
     con.register("trajectories", pa.table({k: np.concatenate([r[k] for r in rows]) for k in rows[0]}))
     (got,) = figures.navigation_errors(con, "trials", "paper", "rbar")
-    lo, hi = stats.t.interval(0.95, 3, loc=np.mean(offsets_m), scale=stats.sem(offsets_m))
     assert got["n_trials"] == 4 and got["rms_m"] == pytest.approx(np.mean(offsets_m))  # each trial weighs the same
-    assert got["rms_m__ci95"] == pytest.approx([lo, hi])
+    lo, hi = got["rms_m__ci95"]
+    assert min(offsets_m) <= lo < np.mean(offsets_m) < hi <= max(offsets_m)  # a skewed positive error: never below zero
+    assert figures.navigation_errors(con, "trials", "paper", "rbar")[0]["rms_m__ci95"] == [lo, hi]  # a seeded bootstrap
     assert (got["rms_m__min"], got["rms_m__max"]) == pytest.approx((0.01, 0.06))
 
 

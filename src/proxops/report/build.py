@@ -556,7 +556,7 @@ def _build_report(root: Path) -> tuple[Path, Path]:
             body.append(heading(3, f"Navigation error, {_esc(approach)}", f"nav-{_slug(profile)}-{_slug(approach)}"))
             body.append(_img(title, png) + "<p>RMS distance between the navigation estimate and the truth over each recorded "
                         "trial's steps after the first fix; the point is the mean over the recorded trials (n) with its "
-                        "Student-t 95 % interval (the exact sensor's error is zero).</p>" + _navigation_html(rows))
+                        "95 % bootstrap interval (the exact sensor's error is zero).</p>" + _navigation_html(rows))
     if sens["cells"]:
         body.append(heading(2, "Sensitivity to the drawn inputs", "sensitivity")
                     + f"<p>{_esc(sens['method'])}: the share of each metric's variance over the trials that one drawn input "

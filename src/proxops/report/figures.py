@@ -8,6 +8,7 @@ import contextlib
 import io
 import os
 import pickle
+import zlib
 
 import matplotlib
 
@@ -16,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from proxops.profiles import APPROACH_PORTS_M, PORT_RBAR_M  # noqa: E402  (the paper's figures show R-bar trials)
-from proxops.report.stats import mean_interval, min_span_limits  # noqa: E402
+from proxops.report.stats import bootstrap_mean_interval, min_span_limits  # noqa: E402
 
 COLOURS = {"deliberative": "#1f5fa8", "reactive": "#d0621b"}
 STYLES = {("exact", "none"): "-", ("laser", "none"): ":", ("laser", "kalman"): "--", ("camera", "none"): "-.", ("camera", "kalman"): (0, (5, 1))}
@@ -416,8 +417,8 @@ def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]
     every trial whose trajectory the study recorded (the exact sensor left out: its error is zero).
 
     Each trial's RMS is over its recorded steps after the first fix; ``rms_m`` is the mean of the trials' RMS
-    (each trial weighs the same), ``rms_m__ci95`` its Student-t 95 % interval over the trials (None for one
-    trial), ``rms_m__min``/``rms_m__max`` the least and largest trial's; ``n_trials``, ``n_steps`` what it is over.
+    (each trial weighs the same), ``rms_m__ci95`` its 95 % percentile-bootstrap interval over the trials (None for
+    one trial), ``rms_m__min``/``rms_m__max`` the least and largest trial's; ``n_trials``, ``n_steps`` what it is over.
     """
     try:
         cols = {r[0] for r in con.execute("DESCRIBE trajectories").fetchall()}
@@ -437,7 +438,10 @@ def navigation_errors(con, view: str, profile: str, approach: str) -> list[dict]
     out = []
     for (label, sensor, filt), trials in per_cell.items():
         rms = np.array([r for _, r in trials], dtype=np.float64)
-        ci = mean_interval(rms)
+        # a percentile bootstrap: the trials' RMS errors are positive and skewed (one bad trial can be ten times the
+        # rest), where a symmetric t interval would reach below zero; seeded by the cell, so a rebuilt report is the same
+        rng = np.random.default_rng([zlib.crc32(f"{profile}|{approach}|{label}|{sensor}|{filt}".encode())])
+        ci = bootstrap_mean_interval(rms, rng)
         out.append({"label": label, "sensor": sensor, "filter": filt, "n_trials": len(trials), "n_steps": sum(n for n, _ in trials),
                     "rms_m": float(rms.mean()), "rms_m__ci95": None if ci is None else list(ci),
                     "rms_m__min": float(rms.min()), "rms_m__max": float(rms.max())})
@@ -487,6 +491,8 @@ def navigation_error_figure(rows: list[dict], title: str) -> PNG | None:
     return _png(fig)
 
 
+BINNED_LOG_SPAN = 10.0
+"""The binned fuel figure uses a log axis where its largest bin mean is more than this times its least."""
 NAV_LOG_SPAN = 30.0
 """The navigation-error figure uses a log axis where its largest mean error is more than this times its least."""
 
@@ -554,6 +560,10 @@ def binned_effects(entries: list[dict], quantity: str, title: str) -> PNG | None
         ax.grid(alpha=0.3, axis="y")
         if quantity == "capture_rate":
             ax.set_ylim(-3, 103)
+        else:
+            means = [b[quantity] for bins in e["labels"].values() for b in bins if b[quantity] is not None and b[quantity] > 0]
+            if means and max(means) / min(means) > BINNED_LOG_SPAN:  # labels far apart: each keeps its own trend visible
+                ax.set_yscale("log")
     for ax in axes.flat[len(entries):]:
         ax.set_visible(False)
     axes[0][0].set_ylabel("capture rate (%)" if quantity == "capture_rate" else "mean fuel, L1 (cm/s), docked", fontsize=8)

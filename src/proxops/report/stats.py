@@ -104,20 +104,6 @@ def min_span_limits(values: np.ndarray, floor: float, fraction: float = 0.25, no
     return lo, hi
 
 
-def mean_interval(values: np.ndarray, level: float = 0.95) -> tuple[float, float] | None:
-    """Student-t interval of the mean of `values` (shape (n,), non-finite values dropped); None when n < 2."""
-    from scipy import stats  # only the report needs it
-
-    v = np.asarray(values, dtype=np.float64)
-    if v.ndim != 1:
-        raise ValueError(f"values must be one-dimensional, got shape {v.shape}")
-    v = v[np.isfinite(v)]
-    if v.size < 2:
-        return None
-    half = stats.t.ppf(0.5 + level / 2, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
-    return float(v.mean() - half), float(v.mean() + half)
-
-
 def quantile_bins(values: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.ndarray]:
     """Equal-count bins of `values` (shape (n,), finite): (edges (k + 1,), bin index of each value (n,)).
 
