@@ -134,15 +134,19 @@ def _label_cell(c: dict, show_arch: bool) -> str:
     return f"<td class='l'>{_esc(c['label'])}</td>{arch}"
 
 
+OUTCOME_WORDS = (("n_docked", "docked"), ("n_keepout", "keep-out"), ("n_hard_contact", "hard contact"), ("n_timeout", "timeout"),
+                 ("n_diverged", "diverged"))
+
+
 def _outcome_cells(c: dict) -> str:
+    """Trials, capture rate with its interval, and the count of every outcome that occurred, in three cells."""
     cls = "ok" if c["capture_rate"] == 1 else "bad"
-    return (f"<td>{c['n_trials']}</td><td class='{cls}'>{c['capture_rate']:.0%}</td><td>{_ci(c['capture_rate_ci95'])}</td>"
-            f"<td>{c['n_docked']}</td><td>{c['n_keepout']}</td><td>{c['n_hard_contact']}</td><td>{c['n_timeout']}</td>"
-            f"<td>{c['n_diverged']}</td>")
+    counts = " &middot; ".join(f"{word}&nbsp;{c[k]:,}" for k, word in OUTCOME_WORDS if c[k])
+    return (f"<td>{c['n_trials']:,}</td><td><span class='{cls}'>{c['capture_rate']:.0%}</span> {_ci(c['capture_rate_ci95'])}</td>"
+            f"<td class='l'>{counts}</td>")
 
 
-OUTCOME_HEAD = ("<th>n</th><th>capture</th><th>95 % interval</th><th>docked</th><th>keep-out</th><th>hard contact</th>"
-                "<th>timeout</th><th>diverged</th>")
+OUTCOME_HEAD = "<th>n</th><th>capture (95 % interval)</th><th class='l'>outcomes</th>"
 
 
 def _headline_html(cells: list[dict], show_ic: bool, show_arch: bool) -> str:

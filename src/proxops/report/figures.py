@@ -491,6 +491,8 @@ def navigation_error_figure(rows: list[dict], title: str) -> PNG | None:
     return _png(fig)
 
 
+PARETO_NAMED_ICS = 6
+"""With at most this many initial conditions, the cell-means front figure names each point's."""
 BINNED_LOG_SPAN = 10.0
 """The binned fuel figure uses a log axis where its largest bin mean is more than this times its least."""
 NAV_LOG_SPAN = 30.0
@@ -507,8 +509,13 @@ def cell_means_pareto(points: list[dict], title: str) -> PNG | None:
         return None
     labels = list(dict.fromkeys(p["label"] for p in points))
     colours = label_colours(labels)
+    ics = list(dict.fromkeys(p["ic_label"] for p in points))
     fig, ax = plt.subplots(figsize=(7.0, 4.2))
-    for ic in dict.fromkeys(p["ic_label"] for p in points):
+    if 1 < len(ics) <= PARETO_NAMED_ICS:  # few starting states: name each point's
+        for p in points:
+            ax.annotate(p["ic_label"], (p["time_s"], p["fuel_l1_cm_s"]), textcoords="offset points", xytext=(4, 4), fontsize=6,
+                        color="#555555")
+    for ic in ics:
         front = sorted((p for p in points if p["ic_label"] == ic and p["on_front"]), key=lambda p: p["time_s"])
         if len(front) > 1:
             ax.plot([p["time_s"] for p in front], [p["fuel_l1_cm_s"] for p in front], "-", color="#888888", lw=0.8, zorder=1)
@@ -524,8 +531,9 @@ def cell_means_pareto(points: list[dict], title: str) -> PNG | None:
         ax.plot([], [], "o", color=colours[lab], label=f"{lab}: on {sum(p['on_front'] for p in mine)} of {len(mine)} fronts")
     ax.set_xlabel("mean time (s), docked trials")
     ax.set_ylabel("mean fuel, L1 (cm/s), docked trials")
+    ax.margins(0.08)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=min(3, len(labels)))
     ax.set_title(title, fontsize=10)
     return _png(fig)
 
