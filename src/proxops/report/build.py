@@ -185,9 +185,13 @@ def _summary_html(ranking: list[dict], anchors: dict[tuple, str]) -> str:
     return _table(head, rows)
 
 
+CLEAR_INDEX = 0.05
+"""A sensitivity index is named (bold, and in the summary) where it less its bootstrap half-width exceeds this."""
+
+
 def _sensitivity_html(cells: list[dict], inputs: list[str], outcomes: dict[str, str]) -> str:
     """One row per label and drawn input: its first-order index for each outcome metric, with the bootstrap half-width;
-    each label's largest index per metric in bold."""
+    each label's largest index per metric in bold where it clearly exceeds zero."""
     head = ("<tr><th class='l'>label</th><th class='l'>drawn input</th>"
             + "".join(f"<th>{_esc(t)}</th>" for t in outcomes.values()) + "</tr>")
     rows = []
@@ -208,20 +212,21 @@ def _sensitivity_html(cells: list[dict], inputs: list[str], outcomes: dict[str, 
                 else:
                     conf = m["S1_conf"].get(name)
                     text = f"{max(v, 0.0):.2f}" + ("" if conf is None else f"{PM}{conf:.2f}")
-                    tds.append(f"<td{' class=top' if best.get(k) == name and v > 0 else ''}>{text}</td>")
+                    clear = v - (conf or 0.0) > CLEAR_INDEX
+                    tds.append(f"<td{' class=top' if best.get(k) == name and clear else ''}>{text}</td>")
             rows.append(f"<tr><td class='l'>{_esc(c['label'])}</td><td class='l'><code>{_esc(name)}</code></td>{''.join(tds)}</tr>")
     return _table(head, rows)
 
 
 def _strongest_inputs(cells: list[dict], outcomes: dict[str, str]) -> list[str]:
-    """Per label, each metric's most influential drawn input where its index clearly exceeds zero (lower bound > 0.05)."""
+    """Per label, each metric's most influential drawn input where its index clearly exceeds zero (`CLEAR_INDEX`)."""
     out = []
     for c in cells:
         said = []
         for k, title in outcomes.items():
             m = c["metrics"].get(k, {})
             ranked = sorted(((v, name) for name, v in (m.get("S1") or {}).items() if v is not None), reverse=True)
-            if ranked and ranked[0][0] - (m["S1_conf"].get(ranked[0][1]) or 0.0) > 0.05:
+            if ranked and ranked[0][0] - (m["S1_conf"].get(ranked[0][1]) or 0.0) > CLEAR_INDEX:
                 said.append(f"{_esc(title)}: <code>{_esc(ranked[0][1])}</code> (S1 {ranked[0][0]:.2f})")
         if said:
             out.append(f"<li>{_esc(c['label'])} ({_esc(row_label(c['sensor'], c['filter']))}): {'; '.join(said)}</li>")
@@ -566,9 +571,10 @@ def _build_report(root: Path) -> tuple[Path, Path]:
                     + f"<p>{_esc(sens['method'])}: the share of each metric's variance over the trials that one drawn input "
                     "explains alone (0: none, 1: all), estimated from the trials as run (Tarantola et al. 2006, with "
                     "Tissot and Prieur's bias correction), &plusmn; the half-width of a 95 % bootstrap interval; each label's "
-                    "largest index in bold. Metrics over docked trials are analysed on the docked trials; a dash: too few "
-                    "trials, or a metric that does not vary (hover for why). The indices of all inputs add up to at most 1; "
-                    "what is left is interaction and noise. Per comparison in its section above, and in report.json under "
+                    "largest index in bold where, less that half-width, it exceeds 0.05. Metrics over docked trials are "
+                    "analysed on the docked trials; a dash: too few trials, or a metric that does not vary (hover for why). "
+                    "For independent inputs the indices add up to at most 1; the rest is interaction and noise. Per "
+                    "comparison in its section above, and in report.json under "
                     "<code>sensitivity</code>.</p>")
     if paired["note"]:
         body.append(f"<p class='meta'>No paired differences: {_esc(paired['note'])}.</p>")
