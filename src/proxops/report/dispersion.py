@@ -170,6 +170,8 @@ def sensitivity(con, study: dict, inputs: list[DrawnInput] | None = None) -> dic
     base = {"method": sa.METHOD, "inputs": [d.name for d in inputs], "outcomes": {o.key: o.title for o in OUTCOMES}, "cells": []}
     if not inputs:
         return base | {"note": "the study draws no parameter or initial state per trial"}
+    from proxops.report.figures import Deferred  # the report's worker pool, where one is open
+
     for key, group in _samples(con, inputs, study).items():
         for lab, s in group.items():
             varying = [d.name for d in inputs if _varies(s[d.name])]
@@ -180,6 +182,8 @@ def sensitivity(con, study: dict, inputs: list[DrawnInput] | None = None) -> dic
                     metrics[o.key] = {"n": int(rows.sum()), "note": "no drawn input varies in this cell"}
                     continue
                 x = np.column_stack([s[name][rows] for name in varying])
-                metrics[o.key] = sa.first_order_indices(x, s[o.key][rows], varying)
+                metrics[o.key] = Deferred(sa.first_order_indices, x, s[o.key][rows], varying)
             base["cells"].append(dict(zip(GROUP, key)) | {"label": lab, "n_trials": int(s["docked"].size), "metrics": metrics})
+    for c in base["cells"]:
+        c["metrics"] = {k: m.result() if isinstance(m, Deferred) else m for k, m in c["metrics"].items()}
     return base | {"note": None}

@@ -81,7 +81,8 @@ class Rendering:
 
 @contextlib.contextmanager
 def rendering_pool(workers: int | None = None):
-    """Render the figures made inside this block in worker processes, while this one goes on.
+    """Render the figures made inside this block in worker processes, while this one goes on (and compute
+    what the report hands them as a `Deferred`).
 
     Drawing (matplotlib's Agg, twice per figure for the tight bounding box) is most of a
     report's time, and one figure does not depend on another: each is pickled as it is made
@@ -106,6 +107,28 @@ def rendering_pool(workers: int | None = None):
     finally:
         _pool = None
         pool.shutdown(wait=True, cancel_futures=True)
+
+
+class Deferred:
+    """The value of ``fn(*args)``, computed by a `rendering_pool` worker (or here, at once, outside one); ``result()``
+    waits for it, and computes it here where the worker failed."""
+
+    __slots__ = ("_future", "_fn", "_args", "_value")
+
+    def __init__(self, fn, *args):
+        self._fn, self._args, self._future, self._value = fn, args, None, None
+        if _pool is None:
+            self._value = fn(*args)
+        else:
+            self._future = _pool.submit(fn, *args)
+
+    def result(self):
+        if self._future is None:
+            return self._value
+        try:
+            return self._future.result()
+        except Exception:  # noqa: BLE001 - the pool broke: compute it in this process
+            return self._fn(*self._args)
 
 
 PNG = bytes | Rendering

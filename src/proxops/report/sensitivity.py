@@ -15,11 +15,13 @@ import numpy as np
 
 SENSITIVITY_MIN_SAMPLES = 64
 """Fewer trials than this (per cell and metric) get no indices: RBD-FAST's estimate is then mostly noise."""
-SENSITIVITY_MAX_SAMPLES = 20_000
+SENSITIVITY_MAX_SAMPLES = 5_000
 """At most this many trials per cell and metric (a fixed-seed sample), so a large study's report stays quick."""
 HARMONICS = 10
 """RBD-FAST's interference parameter M: the harmonics summed per input (SALib's default)."""
-BOOTSTRAP_RESAMPLES = 100
+BOOTSTRAP_RESAMPLES = 50
+"""Bootstrap resamples of each index's interval (SALib's are half-size subsamples): enough for its half-width, and
+half the cost of SALib's default 100."""
 SEED = 20260601
 """Seed of the subsample and of SALib's bootstrap, so a report rebuilt from the same trials is identical."""
 METHOD = "RBD-FAST first-order indices (SALib)"
