@@ -532,3 +532,10 @@ def test_a_study_that_draws_nothing_has_no_sensitivity(tmp_path):
     root = write_study(tmp_path / "grid", trials_table(cells), {"name": "grid", "archs": ["deliberative", "reactive"]})
     rep = json.loads(build_report(root)[1].read_text())
     assert rep["sensitivity"]["cells"] == [] and rep["sensitivity"]["note"] and rep["parameter_effects"] == []
+
+
+def test_sensitivity_from_worker_processes_is_the_sensitivity_computed_here(tmp_path):
+    root, *_ = _dispersed_study(tmp_path, n=128)
+    here = json.loads(build_report(root, workers=1)[1].read_text())["sensitivity"]
+    pooled = json.loads(build_report(root, workers=2)[1].read_text())["sensitivity"]
+    assert here["cells"] and pooled == here
