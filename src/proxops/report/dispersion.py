@@ -82,29 +82,29 @@ def drawn_inputs(con, study: dict) -> list[DrawnInput]:
 
 
 def _samples(con, inputs: list[DrawnInput], study: dict) -> dict[tuple, dict[str, dict[str, np.ndarray]]]:
-    """{(profile, approach, sensor, filter): {label: {"docked", input names..., outcome keys...: (n,)}}} in study label order."""
-    sel = ", ".join([*GROUP, "label", "outcome_name = 'docked' AS docked"]
+    """{(profile, approach, sensor, filter): {label: {"docked", input names..., outcome keys...: (n,)}}}, groups in
+    sorted order and labels in the study's order."""
+    sel = ", ".join(["outcome_name = 'docked' AS docked"]
                     + [f'CAST("{d.column}" AS DOUBLE) * {d.scale!r} AS "in__{d.name}"' for d in inputs]
                     + [f"{o.sql} AS out__{o.key}" for o in OUTCOMES])
-    res = con.execute(f"SELECT {sel} FROM {VIEW} ORDER BY trial_id").fetchnumpy()
-    keys = list(zip(*(np.asarray(res[g]).astype(str) for g in GROUP)))
-    labels = np.asarray(res["label"]).astype(str)
+    where = " AND ".join(f"{g} = ?" for g in GROUP) + " AND label = ?"
     order = {lab: i for i, lab in enumerate(study_labels(study))}
+    cells = con.execute(f"SELECT DISTINCT {', '.join(GROUP)}, label FROM {VIEW}").fetchall()
     out: dict[tuple, dict] = {}
-    key_arr = np.array(["\x1f".join(k) for k in keys]) if keys else np.array([], str)
-    for key in sorted(dict.fromkeys(keys)):
-        in_group = key_arr == "\x1f".join(key)
-        group = {}
-        for lab in sorted(set(labels[in_group].tolist()), key=lambda lab: (order.get(lab, len(order)), lab)):
-            m = in_group & (labels == lab)
-            s = {"docked": np.asarray(res["docked"])[m].astype(bool)}
-            for d in inputs:
-                s[d.name] = np.asarray(res[f"in__{d.name}"], dtype=np.float64)[m]
-            for o in OUTCOMES:
-                s[o.key] = np.asarray(res[f"out__{o.key}"], dtype=np.float64)[m]
-            group[lab] = s
-        out[key] = group
+    for *key, lab in sorted(cells, key=lambda r: (r[:4], order.get(r[4], len(order)), r[4])):
+        res = con.execute(f"SELECT {sel} FROM {VIEW} WHERE {where} ORDER BY trial_id", [*key, lab]).fetchnumpy()
+        s = {"docked": np.asarray(res["docked"]).astype(bool)}
+        for d in inputs:
+            s[d.name] = _floats(res[f"in__{d.name}"])
+        for o in OUTCOMES:
+            s[o.key] = _floats(res[f"out__{o.key}"])
+        out.setdefault(tuple(key), {})[lab] = s
     return out
+
+
+def _floats(column) -> np.ndarray:
+    """A fetched column as float64 with NaN where it is NULL (DuckDB hands such a column back as a masked array)."""
+    return np.ma.filled(np.ma.asarray(column, dtype=np.float64), np.nan)
 
 
 def _varies(values: np.ndarray) -> bool:
