@@ -79,7 +79,7 @@ def test_paper_thruster(v, seed):
                                                          th.max_speed_l1_mps), v)
     for name, f in routes(thrusters._paper).items():
         v_new, dv = np.empty_like(v), np.empty_like(v)
-        f(v, des, fire, keys, steps, *per_trial(len(v), th.min_speed_mps, th.rel_error, th.abs_error_mps,
+        f(v, v, des, fire, keys, steps, *per_trial(len(v), th.min_speed_mps, th.rel_error, th.abs_error_mps,
                                                           th.max_speed_l1_mps), v_new, dv)
         np.testing.assert_array_equal(v_new, ref, err_msg=name)
         np.testing.assert_array_equal(dv, ref - v, err_msg=name)

@@ -50,8 +50,10 @@ def after_step(k, next_due, r, v, running, outcome, collision, closest, closest_
                 outcome[i], collision[i] = out, why
 
 
-def paper_thruster(v, v_des, fire, keys, steps, min_speed, rel_error, abs_error, max_speed_l1, v_new, dv):
-    """The `paper` thrusters of every trial: new true velocity and delivered change (trials not firing: kept)."""
+def paper_thruster(v, v_known, v_des, fire, keys, steps, min_speed, rel_error, abs_error, max_speed_l1, v_new, dv):
+    """The `paper` thrusters of every trial: new true velocity and delivered change (trials not firing: kept). The
+    desired velocity is compared with the true one (`v_known`, navigation's, is not read: `physical_thruster`'s
+    arguments)."""
     for i in range(v.shape[0]):
         if not fire[i]:
             for a in range(3):

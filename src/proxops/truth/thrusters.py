@@ -48,11 +48,8 @@ class PaperThruster:
 
     def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
         """The paper's semantics: the desired velocity is compared with the TRUE velocity."""
-        v_new, dv = np.empty_like(v_lvlh_mps), np.empty_like(v_lvlh_mps)
-        n, steps = v_lvlh_mps.shape[0], stream.steps(step, 6)
-        _paper(v_lvlh_mps, v_des_lvlh_mps, fire, stream.keys, steps, *per_trial(n, self.min_speed_mps, self.rel_error,
-               self.abs_error_mps, self.max_speed_l1_mps), v_new, dv)
-        return v_new, dv
+        settings = (self.min_speed_mps, self.rel_error, self.abs_error_mps, self.max_speed_l1_mps)
+        return _actuate(_paper, settings, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream, step)
 
 
 @dataclass(frozen=True)
@@ -76,11 +73,16 @@ class PhysicalThruster:
 
     def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
         """The commanded change is the desired velocity minus the velocity navigation knows."""
-        v_new, dv = np.empty_like(v_lvlh_mps), np.empty_like(v_lvlh_mps)
-        n, steps = v_lvlh_mps.shape[0], stream.steps(step, 6)
-        _physical(v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream.keys, steps, *per_trial(
-            n, self.min_impulse_mps, self.rel_error, self.abs_error_mps, self.max_dv_per_burn_mps), v_new, dv)
-        return v_new, dv
+        settings = (self.min_impulse_mps, self.rel_error, self.abs_error_mps, self.max_dv_per_burn_mps)
+        return _actuate(_physical, settings, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream, step)
+
+
+def _actuate(kernel, settings, v, v_known, v_des, fire, stream: Stream, step):
+    """(new true velocity, delivered change) of a thruster's batched loop (`proxops.models.batch`), each setting
+    broadcast to one value per trial; the step's six draws come from the stream's keys."""
+    v_new, dv = np.empty_like(v), np.empty_like(v)
+    kernel(v, v_known, v_des, fire, stream.keys, stream.steps(step, 6), *per_trial(v.shape[0], *settings), v_new, dv)
+    return v_new, dv
 
 
 _paper = loop("paper_thruster")
