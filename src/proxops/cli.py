@@ -227,6 +227,10 @@ def study(
                 _fail(f"option '--profile': unknown profile(s) {bad or profile!r}; available: {', '.join(PROFILES)}.")
             spec = spec.with_profiles(names, f"{name} with --profile {profile}")
         if chunk_trials is not None:
+            try:  # the study file's cap on the number of chunks, from the sizes alone
+                spec.check_chunks(chunk_trials)
+            except ValueError as e:
+                _fail(f"option '--chunk-trials': {e} (study {name}).")
             spec = spec.model_copy(update={"chunk_trials": chunk_trials})
         if scheduler_file is not None and not scheduler_file.is_file():
             _fail(f"option '--scheduler-file': cannot read {scheduler_file}.")

@@ -65,6 +65,15 @@ from proxops.paper_data import GRID_X_CM, GRID_Y_CM, GRID_Z_CM
 MAX_CHUNKS = 100_000
 """The most chunks a study may have (the plan and the manifest hold one entry per chunk)."""
 
+MAX_STATES = 100_000
+"""The most initial states a study may have, grid or drawn (each drawn state costs its own seeded draw)."""
+
+MAX_TRIALS = 100_000_000
+"""The most trials a study may plan (the plan holds about a hundred bytes per trial)."""
+
+MAX_DISPERSED_DRAWS = 1_000_000
+"""The most (state, repetition) pairs of a study with `[dispersions]`: each pair draws each parameter from its own seed."""
+
 
 class SpecError(ValueError):
     """A study file or name that cannot be used; the message names the field and the file."""
@@ -103,7 +112,10 @@ class Grid(_Frozen):
     @classmethod
     def _finite(cls, v, info):
         v = _finite_list(v, info.field_name)
-        dup = sorted({x for x in v if v.count(x) > 1})  # -0.0 == 0.0
+        seen, dup = set(), set()
+        for x in v:  # -0.0 == 0.0; a set, so that a long list costs its length, not its square
+            (dup if x in seen else seen).add(x)
+        dup = sorted(dup)
         if dup:
             raise ValueError(f"{info.field_name} lists {dup} more than once (its trials would be pooled)")
         return v
@@ -137,9 +149,6 @@ SAMPLERS = ("grid", "uniform", "normal", "lhs", "sobol")
 MAX_SPEED_CM_S = 1e4
 """The largest initial relative speed, cm/s (100 m/s, as `run --v0`); a velocity sigma may be a tenth of it."""
 
-MAX_STATES = 10_000_000
-"""The most initial states a study may draw."""
-
 REPS_STRIDE = 10_000_000
 """draw_id = state index * REPS_STRIDE + repetition: the same state and repetition share every draw in every cell."""
 
@@ -160,8 +169,8 @@ class Ics(_Frozen):
 
     sampler: Literal["grid", "uniform", "normal", "lhs", "sobol"] = "grid"
     """grid (the `[grid]` table), uniform, normal, lhs (Latin hypercube) or sobol (scrambled Sobol points)."""
-    n: int | None = Field(default=None, gt=0, le=MAX_STATES)
-    """Drawn samplers: the number of states."""
+    n: int | None = Field(default=None, gt=0)
+    """Drawn samplers: the number of states (at most `MAX_STATES`)."""
     center_cm: list[float] | None = None
     """Drawn samplers: the centre of the box or of the normal distribution, LVLH (x, y, z) cm."""
     half_width_cm: list[float] | None = None
@@ -187,6 +196,9 @@ class Ics(_Frozen):
             if extra:
                 raise ValueError(f"sampler 'grid' takes its states from [grid]; {', '.join(extra)} belong to the drawn samplers")
             return self
+        if self.n is not None and self.n > MAX_STATES:
+            raise ValueError(f"ics.n: {self.n:,} drawn states is over the cap of {MAX_STATES:,} initial states per study; "
+                             "draw fewer (or split the study)")
         width = "sigma_cm" if self.sampler == "normal" else "half_width_cm"
         other = "half_width_cm" if width == "sigma_cm" else "sigma_cm"
         missing = [k for k in ("n", "center_cm", width) if getattr(self, k) is None]
@@ -407,6 +419,7 @@ class StudySpec(_Frozen):
             raise ValueError("grid: a study needs a [grid] table, or an [ics] table with a drawing sampler (uniform, normal, lhs, sobol)")
         if self.ics.sampler != "grid" and self.grid is not None:
             raise ValueError(f"grid: the [ics] sampler {self.ics.sampler!r} draws the initial states; remove the [grid] table")
+        self._check_sizes()  # from the sizes alone, before anything enumerates the states or draws
         for key, top in (("dt_s", self.dt_s), ("max_time_s", self.max_time_s)):
             if key in self.model and top is not None:
                 raise ValueError(f"model.{key}: also given as the top-level {key}; give it once")
@@ -465,18 +478,15 @@ class StudySpec(_Frozen):
             if steps > MAX_STEPS:
                 raise ValueError(f"max_time_s / dt_s is {steps:.3g} steps, over the cap of {MAX_STEPS:,} steps per trial")
             if prof.keepout_radius_m is not None:
-                inside = [ic for ic in self.initial_conditions_cm().tolist() if np.linalg.norm(ic) / 100.0 < prof.keepout_radius_m]
+                ics = self.initial_conditions_cm()
+                inside = ics[np.linalg.norm(ics, axis=1) / 100.0 < prof.keepout_radius_m].tolist()
                 if inside:
                     where = "grid" if self.ics.sampler == "grid" else "ics"
                     raise ValueError(f"{where}: the initial condition {[round(x, 3) for x in inside[0]]} cm is inside the target's "
                                      f"keep-out sphere ({prof.keepout_radius_m * 100:g} cm) of the {name} profile"
                                      + ("" if where == "grid" else f" ({len(inside)} of {self.ics.n} drawn states are); "
                                         "move center_cm or narrow the spread"))
-        n_chunks = sum(-(-len(self.archs) * len(self.initial_conditions_cm()) * c.trials // self.chunk_trials)
-                       for c in self.sensors) * len(self.profiles)
-        if n_chunks > MAX_CHUNKS:
-            raise ValueError(f"chunk_trials = {self.chunk_trials} makes {n_chunks:,} chunks, over the cap of {MAX_CHUNKS:,}; "
-                             "use larger chunks (results do not depend on the chunk size)")
+        self.check_chunks(self.chunk_trials)
         for i, c in enumerate(self.sensors):
             if "camera" in c.sensor and self.cell_approach(c) != "rbar":
                 raise ValueError(f"sensors.{i}: the {c.sensor} sensor supports the R-bar approach only (its camera looks along -x)")
@@ -494,7 +504,46 @@ class StudySpec(_Frozen):
                 raise ValueError(f"trajectory_ics_cm: {ic} is not an initial condition of the grid, so nothing would be stored")
         return self
 
+    def _check_sizes(self) -> None:
+        """Refuse a study too large to plan, from its sizes alone (arithmetic: nothing is enumerated or drawn)."""
+        n = self.n_states
+        if n > MAX_STATES:
+            where = "grid" if self.ics.sampler == "grid" else "ics.n"
+            shape = " x ".join(f"{len(getattr(self.grid, k)):,}" for k in ("approach_cm", "lateral_cm", "cross_cm")) \
+                if self.ics.sampler == "grid" else f"{n:,}"
+            raise ValueError(f"{where}: the study has {shape} = {n:,} initial states, over the cap of {MAX_STATES:,} "
+                             "initial states per study; use fewer (or split the study)")
+        if self.n_trials > MAX_TRIALS:
+            raise ValueError(f"sensors: the study plans {self.n_trials:,} trials (profiles x archs x initial states x trials "
+                             f"per cell), over the cap of {MAX_TRIALS:,} trials per study; run fewer (or split the study)")
+        pairs = n * max(c.trials for c in self.sensors)
+        if self.dispersions and pairs > MAX_DISPERSED_DRAWS:
+            raise ValueError(f"dispersions: {n:,} initial states x {max(c.trials for c in self.sensors):,} repetitions = "
+                             f"{pairs:,} draws per dispersed parameter, over the cap of {MAX_DISPERSED_DRAWS:,}; use fewer "
+                             "states or trials")
+
+    def n_chunks(self, chunk_trials: int | None = None) -> int:
+        """How many chunks the study plans with `chunk_trials` trials per chunk (default: its own), from its sizes."""
+        size = chunk_trials or self.chunk_trials
+        per_state = len(self.archs) * self.n_states
+        return sum(-(-per_state * c.trials // size) for c in self.sensors) * len(self.profiles)
+
+    def check_chunks(self, chunk_trials: int) -> None:
+        """Refuse a chunk size that makes more than `MAX_CHUNKS` chunks (ValueError naming chunk_trials and the cap)."""
+        n_chunks = self.n_chunks(chunk_trials)
+        if n_chunks > MAX_CHUNKS:
+            raise ValueError(f"chunk_trials = {chunk_trials:,} makes {n_chunks:,} chunks, over the cap of {MAX_CHUNKS:,}; "
+                             "use larger chunks (results do not depend on the chunk size)")
+
     # ---- derived
+    @property
+    def n_states(self) -> int:
+        """The number of initial states (the grid's combinations or the drawn `n`), from the sizes alone."""
+        if self.ics.sampler != "grid":
+            return int(self.ics.n)
+        g = self.grid
+        return len(g.approach_cm) * len(g.lateral_cm) * len(g.cross_cm)
+
     def initial_conditions_cm(self, approach: str | None = None) -> np.ndarray:
         """(n_states, 3) initial offsets (x, y, z cm): the grid in grid order for `approach` (default: the
         study's), or the drawn states (the same for every approach)."""
@@ -520,7 +569,7 @@ class StudySpec(_Frozen):
 
     def initial_velocities_cm_s(self) -> np.ndarray:
         """(n_states, 3) initial velocities (cm/s): zero, or N(0, velocity_sigma_cm_s) per state from (seed, state index)."""
-        n = len(self.initial_conditions_cm())
+        n = self.n_states
         sig = np.asarray(self.ics.velocity_sigma_cm_s, dtype=np.float64)
         if not sig.any():
             return np.zeros((n, 3))
@@ -528,7 +577,7 @@ class StudySpec(_Frozen):
 
     def all_draw_ids(self) -> np.ndarray:
         """Every (state, repetition) draw id of the study, sorted."""
-        n = len(self.initial_conditions_cm())
+        n = self.n_states
         reps = max(c.trials for c in self.sensors)
         return (np.arange(n)[:, None] * REPS_STRIDE + np.arange(reps)[None, :]).ravel()
 
@@ -574,7 +623,7 @@ class StudySpec(_Frozen):
     @property
     def n_trials(self) -> int:
         """The number of trials the study plans: profiles x architectures x initial states x trials per cell."""
-        return len(self.profiles) * len(self.archs) * len(self.initial_conditions_cm()) * sum(c.trials for c in self.sensors)
+        return len(self.profiles) * len(self.archs) * self.n_states * sum(c.trials for c in self.sensors)
 
 
 def _accepts(p, value) -> bool:
