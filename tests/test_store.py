@@ -270,3 +270,78 @@ def test_rerun_refuses_a_changed_camera_target(tmp_path):
     target.write_text(json.dumps(model))
     res = cli.invoke(app, ["rerun", str(out), "--trial", "1"])
     assert res.exit_code == 2 and "changed" in res.output, res.output
+
+
+class _StopAfter(executors.InlineExecutor):
+    """Runs `k` chunks, then stops as a crash or Ctrl-C would stop the driver."""
+
+    def __init__(self, k):
+        self.k = k
+
+    def map_unordered(self, fn, tasks):
+        for i, t in enumerate(tasks):
+            if i == self.k:
+                raise KeyboardInterrupt
+            yield fn(t)
+
+
+def test_chunk_bookkeeping_appends_to_a_journal_instead_of_rewriting_the_manifest(tmp_path, monkeypatch):
+    written = []
+    real = store.write_json_atomic
+    monkeypatch.setattr(store, "write_json_atomic", lambda path, obj: (written.append(Path(path).name), real(path, obj)))
+    spec = from_dict({**SMALL, "chunk_trials": 1})  # 8 chunks
+    out = tmp_path / "s"
+    runner.run_study(spec, out, executors.InlineExecutor())
+    assert written.count(store.MANIFEST) == 2  # once at the start, once compacted at the end: never per chunk
+    assert not (out / store.JOURNAL).exists()
+    assert len(store.read_manifest(out)["chunks"]) == 8 and _ids(out) == list(range(8))
+
+
+def test_an_interrupted_journal_is_read_and_a_resumed_study_ends_identical(tmp_path):
+    spec = from_dict({**SMALL, "chunk_trials": 1})
+    clean, broken = tmp_path / "clean", tmp_path / "broken"
+    runner.run_study(spec, clean, executors.InlineExecutor())
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_study(spec, broken, _StopAfter(3))
+    journal = broken / store.JOURNAL
+    assert len(journal.read_bytes().splitlines()) == 3
+    assert len(store.completed_chunks(broken)) == 3  # readers see the manifest and its journal as one
+    assert len(_ids(broken)) == 3
+    line = journal.read_bytes().splitlines()[0]
+    with open(journal, "ab") as f:  # an append cut short by a crash: ignored, its chunk runs again
+        f.write(line[: len(line) // 2])
+    assert len(store.completed_chunks(broken)) == 3
+    runner.run_study(spec, broken, executors.InlineExecutor())
+    assert not journal.exists()
+    a, b = store.read_manifest(clean), store.read_manifest(broken)
+    assert a["chunks"] == b["chunks"]
+    assert store.read_trials(clean) == store.read_trials(broken)
+
+
+def test_a_damaged_journal_line_is_refused_with_exit_2(tmp_path):
+    spec = from_dict({**SMALL, "chunk_trials": 1})
+    out = tmp_path / "s"
+    with pytest.raises(KeyboardInterrupt):
+        runner.run_study(spec, out, _StopAfter(2))
+    journal = out / store.JOURNAL
+    lines = journal.read_bytes().splitlines(keepends=True)
+    journal.write_bytes(lines[0].replace(b'"rows": 1', b'"rows": 2') + lines[1])
+    res = cli.invoke(app, ["report", str(out)])
+    assert res.exit_code == 2 and "journal" in res.output and "line 1" in res.output, res.output
+
+
+def test_a_resealed_forged_manifest_cannot_put_markup_into_the_report(tmp_path):
+    out = tmp_path / "s"
+    _run(out)
+    m = json.loads((out / store.MANIFEST).read_text())
+    script = "<script>alert(1)</script>"
+    m["digest"] = script  # the seal is unkeyed: whoever can write the folder can recompute it
+    m["n_trials"] = script
+    m["study"]["name"] = "forged " + script
+    m["environment"]["cpu"] = script
+    store.write_manifest(out, m)
+    res = cli.invoke(app, ["report", str(out)])
+    assert res.exit_code == 0, res.output
+    page = (out / "report.html").read_text()
+    assert "<script" not in page
+    assert page.count("&lt;script&gt;alert(1)&lt;/script&gt;") >= 4

@@ -18,7 +18,8 @@ import pyarrow.parquet as pq
 TMP_SUFFIX = ".tmp"
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: Path) -> None:
+    """Flush a folder's entries (a new or renamed file in it) to disk."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -38,7 +39,7 @@ def write_atomic(path: Path, write) -> None:
     except BaseException:  # a full disk, a kill signal: leave no temporary file behind
         tmp.unlink(missing_ok=True)
         raise
-    _fsync_dir(path.parent)
+    fsync_dir(path.parent)
 
 
 def write_table(columns: dict[str, np.ndarray], path: Path, metadata: dict[bytes, bytes] | None = None) -> None:

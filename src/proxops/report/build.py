@@ -73,7 +73,13 @@ def _ci(lo_hi, pct=True) -> str:
 
 
 def _esc(s) -> str:
+    """Any text from the manifest, the study or the rows, as HTML text (quotes included)."""
     return html.escape(str(s))
+
+
+def _count(n) -> str:
+    """A count with thousands separators (a forged non-number as its text, escaped by the caller)."""
+    return f"{n:,}" if isinstance(n, int) else str(n)
 
 
 def _sensor(c: dict) -> str:
@@ -91,14 +97,14 @@ def _cell(e, nd=2):
 def _table_i_html(t1: dict) -> str:
     archs = [a for a in PAPER_ARCHS if any(f"{a}_time_s" in row for row in t1.values())]
     head = (
-        "<tr><th class='l' rowspan=2>x, y, z (cm)</th>" + "".join(f"<th colspan=6>{a.capitalize()}</th>" for a in archs) + "</tr><tr>"
+        "<tr><th class='l' rowspan=2>x, y, z (cm)</th>" + "".join(f"<th colspan=6>{_esc(a.capitalize())}</th>" for a in archs) + "</tr><tr>"
         + "<th>Time (s)</th><th>paper</th><th>diff</th><th>Fuel (cm/s)</th><th>paper</th><th>diff</th>" * len(archs)
         + "</tr>"
     )
     rows = []
     for ic, row in t1.items():
         cells = "".join(_cell(row.get(f"{a}_{c}")) for a in archs for c in ("time_s", "fuel_l1_cm_s"))
-        rows.append(f"<tr><td class='l'>{ic}</td>{cells}</tr>")
+        rows.append(f"<tr><td class='l'>{_esc(ic)}</td>{cells}</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
 
 
@@ -109,7 +115,7 @@ def _table_ii_html(t: dict) -> str:
     rows = []
     for label, row in t.items():
         cells = "".join(_cell(row[c]) for c in TABLE_COLUMNS)
-        rows.append(f"<tr><td class='l'>{label}</td><td>{row['n_trials']}</td><td>{row['capture_rate']:.0%}</td>{cells}</tr>")
+        rows.append(f"<tr><td class='l'>{_esc(label)}</td><td>{_esc(row['n_trials'])}</td><td>{row['capture_rate']:.0%}</td>{cells}</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
 
 
@@ -135,7 +141,7 @@ def _headline_html(cells: list[dict], show_ic: bool, show_arch: bool) -> str:
             + "".join(f"<th>{_esc(METRIC_BY_KEY[k].title)}</th>" for k in HEADLINE) + "</tr>")
     rows = []
     for c in cells:
-        ic = f"<td class='l'>{c['ic_label']}</td>" if show_ic else ""
+        ic = f"<td class='l'>{_esc(c['ic_label'])}</td>" if show_ic else ""
         rows.append(f"<tr>{ic}{_label_cell(c, show_arch)}{_outcome_cells(c)}" + "".join(f"<td>{_mse(c, k)}</td>" for k in HEADLINE) + "</tr>")
     return f"<table>{head}{''.join(rows)}</table>"
 
@@ -163,7 +169,7 @@ def _distribution_html(cells: list[dict], show_ic: bool) -> str:
     rows = []
     for c in cells:
         for m in METRICS:
-            ic = f"<td class='l'>{c['ic_label']}</td>" if show_ic else ""
+            ic = f"<td class='l'>{_esc(c['ic_label'])}</td>" if show_ic else ""
             n = c["n_trials"] if m.all_trials else c["n_docked"]
             stats = "".join(f"<td>{_fmt(c[m.key + s])}</td>" for s in ("__sd", "__p05", "__p50", "__p95", "__max"))
             over = ", all trials" if m.all_trials else ""
@@ -178,7 +184,7 @@ def _paired_html(pairs: list[dict], show_ic: bool) -> str:
             + "".join(f"<th>{_esc(METRIC_BY_KEY[k].title)}: mean</th><th>95 % interval</th>" for k in PAIRED_METRICS) + "</tr>")
     rows = []
     for p in pairs:
-        ic = f"<td class='l'>{p['ic_label']}</td>" if show_ic else ""
+        ic = f"<td class='l'>{_esc(p['ic_label'])}</td>" if show_ic else ""
         diffs = "".join(f"<td>{_fmt(p[k]['mean'])}</td><td>{_ci(p[k]['ci95'], pct=False)}</td>" for k in PAIRED_METRICS)
         rows.append(f"<tr>{ic}<td class='l'>{_esc(p['label_b'])} &minus; {_esc(p['label_a'])}</td><td>{p['n_common']}</td>"
                     f"<td>{p['n_both_docked']}</td><td>{p['n_only_a_docked']}</td><td>{p['n_only_b_docked']}</td>{diffs}</tr>")
@@ -195,7 +201,7 @@ def _cells_html(cells: list[dict]) -> str:
     for c in cells:
         rows.append(
             f"<tr><td class='l'>{_esc(c['profile'])}</td>{_label_cell(c, True)}<td class='l'>{_esc(_sensor(c))}</td>"
-            f"<td class='l'>{c['approach']}</td><td class='l'>{c['ic_label']}</td>{_outcome_cells(c)}"
+            f"<td class='l'>{_esc(c['approach'])}</td><td class='l'>{_esc(c['ic_label'])}</td>{_outcome_cells(c)}"
             + "".join(f"<td>{_mse(c, m.key)}</td>" for m in METRICS) + "</tr>"
         )
     return f"<table>{head}{''.join(rows)}</table>"
@@ -405,13 +411,13 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     parts = [
         f"<!doctype html><html><head><meta charset='utf-8'><title>proxops report: {_esc(st['name'])}</title><style>{CSS}</style></head><body>",
         f"<h1>proxops study <em>{_esc(st['name'])}</em></h1>",
-        f"<p class='meta'>{n_rows:,} of {manifest['n_trials']:,} trials{'' if complete else ' (incomplete: resume the study to finish)'}; "
+        f"<p class='meta'>{n_rows:,} of {_esc(_count(manifest['n_trials']))} trials{'' if complete else ' (incomplete: resume the study to finish)'}; "
         f"profiles {_esc(', '.join(profiles))}; labels {_esc(', '.join(dict.fromkeys(c['label'] for c in cells)))}; "
-        f"approach {_esc(approaches)}; {ic_desc}; seed {_esc(st.get('seed'))}; digest {manifest['digest']}.<br>"
+        f"approach {_esc(approaches)}; {ic_desc}; seed {_esc(st.get('seed'))}; digest {_esc(manifest['digest'])}.<br>"
         f"proxops {_esc(env['proxops'])}, numpy {_esc(env['numpy'])} ({_esc(env['blas'])}), {_esc(env['cpu'])}.</p>",
         ("" if not parameters else "<p class='meta'>Dispersed parameters (range over the trials): " + ", ".join(
             f"<code>{_esc(k)}</code> {v['min']:.4g} to {v['max']:.4g}" for k, v in parameters.items()) + ".</p>"),
-        "<p>Outcomes: " + ", ".join(f"{k} {v:,}" for k, v in outcome_totals.items()) + ". Means are over captured (docked) trials "
+        "<p>Outcomes: " + ", ".join(f"{_esc(k)} {v:,}" for k, v in outcome_totals.items()) + ". Means are over captured (docked) trials "
         "(closest approach: over all trials), &plusmn; one standard error; capture-rate intervals are Wilson 95 % score intervals. "
         "Paired differences compare two labels on the same initial state and noise draws.</p>",
     ]
@@ -437,7 +443,7 @@ def _build_report(root: Path) -> tuple[Path, Path]:
                 continue
             show_ic = not dispersed and len({c["ic_group"] for c in gc}) > 1
             show_arch = any(c["label"] != c["arch"] for c in gc)
-            ic_text = "dispersed initial states" if dispersed else (f"IC {gc[0]['ic_label']} cm" if not show_ic else "per initial condition")
+            ic_text = "dispersed initial states" if dispersed else (f"IC {_esc(gc[0]['ic_label'])} cm" if not show_ic else "per initial condition")
             parts.append(f"<h3>Comparison: {_esc(g[1])} approach, sensor {_esc(_sensor(gc[0]))}, {ic_text}</h3>")
             rank = ranked.get(g[:4])
             if rank is not None and len(rank["rows"]) > 1:

@@ -186,7 +186,7 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
         (out / store.TRIALS).mkdir(exist_ok=True)
         (out / store.TRAJECTORIES).mkdir(exist_ok=True)
         store.remove_stale_temps(out)
-        store.write_manifest(out, manifest)
+        base = store.compact(out, manifest)  # the journal's lines extend this manifest
         total = spec.n_trials
         done = total - sum(t.trial_ids.size for t in missing)
         if progress:
@@ -203,10 +203,11 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
             ids = rows["trial_id"]
             entry["trials"] = store.describe_file(out, rel, ids.size, ids.min(), ids.max())
             manifest["chunks"][name] = entry
-            store.write_manifest(out, manifest)  # the chunk counts as done from here on
+            store.append_journal(out, base, name, entry)  # the chunk counts as done from here on
             done += ids.size
             if progress:
                 progress(done, total)
+        store.compact(out, manifest)
     return manifest
 
 

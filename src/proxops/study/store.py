@@ -3,6 +3,7 @@
 Layout of a study folder:
 
     manifest.json              study spec, digest, seed, versions, CPU, and every finished chunk
+    chunks.jsonl               while a study runs: the chunks finished since manifest.json was written
     trials/chunk-*.parquet     one row per trial: configuration, seed identity, outcome, metrics
     trajectories/chunk-*.parquet   every step of the sampled trials
     .proxops.lock              held (flock) by the process running the study
@@ -10,11 +11,18 @@ Layout of a study folder:
 A chunk file is written under a temporary name that does not end in ``.parquet``,
 fsync'ed, renamed into place with ``os.replace`` and the folder fsync'ed, so a
 reader sees a chunk whole or not at all. A chunk is complete when the manifest
-lists it, with its files' row counts, trial-id range and SHA-256 hashes; the
-manifest is rewritten atomically after each chunk. Readers (`connect`, reports,
-`rerun`, `view`) use only listed chunks whose files still match their hashes;
-any other file in the folder is ignored. The manifest's fixed part (spec,
-digest, seed, chunking) carries a seal, so a hand-edited manifest is refused.
+lists it, with its files' row counts, trial-id range and SHA-256 hashes. While a
+study runs, each finished chunk's entry is appended to the journal ``chunks.jsonl``
+as one sealed line and fsync'ed (constant time per chunk, however many chunks the
+folder holds); the journal is compacted into the manifest, written atomically,
+when a run starts and when it ends. A line cut short by a crash is ignored (its
+chunk runs again), and lines written against an earlier manifest are ignored (the
+manifest already holds what they said). Readers (`connect`, reports, `rerun`,
+`view`) see the manifest and its journal as one, and use only listed chunks whose
+files still match their hashes; any other file in the folder is ignored. The
+manifest and each journal line carry a seal (an unkeyed SHA-256 over their content),
+so a hand-edited or damaged manifest is refused: the seal guards against accidents,
+not against someone with write access to the folder, who can recompute it.
 """
 
 from __future__ import annotations
@@ -32,7 +40,7 @@ import numpy as np
 import pyarrow as pa
 
 import proxops
-from proxops.io import TMP_SUFFIX, write_atomic
+from proxops.io import TMP_SUFFIX, fsync_dir, write_atomic
 
 TRIALS = "trials"
 """The folder of trial-row chunk files (one Parquet file per chunk), and the view `connect` names after it."""
@@ -40,6 +48,8 @@ TRAJECTORIES = "trajectories"
 """The folder of stored step-by-step trajectories per chunk, and its view."""
 MANIFEST = "manifest.json"
 """The study's manifest: spec, digest, seed, versions, CPU and every finished chunk with its hash."""
+JOURNAL = "chunks.jsonl"
+"""The chunks finished since the manifest was last written, one sealed JSON line each (appended, then compacted)."""
 LOCK = ".proxops.lock"
 """The lock file held by the process running a study in the folder."""
 
@@ -162,7 +172,80 @@ def read_manifest(root: Path) -> dict | None:
                          "restore it or start the study in a new folder.")
     if not isinstance(m["chunks"], dict) or not all(_entry_ok(n, e) for n, e in m["chunks"].items()):
         raise StoreError(f"the study manifest {p} lists malformed chunks; restore it or start the study in a new folder.")
+    m["chunks"].update(read_journal(root, m["seal"]))
     return m
+
+
+def _journal_seal(record: dict) -> str:
+    body = {k: v for k, v in record.items() if k != "seal"}
+    return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()
+
+
+def read_journal(root: Path, base_seal: str) -> dict[str, dict]:
+    """The chunk entries the journal adds to the manifest whose seal is `base_seal` ({name: entry}, later lines win).
+
+    A last line without its newline (an append cut short by a crash) is ignored; so are lines written against
+    another manifest (already compacted into it). A complete line that is not a sealed chunk entry is refused.
+    """
+    p = Path(root) / JOURNAL
+    try:
+        data = p.read_bytes()
+    except FileNotFoundError:
+        return {}
+    except OSError as e:
+        raise StoreError(f"cannot read the chunk journal {p}: {e.strerror or e}.") from None
+    lines = data.split(b"\n")
+    lines.pop()  # b"" after the last newline, or a line a crash cut short: not a finished chunk
+    out = {}
+    for number, raw in enumerate(lines, 1):
+        try:
+            rec = json.loads(raw.decode("utf-8"))
+            ok = isinstance(rec, dict) and set(rec) == {"base", "name", "entry", "seal"} and rec["seal"] == _journal_seal(rec)
+        except (UnicodeDecodeError, json.JSONDecodeError):
+            ok = False
+        if not ok:
+            raise StoreError(f"the chunk journal {p} was edited or damaged at line {number} (it no longer matches its "
+                             "seal); restore it, or delete it to run the chunks it lists again.")
+        if rec["base"] != base_seal:
+            continue
+        if not _entry_ok(rec["name"], rec["entry"]):
+            raise StoreError(f"the chunk journal {p} lists a malformed chunk at line {number}; restore it, or delete it "
+                             "to run the chunks it lists again.")
+        out[rec["name"]] = rec["entry"]
+    return out
+
+
+def append_journal(root: Path, base_seal: str, name: str, entry: dict) -> None:
+    """Append one finished chunk's entry to the journal durably (fsync'ed; constant time whatever the folder holds).
+
+    `base_seal` is the seal `write_manifest` returned for the manifest on disk: the line extends that manifest only.
+    """
+    rec = {"base": base_seal, "name": name, "entry": entry}
+    rec["seal"] = _journal_seal(rec)
+    p = Path(root) / JOURNAL
+    created = not p.exists()
+    fd = os.open(p, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    try:
+        os.write(fd, (json.dumps(rec, sort_keys=True) + "\n").encode())
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+    if created:
+        fsync_dir(Path(root))
+
+
+def compact(root: Path, manifest: dict) -> str:
+    """Write `manifest` (holding every chunk) and drop the journal; returns the new manifest's seal.
+
+    The manifest is written first: a crash before the journal is gone leaves lines whose base is the old
+    seal, which readers ignore.
+    """
+    seal_now = write_manifest(root, manifest)
+    p = Path(root) / JOURNAL
+    if p.exists():
+        p.unlink()
+        fsync_dir(Path(root))
+    return seal_now
 
 
 def _entry_ok(name, entry) -> bool:
@@ -179,11 +262,12 @@ def _entry_ok(name, entry) -> bool:
                                  and isinstance(j.get("sha256"), str)))
 
 
-def write_manifest(root: Path, manifest: dict) -> None:
-    """Seal `manifest` (its hash over the content) and write it atomically into the folder `root`."""
+def write_manifest(root: Path, manifest: dict) -> str:
+    """Seal `manifest` (its hash over the content) and write it atomically into the folder `root`; returns the seal."""
     manifest = dict(manifest)
     manifest["seal"] = seal(manifest)
     write_json_atomic(Path(root) / MANIFEST, manifest)
+    return manifest["seal"]
 
 
 def describe_file(root: Path, rel: str, rows: int, first_trial: int | None = None, last_trial: int | None = None) -> dict:
