@@ -1,5 +1,7 @@
 """The Gymnasium environments: API conformance, the engine's physics, batching, autoreset, bad input."""
 
+import re
+
 import gymnasium
 import numpy as np
 import pytest
@@ -173,3 +175,26 @@ def test_zero_action_is_a_coast_in_the_paper_profile():
     for _ in range(20):
         *_, info = env.step(np.zeros(3))
     assert info["n_burns"] == 0 and info["fuel_l1_mps"] == 0.0
+
+
+@pytest.mark.parametrize("options,words", [
+    ({"r0_low_m": (-1.0, -1.0, -1.0), "r0_high_m": (1.0, 1.0, 1.0)}, "keep-out sphere"),  # the box holds the target
+    ({"r0_low_m": (0.05, -0.01, -0.01), "r0_high_m": (12.7, 0.01, 0.01)}, "keep-out sphere"),  # a corner reaches in
+    ({"r0_lvlh_m": (0.05, 0.0, 0.0)}, "keep-out sphere"),
+    ({"r0_lvlh_m": (2e6, 0.0, 0.0)}, "beyond the 1e+06 m"),
+    ({"r0_high_m": (12.7, 1.27, 5e6)}, "r0_high_m"),
+    ({"dt_s": 11.0}, "dt_s must lie in [1e-06, 10] s"),
+    ({"dt_s": 1e-9}, "dt_s must lie in"),
+])
+def test_vector_env_options_have_the_cli_limits_at_construction(options, words):
+    with pytest.raises(ValueError, match=re.escape(words)):
+        make_vec(8, **options)
+    with pytest.raises(ValueError, match=re.escape(words)):
+        gymnasium.make(pg.ENV_ID, **options)
+
+
+def test_a_box_beside_the_keep_out_sphere_is_accepted_and_every_autoreset_starts_outside_it():
+    envs = make_vec(64, r0_low_m=(0.2, -0.05, -0.05), r0_high_m=(0.3, 0.05, 0.05)).unwrapped
+    envs.reset(seed=1)
+    r = envs._core.state.r_lvlh_m
+    assert (np.linalg.norm(r, axis=1) > 0.2).all()

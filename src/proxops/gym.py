@@ -111,7 +111,8 @@ class EnvOptions:
         ------
         ValueError
             Naming the option: an unknown profile, sensor, filter or approach, a non-positive time, a
-            start that is not three finite numbers (m), a non-finite reward weight, or an inverted box.
+            start that is not three finite numbers (m), a non-finite reward weight, an inverted box, a
+            `dt_s` or a start beyond the limits of `proxops run`, or a start (box) inside the keep-out sphere.
         """
         from proxops.gnc.estimators import ESTIMATORS
         from proxops.profiles import APPROACH_PORTS_M, PROFILES
@@ -135,8 +136,38 @@ class EnvOptions:
                 raise ValueError(f"{ENV_ID}: option {name} must be a finite number, got {v!r}")
         if np.any(np.asarray(self.r0_low_m) > np.asarray(self.r0_high_m)):
             raise ValueError(f"{ENV_ID}: option r0_low_m {self.r0_low_m} exceeds r0_high_m {self.r0_high_m}")
+        self._check_limits(PROFILES[self.profile].keepout_radius_m)
         return RunConfig(profile=self.profile, sensor=self.sensor, filter=self.filter, approach=self.approach,
                          dt_s=self.dt_s, max_time_s=self.max_time_s, arch="none")
+
+    def _check_limits(self, keepout_m: float | None) -> None:
+        """The limits `proxops run` puts on --dt and --ic, and no start inside the keep-out sphere (checked here,
+        not at some later autoreset that happens to draw such a start)."""
+        from proxops.cli_options import MAX_DT_S, MAX_OFFSET_M, MIN_DT_S
+
+        if self.dt_s is not None and not MIN_DT_S <= self.dt_s <= MAX_DT_S:
+            raise ValueError(f"{ENV_ID}: option dt_s must lie in [{MIN_DT_S:g}, {MAX_DT_S:g}] s (as `proxops run --dt`), "
+                             f"got {self.dt_s!r}")
+        named = ("r0_lvlh_m",) if self.r0_lvlh_m is not None else ("r0_low_m", "r0_high_m")
+        for name in named:
+            far = float(np.abs(np.asarray(getattr(self, name), dtype=float)).max())
+            if far > MAX_OFFSET_M:
+                raise ValueError(f"{ENV_ID}: option {name} {getattr(self, name)} holds an offset of {far:.3g} m, beyond the "
+                                 f"{MAX_OFFSET_M:g} m a relative-motion model covers (as `proxops run --ic`)")
+        if keepout_m is None:
+            return
+        if self.r0_lvlh_m is not None:
+            d = float(np.linalg.norm(self.r0_lvlh_m))
+            if d < keepout_m:
+                raise ValueError(f"{ENV_ID}: option r0_lvlh_m {self.r0_lvlh_m} is {d:.3g} m from the CW origin, inside the "
+                                 f"target's keep-out sphere ({keepout_m:g} m) of the {self.profile} profile")
+            return
+        closest = np.clip(0.0, np.asarray(self.r0_low_m, dtype=float), np.asarray(self.r0_high_m, dtype=float))
+        d = float(np.linalg.norm(closest))
+        if d < keepout_m:
+            raise ValueError(f"{ENV_ID}: the start box r0_low_m {self.r0_low_m} .. r0_high_m {self.r0_high_m} reaches into "
+                             f"the target's keep-out sphere ({keepout_m:g} m around the CW origin) of the {self.profile} "
+                             f"profile: its point {closest.tolist()} is {d:.3g} m away; move the box out of the sphere")
 
 
 @dataclass(frozen=True)
