@@ -139,6 +139,31 @@ def test_a_malformed_scheduler_file_exits_2(tmp_path):
     assert res.exit_code == 2 and "--scheduler-file" in res.output, res.output
 
 
+@pytest.mark.parametrize("content,words", [
+    ("{ not json", "is not JSON"),
+    ('{"foo": 1}', "names no scheduler address"),
+    ('["tcp://127.0.0.1:8786"]', "names no scheduler address"),
+    ('{"address": ""}', "names no scheduler address"),
+])
+@pytest.mark.parametrize("command", ["study", "tune"])
+def test_a_bad_scheduler_file_says_what_is_wrong_with_it(tmp_path, content, words, command):
+    f = tmp_path / "sched.json"
+    f.write_text(content)
+    out = tmp_path / "o"
+    if command == "study":
+        args = ["study", "quick", "--out", str(out)]
+    else:
+        study = tmp_path / "s.toml"
+        study.write_text(to_toml({**BASE, "archs": ["reactive"], "grid": {**BASE["grid"], "lateral_cm": [0.0, 127.0]}}))
+        args = ["tune", "reactive", "--study", str(study), "--out", str(out), "--budget", "4", "--pop-size", "4"]
+    res = cli.invoke(app, [*args, "--scheduler-file", str(f)])
+    text = " ".join(res.output.split())
+    assert res.exit_code == 2, res.output
+    assert "--scheduler-file" in text and words in text and "sched.json" in text, res.output
+    assert "AssertionError" not in text and "Traceback" not in text
+    assert not out.exists()
+
+
 def test_viewer_host_and_port_are_checked(tmp_path):
     import socket
 

@@ -82,3 +82,42 @@ def test_bad_tune_settings_exit_2_writing_nothing(tmp_path, study, extra, words)
 def test_a_controller_without_parameters_has_an_empty_search_space(tmp_path, study):
     res = cli.invoke(app, ["tune", "none", "--study", str(study), "--out", str(tmp_path / "t")])
     assert res.exit_code == 2 and "nothing to tune" in flat(res.output), res.output
+
+
+def _listing(folder):
+    return {p.name: p.read_bytes() for p in folder.iterdir()}
+
+
+@pytest.mark.parametrize("name,content,words", [
+    ("tune.json", "{ not json", "tune.json is not valid JSON"),
+    ("tune.json", "[1, 2]", "are not a tune's"),
+    ("evaluations.json", "[{\"params\": ", "evaluations.json is not valid JSON"),
+    ("evaluations.json", "{\"a\": 1}", "is not a list of evaluations"),
+    ("evaluations.json", "[{\"params\": {\"a\": 0.95}, \"capture_rate\": null}]", "evaluation 0 is not a stored candidate"),
+    ("evaluations.json", "[17]", "evaluation 0 is not a stored candidate"),
+])
+def test_a_damaged_tune_folder_exits_2_naming_the_file_and_writes_nothing(tmp_path, study, name, content, words):
+    out = tmp_path / "t"
+    res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
+    assert res.exit_code == 0, res.output
+    (out / name).write_text(content)
+    before = _listing(out)
+    res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
+    assert res.exit_code == 2, res.output
+    assert words in flat(res.output) and "Traceback" not in res.output, res.output
+    assert _listing(out) == before
+
+
+def test_a_second_tune_into_a_folder_in_use_exits_2_naming_it(tmp_path, study):
+    from proxops.study import store
+
+    out = tmp_path / "t"
+    res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
+    assert res.exit_code == 0, res.output
+    before = _listing(out)
+    with store.locked(out):  # as the first tune holds it while it runs
+        res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
+    assert res.exit_code == 2, res.output
+    assert "tune folder" in flat(res.output) and "in use by another proxops process" in flat(res.output), res.output
+    assert "Traceback" not in res.output
+    assert {k: v for k, v in _listing(out).items() if k != store.LOCK} == {k: v for k, v in before.items() if k != store.LOCK}

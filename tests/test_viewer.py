@@ -281,3 +281,45 @@ def test_replay_from_study_folder(tmp_path):
         again = run_trial(track.cfg, np.array([row["x0_m"], row["y0_m"], row["z0_m"]]), seed=row["seed"], trial=trial,
                           draw_id=row["draw_id"])
         np.testing.assert_array_equal(again.r_lvlh_m, track.r_lvlh_m)
+
+
+def _flat(output: str) -> str:
+    return " ".join(output.translate({ord(c): " " for c in "│╭╮╰╯─"}).split())
+
+
+def _without(d: dict, key: str) -> dict:
+    return {k: v for k, v in d.items() if k != key}
+
+
+@pytest.mark.parametrize("edit,words", [
+    (lambda m: {**m, "colour": "red"}, "unknown key(s) 'colour'"),
+    (lambda m: {**m, "config": {**m["config"], "wobble": 1}}, "unknown config key(s) 'wobble'"),
+    (lambda m: {**m, "config": {**m["config"], "profile": 5}}, "config.profile 5, not text"),
+    (lambda m: {**m, "config": {**m["config"], "sensor": "sonar"}}, "config.sensor 'sonar', not one of"),
+    (lambda m: {**m, "config": {**m["config"], "dt_s": "fast"}}, "config.dt_s 'fast'"),
+    (lambda m: {**m, "seed": "seven"}, "seed 'seven'"),
+    (lambda m: {**m, "mode_names": "coast"}, "mode_names 'coast'"),
+    (lambda m: {**m, "config": None}, "config None, not an object"),
+    (lambda m: {**m, "trials": {"0": {**m["trials"]["0"], "time_s": None}}}, "has trial 0 as"),
+    (lambda m: [m], "is a JSON list, not an object"),
+    (lambda m: _without(m, "trials"), "has no 'trials'"),
+    (lambda m: {**m, "trials": {}}, "records no trials"),
+    ("{ not json", "is not JSON"),
+])
+def test_view_of_a_file_with_a_bad_description_exits_2_naming_the_file(tmp_path, edit, words):
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+
+    cli = CliRunner()
+    path = tmp_path / "traj.csv"
+    res = cli.invoke(app, ["run", "--trajectory", str(path)])
+    assert res.exit_code == 0, res.output
+    side = tmp_path / "traj.csv.json"
+    side.write_text(edit if isinstance(edit, str) else json.dumps(edit(json.loads(side.read_text()))))
+    before = sorted(p.name for p in tmp_path.iterdir())
+    res = cli.invoke(app, ["view", str(path), "--state-file", str(tmp_path / "state.json")])
+    text = _flat(res.output)
+    assert res.exit_code == 2, res.output
+    assert words in text and "traj.csv" in text and "Traceback" not in text, res.output
+    assert sorted(p.name for p in tmp_path.iterdir()) == before

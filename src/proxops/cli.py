@@ -409,7 +409,7 @@ def tune_cmd(
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
     from proxops import tune as tuning
     from proxops.gnc import controllers
-    from proxops.study import executors
+    from proxops.study import executors, store
     from proxops.study.spec import ArchEntry, SpecError, load
 
     try:
@@ -452,7 +452,10 @@ def tune_cmd(
         tuning._Store(out, settings)  # refuses a folder holding another tune before any work
     except tuning.TuneError as e:
         _fail(f"option '--out': {e}.")
-    executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    try:
+        executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    except executors.ExecutorError as e:
+        _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
     err.print(f"tune [bold]{arch}[/] on {escape(spec.name)}: {budget} candidates over "
               + escape(", ".join(f"{k} [{a:g}, {b:g}]" for k, (a, b) in box.items())) + f" -> {out}", highlight=False)
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -468,6 +471,8 @@ def tune_cmd(
         interrupted = True
     except tuning.TuneError as e:
         _fail(str(e))
+    except store.StoreError as e:  # another tune holds the folder
+        _fail(f"option '--out': {e}")
     finally:
         executor.close(now=interrupted)
     if interrupted:

@@ -108,8 +108,86 @@ def run_metadata(cfg, seed: int, results) -> dict:
             row = {"outcome": OUTCOME_NAMES.get(int(results.outcome[i]), "running")}
             row.update({m: v[i].item() for m, v in results.metrics.items()})
             trials[str(tid)] = row
-    return {"format": "proxops-trajectory/1", "config": cfg.to_dict(), "seed": int(seed), "profile": cfg.profile,
+    return {"format": FORMAT, "config": cfg.to_dict(), "seed": int(seed), "profile": cfg.profile,
             "mode_names": list(results.mode_names), "trials": trials}
+
+
+FORMAT = "proxops-trajectory/1"
+"""The `format` of the description `run_metadata` writes."""
+
+_META_KEYS = {"format", "config", "seed", "profile", "mode_names", "trials"}
+_CONFIG_TEXT = ("profile", "arch", "sensor", "filter", "approach")
+_CONFIG_OPTIONAL_TEXT = ("camera_target", "plugin")
+_CONFIG_OPTIONAL_NUMBER = ("dt_s", "max_time_s")
+_CONFIG_TABLES = ("params", "arch_params")
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def check_metadata(meta, path) -> dict:
+    """A trajectory file's description as `run_metadata` writes it, or a ValueError naming the file and what is wrong.
+
+    Checks the keys (no unknown ones, none missing), their types (no nulls where a value belongs), the
+    configuration's names against the registries, and that the file records at least one trial.
+    """
+    from proxops.gnc.estimators import ESTIMATORS
+    from proxops.profiles import APPROACH_PORTS_M, PROFILES
+    from proxops.truth.sensors import SENSORS
+
+    def bad(what: str):
+        return ValueError(f"{path}: the file's run description {what}; re-record it with `proxops run --trajectory`")
+
+    if not isinstance(meta, dict):
+        raise bad(f"is a JSON {type(meta).__name__ if meta is not None else 'null'}, not an object")
+    unknown = sorted(set(meta) - _META_KEYS)
+    if unknown:
+        raise bad(f"has unknown key(s) {', '.join(map(repr, unknown))} (known: {', '.join(sorted(_META_KEYS))})")
+    missing = [k for k in ("config", "mode_names", "trials") if k not in meta]
+    if missing:
+        raise bad(f"has no {', '.join(map(repr, missing))}" + (" (the recorded trials' outcomes)" if "trials" in missing else ""))
+    if "format" in meta and meta["format"] != FORMAT:
+        raise bad(f"has format {meta['format']!r}; this proxops reads {FORMAT!r}")
+    if "seed" in meta and not (isinstance(meta["seed"], int) and not isinstance(meta["seed"], bool) and meta["seed"] >= 0):
+        raise bad(f"has seed {meta['seed']!r}, not a non-negative integer")
+    cfg = meta["config"]
+    if not isinstance(cfg, dict):
+        raise bad(f"has config {cfg!r}, not an object")
+    fields = {*_CONFIG_TEXT, *_CONFIG_OPTIONAL_TEXT, *_CONFIG_OPTIONAL_NUMBER, *_CONFIG_TABLES}
+    unknown = sorted(set(cfg) - fields)
+    if unknown:
+        raise bad(f"has unknown config key(s) {', '.join(map(repr, unknown))} (known: {', '.join(sorted(fields))})")
+    for key in _CONFIG_TEXT:
+        if key in cfg and not isinstance(cfg[key], str):
+            raise bad(f"has config.{key} {cfg[key]!r}, not text")
+    for key, known in (("profile", PROFILES), ("sensor", SENSORS), ("filter", ESTIMATORS), ("approach", APPROACH_PORTS_M)):
+        if key in cfg and cfg[key] not in known:
+            raise bad(f"has config.{key} {cfg[key]!r}, not one of {', '.join(known)}")
+    for key in _CONFIG_OPTIONAL_TEXT:
+        if cfg.get(key) is not None and not isinstance(cfg[key], str):
+            raise bad(f"has config.{key} {cfg[key]!r}, not text or null")
+    for key in _CONFIG_OPTIONAL_NUMBER:
+        v = cfg.get(key)
+        if v is not None and not (_is_number(v) and np.isfinite(v) and v > 0):
+            raise bad(f"has config.{key} {v!r}, not a positive number or null")
+    for key in _CONFIG_TABLES:
+        if cfg.get(key) is not None and not isinstance(cfg[key], dict):
+            raise bad(f"has config.{key} {cfg[key]!r}, not an object")
+    names = meta["mode_names"]
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise bad(f"has mode_names {names!r}, not a list of text")
+    trials = meta["trials"]
+    if not isinstance(trials, dict):
+        raise bad(f"has trials {trials!r}, not an object of trial id: outcome")
+    if not trials:
+        raise bad("records no trials")
+    for tid, row in trials.items():
+        if not tid.lstrip("-").isdigit():
+            raise bad(f"has trial id {tid!r}, not an integer")
+        if not isinstance(row, dict) or not isinstance(row.get("outcome"), str) or not _is_number(row.get("time_s")):
+            raise bad(f"has trial {tid} as {row!r}, not an object with an outcome (text) and time_s (a number)")
+    return meta
 
 
 def write(columns: dict[str, np.ndarray], path: str | Path, metadata: dict) -> None:
@@ -130,8 +208,16 @@ def sidecar(path: Path) -> Path:
     return path.with_name(path.name + ".json")
 
 
+def _json(raw: bytes, where: Path):
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ValueError(f"{where}: the file's run description is not JSON ({e}); re-record it with "
+                         "`proxops run --trajectory`") from None
+
+
 def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict | None]:
-    """Read a trajectory table and its description (None when the file carries none)."""
+    """Read a trajectory table and its description (None when the file carries none; not checked: `check_metadata`)."""
     import pyarrow.csv as pacsv
     import pyarrow.parquet as pq
 
@@ -140,11 +226,11 @@ def read(path: str | Path) -> tuple[dict[str, np.ndarray], dict | None]:
         table = pacsv.read_csv(path, convert_options=pacsv.ConvertOptions(
             column_types={"mode": "string", "dropout": "string"}, strings_can_be_null=False, quoted_strings_can_be_null=False))
         side = sidecar(path)
-        meta = json.loads(side.read_text()) if side.is_file() else None
+        meta = _json(side.read_bytes(), side) if side.is_file() else None
     else:
         table = pq.read_table(path)
         raw = (table.schema.metadata or {}).get(META_KEY)
-        meta = json.loads(raw) if raw else None
+        meta = _json(raw, path) if raw else None
     cols = {name: table.column(name).to_numpy(zero_copy_only=False) for name in table.column_names}
     missing = [c for c in COLUMNS if c not in cols]
     if missing:

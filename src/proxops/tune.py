@@ -199,13 +199,16 @@ class _Store:
         self.evals: dict[str, dict] = {}
         path = self.out / SETTINGS_FILE
         if path.exists():
-            old = json.loads(path.read_text())
-            if old.get("digest") != settings.digest():
-                raise TuneError(f"{self.out} holds another tune (digest {old.get('digest')}, this one {settings.digest()}); "
+            old = _read_json(path)
+            if not isinstance(old, dict) or not isinstance(old.get("digest"), str):
+                raise TuneError(f"the tune settings {path} are not a tune's (a JSON object with its digest); it was "
+                                "edited or is not proxops's: restore it or use another folder")
+            if old["digest"] != settings.digest():
+                raise TuneError(f"{self.out} holds another tune (digest {old['digest']}, this one {settings.digest()}); "
                                 "use another folder")
             ev = self.out / EVALS_FILE
             if ev.exists():
-                self.evals = {_key(e["params"]): e for e in json.loads(ev.read_text())}
+                self.evals = {_key(e["params"]): e for e in _evaluations(ev, settings)}
 
     def start(self) -> None:
         self.out.mkdir(parents=True, exist_ok=True)
@@ -218,6 +221,32 @@ class _Store:
 
     def save(self) -> None:
         store.write_json_atomic(self.out / EVALS_FILE, list(self.evals.values()))
+
+
+def _read_json(path: Path):
+    """A tune file's JSON; `TuneError` naming the file when it cannot be read or parsed."""
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as e:
+        raise TuneError(f"cannot read {path}: {e.strerror or e}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise TuneError(f"{path} is not valid JSON ({e}); it was damaged or edited: restore it, or delete it to "
+                        "start the tune afresh") from None
+
+
+def _evaluations(path: Path, settings: TuneSettings) -> list[dict]:
+    """The stored evaluations, each checked to hold what resuming reads (`TuneError` naming the file and entry)."""
+    evals = _read_json(path)
+    if not isinstance(evals, list):
+        raise TuneError(f"{path} is not a list of evaluations; restore it, or delete it to evaluate the candidates again")
+    needs = ("capture_rate", *settings.objectives)
+    for i, e in enumerate(evals):
+        ok = isinstance(e, dict) and isinstance(e.get("params"), dict) and all(
+            isinstance(e.get(k), (int, float)) and not isinstance(e.get(k), bool) for k in needs)
+        if not ok:
+            raise TuneError(f"{path}: evaluation {i} is not a stored candidate (it needs params and numeric "
+                            f"{', '.join(needs)}); restore the file, or delete it to evaluate the candidates again")
+    return evals
 
 
 def tune(settings: TuneSettings, out: Path, executor, progress=None) -> dict:
@@ -235,7 +264,7 @@ def tune(settings: TuneSettings, out: Path, executor, progress=None) -> dict:
     algo = NSGA2(pop_size=settings.pop_size)
     algo.setup(problem, termination=("n_eval", settings.budget), seed=settings.study.seed % 2**32, verbose=False)
     Path(out).mkdir(parents=True, exist_ok=True)
-    with store.locked(Path(out)):
+    with store.locked(Path(out), what="tune folder"):  # a second tune into the folder is refused at once (StoreError)
         folder.start()
         while algo.has_next():
             pop = algo.ask()

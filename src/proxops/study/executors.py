@@ -115,6 +115,23 @@ class ProcessExecutor:
         self._pool.shutdown(wait=True, cancel_futures=True)
 
 
+def check_scheduler_file(path: str) -> None:
+    """Refuse a file that is not a Dask scheduler file (JSON naming the scheduler's address), saying what is wrong;
+    Dask itself only fails an assertion."""
+    import json
+
+    try:
+        info = json.loads(open(path, "rb").read().decode("utf-8"))
+    except OSError as e:
+        raise ExecutorError(f"cannot read the scheduler file {path}: {e.strerror or e}") from None
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise ExecutorError(f"the scheduler file {path} is not JSON ({e}); give the file `dask scheduler "
+                            "--scheduler-file` (or dask-jobqueue, dask-mpi) writes") from None
+    if not isinstance(info, dict) or not isinstance(info.get("address"), str) or not info["address"].strip():
+        raise ExecutorError(f"the scheduler file {path} names no scheduler address (a JSON object with \"address\": "
+                            "\"tcp://HOST:PORT\"); give the file `dask scheduler --scheduler-file` writes")
+
+
 class DaskExecutor:
     """Chunks on a Dask distributed cluster: a scheduler address, a scheduler file, or a cluster object.
 
@@ -126,6 +143,8 @@ class DaskExecutor:
         from distributed import Client
 
         timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
+        if cluster is None and scheduler_file is not None:
+            check_scheduler_file(scheduler_file)
         what = "the cluster" if cluster is not None else (f"scheduler file {scheduler_file}" if scheduler_file else f"scheduler {address}")
         try:
             if cluster is not None:

@@ -101,11 +101,11 @@ def seal(manifest: dict) -> str:
 
 
 @contextmanager
-def locked(root: Path):
+def locked(root: Path, what: str = "study folder"):
     """Hold the study folder's exclusive lock (released by the kernel if this process dies).
 
-    Raises `StoreError` at once, naming the folder and the holder's PID, if another
-    process holds it.
+    Raises `StoreError` at once, naming the folder (`what`: a study or a tune folder) and the
+    holder's PID, if another process holds it.
     """
     root = Path(root)
     fd = os.open(root / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
@@ -115,7 +115,7 @@ def locked(root: Path):
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "unknown"
             raise StoreError(
-                f"study folder {root} is in use by another proxops process (PID {holder}); "
+                f"{what} {root} is in use by another proxops process (PID {holder}); "
                 "wait for it to finish or stop it, then run the same command again."
             ) from None
         os.ftruncate(fd, 0)

@@ -203,6 +203,7 @@ def from_file(path: str | Path, trial: int) -> TrialTrack:
     cols, meta = trajectory.read(path)
     if meta is None:
         raise ValueError(f"{path}: the file carries no run description (written by an older proxops?); re-record it with `proxops run --trajectory`")
+    meta = trajectory.check_metadata(meta, path)
     cfg = RunConfig.from_dict(meta["config"])
     row = meta["trials"].get(str(int(trial)))
     if row is None:
