@@ -2,8 +2,9 @@
 
 Runs a study of one-trial chunks in this process (one worker, so the time between two
 finished chunks is the chunk's simulation plus its storing) and compares the mean time
-per chunk of the first and the last 100 chunks: in all, and in storing alone (from the
-chunk's result to the progress call: its Parquet files and the manifest bookkeeping).
+per chunk (and the median, which the first chunk's start-up does not move) of the first
+and the last 100 chunks: in all, and in storing alone (from the chunk's result to the
+progress call: its Parquet files and the manifest bookkeeping).
 
     python benchmarks/bench_manifest.py [--chunks 3000] [--window 100]
 """
@@ -60,8 +61,10 @@ def main() -> None:
     w = args.window
     out = {"chunks": args.chunks, "wall_s": round(wall, 1)}
     for key, ms in (("per_chunk", per_chunk_ms), ("storing", storing_ms)):
-        first, last = float(ms[:w].mean()), float(ms[-w:].mean())
-        out |= {f"{key}_first_ms": round(first, 2), f"{key}_last_ms": round(last, 2), f"{key}_last_over_first": round(last / first, 2)}
+        for stat in ("mean", "median"):
+            first, last = float(getattr(np, stat)(ms[:w])), float(getattr(np, stat)(ms[-w:]))
+            out |= {f"{key}_{stat}_first_ms": round(first, 2), f"{key}_{stat}_last_ms": round(last, 2),
+                    f"{key}_{stat}_last_over_first": round(last / first, 2)}
     print(json.dumps(out))
 
 

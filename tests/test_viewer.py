@@ -306,11 +306,16 @@ def _without(d: dict, key: str) -> dict:
     (lambda m: {**m, "trials": {}}, "records no trials"),
     ("{ not json", "is not JSON"),
 ])
-def test_view_of_a_file_with_a_bad_description_exits_2_naming_the_file(tmp_path, edit, words):
+def test_view_of_a_file_with_a_bad_description_exits_2_naming_the_file(tmp_path, monkeypatch, edit, words):
     from typer.testing import CliRunner
 
+    import proxops.viewer.app as viewer_app
     from proxops.cli import app
 
+    def refuse(*_args, **_kwargs):
+        raise AssertionError("a bad description must be refused before anything is served")
+
+    monkeypatch.setattr(viewer_app, "SceneViewer", refuse)
     cli = CliRunner()
     path = tmp_path / "traj.csv"
     res = cli.invoke(app, ["run", "--trajectory", str(path)])
