@@ -423,7 +423,7 @@ def _write_html(path: Path, settings: TuneSettings, evals, F, feasible, front, h
             f"<p>{len(evals)} candidates evaluated ({int(feasible.sum())} dock at least {settings.min_capture:.0%} of their "
             f"trials, {int(front.sum())} on the front); search space: "
             + html.escape(", ".join(f"{k} in [{a:g}, {b:g}]" for k, (a, b) in settings.space.items()))
-            + f"; profiles {', '.join(st.profiles)}; seed {st.seed}. Every candidate ran the same tuning states with the "
+            + f"; profiles {html.escape(', '.join(st.profiles))}; seed {st.seed}. Every candidate ran the same tuning states with the "
             "same noise.</p>" + "".join(imgs)
             + "<h2>Held-out initial states</h2><p>The tuned candidate and the starting settings on the initial states the "
             "search never saw (capture rate with its Wilson 95 % interval).</p>"

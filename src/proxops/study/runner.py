@@ -171,7 +171,9 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
     """Run the study's missing chunks into `out`; returns the manifest.
 
     Holds the folder's lock throughout (a second run into the same folder is
-    refused at once). `progress(trials_done, trials_total)` is called as chunks
+    refused at once). Each finished chunk is appended to the folder's journal
+    (`store.append_journal`: constant time per chunk), which is compacted into the
+    manifest when the run starts and when it ends. `progress(trials_done, trials_total)` is called as chunks
     finish; `notify(message)` hears about chunks that failed verification and are re-run.
     """
     out = Path(out)
