@@ -86,3 +86,21 @@ def test_chunk_trials_on_the_command_line_has_the_study_files_cap(tmp_path, monk
     assert "--chunk-trials" in text and f"over the cap of {spec.MAX_CHUNKS:,}" in text and "Traceback" not in text
     assert not out.exists()
     from_dict({**BASE, "sensors": [{"sensor": "exact", "trials": 200_000}]})  # the file's own chunking is fine
+
+
+def test_a_study_whose_plan_cannot_fit_in_memory_exits_2_before_planning(tmp_path, monkeypatch):
+    from proxops import cli_options
+
+    def refuse(*_args, **_kwargs):
+        raise Enumerated("the chunks were planned")
+
+    monkeypatch.setattr(runner, "plan", refuse)
+    monkeypatch.setattr(cli_options, "available_memory_bytes", lambda: 2**30)  # a machine with 1 GiB free
+    f = tmp_path / "s.toml"
+    f.write_text(to_toml({**BASE, "sensors": [{"sensor": "exact", "trials": 10_000_000}], "chunk_trials": 10_000}))
+    out = tmp_path / "out"
+    res = cli.invoke(app, ["study", str(f), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.translate({ord(c): " " for c in "│╭╮╰╯─"}).split())
+    assert "to plan" in text and "GiB available" in text and "Traceback" not in text
+    assert not out.exists()

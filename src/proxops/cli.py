@@ -22,6 +22,7 @@ from proxops.cli_options import (
     check_chunk_memory,
     check_output_file,
     check_output_folder,
+    check_plan_memory,
     check_run,
     parse_ic,
     parse_v0,
@@ -236,6 +237,7 @@ def study(
             _fail(f"option '--scheduler-file': cannot read {scheduler_file}.")
         check_output_folder(out, "--out")
         check_chunk_memory(spec.chunk_trials, workers or os.cpu_count() or 1)
+        check_plan_memory(spec.n_trials)
         runner.prepare(spec, out)  # validates the folder before anything is written
     except SpecError as e:
         _fail(str(e))

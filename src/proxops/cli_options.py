@@ -182,6 +182,9 @@ def check_output_file(path, option: str) -> None:
 BYTES_PER_TRIAL = 2_000
 """About what one trial costs the engine in memory (its state arrays and a step's temporaries)."""
 
+BYTES_PER_PLANNED_TRIAL = 100
+"""About what one trial costs the study's plan (its ids, draw ids and initial state; measured: 97 bytes)."""
+
 BYTES_PER_RECORDED_STEP = 200
 """About what one recorded step costs (23 trajectory columns)."""
 
@@ -238,3 +241,13 @@ def check_chunk_memory(chunk_trials: int, workers: int) -> None:
         raise typer.BadParameter(f"chunk_trials = {chunk_trials:,} on {workers} worker(s) needs about {need / 2**30:.1f} GiB, "
                                  f"more than half of the {have / 2**30:.1f} GiB available; use smaller chunks (results do not "
                                  "depend on the chunk size)", param_hint="'--chunk-trials' / chunk_trials")
+
+
+def check_plan_memory(n_trials: int) -> None:
+    """Refuse a study whose plan (every chunk's trials, made before the first chunk runs) cannot fit in memory."""
+    need = n_trials * BYTES_PER_PLANNED_TRIAL
+    have = available_memory_bytes()
+    if need > have // 2:
+        raise typer.BadParameter(f"the study's {n_trials:,} trials need about {need / 2**30:.1f} GiB to plan, more than half "
+                                 f"of the {have / 2**30:.1f} GiB available; split the study into smaller ones",
+                                 param_hint="NAME")
