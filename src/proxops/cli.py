@@ -23,6 +23,7 @@ from proxops.cli_options import (
     check_chunk_memory,
     check_output_file,
     check_output_folder,
+    check_plan_memory,
     check_run,
     parse_ic,
     parse_v0,
@@ -260,11 +261,16 @@ def study(
                 _fail(f"option '--profile': unknown profile(s) {bad or profile!r}; available: {', '.join(PROFILES)}.")
             spec = spec.with_profiles(names, f"{name} with --profile {profile}")
         if chunk_trials is not None:
+            try:  # the study file's cap on the number of chunks, from the sizes alone
+                spec.check_chunks(chunk_trials)
+            except ValueError as e:
+                _fail(f"option '--chunk-trials': {e} (study {name}).")
             spec = spec.model_copy(update={"chunk_trials": chunk_trials})
         if scheduler_file is not None and not scheduler_file.is_file():
             _fail(f"option '--scheduler-file': cannot read {scheduler_file}.")
         check_output_folder(out, "--out")
         check_chunk_memory(spec.chunk_trials, workers or os.cpu_count() or 1)
+        check_plan_memory(spec.n_trials)
         runner.prepare(spec, out)  # validates the folder before anything is written
     except SpecError as e:
         _fail(str(e))
@@ -438,7 +444,7 @@ def tune_cmd(
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
     from proxops import tune as tuning
     from proxops.gnc import controllers
-    from proxops.study import executors
+    from proxops.study import executors, store
     from proxops.study.spec import ArchEntry, SpecError, load
 
     try:
@@ -481,7 +487,10 @@ def tune_cmd(
         tuning._Store(out, settings)  # refuses a folder holding another tune before any work
     except tuning.TuneError as e:
         _fail(f"option '--out': {e}.")
-    executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    try:
+        executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+    except executors.ExecutorError as e:
+        _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
     err.print(f"tune [bold]{arch}[/] on {escape(spec.name)}: {budget} candidates over "
               + escape(", ".join(f"{k} [{a:g}, {b:g}]" for k, (a, b) in box.items())) + f" -> {out}", highlight=False)
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
@@ -497,6 +506,8 @@ def tune_cmd(
         interrupted = True
     except tuning.TuneError as e:
         _fail(str(e))
+    except store.StoreError as e:  # another tune holds the folder
+        _fail(f"option '--out': {e}")
     finally:
         executor.close(now=interrupted)
     if interrupted:

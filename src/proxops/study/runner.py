@@ -171,7 +171,9 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
     """Run the study's missing chunks into `out`; returns the manifest.
 
     Holds the folder's lock throughout (a second run into the same folder is
-    refused at once). `progress(trials_done, trials_total)` is called as chunks
+    refused at once). Each finished chunk is appended to the folder's journal
+    (`store.append_journal`: constant time per chunk), which is compacted into the
+    manifest when the run starts and when it ends. `progress(trials_done, trials_total)` is called as chunks
     finish; `notify(message)` hears about chunks that failed verification and are re-run.
     """
     out = Path(out)
@@ -186,7 +188,7 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
         (out / store.TRIALS).mkdir(exist_ok=True)
         (out / store.TRAJECTORIES).mkdir(exist_ok=True)
         store.remove_stale_temps(out)
-        store.write_manifest(out, manifest)
+        base = store.compact(out, manifest)  # the journal's lines extend this manifest
         total = spec.n_trials
         done = total - sum(t.trial_ids.size for t in missing)
         if progress:
@@ -203,10 +205,11 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
             ids = rows["trial_id"]
             entry["trials"] = store.describe_file(out, rel, ids.size, ids.min(), ids.max())
             manifest["chunks"][name] = entry
-            store.write_manifest(out, manifest)  # the chunk counts as done from here on
+            store.append_journal(out, base, name, entry)  # the chunk counts as done from here on
             done += ids.size
             if progress:
                 progress(done, total)
+        store.compact(out, manifest)
     return manifest
 
 
