@@ -26,11 +26,22 @@ def test_gnc_never_imports_the_truth_side():
 
 
 def test_the_core_never_imports_the_cli_report_or_viewer():
-    core = [SRC / "sim.py", SRC / "cw.py", SRC / "rng.py", SRC / "profiles.py", SRC / "trajectory.py", SRC / "gym.py"]
-    core += sorted((SRC / "gnc").rglob("*.py")) + sorted((SRC / "truth").rglob("*.py")) + sorted((SRC / "study").rglob("*.py"))
+    core = [SRC / "cw.py", SRC / "rng.py", SRC / "profiles.py", SRC / "trajectory.py", SRC / "gym.py"]
+    core += sorted((SRC / "sim").rglob("*.py")) + sorted((SRC / "models").rglob("*.py")) + sorted((SRC / "gnc").rglob("*.py")) + sorted((SRC / "truth").rglob("*.py")) + sorted((SRC / "study").rglob("*.py"))
     for path in core:
         bad = {m for m in _imports(path) if m.startswith(("proxops.cli", "proxops.report", "proxops.viewer"))}
         assert not bad, f"{path.relative_to(SRC)} imports {bad}"
+
+
+def test_the_models_and_the_kernel_layer_import_nothing_above_them():
+    # the per-trial models import only each other; the kernel layer (choosing and loading compiled code) only them
+    for path in sorted((SRC / "models").rglob("*.py")):
+        bad = {m for m in _imports(path) if m.startswith("proxops") and not m.startswith("proxops.models")}
+        assert not bad, f"{path.relative_to(SRC)} imports {bad}"
+    for name in ("_jit.py", "_aot.py", "_cache.py", "_rows.py", "_nb.py"):
+        allowed = ("proxops.models", "proxops._jit", "proxops._aot", "proxops._cache", "proxops._nb")
+        bad = {m for m in _imports(SRC / name) if m.startswith("proxops") and not m.startswith(allowed) and m != "proxops"}
+        assert not bad, f"{name} imports {bad}"
 
 
 def test_running_trials_loads_no_front_end():

@@ -347,7 +347,7 @@ def test_dispersed_trials_run_fused_with_the_step_loops_bits(profile, monkeypatc
     n = 24
     params = {"laser_error": g.uniform(0.0, 0.3, n), "thruster_error": g.uniform(0.0, 1e-3, n)}
     if profile == "physical":
-        params["imu_thrust_accel_mps2"] = g.uniform(0.02, 0.2, n)
+        params["thrust_accel_mps2"] = g.uniform(0.02, 0.2, n)
     r0 = GRID_M[np.arange(n) % len(GRID_M)]
     for arch in ("deliberative", "reactive"):
         cfg = RunConfig(profile=profile, arch=arch, sensor="laser", filter="kalman", max_time_s=2000.0)

@@ -12,6 +12,7 @@ from proxops import _rows, rng, sim
 from proxops._jit import per_trial
 from proxops.cw import stm
 from proxops.gnc import estimators
+from proxops.sim.step import _after_step
 from proxops.truth import imu as imu_mod
 from proxops.truth import sensors, thrusters
 
@@ -171,7 +172,7 @@ def test_decisions(profile, seed, n):
     cone = g.integers(0, 5, n)
     running = g.random(n) < 0.8
     zeros = np.zeros(n, np.int8)
-    res = sim._after_step(model, k, next_due, r, v, running, zeros, zeros, closest, step0, vmax, cone)
+    res = _after_step(model, k, next_due, r, v, running, zeros, zeros, closest, step0, vmax, cone)
     ref = oracles.track(r, v, port, model.docking_axis, model.cone_cos, prof.approach_cone_range_m, sim.NEAR_PORT_M, k,
                         closest, step0, vmax, cone)
     checked = running & ((next_due == k) | prof.capture_every_step)
@@ -190,7 +191,7 @@ def test_a_non_finite_state_diverges_and_nothing_else_is_decided():
     r = np.array([[np.nan, 0.0, 0.0], [1e308, 1e308, 0.0], [0.1, 0.0, 0.0]])
     v = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, np.inf, 0.0]])
     z = np.zeros(3, np.int64)
-    out = sim._after_step(model, z + 1, z + 1, r, v, None, np.zeros(3, np.int8), np.zeros(3, np.int8),
+    out = _after_step(model, z + 1, z + 1, r, v, None, np.zeros(3, np.int8), np.zeros(3, np.int8),
                           np.full(3, np.inf), z, np.zeros(3), z)
     np.testing.assert_array_equal(out[0], [4, 0, 4])  # the finite sum overflowing to inf is no divergence
     assert np.isinf(out[2][0]) and np.isinf(out[2][2])  # diverged trials get no diagnostics

@@ -1,13 +1,13 @@
 """Whole trials of the built-in models in one compiled loop per trial.
 
-Where every part of a configuration is one of proxops's own models with scalar settings
-(the deliberative or reactive controller; the exact or laser sensor; no filter or the
-per-axis Kalman filter; the paper or physical thrusters; the perfect or MEMS IMU;
-navigation without the camera's velocity check), a
-trial's steps are the same arithmetic for every trial, so `run` advances each trial
-from its state to its outcome in one numba loop instead of one `proxops.sim.step`
-call per time step: sense, estimate, command, actuate, report, propagate, diagnostics,
-capture, collision and the time limit, each written as the numpy path writes it.
+Where every part of a configuration is one of proxops's own models, with scalar settings
+or per-trial values of the dispersible ones (the deliberative or reactive controller; the
+exact or laser sensor; no filter or the per-axis Kalman filter; the paper or physical
+thrusters; the perfect or MEMS IMU; navigation without the camera's velocity check),
+`run` advances each trial from its state to its outcome in one numba loop instead of one
+`proxops.sim.step` call per time step: sense, estimate, command, actuate, report,
+propagate, diagnostics, capture, collision and the time limit, each the per-trial
+function of `proxops.models` the step calls too.
 
 Quiet coasts: between a deliberative controller's calls a trial only propagates. Where a
 coast can decide nothing but the closest approach before its last step (it stays farther

@@ -1,11 +1,13 @@
-"""Choosing between a numba kernel and its plain numpy path, and where numba caches its compilations.
+"""Choosing between a compiled kernel and the same code run as plain Python, and loading numba.
 
-Every kernel proxops compiles has a numpy twin giving the same bits (tests compare
-them), so which one runs is a matter of speed only. ``PROXOPS_NUMBA`` chooses:
+Every kernel proxops compiles is made of the per-trial functions of `proxops.models`; where it
+does not run compiled, the same functions run as plain Python (`loop`, and each `Kernel`'s plain
+implementation), with the same bits, so which one runs is a matter of speed only.
+``PROXOPS_NUMBA`` chooses:
 
-- ``0``: always the numpy paths (numba is never imported);
+- ``0``: always the plain route (numba is never imported);
 - ``1``: always the numba kernels (when numba imports);
-- unset (``auto``): the numpy paths for batches smaller than `MIN_BATCH` trials until
+- unset (``auto``): the plain route for batches smaller than `MIN_BATCH` trials until
   numba is loaded, the numba kernels from then on. numba loads for the first batch of
   `MIN_BATCH` trials or more, or once a process has made `MIN_CALLS` small-batch kernel
   calls. Importing numba and loading its cached compilations costs about 0.4 s once per
@@ -13,11 +15,11 @@ them), so which one runs is a matter of speed only. ``PROXOPS_NUMBA`` chooses:
   a long or repeated one (a viewer, a tuner, an environment) does.
 
 numba caches compiled kernels beside the package's sources when that folder is
-writable, else in a per-user folder (`cache_dir`); with no writable folder at all
-the numpy paths run, with one warning.
+writable, else in a per-user folder (`proxops._cache.cache_dir`); with no writable folder at
+all the plain route runs, with one warning.
 
 Ahead of time: where ``proxops compile`` has built the kernels of `proxops._nb` for this
-machine (`proxops._aot`), those kernels (the draws, the diagnostics, coasts, the reactive
+machine (`proxops._aot`), those kernels (the batched step's loops, coasts, the reactive
 weights, fused trials) run from that build at every batch size, and numba is not imported
 for them. ``PROXOPS_AOT=0`` ignores the build.
 """
@@ -37,7 +39,7 @@ MIN_BATCH = 64
 """In ``auto`` mode, the smallest batch that loads numba."""
 
 MIN_CALLS = 20_000
-"""In ``auto`` mode, the small-batch kernel calls after which numba loads (about 0.1-0.2 s of numpy work)."""
+"""In ``auto`` mode, the small-batch kernel calls after which numba loads (about a second of the plain route)."""
 
 _small_calls = 0
 
@@ -112,7 +114,7 @@ def numba_module():
             try:
                 folder = cache_dir()
             except OSError as e:
-                print(f"proxops: {e}; running the plain numpy kernels (same results, slower). Set NUMBA_CACHE_DIR "
+                print(f"proxops: {e}; running the plain Python route (same results, slower). Set NUMBA_CACHE_DIR "
                       "to a writable folder to use the compiled ones.", file=sys.stderr)
                 return None
             if folder is not None:
@@ -123,7 +125,7 @@ def numba_module():
                     from numba.core.registry import cpu_target
 
                     cpu_target.target_context.refresh()  # numba's implementations, registered now (its BLAS check)
-            except ImportError:  # numba missing: the numpy paths give the same results, slower
+            except ImportError:  # numba missing: the plain route gives the same results, slower
                 return None
             if folder is not None:  # numba read its configuration before: make sure it took the folder
                 numba.config.CACHE_DIR = str(folder)
@@ -182,7 +184,7 @@ def restore(token) -> None:
 
 
 def _use_numpy(n_trials: int) -> bool:
-    """The module doc's rule: True where a batch of `n_trials` runs the numpy path (counting small calls)."""
+    """The module doc's rule: True where a batch of `n_trials` runs the plain route (counting small calls)."""
     global _small_calls
     m = mode()
     if m == "0":
@@ -207,7 +209,7 @@ def _batch(args) -> int:
 
 
 class Kernel:
-    """A callable that runs the numba kernel `make_numba_impl()` builds, or the numpy twin (see the module doc).
+    """A callable that runs the numba kernel `make_numba_impl()` builds, or its plain implementation (see the module doc).
 
     ``same_bits=False``: a kernel whose twin may differ in the last bit (numpy's vectorised
     exp and pow are not the C library's); it runs compiled at every batch size wherever numba
@@ -257,10 +259,12 @@ def loop(name: str) -> Kernel:
         with np.errstate(over="ignore", invalid="ignore"):  # wrapping draws, and overflow as in compiled code
             return fn(*args)
 
-    return select(plain, lambda: compiled(name))
+    return select(plain, lambda: compiled(name), aot=True)
 
 
 def per_trial(n: int, *settings) -> tuple[np.ndarray, ...]:
     """Each model setting as an (n,) float64 array for the batched loops: a per-trial column (`proxops.params`)
-    as it is, a single value broadcast to every trial."""
-    return tuple(np.broadcast_to(np.reshape(np.asarray(x, np.float64), -1), (n,)) for x in settings)
+    as its values, a single value repeated for every trial (writeable and contiguous either way: one argument
+    type for the compiled loops, whichever settings a run disperses)."""
+    return tuple(np.full(n, x, np.float64) if np.ndim(x) == 0 else np.ascontiguousarray(np.reshape(x, -1), np.float64)
+                 for x in settings)

@@ -39,7 +39,7 @@ def _cw6_plain(r: np.ndarray, v: np.ndarray, phi_t: np.ndarray) -> tuple[np.ndar
     each trial's floats for a small batch; the same IEEE arithmetic, so the same bits."""
     if r.shape[0] < COLUMNS_FROM:
         out = np.array([cw.propagate(phi_t, False, *row) for row in np.hstack((r, v)).tolist()]).reshape(-1, 6)
-        return out[:, :3], out[:, 3:]
+        return np.ascontiguousarray(out[:, :3]), np.ascontiguousarray(out[:, 3:])
     n0, n1, n2, u0, u1, u2 = cw.propagate(phi_t, False, r[:, 0], r[:, 1], r[:, 2], v[:, 0], v[:, 1], v[:, 2])
     return np.column_stack((n0, n1, n2)), np.column_stack((u0, u1, u2))
 
@@ -57,7 +57,7 @@ def _make_cw6_numba():
     return cw6
 
 
-cw6 = select(_cw6_plain, _make_cw6_numba)
+cw6 = select(_cw6_plain, _make_cw6_numba, aot=True)
 """``(r_new, v_new)`` = rows of ``[r v] @ phi_t``: the CW step of a batch, (n, 3) each (`proxops.models.cw`).
 
 numba-compiled (cached) when available: ten small numpy temporaries per step were the

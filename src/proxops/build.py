@@ -22,12 +22,13 @@ from proxops._aot import PREFIX, folder, identity
 def _warm_up() -> None:
     """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
     both profiles, both controllers, each built-in sensor and filter, fused and stepped, recorded or not,
-    one trial (whose broadcast arrays are read-only) and many."""
+    dispersed or not, one trial (whose broadcast arrays are read-only) and many."""
     from proxops.sim import RunConfig, simulate
 
     many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
     record = np.zeros(len(many), bool)
     record[0] = True
+    dispersed = {"laser_rel_error": np.linspace(0.0, 0.2, len(many))}
     for profile in ("paper", "physical"):
         for arch in ("deliberative", "reactive"):
             for sensor, filt in (("exact", "none"), ("laser", "none"), ("laser", "kalman")):
@@ -36,6 +37,8 @@ def _warm_up() -> None:
                     simulate(cfg, many, fused=fused, parallel=False)
                     simulate(cfg, many, fused=fused, parallel=False, record=record)
                     simulate(cfg, many[1:2], fused=fused)
+                    if sensor == "laser":  # per-trial settings
+                        simulate(cfg, many, fused=fused, parallel=False, params=dispersed)
 
 
 def _signatures() -> dict[str, list]:

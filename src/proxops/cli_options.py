@@ -12,6 +12,9 @@ import typer
 
 from proxops.gnc.estimators import ESTIMATORS
 from proxops.profiles import PROFILES
+from proxops.sim.config import MAX_DT_S as MAX_DT_S  # the limits live with the run's configuration
+from proxops.sim.config import MAX_OFFSET_M as MAX_OFFSET_M
+from proxops.sim.config import MIN_DT_S as MIN_DT_S
 from proxops.truth.sensors import SENSORS
 from proxops.units import UNIT_M
 
@@ -69,15 +72,6 @@ def parse_v0(text: str | None, units: str) -> np.ndarray:
     return v
 
 
-MAX_OFFSET_M = 1e6
-"""The largest initial offset from the target, m (1000 km; the CW model is a proximity model)."""
-
-
-MAX_DT_S = 10.0
-"""The largest time step, s, for `run`, `view` and study files alike."""
-
-MIN_DT_S = 1e-6
-"""The smallest time step, s (burn durations in steps must stay representable)."""
 
 
 def positive_finite(value: float | None, name: str) -> None:

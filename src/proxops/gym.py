@@ -143,7 +143,7 @@ class EnvOptions:
     def _check_limits(self, keepout_m: float | None) -> None:
         """The limits `proxops run` puts on --dt and --ic, and no start inside the keep-out sphere (checked here,
         not at some later autoreset that happens to draw such a start)."""
-        from proxops.cli_options import MAX_DT_S, MAX_OFFSET_M, MIN_DT_S
+        from proxops.sim.config import MAX_DT_S, MAX_OFFSET_M, MIN_DT_S
 
         if self.dt_s is not None and not MIN_DT_S <= self.dt_s <= MAX_DT_S:
             raise ValueError(f"{ENV_ID}: option dt_s must lie in [{MIN_DT_S:g}, {MAX_DT_S:g}] s (as `proxops run --dt`), "

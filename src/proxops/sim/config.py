@@ -17,6 +17,15 @@ class StepCapError(ValueError):
 MAX_SEED = 2**63 - 1
 """The largest study seed."""
 
+MAX_OFFSET_M = 1e6
+"""The largest initial offset from the target, m (1000 km; the CW model is a proximity model)."""
+
+MAX_DT_S = 10.0
+"""The largest time step, s, for `run`, `view`, study files and the Gymnasium environments alike."""
+
+MIN_DT_S = 1e-6
+"""The smallest time step, s (burn durations in steps must stay representable)."""
+
 @dataclass(frozen=True)
 class RunConfig:
     """One cell of a study: which models run, and for how long."""

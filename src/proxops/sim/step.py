@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from proxops import _jit
-from proxops._jit import select
 from proxops._rows import l1, l2
 from proxops.gnc.records import Command
 from proxops.rng import Stream, trial_keys
@@ -119,7 +118,7 @@ def _after_step(model: Model, steps, next_due, r, v, running, outcome, collision
     return tuple(out)
 
 
-_after_step_kernel = select(_jit.loop("after_step").numpy_impl, lambda: _jit.compiled("after_step"), aot=True)
+_after_step_kernel = _jit.loop("after_step")
 
 
 def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
