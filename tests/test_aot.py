@@ -99,7 +99,7 @@ out_ro = np.empty((50, 4))
 kernel(ro, steps, 4, 16, out_ro)
 print(json.dumps({"ahead": type(kernel).__module__, "before": before, "after": "numba" in sys.modules,
                   "same": bool(np.array_equal(out, out_ro)),
-                  "numpy": bool(np.array_equal(out, rng._uniform.numpy_impl(keys, steps, 4, 16)))}))
+                  "numpy": bool(np.array_equal(out, rng._uniform.plain_impl(keys, steps, 4, 16)))}))
 """
 
 

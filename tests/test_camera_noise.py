@@ -229,7 +229,7 @@ def test_the_compiled_sensor_kernels_give_the_numpy_twins_bits():
             args = optics._expose_args(lin, o, seed, origin, frame)
             a, b = np.empty(lin.shape, np.uint8), np.empty(lin.shape, np.uint8)
             optics._expose_kernel.numba_impl()(*args, a)
-            optics._expose_kernel.numpy_impl(*args, b)
+            optics._expose_kernel.plain_impl(*args, b)
             np.testing.assert_array_equal(a, b)
     img = rng.integers(0, 256, (40, 50, 3), dtype=np.uint8)
     cov = rng.uniform(0.0, 1.0, (40, 50)).astype(np.float32)
@@ -237,7 +237,7 @@ def test_the_compiled_sensor_kernels_give_the_numpy_twins_bits():
     for has_bg in (True, False):
         a, b = np.empty((40, 50, 3), np.float32), np.empty((40, 50, 3), np.float32)
         optics._compose_kernel.numba_impl()(img, cov, bg, has_bg, np.float32(0.013), a)
-        optics._compose_kernel.numpy_impl(img, cov, bg, has_bg, np.float32(0.013), b)
+        optics._compose_kernel.plain_impl(img, cov, bg, has_bg, np.float32(0.013), b)
         np.testing.assert_array_equal(a.view(np.uint32), b.view(np.uint32))
 
 

@@ -25,7 +25,7 @@ def routes(kernel):
     """The plain-Python and the compiled implementation of a `proxops._jit.Kernel`."""
     impl = kernel.numba_impl()
     assert impl is not None
-    return {"plain": kernel.numpy_impl, "compiled": impl}
+    return {"plain": kernel.plain_impl, "compiled": impl}
 
 
 def rows(n_max=40, scales=(0.0, 1e-6, 1e-3, 0.1, 10.0)):

@@ -217,10 +217,10 @@ class Kernel:
     ``aot=True``: `make_numba_impl` calls only `compiled` kernels; with the ahead-of-time build
     it runs compiled at every batch size, without importing numba."""
 
-    __slots__ = ("numpy_impl", "_make", "_numba_impl", "_same_bits", "_aot")
+    __slots__ = ("plain_impl", "_make", "_numba_impl", "_same_bits", "_aot")
 
-    def __init__(self, numpy_impl, make_numba_impl, same_bits: bool = True, aot: bool = False):
-        self.numpy_impl, self._make, self._numba_impl = numpy_impl, make_numba_impl, None
+    def __init__(self, plain_impl, make_numba_impl, same_bits: bool = True, aot: bool = False):
+        self.plain_impl, self._make, self._numba_impl = plain_impl, make_numba_impl, None
         self._same_bits, self._aot = same_bits, aot
         _kernels.append(self)
 
@@ -237,15 +237,15 @@ class Kernel:
         if self._numba_impl:
             return self._numba_impl(*args)
         if mode() == "0" or (self._same_bits and not self._ahead() and _use_numpy(_batch(args))):
-            return self.numpy_impl(*args)
+            return self.plain_impl(*args)
         impl = self.numba_impl()
-        return (impl or self.numpy_impl)(*args)
+        return (impl or self.plain_impl)(*args)
 
 
-def select(numpy_impl, make_numba_impl, same_bits: bool = True, aot: bool = False) -> Kernel:
-    """A `Kernel` of `numpy_impl` and the numba kernel `make_numba_impl()` builds (importing numba there,
+def select(plain_impl, make_numba_impl, same_bits: bool = True, aot: bool = False) -> Kernel:
+    """A `Kernel` of `plain_impl` and the numba kernel `make_numba_impl()` builds (importing numba there,
     or taking `compiled` kernels with ``aot=True``)."""
-    return Kernel(numpy_impl, make_numba_impl, same_bits, aot)
+    return Kernel(plain_impl, make_numba_impl, same_bits, aot)
 
 
 def loop(name: str) -> Kernel:

@@ -632,8 +632,8 @@ def _impl(kernel):
     of pixels, so loading numba (~0.4 s once per process) pays from the first frames; ``PROXOPS_NUMBA=0``
     runs the numpy twins."""
     if _jit.mode() == "0":
-        return kernel.numpy_impl
-    return kernel.numba_impl() or kernel.numpy_impl
+        return kernel.plain_impl
+    return kernel.numba_impl() or kernel.plain_impl
 
 
 def draw_noise_seed(rng: np.random.Generator) -> int:
