@@ -210,65 +210,49 @@ def glide(steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen,
 
 
 @numba.njit(inline="always")
-def _measure(sp, reported, key, ki, r0, r1, r2):  # pragma: no cover - compiled
-    # the sensor of settings row `sp` (kind: 0 exact, 1 laser; abs error, rel error, dropout probability):
-    # (z, its stated sigma where a filter weighs it, valid)
-    if sp[0] == 0.0:
+def _measure(laser, ab, rel, dropout_prob, reported, key, ki, r0, r1, r2):  # pragma: no cover - compiled
+    # the exact sensor, or the laser (abs error, rel error, dropout probability): (z, its stated sigma where a
+    # filter weighs it, valid). Helpers here take numbers only: an array argument costs reference counting
+    # at every call, which the hot loop would pay at every step
+    if not laser:
         return r0, r1, r2, 0.0, 0.0, 0.0, True
-    ab, rel = sp[1], sp[2]
     z0 = sensors.laser_axis(r0, key, ki, 0, ab, rel)
     z1 = sensors.laser_axis(r1, key, ki, 1, ab, rel)
     z2 = sensors.laser_axis(r2, key, ki, 2, ab, rel)
     s0 = s1 = s2 = 0.0
     if reported:
         s0, s1, s2 = sensors.laser_sigma(z0, ab, rel), sensors.laser_sigma(z1, ab, rel), sensors.laser_sigma(z2, ab, rel)
-    if sensors.laser_dropped(key, ki, sp[3]):
+    if sensors.laser_dropped(key, ki, dropout_prob):
         return np.nan, np.nan, np.nan, s0, s1, s2, False
     return z0, z1, z2, s0, s1, s2, True
 
 
 @numba.njit(inline="always")
-def _estimate(estp, x, p_m2, i, started, zs, ss, valid):  # pragma: no cover - compiled
-    # the estimator (estp: kind 0 none, 1 random-walk Kalman; q, r, p0, weighs the reported sigma) on row i of
-    # x and p_m2: whether the trial has a fix now
-    if estp[0] == 0.0:
-        for a in range(3):
-            x[i, a] = estimators.hold_axis(x[i, a], zs[a], valid)
-        return started or valid
-    first = valid and not started
-    started = started or valid
-    update = started and valid
-    for a in range(3):
-        xa, pa = estimators.random_walk_start(x[i, a], p_m2[i, a], zs[a], first, estp[3])
-        pa = estimators.random_walk_predict(pa, started, estp[1])
-        ra = estimators.random_walk_variance(ss[a], update, estp[2], estp[4] != 0.0)
-        x[i, a], p_m2[i, a] = estimators.random_walk_update(xa, pa, zs[a], ra, update)
-    return started
-
-
-@numba.njit(inline="always")
-def _reactive(ctlp, ax, lat1, lat2, port, ok, e0, e1, e2, rv):  # pragma: no cover - compiled
-    # the reactive law (`proxops.gnc.controllers.reactive`; ctlp: a, b, the Gaussian's scale, as coded, the unit
-    # speed, the inch) from the estimate e: (desired velocity, mode, fire)
+def _reactive(a, b, g_scale, as_coded, unit, inch, ax, lat1, lat2, ok, e0, e1, e2, p0, p1,
+              p2):  # pragma: no cover - compiled
+    # the reactive law (`proxops.gnc.controllers.reactive`: A, B, the Gaussian's scale, as the authors coded it,
+    # the unit speed, the inch) from the estimate e and the port p: (desired velocity, mode, fire)
     if not ok:
         e0 = e1 = e2 = 0.0
-    rv[0], rv[1], rv[2] = (e0 - port[0]) / ctlp[5], (e1 - port[1]) / ctlp[5], (e2 - port[2]) / ctlp[5]
-    dx = rv[ax]
+    rel = ((e0 - p0) / inch, (e1 - p1) / inch, (e2 - p2) / inch)
+    dx = rel[ax]
     w0 = np.abs(dx) + 1.0
-    w1 = ctlp[0] ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
-    if ctlp[3] != 0.0:
-        g = dx * dx / 2.0 * ctlp[2]
+    w1 = a ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
+    if as_coded:
+        g = dx * dx / 2.0 * g_scale
     else:
-        g = dx * dx / ctlp[2]
+        g = dx * dx / g_scale
     # exp(-g) is exactly 0 from g = 746 on (below half the smallest subnormal): skip the C
     # library's slow underflow path, which most steps far from the port would take
-    w2 = ctlp[1] * (np.exp(-g) if not g >= 746.0 else 0.0)
-    f1, f2 = -rv[lat1], -rv[lat2]
+    w2 = b * (np.exp(-g) if not g >= 746.0 else 0.0)
+    f1, f2 = -rel[lat1], -rel[lat2]
     w3, w4 = f1 * f1 + np.abs(f1), f2 * f2 + np.abs(f2)
     total = (((w0 + w1) + w2) + w3) + w4
-    rv[3 + ax] = (w0 * -np.sign(dx) + w1 * np.sign(dx)) / total
-    rv[3 + lat1] = w3 * np.sign(f1) / total
-    rv[3 + lat2] = w4 * np.sign(f2) / total
+    t_ax = (w0 * -np.sign(dx) + w1 * np.sign(dx)) / total
+    t_1, t_2 = w3 * np.sign(f1) / total, w4 * np.sign(f2) / total
+    out0 = t_ax if ax == 0 else (t_1 if lat1 == 0 else t_2)
+    out1 = t_ax if ax == 1 else (t_1 if lat1 == 1 else t_2)
+    out2 = t_ax if ax == 2 else (t_1 if lat1 == 2 else t_2)
     # the dominant behaviour (numpy's argmax: the first maximum, a NaN first)
     best, md = w0, 0
     if best == best:
@@ -278,62 +262,20 @@ def _reactive(ctlp, ax, lat1, lat2, port, ok, e0, e1, e2, rv):  # pragma: no cov
                 break
             if wj > best:
                 best, md = wj, j + 1
-    return rv[3] * ctlp[4], rv[4] * ctlp[4], rv[5] * ctlp[4], (md if ok else 0), ok
+    return out0 * unit, out1 * unit, out2 * unit, (md if ok else 0), ok
 
 
 @numba.njit(inline="always")
-def _deliberative(ctlp, trig, holds, n_radps, port, e0, e1, e2, t0, t1, t2):  # pragma: no cover - compiled
-    # the deliberative planner (`proxops.gnc.controllers.deliberative`; ctlp: the final-approach and closing
-    # distances, the modes' burn times, plans from the exact fix t, the approach speed) from the estimate e:
-    # (desired velocity, mode, hold)
-    dist0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
-    md = 2 if dist0 <= ctlp[0] else (1 if dist0 <= ctlp[1] else 0)
-    if ctlp[5] != 0.0:  # plan from the exact fix, over the mode's fixed horizon
-        d0, d1, d2 = aimed(n_radps, trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3], t0, t1, t2, port)
-    else:
-        c0, c1, c2 = e0 - port[0], e1 - port[1], e2 - port[2]
-        horizon = max(ctlp[2 + md], np.sqrt((c0 * c0 + c1 * c1) + c2 * c2) / ctlp[6])
-        d0, d1, d2 = targeting(n_radps, horizon, e0, e1, e2, port)
-        speed = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
-        f = min(1.0, ctlp[6] / max(speed, 1e-300))
-        d0, d1, d2 = d0 * f, d1 * f, d2 * f
-    return d0, d1, d2, md, holds[md]
-
-
-@numba.njit(inline="always")
-def _actuate(tp, key, ki, fire, d0, d1, d2, v, nv, i):  # pragma: no cover - compiled
-    # the thrusters of settings row tp (kind: 1 paper, 0 physical; minimum, rel error, abs error, saturation)
-    # on row i of v: the delivered change
-    m, rel_e, abs_e, vcap = tp[1], tp[2], tp[3], tp[4]
-    if tp[0] != 0.0:  # paper: the desired velocity against the true one
-        if not fire:
-            return 0.0, 0.0, 0.0
-        scale = thrusters.paper_scale(d0, d1, d2, vcap)
-        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
-        v[i, 0] = thrusters.paper_axis(v0, d0 * scale, key, ki, 0, m, rel_e, abs_e)
-        v[i, 1] = thrusters.paper_axis(v1, d1 * scale, key, ki, 1, m, rel_e, abs_e)
-        v[i, 2] = thrusters.paper_axis(v2, d2 * scale, key, ki, 2, m, rel_e, abs_e)
-        return v[i, 0] - v0, v[i, 1] - v1, v[i, 2] - v2
-    # physical: the change from the velocity navigation knows
-    c0, c1, c2 = (d0 - nv[i, 0], d1 - nv[i, 1], d2 - nv[i, 2]) if fire else (0.0, 0.0, 0.0)
-    dv0 = thrusters.physical_axis(c0, key, ki, 0, m, rel_e, abs_e, vcap)
-    dv1 = thrusters.physical_axis(c1, key, ki, 1, m, rel_e, abs_e, vcap)
-    dv2 = thrusters.physical_axis(c2, key, ki, 2, m, rel_e, abs_e, vcap)
-    v[i, 0], v[i, 1], v[i, 2] = v[i, 0] + dv0, v[i, 1] + dv1, v[i, 2] + dv2
-    return dv0, dv1, dv2
-
-
-@numba.njit(inline="always")
-def _report(ip, key, ki, dv0, dv1, dv2, scale, bias, i):  # pragma: no cover - compiled
-    # the IMU of settings row ip (kind: 1 MEMS, 0 perfect; thrust acceleration, random walk): the reported change
-    if ip[0] == 0.0:
+def _report(mems, accel, vrw, key, ki, dv0, dv1, dv2, s0, s1, s2, b0, b1, b2):  # pragma: no cover - compiled
+    # the perfect IMU, or the MEMS one (thrust acceleration, random walk; the trial's scale factors s and biases
+    # b): the reported change
+    if not mems:
         return dv0, dv1, dv2
     if not (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2) > 0.0:
         return 0.0, 0.0, 0.0
-    tau = imu.burn_time(dv0, dv1, dv2, ip[1])
-    return (imu.mems_axis(dv0, tau, scale[i, 0], bias[i, 0], key, ki, 0, ip[2]),
-            imu.mems_axis(dv1, tau, scale[i, 1], bias[i, 1], key, ki, 1, ip[2]),
-            imu.mems_axis(dv2, tau, scale[i, 2], bias[i, 2], key, ki, 2, ip[2]))
+    tau = imu.burn_time(dv0, dv1, dv2, accel)
+    return (imu.mems_axis(dv0, tau, s0, b0, key, ki, 0, vrw), imu.mems_axis(dv1, tau, s1, b1, key, ki, 1, vrw),
+            imu.mems_axis(dv2, tau, s2, b2, key, ki, 2, vrw))
 
 
 @numba.njit(inline="always")
@@ -353,41 +295,6 @@ def _record(b, ki, r, v, x, nv, i, md, due, dv, z, valid):  # pragma: no cover -
         b[20] = 0.0
 
 
-@numba.njit(inline="always")
-def _quiet_coast(lim, i, ki, nd, r, v, x, prior, nv, started, blind, p, q, bnd):  # pragma: no cover - compiled
-    # a quiet coast (`quiet`): every step but its last propagated here, with nothing to decide between them
-    # (the same arithmetic as a step's, so the same bits as the step loop): the step it reaches
-    span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
-    if span < 2:
-        return ki
-    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
-    if not quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, lim.port, bnd, span, lim.event_m, lim.keepout):
-        return ki
-    own = lim.frozen or started[i]
-    mean = x if own else prior
-    navigate = not lim.frozen or blind[i]
-    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-        span - 1, r0, r1, r2, v0, v1, v2, mean[i, 0], mean[i, 1], mean[i, 2], nv[i, 0], nv[i, 1], nv[i, 2], p, q,
-        lim.frozen, navigate)
-    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-    if navigate:
-        mean[i, 0], mean[i, 1], mean[i, 2] = x0, x1, x2
-        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-    return ki + span - 1
-
-
-@numba.njit(inline="always")
-def _propagate(frozen, i, r, v, x, prior, nv, started, blind, p, q):  # pragma: no cover - compiled
-    # one step of row i's truth, and of navigation's mean (physical) or the blind trials' position (paper)
-    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = cw.propagate(
-        p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
-    if not frozen or blind[i]:
-        mean = x if frozen or started[i] else prior
-        mean[i, 0], mean[i, 1], mean[i, 2], nv[i, 0], nv[i, 1], nv[i, 2] = cw.propagate(
-            q, frozen, mean[i, 0], mean[i, 1], mean[i, 2], nv[i, 0], nv[i, 1], nv[i, 2])
-
-
 # whole trials of the built-in models: every part of a step in the step's order, each the per-trial function
 # the batched step calls (settings rows of `_fused.run`'s tables); a trial's steps depend only on its own values
 @numba.njit(cache=True, nogil=True)
@@ -396,7 +303,7 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
           ctlp, holds, values, flags, slot, buf, rows, bnd):  # pragma: no cover - compiled
     lim = decisions.limits(values, flags, port, axis)
-    rv = np.empty(6)
+    frozen = lim.frozen
     trig = np.empty((3, 4))  # the deliberative modes' fixed horizons: n t and its sines, once for all trials
     for md in range(3):
         nt = n_radps * ctlp[2 + md]
@@ -411,23 +318,68 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
         while True:
             due = ki == nd
             if due:  # ---- the controller is due: sense, estimate, command, actuate, report
-                z0, z1, z2, s0, s1, s2, valid = _measure(sens[i if sens.shape[0] > 1 else 0], estp[4] != 0.0,
-                                                         k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
-                started[i] = _estimate(estp, x, p_m2, i, started[i], (z0, z1, z2), (s0, s1, s2), valid)
+                j = i if sens.shape[0] > 1 else 0  # the settings' tables: one row per trial, or one for all
+                z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] != 0.0, sens[j, 1], sens[j, 2], sens[j, 3],
+                                                         estp[4] != 0.0, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
+                # estimator: none (hold the latest fix), or the per-axis random-walk Kalman filter
+                zs, ss = (z0, z1, z2), (s0, s1, s2)
+                first = valid and not started[i]
+                started[i] = started[i] or valid
+                update = started[i] and valid
+                for a in range(3):
+                    if estp[0] == 0.0:
+                        x[i, a] = estimators.hold_axis(x[i, a], zs[a], valid)
+                    else:
+                        xa, pa = estimators.random_walk_start(x[i, a], p_m2[i, a], zs[a], first, estp[3])
+                        pa = estimators.random_walk_predict(pa, started[i], estp[1])
+                        ra = estimators.random_walk_variance(ss[a], update, estp[2], estp[4] != 0.0)
+                        x[i, a], p_m2[i, a] = estimators.random_walk_update(xa, pa, zs[a], ra, update)
                 blind[i] = started[i] and not valid
                 ok = started[i]
                 e0, e1, e2 = x[i, 0], x[i, 1], x[i, 2]
                 fire, hold, md = False, 1, 0
                 d0 = d1 = d2 = 0.0
                 if kind == 1:
-                    d0, d1, d2, md, fire = _reactive(ctlp, ax, lat1, lat2, port, ok, e0, e1, e2, rv)
-                elif ok:
-                    d0, d1, d2, md, hold = _deliberative(ctlp, trig, holds, n_radps, port, e0, e1, e2, r[i, 0], r[i, 1],
-                                                         r[i, 2])
-                    fire = True
-                dv0, dv1, dv2 = _actuate(thp[i if thp.shape[0] > 1 else 0], k_thruster[i], ki, fire, d0, d1, d2, v, nv, i)
-                q0, q1, q2 = _report(imup[i if imup.shape[0] > 1 else 0], k_imu[i], ki, dv0, dv1, dv2, imu_scale,
-                                     imu_bias, i)
+                    d0, d1, d2, md, fire = _reactive(ctlp[0], ctlp[1], ctlp[2], ctlp[3] != 0.0, ctlp[4], ctlp[5], ax,
+                                                     lat1, lat2, ok, e0, e1, e2, port[0], port[1], port[2])
+                elif ok:  # the deliberative planner (`proxops.gnc.controllers.deliberative`; ctlp: the final-approach
+                    # and closing distances, the modes' burn times, plans from the exact fix, the approach speed)
+                    dist0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
+                    md = 2 if dist0 <= ctlp[0] else (1 if dist0 <= ctlp[1] else 0)
+                    if ctlp[5] != 0.0:  # plan from the exact fix, over the mode's fixed horizon
+                        d0, d1, d2 = aimed(n_radps, trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3], r[i, 0], r[i, 1],
+                                           r[i, 2], port)
+                    else:
+                        c0, c1, c2 = e0 - port[0], e1 - port[1], e2 - port[2]
+                        horizon = max(ctlp[2 + md], np.sqrt((c0 * c0 + c1 * c1) + c2 * c2) / ctlp[6])
+                        d0, d1, d2 = targeting(n_radps, horizon, e0, e1, e2, port)
+                        speed = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+                        f = min(1.0, ctlp[6] / max(speed, 1e-300))
+                        d0, d1, d2 = d0 * f, d1 * f, d2 * f
+                    fire, hold = True, holds[md]
+                # thrusters: the paper's (the desired velocity against the true one), or the physical ones (the
+                # change from the velocity navigation knows)
+                j = i if thp.shape[0] > 1 else 0
+                m, rel_e, abs_e, vcap, key = thp[j, 1], thp[j, 2], thp[j, 3], thp[j, 4], k_thruster[i]
+                dv0 = dv1 = dv2 = 0.0
+                if thp[j, 0] != 0.0:
+                    if fire:
+                        scale = thrusters.paper_scale(d0, d1, d2, vcap)
+                        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
+                        v[i, 0] = thrusters.paper_axis(v0, d0 * scale, key, ki, 0, m, rel_e, abs_e)
+                        v[i, 1] = thrusters.paper_axis(v1, d1 * scale, key, ki, 1, m, rel_e, abs_e)
+                        v[i, 2] = thrusters.paper_axis(v2, d2 * scale, key, ki, 2, m, rel_e, abs_e)
+                        dv0, dv1, dv2 = v[i, 0] - v0, v[i, 1] - v1, v[i, 2] - v2
+                else:
+                    c0, c1, c2 = (d0 - nv[i, 0], d1 - nv[i, 1], d2 - nv[i, 2]) if fire else (0.0, 0.0, 0.0)
+                    dv0 = thrusters.physical_axis(c0, key, ki, 0, m, rel_e, abs_e, vcap)
+                    dv1 = thrusters.physical_axis(c1, key, ki, 1, m, rel_e, abs_e, vcap)
+                    dv2 = thrusters.physical_axis(c2, key, ki, 2, m, rel_e, abs_e, vcap)
+                    v[i, 0], v[i, 1], v[i, 2] = v[i, 0] + dv0, v[i, 1] + dv1, v[i, 2] + dv2
+                j = i if imup.shape[0] > 1 else 0
+                q0, q1, q2 = _report(imup[j, 0] != 0.0, imup[j, 1], imup[j, 2], k_imu[i], ki, dv0, dv1, dv2,
+                                     imu_scale[i, 0], imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1],
+                                     imu_bias[i, 2])
                 nv[i, 0], nv[i, 1], nv[i, 2] = nv[i, 0] + q0, nv[i, 1] + q1, nv[i, 2] + q2
                 # counters
                 l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
@@ -448,12 +400,47 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
             # trial's loop stays as it was); a coast is tried once, at its first step
             elif bnd is not None and fresh and not due:
                 fresh = False
-                ki = _quiet_coast(lim, i, ki, nd, r, v, x, prior, nv, started, blind, p, q, bnd)
-            _propagate(lim.frozen, i, r, v, x, prior, nv, started, blind, p, q)
+                span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
+                if span >= 2:
+                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
+                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
+                        own = frozen or started[i]
+                        if own:
+                            x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+                        else:
+                            x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                        navigate = not frozen or blind[i]
+                        r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
+                            span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
+                            navigate)
+                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+                        if navigate:
+                            if own:
+                                x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                            else:
+                                prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+                            nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+                        ki += span - 1
+            # ---- propagate the truth, and navigation's mean (physical) or the blind trials' position (paper)
+            r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+            r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+            if not frozen or blind[i]:
+                own = frozen or started[i]
+                if own:
+                    x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
+                else:
+                    x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2] = cw.propagate(q, frozen, x0, x1, x2, nv[i, 0], nv[i, 1],
+                                                                        nv[i, 2])
+                if own:
+                    x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+                else:
+                    prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
             ki += 1
             # ---- divergence, diagnostics, capture and collision, the time limit
-            out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r[i, 0], r[i, 1], r[i, 2],
-                                                             v[i, 0], v[i, 1], v[i, 2], cl, cls, vm, nc)
+            out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r0, r1, r2, v0, v1, v2, cl, cls,
+                                                             vm, nc)
             if out != 0:
                 break
         k[i], next_due[i], outcome[i], collision[i] = ki, nd, out, why

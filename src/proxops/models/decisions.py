@@ -12,12 +12,13 @@ KERNELS = ("limits", "diverged", "track", "contact", "decide", "after_step")
 """The functions compiled code may call (`proxops.models.register`)."""
 
 Limits = namedtuple("Limits", "cone_cos cone_range near_m capture_l1 capture_radius contact_max keepout max_steps "
-                              "frozen every_step paper_capture port axis reach2 capture2 keepout2 event_m")
+                              "frozen every_step paper_capture port0 port1 port2 axis0 axis1 axis2 reach2 capture2 "
+                              "keepout2 event_m")
 """A configuration's decisions (`limits` builds it): the approach cone's cosine and range, the `near_m` of
 the speed diagnostic, the paper's L1 capture distance (< 0: none), the capture radius, the contact speed
 limit, the keep-out radius (< 0: none), the time limit in steps; whether velocities are frozen (paper),
-capture is tested at every step (physical) and by the L1 distance (paper); the port and the docking
-axis (3,); and what follows: the square of the diagnostics' reach, the widened squares of the capture and
+capture is tested at every step (physical) and by the L1 distance (paper); the port's and the docking
+axis' components (numbers, not arrays: compiled code passes a record of numbers for free); and what follows: the square of the diagnostics' reach, the widened squares of the capture and
 keep-out radii, and `event_m`, the distance beyond which nothing but the closest approach is decided."""
 
 def limits(values, flags, port, axis):
@@ -28,7 +29,7 @@ def limits(values, flags, port, axis):
     reach = max(near_m, cone_range)
     keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
     return Limits(cone_cos, cone_range, near_m, capture_l1, capture_radius, contact_max, keepout, max_steps,
-                  flags[0], flags[1], flags[2], port, axis, reach * reach,
+                  flags[0], flags[1], flags[2], port[0], port[1], port[2], axis[0], axis[1], axis[2], reach * reach,
                   capture_radius * capture_radius * (1.0 + 1e-6), keepout2, max(reach, capture_radius, capture_l1))
 
 
@@ -43,8 +44,7 @@ def diverged(r0, r1, r2, v0, v1, v2):
 def track(lim, k, r0, r1, r2, v0, v1, v2, closest, closest_step, vmax, n_cone):
     """The diagnostics after the truth reached (r, v) at step `k`: the closest approach to the port and its
     step, the highest speed within `near_m` of the port, the steps inside the cone's range but outside it."""
-    port = lim.port
-    a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
+    a0, a1, a2 = r0 - lim.port0, r1 - lim.port1, r2 - lim.port2
     d2 = (a0 * a0 + a1 * a1) + a2 * a2
     if d2 < closest * closest:
         closest, closest_step = np.sqrt(d2), k
@@ -54,7 +54,7 @@ def track(lim, k, r0, r1, r2, v0, v1, v2, closest, closest_step, vmax, n_cone):
             speed = np.sqrt((v0 * v0 + v1 * v1) + v2 * v2)
             if speed > vmax:
                 vmax = speed
-        along = (a0 * lim.axis[0] + a1 * lim.axis[1]) + a2 * lim.axis[2]
+        along = (a0 * lim.axis0 + a1 * lim.axis1) + a2 * lim.axis2
         if d <= lim.cone_range and along < d * lim.cone_cos:
             n_cone += 1
     return closest, closest_step, vmax, n_cone
@@ -64,8 +64,7 @@ def contact(lim, r0, r1, r2, v0, v1, v2):
     """(outcome, collision) of the truth at (r, v) by the capture and collision tests alone: docked within
     the capture criteria, else a collision in the keep-out sphere or at the port too fast, else running.
     A square root only where its test can hold (above the widened squares, the root is surely above)."""
-    port = lim.port
-    a0, a1, a2 = r0 - port[0], r1 - port[1], r2 - port[2]
+    a0, a1, a2 = r0 - lim.port0, r1 - lim.port1, r2 - lim.port2
     if lim.paper_capture:
         return (1 if (np.abs(a0) + np.abs(a1)) + np.abs(a2) < lim.capture_l1 else 0), 0
     d2 = (a0 * a0 + a1 * a1) + a2 * a2
