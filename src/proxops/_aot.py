@@ -2,7 +2,7 @@
 
 Importing numba and building its target context costs every process about 0.7-1 s (the
 CLI, and each pool worker of a study), more than the trials of a small run. ``proxops
-compile`` (`build`) compiles the kernels `proxops._nb.AOT_KERNELS` names, for the argument
+compile`` (`proxops.build`) compiles the kernels `proxops._nb.AOT_KERNELS` names, for the argument
 types proxops passes them, into a CPython extension module with numba's own ahead-of-time
 compiler (``numba.pycc``), for this machine's CPU as the JIT compiles. A process that finds a
 build made for this machine and these sources (`identity`) calls it and never imports numba;
@@ -15,7 +15,7 @@ finding and loading it takes a few milliseconds.
 - A call whose argument types the build lacks goes to numba's JIT (the same bits again).
 - A build is keyed on the kernels' source, numba's and llvmlite's versions, the Python ABI
   and the CPU (`identity`); any change makes it stale, and the JIT runs until ``proxops
-  compile`` runs again. It lives in numba's cache folder (`proxops._jit.cache_dir`), or in
+  compile`` runs again. It lives in numba's cache folder (`proxops._cache.cache_dir`), or in
   ``PROXOPS_AOT_DIR``.
 """
 
@@ -96,7 +96,7 @@ def _tag(ident: dict[str, str]) -> str:
 
 
 def folder() -> Path | None:
-    """Where builds live: ``PROXOPS_AOT_DIR``, else numba's cache folder (`proxops._jit.cache_dir`); None if none is usable."""
+    """Where builds live: ``PROXOPS_AOT_DIR``, else numba's cache folder (`proxops._cache.cache_dir`); None if none is usable."""
     if os.environ.get("PROXOPS_AOT_DIR"):
         return Path(os.environ["PROXOPS_AOT_DIR"])
     try:
@@ -163,6 +163,9 @@ class Function:
         if f is None:
             f = self._jit_kernel
             if f is None:
+                if self._jit is None:
+                    raise RuntimeError(f"the build holds no {self.name} for these argument types, and was loaded "
+                                       "without numba's JIT to fall back to")
                 f = self._jit_kernel = self._jit(self.name)
         return f(*args)
 
