@@ -7,7 +7,8 @@ Run it with each tree's ``src`` first on the path and compare the JSON files (ev
 
 ``engine``: both profiles, exact and laser, the three filters, the six controllers, R-bar and V-bar,
 fused, stepped, coast and recorded routes, ``--set``, ``v0`` and 200-trial batches (490 digests, about
-10 minutes on two cores). ``dispersed``: every dispersible parameter drawn per trial (96 digests).
+10 minutes on two cores). ``dispersed``: every dispersible parameter drawn per trial (96 digests). A third
+argument keeps only the cells whose name contains it (``engine /tmp/a.json cw-kalman``).
 """
 
 import hashlib
@@ -34,7 +35,7 @@ def digest(res):
     return h.hexdigest()[:16]
 
 
-def engine() -> dict:
+def engine(only: str = "") -> dict:
     out = {}
     rng = np.random.default_rng(1)
     R0 = {"rbar": np.array([[12.7, 1.27, 0.94], [10.16, -2.54, 1.27], [7.62, 0.0, -2.54], [12.0, 3.0, 2.0]]),
@@ -50,10 +51,14 @@ def engine() -> dict:
                                           ("rec", dict(record=np.array([True, False, False, True])))):
                             if route == "rec" and (appr == "vbar" or filt == "kalman"):
                                 continue
+                            if only not in f"{prof}/{sensor}/{filt}/{arch}/{appr}/{route}":
+                                continue
                             try:
                                 out[f"{prof}/{sensor}/{filt}/{arch}/{appr}/{route}"] = digest(simulate(cfg, R0[appr], seed=7, **kw))
                             except Exception as e:
                                 out[f"{prof}/{sensor}/{filt}/{arch}/{appr}/{route}"] = "ERR " + type(e).__name__ + str(e)[:80]
+    if only:
+        return out
     # dispersions, --set and v0
     cfg = RunConfig(profile="physical", arch="deliberative", sensor="laser", max_time_s=1500.0, params=(("laser_dropout_prob", 0.2),))
     out["set"] = digest(simulate(cfg, R0["rbar"], seed=3))
@@ -68,7 +73,7 @@ def engine() -> dict:
     return out
 
 
-def dispersed() -> dict:
+def dispersed(only: str = "") -> dict:
     g = np.random.default_rng(5)
     n = 96
     r0 = np.column_stack([g.uniform(3, 12.7, n), g.uniform(-2, 2, n), g.uniform(-2, 2, n)])
@@ -86,7 +91,7 @@ def dispersed() -> dict:
                     lo, hi = P.lookup(name, profiles.get(prof)).lo, P.lookup(name, profiles.get(prof)).hi
                     hi = min(hi, lo + 1.0) if hi is not None else lo + 1.0
                     vals = g.uniform(lo, lo + 0.2 * (hi - lo), n) if "accel" not in name else g.uniform(0.02, 0.2, n)
-                    if name.startswith("laser_error"):
+                    if name.startswith("laser_error") or only not in f"{prof}/{arch}/{sensor}/{filt}/{name}":
                         continue
                     try:
                         out[f"{prof}/{arch}/{sensor}/{filt}/{name}"] = digest(simulate(cfg, r0, seed=4, params={name: vals}))
@@ -97,6 +102,6 @@ def dispersed() -> dict:
 
 if __name__ == "__main__":
     which, path = sys.argv[1], sys.argv[2]
-    result = {"engine": engine, "dispersed": dispersed}[which]()
+    result = {"engine": engine, "dispersed": dispersed}[which](*sys.argv[3:4])
     json.dump(result, open(path, "w"), indent=0, sort_keys=True)
     print(len(result), "digests", sum(v.startswith("ERR") for v in result.values()), "errors")

@@ -115,3 +115,90 @@ def contact(r, v, port, capture_l1, capture_radius, contact_max, keepout):
     out = np.where(docked, 1, np.where(inside | (near & fast), 2, 0))
     why = np.where(docked, 0, np.where(inside, 1, np.where(near & fast, 2, 0)))
     return out, why
+
+
+def cw_kalman_predict(p: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """``Phi P Phi^T`` for a batch (n, 6, 6) and one transition (6, 6), symmetrised, as sums over the batch."""
+    fp = phi[None, :, 0, None] * p[:, None, 0, :]
+    for j in range(1, 6):
+        fp = fp + phi[None, :, j, None] * p[:, None, j, :]
+    out = fp[:, :, 0, None] * phi[None, None, :, 0]
+    for k in range(1, 6):
+        out = out + fp[:, :, k, None] * phi[None, None, :, k]
+    return 0.5 * (out + out.transpose(0, 2, 1))
+
+
+def cw_kalman_fuse(x_m, v_mps, p, started, z_m, sigma_m, valid, sigma_rel=None):
+    """One position fix fused into a batch, with masks: the first fix resets, later ones update axis by axis
+    (Joseph form); the relative sigma evaluated at the prediction."""
+    first = valid & ~started
+    upd = valid & started
+    r_m2 = np.where(valid[:, None], sigma_m, 0.0) ** 2
+    if sigma_rel is not None:
+        rel = np.where(valid[:, None], sigma_rel, 0.0)
+        z = np.where(valid[:, None], z_m, 0.0)
+        x_pred = np.where(upd[:, None], x_m, z)  # the first fix: no prediction, the stated variance
+        r_m2 = np.maximum(r_m2 - (rel * z) ** 2, 0.0) + (rel * x_pred) ** 2
+    if first.any():  # the first fix is the position and its variance (see `CWKalman`)
+        x_m = np.where(first[:, None], z_m, x_m)
+        reset = p.copy()
+        reset[:, :3, :] = 0.0
+        reset[:, :, :3] = 0.0
+        for a in range(3):
+            reset[:, a, a] = r_m2[:, a]
+        p = np.where(first[:, None, None], reset, p)
+    if upd.any():
+        z = np.where(upd[:, None], z_m, x_m)  # NaN-free where nothing is fused
+        for a in range(3):
+            x_m, v_mps, p = _kalman_scalar_update(x_m, v_mps, p, a, z[:, a], r_m2[:, a], upd)
+    return x_m, v_mps, p, started | valid
+
+
+def _kalman_scalar_update(x_m, v_mps, p, axis, z, r_m2, upd):
+    """The scalar update of one position component, Joseph form, on a batch."""
+    c = p[:, :, axis]
+    s = c[:, axis] + r_m2
+    ok = upd & (s > 0.0)
+    k = c / np.where(ok, s, 1.0)[:, None]
+    k = np.where(ok[:, None], k, 0.0)
+    innov = np.where(ok, z - x_m[:, axis], 0.0)[:, None]
+    x_new = np.where(ok[:, None], x_m + k[:, :3] * innov, x_m)
+    v_new = np.where(ok[:, None], v_mps + k[:, 3:] * innov, v_mps)
+    kc = k[:, :, None] * c[:, None, :]
+    kk = k[:, :, None] * k[:, None, :]
+    p_new = (p - (kc + kc.transpose(0, 2, 1))) + s[:, None, None] * kk
+    return x_new, v_new, np.where(ok[:, None, None], p_new, p)
+
+
+def cw_kalman_burn_variance(dv, accel, scale_error, bias, vrw):
+    """Per axis: (dv s)^2 + (tau b)^2 + vrw^2 tau, tau the largest axis over the thrust acceleration."""
+    b = np.abs(dv)
+    peak = np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2])
+    tau = (peak / accel if accel > 0 else np.zeros_like(peak))[:, None]
+    scale = dv * scale_error
+    bias_part = tau * bias
+    return scale * scale + (bias_part * bias_part + (vrw**2) * tau)
+
+
+def velocity_check_fix(mem, z, sigma, valid, dt, gain):
+    """Navigation's velocity check of a batch of fixes, with masks (the memory's arrays by name)."""
+    seen = valid & np.isfinite(mem["fix_dr_m"][:, 0]) & (mem["fix_age"] > 0)
+    col = seen[:, None]
+    elapsed = np.maximum(mem["fix_age"], 1)[:, None] * dt
+    sigma = np.where(valid[:, None], np.nan_to_num(sigma), 0.0)
+    y = np.where(col, np.nan_to_num(z) - np.nan_to_num(mem["fix_dr_m"]), 0.0) / elapsed
+    innov = y - mem["v_err_mps"]
+    prev = mem["v_err_s2"]
+    s2 = np.where(col, np.where(prev > 0.0, (1.0 - gain) * prev + gain * innov**2, innov**2), prev)
+    r = np.where(s2 > 0.0, s2, (mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2)
+    k = np.where(col, mem["v_err_p"] / (mem["v_err_p"] + r + 1e-300), 0.0)
+    vcol = valid[:, None]
+    return {"v_err_mps": mem["v_err_mps"] + k * innov, "v_err_p": (1.0 - k) * mem["v_err_p"], "v_err_s2": s2,
+            "fix_dr_m": np.where(vcol, z, mem["fix_dr_m"]), "fix_sigma_m": np.where(vcol, sigma, mem["fix_sigma_m"]),
+            "fix_age": np.where(valid, 0, mem["fix_age"])}
+
+
+def velocity_check_propagate(fix_dr, v, phi_t):
+    """The last fixes dead-reckoned one step (NaN components stay NaN)."""
+    r_new, _ = cw6(np.nan_to_num(fix_dr), v, phi_t)
+    return np.where(np.isfinite(fix_dr), r_new, np.nan)

@@ -31,6 +31,11 @@ for profile in ("paper", "physical"):
         res = simulate(RunConfig(profile=profile, arch=arch, sensor="laser", filter="kalman", max_time_s=120.0),
                        np.array([[2.54, 1.27, 0.94], [2.54, 0.0, 0.0]]), seed=3)
         out[profile + arch] = {k: v.tolist() for k, v in res.metrics.items()}
+# the CW filter: one trial (trial by trial), and 20 (the plain route's covariance prediction on whole columns)
+for n in (1, 20):
+    res = simulate(RunConfig(profile="physical", arch="deliberative", sensor="laser", filter="cw-kalman", max_time_s=120.0),
+                   np.repeat([[2.54, 1.27, 0.94]], n, axis=0), seed=3)
+    out[f"cw-kalman{n}"] = {k: v.tolist() for k, v in res.metrics.items()}
 print(json.dumps(out))
 """
 
@@ -282,7 +287,8 @@ def test_pow_exp_kernel_within_one_ulp_of_numpy():
 @pytest.mark.parametrize("profile,sensor,filt,params", [
     ("paper", "exact", "none", ()), ("paper", "laser", "kalman", ()), ("paper", "laser", "none", (("laser_dropout_prob", 0.2),)),
     ("physical", "exact", "none", ()), ("physical", "laser", "kalman", (("laser_dropout_prob", 0.2),)),
-    ("physical", "laser", "none", ()), ("physical", "exact", "kalman", ())])
+    ("physical", "laser", "none", ()), ("physical", "exact", "kalman", ()), ("physical", "laser", "cw-kalman", (("laser_dropout_prob", 0.2),)),
+    ("physical", "exact", "cw-kalman", ())])
 def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, filt, params, approach, arch):
     from proxops import _fused
     from proxops.sim import Model, RunConfig, init_state, simulate
@@ -330,11 +336,21 @@ def test_fused_trials_spread_over_threads_give_the_serial_bits(monkeypatch, arch
 def test_fused_path_not_taken_for_what_it_does_not_model():
     from proxops import _fused
     from proxops.sim import Model, RunConfig, init_state
+    from proxops.truth.sensors import LaserSensor
 
     r0 = GRID_M[:2]
-    for cfg in (RunConfig(sensor="laser", filter="cw-kalman"), RunConfig(arch="lqr")):
+    for cfg in (RunConfig(arch="lqr"),):
         model = Model.build(cfg)
         assert not _fused.eligible(model, init_state(model, r0))
+
+    class OtherNoise(LaserSensor):  # a subclass that changes the model: the per-step loop runs it
+        def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+            return super().measure(r_lvlh_m * 1.01, v_lvlh_mps, stream, step)
+
+    assert _fused.part(LaserSensor()) is not None and _fused.part(OtherNoise()) is None
+    model = Model.build(RunConfig(sensor="laser"), sensor=OtherNoise())
+    assert not _fused.eligible(model, init_state(model, r0))
+    assert _fused.eligible(Model.build(RunConfig(sensor="laser"), sensor=LaserSensor()), init_state(model, r0))
 
 
 @pytest.mark.parametrize("profile", ["paper", "physical"])

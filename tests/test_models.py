@@ -11,7 +11,7 @@ import oracles
 from proxops import _rows, rng, sim
 from proxops._jit import per_trial
 from proxops.cw import stm
-from proxops.gnc import estimators
+from proxops.gnc import cw_kalman, estimators, navigation
 from proxops.sim.step import _after_step
 from proxops.truth import imu as imu_mod
 from proxops.truth import sensors, thrusters
@@ -152,6 +152,85 @@ def test_random_walk_kalman(z, seed, reported):
           x_new, p_new, s_new)
         for a, b in zip((x_new, p_new, s_new), ref):
             np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+def spd(g, n, scale=1e-2):
+    """n random symmetric positive definite 6x6 covariances with position and velocity scales apart."""
+    a = g.normal(size=(n, 6, 6)) * np.array([scale] * 3 + [scale * 1e-2] * 3)[None, :, None]
+    return a @ a.transpose(0, 2, 1) + 1e-12 * np.eye(6)
+
+
+@FAST
+@given(n=st.integers(1, 40), seed=st.integers(0, 2**31), dt=st.sampled_from([0.1, 1.0, 30.0]))
+def test_cw_kalman_predict(n, seed, dt):
+    p = spd(np.random.default_rng(seed), n)
+    phi = stm(0.0011, dt)
+    ref = oracles.cw_kalman_predict(p, phi)
+    for name, f in routes(cw_kalman._predict).items():  # plain: trial by trial below 16 trials, columns above
+        out = p.copy()
+        f(out, phi, np.empty((6, 6)))
+        np.testing.assert_array_equal(out, ref, err_msg=name)
+
+
+@FAST
+@given(dv=rows(scales=(0.0, 1e-4, 0.01, 0.1)), accel=st.sampled_from([0.0, 0.05]))
+def test_cw_kalman_burn(dv, accel):
+    settings = (accel, 1e-3, 3e-5, 2.2e-6)  # thrust acceleration, scale error, bias, random walk
+    ref = oracles.cw_kalman_burn_variance(dv, *settings)
+    for name, f in routes(cw_kalman._burn).items():
+        p = np.zeros((len(dv), 6, 6))
+        f(p, dv, *settings[:3], settings[3] ** 2)
+        np.testing.assert_array_equal(p[:, 3:, 3:].diagonal(axis1=1, axis2=2), ref, err_msg=name)
+        assert not p[:, :3].any() and not p[:, 3:, :3].any()
+
+
+@FAST
+@given(z=rows(scales=(0.01, 1.0, 10.0)), seed=st.integers(0, 2**31), with_rel=st.booleans())
+def test_cw_kalman_fuse(z, seed, with_rel):
+    g = np.random.default_rng(seed)
+    n = len(z)
+    started = g.random(n) < 0.6
+    x = np.where(started[:, None], z + 0.01 * g.normal(size=z.shape), np.nan)
+    v = 1e-3 * g.normal(size=z.shape)
+    p = spd(g, n)
+    valid = g.random(n) < 0.7
+    zm = np.where(valid[:, None], z, np.nan)
+    sigma = np.abs(g.normal(size=z.shape)) * 1e-2 + np.where(g.random((n, 1)) < 0.2, 0.0, 1e-4)
+    rel = np.full((n, 3), 0.1 / np.sqrt(3.0)) if with_rel else None
+    ref = oracles.cw_kalman_fuse(x, v, p, started, zm, sigma, valid, rel)
+    for name, f in routes(cw_kalman._fuse).items():
+        out = [x.copy(), v.copy(), p.copy(), started.copy()]
+        f(*out, zm[None], sigma[None], (np.zeros((n, 3)) if rel is None else rel)[None], valid[None], np.zeros((3, 6)))
+        for a, b in zip(out, ref):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+@FAST
+@given(z=rows(scales=(0.01, 1.0, 10.0)), seed=st.integers(0, 2**31))
+def test_velocity_check(z, seed):
+    g = np.random.default_rng(seed)
+    n = len(z)
+    mem = {"fix_dr_m": np.where(g.random((n, 1)) < 0.3, np.nan, z + 1e-3 * g.normal(size=z.shape)),
+           "fix_age": g.integers(0, 4, n), "fix_sigma_m": np.abs(g.normal(size=z.shape)) * 1e-3,
+           "v_err_mps": 1e-4 * g.normal(size=z.shape), "v_err_p": np.full((n, 3), 1e-6),
+           "v_err_s2": np.where(g.random((n, 3)) < 0.5, 0.0, 1e-8)}
+    valid = g.random(n) < 0.7
+    zm, sigma = np.where(valid[:, None], z, np.nan), np.where(valid[:, None], np.full((n, 3), 1e-3), np.nan)
+    ref = oracles.velocity_check_fix(mem, zm, sigma, valid, 0.5, 0.05)
+    phi_t = stm(0.0011, 0.5).T.copy()
+    ref_dr = oracles.velocity_check_propagate(ref["fix_dr_m"], mem["v_err_mps"] * 10.0, phi_t)
+    for name in ("plain", "compiled"):
+        new = {k: a.copy() for k, a in mem.items()}
+        routes(navigation._check_fix)[name](valid, new["fix_dr_m"], new["fix_age"], zm, sigma, new["fix_sigma_m"],
+                                            new["v_err_mps"], new["v_err_p"], new["v_err_s2"], 0.5, 0.05)
+        for k in ref:
+            np.testing.assert_array_equal(new[k], ref[k], err_msg=f"{name} {k}")
+        p = new["v_err_p"].copy()
+        routes(navigation._check_propagate)[name](new["fix_dr_m"], mem["v_err_mps"] * 10.0, new["fix_age"], p, phi_t,
+                                                  2e-11)
+        np.testing.assert_array_equal(new["fix_dr_m"], ref_dr, err_msg=name)
+        np.testing.assert_array_equal(new["fix_age"], ref["fix_age"] + 1, err_msg=name)
+        np.testing.assert_array_equal(p, ref["v_err_p"] + 2e-11, err_msg=name)
 
 
 @pytest.mark.parametrize("profile", ["paper", "physical"])

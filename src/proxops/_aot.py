@@ -119,6 +119,9 @@ def arg_key(a):
         return ("array", a.dtype.name, a.ndim, "C" if f.c_contiguous else "F" if f.f_contiguous else "A", bool(f.writeable))
     if a is None:
         return "none"
+    if isinstance(a, tuple) and hasattr(type(a), "_fields"):  # a record (namedtuple): its fields' keys
+        fields = tuple(arg_key(x) for x in a)
+        return None if None in fields else ("record", type(a).__name__, fields)
     t = type(a)
     if t is bool or t is np.bool_:
         return "bool"
@@ -139,6 +142,9 @@ def _type_key(t):
         return ("array", str(t.dtype), t.ndim, t.layout, bool(t.mutable)) if t.aligned else None
     if isinstance(t, types.NoneType):
         return "none"
+    if isinstance(t, types.BaseNamedTuple):
+        fields = tuple(_type_key(x) for x in t.types)
+        return None if None in fields else ("record", t.instance_class.__name__, fields)
     if isinstance(t, types.Boolean):
         return "bool"
     if isinstance(t, (types.Integer, types.Float)):
@@ -147,7 +153,8 @@ def _type_key(t):
 
 
 def _freeze(key):
-    return tuple(tuple(k) if isinstance(k, list) else k for k in key)
+    """A key read back from JSON (lists) as `arg_key` makes it (tuples), at every depth."""
+    return tuple(_freeze(k) if isinstance(k, list) else k for k in key)
 
 
 class Function:

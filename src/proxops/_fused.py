@@ -1,10 +1,10 @@
 """Whole trials of the built-in models in one compiled loop per trial.
 
-Where every part of a configuration is one of proxops's own models, with scalar settings
-or per-trial values of the dispersible ones (the deliberative or reactive controller; the
-exact or laser sensor; no filter or the per-axis Kalman filter; the paper or physical
-thrusters; the perfect or MEMS IMU; navigation without the camera's velocity check),
-`run` advances each trial from its state to its outcome in one numba loop instead of one
+Where every part of a configuration declares the model this loop runs for it (``fused_part``,
+`part`: the exact or laser sensor; no filter, the per-axis Kalman filter or the CW Kalman
+filter; the paper or physical thrusters; the perfect or MEMS IMU), with settings that are
+numbers or per-trial values of the dispersible ones, with the deliberative or reactive
+controller and navigation without the camera's velocity check, `run` advances each trial from its state to its outcome in one numba loop instead of one
 `proxops.sim.step` call per time step: sense, estimate, command, actuate, report,
 propagate, diagnostics, capture, collision and the time limit, each the per-trial
 function of `proxops.models` the step calls too.
@@ -39,10 +39,10 @@ import numpy as np
 from proxops import _aot, _jit
 from proxops.gnc.controllers.deliberative import Deliberative
 from proxops.gnc.controllers.reactive import Reactive
-from proxops.gnc.estimators import PassThrough, RandomWalkKalman
-from proxops.truth.imu import MemsIMU, PerfectIMU
-from proxops.truth.sensors import ExactSensor, LaserSensor
-from proxops.truth.thrusters import PaperThruster, PhysicalThruster
+from proxops.gnc.cw_kalman import CWKalman
+from proxops.gnc.estimators import RandomWalkKalman
+from proxops.models import estimators
+from proxops.truth.imu import MemsIMU
 from proxops.units import IN_M
 
 _DELIBERATIVE, _REACTIVE = 0, 1
@@ -51,33 +51,31 @@ FUSED_CONTROLLERS = (Deliberative, Reactive)
 """The controllers `run` takes."""
 
 
-def _scalars(obj, names) -> bool:
-    return all(isinstance(getattr(obj, f), (int, float)) and not isinstance(getattr(obj, f), bool) for f in names)
+def part(component):
+    """``(kind, settings)`` of `component` on this route, where its own class declares it (``fused_part``): the
+    kind of model `_nb.fused` runs for it and the numbers it runs with (per-trial columns of dispersed ones).
+    None where there is no declaration: a subclass that changes the model inherits none."""
+    declare = type(component).__dict__.get("fused_part")
+    return None if declare is None else declare(component)
+
+
+def _numbers(settings) -> bool:
+    return all(isinstance(x, (int, float)) for x in settings)
 
 
 def eligible(model, state) -> bool:
-    """True where `run` can advance this model's trials (every part built in, with scalar settings or per-trial
-    values of the dispersible ones, navigation without filter hooks) and numba can run."""
-    prof, ctl = model.profile, model.controller
+    """True where `run` can advance this model's trials and numba can run: every part declares its fused model
+    (`part`) with settings that are numbers, the controller is one the loop runs, and navigation has no
+    velocity check (the camera's)."""
+    ctl = model.controller
     if state.ctrl or type(ctl) not in FUSED_CONTROLLERS:
         return False
     if type(ctl) is Deliberative and not (ctl.params.plan_from_fix or ctl.params.approach_speed_mps is not None):
         return False
-    sensor, est, th, imu = model.sensor, model.navigator.estimator, prof.thruster, prof.imu
-    if not ((type(sensor) is ExactSensor) or (type(sensor) is LaserSensor
-                                               and _scalars(sensor, ("abs_error_m", "rel_error", "dropout_prob")))):
-        return False
-    if not (type(est) is PassThrough or (type(est) is RandomWalkKalman and _scalars(est, ("q_m2", "r_m2", "p0_m2")))):
-        return False
-    if model.navigator._predict is not None or model.navigator._burn is not None:
+    parts = [part(c) for c in (model.sensor, model.navigator.estimator, model.profile.thruster, model.profile.imu)]
+    if any(p is None or not _numbers(p[1]) for p in parts):
         return False
     if getattr(model.navigator, "check", None) is not None:  # navigation's velocity check (camera sensors)
-        return False
-    if not ((type(th) is PaperThruster and _scalars(th, ("min_speed_mps", "rel_error", "abs_error_mps", "max_speed_l1_mps")))
-            or (type(th) is PhysicalThruster
-                and _scalars(th, ("min_impulse_mps", "rel_error", "abs_error_mps", "max_dv_per_burn_mps")))):
-        return False
-    if not (type(imu) is PerfectIMU or (type(imu) is MemsIMU and _scalars(imu, ("vrw_mps_per_sqrt_s", "thrust_accel_mps2")))):
         return False
     return _kernel.numba_impl() is not None
 
@@ -119,8 +117,9 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     r, v = state.r_lvlh_m.copy(), state.v_lvlh_mps.copy()
     x, nv, prior = nav["x_m"].copy(), nav["v_mps"].copy(), nav["prior_m"].copy()
     started, blind = nav["started"].copy(), nav["blind"].copy()
-    kalman = type(est) is RandomWalkKalman
+    kalman, cw_kalman = type(est) is RandomWalkKalman, type(est) is CWKalman
     p_m2 = nav["p_m2"].copy() if kalman else np.zeros((n, 3))
+    cov = np.array(nav["cov_rv"], np.float64, order="C", copy=True) if cw_kalman else np.zeros((1, 6, 6))
     k, next_due, mode = state.step.copy(), state.next_due.copy(), state.mode.copy()
     fuel1, fuel2, burns, drops = state.fuel_l1_mps.copy(), state.fuel_l2_mps.copy(), state.n_burns.copy(), state.n_dropouts.copy()
     outcome, collision = state.outcome.copy(), state.collision.copy()
@@ -129,17 +128,10 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     mems = type(imu) is MemsIMU
     imu_scale = state.imu["imu_scale"] if mems else np.zeros((n, 3))
     imu_bias = state.imu["imu_bias_mps2"] if mems else np.zeros((n, 3))
-    laser = type(sensor) is LaserSensor
-    # sensor: kind (0 exact, 1 laser), abs error, rel error, dropout probability
-    sens = _table(n, 1.0 if laser else 0.0, sensor.abs_error_m if laser else 0.0, sensor.rel_error if laser else 0.0,
-                  sensor.dropout_prob if laser else 0.0)
-    # estimator: kind (0 none, 1 kalman), q, r, p0, reported sigma
-    estp = np.array([1.0 if kalman else 0.0, est.q_m2 if kalman else 0.0, est.r_m2 if kalman else 0.0,
-                     est.p0_m2 if kalman else 0.0, 1.0 if kalman and est.use_reported_sigma else 0.0])
-    paper_th = type(th) is PaperThruster
-    thp = _table(n, 1.0 if paper_th else 0.0, th.min_speed_mps if paper_th else th.min_impulse_mps, th.rel_error,
-                 th.abs_error_mps, th.max_speed_l1_mps if paper_th else th.max_dv_per_burn_mps)
-    imup = _table(n, 1.0 if mems else 0.0, imu.thrust_accel_mps2 if mems else 1.0, imu.vrw_mps_per_sqrt_s if mems else 0.0)
+    # each part's kind and settings as `_nb.fused` reads them (a kind of 1: the laser, the paper thrusters,
+    # the MEMS IMU)
+    sens, thp, imup = (_table(n, float(kind), *settings) for kind, settings in map(part, (sensor, th, imu)))
+    est_record = _estimator(est, cov)
     ax, lat1, lat2 = ((int(np.argmax(np.abs(ctl.ctx.port_lvlh_m))),) * 3)
     if type(ctl) is Reactive:
         kind = _REACTIVE
@@ -167,7 +159,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     rest = (kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
             outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
             state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
-            model.docking_axis, float(prof.n_radps), sens, estp, thp, imup, ctlp, holds, *model.decisions, slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
+            model.docking_axis, float(prof.n_radps), sens, est_record, thp, imup, ctlp, holds, *model.decisions, slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
     kernel = _kernel.numba_impl()
     if threads == 1:
@@ -184,12 +176,23 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     new_nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior, "started": started, "blind": blind}
     if kalman:
         new_nav["p_m2"] = p_m2
+    if cw_kalman:
+        new_nav["cov_rv"] = cov
     return State(
         trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=new_nav, ctrl=state.ctrl, imu=state.imu,
         keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel1, fuel_l2_mps=fuel2, n_burns=burns,
         n_dropouts=drops, outcome=outcome, collision=collision, params=state.params, closest_m=closest,
         closest_step=closest_step, vmax_near_mps=vmax, n_cone_violations=n_cone,
     )
+
+
+def _estimator(est, cov) -> estimators.Estimator:
+    """The estimator's record for `_nb.fused` (`proxops.models.estimators.Estimator`), with the CW filter's
+    transition and covariances `cov` (n, 6, 6), which the kernel updates in place."""
+    kind, (q, r, p0, reported, accel, scale_error, bias, vrw2) = part(est)
+    phi = est.phi if kind == estimators.CW_KALMAN else np.eye(6)
+    return estimators.Estimator(int(kind), float(q), float(r), float(p0), bool(reported), float(accel),
+                                float(scale_error), float(bias), float(vrw2), np.ascontiguousarray(phi, np.float64), cov)
 
 
 def _table(n: int, *settings) -> np.ndarray:

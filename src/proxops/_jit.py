@@ -215,13 +215,15 @@ class Kernel:
     exp and pow are not the C library's); it runs compiled at every batch size wherever numba
     can, so that a trial's bits never depend on its batch.
     ``aot=True``: `make_numba_impl` calls only `compiled` kernels; with the ahead-of-time build
-    it runs compiled at every batch size, without importing numba."""
+    it runs compiled at every batch size, without importing numba.
+    ``eager=True``: a kernel whose plain implementation costs far more than loading numba even for one
+    trial (a 6x6 covariance per trial and step); it runs compiled at every batch size wherever numba can."""
 
-    __slots__ = ("plain_impl", "_make", "_numba_impl", "_same_bits", "_aot")
+    __slots__ = ("plain_impl", "_make", "_numba_impl", "_same_bits", "_aot", "_eager")
 
-    def __init__(self, plain_impl, make_numba_impl, same_bits: bool = True, aot: bool = False):
+    def __init__(self, plain_impl, make_numba_impl, same_bits: bool = True, aot: bool = False, eager: bool = False):
         self.plain_impl, self._make, self._numba_impl = plain_impl, make_numba_impl, None
-        self._same_bits, self._aot = same_bits, aot
+        self._same_bits, self._aot, self._eager = same_bits, aot, eager
         _kernels.append(self)
 
     def _ahead(self) -> bool:
@@ -236,21 +238,21 @@ class Kernel:
     def __call__(self, *args):
         if self._numba_impl:
             return self._numba_impl(*args)
-        if mode() == "0" or (self._same_bits and not self._ahead() and _use_numpy(_batch(args))):
+        if mode() == "0" or (self._same_bits and not self._eager and not self._ahead() and _use_numpy(_batch(args))):
             return self.plain_impl(*args)
         impl = self.numba_impl()
         return (impl or self.plain_impl)(*args)
 
 
-def select(plain_impl, make_numba_impl, same_bits: bool = True, aot: bool = False) -> Kernel:
+def select(plain_impl, make_numba_impl, same_bits: bool = True, aot: bool = False, eager: bool = False) -> Kernel:
     """A `Kernel` of `plain_impl` and the numba kernel `make_numba_impl()` builds (importing numba there,
     or taking `compiled` kernels with ``aot=True``)."""
-    return Kernel(plain_impl, make_numba_impl, same_bits, aot)
+    return Kernel(plain_impl, make_numba_impl, same_bits, aot, eager)
 
 
-def loop(name: str) -> Kernel:
+def loop(name: str, eager: bool = False) -> Kernel:
     """A `Kernel` of the batched step's loop ``proxops.models.batch.<name>``: compiled where numba runs (the
-    module doc's rule), else the same loop as plain Python."""
+    module doc's rule; `Kernel`'s `eager`), else the same loop as plain Python."""
     from proxops.models import batch
 
     fn = getattr(batch, name)
@@ -259,7 +261,7 @@ def loop(name: str) -> Kernel:
         with np.errstate(over="ignore", invalid="ignore"):  # wrapping draws, and overflow as in compiled code
             return fn(*args)
 
-    return select(plain, lambda: compiled(name), aot=True)
+    return select(plain, lambda: compiled(name), aot=True, eager=eager)
 
 
 def per_trial(n: int, *settings) -> tuple[np.ndarray, ...]:

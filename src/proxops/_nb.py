@@ -21,7 +21,7 @@ import numpy as np
 from numba.core import caching
 
 from proxops import models
-from proxops.models import batch, cw, decisions, estimators, imu, sensors, thrusters
+from proxops.models import batch, cw, decisions, estimators, imu, kalman, navigation, sensors, thrusters
 
 SOURCES = [Path(__file__)] + models.sources()
 """Every file the kernels here are compiled from."""
@@ -53,19 +53,10 @@ _stamp()
 models.register(numba)
 
 
-@numba.njit(inline="always")
-def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one float64
-    if a != a:
-        return 0.0
-    if a == np.inf:
-        return 1.7976931348623157e308
-    if a == -np.inf:
-        return -1.7976931348623157e308
-    return a
-
-
 AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "paper_thruster", "physical_thruster", "mems_report",
-               "laser", "hold", "random_walk", "coast", "pow_exp", "fused")
+               "laser", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn", "cw_kalman_fuse", "velocity_check_fix",
+               "velocity_check_propagate", "blind_position", "coast", "pow_exp",
+               "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
 replaced there by `fused` on threads)."""
 
@@ -84,6 +75,12 @@ mems_report = _kernel(batch.mems_report)
 laser = _kernel(batch.laser)
 hold = _kernel(batch.hold)
 random_walk = _kernel(batch.random_walk)
+cw_kalman_predict = _kernel(batch.cw_kalman_predict)
+cw_kalman_burn = _kernel(batch.cw_kalman_burn)
+cw_kalman_fuse = _kernel(batch.cw_kalman_fuse)
+velocity_check_fix = _kernel(batch.velocity_check_fix)
+velocity_check_propagate = _kernel(batch.velocity_check_propagate)
+blind_position = _kernel(batch.blind_position)
 
 
 # whole coasts: `step`'s per-trial functions, step after step, for a trial whose controller is not due; a trial's
@@ -116,11 +113,8 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, p
             r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r0, r1, r2, v0, v1, v2)
             # navigation (physical): the velocity check's last fix, dead-reckoned with the velocity before this step
             if checked and not frozen:
-                f0, f1, f2 = fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2]
-                h0, h1, h2 = cw.position(q, _nan_to_num(f0), _nan_to_num(f1), _nan_to_num(f2), w0, w1, w2)
-                fix_dr[i, 0] = h0 if np.isfinite(f0) else np.nan
-                fix_dr[i, 1] = h1 if np.isfinite(f1) else np.nan
-                fix_dr[i, 2] = h2 if np.isfinite(f2) else np.nan
+                fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2] = navigation.check_propagate(
+                    q, fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2], w0, w1, w2)
                 fix_age[i] += 1
                 for a in range(3):
                     v_err_p[i, a] = v_err_p[i, a] + q_check
@@ -128,7 +122,7 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, p
             if not frozen or blind[i]:
                 m0, m1, m2, w0, w1, w2 = cw.propagate(q, frozen, x0, x1, x2, w0, w1, w2)
                 if checked and not frozen and blind[i]:  # moved by the velocity error the fixes showed
-                    c0, c1, c2 = cw.position(q, 0.0, 0.0, 0.0, v_err[i, 0], v_err[i, 1], v_err[i, 2])
+                    c0, c1, c2 = navigation.blind_shift(q, v_err[i, 0], v_err[i, 1], v_err[i, 2])
                     m0, m1, m2 = m0 + c0, m1 + c1, m2 + c2
                 x0, x1, x2 = m0, m1, m2
             ki += 1
@@ -300,10 +294,12 @@ def _record(b, ki, r, v, x, nv, i, md, due, dv, z, valid):  # pragma: no cover -
 @numba.njit(cache=True, nogil=True)
 def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
           blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
-          n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp, imup,
+          n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, est, thp, imup,
           ctlp, holds, values, flags, slot, buf, rows, bnd):  # pragma: no cover - compiled
     lim = decisions.limits(values, flags, port, axis)
     frozen = lim.frozen
+    cw_kalman = est.kind == estimators.CW_KALMAN
+    w, fp = np.empty((3, 6)), np.empty((6, 6))  # the CW filter's scratch (this call's own: threads share nothing)
     trig = np.empty((3, 4))  # the deliberative modes' fixed horizons: n t and its sines, once for all trials
     for md in range(3):
         nt = n_radps * ctlp[2 + md]
@@ -320,20 +316,26 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
             if due:  # ---- the controller is due: sense, estimate, command, actuate, report
                 j = i if sens.shape[0] > 1 else 0  # the settings' tables: one row per trial, or one for all
                 z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] != 0.0, sens[j, 1], sens[j, 2], sens[j, 3],
-                                                         estp[4] != 0.0, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
-                # estimator: none (hold the latest fix), or the per-axis random-walk Kalman filter
+                                                         est.reported, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
+                # estimator: none (hold the latest fix), the per-axis random-walk Kalman filter, or the CW one
                 zs, ss = (z0, z1, z2), (s0, s1, s2)
-                first = valid and not started[i]
-                started[i] = started[i] or valid
-                update = started[i] and valid
-                for a in range(3):
-                    if estp[0] == 0.0:
-                        x[i, a] = estimators.hold_axis(x[i, a], zs[a], valid)
-                    else:
-                        xa, pa = estimators.random_walk_start(x[i, a], p_m2[i, a], zs[a], first, estp[3])
-                        pa = estimators.random_walk_predict(pa, started[i], estp[1])
-                        ra = estimators.random_walk_variance(ss[a], update, estp[2], estp[4] != 0.0)
-                        x[i, a], p_m2[i, a] = estimators.random_walk_update(xa, pa, zs[a], ra, update)
+                if cw_kalman:  # (the laser's sigma proportional to the position: its relative error's share)
+                    rl = 0.0
+                    if sens[j, 0] != 0.0:  # (a statement: numba inlines a call in a conditional expression badly)
+                        rl = sensors.laser_sigma_rel(sens[j, 2])
+                    started[i] = kalman.fuse(x[i], nv[i], est.cov[i], started[i], valid, zs, ss, (rl, rl, rl), w)
+                else:
+                    first = valid and not started[i]
+                    started[i] = started[i] or valid
+                    update = started[i] and valid
+                    for a in range(3):
+                        if est.kind == estimators.HOLD:
+                            x[i, a] = estimators.hold_axis(x[i, a], zs[a], valid)
+                        else:
+                            xa, pa = estimators.random_walk_start(x[i, a], p_m2[i, a], zs[a], first, est.p0_m2)
+                            pa = estimators.random_walk_predict(pa, started[i], est.q_m2)
+                            ra = estimators.random_walk_variance(ss[a], update, est.r_m2, est.reported)
+                            x[i, a], p_m2[i, a] = estimators.random_walk_update(xa, pa, zs[a], ra, update)
                 blind[i] = started[i] and not valid
                 ok = started[i]
                 e0, e1, e2 = x[i, 0], x[i, 1], x[i, 2]
@@ -381,6 +383,8 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                                      imu_scale[i, 0], imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1],
                                      imu_bias[i, 2])
                 nv[i, 0], nv[i, 1], nv[i, 2] = nv[i, 0] + q0, nv[i, 1] + q1, nv[i, 2] + q2
+                if cw_kalman:
+                    kalman.cov_burn(est.cov[i], q0, q1, q2, est.accel, est.scale_error, est.bias, est.vrw2)
                 # counters
                 l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
                 fuel1[i] = fuel1[i] + l1dv
@@ -421,6 +425,9 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                             else:
                                 prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
                             nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+                        if cw_kalman:
+                            for _ in range(span - 1):
+                                kalman.cov_predict(est.phi, est.cov[i], fp)
                         ki += span - 1
             # ---- propagate the truth, and navigation's mean (physical) or the blind trials' position (paper)
             r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
@@ -437,6 +444,8 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                     x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
                 else:
                     prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+                if cw_kalman:
+                    kalman.cov_predict(est.phi, est.cov[i], fp)
             ki += 1
             # ---- divergence, diagnostics, capture and collision, the time limit
             out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r0, r1, r2, v0, v1, v2, cl, cls,
@@ -451,7 +460,7 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
 def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                    blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest,
                    closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis,
-                   n_radps, sens, estp, thp, imup, ctlp, holds, values, flags, slot, buf, rows,
+                   n_radps, sens, est, thp, imup, ctlp, holds, values, flags, slot, buf, rows,
                    bnd):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
@@ -459,5 +468,5 @@ def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started
     for c in numba.prange(parts):
         fused(idx[m * c // parts: m * (c + 1) // parts], kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind,
               p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
-              n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, estp, thp,
+              n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, est, thp,
               imup, ctlp, holds, values, flags, slot, buf, rows, bnd)

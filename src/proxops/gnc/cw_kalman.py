@@ -8,9 +8,9 @@ burn the IMU reports to the velocity and calls `CWKalman.burn` for the
 uncertainty that report carries, and feeds each measurement batch to
 `CWKalman.update`.
 
-Every kernel here is elementwise arithmetic over the trial axis with sums over
-the fixed 6-long state axis written out in a fixed order (no BLAS, no einsum),
-so a trial's bits do not depend on the batch it is in (`proxops._rows`).
+The arithmetic is one trial's, written once in `proxops.models.kalman` (sums over the
+6-long state axis in a fixed order, no BLAS), so a trial's bits do not depend on the
+batch or the route it runs in.
 """
 
 from __future__ import annotations
@@ -20,7 +20,11 @@ from functools import cached_property
 
 import numpy as np
 
+from proxops._jit import compiled, loop, select
+from proxops._rows import COLUMNS_FROM
 from proxops.cw import stm
+from proxops.models import batch, kalman
+from proxops.models.estimators import CW_KALMAN
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,11 @@ class CWKalman:
         """The CW transition over one step, (6, 6)."""
         return stm(self.n_radps, self.dt_s)
 
+    def fused_part(self) -> tuple[int, tuple]:
+        """This filter on the fused route (`proxops._fused`): `proxops.models.estimators.Estimator`'s kind and
+        settings (it weighs every fix by its stated sigma; its IMU model, `burn_settings`)."""
+        return CW_KALMAN, (0.0, 0.0, 0.0, True, *self.burn_settings)
+
     # ---- the estimator protocol
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
         """``x_m`` (n, 3) NaN until the first fix, ``started`` (n,), ``cov_rv`` (n, 6, 6) zeros.
@@ -123,10 +132,9 @@ class CWKalman:
 
     def update(self, mem: dict, meas) -> dict:
         """Fuse one measurement batch (every part of a fused batch in turn); returns the new memory."""
-        x, v, p, started = mem["x_m"], mem["v_mps"], mem["cov_rv"], mem["started"]
-        for part in getattr(meas, "parts", ()) or (meas,):
-            x, v, p, started = fuse_position(x, v, p, started, part.r_lvlh_m, part.sigma_m, part.valid,
-                                             getattr(part, "sigma_rel", None))
+        parts = [(part.r_lvlh_m, part.sigma_m, part.valid, getattr(part, "sigma_rel", None))
+                 for part in getattr(meas, "parts", ()) or (meas,)]
+        x, v, p, started = fuse_parts(mem["x_m"], mem["v_mps"], mem["cov_rv"], mem["started"], parts)
         return {**mem, "x_m": x, "v_mps": v, "cov_rv": p, "started": started}
 
     # ---- navigation hooks
@@ -136,38 +144,44 @@ class CWKalman:
 
     def burn(self, mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
         """Add the velocity variance of a reported burn (the navigator adds the burn to the velocity)."""
-        q = self.burn_variance(dv_reported_lvlh_mps)
-        p = mem["cov_rv"].copy()
-        for a in range(3):
-            p[:, 3 + a, 3 + a] += q[:, a]
+        dv = _checked_dv(dv_reported_lvlh_mps)
+        p = np.array(mem["cov_rv"], np.float64, order="C", copy=True)
+        _burn(p, dv, *self.burn_settings)
         return {**mem, "cov_rv": p}
+
+    @property
+    def burn_settings(self) -> tuple[float, float, float, float]:
+        """The IMU model as `proxops.models.kalman.cov_burn` takes it: thrust acceleration, scale error, bias,
+        the random walk's square."""
+        return (float(self.thrust_accel_mps2), float(self.scale_error), float(self.bias_mps2),
+                float(self.vrw_mps_per_sqrt_s**2))
 
     def burn_variance(self, dv_reported_lvlh_mps: np.ndarray) -> np.ndarray:
         """Variance (n, 3) m^2/s^2 of the velocity error each axis of a reported burn carries (class docstring)."""
-        dv = np.asarray(dv_reported_lvlh_mps, np.float64)
-        if dv.ndim != 2 or dv.shape[1] != 3:
-            raise ValueError(f"dv_reported_lvlh_mps must have shape (n_trials, 3), got {dv.shape}")
-        b = np.abs(dv)
-        peak = np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2])
-        tau = (peak / self.thrust_accel_mps2 if self.thrust_accel_mps2 > 0 else np.zeros_like(peak))[:, None]
-        scale = dv * self.scale_error
-        bias = tau * self.bias_mps2
-        return scale * scale + (bias * bias + (self.vrw_mps_per_sqrt_s**2) * tau)
+        dv = _checked_dv(dv_reported_lvlh_mps)
+        p = np.zeros((dv.shape[0], 6, 6))
+        _burn(p, dv, *self.burn_settings)
+        return np.ascontiguousarray(p[:, 3:, 3:].diagonal(axis1=1, axis2=2))
+
+
+def _checked_dv(dv_reported_lvlh_mps) -> np.ndarray:
+    dv = np.ascontiguousarray(dv_reported_lvlh_mps, np.float64)
+    if dv.ndim != 2 or dv.shape[1] != 3:
+        raise ValueError(f"dv_reported_lvlh_mps must have shape (n_trials, 3), got {dv.shape}")
+    return dv
 
 
 def propagate_cov(p: np.ndarray, phi: np.ndarray) -> np.ndarray:
-    """``Phi P Phi^T`` for a batch (n, 6, 6) and one transition (6, 6), symmetrised; deterministic per trial."""
-    fp = phi[None, :, 0, None] * p[:, None, 0, :]
-    for j in range(1, 6):
-        fp = fp + phi[None, :, j, None] * p[:, None, j, :]
-    out = fp[:, :, 0, None] * phi[None, None, :, 0]
-    for k in range(1, 6):
-        out = out + fp[:, :, k, None] * phi[None, None, :, k]
-    return 0.5 * (out + out.transpose(0, 2, 1))
+    """``(Phi P Phi^T + its transpose) / 2`` for a batch (n, 6, 6) and one transition (6, 6)
+    (`proxops.models.kalman.cov_predict`); a new array."""
+    out = np.array(p, np.float64, order="C", copy=True)
+    _predict(out, np.ascontiguousarray(phi, np.float64), np.empty((6, 6)))
+    return out
 
 
 def fuse_position(x_m, v_mps, p, started, z_m, sigma_m, valid, sigma_rel=None):
-    """One position measurement part fused into the state; returns ``(x_m, v_mps, cov_rv, started)``.
+    """One position measurement part fused into the state (`proxops.models.kalman.fuse`); returns new
+    ``(x_m, v_mps, cov_rv, started)``.
 
     The measurement variance is the stated one, ``sigma_m^2``, except that a part
     proportional to the position (`MeasurementBatch.sigma_rel`) is evaluated at the
@@ -189,46 +203,33 @@ def fuse_position(x_m, v_mps, p, started, z_m, sigma_m, valid, sigma_rel=None):
     valid : (n,) bool.
     sigma_rel : (n, 3) or None, the relative part of the stated sigma.
     """
-    first = valid & ~started
-    upd = valid & started
-    r_m2 = np.where(valid[:, None], sigma_m, 0.0) ** 2
-    if sigma_rel is not None:
-        rel = np.where(valid[:, None], sigma_rel, 0.0)
-        z = np.where(valid[:, None], z_m, 0.0)
-        x_pred = np.where(upd[:, None], x_m, z)  # the first fix: no prediction, the stated variance
-        r_m2 = np.maximum(r_m2 - (rel * z) ** 2, 0.0) + (rel * x_pred) ** 2
-    if first.any():  # the first fix is the position and its variance (see `CWKalman`)
-        x_m = np.where(first[:, None], z_m, x_m)
-        reset = p.copy()
-        reset[:, :3, :] = 0.0
-        reset[:, :, :3] = 0.0
-        for a in range(3):
-            reset[:, a, a] = r_m2[:, a]
-        p = np.where(first[:, None, None], reset, p)
-    if upd.any():
-        z = np.where(upd[:, None], z_m, x_m)  # NaN-free where nothing is fused
-        for a in range(3):
-            x_m, v_mps, p = _scalar_update(x_m, v_mps, p, a, z[:, a], r_m2[:, a], upd)
-    return x_m, v_mps, p, started | valid
+    return fuse_parts(x_m, v_mps, p, started, ((z_m, sigma_m, valid, sigma_rel),))
 
 
-def _scalar_update(x_m, v_mps, p, axis, z, r_m2, upd):
-    """Kalman update with one position component ``z = x[axis] + noise(r_m2)``, Joseph form.
+def fuse_parts(x_m, v_mps, p, started, parts):
+    """`fuse_position` of each ``(z_m, sigma_m, valid, sigma_rel)`` of `parts` in turn, in one kernel call."""
+    n = np.shape(x_m)[0]
+    x, v = np.array(x_m, np.float64, copy=True), np.array(v_mps, np.float64, copy=True)
+    cov, s = np.array(p, np.float64, order="C", copy=True), np.array(started, np.bool_, copy=True)
+    z = np.stack([np.broadcast_to(part[0], (n, 3)) for part in parts]).astype(np.float64)
+    sigma = np.stack([np.broadcast_to(part[1], (n, 3)) for part in parts]).astype(np.float64)
+    rel = np.stack([np.zeros((n, 3)) if part[3] is None else np.broadcast_to(part[3], (n, 3))
+                    for part in parts]).astype(np.float64)
+    valid = np.stack([np.broadcast_to(part[2], (n,)) for part in parts]).astype(np.bool_)
+    _fuse(x, v, cov, s, z, sigma, rel, valid, np.zeros((3, 6)))
+    return x, v, cov, s
 
-    With ``c = P[:, axis]`` (the covariance column), ``s = c[axis] + r`` and gain ``k = c / s``:
-    ``x += k (z - x[axis])`` and ``P <- (I - k h) P (I - k h)^T + k r k^T = P - k c^T - c k^T + s k k^T``,
-    written with exactly symmetric terms so ``P`` stays exactly symmetric. A trial with
-    ``s = 0`` (an exact sensor on an exact estimate) keeps its state.
-    """
-    c = p[:, :, axis]
-    s = c[:, axis] + r_m2
-    ok = upd & (s > 0.0)
-    k = c / np.where(ok, s, 1.0)[:, None]
-    k = np.where(ok[:, None], k, 0.0)
-    innov = np.where(ok, z - x_m[:, axis], 0.0)[:, None]
-    x_new = np.where(ok[:, None], x_m + k[:, :3] * innov, x_m)
-    v_new = np.where(ok[:, None], v_mps + k[:, 3:] * innov, v_mps)
-    kc = k[:, :, None] * c[:, None, :]
-    kk = k[:, :, None] * k[:, None, :]
-    p_new = (p - (kc + kc.transpose(0, 2, 1))) + s[:, None, None] * kk
-    return x_new, v_new, np.where(ok[:, None, None], p_new, p)
+
+def _predict_plain(p, phi, fp):
+    """`batch.cw_kalman_predict` as plain Python: on whole columns of the batch from `COLUMNS_FROM` trials
+    (`cov_predict` has no branch, so (6, 6, n) stacks broadcast), else trial by trial; the same bits."""
+    if p.shape[0] >= COLUMNS_FROM:
+        pt = p.transpose(1, 2, 0)  # a view: the columns are written into p
+        kalman.cov_predict(phi, pt, np.empty_like(pt))
+    else:
+        batch.cw_kalman_predict(p, phi, fp)
+
+
+_predict = select(_predict_plain, lambda: compiled("cw_kalman_predict"), aot=True, eager=True)
+_burn = loop("cw_kalman_burn", eager=True)
+_fuse = loop("cw_kalman_fuse", eager=True)

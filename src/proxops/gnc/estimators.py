@@ -28,6 +28,7 @@ import numpy as np
 
 from proxops._jit import loop, per_trial
 from proxops.gnc.cw_kalman import CWKalman
+from proxops.models.estimators import HOLD, RANDOM_WALK
 from proxops.units import IN_M
 
 
@@ -57,6 +58,11 @@ class RandomWalkKalman:
     use_reported_sigma: bool = False
     name: str = "kalman"
     """The estimator's name (`--filter kalman`)."""
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """This filter on the fused route (`proxops._fused`): `proxops.models.estimators.Estimator`'s kind and
+        settings (without its transition and covariances)."""
+        return RANDOM_WALK, (self.q_m2, self.r_m2, self.p0_m2, bool(self.use_reported_sigma), 0.0, 0.0, 0.0, 0.0)
 
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
         """Fresh memory: position ``x_m`` (n, 3) m and variance ``p_m2`` (n, 3) m^2, NaN until the first fix."""
@@ -94,6 +100,10 @@ class PassThrough:
 
     name: str = "none"
     """The estimator's name (`--filter none`)."""
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """No filter on the fused route (`proxops._fused`): `proxops.models.estimators.Estimator`'s kind."""
+        return HOLD, (0.0, 0.0, 0.0, False, 0.0, 0.0, 0.0, 0.0)
 
     def init_memory(self, n_trials: int) -> dict[str, np.ndarray]:
         """Fresh memory: position ``x_m`` (n, 3) m, NaN until the first fix."""

@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from proxops._jit import loop
 from proxops._rows import cw6
 from proxops.cw import stm
 from proxops.gnc.records import NavState
@@ -50,35 +51,23 @@ class VelocityCheck:
         }
 
     def update(self, mem: dict, meas, dt_s: float) -> dict:
-        valid = meas.valid
+        """Every trial's fix (`proxops.models.navigation.check_fix_axis`); returns the new memory."""
+        # The variance of the velocity a fix shows: what the innovations show (their running mean square, from
+        # the first one on), the stated sigmas only until there is one. A fix-to-fix difference sees the
+        # pipeline's jitter, not the slowly varying part of its error that the stated sigma also covers: at the
+        # camera's last 40 cm it states 0.14-0.33 mm laterally where the jitter is about 0.01 mm, and a check
+        # weighing by that lags the errors the braking burns there add by tens of seconds (up to 0.07 mm/s off
+        # as the camera goes blind). A pipeline whose errors exceed its stated sigma, such as solvePnP, is not
+        # believed blindly either.
+        valid = np.ascontiguousarray(meas.valid, np.bool_)
         if not valid.any():
             return mem
-        seen = valid & np.isfinite(mem["fix_dr_m"][:, 0]) & (mem["fix_age"] > 0)
-        col = seen[:, None]
-        elapsed = np.maximum(mem["fix_age"], 1)[:, None] * dt_s
-        sigma = np.where(valid[:, None], np.nan_to_num(meas.sigma_m), 0.0)
-        y = np.where(col, np.nan_to_num(meas.r_lvlh_m) - np.nan_to_num(mem["fix_dr_m"]), 0.0) / elapsed
-        # the variance of y: what the innovations show (their running mean square, from the first one on),
-        # the stated sigmas only until there is one. A fix-to-fix difference sees the pipeline's jitter, not
-        # the slowly varying part of its error that the stated sigma also covers: at the camera's last
-        # 40 cm it states 0.14-0.33 mm laterally where the jitter is about 0.01 mm, and a check weighing by
-        # that lags the errors the braking burns there add by tens of seconds (up to 0.07 mm/s off as the
-        # camera goes blind).
-        # A pipeline whose errors exceed its stated sigma, such as solvePnP, is not believed blindly either.
-        innov = y - mem["v_err_mps"]
-        prev = mem["v_err_s2"]
-        s2 = np.where(col, np.where(prev > 0.0, (1.0 - self.innovation_gain) * prev + self.innovation_gain * innov**2,
-                                    innov**2), prev)
-        r = np.where(s2 > 0.0, s2, (mem["fix_sigma_m"] ** 2 + sigma**2) / elapsed**2)
-        p = mem["v_err_p"]
-        k = np.where(col, p / (p + r + 1e-300), 0.0)
-        v_err = mem["v_err_mps"] + k * innov
-        vcol = valid[:, None]
-        return {
-            **mem, "v_err_mps": v_err, "v_err_p": (1.0 - k) * p, "v_err_s2": s2,
-            "fix_dr_m": np.where(vcol, meas.r_lvlh_m, mem["fix_dr_m"]), "fix_sigma_m": np.where(vcol, sigma, mem["fix_sigma_m"]),
-            "fix_age": np.where(valid, 0, mem["fix_age"]),
-        }
+        new = {key: np.array(mem[key], copy=True) for key in
+               ("fix_dr_m", "fix_age", "fix_sigma_m", "v_err_mps", "v_err_p", "v_err_s2")}
+        _check_fix(valid, new["fix_dr_m"], new["fix_age"], np.ascontiguousarray(meas.r_lvlh_m, np.float64),
+                   np.ascontiguousarray(meas.sigma_m, np.float64), new["fix_sigma_m"], new["v_err_mps"], new["v_err_p"],
+                   new["v_err_s2"], float(dt_s), float(self.innovation_gain))
+        return {**mem, **new}
 
     def burn(self, mem: dict, dv_reported_lvlh_mps: np.ndarray) -> dict:
         """A reported burn: the velocity error's variance grows by the IMU's random walk over its arc."""
@@ -86,11 +75,17 @@ class VelocityCheck:
         return {**mem, "v_err_p": mem["v_err_p"] + self.q_burn_mps * arc}
 
     def propagate(self, mem: dict, phi_t: np.ndarray, dt_s: float) -> dict:
-        """One dt: the last fix dead-reckoned with the navigator's velocity; the error's variance grows."""
-        r_new, _ = cw6(np.nan_to_num(mem["fix_dr_m"]), mem["v_mps"], phi_t)
-        return {**mem, "fix_dr_m": np.where(np.isfinite(mem["fix_dr_m"]), r_new, np.nan),
-                "fix_age": mem["fix_age"] + 1, "v_err_p": mem["v_err_p"] + self.q_m2ps3 * dt_s}
+        """One dt: the last fix dead-reckoned with the navigator's velocity; the error's variance grows
+        (`proxops.models.navigation.check_propagate`)."""
+        fix, age, p = (np.array(mem[key], copy=True) for key in ("fix_dr_m", "fix_age", "v_err_p"))
+        _check_propagate(fix, np.ascontiguousarray(mem["v_mps"], np.float64), age, p, phi_t,
+                         float(self.q_m2ps3 * dt_s))
+        return {**mem, "fix_dr_m": fix, "fix_age": age, "v_err_p": p}
 
+
+_check_fix = loop("velocity_check_fix")
+_check_propagate = loop("velocity_check_propagate")
+_blind_position = loop("blind_position")
 
 _DEFAULT_CHECK = VelocityCheck()
 
@@ -236,6 +231,7 @@ class Navigator:
         """Blind trials: the position moved with the IMU's velocity plus the error the fixes showed."""
         if self.check is None or not old["blind"].any():
             return new
-        blind = old["blind"][:, None]
-        r_fix, _ = cw6(np.zeros_like(old["x_m"]), np.where(blind, old["v_err_mps"], 0.0), self._phi_t)
-        return {**new, "x_m": np.where(blind, new["x_m"] + r_fix, new["x_m"])}
+        x = np.array(new["x_m"], np.float64, copy=True)
+        _blind_position(x, np.ascontiguousarray(old["blind"], np.bool_), np.ascontiguousarray(old["v_err_mps"], np.float64),
+                        self._phi_t)
+        return {**new, "x_m": x}

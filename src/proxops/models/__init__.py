@@ -4,7 +4,7 @@ A model here is a plain Python function of one trial's floats and integers (and 
 arrays shared by every trial, such as a step map): the counter-based draws (`draws`), the CW
 propagation of truth and of navigation's estimate (`cw`), the step's decisions (`decisions`:
 divergence, the running diagnostics, capture, collision and the time limit), the laser sensor
-(`sensors`), the per-axis estimators (`estimators`), the thrusters (`thrusters`) and the IMU
+(`sensors`), the per-axis estimators (`estimators`), the CW Kalman filter (`kalman`), navigation's velocity check (`navigation`), the thrusters (`thrusters`) and the IMU
 (`imu`). Nothing in them loops over trials, allocates, or knows which
 route calls it.
 
@@ -26,7 +26,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-MODULES = ("draws", "cw", "decisions", "sensors", "estimators", "thrusters", "imu", "batch")
+MODULES = ("draws", "cw", "decisions", "sensors", "estimators", "kalman", "navigation", "thrusters", "imu", "batch")
 """The modules of per-trial functions (`register` compiles every function they list in ``KERNELS``)."""
 
 
@@ -40,8 +40,9 @@ _registered = False
 
 
 def register(numba) -> None:
-    """Make every listed function callable from numba-compiled code (inlined where called); the functions
-    themselves stay plain Python. Called once, by `proxops._nb`, before any kernel compiles."""
+    """Make every listed function callable from numba-compiled code (inlined where called, but for a module's
+    ``OUTLINED`` ones: loops over small arrays, which numba's inliner mis-scopes; LLVM still inlines them where
+    it pays); the functions themselves stay plain Python. Called once, by `proxops._nb`, before any kernel compiles."""
     global _registered
     if _registered:
         return
@@ -49,6 +50,10 @@ def register(numba) -> None:
 
     for name in MODULES:
         module = importlib.import_module(f"{__name__}.{name}")
+        outlined = getattr(module, "OUTLINED", ())
         for fn in module.KERNELS:
-            register_jitable(inline="always")(getattr(module, fn))
+            if fn in outlined:
+                register_jitable(getattr(module, fn))
+            else:
+                register_jitable(inline="always")(getattr(module, fn))
     _registered = True

@@ -6,9 +6,11 @@ are written in place; per-trial settings are (n_trials,) arrays (a setting share
 broadcast).
 """
 
+import math
+
 import numpy as np
 
-from proxops.models import cw, decisions, estimators, imu, sensors, thrusters
+from proxops.models import cw, decisions, estimators, imu, kalman, navigation, sensors, thrusters
 from proxops.models.draws import counter, unit
 
 KERNELS = ()
@@ -130,3 +132,59 @@ def random_walk(x, p, started, z, sigma, valid, q, r, p0, reported, x_new, p_new
                 x_new[i, a], p_new[i, a] = estimators.random_walk_update(x_new[i, a], p_new[i, a], z[j, i, a], var,
                                                                          update)
         started_new[i] = s
+
+
+def cw_kalman_predict(p, phi, fp):
+    """`kalman.cov_predict` of every trial's covariance `p` (n, 6, 6), in place (`fp`: (6, 6) scratch)."""
+    for i in range(p.shape[0]):
+        kalman.cov_predict(phi, p[i], fp)
+
+
+def cw_kalman_burn(p, dv, accel, scale_error, bias, vrw2):
+    """`kalman.cov_burn` of every trial's reported burn `dv` (n, 3), in place."""
+    for i in range(p.shape[0]):
+        kalman.cov_burn(p[i], dv[i, 0], dv[i, 1], dv[i, 2], accel, scale_error, bias, vrw2)
+
+
+def cw_kalman_fuse(x, v, p, started, z, sigma, rel, valid, w):
+    """`kalman.fuse` of every trial, in place, with the measurement parts `z`, `sigma`, `rel` (m, n, 3) and
+    `valid` (m, n) in turn (`w`: (3, 6) scratch)."""
+    for i in range(x.shape[0]):
+        for j in range(z.shape[0]):
+            started[i] = kalman.fuse(x[i], v[i], p[i], started[i], valid[j, i], (z[j, i, 0], z[j, i, 1], z[j, i, 2]),
+                                     (sigma[j, i, 0], sigma[j, i, 1], sigma[j, i, 2]),
+                                     (rel[j, i, 0], rel[j, i, 1], rel[j, i, 2]), w)
+
+
+def velocity_check_fix(valid, fix_dr, fix_age, z, sigma, fix_sigma, v_err, p, s2, dt, gain):
+    """`navigation.check_fix_axis` of every trial's fix, in place (`dt`: the step, s; `gain`: the innovations'
+    weight)."""
+    for i in range(z.shape[0]):
+        seen = valid[i] and math.isfinite(fix_dr[i, 0]) and fix_age[i] > 0
+        elapsed = max(fix_age[i], 1) * dt
+        for a in range(3):
+            v_err[i, a], p[i, a], s2[i, a], fix_dr[i, a], fix_sigma[i, a] = navigation.check_fix_axis(
+                valid[i], seen, elapsed, z[i, a], sigma[i, a], fix_dr[i, a], fix_sigma[i, a], v_err[i, a], p[i, a],
+                s2[i, a], gain)
+        if valid[i]:
+            fix_age[i] = 0
+
+
+def velocity_check_propagate(fix_dr, v, fix_age, p, phi_t, q_dt):
+    """One step of every trial's velocity check, in place: its last fix dead-reckoned with the velocity `v`,
+    one step older, the error's variance grown by `q_dt`."""
+    for i in range(fix_dr.shape[0]):
+        fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2] = navigation.check_propagate(
+            phi_t, fix_dr[i, 0], fix_dr[i, 1], fix_dr[i, 2], v[i, 0], v[i, 1], v[i, 2])
+        fix_age[i] += 1
+        for a in range(3):
+            p[i, a] = p[i, a] + q_dt
+
+
+def blind_position(x, blind, v_err, phi_t):
+    """The blind trials' positions moved, in place, by the velocity error their fixes showed
+    (`navigation.blind_shift`)."""
+    for i in range(x.shape[0]):
+        if blind[i]:
+            c0, c1, c2 = navigation.blind_shift(phi_t, v_err[i, 0], v_err[i, 1], v_err[i, 2])
+            x[i, 0], x[i, 1], x[i, 2] = x[i, 0] + c0, x[i, 1] + c1, x[i, 2] + c2

@@ -8,7 +8,9 @@ import math
 
 from proxops.models.draws import symmetric
 
-KERNELS = ("laser_axis", "laser_sigma", "laser_dropped")
+SQRT3 = math.sqrt(3.0)
+
+KERNELS = ("laser_axis", "laser_sigma", "laser_sigma_rel", "laser_dropped")
 """The functions compiled code may call (`proxops.models.register`)."""
 
 
@@ -22,6 +24,12 @@ def laser_sigma(z, abs_error, rel_error):
     (a sensor does not know the true position it errs from)."""
     t = z * rel_error
     return math.sqrt(abs_error * abs_error / 3.0 + t * t / 3.0)
+
+
+def laser_sigma_rel(rel_error):
+    """The part of `laser_sigma` proportional to the measured value, per unit of it: the multiplicative step's
+    ``rel_error / sqrt(3)`` (filters that evaluate it at their own prediction take it apart)."""
+    return rel_error / SQRT3
 
 
 def laser_dropped(key, step, dropout_prob):

@@ -25,6 +25,11 @@ class PerfectIMU:
 
     name: str = "perfect"
 
+    def fused_part(self) -> tuple[int, tuple]:
+        """This IMU on the fused route (`proxops._fused`): kind 0 (the MEMS settings as a unit acceleration and
+        no random walk)."""
+        return 0, (1.0, 0.0)
+
     def init_memory(self, stream: Stream) -> dict[str, np.ndarray]:
         return {}
 
@@ -74,6 +79,11 @@ class MemsIMU:
     scale_error: float = 1e-3
     thrust_accel_mps2: float = 0.05
     name: str = "mems"
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """This IMU on the fused route (`proxops._fused`): kind 1, its thrust acceleration and random walk (its
+        scale and bias errors are per-trial memory)."""
+        return 1, (self.thrust_accel_mps2, self.vrw_mps_per_sqrt_s)
 
     def init_memory(self, stream: Stream) -> dict[str, np.ndarray]:
         """Per-trial constant errors, drawn from the trial's IMU stream."""

@@ -14,13 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from proxops._jit import loop, per_trial
+from proxops.models import sensors as models_sensors
 from proxops.truth.measurements import Dropout as Dropout  # re-exported: where sensors' users look for it
 from proxops.truth.measurements import MeasurementBatch as MeasurementBatch
 from proxops.truth.measurements import Sensor as Sensor
 from proxops.truth.measurements import _batch
 from proxops.units import IN_M
-
-_SQRT3 = float(np.sqrt(3.0))
 
 
 @dataclass(frozen=True)
@@ -33,6 +32,10 @@ class ExactSensor:
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
         """The true positions, with zero stated noise (see `Sensor.measure`)."""
         return _batch(r_lvlh_m.copy(), np.zeros_like(r_lvlh_m))
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """This sensor on the fused route (`proxops._fused`): kind 0, no settings (the laser's as zeros)."""
+        return 0, (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,11 @@ class LaserSensor:
         """The paper's single error level `error` (additive in inches, multiplicative as a fraction)."""
         return cls(abs_error_m=error * IN_M, rel_error=error, dropout_prob=dropout_prob)
 
+    def fused_part(self) -> tuple[int, tuple]:
+        """This sensor on the fused route (`proxops._fused`): kind 1, its additive and relative errors and dropout
+        probability (numbers, or per-trial columns of dispersed ones)."""
+        return 1, (self.abs_error_m, self.rel_error, self.dropout_prob)
+
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
         """Noisy positions, m, each with its stated sigma from the measured value (see `Sensor.measure`)."""
         n = r_lvlh_m.shape[0]
@@ -67,7 +75,7 @@ class LaserSensor:
         _laser_kernel(r_lvlh_m, stream.keys, stream.steps(step, 7), *per_trial(n, self.abs_error_m, self.rel_error,
                self.dropout_prob), r, sigma, dropped)
         # the multiplicative step's share, for estimators that evaluate it at their own prediction
-        sigma_rel = np.broadcast_to(self.rel_error / _SQRT3, r.shape)
+        sigma_rel = np.broadcast_to(models_sensors.laser_sigma_rel(np.asarray(self.rel_error, np.float64)), r.shape)
         if np.any(self.dropout_prob > 0.0):  # settings may be (n, 1) per-trial columns (`proxops.params`)
             return _batch(r, sigma, dropped, sigma_rel=sigma_rel)
         return _batch(r, sigma, sigma_rel=sigma_rel)

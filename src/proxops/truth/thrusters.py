@@ -46,6 +46,10 @@ class PaperThruster:
     def max_command_mps(self) -> float:
         return self.max_speed_l1_mps
 
+    def fused_part(self) -> tuple[int, tuple]:
+        """These thrusters on the fused route (`proxops._fused`): kind 1 and their settings."""
+        return 1, (self.min_speed_mps, self.rel_error, self.abs_error_mps, self.max_speed_l1_mps)
+
     def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
         """The paper's semantics: the desired velocity is compared with the TRUE velocity."""
         settings = (self.min_speed_mps, self.rel_error, self.abs_error_mps, self.max_speed_l1_mps)
@@ -70,6 +74,10 @@ class PhysicalThruster:
     @property
     def max_command_mps(self) -> float:
         return self.max_dv_per_burn_mps
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """These thrusters on the fused route (`proxops._fused`): kind 0 and their settings."""
+        return 0, (self.min_impulse_mps, self.rel_error, self.abs_error_mps, self.max_dv_per_burn_mps)
 
     def actuate(self, v_lvlh_mps, v_known_lvlh_mps, v_des_lvlh_mps, fire, stream: Stream, step):
         """The commanded change is the desired velocity minus the velocity navigation knows."""

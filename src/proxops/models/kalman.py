@@ -1,0 +1,107 @@
+"""The CW Kalman filter of one trial: covariance prediction, burns and position fixes
+(`proxops.gnc.cw_kalman.CWKalman` states the model).
+
+A trial's state is its position ``x`` (3,), velocity ``v`` (3,) and covariance ``p`` (6, 6) of
+``[x, v]``, updated in place; ``w`` is a (3, 6) scratch row block the caller owns (nothing here
+allocates). Sums over the state's six entries run in a fixed order, so a trial's bits do not
+depend on the route or the batch it is in.
+
+`cov_predict` has no branch: given ``p`` and ``fp`` as (6, 6, n) stacks of whole columns it
+predicts n trials at once, with the same bits.
+"""
+
+KERNELS = ("cov_predict", "burn_variance", "cov_burn", "fuse", "scalar_update")
+"""The functions compiled code may call (`proxops.models.register`)."""
+OUTLINED = ("cov_predict", "fuse", "scalar_update")
+"""Compiled as functions of their own, not inlined (`proxops.models.register`)."""
+
+
+def cov_predict(phi, p, fp):
+    """``p <- (Phi p Phi^T + (Phi p Phi^T)^T) / 2`` in place (`fp`: scratch of p's shape)."""
+    for a in range(6):
+        for b in range(6):
+            s = phi[a, 0] * p[0, b]
+            for j in range(1, 6):
+                s = s + phi[a, j] * p[j, b]
+            fp[a, b] = s
+    for a in range(6):
+        for b in range(a, 6):
+            o_ab = fp[a, 0] * phi[b, 0]
+            o_ba = fp[b, 0] * phi[a, 0]
+            for k in range(1, 6):
+                o_ab = o_ab + fp[a, k] * phi[b, k]
+                o_ba = o_ba + fp[b, k] * phi[a, k]
+            s = 0.5 * (o_ab + o_ba)
+            p[a, b] = s
+            p[b, a] = s
+
+
+def burn_variance(dv, tau, scale_error, bias, vrw2):
+    """The variance one axis's reported change `dv` carries: ``(dv s)^2 + (tau b)^2 + vrw^2 tau``, for a burn
+    lasting `tau`."""
+    sc = dv * scale_error
+    bi = tau * bias
+    return sc * sc + (bi * bi + vrw2 * tau)
+
+
+def cov_burn(p, d0, d1, d2, accel, scale_error, bias, vrw2):
+    """A reported burn (d0, d1, d2): each axis's `burn_variance` added to its velocity variance, in place; the
+    burn lasts its largest axis over the thrust acceleration `accel` (no time without one)."""
+    tau = 0.0
+    if accel > 0.0:
+        tau = max(max(abs(d0), abs(d1)), abs(d2)) / accel
+    p[3, 3] = p[3, 3] + burn_variance(d0, tau, scale_error, bias, vrw2)
+    p[4, 4] = p[4, 4] + burn_variance(d1, tau, scale_error, bias, vrw2)
+    p[5, 5] = p[5, 5] + burn_variance(d2, tau, scale_error, bias, vrw2)
+
+
+def fuse(x, v, p, started, valid, z, sigma, rel, w):
+    """One position fix fused into the trial's state in place; returns the new `started`.
+
+    `z`, `sigma`, `rel`: the measured position, its stated 1-sigma and that sigma's part proportional to the
+    position (3-tuples; `rel` zeros where there is none). That part's variance is evaluated at the filter's
+    prediction, ``R = (sigma^2 - (rel z)^2) + (rel x)^2`` (the first fix, without a prediction, at `z`). The
+    first valid fix sets the position and its variance and zeroes the position-velocity correlation; later
+    ones update each axis in turn (`scalar_update`). An invalid fix changes nothing."""
+    first = valid and not started
+    update = valid and started
+    for a in range(3):
+        s = sigma[a] if valid else 0.0
+        ra = rel[a] if valid else 0.0
+        za = z[a] if valid else 0.0
+        xp = x[a] if update else za
+        t = s * s - (ra * za) * (ra * za)
+        w[0, a] = (t if not t < 0.0 else 0.0) + (ra * xp) * (ra * xp)
+    if first:
+        for a in range(3):
+            x[a] = z[a]
+            for b in range(6):
+                p[a, b] = 0.0
+                p[b, a] = 0.0
+        for a in range(3):
+            p[a, a] = w[0, a]
+    if update:
+        for a in range(3):
+            scalar_update(x, v, p, a, z[a], w[0, a], w)
+    return started or valid
+
+
+def scalar_update(x, v, p, axis, z, r, w):
+    """The Kalman update with one position component ``z = x[axis] + noise(r)``, in Joseph form written with
+    exactly symmetric terms: with the column ``c = p[:, axis]``, ``s = c[axis] + r`` and ``k = c / s``,
+    ``x += k (z - x[axis])`` and ``p <- p - (k c^T + c k^T) + s k k^T``. Nothing where ``s`` is not
+    positive (an exact sensor on an exact estimate). Rows 1 and 2 of `w` hold c and k."""
+    s = p[axis, axis] + r
+    if not s > 0.0:
+        return
+    for j in range(6):
+        w[1, j] = p[j, axis]
+    for j in range(6):
+        w[2, j] = w[1, j] / s
+    innov = z - x[axis]
+    for j in range(3):
+        x[j] = x[j] + w[2, j] * innov
+        v[j] = v[j] + w[2, 3 + j] * innov
+    for j in range(6):
+        for m in range(6):
+            p[j, m] = (p[j, m] - (w[2, j] * w[1, m] + w[2, m] * w[1, j])) + s * (w[2, j] * w[2, m])
