@@ -5,6 +5,8 @@ Each is written from the model's statement (docs/model.md), vectorised with mask
 random draws passed in, so that none of it shares code with the functions under test.
 """
 
+import math
+
 import numpy as np
 
 GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -115,3 +117,219 @@ def contact(r, v, port, capture_l1, capture_radius, contact_max, keepout):
     out = np.where(docked, 1, np.where(inside | (near & fast), 2, 0))
     why = np.where(docked, 0, np.where(inside, 1, np.where(near & fast, 2, 0)))
     return out, why
+
+
+# ---- the controllers (their former numpy statements), each for a batch of trials
+
+def libm_pow(base, x):
+    """``base ** x`` elementwise by the C library's pow (numpy's own vectorised one may differ in the last bit)."""
+    return np.array([float(base) ** v for v in np.asarray(x, float).tolist()])
+
+
+def libm_exp(x):
+    return np.array([math.exp(v) for v in np.asarray(x, float).tolist()])
+
+
+def targeting(n, t, r0, target):
+    """The first impulse of the CW two-impulse transfer: Phi_rv(t) v0 = target - Phi_rr(t) r0 in closed form."""
+    t = np.broadcast_to(np.asarray(t, float), r0.shape[:1])
+    target = np.broadcast_to(np.asarray(target, float), r0.shape)
+    nt = n * t
+    s, c = np.sin(nt), np.cos(nt)
+    one_minus_c = 2.0 * np.sin(0.5 * nt) ** 2
+    x0, y0, z0 = r0[:, 0], r0[:, 1], r0[:, 2]
+    b1 = target[:, 0] - (4.0 - 3.0 * c) * x0
+    b2 = target[:, 1] - (6.0 * (s - nt) * x0 + y0)
+    b3 = target[:, 2] - c * z0
+    a, b, d = s / n, 2.0 * one_minus_c / n, (4.0 * s - 3.0 * nt) / n
+    det = a * d + b * b
+    return np.column_stack([(d * b1 - b * b2) / det, (a * b2 + b * b1) / det, b3 / a])
+
+
+def argmax_first(w):
+    """numpy's argmax per row: the first maximum, a NaN first."""
+    return np.argmax(w, axis=1).astype(np.int8)
+
+
+def reactive_weights(p, port, axes, r, inch):
+    """The five behaviours' weights (n, 5) and signed unit proposals (n, 5), eqs. (5)-(9)."""
+    ax, lat1, lat2 = axes
+    d = (r - np.asarray(port)) / inch
+    dx = d[:, ax]
+    w, s = np.empty((d.shape[0], 5)), np.zeros((d.shape[0], 5))
+    w[:, 0], s[:, 0], s[:, 1] = np.abs(dx) + 1.0, -np.sign(dx), np.sign(dx)
+    g = dx**2 / 2.0 * p.sigma_in**2 if p.gaussian_as_coded else dx**2 / (2.0 * p.sigma_in**2)
+    w[:, 1] = libm_pow(p.a, np.maximum(dx, -700.0))
+    w[:, 2] = p.b * np.where(g >= 746.0, 0.0, libm_exp(-np.minimum(g, 746.0)))
+    for j, axis in ((3, lat1), (4, lat2)):
+        e = -d[:, axis]
+        w[:, j], s[:, j] = e**2 + np.abs(e), np.sign(e)
+    return w, s
+
+
+def reactive(p, port, axes, n_radps, dt, inch, r, v, valid, blind_fixes):
+    """(v_des, fire, hold, mode) of the reactive behaviours, and the blind leg where `blind_fixes` > 0."""
+    n = len(r)
+    w, s = reactive_weights(p, port, axes, np.where(valid[:, None], r, 0.0), inch)
+    ax, lat1, lat2 = axes
+    total = w[:, 0] + w[:, 1] + w[:, 2] + w[:, 3] + w[:, 4]
+    out = np.zeros((n, 3))
+    out[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / total
+    out[:, lat1], out[:, lat2] = w[:, 3] * s[:, 3] / total, w[:, 4] * s[:, 4] / total
+    v_des, fire, mode = out * p.unit_speed_mps, valid.copy(), np.where(valid, argmax_first(w), 0).astype(np.int8)
+    if p.blind_speed_mps is not None:
+        port = np.asarray(port)
+        side = np.sign(port[ax])
+        rr = np.nan_to_num(r)
+        ahead = side * (rr[:, ax] - port[ax])
+        ahead_prev = side * ((rr - v * dt)[:, ax] - port[ax])
+        blind = (blind_fixes > 0) & valid & (ahead <= p.blind_range_m)
+        start = blind & ((blind_fixes == 1) | (ahead_prev > p.blind_range_m))
+        if start.any():
+            v_des[start] = targeting(n_radps, np.maximum(ahead[start], 0.01) / p.blind_speed_mps, rr[start], port)
+        fire, mode = np.where(blind, start, fire), np.where(blind, 5, mode).astype(np.int8)
+    return v_des, fire, np.ones(n, np.int64), mode
+
+
+def reactive_axis(p, port, axes, inch, r, valid):
+    """(v_des, fire, hold, mode) of the behaviours weighted per axis."""
+    from types import SimpleNamespace
+
+    n = len(r)
+    r = np.where(valid[:, None], r, 0.0)
+    w, s = reactive_weights(SimpleNamespace(a=p.a, b=p.b, sigma_in=p.sigma_in, gaussian_as_coded=False), port, axes,
+                            r, inch)
+    ax, lat1, lat2 = axes
+    d = (r - np.asarray(port)) / inch
+    out = np.zeros((n, 3))
+    approach = w[:, 0] + w[:, 1] + w[:, 2]
+    out[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / approach
+    share = np.empty((n, 5))
+    share[:, 0], share[:, 1], share[:, 2] = w[:, 0] / approach, w[:, 1] / approach, w[:, 2] / approach
+    for j, axis in ((3, lat1), (4, lat2)):
+        e = d[:, axis]
+        hold = p.lateral_b * libm_exp(-(e**2) / (2.0 * p.lateral_sigma_in**2))
+        path = p.path_scale * w[:, j]
+        out[:, axis] = path * s[:, j] / (path + hold)
+        share[:, j] = path / (path + hold)
+        share[:, 2] = np.maximum(share[:, 2], hold / (path + hold))
+    return out * p.unit_speed_mps, valid.copy(), np.ones(n, np.int64), np.where(valid, argmax_first(share), 0).astype(np.int8)
+
+
+def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
+    """(v_des, fire, hold, mode) of Sense-Plan-Act: coast where not valid."""
+    d = l2(r)
+    tol = 1.0 + 1e-9
+    mode = np.where(d <= p.final_approach_m * tol, 2, np.where(d <= p.closing_m * tol, 1, 0))
+    burn_t = np.asarray(p.burn_time_s)[mode]
+    port = np.asarray(port)
+    if p.plan_from_fix:
+        v_des = targeting(n_radps, burn_t, plan, port)
+    else:
+        horizon = np.maximum(burn_t, l2(r - port) / p.approach_speed_mps)
+        v_des = targeting(n_radps, horizon, r, port)
+        v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_des), 1e-300))[:, None]
+    return (np.where(valid[:, None], v_des, 0.0), valid.copy(), np.where(valid, np.asarray(hold_steps)[mode], 1),
+            np.where(valid, mode, 0).astype(np.int8))
+
+
+def corridor_split(port, u, r):
+    rel = r - np.asarray(port)
+    rho = rel[:, 0] * u[0] + rel[:, 1] * u[1] + rel[:, 2] * u[2]
+    return rho, rel - rho[:, None] * u
+
+
+def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
+    """(v_des, fire, hold, mode, memory) of the glideslope with its alignment and terminal legs."""
+    def steps(t):
+        return np.maximum(1, np.rint(np.asarray(t) / dt)).astype(np.int64)
+
+    r = np.where(valid[:, None], r, 0.0)
+    rho, lat = corridor_split(port, u, r)
+    lat_m = l2(lat)
+    phase, pulse, rho0, pulse_steps, next_pulse = (mem[k] for k in ("phase", "pulse", "rho0_m", "pulse_steps",
+                                                                    "next_pulse"))
+    a, c, n_p = p.slope_per_s, p.final_rate_mps, p.n_pulses
+    due = valid & (step >= next_pulse)
+    start_align = due & (phase == 0) & (lat_m > p.align_tolerance_m)
+    start_glide = due & (((phase == 0) & ~start_align) | (phase == 1))
+    rho0 = np.where(start_glide, np.maximum(rho, 0.0), rho0)
+    duration = np.array([math.log1p(x) for x in (a * np.maximum(rho0, 0.0) / c).tolist()]) / a
+    pulse_steps = np.where(start_glide, steps(duration / n_p), pulse_steps)
+    pulse = np.where(start_glide, 0, pulse)
+    phase = np.where(start_align, 1, np.where(start_glide, 2, phase)).astype(np.int8)
+    gliding, terminal = due & (phase == 2), due & (phase == 3)
+    align_steps = steps(np.maximum(p.align_min_s, lat_m / p.align_speed_mps))
+    k = c / a
+    wp = np.where(pulse + 1 >= n_p, 0.0, (rho0 + k) * libm_exp(-a * ((pulse + 1) * (duration / n_p))) - k)
+    term_steps = steps(p.terminal_period_s)
+    term_rho = np.maximum(rho - c * term_steps * dt, 0.0)
+    rho_t = np.where(start_align, rho, np.where(gliding, wp, term_rho))
+    leg = np.where(start_align, align_steps, np.where(gliding, pulse_steps, term_steps))
+    v_des = targeting(n_radps, leg * dt, r, np.asarray(port) + rho_t[:, None] * u)
+    fire = start_align | gliding | terminal
+    pulse = np.where(gliding, pulse + 1, pulse)
+    ended = gliding & (pulse >= n_p)
+    phase = np.where(ended, 3, phase).astype(np.int8)
+    period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps, term_steps))
+    next_pulse = np.where(fire, step + period, next_pulse)
+    hold = np.where(valid, np.clip(next_pulse - step, 1, steps(p.sense_s)), 1)
+    memory = {"phase": phase, "pulse": pulse, "rho0_m": rho0, "pulse_steps": pulse_steps, "next_pulse": next_pulse}
+    return (np.where(fire[:, None], v_des, v), fire, hold.astype(np.int64), np.maximum(phase - 1, 0).astype(np.int8),
+            memory)
+
+
+def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
+    """(v_des, fire, hold, mode, leg) of the waypoint plan with its blended safety behaviours."""
+    n = len(r)
+    port = np.asarray(port)
+    r = np.where(valid[:, None], r, 0.0)
+    rho, lat = corridor_split(port, u, r)
+    ranges, n_wp = np.asarray(p.waypoints_m + (0.0,)), len(p.waypoints_m)
+    leg = np.where(leg0 < 0, np.searchsorted(-ranges[:n_wp], -(rho - p.waypoint_radius_m), side="right"), leg0)
+    for _ in range(n_wp):
+        reached = (leg < n_wp) & (l2(r - (port + ranges[leg][:, None] * u)) < p.waypoint_radius_m)
+        leg = np.where(reached, leg + 1, leg)
+    target = port + ranges[leg][:, None] * u
+    v_plan = targeting(n_radps, np.maximum(replan_s, l2(r - target) / p.approach_speed_mps), r, target)
+    v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
+    outside = l2(lat) > np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
+    r_m = l2(r)
+    keepout = valid & outside & (r_m < p.keepout_radius_m + p.keepout_margin_m)
+    path = valid & outside & (leg >= 1)
+    w_ko, w_path = np.where(keepout, p.keepout_weight, 0.0), np.where(path, p.path_weight, 0.0)
+    v_ko = (p.keepout_speed_mps / np.maximum(r_m, 1e-300))[:, None] * r
+    plan_along = v_plan[:, 0] * u[0] + v_plan[:, 1] * u[1] + v_plan[:, 2] * u[2]
+    ko_along = v_ko[:, 0] * u[0] + v_ko[:, 1] * u[1] + v_ko[:, 2] * u[2]
+    along = (plan_along + w_ko * ko_along) / (1.0 + w_ko)
+    lateral = ((v_plan - plan_along[:, None] * u) + w_ko[:, None] * (v_ko - ko_along[:, None] * u)
+               + w_path[:, None] * (-lat / p.path_time_s)) / (1.0 + w_ko + w_path)[:, None]
+    out = along[:, None] * u + lateral
+    limit = np.clip(p.speed_gain_per_s * l2(r - port), p.port_speed_mps, p.approach_speed_mps)
+    speed = l2(out)
+    limited = valid & (speed > limit * (1.0 + 1e-9))
+    out = out * np.where(limited, limit / np.maximum(speed, 1e-300), 1.0)[:, None]
+    mode = np.where(keepout, 3, np.where(path, 2, np.where(limited, 4, np.where(leg >= n_wp, 1, 0))))
+    return (out, valid.copy(), np.full(n, replan_steps, np.int64), np.where(valid, mode, 0).astype(np.int8),
+            np.where(valid, leg, leg0))
+
+
+def lqr(p, port, u, n_radps, period_s, period_steps, gain_t, r, v, valid, z):
+    """(v_des, fire, hold, mode, z) of the corridor's LQR: u = u_ff - K [sat(e_r), e_v, z] on the velocity known."""
+    n = len(r)
+    r = np.where(valid[:, None], r, 0.0)
+    rho, lat = corridor_split(port, u, r)
+    speed = np.clip(p.approach_gain_per_s * np.abs(rho), p.min_speed_mps, p.max_speed_mps)
+    halfwidth = np.maximum(p.corridor_min_halfwidth_m, np.abs(rho) * np.tan(np.radians(p.corridor_deg)))
+    inside = np.clip(2.0 - l2(lat) / halfwidth, 0.0, 1.0)
+    v_ref = (-np.sign(rho) * speed * inside)[:, None] * u
+    mode = np.where(inside < 1.0, 2, np.where(speed <= p.min_speed_mps, 1, 0))
+    x = r - lat  # the reference point; its CW acceleration, cancelled over the period
+    acc = np.column_stack([3.0 * n_radps**2 * x[:, 0] + 2.0 * n_radps * v_ref[:, 1], -2.0 * n_radps * v_ref[:, 0],
+                           -(n_radps**2) * x[:, 2]])
+    e_len = l2(lat)
+    e_fb = lat * (p.error_limit_m / np.maximum(e_len, p.error_limit_m))[:, None]
+    k_r, k_v, k_z = gain_t
+    du = -period_s * acc - (rowmap(e_fb, k_r) + rowmap(v - v_ref, k_v) + rowmap(z, k_z))
+    z = np.where((valid & (e_len < p.integral_zone_m))[:, None], z + period_s * lat, z)
+    return v + du, valid.copy(), np.full(n, period_steps, np.int64), np.where(valid, mode, 0).astype(np.int8), z

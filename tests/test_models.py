@@ -195,3 +195,177 @@ def test_a_non_finite_state_diverges_and_nothing_else_is_decided():
                           np.full(3, np.inf), z, np.zeros(3), z)
     np.testing.assert_array_equal(out[0], [4, 0, 4])  # the finite sum overflowing to inf is no divergence
     assert np.isinf(out[2][0]) and np.isinf(out[2][2])  # diverged trials get no diagnostics
+
+
+# ---- the controllers: each per-trial function, through both routes of its batched loop, against its former
+# numpy statement (`oracles.py`), bit for bit
+
+from proxops.gnc import controllers as ctl_registry  # noqa: E402
+from proxops.gnc.controllers import glideslope as glideslope_mod  # noqa: E402
+from proxops.gnc.controllers import reactive as reactive_mod  # noqa: E402
+from proxops.models import controllers as ctl  # noqa: E402
+from proxops.units import IN_M  # noqa: E402
+
+N_RADPS, DT = 0.0011596575, 0.1
+PORTS = {"rbar": (0.127, 0.0, 0.0), "vbar": (0.0, 0.127, 0.0)}
+
+
+def _ctx(approach, params=None):
+    return ctl_registry.ControllerContext("physical", N_RADPS, DT, PORTS[approach], params)
+
+
+def nav_cases(n_max=30):
+    """Positions from the port out to 15 m (on and off the docking axis, some past the port), velocities, some
+    trials without an estimate."""
+    return st.tuples(st.integers(1, n_max), st.integers(0, 2**31), st.sampled_from(["rbar", "vbar"]))
+
+
+def _nav(n, seed, approach):
+    g = np.random.default_rng(seed)
+    port = np.asarray(PORTS[approach])
+    axis = port / np.linalg.norm(port)
+    rho = g.choice([-0.05, 0.0, 0.01, 0.2, 0.5, 2.0, 8.0, 15.0], n) * g.uniform(0.5, 1.5, n)
+    lateral = g.normal(size=(n, 3)) * g.choice([0.0, 1e-3, 0.05, 0.5, 3.0], (n, 1))
+    r = port + rho[:, None] * axis + lateral - (lateral @ axis)[:, None] * axis
+    v = g.normal(size=(n, 3)) * g.choice([0.0, 1e-3, 0.02], (n, 1))
+    valid = g.random(n) < 0.85
+    return r, v, valid, g
+
+
+def _loop_routes(kernel, values, step, valid, r, v, *inputs):
+    """The command of each route of the controller's batched loop (inputs copied: the loop updates memory)."""
+    out = {}
+    for name, f in routes(kernel).items():
+        n = len(r)
+        got = (np.empty((n, 3)), np.empty(n, bool), np.empty(n, np.int64), np.empty(n, np.int8))
+        mem = [np.array(x) for x in inputs]
+        f(values, step, valid, r, v, *mem, *got)
+        out[name] = got + tuple(mem)
+    return out
+
+
+def _assert_same(got, want, name):
+    for i, (a, b) in enumerate(zip(got, want)):
+        np.testing.assert_array_equal(a, b, err_msg=f"{name}: output {i}")
+
+
+@FAST
+@given(case=nav_cases(), as_coded=st.booleans(), blind=st.booleans())
+def test_reactive(case, as_coded, blind):
+    r, v, valid, g = _nav(*case)
+    p = reactive_mod.ReactiveParams(gaussian_as_coded=as_coded, blind_speed_mps=0.0015 if blind else None)
+    c = reactive_mod.Reactive(_ctx(case[2]), p)
+    fixes = g.choice([0, 0, 1, 2, 5], len(r))
+    r = np.where(g.random((len(r), 1)) < 0.1, np.nan, r) if blind else r  # a blind trial's estimate may be NaN
+    step = g.integers(0, 1000, len(r))
+    want = oracles.reactive(p, c.ctx.port_lvlh_m, c.axes, N_RADPS, DT, IN_M, r, v, valid, fixes)
+    for name, got in _loop_routes(reactive_mod._loop, c._values, step, valid, r, v, fixes).items():
+        _assert_same(got[:4], want, name)
+
+
+@FAST
+@given(case=nav_cases(), lateral_b=st.sampled_from([10.0, 0.5]), path=st.sampled_from([1.0, 3.0]))
+def test_reactive_axis(case, lateral_b, path):
+    from proxops.gnc.controllers import reactive_axis
+
+    r, v, valid, g = _nav(*case)
+    p = reactive_axis.ReactiveAxisParams(lateral_b=lateral_b, path_scale=path)
+    c = reactive_axis.ReactiveAxis(_ctx(case[2]), p)
+    want = oracles.reactive_axis(p, c.ctx.port_lvlh_m, reactive_mod.Reactive(c.ctx, reactive_mod.ReactiveParams()).axes,
+                                 IN_M, r, valid)
+    for name, got in _loop_routes(reactive_axis._loop, c._values, np.zeros(len(r), np.int64), valid, r, v).items():
+        _assert_same(got, want, name)
+
+
+@FAST
+@given(case=nav_cases(), paper=st.booleans())
+def test_deliberative(case, paper):
+    from proxops.gnc.controllers import deliberative
+
+    r, v, valid, g = _nav(*case)
+    p = deliberative.PAPER_PARAMS if paper else deliberative.PHYSICAL_PARAMS
+    c = deliberative.Deliberative(_ctx(case[2]), p)
+    plan = r + g.normal(size=r.shape) * 0.01
+    want = oracles.deliberative(p, c.ctx.port_lvlh_m, N_RADPS, c.hold_steps, r, valid, plan)
+    for name, got in _loop_routes(deliberative._loop, c._values, np.zeros(len(r), np.int64), valid, r, v, plan).items():
+        _assert_same(got, want, name)
+
+
+@FAST
+@given(case=nav_cases(), n_pulses=st.sampled_from([1, 3, 20]))
+def test_glideslope(case, n_pulses):
+    r, v, valid, g = _nav(*case)
+    n = len(r)
+    p = glideslope_mod.GlideslopeParams(n_pulses=n_pulses)
+    c = glideslope_mod.Glideslope(_ctx(case[2]), p)
+    step = g.integers(0, 3000, n)
+    mem = {"phase": g.integers(0, 4, n).astype(np.int8), "pulse": g.integers(0, n_pulses + 1, n),
+           "rho0_m": g.choice([0.0, 0.3, 5.0, 12.0], n), "pulse_steps": g.integers(1, 900, n),
+           "next_pulse": step + g.integers(-3, 3, n)}
+    want = oracles.glideslope(p, c.ctx.port_lvlh_m, c.corridor.axis, N_RADPS, DT, step, r, v, valid, mem)
+    for name, got in _loop_routes(glideslope_mod._loop, c._values, step, valid, r, v, *mem.values()).items():
+        _assert_same(got[:4], want[:4], name)
+        _assert_same(got[4:], want[4].values(), name)
+
+
+@FAST
+@given(case=nav_cases(), waypoints=st.sampled_from([(2.0, 0.5), (6.0, 3.0, 1.0, 0.3), (0.4,)]))
+def test_hybrid(case, waypoints):
+    from proxops.gnc.controllers import hybrid
+
+    r, v, valid, g = _nav(*case)
+    p = hybrid.HybridParams(waypoints_m=waypoints)
+    c = hybrid.Hybrid(_ctx(case[2]), p)
+    leg = g.integers(-1, len(waypoints) + 1, len(r))
+    u = glideslope_mod.Corridor.from_context(c.ctx).axis
+    want = oracles.hybrid(p, c.ctx.port_lvlh_m, u, N_RADPS, c.replan_steps * DT, c.replan_steps, r, valid, leg)
+    for name, got in _loop_routes(hybrid._loop, c._values, np.zeros(len(r), np.int64), valid, r, v, leg).items():
+        _assert_same(got, want, name)
+
+
+@FAST
+@given(case=nav_cases())
+def test_lqr(case):
+    from proxops.gnc.controllers import lqr
+
+    r, v, valid, g = _nav(*case)
+    c = lqr.LQR(_ctx(case[2]), lqr.LQRParams())
+    z = g.normal(size=r.shape) * g.choice([0.0, 0.01, 1.0], (len(r), 1))
+    u = glideslope_mod.Corridor.from_context(c.ctx).axis
+    want = oracles.lqr(c.params, c.ctx.port_lvlh_m, u, N_RADPS, c.period_steps * DT, c.period_steps, c.gain_t, r, v,
+                       valid, z)
+    for name, got in _loop_routes(lqr._loop, c._values, np.zeros(len(r), np.int64), valid, r, v, z).items():
+        _assert_same(got, want, name)
+
+
+@FAST
+@given(r=rows(scales=(0.0, 0.01, 1.0, 12.7)), seed=st.integers(0, 2**31))
+def test_targeting(r, seed):
+    from proxops import cw
+
+    g = np.random.default_rng(seed)
+    t = g.choice([0.2, 1.0, 5.0, 37.3, 1e-3, 2000.0], len(r))
+    target = r + g.normal(size=r.shape)
+    want = oracles.targeting(N_RADPS, t, r, target)
+    for name, f in routes(cw._targeting).items():
+        out = np.empty_like(r)
+        f(N_RADPS, t, r, target, out)
+        np.testing.assert_array_equal(out, want, err_msg=name)
+
+
+@pytest.mark.parametrize("name", ["reactive", "reactive-axis", "deliberative", "glideslope", "hybrid", "lqr"])
+def test_settings_records_round_trip(name):
+    """What compiled code rebuilds from the packed settings is the record itself."""
+    c = ctl_registry.make(name, _ctx("vbar"))
+    record = getattr(ctl, name.replace("-", "_") + "_record")
+    assert record(c._values) == c.settings
+    assert len(c._values) == len(ctl.pack(c.settings))
+
+
+def test_dominant_is_numpys_argmax():
+    g = np.random.default_rng(5)
+    w = g.choice([0.0, 0.5, 1.0, 2.0], (4000, 5))  # many ties: the first maximum wins
+    w[::97, 3] = np.nan  # numpy's argmax: the first NaN wins
+    w[::89, 0] = np.nan
+    got = [ctl.dominant(*row) for row in w.tolist()]
+    np.testing.assert_array_equal(got, oracles.argmax_first(w))

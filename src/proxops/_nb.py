@@ -21,7 +21,7 @@ import numpy as np
 from numba.core import caching
 
 from proxops import models
-from proxops.models import batch, cw, decisions, estimators, imu, sensors, thrusters
+from proxops.models import batch, controllers, cw, decisions, estimators, imu, sensors, thrusters
 
 SOURCES = [Path(__file__)] + models.sources()
 """Every file the kernels here are compiled from."""
@@ -53,19 +53,11 @@ _stamp()
 models.register(numba)
 
 
-@numba.njit(inline="always")
-def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one float64
-    if a != a:
-        return 0.0
-    if a == np.inf:
-        return 1.7976931348623157e308
-    if a == -np.inf:
-        return -1.7976931348623157e308
-    return a
-
+_nan_to_num = controllers.nan_to_num
 
 AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "paper_thruster", "physical_thruster", "mems_report",
-               "laser", "hold", "random_walk", "coast", "pow_exp", "fused")
+               "laser", "hold", "random_walk", "cw_targeting", "reactive", "reactive_axis", "deliberative", "glideslope",
+               "hybrid", "lqr", "coast", "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
 replaced there by `fused` on threads)."""
 
@@ -84,6 +76,13 @@ mems_report = _kernel(batch.mems_report)
 laser = _kernel(batch.laser)
 hold = _kernel(batch.hold)
 random_walk = _kernel(batch.random_walk)
+cw_targeting = _kernel(batch.cw_targeting)
+reactive = _kernel(batch.reactive)
+reactive_axis = _kernel(batch.reactive_axis)
+deliberative = _kernel(batch.deliberative)
+glideslope = _kernel(batch.glideslope)
+hybrid = _kernel(batch.hybrid)
+lqr = _kernel(batch.lqr)
 
 
 # whole coasts: `step`'s per-trial functions, step after step, for a trial whose controller is not due; a trial's
@@ -146,28 +145,18 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, p
         closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
 
 
-@numba.njit(cache=True, nogil=True)
-def pow_exp(base, x, g, p, e):  # pragma: no cover - compiled: proxops._rows.pow_exp
-    for i in range(x.shape[0]):
-        p[i] = base ** x[i]
-        e[i] = np.exp(-g[i]) if not g[i] >= 746.0 else 0.0  # exactly 0 there; skips libm's slow underflow path
+# the fused route's controllers: the models' own (`targeting` and `aimed` to the port, the array the route holds)
+_reactive = controllers.reactive_law
 
 
 @numba.njit(inline="always")
-def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.cw.targeting_velocity
-    nt = n * t
-    return aimed(n, nt, np.sin(nt), np.cos(nt), np.sin(0.5 * nt), x0, y0, z0, port)
+def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: `controllers.targeting` to the port
+    return controllers.targeting(n, t, x0, y0, z0, port[0], port[1], port[2])
 
 
 @numba.njit(inline="always")
-def aimed(n, nt, s, c, h, x0, y0, z0, port):  # pragma: no cover - compiled: `targeting` with its sines given
-    one_minus_c = 2.0 * (h * h)
-    b1 = port[0] - (4.0 - 3.0 * c) * x0
-    b2 = port[1] - (6.0 * (s - nt) * x0 + y0)
-    b3 = port[2] - c * z0
-    a, b, d = s / n, 2.0 * one_minus_c / n, (4.0 * s - 3.0 * nt) / n
-    det = a * d + b * b
-    return (d * b1 - b * b2) / det, (a * b2 + b * b1) / det, b3 / a
+def aimed(n, nt, s, c, h, x0, y0, z0, port):  # pragma: no cover - compiled: `controllers.aimed` to the port
+    return controllers.aimed(n, nt, s, c, h, x0, y0, z0, port[0], port[1], port[2])
 
 
 @numba.njit(inline="always")
@@ -225,44 +214,6 @@ def _measure(laser, ab, rel, dropout_prob, reported, key, ki, r0, r1, r2):  # pr
     if sensors.laser_dropped(key, ki, dropout_prob):
         return np.nan, np.nan, np.nan, s0, s1, s2, False
     return z0, z1, z2, s0, s1, s2, True
-
-
-@numba.njit(inline="always")
-def _reactive(a, b, g_scale, as_coded, unit, inch, ax, lat1, lat2, ok, e0, e1, e2, p0, p1,
-              p2):  # pragma: no cover - compiled
-    # the reactive law (`proxops.gnc.controllers.reactive`: A, B, the Gaussian's scale, as the authors coded it,
-    # the unit speed, the inch) from the estimate e and the port p: (desired velocity, mode, fire)
-    if not ok:
-        e0 = e1 = e2 = 0.0
-    rel = ((e0 - p0) / inch, (e1 - p1) / inch, (e2 - p2) / inch)
-    dx = rel[ax]
-    w0 = np.abs(dx) + 1.0
-    w1 = a ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
-    if as_coded:
-        g = dx * dx / 2.0 * g_scale
-    else:
-        g = dx * dx / g_scale
-    # exp(-g) is exactly 0 from g = 746 on (below half the smallest subnormal): skip the C
-    # library's slow underflow path, which most steps far from the port would take
-    w2 = b * (np.exp(-g) if not g >= 746.0 else 0.0)
-    f1, f2 = -rel[lat1], -rel[lat2]
-    w3, w4 = f1 * f1 + np.abs(f1), f2 * f2 + np.abs(f2)
-    total = (((w0 + w1) + w2) + w3) + w4
-    t_ax = (w0 * -np.sign(dx) + w1 * np.sign(dx)) / total
-    t_1, t_2 = w3 * np.sign(f1) / total, w4 * np.sign(f2) / total
-    out0 = t_ax if ax == 0 else (t_1 if lat1 == 0 else t_2)
-    out1 = t_ax if ax == 1 else (t_1 if lat1 == 1 else t_2)
-    out2 = t_ax if ax == 2 else (t_1 if lat1 == 2 else t_2)
-    # the dominant behaviour (numpy's argmax: the first maximum, a NaN first)
-    best, md = w0, 0
-    if best == best:
-        for j, wj in enumerate((w1, w2, w3, w4)):
-            if wj != wj:
-                md = j + 1
-                break
-            if wj > best:
-                best, md = wj, j + 1
-    return out0 * unit, out1 * unit, out2 * unit, (md if ok else 0), ok
 
 
 @numba.njit(inline="always")

@@ -63,27 +63,3 @@ cw6 = select(_cw6_plain, _make_cw6_numba, aot=True)
 numba-compiled (cached) when available: ten small numpy temporaries per step were the
 largest cost of the `physical` profile (BENCHMARKS.md); the plain route applies the same
 function to whole columns, with the same bits."""
-
-
-def _pow_exp_numpy(base: float, x: np.ndarray, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    return base**x, np.exp(-g)
-
-
-def _make_pow_exp_numba():
-    kernel = compiled("pow_exp")
-
-    def pow_exp(base, x, g):
-        p, e = np.empty_like(x), np.empty_like(g)
-        kernel(float(base), np.ascontiguousarray(x, np.float64), np.ascontiguousarray(g, np.float64), p, e)
-        return p, e
-
-    return pow_exp
-
-
-pow_exp = select(_pow_exp_numpy, _make_pow_exp_numba, same_bits=False, aot=True)
-"""``(base ** x, exp(-g))`` elementwise for (n,) arrays: the reactive controller's weights.
-
-Compiled, these are the C library's pow and exp, as the fused reactive loop (`proxops._fused`)
-computes them, at every batch size wherever numba runs; numpy's own vectorised routines
-(``PROXOPS_NUMBA=0``) differ from them by at most 1 ulp on a few per cent of arguments
-(`tests/test_kernels.py`)."""

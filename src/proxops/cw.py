@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from proxops._jit import select
+from proxops._jit import loop
 
 MU_EARTH_M3PS2 = 3.986004418e14
 """Earth's standard gravitational parameter (m^3/s^2)."""
@@ -82,9 +82,9 @@ def targeting_velocity(n_radps: float, t_s, r0_m: np.ndarray, r_target_m: np.nda
     of the two-impulse transfer).
 
     Solves ``Phi_rr(t) r0 + Phi_rv(t) v0 = r_target`` for v0 in closed form: the
-    in-plane 2x2 block by Cramer's rule, the cross-track axis alone. Every trial
-    is computed with the same elementwise arithmetic, so its result does not
-    depend on the batch it is in (nor on how many distinct times the batch holds).
+    in-plane 2x2 block by Cramer's rule, the cross-track axis alone
+    (`proxops.models.controllers.targeting`, trial by trial), so a trial's result
+    does not depend on the batch it is in.
 
     Parameters
     ----------
@@ -104,57 +104,13 @@ def targeting_velocity(n_radps: float, t_s, r0_m: np.ndarray, r_target_m: np.nda
         raise ValueError(f"r0_m must have shape (n_trials, 3), got {r0.shape}")
     target = np.broadcast_to(np.asarray(r_target_m, dtype=np.float64), r0.shape)
     t = np.broadcast_to(np.asarray(t_s, dtype=np.float64), r0.shape[:1])
-    return _targeting(float(n_radps), t, r0, target)
+    out = np.empty(r0.shape)
+    _targeting(float(n_radps), np.ascontiguousarray(t), np.ascontiguousarray(r0), np.ascontiguousarray(target), out)
+    return out
 
 
-def _targeting_numpy(n: float, t: np.ndarray, r0: np.ndarray, target: np.ndarray) -> np.ndarray:
-    nt = n * t
-    s, c = np.sin(nt), np.cos(nt)
-    one_minus_c = 2.0 * np.sin(0.5 * nt) ** 2  # 1 - cos(nt) without cancellation at small nt
-    x0, y0, z0 = r0[:, 0], r0[:, 1], r0[:, 2]
-    b1 = target[:, 0] - (4.0 - 3.0 * c) * x0
-    b2 = target[:, 1] - (6.0 * (s - nt) * x0 + y0)
-    b3 = target[:, 2] - c * z0
-    a, b, d = s / n, 2.0 * one_minus_c / n, (4.0 * s - 3.0 * nt) / n  # Phi_rv = [[a, b, 0], [-b, d, 0], [0, 0, a]]
-    det = a * d + b * b
-    v0 = np.empty_like(r0)
-    v0[:, 0] = (d * b1 - b * b2) / det
-    v0[:, 1] = (a * b2 + b * b1) / det
-    v0[:, 2] = b3 / a
-    return v0
-
-
-def _make_targeting_numba():
-    import numba
-
-    # the numpy path's arithmetic in the same order (numpy's float64 sin and cos are the C library's, as
-    # numba's are), so both give identical bits (tests/test_kernels.py)
-    @numba.njit(cache=True, nogil=True)
-    def kernel(n, t, r0, target, out):  # pragma: no cover - compiled
-        for i in range(r0.shape[0]):
-            nt = n * t[i]
-            s, c = np.sin(nt), np.cos(nt)
-            h = np.sin(0.5 * nt)
-            one_minus_c = 2.0 * (h * h)
-            x0, y0, z0 = r0[i, 0], r0[i, 1], r0[i, 2]
-            b1 = target[i, 0] - (4.0 - 3.0 * c) * x0
-            b2 = target[i, 1] - (6.0 * (s - nt) * x0 + y0)
-            b3 = target[i, 2] - c * z0
-            a, b, d = s / n, 2.0 * one_minus_c / n, (4.0 * s - 3.0 * nt) / n
-            det = a * d + b * b
-            out[i, 0] = (d * b1 - b * b2) / det
-            out[i, 1] = (a * b2 + b * b1) / det
-            out[i, 2] = b3 / a
-
-    def targeting(n, t, r0, target):
-        out = np.empty_like(r0)
-        kernel(n, np.ascontiguousarray(t), np.ascontiguousarray(r0), np.ascontiguousarray(target), out)
-        return out
-
-    return targeting
-
-
-_targeting = select(_targeting_numpy, _make_targeting_numba)
+_targeting = loop("cw_targeting")
+"""`proxops.models.controllers.targeting` of every trial (`proxops.models.batch.cw_targeting`)."""
 
 
 def coast_bounds(phi_t: np.ndarray, frozen: bool, longest: int) -> np.ndarray:

@@ -26,7 +26,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-MODULES = ("draws", "cw", "decisions", "sensors", "estimators", "thrusters", "imu", "batch")
+MODULES = ("draws", "cw", "decisions", "sensors", "estimators", "thrusters", "imu", "controllers", "batch")
 """The modules of per-trial functions (`register` compiles every function they list in ``KERNELS``)."""
 
 

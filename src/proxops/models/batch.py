@@ -8,7 +8,7 @@ broadcast).
 
 import numpy as np
 
-from proxops.models import cw, decisions, estimators, imu, sensors, thrusters
+from proxops.models import controllers, cw, decisions, estimators, imu, sensors, thrusters
 from proxops.models.draws import counter, unit
 
 KERNELS = ()
@@ -130,3 +130,63 @@ def random_walk(x, p, started, z, sigma, valid, q, r, p0, reported, x_new, p_new
                 x_new[i, a], p_new[i, a] = estimators.random_walk_update(x_new[i, a], p_new[i, a], z[j, i, a], var,
                                                                          update)
         started_new[i] = s
+
+
+def cw_targeting(n, t, r0, target, out):
+    """`controllers.targeting` of every trial: the velocity carrying a CW coast from `r0` to `target` in `t`."""
+    for i in range(r0.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = controllers.targeting(n, t[i], r0[i, 0], r0[i, 1], r0[i, 2], target[i, 0],
+                                                                target[i, 1], target[i, 2])
+
+
+def reactive(values, step, valid, r, v, blind_fixes, v_des, fire, hold, mode):
+    """`controllers.reactive_command` of every trial (`values`: `controllers.pack` of its settings)."""
+    s = controllers.reactive_record(values)
+    for i in range(r.shape[0]):
+        v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i] = controllers.reactive_command(
+            s, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], blind_fixes[i])
+
+
+def reactive_axis(values, step, valid, r, v, v_des, fire, hold, mode):
+    """`controllers.reactive_axis_command` of every trial."""
+    s = controllers.reactive_axis_record(values)
+    for i in range(r.shape[0]):
+        v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i] = controllers.reactive_axis_command(
+            s, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+
+
+def deliberative(values, step, valid, r, v, plan, v_des, fire, hold, mode):
+    """`controllers.deliberative_command` of every trial (`plan`: the exact fixes, read where the settings plan
+    from them)."""
+    s = controllers.deliberative_record(values)
+    for i in range(r.shape[0]):
+        v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i] = controllers.deliberative_command(
+            s, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], plan[i, 0], plan[i, 1],
+            plan[i, 2])
+
+
+def glideslope(values, step, valid, r, v, phase, pulse, rho0, pulse_steps, next_pulse, v_des, fire, hold, mode):
+    """`controllers.glideslope_command` of every trial; the memory (`phase` .. `next_pulse`) updated in place."""
+    s = controllers.glideslope_record(values)
+    for i in range(r.shape[0]):
+        (v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i], phase[i], pulse[i], rho0[i],
+         pulse_steps[i], next_pulse[i]) = controllers.glideslope_command(
+            s, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], phase[i], pulse[i], rho0[i],
+            pulse_steps[i], next_pulse[i])
+
+
+def hybrid(values, step, valid, r, v, leg, v_des, fire, hold, mode):
+    """`controllers.hybrid_command` of every trial; the waypoint index `leg` updated in place."""
+    s = controllers.hybrid_record(values)
+    for i in range(r.shape[0]):
+        v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i], leg[i] = controllers.hybrid_command(
+            s, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], leg[i])
+
+
+def lqr(values, step, valid, r, v, z, v_des, fire, hold, mode):
+    """`controllers.lqr_command` of every trial; the integrated error `z` updated in place."""
+    s = controllers.lqr_record(values)
+    for i in range(r.shape[0]):
+        v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i], z[i, 0], z[i, 1], z[i, 2] = (
+            controllers.lqr_command(s, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                                    z[i, 0], z[i, 1], z[i, 2]))

@@ -240,6 +240,19 @@ def mode_names(ctrl) -> tuple[str, ...]:
     return tuple(getattr(ctrl, "mode_names", None) or (getattr(ctrl, "name", type(ctrl).__name__),))
 
 
+def per_trial(kernel, values: np.ndarray, nav: NavState, *inputs) -> Command:
+    """The command of a controller written as a per-trial function (`proxops.models.controllers`), for every
+    trial of `nav` at once: its batched loop `kernel` (a `proxops._jit.loop`) on `values` (the settings'
+    `proxops.models.controllers.pack`), navigation's step, validity, position and velocity, then `inputs` (the
+    controller's own, and its memory, which the loop updates in place: pass copies), writing the command."""
+    n = nav.r_lvlh_m.shape[0]
+    v_des, fire, hold, mode = np.empty((n, 3)), np.empty(n, bool), np.empty(n, np.int64), np.empty(n, np.int8)
+    kernel(values, np.ascontiguousarray(nav.step, np.int64), np.ascontiguousarray(nav.valid, np.bool_),
+           np.ascontiguousarray(nav.r_lvlh_m, np.float64), np.ascontiguousarray(nav.v_lvlh_mps, np.float64), *inputs,
+           v_des, fire, hold, mode)
+    return Command(v_des, fire, hold, mode)
+
+
 def coast(n: int, hold: int = 1) -> Command:
     """A command that fires nothing for `n` trials and asks again after `hold` steps."""
     return Command(np.zeros((n, 3)), np.zeros(n, bool), np.full(n, hold, np.int64), np.zeros(n, np.int8))

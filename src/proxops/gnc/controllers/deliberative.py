@@ -14,13 +14,13 @@ from functools import cached_property
 
 import numpy as np
 
-from proxops._rows import l2
-from proxops.cw import targeting_velocity
-from proxops.gnc.controllers import ControllerContext, coast, register
-from proxops.gnc.records import Command, NavState
+from proxops._jit import loop
+from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.records import Command
+from proxops.models import controllers
+from proxops.models.controllers import CLOSING, FINAL_APPROACH, HOMING
 from proxops.units import IN_M
 
-HOMING, CLOSING, FINAL_APPROACH = 0, 1, 2
 MODE_NAMES = {HOMING: "homing", CLOSING: "closing", FINAL_APPROACH: "final approach"}
 
 
@@ -91,38 +91,28 @@ class Deliberative:
             return np.array([float_loop_steps(t, dt) for t in p.burn_time_s])
         return np.array([max(1, round(t / dt)) for t in p.burn_time_s])
 
+    @cached_property
+    def settings(self) -> controllers.DeliberativeSettings:
+        """The per-trial planner's settings (`proxops.models.controllers.deliberative_command`)."""
+        return controllers.deliberative_settings(self.params, self.ctx, self.hold_steps)
+
+    @cached_property
+    def _values(self) -> np.ndarray:
+        return controllers.pack(self.settings)
+
     def command(self, nav, memory) -> Command:
-        p = self.params
-        n = nav.r_lvlh_m.shape[0]
-        if not nav.valid.all():  # no estimate yet for some: coast those one step
-            out = coast(n)
-            ok = nav.valid
-            if ok.any():
-                sub = self.command(_subset(nav, ok), {})
-                for f in ("v_des_lvlh_mps", "fire", "hold_steps", "mode"):
-                    getattr(out, f)[ok] = getattr(sub, f)
-            return out
-        d = l2(nav.r_lvlh_m)
-        # Inclusive thresholds, with a relative tolerance so that round values converted
-        # between units (1270 cm = 500 in) land on the inclusive side as in the paper.
-        tol = 1.0 + 1e-9
-        mode = np.where(d <= p.final_approach_m * tol, FINAL_APPROACH, np.where(d <= p.closing_m * tol, CLOSING, HOMING))
-        burn_t = np.asarray(p.burn_time_s)[mode]
-        port = np.asarray(self.ctx.port_lvlh_m)
-        if p.plan_from_fix:
-            v_des = targeting_velocity(self.ctx.n_radps, burn_t, nav.r_plan_lvlh_m, port)
-        else:
-            dist = l2(nav.r_lvlh_m - port)
-            horizon = np.maximum(burn_t, dist / p.approach_speed_mps)
-            v_des = targeting_velocity(self.ctx.n_radps, horizon, nav.r_lvlh_m, port)
-            speed = l2(v_des)[:, None]
-            v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(speed, 1e-300))
-        return Command(v_des, np.ones(n, bool), self.hold_steps[mode], mode.astype(np.int8))
+        """Coasts one step where a trial has no estimate yet."""
+        plan = nav.r_lvlh_m  # (read only where the settings plan from the exact fix)
+        if self.params.plan_from_fix:
+            if nav.r_plan_lvlh_m is None:
+                raise ValueError("deliberative: plan_from_fix plans from the exact fix, NavState.r_plan_lvlh_m, "
+                                 "which this navigation state lacks")
+            plan = nav.r_plan_lvlh_m
+        return per_trial(_loop, self._values, nav, np.ascontiguousarray(plan, np.float64))
 
 
-def _subset(nav, ok):
-    plan = None if nav.r_plan_lvlh_m is None else nav.r_plan_lvlh_m[ok]
-    return NavState(nav.t_s[ok], nav.step[ok], nav.r_lvlh_m[ok], nav.v_lvlh_mps[ok], nav.valid[ok], plan)
+_loop = loop("deliberative")
+"""`proxops.models.controllers.deliberative_command` of every trial."""
 
 
 @register("deliberative", params=DeliberativeParams)

@@ -6,7 +6,7 @@ section "Glideslope guidance": the range to the target falls along a straight li
 with a range rate proportional to the range plus a terminal rate,
 ``rho' = -(a rho + c)``, so ``rho(t) = (rho0 + c/a) exp(-a t) - c/a`` and the
 approach lasts ``T = ln((a rho0 + c) / c) / a``. ``N`` pulses, ``T / N`` apart,
-each carry the chaser by a CW coast (the STM, `proxops.cw.targeting_velocity`) to the
+each carry the chaser by a CW coast (the STM, `proxops.models.controllers.targeting`) to the
 next waypoint ``rho(m T / N)``; the last one targets the port itself.
 
 Here the line is the docking axis. A trial that starts off the axis first transfers
@@ -21,13 +21,15 @@ controllers (`lqr`, `hybrid`) share.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
-from proxops._rows import l2
-from proxops.cw import targeting_velocity
-from proxops.gnc.controllers import ControllerContext, register
-from proxops.gnc.records import Command, NavState
+from proxops._jit import loop
+from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.records import Command
+from proxops.models import controllers
+from proxops.models.controllers import ALIGN, GLIDE, START, TERMINAL, glideslope_duration_s, glideslope_range  # noqa: F401 - the phases and the law, public here
 from proxops.units import IN_M
 
 
@@ -58,22 +60,6 @@ class Corridor:
         """(3,) unit vector of the docking axis (outward from the target through the port)."""
         p = self.port
         return p / np.linalg.norm(p)
-
-    def split(self, r_lvlh_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Range along the axis (n,) and lateral offset (n, 3) of positions (n, 3), m (elementwise per row)."""
-        u = self.axis
-        rel = r_lvlh_m - self.port
-        rho = rel[:, 0] * u[0] + rel[:, 1] * u[1] + rel[:, 2] * u[2]
-        return rho, rel - rho[:, None] * u
-
-    def point(self, rho_m: np.ndarray) -> np.ndarray:
-        """Points (n, 3) on the axis at ranges `rho_m` (n,) from the port, m."""
-        return self.port + rho_m[:, None] * self.axis
-
-
-def safe_position(nav: NavState) -> np.ndarray:
-    """The position estimate, with zeros where a trial has no estimate yet (those trials coast)."""
-    return nav.r_lvlh_m if nav.valid.all() else np.where(nav.valid[:, None], nav.r_lvlh_m, 0.0)
 
 
 @dataclass(frozen=True)
@@ -107,20 +93,8 @@ class GlideslopeParams:
             raise ValueError(f"align_tolerance_m must be >= 0, got {self.align_tolerance_m}")
 
 
-START, ALIGN, GLIDE, TERMINAL = 0, 1, 2, 3
 MODE_NAMES = ("align", "glideslope", "terminal")
 """Recorded modes: the phase a trial is in (START reports as "align")."""
-
-
-def glideslope_range(rho0_m, slope_per_s: float, final_rate_mps: float, t_s):
-    """``rho(t) = (rho0 + c/a) exp(-a t) - c/a``: the range along the glideslope after t (Hablani et al. 2002)."""
-    k = final_rate_mps / slope_per_s
-    return (rho0_m + k) * np.exp(-slope_per_s * t_s) - k
-
-
-def glideslope_duration_s(rho0_m, slope_per_s: float, final_rate_mps: float):
-    """``T = ln((a rho0 + c) / c) / a``: the time the glideslope takes from range rho0 to the port."""
-    return np.log1p(slope_per_s * np.maximum(rho0_m, 0.0) / final_rate_mps) / slope_per_s
 
 
 @dataclass(frozen=True)
@@ -134,10 +108,6 @@ class Glideslope:
     def corridor(self) -> Corridor:
         return Corridor.from_context(self.ctx)
 
-    def steps(self, t_s) -> np.ndarray:
-        """Whole steps (>= 1) nearest to durations `t_s`."""
-        return np.maximum(1, np.rint(np.asarray(t_s) / self.ctx.dt_s)).astype(np.int64)
-
     def init_memory(self, n_trials):
         return {
             "phase": np.zeros(n_trials, np.int8),
@@ -147,51 +117,26 @@ class Glideslope:
             "next_pulse": np.zeros(n_trials, np.int64),  # step of the next pulse
         }
 
+    @cached_property
+    def settings(self) -> controllers.GlideslopeSettings:
+        """The per-trial law's settings (`proxops.models.controllers.glideslope_command`)."""
+        return controllers.glideslope_settings(self.params, self.ctx, self.corridor.axis)
+
+    @cached_property
+    def _values(self) -> np.ndarray:
+        return controllers.pack(self.settings)
+
     def command(self, nav, memory) -> Command:
-        p, cor = self.params, self.corridor
-        r = safe_position(nav)
-        rho, lat = cor.split(r)
-        lat_m = l2(lat)
-        phase, pulse, rho0 = memory["phase"], memory["pulse"], memory["rho0_m"]
-        pulse_steps, next_pulse = memory["pulse_steps"], memory["next_pulse"]
-        due = nav.valid & (nav.step >= next_pulse)
+        new = {key: np.array(memory[key], dtype) for key, dtype in _MEMORY.items()}  # copies, updated in place
+        out = per_trial(_loop, self._values, nav, *new.values())
+        return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, new)
 
-        # A new trial on the axis, or one whose alignment transfer has ended, starts its glideslope here.
-        start_align = due & (phase == START) & (lat_m > p.align_tolerance_m)
-        start_glide = due & (((phase == START) & ~start_align) | (phase == ALIGN))
-        rho0 = np.where(start_glide, np.maximum(rho, 0.0), rho0)
-        duration = glideslope_duration_s(rho0, p.slope_per_s, p.final_rate_mps)
-        pulse_steps = np.where(start_glide, self.steps(duration / p.n_pulses), pulse_steps)
-        pulse = np.where(start_glide, 0, pulse)
-        phase = np.where(start_align, ALIGN, np.where(start_glide, GLIDE, phase)).astype(np.int8)
-        gliding = due & (phase == GLIDE)
-        terminal = due & (phase == TERMINAL)
 
-        # Targets and transfer times per branch (computed for every row, selected by the masks).
-        align_steps = self.steps(np.maximum(p.align_min_s, lat_m / p.align_speed_mps))
-        nominal_leg_s = duration / p.n_pulses
-        wp = np.where(pulse + 1 >= p.n_pulses, 0.0,
-                      glideslope_range(rho0, p.slope_per_s, p.final_rate_mps, (pulse + 1) * nominal_leg_s))
-        # Terminal: close at c along the axis and regain the axis within one re-aim period.
-        term_steps = self.steps(p.terminal_period_s)
-        term_rho = np.maximum(rho - p.final_rate_mps * term_steps * self.ctx.dt_s, 0.0)
-        rho_target = np.where(start_align, rho, np.where(gliding, wp, term_rho))
-        leg_steps = np.where(start_align, align_steps, np.where(gliding, pulse_steps, term_steps))
-        v_des = targeting_velocity(self.ctx.n_radps, leg_steps * self.ctx.dt_s, r, cor.point(rho_target))
-        fire = start_align | gliding | terminal
+_MEMORY = {"phase": np.int8, "pulse": np.int64, "rho0_m": np.float64, "pulse_steps": np.int64, "next_pulse": np.int64}
+"""The memory's arrays, in the order the per-trial function takes them."""
 
-        pulse = np.where(gliding, pulse + 1, pulse)
-        ended = gliding & (pulse >= p.n_pulses)
-        phase = np.where(ended, TERMINAL, phase).astype(np.int8)
-        # the last pulse's leg is already flown with terminal re-aims: they catch the drift a bias in the
-        # dead-reckoned velocity builds up over a whole leg, where it would miss the port
-        period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps, term_steps))
-        next_pulse = np.where(fire, nav.step + period, next_pulse)
-        sense = self.steps(p.sense_s)
-        hold = np.where(nav.valid, np.clip(next_pulse - nav.step, 1, sense), 1)
-        mode = np.maximum(phase - 1, 0).astype(np.int8)
-        memory = {"phase": phase, "pulse": pulse, "rho0_m": rho0, "pulse_steps": pulse_steps, "next_pulse": next_pulse}
-        return Command(np.where(fire[:, None], v_des, nav.v_lvlh_mps), fire, hold.astype(np.int64), mode, memory)
+_loop = loop("glideslope")
+"""`proxops.models.controllers.glideslope_command` of every trial."""
 
 
 @register("glideslope", params=GlideslopeParams)

@@ -1,7 +1,7 @@
 """A hybrid architecture: a deliberative CW plan through waypoints, with reactive safety behaviours blended in.
 
 The deliberative layer (as the paper's section VI-A, re-planned from the estimate)
-flies CW transfers (`proxops.cw.targeting_velocity`) through a sequence of waypoints
+flies CW transfers (`proxops.models.controllers.targeting`) through a sequence of waypoints
 on the docking axis (`glideslope.Corridor`) and then to the port: each re-plan aims at
 the current waypoint over ``max(replan period, distance / approach speed)`` with the
 speed capped at the approach speed; a waypoint is passed once the estimate is within
@@ -32,11 +32,12 @@ from functools import cached_property
 
 import numpy as np
 
-from proxops._rows import l2
-from proxops.cw import targeting_velocity
-from proxops.gnc.controllers import ControllerContext, register
-from proxops.gnc.controllers.glideslope import Corridor, safe_position
+from proxops._jit import loop
+from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers.glideslope import Corridor
 from proxops.gnc.records import Command
+from proxops.models import controllers
+from proxops.models.controllers import FINAL, KEEPOUT, LIMIT, MAX_WAYPOINTS, PATH, TRANSFER  # noqa: F401 - public here
 from proxops.units import IN_M
 
 
@@ -45,7 +46,7 @@ class HybridParams:
     """The plan's waypoints and speeds, and the safety behaviours' triggers and weights."""
 
     waypoints_m: tuple[float, ...] = (2.0, 0.5)
-    """Ranges from the port along the docking axis of the plan's waypoints, outermost first, m."""
+    """Ranges from the port along the docking axis of the plan's waypoints, outermost first (at most eight), m."""
     waypoint_radius_m: float = 0.05
     """A waypoint is passed once the estimate is this close to it, m."""
     approach_speed_mps: float = 1.0 * IN_M
@@ -77,6 +78,8 @@ class HybridParams:
         w = self.waypoints_m
         if any(not x > 0 for x in w) or any(a <= b for a, b in zip(w, w[1:])):
             raise ValueError(f"waypoints_m must be positive and decreasing, got {w}")
+        if len(w) > MAX_WAYPOINTS:
+            raise ValueError(f"waypoints_m takes at most {MAX_WAYPOINTS} waypoints, got {len(w)}")
         for name in ("waypoint_radius_m", "approach_speed_mps", "replan_s", "corridor_min_halfwidth_m", "keepout_speed_mps",
                      "path_time_s", "speed_gain_per_s", "port_speed_mps"):
             if not getattr(self, name) > 0:
@@ -90,7 +93,6 @@ class HybridParams:
             raise ValueError("need port_speed_mps <= approach_speed_mps")
 
 
-TRANSFER, FINAL, PATH, KEEPOUT, LIMIT = 0, 1, 2, 3, 4
 MODE_NAMES = ("transfer", "final approach", "path keeping", "keep-out", "speed limit")
 
 
@@ -108,59 +110,24 @@ class Hybrid:
     def init_memory(self, n_trials):
         return {"leg": np.full(n_trials, -1, np.int64)}  # index of the waypoint aimed at (len: the port); -1 not started
 
+    @cached_property
+    def settings(self) -> controllers.HybridSettings:
+        """The per-trial law's settings (`proxops.models.controllers.hybrid_command`)."""
+        return controllers.hybrid_settings(self.params, self.ctx, Corridor.from_context(self.ctx).axis,
+                                           self.replan_steps)
+
+    @cached_property
+    def _values(self) -> np.ndarray:
+        return controllers.pack(self.settings)
+
     def command(self, nav, memory) -> Command:
-        p, cor = self.params, Corridor.from_context(self.ctx)
-        n = nav.r_lvlh_m.shape[0]
-        ok = nav.valid
-        r = safe_position(nav)
-        rho, lat = cor.split(r)
-        lat_m = l2(lat)
-        ranges = np.asarray(p.waypoints_m + (0.0,))
-        n_wp = len(p.waypoints_m)
+        leg = np.array(memory["leg"], np.int64)  # a copy, updated in place
+        out = per_trial(_loop, self._values, nav, leg)
+        return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, {"leg": leg})
 
-        # Deliberative layer: the waypoint aimed at, then a speed-capped CW transfer to it.
-        first = np.searchsorted(-ranges[:n_wp], -(rho - p.waypoint_radius_m), side="right")  # first waypoint inside
-        leg = np.where(memory["leg"] < 0, first, memory["leg"])
-        for _ in range(n_wp):  # pass every waypoint the estimate has reached (at most all of them)
-            target = cor.point(ranges[leg])
-            reached = (leg < n_wp) & (l2(r - target) < p.waypoint_radius_m)
-            leg = np.where(reached, leg + 1, leg)
-        target = cor.point(ranges[leg])
-        dist = l2(r - target)
-        horizon = np.maximum(self.replan_steps * self.ctx.dt_s, dist / p.approach_speed_mps)
-        v_plan = targeting_velocity(self.ctx.n_radps, horizon, r, target)
-        v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
 
-        # Reactive layer: which safety behaviours fire, and the blend of eq. (4).
-        halfwidth = np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
-        outside = lat_m > halfwidth
-        r_m = l2(r)
-        keepout = ok & outside & (r_m < p.keepout_radius_m + p.keepout_margin_m)
-        path = ok & outside & (leg >= 1)
-        w_ko = np.where(keepout, p.keepout_weight, 0.0)
-        w_path = np.where(path, p.path_weight, 0.0)
-        v_ko = (p.keepout_speed_mps / np.maximum(r_m, 1e-300))[:, None] * r
-        v_path = -lat / p.path_time_s
-        u = cor.axis
-        plan_along = v_plan[:, 0] * u[0] + v_plan[:, 1] * u[1] + v_plan[:, 2] * u[2]
-        plan_lat = v_plan - plan_along[:, None] * u
-        ko_along = v_ko[:, 0] * u[0] + v_ko[:, 1] * u[1] + v_ko[:, 2] * u[2]
-        ko_lat = v_ko - ko_along[:, None] * u
-        along = (plan_along + w_ko * ko_along) / (1.0 + w_ko)
-        lateral = (plan_lat + w_ko[:, None] * ko_lat + w_path[:, None] * v_path) / (1.0 + w_ko + w_path)[:, None]
-        v = along[:, None] * u + lateral
-
-        d_port = l2(r - cor.port)
-        limit = np.clip(p.speed_gain_per_s * d_port, p.port_speed_mps, p.approach_speed_mps)
-        speed = l2(v)
-        limited = ok & (speed > limit * (1.0 + 1e-9))  # the plan's own cap at the approach speed is not a firing
-        v = v * np.where(limited, limit / np.maximum(speed, 1e-300), 1.0)[:, None]
-
-        mode = np.where(keepout, KEEPOUT, np.where(path, PATH, np.where(limited, LIMIT,
-                        np.where(leg >= n_wp, FINAL, TRANSFER))))
-        leg = np.where(ok, leg, memory["leg"])
-        return Command(v, ok.copy(), np.full(n, self.replan_steps, np.int64), np.where(ok, mode, 0).astype(np.int8),
-                       {"leg": leg})
+_loop = loop("hybrid")
+"""`proxops.models.controllers.hybrid_command` of every trial."""
 
 
 @register("hybrid", params=HybridParams)

@@ -32,11 +32,13 @@ from functools import cached_property
 
 import numpy as np
 
-from proxops._rows import l2, rowmap
-from proxops.cw import cw_rhs, stm
-from proxops.gnc.controllers import ControllerContext, register
-from proxops.gnc.controllers.glideslope import Corridor, safe_position
+from proxops._jit import loop
+from proxops.cw import stm
+from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers.glideslope import Corridor
 from proxops.gnc.records import Command
+from proxops.models import controllers
+from proxops.models.controllers import REGAIN, TRACKING  # noqa: F401 - the modes, public here
 from proxops.units import IN_M
 
 
@@ -104,7 +106,7 @@ def lqr_gain(n_radps: float, period_s: float, params: LQRParams) -> np.ndarray:
     return np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
 
 
-TRACKING, CLOSING, REGAIN = 0, 1, 2
+CLOSING = controllers.FINAL_CLOSING
 MODE_NAMES = ("tracking", "final closing", "regaining corridor")
 """Recorded modes: closing at the reference speed, closing at the minimum speed near the port,
 or held along the axis while the lateral offset is outside the corridor."""
@@ -123,40 +125,31 @@ class LQR:
 
     @cached_property
     def gain_t(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The gain's position, velocity and integral blocks, transposed for `rowmap` (3, 3) each."""
+        """The gain's position, velocity and integral blocks, transposed (3, 3) each: ``u_c = sum_j e_j k[j, c]``."""
         k = lqr_gain(self.ctx.n_radps, self.period_steps * self.ctx.dt_s, self.params)
         return tuple(np.ascontiguousarray(k[:, i:i + 3].T) for i in (0, 3, 6))
 
     def init_memory(self, n_trials):
         return {"integral_ms": np.zeros((n_trials, 3))}
 
-    def reference(self, r_lvlh_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Position error (n, 3), reference velocity (n, 3) and mode (n,) for position estimates (n, 3)."""
-        p, cor = self.params, Corridor.from_context(self.ctx)
-        rho, lat = cor.split(r_lvlh_m)
-        speed = np.clip(p.approach_gain_per_s * np.abs(rho), p.min_speed_mps, p.max_speed_mps)
-        halfwidth = np.maximum(p.corridor_min_halfwidth_m, np.abs(rho) * np.tan(np.radians(p.corridor_deg)))
-        inside = np.clip(2.0 - l2(lat) / halfwidth, 0.0, 1.0)  # 1 inside the corridor, 0 beyond twice its half-width
-        v_ref = (-np.sign(rho) * speed * inside)[:, None] * cor.axis
-        mode = np.where(inside < 1.0, REGAIN, np.where(speed <= p.min_speed_mps, CLOSING, TRACKING))
-        return lat, v_ref, mode.astype(np.int8)
+    @cached_property
+    def settings(self) -> controllers.LQRSettings:
+        """The per-trial law's settings (`proxops.models.controllers.lqr_command`)."""
+        return controllers.lqr_settings(self.params, self.ctx, Corridor.from_context(self.ctx).axis, self.period_steps,
+                                        self.gain_t)
+
+    @cached_property
+    def _values(self) -> np.ndarray:
+        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
-        n = nav.r_lvlh_m.shape[0]
-        r = safe_position(nav)
-        e_r, v_ref, mode = self.reference(r)
-        k_r, k_v, k_z = self.gain_t
-        period_s = self.period_steps * self.ctx.dt_s
-        z = memory["integral_ms"]
-        # Feedforward: cancel the CW acceleration of the reference motion over the period.
-        u_ff = -period_s * cw_rhs(self.ctx.n_radps, np.concatenate([r - e_r, v_ref], axis=1))[:, 3:]
-        e_len = l2(e_r)
-        e_fb = e_r * (self.params.error_limit_m / np.maximum(e_len, self.params.error_limit_m))[:, None]
-        u = u_ff - (rowmap(e_fb, k_r) + rowmap(nav.v_lvlh_mps - v_ref, k_v) + rowmap(z, k_z))  # u_ff - K e, row by row
-        integrate = nav.valid & (e_len < self.params.integral_zone_m)
-        z = np.where(integrate[:, None], z + period_s * e_r, z)
-        return Command(nav.v_lvlh_mps + u, nav.valid.copy(), np.full(n, self.period_steps, np.int64),
-                       np.where(nav.valid, mode, 0).astype(np.int8), {"integral_ms": z})
+        z = np.array(memory["integral_ms"], np.float64)  # a copy, updated in place
+        out = per_trial(_loop, self._values, nav, z)
+        return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, {"integral_ms": z})
+
+
+_loop = loop("lqr")
+"""`proxops.models.controllers.lqr_command` of every trial."""
 
 
 @register("lqr", params=LQRParams)

@@ -16,15 +16,14 @@ from functools import cached_property
 
 import numpy as np
 
-from proxops._jit import select
-from proxops._rows import pow_exp
-from proxops.cw import targeting_velocity
-from proxops.gnc.controllers import ControllerContext, register
+from proxops._jit import loop
+from proxops.gnc.controllers import ControllerContext, per_trial, register
 from proxops.gnc.records import Command
+from proxops.models import controllers
 from proxops.units import IN_M
 
 BEHAVIOURS = ("move closer", "don't hit", "station keeping", "stay on orbit", "stay in plane")
-BLIND_LEG = len(BEHAVIOURS)
+BLIND_LEG = controllers.BLIND_LEG
 """Mode code of the blind leg (`ReactiveParams.blind_speed_mps`)."""
 
 
@@ -93,108 +92,30 @@ class Reactive:
         a = int(np.argmax(np.abs(self.ctx.port_lvlh_m)))
         return (a,) + tuple(i for i in range(3) if i != a)
 
-    def weights(self, r_lvlh_m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Behaviour weights (n, 5) and each behaviour's signed unit proposal along its axis (n, 5)."""
-        p = self.params
-        ax, lat1, lat2 = self.axes
-        d = (r_lvlh_m - np.asarray(self.ctx.port_lvlh_m)) / IN_M  # offset from the port, inches
-        dx = d[:, ax]
-        w = np.empty((d.shape[0], 5))
-        s = np.zeros_like(w)
-        w[:, 0] = np.abs(dx) + 1.0  # eq. (5) move closer
-        s[:, 0] = -np.sign(dx)
-        s[:, 1] = np.sign(dx)
-        g = dx**2 / 2.0 * p.sigma_in**2 if p.gaussian_as_coded else dx**2 / (2.0 * p.sigma_in**2)
-        power, gauss = pow_exp(p.a, np.maximum(dx, -700.0), g)  # the C library's pow and exp (proxops._rows.pow_exp)
-        w[:, 1] = power  # eq. (6) don't hit (exponent capped against overflow)
-        w[:, 2] = p.b * gauss  # eq. (7) station keeping: proposes zero
-        for j, axis in ((3, lat1), (4, lat2)):  # eqs. (8), (9)
-            e = -d[:, axis]
-            w[:, j] = e**2 + np.abs(e)
-            s[:, j] = np.sign(e)
-        return w, s
+    @cached_property
+    def settings(self) -> controllers.ReactiveSettings:
+        """The per-trial law's settings (`proxops.models.controllers.reactive_command`)."""
+        return controllers.reactive_settings(self.params, self.ctx, self.axes)
+
+    @cached_property
+    def _values(self) -> np.ndarray:
+        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
-        n = nav.r_lvlh_m.shape[0]
-        ok = nav.valid
-        all_ok = bool(ok.all())
-        w, s = self.weights(nav.r_lvlh_m if all_ok else np.where(ok[:, None], nav.r_lvlh_m, 0.0))
-        ax, lat1, lat2 = self.axes
-        total = w[:, 0] + w[:, 1] + w[:, 2] + w[:, 3] + w[:, 4]
-        v = np.zeros((n, 3))
-        v[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / total
-        v[:, lat1] = w[:, 3] * s[:, 3] / total
-        v[:, lat2] = w[:, 4] * s[:, 4] / total
-        mode = _dominant(w)
-        out = Command(v * self.params.unit_speed_mps, ok.copy(), np.ones(n, np.int64), mode)
-        out = out if all_ok else Command(out.v_des_lvlh_mps, ok, out.hold_steps, np.where(ok, mode, 0))
+        """The behaviours' command; where navigation counts blind fixes (`NavState.blind_fixes`), the blind
+        leg near the port: one CW transfer burn to the port at `blind_speed_mps` on a trial's first blind step
+        within `blind_range_m` (or the first step its estimate enters that range while blind), then coasting,
+        also once the estimate has passed the port plane (the estimate drifts on the IMU's errors of that burn,
+        the flown coast does not, and the capture sphere is reached before the plane). A valid fix hands the
+        trial back to the behaviours."""
         blind_fixes = getattr(nav, "blind_fixes", None)
-        if self.params.blind_speed_mps is None or blind_fixes is None or not (blind_fixes > 0).any():
-            return out
-        return self._blind_leg(nav, blind_fixes, out)
-
-    def _blind_leg(self, nav, blind_fixes: np.ndarray, out: Command) -> Command:
-        """Blind near the port: one CW transfer burn to the port at `blind_speed_mps`, then coast.
-
-        The burn is made on a trial's first blind step within `blind_range_m` (or the first step
-        its estimate enters that range while blind); later blind steps fire nothing, also once the
-        estimate has passed the port plane: the estimate drifts on the IMU's errors of that burn,
-        the flown coast does not, and the capture sphere is reached before the plane. A valid fix
-        hands the trial back to the behaviours.
-        """
-        p = self.params
-        ax = self.axes[0]
-        port = np.asarray(self.ctx.port_lvlh_m)
-        side = np.sign(port[ax])  # the approach comes from this side of the port
-        r = np.nan_to_num(nav.r_lvlh_m)
-        ahead_m = side * (r[:, ax] - port[ax])  # estimated distance to the port plane, m
-        r_prev = r - nav.v_lvlh_mps * self.ctx.dt_s
-        ahead_prev_m = side * (r_prev[:, ax] - port[ax])
-        blind = (blind_fixes > 0) & nav.valid & (ahead_m <= p.blind_range_m)
-        if not blind.any():
-            return out
-        start = blind & ((blind_fixes == 1) | (ahead_prev_m > p.blind_range_m))
-        v_des = out.v_des_lvlh_mps.copy()
-        if start.any():  # (an estimate already at the port plane aims 1 cm of closing ahead)
-            t_s = np.maximum(ahead_m[start], 0.01) / p.blind_speed_mps
-            v_des[start] = targeting_velocity(self.ctx.n_radps, t_s, r[start], port)
-        fire = np.where(blind, start, out.fire)
-        mode = np.where(blind, np.int8(BLIND_LEG), out.mode).astype(np.int8)
-        return Command(v_des, fire, out.hold_steps, mode)
+        n = nav.r_lvlh_m.shape[0]
+        blind_fixes = np.zeros(n, np.int64) if blind_fixes is None else np.ascontiguousarray(blind_fixes, np.int64)
+        return per_trial(_loop, self._values, nav, blind_fixes)
 
 
-def _dominant_numpy(w: np.ndarray) -> np.ndarray:
-    """Index of each row's largest weight (the first on ties; a NaN counts as the largest), as int8."""
-    return np.argmax(w, axis=1).astype(np.int8)
-
-
-def _make_dominant_numba():
-    import numba
-
-    @numba.njit(cache=True, nogil=True)
-    def kernel(w, out):  # pragma: no cover - compiled
-        for i in range(w.shape[0]):
-            best, idx = w[i, 0], 0
-            if best == best:  # numpy's argmax: the first NaN wins
-                for j in range(1, w.shape[1]):
-                    v = w[i, j]
-                    if v != v:
-                        idx = j
-                        break
-                    if v > best:
-                        best, idx = v, j
-            out[i] = idx
-
-    def dominant(w):
-        out = np.empty(w.shape[0], np.int8)
-        kernel(np.ascontiguousarray(w), out)
-        return out
-
-    return dominant
-
-
-_dominant = select(_dominant_numpy, _make_dominant_numba)
-"""The dominant behaviour per row (a row-wise argmax over five columns is slow in numpy)."""
+_loop = loop("reactive")
+"""`proxops.models.controllers.reactive_command` of every trial."""
 
 
 @register("reactive", params=ReactiveParams)

@@ -25,9 +25,11 @@ from functools import cached_property
 
 import numpy as np
 
-from proxops.gnc.controllers import ControllerContext, register
-from proxops.gnc.controllers.reactive import BEHAVIOURS, Reactive, ReactiveParams, _dominant
+from proxops._jit import loop
+from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers.reactive import BEHAVIOURS, Reactive, ReactiveParams
 from proxops.gnc.records import Command
+from proxops.models import controllers
 from proxops.units import IN_M
 
 
@@ -69,35 +71,22 @@ class ReactiveAxis:
         return {}
 
     @cached_property
-    def reactive(self) -> Reactive:
-        """The paper's behaviours (weights and proposals), shared with `reactive`."""
-        p = self.params
-        return Reactive(self.ctx, ReactiveParams(a=p.a, b=p.b, sigma_in=p.sigma_in, unit_speed_mps=p.unit_speed_mps))
+    def settings(self) -> controllers.ReactiveAxisSettings:
+        """The per-trial law's settings (`proxops.models.controllers.reactive_axis_command`); the axes are
+        `reactive`'s."""
+        axes = Reactive(self.ctx, ReactiveParams()).axes
+        return controllers.reactive_axis_settings(self.params, self.ctx, axes)
+
+    @cached_property
+    def _values(self) -> np.ndarray:
+        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
-        p, rc = self.params, self.reactive
-        n = nav.r_lvlh_m.shape[0]
-        ok = nav.valid
-        all_ok = bool(ok.all())
-        r = nav.r_lvlh_m if all_ok else np.where(ok[:, None], nav.r_lvlh_m, 0.0)
-        w, s = rc.weights(r)
-        ax, lat1, lat2 = rc.axes
-        d = (r - np.asarray(self.ctx.port_lvlh_m)) / IN_M
-        v = np.zeros((n, 3))
-        approach_total = w[:, 0] + w[:, 1] + w[:, 2]
-        v[:, ax] = (w[:, 0] * s[:, 0] + w[:, 1] * s[:, 1]) / approach_total
-        share = np.empty((n, 5))
-        share[:, 0], share[:, 1], share[:, 2] = w[:, 0] / approach_total, w[:, 1] / approach_total, w[:, 2] / approach_total
-        for j, axis in ((3, lat1), (4, lat2)):
-            e = d[:, axis]
-            hold = p.lateral_b * np.exp(-(e**2) / (2.0 * p.lateral_sigma_in**2))  # eq. (7) on this axis
-            path = p.path_scale * w[:, j]
-            v[:, axis] = path * s[:, j] / (path + hold)
-            share[:, j] = path / (path + hold)
-            share[:, 2] = np.maximum(share[:, 2], hold / (path + hold))
-        mode = _dominant(share)
-        v_des = v * p.unit_speed_mps
-        return Command(v_des, ok.copy(), np.ones(n, np.int64), np.where(ok, mode, 0).astype(np.int8))
+        return per_trial(_loop, self._values, nav)
+
+
+_loop = loop("reactive_axis")
+"""`proxops.models.controllers.reactive_axis_command` of every trial."""
 
 
 @register("reactive-axis", params=ReactiveAxisParams)
