@@ -1,4 +1,4 @@
-"""The compiled kernels: the same bits with and without numba, numba's cache folders, the reactive weights."""
+"""The compiled kernels: the same bits with and without numba, numba's cache folders."""
 
 import json
 import os
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import oracles
-from proxops import _rows, rng
+from proxops import rng
 from proxops.cw import stm
 
 numba = pytest.importorskip("numba")
@@ -41,25 +41,8 @@ def test_whole_trials_identical_with_and_without_numba():
         env = dict(os.environ, PROXOPS_NUMBA=flag)
         out = subprocess.run([sys.executable, "-c", SCRIPT], env=env, capture_output=True, text=True, check=True)
         runs.append(json.loads(out.stdout))
-    for key in runs[0]:
-        if "reactive" not in key:
-            assert runs[0][key] == runs[1][key], key
-            continue
-        # the reactive weights' pow and exp: the C library's compiled, numpy's own (1 ulp apart) without numba
-        for m, vals in runs[0][key].items():
-            if m in ("n_steps", "n_burns", "n_dropouts", "n_cone_violations", "t_closest_s", "time_s"):
-                assert vals == runs[1][key][m], (key, m)
-            else:
-                np.testing.assert_allclose(vals, runs[1][key][m], rtol=1e-9, atol=1e-15, err_msg=f"{key} {m}")
-
-
-def test_dominant_behaviour_kernel_equals_argmax():
-    from proxops.gnc.controllers import reactive
-
-    g = np.random.default_rng(5)
-    w = g.choice([0.0, 0.5, 1.0, 2.0], (20000, 5))  # many ties: the first maximum wins
-    w[::97, 3] = np.nan  # numpy's argmax: the first NaN wins
-    np.testing.assert_array_equal(reactive._dominant_numpy(w), compiled(reactive._dominant)(w))
+    for key in runs[0]:  # (the reactive weights' pow and exp: the C library's on both routes)
+        assert runs[0][key] == runs[1][key], key
 
 
 CACHE_SCRIPT = """
@@ -253,28 +236,11 @@ def test_targeting_kernel_equals_numpy():
     n = 20000
     r0 = g.normal(size=(n, 3)) * g.choice([0.01, 1.0, 12.7], (n, 1))
     t = g.choice([0.2, 1.0, 5.0, 37.3, 1e-3, 2000.0], n)
-    target = np.broadcast_to([0.127, 0.0, 0.0], (n, 3))
-    a = cw._targeting_numpy(0.0011, t, r0, target)
-    b = compiled(cw._targeting)(0.0011, t, r0, target)
-    np.testing.assert_array_equal(a, b)
+    a = oracles.targeting(0.0011, t, r0, [0.127, 0.0, 0.0])
     np.testing.assert_array_equal(a, cw.targeting_velocity(0.0011, t, r0, [0.127, 0.0, 0.0]))
 
 
 GRID_M = np.array([[x, y, z] for x in (2.54, 7.62, 12.70) for y in (-1.27, 0.0, 1.27) for z in (-0.94, 0.0, 0.94)])
-
-
-def test_pow_exp_kernel_within_one_ulp_of_numpy():
-    g = np.random.default_rng(8)
-    x = np.concatenate([g.uniform(-700.0, 700.0, 20000), g.normal(size=20000) * 5.0])
-    gauss = np.abs(g.normal(size=x.size)) * 20.0
-    p_np, e_np = _rows._pow_exp_numpy(39.0 / 40.0, x, gauss)
-    p_nb, e_nb = compiled(_rows.pow_exp)(39.0 / 40.0, x, gauss)
-    np.testing.assert_array_max_ulp(p_np, p_nb, maxulp=1)
-    np.testing.assert_array_max_ulp(e_np, e_nb, maxulp=1)
-    import math  # the compiled ones are the C library's
-
-    assert p_nb.tolist() == [math.pow(39.0 / 40.0, v) for v in x.tolist()]
-    assert e_nb.tolist() == [math.exp(-v) for v in gauss.tolist()]
 
 
 @pytest.mark.parametrize("arch", ["deliberative", "reactive"])

@@ -19,8 +19,8 @@ writable, else in a per-user folder (`proxops._cache.cache_dir`); with no writab
 all the plain route runs, with one warning.
 
 Ahead of time: where ``proxops compile`` has built the kernels of `proxops._nb` for this
-machine (`proxops._aot`), those kernels (the batched step's loops, coasts, the reactive
-weights, fused trials) run from that build at every batch size, and numba is not imported
+machine (`proxops._aot`), those kernels (the batched step's loops, the controllers',
+coasts, fused trials) run from that build at every batch size, and numba is not imported
 for them. ``PROXOPS_AOT=0`` ignores the build.
 """
 

@@ -21,8 +21,9 @@ from proxops._aot import PREFIX, folder, identity
 
 def _warm_up() -> None:
     """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
-    both profiles, both controllers, each built-in sensor and filter, fused and stepped, recorded or not,
-    dispersed or not, one trial (whose broadcast arrays are read-only) and many."""
+    both profiles, the two fused controllers with each built-in sensor and filter, fused and stepped, recorded or
+    not, dispersed or not, one trial (whose broadcast arrays are read-only) and many; the other four controllers
+    stepped; and `proxops.cw.targeting_velocity`."""
     from proxops.sim import RunConfig, simulate
 
     many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
@@ -39,6 +40,13 @@ def _warm_up() -> None:
                     simulate(cfg, many[1:2], fused=fused)
                     if sensor == "laser":  # per-trial settings
                         simulate(cfg, many, fused=fused, parallel=False, params=dispersed)
+        for arch in ("reactive-axis", "glideslope", "hybrid", "lqr"):  # the step loop's other controllers
+            cfg = RunConfig(profile=profile, arch=arch, max_time_s=60.0)
+            simulate(cfg, many, fused=False, parallel=False)
+            simulate(cfg, many[1:2], fused=False)
+    from proxops.cw import targeting_velocity
+
+    targeting_velocity(0.0011, 1.0, many, many[0])
 
 
 def _signatures() -> dict[str, list]:

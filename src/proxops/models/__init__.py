@@ -4,9 +4,9 @@ A model here is a plain Python function of one trial's floats and integers (and 
 arrays shared by every trial, such as a step map): the counter-based draws (`draws`), the CW
 propagation of truth and of navigation's estimate (`cw`), the step's decisions (`decisions`:
 divergence, the running diagnostics, capture, collision and the time limit), the laser sensor
-(`sensors`), the per-axis estimators (`estimators`), the thrusters (`thrusters`) and the IMU
-(`imu`). Nothing in them loops over trials, allocates, or knows which
-route calls it.
+(`sensors`), the per-axis estimators (`estimators`), the thrusters (`thrusters`), the IMU
+(`imu`) and the six built-in controllers with the CW targeting they plan with (`controllers`).
+Nothing in them loops over trials, allocates, or knows which route calls it.
 
 Every route is composed from these same functions:
 
@@ -17,8 +17,10 @@ Every route is composed from these same functions:
   loads): the batched step calls the same functions, on whole columns of the batch where a function
   has no branch (the draws, the CW step), else trial by trial (`proxops.models.batch`).
 
-IEEE arithmetic in the same order gives the same bits either way; only the C library's ``pow`` and
-``exp`` (the reactive controller) may differ from numpy's vectorised ones in the last bit.
+IEEE arithmetic in the same order gives the same bits either way. Compiled code calls the C library's
+``pow``, ``exp``, ``sin`` ...; plain Python calls ``math.exp`` and ``math.log1p`` (the C library's too) and
+numpy's scalar ``**``, ``sin`` and ``cos`` (the C library's on the machines we know of), never numpy's
+vectorised routines over a whole column, which may differ in the last bit.
 """
 
 from __future__ import annotations

@@ -13,8 +13,8 @@ the desired velocity. A controller's memory is explicit numbers in and out. Noth
 returns an array: the compiled hot loop would pay reference counting at every call.
 
 The arithmetic is each controller's batched statement's, operation for operation (numpy's
-``maximum``, ``minimum`` and ``clip`` as `maximum`, `minimum`, `clip`: a NaN wins), with the C
-library's ``pow``, ``exp`` and ``log1p`` on every route.
+``maximum``, ``minimum`` and ``clip`` as `maximum`, `minimum`, `clip`: a NaN wins), one trial at a
+time on every route (`proxops.models` says which ``exp``, ``pow`` and ``sin`` each calls).
 """
 
 import math
