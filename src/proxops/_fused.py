@@ -3,13 +3,15 @@
 Where every part of a configuration declares the model this loop runs for it (``fused_part``,
 `part`: the exact or laser sensor; no filter, the per-axis Kalman filter or the CW Kalman
 filter; the paper or physical thrusters; the perfect or MEMS IMU), with settings that are
-numbers or per-trial values of the dispersible ones, with the deliberative or reactive
-controller and navigation without the camera's velocity check, `run` advances each trial from its state to its outcome in one numba loop instead of one
+numbers or per-trial values of the dispersible ones, with any of the six built-in
+controllers (its memory in the loop) and navigation without the camera's velocity
+check, `run` advances each trial from its state to its outcome in one numba loop instead of one
 `proxops.sim.step` call per time step: sense, estimate, command, actuate, report,
 propagate, diagnostics, capture, collision and the time limit, each the per-trial
 function of `proxops.models` the step calls too.
 
-Quiet coasts: between a deliberative controller's calls a trial only propagates. Where a
+Quiet coasts: between a controller's calls (all but the reactive ones hold for several
+steps) a trial only propagates. Where a
 coast can decide nothing but the closest approach before its last step (it stays farther
 from the port than every test that reads the distance, outside the keep-out sphere, and
 its distance to the port moves one way, so the least distance is the first or the last
@@ -17,15 +19,10 @@ step's; `_nb.quiet` proves this from the step map's norms, `proxops.sim.Model.co
 its steps but the last propagate in a tight loop with no test between them, and the last
 step is decided as any other. The arithmetic of each step is unchanged, so the bits are too.
 
-Equality with the step loop (`tests/test_kernels.py`):
-
-- deliberative: the same bits (every operation is IEEE arithmetic, a square root, or
-  the C library's sine and cosine, which numpy's float64 ones are too);
-- reactive: the same bits too; its weights take a power and an exponential, which the
-  step loop computes with the C library's routines wherever numba runs
-  (`proxops._rows.pow_exp`), as this loop does. With ``PROXOPS_NUMBA=0`` numpy's own
-  vectorised routines differ from those by at most 1 ulp on a few per cent of
-  arguments, and a reactive trial then agrees to 1e-9 relative (tested), not to the bit.
+Equality with the step loop (`tests/test_kernels.py`): the same bits, for every controller
+and every route (every operation is IEEE arithmetic, a square root, or the C library's sine,
+cosine, power and exponential, which the per-trial functions call on every route, numba's or
+plain Python's).
 
 Either way a trial gives the same bits alone, in any batch, chunk or worker.
 """
@@ -37,18 +34,10 @@ import os
 import numpy as np
 
 from proxops import _aot, _jit
-from proxops.gnc.controllers.deliberative import Deliberative
-from proxops.gnc.controllers.reactive import Reactive
+from proxops._records import Controller, Recording, Scene, Trials
 from proxops.gnc.cw_kalman import CWKalman
 from proxops.gnc.estimators import RandomWalkKalman
-from proxops.models import estimators
-from proxops.truth.imu import MemsIMU
-from proxops.units import IN_M
-
-_DELIBERATIVE, _REACTIVE = 0, 1
-
-FUSED_CONTROLLERS = (Deliberative, Reactive)
-"""The controllers `run` takes."""
+from proxops.models import controllers, estimators
 
 
 def part(component):
@@ -67,10 +56,9 @@ def eligible(model, state) -> bool:
     """True where `run` can advance this model's trials and numba can run: every part declares its fused model
     (`part`) with settings that are numbers, the controller is one the loop runs, and navigation has no
     velocity check (the camera's)."""
-    ctl = model.controller
-    if state.ctrl or type(ctl) not in FUSED_CONTROLLERS:
-        return False
-    if type(ctl) is Deliberative and not (ctl.params.plan_from_fix or ctl.params.approach_speed_mps is not None):
+    ctl = part(model.controller)  # (kind, settings, memory keys)
+    if ctl is None or set(state.ctrl) != set(ctl[2]) or sum(
+            int(np.prod(np.shape(state.ctrl[key])[1:], dtype=np.int64)) for key in ctl[2]) > MEMORY_COLUMNS:
         return False
     parts = [part(c) for c in (model.sensor, model.navigator.estimator, model.profile.thruster, model.profile.imu)]
     if any(p is None or not _numbers(p[1]) for p in parts):
@@ -96,6 +84,15 @@ PARTS_PER_THREAD = 8
 """Shares of the batch per thread (trials differ in length: more, smaller shares even the threads' loads)."""
 
 
+MEMORY_COLUMNS = 5
+"""The most memory columns a fused controller keeps (`proxops._records.Trials.cmem`)."""
+SETTINGS_SIZE = 64
+"""The most settings a fused controller packs (every kind's record is read from one padded array)."""
+
+_STEPPING = (controllers.REACTIVE, controllers.REACTIVE_AXIS)
+"""Controllers due at every step: compiled without the quiet-coast test, which they would never pass."""
+
+
 def run(model, state, record=None, recorder=None, parallel: bool = False, jumps: bool = True):
     """Every running trial of `state` advanced to its outcome (a new State; check `eligible` first).
 
@@ -103,63 +100,28 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     row for row what `proxops.sim.step`'s telemetry holds (check `can_record` first).
     `parallel`: spread a batch of `PARALLEL_MIN_TRIALS` or more over `_threads()` threads (numba's, or Python's
     with the ahead-of-time build: the same bits).
-    `jumps`: where nothing but the closest approach can be decided inside an unrecorded deliberative trial's
-    coast (it stays far from the port and the keep-out sphere and its distance to the port moves one way:
-    `_nb.quiet`, with `Model.coast_bounds`), propagate the coast's steps without deciding anything between
-    them. The same bits either way; False checks every step (a reactive trial is due at every step)."""
-    from proxops.sim.state import State
-
-    prof, ctl, nav = model.profile, model.controller, state.nav
+    `jumps`: where nothing but the closest approach can be decided inside an unrecorded trial's coast between
+    its controller's calls (it stays far from the port and the keep-out sphere and its distance to the port
+    moves one way: `_nb.quiet`, with `Model.coast_bounds`), propagate the coast's steps without deciding
+    anything between them. The same bits either way; False checks every step."""
     parts = model.components(state.params)  # per-trial values of dispersed settings as (n, 1) columns
     sensor, est, th, imu = parts["sensor"], model.navigator.estimator, parts["thruster"], parts["imu"]
     n = len(state)
     idx = np.flatnonzero(state.outcome == 0)
-    r, v = state.r_lvlh_m.copy(), state.v_lvlh_mps.copy()
-    x, nv, prior = nav["x_m"].copy(), nav["v_mps"].copy(), nav["prior_m"].copy()
-    started, blind = nav["started"].copy(), nav["blind"].copy()
-    kalman, cw_kalman = type(est) is RandomWalkKalman, type(est) is CWKalman
-    p_m2 = nav["p_m2"].copy() if kalman else np.zeros((n, 3))
-    cov = np.array(nav["cov_rv"], np.float64, order="C", copy=True) if cw_kalman else np.zeros((1, 6, 6))
-    k, next_due, mode = state.step.copy(), state.next_due.copy(), state.mode.copy()
-    fuel1, fuel2, burns, drops = state.fuel_l1_mps.copy(), state.fuel_l2_mps.copy(), state.n_burns.copy(), state.n_dropouts.copy()
-    outcome, collision = state.outcome.copy(), state.collision.copy()
-    closest, closest_step = state.closest_m.copy(), state.closest_step.copy()
-    vmax, n_cone = state.vmax_near_mps.copy(), state.n_cone_violations.copy()
-    mems = type(imu) is MemsIMU
-    imu_scale = state.imu["imu_scale"] if mems else np.zeros((n, 3))
-    imu_bias = state.imu["imu_bias_mps2"] if mems else np.zeros((n, 3))
+    kind, values, keys = part(model.controller)
+    tr = _trials(state, keys)
+    cw_kalman = type(est) is CWKalman
+    cov = np.array(state.nav["cov_rv"], np.float64, order="C", copy=True) if cw_kalman else np.zeros((1, 6, 6))
     # each part's kind and settings as `_nb.fused` reads them (a kind of 1: the laser, the paper thrusters,
     # the MEMS IMU)
-    sens, thp, imup = (_table(n, float(kind), *settings) for kind, settings in map(part, (sensor, th, imu)))
-    est_record = _estimator(est, cov)
-    ax, lat1, lat2 = ((int(np.argmax(np.abs(ctl.ctx.port_lvlh_m))),) * 3)
-    if type(ctl) is Reactive:
-        kind = _REACTIVE
-        ax, lat1, lat2 = ctl.axes
-        rp = ctl.params
-        g_scale = (rp.sigma_in**2) if rp.gaussian_as_coded else (2.0 * rp.sigma_in**2)
-        ctlp = np.array([rp.a, rp.b, g_scale, 1.0 if rp.gaussian_as_coded else 0.0, rp.unit_speed_mps, IN_M,
-                         0.0, 0.0, 0.0, 0.0, 0.0])
-        holds = np.ones(3, np.int64)
-    else:
-        kind = _DELIBERATIVE
-        dp = ctl.params
-        tol = 1.0 + 1e-9
-        ctlp = np.array([dp.final_approach_m * tol, dp.closing_m * tol, dp.burn_time_s[0], dp.burn_time_s[1],
-                         dp.burn_time_s[2], 1.0 if dp.plan_from_fix else 0.0,
-                         0.0 if dp.approach_speed_mps is None else dp.approach_speed_mps, 0.0, 0.0, 0.0, 0.0])
-        holds = np.asarray(ctl.hold_steps, np.int64)
-    slot = np.full(n, -1, np.int64)
-    if record is not None and record.any():
-        slot[record] = np.arange(int(record.sum()))
-        buf = np.empty((int(record.sum()), model.max_steps - int(state.step.min()) + 1, 21))
-    else:
-        buf = np.empty((0, 1, 21))
-    rows = np.zeros(buf.shape[0], np.int64)
-    rest = (kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops,
-            outcome, collision, closest, closest_step, vmax, n_cone, imu_scale, imu_bias, state.keys["sensor"],
-            state.keys["thruster"], state.keys["imu"], model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m,
-            model.docking_axis, float(prof.n_radps), sens, est_record, thp, imup, ctlp, holds, *model.decisions, slot, buf, rows, model.coast_bounds if jumps and kind == _DELIBERATIVE else None)
+    sens, thp, imup = (_table(n, float(k), *settings) for k, settings in map(part, (sensor, th, imu)))
+    padded = np.zeros(SETTINGS_SIZE)
+    padded[: len(values)] = values
+    sc = Scene(model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m, model.docking_axis,
+               *model.decisions)
+    rec = _recording(model, state, record)
+    rest = (tr, sc, sens, _estimator(est, cov), thp, imup, Controller(int(kind), padded), rec,
+            model.coast_bounds if jumps and kind not in _STEPPING else None)
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
     kernel = _kernel.numba_impl()
     if threads == 1:
@@ -170,20 +132,63 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         _nb.fused_parallel(threads * PARTS_PER_THREAD, idx, *rest)
     else:  # the ahead-of-time build: no numba threads without numba
         _on_threads(kernel, threads, idx, rest)
-    for i in np.flatnonzero(slot >= 0).tolist():
-        b = buf[slot[i], : rows[slot[i]]]
+    for i in np.flatnonzero(rec.slot >= 0).tolist():
+        b = rec.buf[rec.slot[i], : rec.rows[rec.slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))
-    new_nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior, "started": started, "blind": blind}
-    if kalman:
-        new_nav["p_m2"] = p_m2
-    if cw_kalman:
-        new_nav["cov_rv"] = cov
+    return _state(state, tr, keys, cov if cw_kalman else None, type(est) is RandomWalkKalman)
+
+
+def _trials(state, keys) -> Trials:
+    """A copy of `state`'s arrays as `Trials` (the controller's memory `keys` as float columns)."""
+    n, nav = len(state), state.nav
+    cmem = np.zeros((n, MEMORY_COLUMNS))
+    if keys:
+        columns = np.column_stack([np.reshape(state.ctrl[key], (n, -1)) for key in keys]).astype(np.float64)
+        cmem[:, : columns.shape[1]] = columns
+    mems = "imu_scale" in state.imu
+    return Trials(
+        state.r_lvlh_m.copy(), state.v_lvlh_mps.copy(), nav["x_m"].copy(), nav["v_mps"].copy(), nav["prior_m"].copy(),
+        nav["started"].copy(), nav["blind"].copy(), nav["p_m2"].copy() if "p_m2" in nav else np.zeros((n, 3)),
+        state.step.copy(), state.next_due.copy(), state.mode.copy(), state.fuel_l1_mps.copy(), state.fuel_l2_mps.copy(),
+        state.n_burns.copy(), state.n_dropouts.copy(), state.outcome.copy(), state.collision.copy(),
+        state.closest_m.copy(), state.closest_step.copy(), state.vmax_near_mps.copy(), state.n_cone_violations.copy(),
+        state.imu["imu_scale"] if mems else np.zeros((n, 3)), state.imu["imu_bias_mps2"] if mems else np.zeros((n, 3)),
+        state.keys["sensor"], state.keys["thruster"], state.keys["imu"], cmem)
+
+
+def _state(state, tr: Trials, keys, cov, random_walk: bool):
+    """The State of the advanced `tr` (the controller's memory back in its own shapes and types)."""
+    from proxops.sim.state import State
+
+    nav = {**state.nav, "x_m": tr.x, "v_mps": tr.nv, "prior_m": tr.prior, "started": tr.started, "blind": tr.blind}
+    if random_walk:
+        nav["p_m2"] = tr.p_m2
+    if cov is not None:
+        nav["cov_rv"] = cov
+    ctrl, c = dict(state.ctrl), 0
+    for key in keys:
+        old = np.asarray(state.ctrl[key])
+        width = int(np.prod(old.shape[1:], dtype=np.int64))
+        ctrl[key] = tr.cmem[:, c: c + width].reshape(old.shape).astype(old.dtype)
+        c += width
     return State(
-        trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=new_nav, ctrl=state.ctrl, imu=state.imu,
-        keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel1, fuel_l2_mps=fuel2, n_burns=burns,
-        n_dropouts=drops, outcome=outcome, collision=collision, params=state.params, closest_m=closest,
-        closest_step=closest_step, vmax_near_mps=vmax, n_cone_violations=n_cone,
+        trial_id=state.trial_id, step=tr.k, r_lvlh_m=tr.r, v_lvlh_mps=tr.v, nav=nav, ctrl=ctrl, imu=state.imu,
+        keys=state.keys, next_due=tr.next_due, mode=tr.mode, fuel_l1_mps=tr.fuel1, fuel_l2_mps=tr.fuel2,
+        n_burns=tr.burns, n_dropouts=tr.drops, outcome=tr.outcome, collision=tr.collision, params=state.params,
+        closest_m=tr.closest, closest_step=tr.closest_step, vmax_near_mps=tr.vmax, n_cone_violations=tr.n_cone,
     )
+
+
+def _recording(model, state, record) -> Recording:
+    """The telemetry buffer of the trials `record` selects (none: an empty one)."""
+    n = len(state)
+    slot = np.full(n, -1, np.int64)
+    if record is not None and record.any():
+        slot[record] = np.arange(int(record.sum()))
+        buf = np.empty((int(record.sum()), model.max_steps - int(state.step.min()) + 1, 21))
+    else:
+        buf = np.empty((0, 1, 21))
+    return Recording(slot, buf, np.zeros(buf.shape[0], np.int64))
 
 
 def _estimator(est, cov) -> estimators.Estimator:

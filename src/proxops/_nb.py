@@ -21,7 +21,7 @@ import numpy as np
 from numba.core import caching
 
 from proxops import models
-from proxops.models import batch, cw, decisions, estimators, imu, kalman, navigation, sensors, thrusters
+from proxops.models import batch, controllers, cw, decisions, estimators, imu, kalman, navigation, sensors, thrusters
 
 SOURCES = [Path(__file__)] + models.sources()
 """Every file the kernels here are compiled from."""
@@ -54,9 +54,9 @@ models.register(numba)
 
 
 AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "paper_thruster", "physical_thruster", "mems_report",
-               "laser", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn", "cw_kalman_fuse", "velocity_check_fix",
-               "velocity_check_propagate", "blind_position", "coast", "pow_exp",
-               "fused")
+               "laser", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn", "cw_kalman_fuse",
+               "velocity_check_fix", "velocity_check_propagate", "blind_position", "cw_targeting", "reactive",
+               "reactive_axis", "deliberative", "glideslope", "hybrid", "lqr", "coast", "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
 replaced there by `fused` on threads)."""
 
@@ -81,14 +81,22 @@ cw_kalman_fuse = _kernel(batch.cw_kalman_fuse)
 velocity_check_fix = _kernel(batch.velocity_check_fix)
 velocity_check_propagate = _kernel(batch.velocity_check_propagate)
 blind_position = _kernel(batch.blind_position)
+cw_targeting = _kernel(batch.cw_targeting)
+reactive = _kernel(batch.reactive)
+reactive_axis = _kernel(batch.reactive_axis)
+deliberative = _kernel(batch.deliberative)
+glideslope = _kernel(batch.glideslope)
+hybrid = _kernel(batch.hybrid)
+lqr = _kernel(batch.lqr)
 
 
 # whole coasts: `step`'s per-trial functions, step after step, for a trial whose controller is not due; a trial's
 # steps depend on nothing but its own values
 @numba.njit(cache=True, nogil=True)
-def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, prior, started, blind, k, next_due,
-          outcome, collision, closest, closest_step, vmax, n_cone, p, q, values, flags, port, axis,
-          bnd):  # pragma: no cover - compiled
+def coast(idx, tr, sc, chk, bnd):  # pragma: no cover - compiled: the records of `proxops._records`
+    r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax, n_cone = tr
+    p, q, port, axis, values, flags = sc
+    checked, fix_dr, fix_age, v_err, v_err_p, q_check = chk
     lim = decisions.limits(values, flags, port, axis)
     frozen = lim.frozen
     for i in idx:
@@ -107,7 +115,8 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, p
                 n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
                 if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
                     r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                        span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen, not frozen or blind[i])
+                        span - 1, (r0, r1, r2, v0, v1, v2), (x0, x1, x2, w0, w1, w2), p, q, frozen,
+                        not frozen or blind[i])
                     ki += span - 1
                     tried = False
             r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r0, r1, r2, v0, v1, v2)
@@ -140,30 +149,6 @@ def coast(checked, fix_dr, fix_age, v_err, v_err_p, q_check, idx, r, v, x, nv, p
         closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
 
 
-@numba.njit(cache=True, nogil=True)
-def pow_exp(base, x, g, p, e):  # pragma: no cover - compiled: proxops._rows.pow_exp
-    for i in range(x.shape[0]):
-        p[i] = base ** x[i]
-        e[i] = np.exp(-g[i]) if not g[i] >= 746.0 else 0.0  # exactly 0 there; skips libm's slow underflow path
-
-
-@numba.njit(inline="always")
-def targeting(n, t, x0, y0, z0, port):  # pragma: no cover - compiled: proxops.cw.targeting_velocity
-    nt = n * t
-    return aimed(n, nt, np.sin(nt), np.cos(nt), np.sin(0.5 * nt), x0, y0, z0, port)
-
-
-@numba.njit(inline="always")
-def aimed(n, nt, s, c, h, x0, y0, z0, port):  # pragma: no cover - compiled: `targeting` with its sines given
-    one_minus_c = 2.0 * (h * h)
-    b1 = port[0] - (4.0 - 3.0 * c) * x0
-    b2 = port[1] - (6.0 * (s - nt) * x0 + y0)
-    b3 = port[2] - c * z0
-    a, b, d = s / n, 2.0 * one_minus_c / n, (4.0 * s - 3.0 * nt) / n
-    det = a * d + b * b
-    return (d * b1 - b * b2) / det, (a * b2 + b * b1) / det, b3 / a
-
-
 @numba.njit(inline="always")
 def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout):  # pragma: no cover - compiled
     # True where the `span` steps of a coast from (r, v), whose first step ends at n, can decide nothing but the
@@ -192,10 +177,11 @@ def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout)
 
 
 @numba.njit(inline="always")
-def glide(steps, r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2, p, q, frozen,
-          navigate):  # pragma: no cover - compiled
+def glide(steps, truth, mean, p, q, frozen, navigate):  # pragma: no cover - compiled
     # `steps` steps of the truth (r, v) and, where `navigate`, of navigation's mean (x, w), each propagated as
     # `proxops.sim.step` propagates one (with `frozen`, the paper's: the velocities held)
+    r0, r1, r2, v0, v1, v2 = truth
+    x0, x1, x2, w0, w1, w2 = mean
     for _ in range(steps):
         r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r0, r1, r2, v0, v1, v2)
         if navigate:
@@ -219,44 +205,6 @@ def _measure(laser, ab, rel, dropout_prob, reported, key, ki, r0, r1, r2):  # pr
     if sensors.laser_dropped(key, ki, dropout_prob):
         return np.nan, np.nan, np.nan, s0, s1, s2, False
     return z0, z1, z2, s0, s1, s2, True
-
-
-@numba.njit(inline="always")
-def _reactive(a, b, g_scale, as_coded, unit, inch, ax, lat1, lat2, ok, e0, e1, e2, p0, p1,
-              p2):  # pragma: no cover - compiled
-    # the reactive law (`proxops.gnc.controllers.reactive`: A, B, the Gaussian's scale, as the authors coded it,
-    # the unit speed, the inch) from the estimate e and the port p: (desired velocity, mode, fire)
-    if not ok:
-        e0 = e1 = e2 = 0.0
-    rel = ((e0 - p0) / inch, (e1 - p1) / inch, (e2 - p2) / inch)
-    dx = rel[ax]
-    w0 = np.abs(dx) + 1.0
-    w1 = a ** (dx if (dx >= -700.0 or dx != dx) else -700.0)  # np.maximum(dx, -700)
-    if as_coded:
-        g = dx * dx / 2.0 * g_scale
-    else:
-        g = dx * dx / g_scale
-    # exp(-g) is exactly 0 from g = 746 on (below half the smallest subnormal): skip the C
-    # library's slow underflow path, which most steps far from the port would take
-    w2 = b * (np.exp(-g) if not g >= 746.0 else 0.0)
-    f1, f2 = -rel[lat1], -rel[lat2]
-    w3, w4 = f1 * f1 + np.abs(f1), f2 * f2 + np.abs(f2)
-    total = (((w0 + w1) + w2) + w3) + w4
-    t_ax = (w0 * -np.sign(dx) + w1 * np.sign(dx)) / total
-    t_1, t_2 = w3 * np.sign(f1) / total, w4 * np.sign(f2) / total
-    out0 = t_ax if ax == 0 else (t_1 if lat1 == 0 else t_2)
-    out1 = t_ax if ax == 1 else (t_1 if lat1 == 1 else t_2)
-    out2 = t_ax if ax == 2 else (t_1 if lat1 == 2 else t_2)
-    # the dominant behaviour (numpy's argmax: the first maximum, a NaN first)
-    best, md = w0, 0
-    if best == best:
-        for j, wj in enumerate((w1, w2, w3, w4)):
-            if wj != wj:
-                md = j + 1
-                break
-            if wj > best:
-                best, md = wj, j + 1
-    return out0 * unit, out1 * unit, out2 * unit, (md if ok else 0), ok
 
 
 @numba.njit(inline="always")
@@ -289,21 +237,79 @@ def _record(b, ki, r, v, x, nv, i, md, due, dv, z, valid):  # pragma: no cover -
         b[20] = 0.0
 
 
+@numba.njit(inline="always")
+def _axis(hold, x, p, z, sigma, valid, first, started, q, r, p0, reported):  # pragma: no cover - compiled
+    # one axis of the estimator: no filter (`hold`: the latest fix), or the per-axis random-walk Kalman filter
+    # (`started`: after this fix's start): the new estimate and variance
+    if hold:
+        return estimators.hold_axis(x, z, valid), p
+    update = started and valid
+    x, p = estimators.random_walk_start(x, p, z, first, p0)
+    p = estimators.random_walk_predict(p, started, q)
+    return estimators.random_walk_update(x, p, z, estimators.random_walk_variance(sigma, update, r, reported), update)
+
+
+@numba.njit(inline="always")
+def _command(kind, recs, ki, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2, mem):  # pragma: no cover - compiled
+    # the controller of kind `kind` (`controllers.KINDS`; `recs`: every kind's settings record, `mem`: its memory,
+    # f the exact fix): (desired velocity, mode, fire, hold steps, new memory). Numbers only, as `_measure`
+    m0, m1, m2, m3, m4 = mem
+    if kind == controllers.REACTIVE:
+        d0, d1, d2, md, fire, hold = controllers.reactive_command(recs[0], ki, ok, e0, e1, e2, w0, w1, w2, 0)
+    elif kind == controllers.REACTIVE_AXIS:
+        d0, d1, d2, md, fire, hold = controllers.reactive_axis_command(recs[1], ki, ok, e0, e1, e2, w0, w1, w2)
+    elif kind == controllers.DELIBERATIVE:
+        d0, d1, d2, md, fire, hold = controllers.deliberative_command(recs[2], ki, ok, e0, e1, e2, w0, w1, w2, f0, f1,
+                                                                      f2)
+    elif kind == controllers.GLIDESLOPE:
+        d0, d1, d2, md, fire, hold, ph, pu, rho0, ps, nxt = controllers.glideslope_command(
+            recs[3], ki, ok, e0, e1, e2, w0, w1, w2, int(m0), int(m1), m2, int(m3), int(m4))
+        m0, m1, m2, m3, m4 = float(ph), float(pu), rho0, float(ps), float(nxt)
+    elif kind == controllers.HYBRID:
+        d0, d1, d2, md, fire, hold, leg = controllers.hybrid_command(recs[4], ki, ok, e0, e1, e2, w0, w1, w2, int(m0))
+        m0 = float(leg)
+    else:
+        d0, d1, d2, md, fire, hold, m0, m1, m2 = controllers.lqr_command(recs[5], ki, ok, e0, e1, e2, w0, w1, w2, m0, m1,
+                                                                         m2)
+    return d0, d1, d2, md, fire, hold, (m0, m1, m2, m3, m4)
+
+
+@numba.njit(inline="always")
+def _thrust(th, key, ki, fire, d0, d1, d2, v0, v1, v2, n0, n1, n2):  # pragma: no cover - compiled
+    # the thrusters (`th`: their settings row's numbers): the paper's (the desired velocity d against the true one v), or
+    # the physical ones (the change from the velocity n navigation knows): (new true velocity, delivered change)
+    paper, m, rel_e, abs_e, vcap = th[0] != 0.0, th[1], th[2], th[3], th[4]
+    if paper:
+        if not fire:
+            return v0, v1, v2, 0.0, 0.0, 0.0
+        scale = thrusters.paper_scale(d0, d1, d2, vcap)
+        u0 = thrusters.paper_axis(v0, d0 * scale, key, ki, 0, m, rel_e, abs_e)
+        u1 = thrusters.paper_axis(v1, d1 * scale, key, ki, 1, m, rel_e, abs_e)
+        u2 = thrusters.paper_axis(v2, d2 * scale, key, ki, 2, m, rel_e, abs_e)
+        return u0, u1, u2, u0 - v0, u1 - v1, u2 - v2
+    c0, c1, c2 = (d0 - n0, d1 - n1, d2 - n2) if fire else (0.0, 0.0, 0.0)
+    dv0 = thrusters.physical_axis(c0, key, ki, 0, m, rel_e, abs_e, vcap)
+    dv1 = thrusters.physical_axis(c1, key, ki, 1, m, rel_e, abs_e, vcap)
+    dv2 = thrusters.physical_axis(c2, key, ki, 2, m, rel_e, abs_e, vcap)
+    return v0 + dv0, v1 + dv1, v2 + dv2, dv0, dv1, dv2
+
+
 # whole trials of the built-in models: every part of a step in the step's order, each the per-trial function
-# the batched step calls (settings rows of `_fused.run`'s tables); a trial's steps depend only on its own values
+# the batched step calls (`proxops._fused.run`'s records: the trials' state `tr`, the scene `sc`, each part's
+# settings, the recorder `rec`; `bnd`: the coasts' bounds, None for no quiet coasts); a trial's steps depend only
+# on its own values
 @numba.njit(cache=True, nogil=True)
-def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
-          blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
-          n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, est, thp, imup,
-          ctlp, holds, values, flags, slot, buf, rows, bnd):  # pragma: no cover - compiled
+def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+    (r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision,
+     closest, closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, cmem) = tr
+    p, q, port, axis, values, flags = sc
+    slot, buf, rows = rec
     lim = decisions.limits(values, flags, port, axis)
-    frozen = lim.frozen
-    cw_kalman = est.kind == estimators.CW_KALMAN
+    frozen, cw_kalman = lim.frozen, est.kind == estimators.CW_KALMAN
     w, fp = np.empty((3, 6)), np.empty((6, 6))  # the CW filter's scratch (this call's own: threads share nothing)
-    trig = np.empty((3, 4))  # the deliberative modes' fixed horizons: n t and its sines, once for all trials
-    for md in range(3):
-        nt = n_radps * ctlp[2 + md]
-        trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3] = nt, np.sin(nt), np.cos(nt), np.sin(0.5 * nt)
+    cv = ctl.values
+    recs = (controllers.reactive_record(cv), controllers.reactive_axis_record(cv), controllers.deliberative_record(cv),
+            controllers.glideslope_record(cv), controllers.hybrid_record(cv), controllers.lqr_record(cv))
     for i in idx:
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
@@ -314,70 +320,34 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
         while True:
             due = ki == nd
             if due:  # ---- the controller is due: sense, estimate, command, actuate, report
-                j = i if sens.shape[0] > 1 else 0  # the settings' tables: one row per trial, or one for all
-                z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] != 0.0, sens[j, 1], sens[j, 2], sens[j, 3],
-                                                         est.reported, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
+                # the settings' tables: one row per trial, or one for all (read as numbers: no array views here)
+                j = i if sens.shape[0] > 1 else 0
+                laser = sens[j, 0] != 0.0
+                z0, z1, z2, s0, s1, s2, valid = _measure(laser, sens[j, 1], sens[j, 2], sens[j, 3], est.reported,
+                                                         k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
                 # estimator: none (hold the latest fix), the per-axis random-walk Kalman filter, or the CW one
                 zs, ss = (z0, z1, z2), (s0, s1, s2)
                 if cw_kalman:  # (the laser's sigma proportional to the position: its relative error's share)
                     rl = 0.0
-                    if sens[j, 0] != 0.0:  # (a statement: numba inlines a call in a conditional expression badly)
+                    if laser:  # (a statement: numba inlines a call in a conditional expression badly)
                         rl = sensors.laser_sigma_rel(sens[j, 2])
                     started[i] = kalman.fuse(x[i], nv[i], est.cov[i], started[i], valid, zs, ss, (rl, rl, rl), w)
                 else:
                     first = valid and not started[i]
                     started[i] = started[i] or valid
-                    update = started[i] and valid
                     for a in range(3):
-                        if est.kind == estimators.HOLD:
-                            x[i, a] = estimators.hold_axis(x[i, a], zs[a], valid)
-                        else:
-                            xa, pa = estimators.random_walk_start(x[i, a], p_m2[i, a], zs[a], first, est.p0_m2)
-                            pa = estimators.random_walk_predict(pa, started[i], est.q_m2)
-                            ra = estimators.random_walk_variance(ss[a], update, est.r_m2, est.reported)
-                            x[i, a], p_m2[i, a] = estimators.random_walk_update(xa, pa, zs[a], ra, update)
+                        x[i, a], p_m2[i, a] = _axis(est.kind == estimators.HOLD, x[i, a], p_m2[i, a], zs[a], ss[a],
+                                                    valid, first, started[i], est.q_m2, est.r_m2, est.p0_m2,
+                                                    est.reported)
                 blind[i] = started[i] and not valid
-                ok = started[i]
-                e0, e1, e2 = x[i, 0], x[i, 1], x[i, 2]
-                fire, hold, md = False, 1, 0
-                d0 = d1 = d2 = 0.0
-                if kind == 1:
-                    d0, d1, d2, md, fire = _reactive(ctlp[0], ctlp[1], ctlp[2], ctlp[3] != 0.0, ctlp[4], ctlp[5], ax,
-                                                     lat1, lat2, ok, e0, e1, e2, port[0], port[1], port[2])
-                elif ok:  # the deliberative planner (`proxops.gnc.controllers.deliberative`; ctlp: the final-approach
-                    # and closing distances, the modes' burn times, plans from the exact fix, the approach speed)
-                    dist0 = np.sqrt((e0 * e0 + e1 * e1) + e2 * e2)
-                    md = 2 if dist0 <= ctlp[0] else (1 if dist0 <= ctlp[1] else 0)
-                    if ctlp[5] != 0.0:  # plan from the exact fix, over the mode's fixed horizon
-                        d0, d1, d2 = aimed(n_radps, trig[md, 0], trig[md, 1], trig[md, 2], trig[md, 3], r[i, 0], r[i, 1],
-                                           r[i, 2], port)
-                    else:
-                        c0, c1, c2 = e0 - port[0], e1 - port[1], e2 - port[2]
-                        horizon = max(ctlp[2 + md], np.sqrt((c0 * c0 + c1 * c1) + c2 * c2) / ctlp[6])
-                        d0, d1, d2 = targeting(n_radps, horizon, e0, e1, e2, port)
-                        speed = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
-                        f = min(1.0, ctlp[6] / max(speed, 1e-300))
-                        d0, d1, d2 = d0 * f, d1 * f, d2 * f
-                    fire, hold = True, holds[md]
-                # thrusters: the paper's (the desired velocity against the true one), or the physical ones (the
-                # change from the velocity navigation knows)
+                d0, d1, d2, md, fire, hold, mem = _command(
+                    ctl.kind, recs, ki, started[i], x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2], r[i, 0],
+                    r[i, 1], r[i, 2], (cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4]))
+                cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4] = mem
                 j = i if thp.shape[0] > 1 else 0
-                m, rel_e, abs_e, vcap, key = thp[j, 1], thp[j, 2], thp[j, 3], thp[j, 4], k_thruster[i]
-                dv0 = dv1 = dv2 = 0.0
-                if thp[j, 0] != 0.0:
-                    if fire:
-                        scale = thrusters.paper_scale(d0, d1, d2, vcap)
-                        v0, v1, v2 = v[i, 0], v[i, 1], v[i, 2]
-                        v[i, 0] = thrusters.paper_axis(v0, d0 * scale, key, ki, 0, m, rel_e, abs_e)
-                        v[i, 1] = thrusters.paper_axis(v1, d1 * scale, key, ki, 1, m, rel_e, abs_e)
-                        v[i, 2] = thrusters.paper_axis(v2, d2 * scale, key, ki, 2, m, rel_e, abs_e)
-                        dv0, dv1, dv2 = v[i, 0] - v0, v[i, 1] - v1, v[i, 2] - v2
-                else:
-                    c0, c1, c2 = (d0 - nv[i, 0], d1 - nv[i, 1], d2 - nv[i, 2]) if fire else (0.0, 0.0, 0.0)
-                    dv0 = thrusters.physical_axis(c0, key, ki, 0, m, rel_e, abs_e, vcap)
-                    dv1 = thrusters.physical_axis(c1, key, ki, 1, m, rel_e, abs_e, vcap)
-                    dv2 = thrusters.physical_axis(c2, key, ki, 2, m, rel_e, abs_e, vcap)
-                    v[i, 0], v[i, 1], v[i, 2] = v[i, 0] + dv0, v[i, 1] + dv1, v[i, 2] + dv2
+                v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust(
+                    (thp[j, 0], thp[j, 1], thp[j, 2], thp[j, 3], thp[j, 4]), k_thruster[i], ki, fire, d0, d1, d2,
+                    v[i, 0], v[i, 1], v[i, 2], nv[i, 0], nv[i, 1], nv[i, 2])
                 j = i if imup.shape[0] > 1 else 0
                 q0, q1, q2 = _report(imup[j, 0] != 0.0, imup[j, 1], imup[j, 2], k_imu[i], ki, dv0, dv1, dv2,
                                      imu_scale[i, 0], imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1],
@@ -389,10 +359,8 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
                 l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
                 fuel1[i] = fuel1[i] + l1dv
                 fuel2[i] = fuel2[i] + np.sqrt((dv0 * dv0 + dv1 * dv1) + dv2 * dv2)
-                if l1dv > 0.0:
-                    burns[i] += 1
-                if not valid:
-                    drops[i] += 1
+                burns[i] += 1 if l1dv > 0.0 else 0
+                drops[i] += 0 if valid else 1
                 mode[i] = md
                 nd = ki + max(hold, 1)
                 fresh = True
@@ -405,39 +373,16 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
             elif bnd is not None and fresh and not due:
                 fresh = False
                 span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
-                if span >= 2:
-                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
-                    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
-                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
-                        own = frozen or started[i]
-                        if own:
-                            x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-                        else:
-                            x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
-                        navigate = not frozen or blind[i]
-                        r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(
-                            span - 1, r0, r1, r2, v0, v1, v2, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2], p, q, frozen,
-                            navigate)
-                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-                        if navigate:
-                            if own:
-                                x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
-                            else:
-                                prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-                            nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-                        if cw_kalman:
-                            for _ in range(span - 1):
-                                kalman.cov_predict(est.phi, est.cov[i], fp)
-                        ki += span - 1
+                if span >= 2 and _glide(i, span, r, v, x, nv, prior, started, blind, p, q, frozen, port, bnd, lim):
+                    for _ in range(span - 1 if cw_kalman else 0):
+                        kalman.cov_predict(est.phi, est.cov[i], fp)
+                    ki += span - 1
             # ---- propagate the truth, and navigation's mean (physical) or the blind trials' position (paper)
             r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
             r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
             if not frozen or blind[i]:
                 own = frozen or started[i]
-                if own:
-                    x0, x1, x2 = x[i, 0], x[i, 1], x[i, 2]
-                else:
-                    x0, x1, x2 = prior[i, 0], prior[i, 1], prior[i, 2]
+                x0, x1, x2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
                 x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2] = cw.propagate(q, frozen, x0, x1, x2, nv[i, 0], nv[i, 1],
                                                                         nv[i, 2])
                 if own:
@@ -456,17 +401,34 @@ def fused(idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
         closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
 
 
+@numba.njit(inline="always")
+def _glide(i, span, r, v, x, nv, prior, started, blind, p, q, frozen, port, bnd, lim):  # pragma: no cover - compiled
+    # a quiet coast of trial i (`quiet`): its `span` steps but the last propagated with nothing decided between
+    # them, truth and navigation's mean in place; False (nothing moved) where the coast is not quiet
+    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
+    if not quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
+        return False
+    own = frozen or started[i]
+    x0, x1, x2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
+    navigate = not frozen or blind[i]
+    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(span - 1, (r0, r1, r2, v0, v1, v2),
+                                                           (x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen,
+                                                           navigate)
+    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
+    if navigate:
+        if own:
+            x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
+        else:
+            prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
+        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
+    return True
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
-def fused_parallel(parts, idx, kind, ax, lat1, lat2, r, v, x, nv, prior, started,
-                   blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest,
-                   closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis,
-                   n_radps, sens, est, thp, imup, ctlp, holds, values, flags, slot, buf, rows,
-                   bnd):  # pragma: no cover - compiled
+def fused_parallel(parts, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
     for c in numba.prange(parts):
-        fused(idx[m * c // parts: m * (c + 1) // parts], kind, ax, lat1, lat2, r, v, x, nv, prior, started, blind,
-              p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision, closest, closest_step, vmax,
-              n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, p, q, port, axis, n_radps, sens, est, thp,
-              imup, ctlp, holds, values, flags, slot, buf, rows, bnd)
+        fused(idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)

@@ -5,20 +5,10 @@ that error."""
 import math
 
 from proxops.models import cw
+from proxops.models.controllers import nan_to_num
 
-KERNELS = ("nan_to_num", "check_fix_axis", "check_propagate", "blind_shift")
+KERNELS = ("check_fix_axis", "check_propagate", "blind_shift")
 """The functions compiled code may call (`proxops.models.register`)."""
-
-
-def nan_to_num(a):
-    """numpy's ``nan_to_num`` of one float: NaN as 0, infinities as the largest finite floats."""
-    if a != a:
-        return 0.0
-    if a == math.inf:
-        return 1.7976931348623157e308
-    if a == -math.inf:
-        return -1.7976931348623157e308
-    return a
 
 
 def check_fix_axis(valid, seen, elapsed, z, sigma, fix, fix_sigma, v_err, p, s2, gain):

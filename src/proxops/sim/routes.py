@@ -7,6 +7,7 @@ import numpy as np
 
 from proxops import _jit
 from proxops._jit import select
+from proxops._records import Check, Coasting, Scene
 from proxops.sim.model import Model
 from proxops.sim.outcomes import _RUNNING
 from proxops.sim.state import State
@@ -47,25 +48,25 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
     if not wait.any():
         return state
     nav = state.nav
-    r, v = state.r_lvlh_m.copy(), state.v_lvlh_mps.copy()
-    x, nv, prior, blind = nav["x_m"].copy(), nav["v_mps"].copy(), nav["prior_m"].copy(), nav["blind"]
-    k, outcome, collision = state.step.copy(), state.outcome.copy(), state.collision.copy()
-    closest, closest_step = state.closest_m.copy(), state.closest_step.copy()
-    vmax, n_cone = state.vmax_near_mps.copy(), state.n_cone_violations.copy()
+    tr = Coasting(state.r_lvlh_m.copy(), state.v_lvlh_mps.copy(), nav["x_m"].copy(), nav["v_mps"].copy(),
+                  nav["prior_m"].copy(), nav["started"], nav["blind"], state.step.copy(), state.next_due,
+                  state.outcome.copy(), state.collision.copy(), state.closest_m.copy(), state.closest_step.copy(),
+                  state.vmax_near_mps.copy(), state.n_cone_violations.copy())
     check = _velocity_check(model.navigator)
     if check is not None:  # its last fix dead-reckoned each step, the blind trials' position corrected by its error
-        fix_dr, fix_age, v_err_p = nav["fix_dr_m"].copy(), nav["fix_age"].copy(), nav["v_err_p"].copy()
-        v_err, q_check = nav["v_err_mps"], float(check.q_m2ps3 * model.navigator.dt_s)
+        chk = Check(True, nav["fix_dr_m"].copy(), nav["fix_age"].copy(), nav["v_err_mps"], nav["v_err_p"].copy(),
+                    float(check.q_m2ps3 * model.navigator.dt_s))
     else:
-        fix_dr, fix_age, v_err_p, v_err, q_check = np.zeros((n := len(state), 3)), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), 0.0
-    _coast_kernel.numba_impl()(
-        check is not None, fix_dr, fix_age, v_err, v_err_p, q_check,
-        np.flatnonzero(wait), r, v, x, nv, prior, nav["started"], blind, k, state.next_due, outcome, collision,
-        closest, closest_step, vmax, n_cone, model.propagator._phi_t, model.navigator._phi_t, *model.decisions,
-        model.port_lvlh_m, model.docking_axis, model.coast_bounds)
+        n = len(state)
+        chk = Check(False, np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), 0.0)
+    sc = Scene(model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m, model.docking_axis,
+               *model.decisions)
+    _coast_kernel.numba_impl()(np.flatnonzero(wait), tr, sc, chk, model.coast_bounds)
+    r, v, x, nv, prior, k, outcome, collision = tr.r, tr.v, tr.x, tr.nv, tr.prior, tr.k, tr.outcome, tr.collision
+    closest, closest_step, vmax, n_cone = tr.closest, tr.closest_step, tr.vmax, tr.n_cone
     nav = {**nav, "x_m": x, "v_mps": nv, "prior_m": prior}
     if check is not None:
-        nav.update(fix_dr_m=fix_dr, fix_age=fix_age, v_err_p=v_err_p)
+        nav.update(fix_dr_m=chk.fix_dr, fix_age=chk.fix_age, v_err_p=chk.v_err_p)
     return State(
         trial_id=state.trial_id, step=k, r_lvlh_m=r, v_lvlh_mps=v, nav=nav, ctrl=state.ctrl, imu=state.imu,
         keys=state.keys, next_due=state.next_due, mode=state.mode, fuel_l1_mps=state.fuel_l1_mps,

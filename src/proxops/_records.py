@@ -1,0 +1,34 @@
+"""The records the compiled routes take (`proxops._nb.coast`, `proxops._nb.fused`): named groups of a batch's
+arrays and settings, so that a kernel has a few arguments with names instead of dozens of positional ones.
+
+Each is a namedtuple; numba compiles a kernel for the types of its fields, and the ahead-of-time build keys its
+exports on them (`proxops._aot.arg_key`).
+"""
+
+from collections import namedtuple
+
+Trials = namedtuple("Trials", ("r v x nv prior started blind p_m2 k next_due mode fuel1 fuel2 burns drops outcome "
+                               "collision closest closest_step vmax n_cone imu_scale imu_bias k_sensor k_thruster k_imu "
+                               "cmem"))
+"""Every trial's state as a fused trial advances it in place: truth, navigation, counters, diagnostics, the IMU's
+per-trial errors, the random streams' keys and the controller's memory (`cmem`, float columns)."""
+
+Coasting = namedtuple("Coasting", ("r v x nv prior started blind k next_due outcome collision closest closest_step vmax "
+                                   "n_cone"))
+"""What a coast reads and advances in place: truth, navigation's mean, the step and when the controller is due,
+the outcome and the running diagnostics."""
+
+Check = namedtuple("Check", "on fix_dr fix_age v_err v_err_p q_dt")
+"""Navigation's velocity check in a coast (`on`: there is one): its last fixes, their ages, the velocity error
+and its variance (advanced in place), and the variance's growth per step."""
+
+Scene = namedtuple("Scene", "p q port axis values flags")
+"""The truth's and navigation's step maps, the port and docking axis and the decisions' limits
+(`proxops.models.decisions.limits`). (The coasts' bounds, which may be None, go beside it: numba prunes a
+branch on None only for an argument.)"""
+
+Controller = namedtuple("Controller", "kind values")
+"""A controller's kind (`proxops.models.controllers`) and its settings, padded to one length for every kind."""
+
+Recording = namedtuple("Recording", "slot buf rows")
+"""Each trial's row in `buf` (-1: not recorded), the telemetry buffer and the rows written."""
