@@ -101,8 +101,12 @@ def run(
     if prog:
         prog.start()
     r0s, v0s = np.tile(r0, (trials, 1)), np.tile(v, (trials, 1))
+    from proxops.sim.commands import ControllerError
+
     try:
         res = simulate(cfg, r0s, v0s, seed=seed, record=trajectory is not None, progress=cb)
+    except ControllerError as e:  # a user's controller that raised or returned a bad Command
+        _fail(str(e))
     finally:
         if prog:
             prog.stop()
@@ -304,6 +308,7 @@ def study(
 
     wall = _time.perf_counter()
     from proxops.gnc.plugins import PluginError
+    from proxops.sim.commands import ControllerError
     from proxops.study import store
 
     stopped = _StopSignals()
@@ -313,6 +318,8 @@ def study(
             runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
     except (store.StoreError, SpecError) as e:
         _fail(str(e))
+    except ControllerError as e:
+        _fail(f"{e}. The finished chunks are kept in {out}; fix the controller and run the same command again.")
     except PluginError as e:  # a worker without what a plugin imports
         _fail(f"a worker could not import a plugin: {e}. Install what the plugin imports on every worker; the finished "
               "chunks are kept, so run the same command again.")

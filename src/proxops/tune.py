@@ -174,6 +174,8 @@ def evaluate(settings: TuneSettings, candidates: list[dict], tasks: list[runner.
     rows = {i: [] for i in range(len(candidates))}
     for name, r, _ in executor.map_unordered(runner.run_chunk, work):
         rows[int(name.split(":", 1)[0])].append(r)
+    for parts in rows.values():  # in trial order, not the order workers finished in: the means' sums are the same bits
+        parts.sort(key=lambda r: int(r["trial_id"][0]))
     return [_summary(settings, p, ok, rows[i]) for i, (p, ok) in enumerate(zip(candidates, valid))]
 
 

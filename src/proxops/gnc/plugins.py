@@ -10,6 +10,7 @@ plugin itself imports), not the file at the same path.
 
 from __future__ import annotations
 
+import ast
 import hashlib
 import sys
 import traceback
@@ -38,6 +39,50 @@ def read(path: str | Path) -> str:
         raise PluginError(f"cannot read plugin {path}: {e.strerror or e}") from None
     except UnicodeDecodeError:
         raise PluginError(f"plugin {path} is not UTF-8 text") from None
+
+
+def _imported(tree: ast.AST, here: Path) -> list[tuple[Path, str]]:
+    """(folder, dotted module name) of every module an import statement in `tree` (a file in `here`) may load."""
+    out = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [(None, a.name) for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            base = None
+            if node.level:  # relative: from the importing file's folder, up level - 1
+                base = here
+                for _ in range(node.level - 1):
+                    base = base.parent
+            mod = node.module or ""
+            out += [(base, mod)] if mod else []
+            out += [(base, f"{mod}.{a.name}" if mod else a.name) for a in node.names if a.name != "*"]
+    return out
+
+
+def local_modules(path: str | Path) -> list[Path]:
+    """The Python files next to or below the plugin `path` that it imports, and those import in turn (sorted).
+
+    A study's digest holds their hashes beside the plugin's own, so a changed helper module is a
+    different study: its folder is not resumed with them.
+    """
+    plugin = Path(path).resolve()
+    root = plugin.parent
+    seen: set[Path] = set()
+    todo = [plugin]
+    while todo:
+        f = todo.pop()
+        try:
+            tree = ast.parse(f.read_bytes(), str(f))
+        except (OSError, SyntaxError, ValueError):
+            continue
+        for base, name in _imported(tree, f.parent):
+            parts = name.split(".")
+            stems = [(root if base is None else base) / Path(*parts[:i]) for i in range(1, len(parts) + 1)]  # a.b: a too
+            for cand in [c for stem in stems for c in (stem.with_suffix(".py"), stem / "__init__.py")]:
+                if cand.is_file() and cand.resolve().is_relative_to(root) and cand.resolve() not in seen | {plugin}:
+                    seen.add(cand.resolve())
+                    todo.append(cand.resolve())
+    return sorted(seen)
 
 
 def load(path: str | Path, source: str | None = None) -> list[str]:

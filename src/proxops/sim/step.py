@@ -6,8 +6,8 @@ import numpy as np
 
 from proxops import _jit
 from proxops._rows import l1, l2
-from proxops.gnc.records import Command
 from proxops.rng import Stream, trial_keys
+from proxops.sim import commands
 from proxops.sim.config import MAX_SEED
 from proxops.sim.model import Model
 from proxops.sim.outcomes import _RUNNING
@@ -172,8 +172,12 @@ def step(model: Model, state: State, controller=None) -> State:
         meas = sensor.measure(r_d, v_d, Stream(state.keys["sensor"][sel]), k_d)
         nav_d = model.navigator.sense(_take(nav, sel), meas)
         plan = r_d.copy() if getattr(ctrl, "needs_planning_fix", False) else None
-        cmd = ctrl.command(model.navigator.state(nav_d, k_d * dt, k_d, plan), _take(cmem, sel))
-        _check_command(cmd, r_d.shape[0])
+        nav_now, mem_d = model.navigator.state(nav_d, k_d * dt, k_d, plan), _take(cmem, sel)
+        if commands.is_user(ctrl):  # read-only inputs, the Command checked value by value
+            cmd = commands.call_user(ctrl, nav_now, mem_d, state.trial_id[sel], k_d)
+        else:
+            cmd = ctrl.command(nav_now, mem_d)
+            commands.check_shape(cmd, r_d.shape[0])
         v_new, dv_d = thruster.actuate(v_d, nav_d["v_mps"], cmd.v_des_lvlh_mps, cmd.fire,
                                        Stream(state.keys["thruster"][sel]), k_d)
         dv_rep = imu.report(dv_d, _take(state.imu, sel), Stream(state.keys["imu"][sel]), k_d)
@@ -214,16 +218,6 @@ def step(model: Model, state: State, controller=None) -> State:
         params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax_near,
         n_cone_violations=n_cone, telemetry=tel,
     )
-
-
-def _check_command(cmd: Command, n: int) -> None:
-    if not isinstance(cmd, Command):
-        raise TypeError(f"a controller's command() must return a proxops Command, got {type(cmd).__name__}")
-    if np.shape(cmd.v_des_lvlh_mps) != (n, 3) or np.shape(cmd.fire) != (n,) or np.shape(cmd.hold_steps) != (n,):
-        raise ValueError(
-            f"the controller's Command for {n} trials must hold v_des_lvlh_mps ({n}, 3), fire ({n},) and hold_steps ({n},); "
-            f"got {np.shape(cmd.v_des_lvlh_mps)}, {np.shape(cmd.fire)}, {np.shape(cmd.hold_steps)}"
-        )
 
 
 def metrics(model: Model, state: State) -> dict[str, np.ndarray]:

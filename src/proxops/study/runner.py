@@ -23,7 +23,7 @@ from proxops import params as model_params
 from proxops.gnc import controllers, plugins
 from proxops.io import write_table
 from proxops.sim import RunConfig
-from proxops.study import store
+from proxops.study import resume, store
 from proxops.study.chunk import PARAM_PREFIX, ChunkTask, result_rows, run_chunk
 from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
 
@@ -139,8 +139,15 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
         if manifest["digest"] != spec.digest():
             raise StudyFolderError(
                 f"output folder {out} holds a different study ({manifest.get('study', {}).get('name')!r}, "
-                f"digest {manifest.get('digest')}) than {spec.name!r} (digest {spec.digest()}); "
+                f"digest {manifest.get('digest')}) than {spec.name!r} (digest {spec.digest()}){_changed_inputs(manifest, spec)}; "
                 "use another folder or remove it."
+            )
+        changed = resume.changes(manifest, resume.fingerprint(used_settings(spec)))
+        if changed:
+            raise StudyFolderError(
+                f"output folder {out} was started with another model ({'; '.join(changed)}); resuming would pool "
+                "trials of two models in one study. Run the study into a new folder (--out NEW_FOLDER), or remove "
+                f"{out} to start it afresh."
             )
         tasks = plan(spec, manifest["chunk_trials"])  # resume with the chunking the folder was started with
         good, bad = store.verify_chunks(out, manifest)
@@ -160,11 +167,20 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
         "n_trials": spec.n_trials,
         "chunk_trials": spec.chunk_trials,
         "model": used_settings(spec),
+        "engine": resume.engine_digest(),
         "environment": store.environment(),
         "created_unix_s": time.time(),
         "chunks": {},
     }
     return manifest, plan(spec, spec.chunk_trials), {}
+
+
+def _changed_inputs(manifest: dict, spec: StudySpec) -> str:
+    """' (FILE changed, ...)': the input files whose content differs from the folder's record ('' if none does)."""
+    then, now = manifest.get("inputs") or {}, spec.input_hashes()
+    names = sorted({k for k in then.keys() | now.keys() if then.get(k) != now.get(k)})
+    names = [k.split(":", 1)[1] if ":" in k else k.replace("_", " ") for k in names]
+    return f" ({', '.join(names[:3])} changed)" if names else ""
 
 
 def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) -> dict:
@@ -240,9 +256,10 @@ def _check_inputs(manifest: dict) -> None:
     st = manifest["study"]
     paths = {"camera_target": st.get("camera_target")}
     paths |= {f"plugin:{a['plugin']}": a["plugin"] for a in st.get("archs", []) if isinstance(a, dict) and a.get("plugin")}
-    what = {"camera_target": "camera target"}
+    what = {"camera_target": "camera target"} | {k: "plugin's module" for k in manifest.get("inputs") or {}
+                                                  if k.startswith("plugin-module:")}
     for key, recorded in (manifest.get("inputs") or {}).items():
-        path = paths.get(key)
+        path = key.split(":", 1)[1] if key.startswith("plugin-module:") else paths.get(key)
         if path is None:
             continue
         name = what.get(key, "plugin")

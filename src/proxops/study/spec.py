@@ -600,7 +600,10 @@ class StudySpec(_Frozen):
         return json.dumps(self.model_dump(mode="json"), sort_keys=True)
 
     def input_hashes(self) -> dict[str, str]:
-        """SHA-256 of the content of every input file the study reads (the camera target model, plugin files)."""
+        """SHA-256 of the content of every input file the study reads (the camera target model, plugin files and
+        the modules next to them that they import)."""
+        from proxops.gnc import plugins
+
         out = {}
         if self.camera_target is not None:
             out["camera_target"] = hashlib.sha256(Path(self.camera_target).read_bytes()).hexdigest()
@@ -610,6 +613,8 @@ class StudySpec(_Frozen):
         for a in self.archs:
             if a.plugin is not None:
                 out[f"plugin:{a.plugin}"] = hashlib.sha256(Path(a.plugin).read_bytes()).hexdigest()
+                for m in plugins.local_modules(a.plugin):  # the files next to it that it imports
+                    out[f"plugin-module:{m}"] = hashlib.sha256(m.read_bytes()).hexdigest()
         return out
 
     def digest(self) -> str:

@@ -1,0 +1,217 @@
+"""What a misbehaving plugin, an upgraded proxops or a changed helper file does to runs, studies and tunes."""
+
+import dataclasses
+import shutil
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+import proxops
+from proxops import profiles
+from proxops.cli import app
+from proxops.sim import RunConfig, simulate
+from proxops.sim.commands import ControllerError
+from proxops.study import executors, resume, runner, store
+from proxops.study.spec import SpecError, from_dict
+from toml_helpers import to_toml
+
+cli = CliRunner()
+
+TINY = {
+    "name": "tiny", "seed": 5, "archs": ["deliberative"],
+    "grid": {"approach_cm": [254.0], "lateral_cm": [0.0, 127.0], "cross_cm": [94.0]},
+    "sensors": [{"sensor": "exact", "trials": 2}], "max_time_s": 300.0, "chunk_trials": 2,
+}
+
+
+def flat(text: str) -> str:
+    return " ".join(text.translate({ord(c): " " for c in "│╭╮╰╯─"}).split())
+
+
+HEAD = """\
+import sys
+import numpy as np
+from proxops.gnc.controllers import register
+from proxops.gnc.records import Command
+
+
+@register("bad")
+def make(ctx):
+    class Bad:
+        name = "bad"
+
+        def init_memory(self, n):
+            return MEMORY
+
+        def command(self, nav, memory):
+            n = nav.r_lvlh_m.shape[0]
+            cmd = Command(np.zeros((n, 3)), np.zeros(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))
+"""
+BODY_LINE = HEAD.count("\n") + 1
+"""The line of a plugin's file where the body `plugin` is given starts."""
+
+
+def plugin(tmp_path, body: str, name: str = "bad.py", memory: str = "{}") -> str:
+    """A plugin registering controller 'bad' whose command() runs `body` (n, nav, memory, cmd in scope; cmd a coast
+    unless the body replaces it) and returns cmd."""
+    path = tmp_path / name
+    path.write_text(HEAD.replace("MEMORY", memory) + textwrap.indent(body, " " * 12) + "\n            return cmd\n\n"
+                    "    return Bad()\n")
+    return str(path)
+
+
+# ---- what a controller is handed, what it must return --------------------------------------------------------
+
+BAD_COMMANDS = [
+    ("nav.r_lvlh_m[:] += 0.5", "wrote into its inputs"),
+    ("nav.valid[0] = False", "wrote into its inputs"),
+    ("memory['k'][:] = 1.0", "wrote into its inputs"),
+    ("cmd = Command(np.full((n, 3), np.nan), np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))",
+     "v_des_lvlh_mps = [nan, nan, nan] m/s is not finite"),
+    ("cmd = Command(np.full((n, 3), np.inf), np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))",
+     "v_des_lvlh_mps = [inf, inf, inf] m/s is not finite"),
+    ("cmd = Command(np.zeros((n, 3)), np.ones(n, np.int64), np.ones(n, np.int64), np.zeros(n, np.int8))",
+     "fire must be a bool array of shape"),
+    ("cmd = Command(np.zeros((n, 2)), np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))",
+     "v_des_lvlh_mps must be a float array of shape"),
+    ("cmd = Command(np.zeros((n, 3)).astype(str), np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))",
+     "v_des_lvlh_mps must be a float array of shape"),
+    ("cmd = Command(np.zeros((n, 3)), np.ones(n, bool), np.ones(n, np.int64), np.full(n, 300))",
+     "mode = 300 is outside int8's range"),
+    ("cmd = Command(np.zeros((n, 3)), np.ones(n, bool), np.ones(n), np.zeros(n, np.int8))",
+     "hold_steps must be a integer array"),
+    ("cmd = (1, 2)", "must return a proxops Command, got tuple"),
+    ("cmd = Command(np.zeros((n, 3)), np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8), {'j': 1})",
+     "memory must be None or a dict of the arrays init_memory() declared (k)"),
+    ("raise RuntimeError('lost the target')", f"raised RuntimeError (line {BODY_LINE}) at step 0 of trial 0: lost the target"),
+    ("sys.exit(3)", f"called sys.exit(3) (line {BODY_LINE})"),
+    ("raise KeyboardInterrupt", f"raised KeyboardInterrupt (line {BODY_LINE})"),
+]
+
+
+@pytest.mark.parametrize("body,words", BAD_COMMANDS)
+def test_a_misbehaving_plugin_controller_stops_the_run_naming_it(tmp_path, body, words):
+    path = plugin(tmp_path, body, memory="{'k': np.zeros(n)}")
+    res = cli.invoke(app, ["run", "--controller", path, "--trials", "3", "--max-time", "20"])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert "Traceback" not in text and f"controller 'bad' (plugin {path})" in text
+    assert words in text and "trial 0" in text
+
+
+def test_a_bad_command_names_the_first_bad_trial_and_step(tmp_path):
+    path = plugin(tmp_path, "if nav.step[0] >= 7:\n    cmd.v_des_lvlh_mps[1:] = np.nan\n    cmd.fire[:] = True")
+    from proxops.gnc import plugins
+
+    plugins.load(path)
+    cfg = RunConfig(profile="physical", arch="bad", plugin=path, max_time_s=20.0)
+    with pytest.raises(ControllerError, match=r"at step 7 of trial 11: v_des_lvlh_mps = \[nan, nan, nan\]"):
+        simulate(cfg, np.tile([2.54, 1.27, 0.94], (3, 1)), trial_ids=[10, 11, 12])
+
+
+def test_user_controller_inputs_are_read_only_and_the_truth_untouched(tmp_path):
+    """A controller handed by simulate(controller=...) sees read-only estimates; built-ins run as before."""
+    seen = []
+
+    class Peek:
+        name = "peek"
+
+        def init_memory(self, n):
+            return {}
+
+        def command(self, nav, memory):
+            seen.append(nav.r_lvlh_m.flags.writeable)
+            n = nav.r_lvlh_m.shape[0]
+            return Command(np.zeros((n, 3)), np.zeros(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8))
+
+    from proxops.gnc.records import Command
+
+    cfg = RunConfig(profile="physical", arch="none", max_time_s=2.0)
+    simulate(cfg, np.tile([2.54, 1.27, 0.94], (2, 1)), controller=Peek(), fused=False, coast_jumps=False)
+    assert seen and not any(seen)
+
+
+def test_a_study_stops_at_a_bad_plugin_command_keeping_finished_chunks(tmp_path):
+    path = plugin(tmp_path, "if nav.r_lvlh_m[0, 1] < 0.5:\n    cmd.v_des_lvlh_mps[:] = np.nan\n    cmd.fire[:] = True")
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**TINY, "archs": [{"name": "bad", "plugin": path}]}))
+    out = tmp_path / "out"
+    res = cli.invoke(app, ["study", str(study), "--out", str(out), "--workers", "1", "--no-report"])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert f"plugin {path}" in text and "at step 0 of trial 0: v_des_lvlh_mps" in text and "not finite" in text
+    assert "run the same command again" in text
+    rows = store.read_trials(out).to_pylist()  # the chunk of the states at 127 cm lateral ran; none is a timeout of NaNs
+    assert rows and all(r["y0_m"] > 0.5 for r in rows)
+
+
+# ---- resuming after an upgrade ----------------------------------------------------------------------------------
+
+@pytest.fixture()
+def half_done(tmp_path):
+    spec = from_dict(TINY)
+    out = tmp_path / "s"
+    runner.run_study(spec, out, executors.InlineExecutor())
+    sorted((out / "trials").iterdir())[0].unlink()  # a chunk for the resume to run
+    return spec, out
+
+
+def test_a_resume_refuses_a_changed_model_default(half_done, monkeypatch):
+    spec, out = half_done
+    phys = profiles.PROFILES["physical"]
+    monkeypatch.setitem(profiles.PROFILES, "physical",
+                        dataclasses.replace(phys, thruster=dataclasses.replace(phys.thruster, rel_error=0.05)))
+    with pytest.raises(SpecError, match=r"another model .*physical\.params\.thruster_error: 1e-05 then, 0\.05 now"):
+        runner.prepare(spec, out)
+
+
+def test_a_resume_refuses_another_version_or_engine(half_done, monkeypatch, tmp_path):
+    spec, out = half_done
+    runner.prepare(spec, out)  # the same installation resumes
+    monkeypatch.setattr(proxops, "__version__", "99.0")
+    with pytest.raises(SpecError, match=r"proxops version: .* then, 99\.0 now"):
+        runner.prepare(spec, out)
+    monkeypatch.undo()
+    copy = tmp_path / "pkg"
+    shutil.copytree(resume._ROOT, copy, ignore=shutil.ignore_patterns("__pycache__", "*.so"))
+    with open(copy / "models" / "thrusters.py", "a") as f:
+        f.write("\n# an edit\n")
+    monkeypatch.setattr(resume, "_ROOT", copy)
+    with pytest.raises(SpecError, match=r"engine code: digest \w+ then, \w+ now"):
+        runner.prepare(spec, out)
+
+
+def test_the_cli_refuses_to_resume_across_versions_and_writes_nothing(half_done, monkeypatch, tmp_path):
+    spec, out = half_done
+    study = tmp_path / "tiny.toml"
+    study.write_text(to_toml(TINY))
+    before = sorted(p.name for p in (out / "trials").iterdir())
+    monkeypatch.setattr(proxops, "__version__", "99.0")
+    res = cli.invoke(app, ["study", str(study), "--out", str(out), "--workers", "1"])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert "99.0 now" in text and "new folder" in text and "pool" in text
+    assert sorted(p.name for p in (out / "trials").iterdir()) == before
+
+
+def test_a_changed_helper_module_of_a_plugin_is_another_study(tmp_path, monkeypatch):
+    (tmp_path / "helpers").mkdir()
+    (tmp_path / "helpers" / "__init__.py").write_text("")
+    (tmp_path / "helpers" / "gains.py").write_text("GAIN = 0.0\n")
+    (tmp_path / "speeds.py").write_text("from helpers.gains import GAIN\n")
+    path = Path(plugin(tmp_path, "import speeds  # noqa: F401", name="p.py"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    spec = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}]})
+    from proxops.gnc import plugins
+
+    assert plugins.local_modules(path) == sorted(
+        [tmp_path / "helpers" / "__init__.py", tmp_path / "helpers" / "gains.py", tmp_path / "speeds.py"])
+    out = tmp_path / "out"
+    runner.run_study(spec, out, executors.InlineExecutor())
+    (tmp_path / "helpers" / "gains.py").write_text("GAIN = 1.0\n")
+    changed = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}]})
+    with pytest.raises(SpecError, match=r"different study .*gains\.py changed"):
+        runner.prepare(changed, out)
