@@ -215,3 +215,35 @@ def test_a_changed_helper_module_of_a_plugin_is_another_study(tmp_path, monkeypa
     changed = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}]})
     with pytest.raises(SpecError, match=r"different study .*gains\.py changed"):
         runner.prepare(changed, out)
+
+
+# ---- tune: the same front whatever order the workers finish in ------------------------------------------------
+
+class _Shuffled(executors.InlineExecutor):
+    """Chunks finish in a shuffled order (as a pool's workers may finish them)."""
+
+    def map_unordered(self, fn, tasks):
+        done = [fn(t) for t in tasks]
+        for i in np.random.default_rng(7).permutation(len(done)):
+            yield done[i]
+
+
+def test_a_tune_gives_the_same_front_and_best_entry_whatever_order_chunks_finish_in(tmp_path, monkeypatch):
+    study = tmp_path / "study.toml"
+    study.write_text(to_toml({
+        "name": "tune-order", "seed": 3, "profiles": ["physical"], "archs": ["deliberative"], "chunk_trials": 1,
+        "grid": {"approach_cm": [254.0, 381.0], "lateral_cm": [0.0, 63.0, 127.0], "cross_cm": [94.0]},
+        "sensors": [{"sensor": "laser", "trials": 4}], "max_time_s": 300.0,
+    }))
+    args = ["--budget", "4", "--pop-size", "4", "--workers", "1", "--space", "final_approach_m=0.8:1.5"]
+    outs = []
+    for name, executor in (("in-order", executors.InlineExecutor), ("shuffled", _Shuffled)):
+        monkeypatch.setattr(executors, "make_executor", lambda *a, _e=executor, **k: _e())
+        out = tmp_path / name
+        res = cli.invoke(app, ["tune", "deliberative", "--study", str(study), "--out", str(out), *args])
+        assert res.exit_code == 0, res.output
+        outs.append(out)
+    import pyarrow.parquet as pq
+
+    assert pq.read_table(outs[0] / "front.parquet").to_pylist() == pq.read_table(outs[1] / "front.parquet").to_pylist()
+    assert (outs[0] / "best.toml").read_text() == (outs[1] / "best.toml").read_text()
