@@ -158,3 +158,24 @@ def test_study_chunks_run_from_the_build(build):
     out = subprocess.run([sys.executable, "-c", STUDY_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
                          capture_output=True, text=True, check=True, timeout=600)
     assert out.stdout.split() == ["False"]  # no argument types the build lacks, no numba to load
+
+
+def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(build, tmp_path):
+    from proxops import _aot, _jit
+
+    copy = tmp_path / "damaged"
+    copy.mkdir(mode=0o700)
+    for f in build.glob(_aot.PREFIX + "*"):
+        shutil.copy(f, copy / f.name)
+    so = next(copy.glob(_aot.PREFIX + "*" + _aot._SUFFIX))
+    so.write_bytes(so.read_bytes()[: so.stat().st_size // 3])  # cut short, as by a full disk or a killed copy
+    run = subprocess.run([sys.executable, "-m", "proxops", "run", "--trials", str(2 * _jit.MIN_BATCH), "--json"],
+                         env=_env(PROXOPS_AOT_DIR=str(copy)), capture_output=True, text=True, timeout=600)
+    assert run.returncode == 0, run.stderr
+    said = [line for line in run.stderr.splitlines() if "compiled kernel build" in line]
+    assert len(said) == 1 and str(so) in said[0] and "does not match" in said[0] and "proxops compile" in said[0]
+    assert json.loads(run.stdout)["n_trials"] == 2 * _jit.MIN_BATCH
+    fix = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(copy)),
+                         capture_output=True, text=True, timeout=900)
+    assert fix.returncode == 0 and "wrote" in fix.stderr, fix.stderr
+    assert _aot.load(copy) is not None

@@ -247,3 +247,54 @@ def test_a_tune_gives_the_same_front_and_best_entry_whatever_order_chunks_finish
 
     assert pq.read_table(outs[0] / "front.parquet").to_pylist() == pq.read_table(outs[1] / "front.parquet").to_pylist()
     assert (outs[0] / "best.toml").read_text() == (outs[1] / "best.toml").read_text()
+
+
+# ---- folders compiled code is loaded from ----------------------------------------------------------------------
+
+def test_a_cache_folder_others_can_write_or_own_is_passed_over_with_a_message(tmp_path, monkeypatch, capsys):
+    import os
+
+    from proxops import _aot, _cache
+
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    monkeypatch.setattr(_cache, "__file__", str(tmp_path / "ro" / "_cache.py"))  # no writable package __pycache__
+    (tmp_path / "ro").mkdir()
+    (tmp_path / "ro" / "__pycache__").write_text("")  # a file: no folder can be made there, even by root
+    monkeypatch.setattr(_cache, "_WARNED", set())
+    xdg = tmp_path / "xdg"
+    planted = xdg / "proxops" / "numba"
+    planted.mkdir(parents=True)
+    planted.chmod(0o777)  # world-writable: another user may have put a kernel build there
+    monkeypatch.setenv("XDG_CACHE_HOME", str(xdg))
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    chosen = _cache.cache_dir()
+    assert chosen == tmp_path / "home" / ".cache" / "proxops" / "numba"
+    assert chosen.stat().st_mode & 0o777 == 0o700  # created for this user alone
+    said = capsys.readouterr().err
+    assert f"not using {planted}" in said and "world-writable (mode 777)" in said
+
+    monkeypatch.setenv("PROXOPS_AOT_DIR", str(planted))
+    assert _aot.folder() is None  # never loaded from
+    if os.getuid() == 0:  # only root can give a folder to another user
+        theirs = tmp_path / "theirs"
+        theirs.mkdir(mode=0o700)
+        os.chown(theirs, 12345, 12345)
+        monkeypatch.setenv("PROXOPS_AOT_DIR", str(theirs))
+        assert _aot.folder() is None
+        assert "owned by another user (uid 12345)" in capsys.readouterr().err
+
+
+def test_a_build_whose_file_does_not_match_its_manifest_is_not_loaded(tmp_path, capsys, monkeypatch):
+    """A planted or damaged module beside a manifest naming this machine's identity: never imported."""
+    import json
+
+    from proxops import _aot
+
+    monkeypatch.delenv(_aot.WARNED, raising=False)
+    tag = _aot._tag(_aot.identity())
+    so, manifest = _aot._paths(tmp_path, tag)
+    so.write_bytes(b"\x7fELF planted")
+    manifest.write_text(json.dumps({"identity": _aot.identity(), "sha256": "0" * 64, "exports": []}))
+    assert _aot.load(tmp_path) is None
+    said = capsys.readouterr().err
+    assert "does not match the hash its manifest records" in said and "proxops compile" in said

@@ -17,6 +17,9 @@ finding and loading it takes a few milliseconds.
   and the CPU (`identity`); any change makes it stale, and the JIT runs until ``proxops
   compile`` runs again. It lives in numba's cache folder (`proxops._cache.cache_dir`), or in
   ``PROXOPS_AOT_DIR``.
+- A build is loaded only after its file's SHA-256 matches the one its manifest records, and only from a
+  folder this user owns that no one else may write into (`proxops._cache.unsafe`). A truncated, replaced
+  or unreadable build is reported in one line and the JIT runs; ``proxops compile`` builds it again.
 """
 
 from __future__ import annotations
@@ -98,7 +101,12 @@ def _tag(ident: dict[str, str]) -> str:
 def folder() -> Path | None:
     """Where builds live: ``PROXOPS_AOT_DIR``, else numba's cache folder (`proxops._cache.cache_dir`); None if none is usable."""
     if os.environ.get("PROXOPS_AOT_DIR"):
-        return Path(os.environ["PROXOPS_AOT_DIR"])
+        where = Path(os.environ["PROXOPS_AOT_DIR"])
+        why = _cache.unsafe(where)
+        if why is not None:
+            _cache.refuse(where, why)
+            return None
+        return where
     try:
         chosen = _cache.cache_dir()
     except OSError:
@@ -201,18 +209,41 @@ def load(where: Path | None = None, jit=None) -> Build | None:
     so, manifest = _paths(where, tag)
     try:
         meta = json.loads(manifest.read_text())
-    except (OSError, ValueError):
+    except FileNotFoundError:
+        return None  # no build for these sources here
+    except (OSError, ValueError) as e:
+        return _damaged(manifest, f"its manifest {manifest.name} cannot be read ({e})")
+    if not isinstance(meta, dict) or meta.get("identity") != ident:
         return None
-    if meta.get("identity") != ident or not so.is_file():
-        return None
+    try:
+        with open(so, "rb") as f:
+            digest = hashlib.file_digest(f, "sha256").hexdigest()
+    except OSError as e:
+        return _damaged(so, f"it cannot be read ({e.strerror or e})")
+    if digest != meta.get("sha256") or not isinstance(meta.get("exports"), list):
+        return _damaged(so, "its content does not match the hash its manifest records (truncated, replaced or "
+                            "written by an older proxops)")
     name = PREFIX + tag
     try:
         loader = importlib.machinery.ExtensionFileLoader(name, str(so))
         module = importlib.util.module_from_spec(importlib.util.spec_from_file_location(name, so, loader=loader))
         loader.exec_module(module)
         return Build(module, meta["exports"], so, jit)
-    except Exception:  # noqa: BLE001 - an unusable build: the JIT runs, as without one
-        return None
+    except Exception as e:  # noqa: BLE001 - an unusable build: the JIT runs, as without one
+        return _damaged(so, f"it cannot be loaded ({type(e).__name__}: {e})")
+
+
+WARNED = "PROXOPS_AOT_WARNED"
+"""Set in the environment once a damaged build was reported, so the processes this one starts do not repeat it."""
+
+
+def _damaged(path: Path, why: str) -> None:
+    """Say once (for this process and those it starts) that the build at `path` is not used, and how to repair it."""
+    if not os.environ.get(WARNED):
+        os.environ[WARNED] = "1"
+        print(f"proxops: the compiled kernel build {path} is not used: {why}; running numba's JIT instead (the same "
+              "results). Run `proxops compile` to rebuild it.", file=sys.stderr)
+    return None
 
 
 def remove_superseded(where: Path, ident: dict, tag: str) -> None:

@@ -8,6 +8,7 @@ made with numba's ahead-of-time compiler, ``numba.pycc``, into one extension mod
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import os
 import tempfile
@@ -132,7 +133,8 @@ def build(where: Path | None = None, status=None) -> Path:
             so, manifest = _aot._paths(where, tag)
             os.replace(Path(tmp) / cc.output_file, so)
             part = Path(tmp) / manifest.name
-            part.write_text(json.dumps({"identity": ident, "exports": exports}, indent=1))
+            digest = hashlib.sha256(so.read_bytes()).hexdigest()  # `_aot.load` checks the file against it
+            part.write_text(json.dumps({"identity": ident, "sha256": digest, "exports": exports}, indent=1))
             os.replace(part, manifest)  # last: a build without its manifest is never loaded
         _aot.remove_superseded(where, ident, tag)
         return so
