@@ -298,3 +298,33 @@ def test_a_build_whose_file_does_not_match_its_manifest_is_not_loaded(tmp_path, 
     assert _aot.load(tmp_path) is None
     said = capsys.readouterr().err
     assert "does not match the hash its manifest records" in said and "proxops compile" in said
+
+
+# ---- a worker that dies, a plugin that raises inside a tune ------------------------------------------------------
+
+def test_a_worker_killed_mid_chunk_says_which_chunk_and_how_to_resume(tmp_path):
+    path = plugin(tmp_path, "if nav.r_lvlh_m[0, 1] < 0.5:\n    import os, signal\n    os.kill(os.getpid(), signal.SIGKILL)")
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**TINY, "archs": [{"name": "bad", "plugin": path}]}))
+    out = tmp_path / "out"
+    res = cli.invoke(app, ["study", str(study), "--out", str(out), "--workers", "2", "--no-report"])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert "a worker process died while running chunk chunk-000000000-000000001" in text
+    assert "run the same command again to resume" in text and "--workers" in text and "--chunk-trials, now 2" in text
+
+
+def test_a_plugin_raising_inside_a_tune_exits_2_naming_it(tmp_path):
+    path = plugin(tmp_path, "raise ZeroDivisionError('gain')")
+    path_text = (tmp_path / "bad.py").read_text().replace('@register("bad")',
+                                                           '@register("bad", params=P)').replace(
+        "import sys\n", "import sys\nfrom dataclasses import dataclass\n\n\n@dataclass(frozen=True)\nclass P:\n    k: float = 1.0\n")
+    (tmp_path / "bad.py").write_text(path_text)
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**TINY, "archs": [{"name": "bad", "plugin": path}]}))
+    res = cli.invoke(app, ["tune", "bad", "--study", str(study), "--out", str(tmp_path / "t"), "--budget", "4",
+                           "--pop-size", "4", "--workers", "1", "--space", "k=0.5:2"])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert f"controller 'bad' (plugin {path}) raised ZeroDivisionError" in text and "gain" in text
+    assert "evaluations so far are kept" in text and "Traceback" not in text

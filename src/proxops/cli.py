@@ -320,6 +320,10 @@ def study(
         _fail(str(e))
     except ControllerError as e:
         _fail(f"{e}. The finished chunks are kept in {out}; fix the controller and run the same command again.")
+    except (executors.WorkerLost, MemoryError) as e:
+        what = str(e) if isinstance(e, executors.WorkerLost) else "a chunk ran out of memory (MemoryError)"
+        _fail(f"{what}. The finished chunks are kept in {out}: run the same command again to resume, with fewer "
+              f"workers (--workers) or smaller chunks (--chunk-trials, now {spec.chunk_trials}) to need less memory.")
     except PluginError as e:  # a worker without what a plugin imports
         _fail(f"a worker could not import a plugin: {e}. Install what the plugin imports on every worker; the finished "
               "chunks are kept, so run the same command again.")
@@ -451,6 +455,7 @@ def tune_cmd(
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
     from proxops import tune as tuning
     from proxops.gnc import controllers
+    from proxops.sim.commands import ControllerError
     from proxops.study import executors, store
     from proxops.study.spec import ArchEntry, SpecError, load
 
@@ -513,6 +518,8 @@ def tune_cmd(
         interrupted = True
     except tuning.TuneError as e:
         _fail(str(e))
+    except (ControllerError, executors.WorkerLost) as e:  # the tuned controller raised, or a worker died
+        _fail(f"{e}. The evaluations so far are kept in {out}; run the same command to continue.")
     except store.StoreError as e:  # another tune holds the folder
         _fail(f"option '--out': {e}")
     finally:

@@ -11,6 +11,7 @@ import os
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 
 IN_FLIGHT_PER_WORKER = 2
 """Chunks submitted ahead per worker: enough to keep workers busy, few enough that the
@@ -76,6 +77,15 @@ def watched_pool(workers: int) -> ProcessPoolExecutor:
                                initargs=(os.getpid(),))
 
 
+class WorkerLost(RuntimeError):
+    """A pool worker died while running chunks (killed, most often for memory); `chunks` names those it held."""
+
+    def __init__(self, chunks: list[str]):
+        self.chunks = chunks
+        super().__init__(f"a worker process died while running chunk {', '.join(chunks[:3])}"
+                         f"{' and others' if len(chunks) > 3 else ''} (killed by the system, most often for lack of memory)")
+
+
 class ProcessExecutor:
     """A local process pool (`watched_pool`) using `workers` cores."""
 
@@ -85,19 +95,26 @@ class ProcessExecutor:
 
     def map_unordered(self, fn, tasks):
         pending = iter(tasks)
-        running = set()
+        running, names = set(), {}
         try:
             while True:
                 while len(running) < IN_FLIGHT_PER_WORKER * self.workers:
                     t = next(pending, None)
                     if t is None:
                         break
-                    running.add(self._pool.submit(fn, t))
+                    f = self._pool.submit(fn, t)
+                    running.add(f)
+                    names[f] = str(getattr(t, "name", t))
                 if not running:
                     return
                 done, running = wait(running, return_when=FIRST_COMPLETED)
                 for f in done:
-                    yield f.result()
+                    try:
+                        result = f.result()
+                    except BrokenProcessPool:
+                        raise WorkerLost(sorted(names[g] for g in done | running)) from None
+                    del names[f]
+                    yield result
         finally:
             for f in running:
                 f.cancel()
