@@ -328,3 +328,13 @@ def test_a_plugin_raising_inside_a_tune_exits_2_naming_it(tmp_path):
     assert res.exit_code == 2, text
     assert f"controller 'bad' (plugin {path}) raised ZeroDivisionError" in text and "gain" in text
     assert "evaluations so far are kept" in text and "Traceback" not in text
+
+
+def test_a_study_notes_model_settings_and_dispersions_no_cell_reads(tmp_path):
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**TINY, "model": {"kalman_q_m2": 1e-5},
+                              "dispersions": {"laser_rel_error": {"uniform": [0.0, 0.01]}}}))
+    res = cli.invoke(app, ["study", str(study), "--out", str(tmp_path / "o"), "--workers", "1", "--no-report"])
+    text = flat(res.output)
+    assert res.exit_code == 0, text
+    assert "note: kalman_q_m2, laser_rel_error are set but no cell's sensor and filter (exact/none) reads them" in text

@@ -285,6 +285,11 @@ def study(
     except executors.ExecutorError as e:
         _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
     where = f"Dask cluster ({executor.workers} threads)" if scheduler or scheduler_file else f"{executor.workers} local worker(s)"
+    idle = runner.unused_settings(spec)
+    if idle:
+        cells = ", ".join(sorted({f"{c.sensor}/{c.filter}" for c in spec.sensors}))
+        err.print(f"[yellow]note:[/] {', '.join(idle)} {'is' if len(idle) == 1 else 'are'} set but no cell's sensor and "
+                  f"filter ({cells}) reads {'it' if len(idle) == 1 else 'them'}.", highlight=False)
     err.print(f"study [bold]{spec.name}[/]: {spec.n_trials:,} trials, profiles {', '.join(spec.profiles)}, on {where} -> {out}")
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 

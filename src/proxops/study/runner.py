@@ -29,7 +29,7 @@ from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
 
 __all__ = [  # ChunkTask, run_chunk and result_rows live in proxops.study.chunk (what workers import), re-exported here
     "ChunkTask", "Group", "StudyFolderError", "groups", "plan", "prepare", "rerun_trial", "result_rows", "run_chunk",
-    "run_study", "stored_trial", "trial_task", "used_settings",
+    "run_study", "stored_trial", "trial_task", "unused_settings", "used_settings",
 ]
 
 
@@ -241,6 +241,13 @@ def used_settings(spec: StudySpec) -> dict:
             p = controllers.resolve_params(g.cfg.arch, prof.controller_params.get(g.cfg.arch), dict(g.cfg.arch_params))
             entry["archs"][g.label] = {"controller": g.cfg.arch, "plugin": g.cfg.plugin, "params": _as_dict(p)}
     return out
+
+
+def unused_settings(spec: StudySpec) -> list[str]:
+    """The `[model]` settings and `[dispersions]` no cell of the study reads (its sensor and filter never do)."""
+    names = [*spec.model, *spec.dispersions]
+    cells = [(c.sensor, c.filter) for c in spec.sensors]
+    return [n for n in names if all(n in model_params.unused_by([n], sensor, filt) for sensor, filt in cells)]
 
 
 def _as_dict(p) -> dict | None:
