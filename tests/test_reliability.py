@@ -338,3 +338,57 @@ def test_a_study_notes_model_settings_and_dispersions_no_cell_reads(tmp_path):
     text = flat(res.output)
     assert res.exit_code == 0, text
     assert "note: kalman_q_m2, laser_rel_error are set but no cell's sensor and filter (exact/none) reads them" in text
+
+
+# ---- the live viewer ---------------------------------------------------------------------------------------------
+
+def test_the_live_viewer_shows_a_plugin_error_in_the_page_and_the_terminal(tmp_path, capfd):
+    pytest.importorskip("viser")
+    import json
+    import time
+
+    from proxops.gnc import plugins
+    from proxops.viewer.app import SceneViewer
+    from proxops.viewer.track import LiveTrial
+
+    path = plugin(tmp_path, "if nav.step[0] >= 40:\n    raise RuntimeError('<b>lost</b> the port')")
+    plugins.load(path)
+    live = LiveTrial(RunConfig(profile="physical", arch="bad", plugin=path), np.array([2.54, 1.27, 0.94]))
+    viewer = SceneViewer(live.track, source=live, live=True, speed=100.0, state_file=tmp_path / "state.json")
+    try:
+        deadline = time.monotonic() + 20
+        while json.loads((tmp_path / "state.json").read_text())["error"] is None:  # played by the player thread
+            assert time.monotonic() < deadline, "the error never reached the page"
+            time.sleep(0.05)
+        state = json.loads((tmp_path / "state.json").read_text())
+        assert f"controller 'bad' (plugin {path}) raised RuntimeError" in state["error"] and "at step 40" in state["error"]
+        assert state["step"] == 39 and state["outcome"] == "running"  # the steps before it stay shown
+        assert viewer._error_md.visible and "&lt;b&gt;lost&lt;/b&gt; the port" in viewer._error_md.content
+        assert viewer._player.is_alive() and not viewer.playing
+        viewer.toggle_play()  # playing on does not call the controller again
+        time.sleep(0.2)
+        assert json.loads((tmp_path / "state.json").read_text())["step"] == 39
+    finally:
+        viewer.close()
+    assert "proxops view: the live trial stopped after step 39" in capfd.readouterr().err
+
+
+def test_the_viewer_websocket_refuses_other_sites_pages(tmp_path):
+    viser = pytest.importorskip("viser")
+    from websockets.exceptions import InvalidStatus
+    from websockets.sync.client import connect
+
+    from proxops.viewer.app import SceneViewer
+    from proxops.viewer.track import run_trial
+
+    viewer = SceneViewer(run_trial(RunConfig(profile="paper", max_time_s=5.0), np.array([2.54, 1.27, 0.94])))
+    try:
+        url = f"ws://127.0.0.1:{viewer.port}/"
+        proto = [f"viser-v{viser.__version__}"]
+        for origin in ("http://evil.example", f"http://127.0.0.1:{viewer.port + 1}", "null"):
+            with pytest.raises(InvalidStatus, match="403"):
+                connect(url, origin=origin, subprotocols=proto, open_timeout=5)
+        for origin in (f"http://127.0.0.1:{viewer.port}", f"http://localhost:{viewer.port}", None):
+            connect(url, origin=origin, subprotocols=proto, open_timeout=5).close()
+    finally:
+        viewer.close()

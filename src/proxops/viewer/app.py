@@ -8,10 +8,13 @@ same parent-relative pose). Geometry hangs under those frames.
 
 from __future__ import annotations
 
+import contextlib
+import html
 import json
 import math
 import os
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -77,6 +80,31 @@ def _from_rotation(rot: np.ndarray) -> np.ndarray:
 _CAM_FROM_BODY_WXYZ = _from_rotation(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]))
 
 
+def page_origins(host: str, port: int) -> list[str]:
+    """The ``Origin`` values of the viewer's own page (the websocket refuses any other with HTTP 403)."""
+    names = dict.fromkeys([host, "127.0.0.1", "localhost", "[::1]"])
+    return [f"http://{h}:{port}" for h in names]
+
+
+@contextlib.contextmanager
+def _only_origins(origins: list[str]):
+    """While viser starts its server: its websocket accepts only connections from `origins` (or none given, as
+    from a non-browser client), so a page of another site open in the user's browser cannot drive the viewer."""
+    import websockets.asyncio.server as ws
+
+    serve = ws.serve
+
+    def checked(*args, **kwargs):
+        kwargs.setdefault("origins", [*origins, None])
+        return serve(*args, **kwargs)
+
+    ws.serve = checked
+    try:
+        yield
+    finally:
+        ws.serve = serve
+
+
 class SceneViewer:
     """Serve one trial on a viser server.
 
@@ -132,7 +160,10 @@ class SceneViewer:
 
         want = port or free_port(host)
         check_port(host, want)
-        self.server = viser.ViserServer(host=host, port=want, label="proxops viewer", verbose=False)
+        self.error: str | None = None
+        """Why the live trial stopped (its controller raised), shown in the page; None while it runs."""
+        with _only_origins(page_origins(host, want)):
+            self.server = viser.ViserServer(host=host, port=want, label="proxops viewer", verbose=False)
         if self.server.get_port() != want:  # viser moves on to the next port when one is taken: we do not
             self.server.stop()
             raise OSError(f"port {want} on {host} is already in use")
@@ -272,6 +303,7 @@ class SceneViewer:
                 "<small>blue: truth path, dots every 10 s · red: navigation estimate · "
                 "orange sphere at the port: capture region · ruler at the port: 10 cm, ticks 1 cm · grid: 10 cm cells, 1 m sections</small>"
             )
+        self._error_md = gui.add_markdown("", visible=False)
         with gui.add_folder("Now"):
             self._now_md = gui.add_markdown("")
         with gui.add_folder("Playback"):
@@ -313,7 +345,7 @@ class SceneViewer:
     @property
     def _last_step(self) -> int:
         """The last step that can be shown: the recorded end, or (live, undecided) the time limit."""
-        if self.source is not None and not self.source.finished:
+        if self.source is not None and not self.source.finished and self.error is None:
             return self.source.max_steps
         return len(self.track) - 1
 
@@ -396,9 +428,12 @@ class SceneViewer:
     def show(self, k: int, *, heavy: bool | None = None) -> None:
         """Show step k: drive the tree from the trial's state, then send the tree's changed poses."""
         with self._lock:
-            if self.source is not None and k >= len(self.track):
+            if self.source is not None and k >= len(self.track) and self.error is None:
                 was_running = not self.source.finished
-                self.track = self.source.advance_to(k)
+                try:
+                    self.track = self.source.advance_to(k)
+                except Exception as e:  # noqa: BLE001 - the user's controller: said in the page and the terminal
+                    self._stopped(e)
                 if was_running and self.source.finished:
                     self._outcome_md.content = self._outcome_text()
                     self._slider.max = max(len(self.track) - 1, 1)
@@ -424,6 +459,21 @@ class SceneViewer:
                 self._slider.value = k
                 self._slider_guard = False
             self._write_state()
+
+    def _stopped(self, e: Exception) -> None:
+        """The live trial's engine raised (a plugin controller): stop playing, say why in the page and on stderr."""
+        self.track = self.source.track
+        self.error = f"{type(e).__name__}: {e}" if not isinstance(e, ValueError) else str(e)
+        self.playing = False
+        self._play_btn.label = "Play"
+        self._slider.max = max(len(self.track) - 1, 1)
+        print(f"proxops view: the live trial stopped after step {len(self.track) - 1}: {self.error}", file=sys.stderr,
+              flush=True)
+        self._error_md.content = (f"**The live trial stopped** after step {len(self.track) - 1}:  \n"
+                                  f"{html.escape(self.error)}")
+        self._error_md.visible = True
+        for client in self.server.get_clients().values():
+            client.add_notification("The live trial stopped", self.error, color="red", auto_close_seconds=None)
 
     def _sync_tree(self) -> None:
         if self.tree.structure_revision != self._structure:
@@ -460,6 +510,7 @@ class SceneViewer:
             "est_r_lvlh_m": tr.est_r_lvlh_m[k].tolist(),
             "mode": tr.mode_names[tr.mode[k]],
             "outcome": tr.outcome,
+            "error": self.error,
             "clients": len(self.server.get_clients()),
             "port": self.port,
             "tree": self.tree.to_dict(),
@@ -472,6 +523,8 @@ class SceneViewer:
     def _on_connect(self, client) -> None:  # and on disconnect: keep the client count in the state file current
         with self._lock:
             self._write_state()
+            if self.error is not None and client.client_id in self.server.get_clients():  # a page opened later
+                client.add_notification("The live trial stopped", self.error, color="red", auto_close_seconds=None)
 
     def _on_slider(self, _event) -> None:
         if getattr(self, "_slider_guard", False):

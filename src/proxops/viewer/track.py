@@ -174,15 +174,17 @@ class LiveTrial:
     def advance_to(self, k: int) -> TrialTrack:
         """Step until the track holds step `k` (or the trial ended); returns the track."""
         grew = False
-        while self._n <= k and not self.finished:
-            self.state = step(self.model, self.state)
-            tel = self.state.telemetry
-            self._append(tel.step[0], tel.r_lvlh_m[0], tel.v_lvlh_mps[0], tel.est_r_lvlh_m[0], tel.dv_lvlh_mps[0],
-                         tel.mode[0], tel.dropout[0])
-            self._settle()
-            grew = True
-        if grew:
-            self.track = self._build()
+        try:
+            while self._n <= k and not self.finished:
+                self.state = step(self.model, self.state)
+                tel = self.state.telemetry
+                self._append(tel.step[0], tel.r_lvlh_m[0], tel.v_lvlh_mps[0], tel.est_r_lvlh_m[0], tel.dv_lvlh_mps[0],
+                             tel.mode[0], tel.dropout[0])
+                self._settle()
+                grew = True
+        finally:  # a controller that raised: the steps before it stay shown
+            if grew:
+                self.track = self._build()
         return self.track
 
     def _build(self) -> TrialTrack:
