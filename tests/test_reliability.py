@@ -392,3 +392,25 @@ def test_the_viewer_websocket_refuses_other_sites_pages(tmp_path):
             connect(url, origin=origin, subprotocols=proto, open_timeout=5).close()
     finally:
         viewer.close()
+
+
+# ---- a controller that hangs -------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("workers", ["1", "2"])
+def test_a_hanging_plugin_stops_the_study_at_the_stall_timeout_naming_it(tmp_path, workers):
+    import time
+
+    path = plugin(tmp_path, "if nav.r_lvlh_m[0, 1] < 0.5:\n    import time\n    time.sleep(60)")
+    study = tmp_path / "s.toml"
+    study.write_text(to_toml({**TINY, "archs": [{"name": "bad", "plugin": path}], "max_time_s": 30.0}))
+    out = tmp_path / "out"
+    t0 = time.monotonic()
+    res = cli.invoke(app, ["study", str(study), "--out", str(out), "--workers", workers, "--no-report",
+                           "--stall-timeout", "2"])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert time.monotonic() - t0 < 30
+    assert f"chunk chunk-000000000-000000001 (trials 0-1, controller 'bad', plugin {path}) made no progress for 2 s" in text
+    assert "--stall-timeout (now 2 s)" in text and "run the same command again" in text
+    if workers == "1":  # the other chunk (started first: it is the longer) finished and stays
+        assert [r["trial_id"] for r in store.read_trials(out).to_pylist()] == [2, 3]

@@ -249,6 +249,8 @@ def study(
     scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file (e.g. from dask-jobqueue or dask-mpi)."),
     chunk_trials: int | None = typer.Option(None, min=1, help="Trials per chunk (results do not depend on it)."),
     report: bool = typer.Option(True, help="Write the report when the study is complete."),
+    stall_timeout: float = typer.Option(600.0, min=0.0, help="Stop the study when a chunk's trials make no progress "
+                                        "for this many seconds (a controller that hangs); 0: never."),
 ) -> None:
     """Run a Monte Carlo study into a results folder (resumable), then write its report."""
     from proxops.study import executors, runner
@@ -315,17 +317,25 @@ def study(
     from proxops.gnc.plugins import PluginError
     from proxops.sim.commands import ControllerError
     from proxops.study import store
+    from proxops.study.watchdog import ChunkStalled
 
     stopped = _StopSignals()
     interrupted = False
     try:
         with stopped, prog:
-            runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
+            runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False),
+                             stall_s=stall_timeout)
     except (store.StoreError, SpecError) as e:
         _fail(str(e))
     except ControllerError as e:
+        interrupted = True  # the other workers' chunks are abandoned, not waited for
         _fail(f"{e}. The finished chunks are kept in {out}; fix the controller and run the same command again.")
+    except ChunkStalled as e:
+        interrupted = True
+        _fail(f"{e}; stopped. The finished chunks are kept in {out}; fix the controller, or allow more time with "
+              f"--stall-timeout (now {stall_timeout:g} s), and run the same command again.")
     except (executors.WorkerLost, MemoryError) as e:
+        interrupted = True
         what = str(e) if isinstance(e, executors.WorkerLost) else "a chunk ran out of memory (MemoryError)"
         _fail(f"{what}. The finished chunks are kept in {out}: run the same command again to resume, with fewer "
               f"workers (--workers) or smaller chunks (--chunk-trials, now {spec.chunk_trials}) to need less memory.")

@@ -13,6 +13,7 @@ import numpy as np
 
 from proxops.gnc import plugins
 from proxops.sim import COLLISION_NAMES, OUTCOME_NAMES, RunConfig, simulate
+from proxops.study import watchdog
 
 PARAM_PREFIX = "param__"
 """Trials-table columns holding each trial's value of a dispersed model parameter."""
@@ -35,15 +36,26 @@ class ChunkTask:
     params: dict[str, np.ndarray]
     record: np.ndarray
     plugin_source: str | None = None
+    stall_s: float | None = None
+    """Stop the chunk when its trials make no progress for this long (`proxops.study.watchdog`); None: never."""
+
+
+def describe(task: ChunkTask) -> str:
+    """'chunk NAME (trials A-B, controller C, plugin FILE)': how messages name a chunk."""
+    ids = task.trial_ids
+    plugin = f", plugin {task.cfg.plugin}" if task.cfg.plugin else ""
+    return f"chunk {task.name} (trials {int(ids[0])}-{int(ids[-1])}, controller {task.cfg.arch!r}{plugin})"
 
 
 def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
     """Simulate one chunk; returns (name, trial rows, trajectory rows or None). Runs on workers."""
     cfg = task.cfg
-    if task.plugin_source is not None:
-        plugins.load(cfg.plugin, source=task.plugin_source)
-    res = simulate(cfg, task.r0_m, task.v0_mps, seed=task.seed, trial_ids=task.trial_ids, draw_ids=task.draw_ids,
-                   params=task.params, record=task.record, parallel=False)  # the executor runs a chunk per core
+    with watchdog.watch(describe(task), task.stall_s) as beat:
+        if task.plugin_source is not None:
+            plugins.load(cfg.plugin, source=task.plugin_source)
+        res = simulate(cfg, task.r0_m, task.v0_mps, seed=task.seed, trial_ids=task.trial_ids, draw_ids=task.draw_ids,
+                       params=task.params, record=task.record, parallel=False,  # the executor runs a chunk per core
+                       progress=beat if task.stall_s else None)
     rows = result_rows(res, cfg, task.label, task.seed, task.trial_ids, task.draw_ids, task.ic_index, task.rep,
                        task.r0_m, task.v0_mps, task.params)
     traj = res.trajectory if task.record.any() else None

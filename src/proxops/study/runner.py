@@ -23,7 +23,7 @@ from proxops import params as model_params
 from proxops.gnc import controllers, plugins
 from proxops.io import write_table
 from proxops.sim import RunConfig
-from proxops.study import resume, store
+from proxops.study import resume, store, watchdog
 from proxops.study.chunk import PARAM_PREFIX, ChunkTask, result_rows, run_chunk
 from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
 
@@ -183,14 +183,16 @@ def _changed_inputs(manifest: dict, spec: StudySpec) -> str:
     return f" ({', '.join(names[:3])} changed)" if names else ""
 
 
-def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) -> dict:
+def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None,
+              stall_s: float | None = watchdog.DEFAULT_S) -> dict:
     """Run the study's missing chunks into `out`; returns the manifest.
 
     Holds the folder's lock throughout (a second run into the same folder is
     refused at once). Each finished chunk is appended to the folder's journal
     (`store.append_journal`: constant time per chunk), which is compacted into the
     manifest when the run starts and when it ends. `progress(trials_done, trials_total)` is called as chunks
-    finish; `notify(message)` hears about chunks that failed verification and are re-run.
+    finish; `notify(message)` hears about chunks that failed verification and are re-run. A chunk whose trials
+    make no progress for `stall_s` seconds stops the study with `watchdog.ChunkStalled` (None or 0: no limit).
     """
     out = Path(out)
     prepare(spec, out)  # refuse before creating anything
@@ -210,6 +212,7 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
         if progress:
             progress(done, total)
         missing = sorted(missing, key=expected_work, reverse=True)  # longest first; ties in plan order
+        missing = [dataclasses.replace(t, stall_s=stall_s) for t in missing]
         for name, rows, traj in executor.map_unordered(run_chunk, missing):
             entry = {"trajectories": None}
             if traj is not None:
