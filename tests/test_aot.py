@@ -175,6 +175,11 @@ def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(bu
     said = [line for line in run.stderr.splitlines() if "compiled kernel build" in line]
     assert len(said) == 1 and str(so) in said[0] and "does not match" in said[0] and "proxops compile" in said[0]
     assert json.loads(run.stdout)["n_trials"] == 2 * _jit.MIN_BATCH
+    study = subprocess.run([sys.executable, "-m", "proxops", "study", "quick", "--out", str(tmp_path / "s"), "--workers",
+                            "2", "--no-report"], env=_env(PROXOPS_AOT_DIR=str(copy)), capture_output=True, text=True,
+                           timeout=600)
+    assert study.returncode == 0, study.stderr
+    assert study.stderr.count("compiled kernel build") == 1  # said by the driver, not again by each worker
     fix = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(copy)),
                          capture_output=True, text=True, timeout=900)
     assert fix.returncode == 0 and "wrote" in fix.stderr, fix.stderr

@@ -282,6 +282,9 @@ def study(
         _fail(str(e))
     if scheduler is not None and not scheduler.strip():
         _fail("option '--scheduler': empty address; give e.g. tcp://HOST:8786, or leave the option out to run locally.")
+    from proxops import _jit
+
+    _jit.aot_build()  # a damaged kernel build is said once, here, not again by each worker it starts
     try:
         executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:

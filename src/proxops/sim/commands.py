@@ -136,18 +136,21 @@ def check(cmd, memory: dict, trial_ids: np.ndarray, steps: np.ndarray, who: str)
     fire = _field(cmd, "fire", (n,), "b", who, trial_ids, steps)
     hold = _field(cmd, "hold_steps", (n,), "iu", who, trial_ids, steps)
     mode = _field(cmd, "mode", (n,), "iu", who, trial_ids, steps)
-    bad = np.flatnonzero(fire & ~np.isfinite(v).all(axis=1))
-    if bad.size:
-        i = int(bad[0])
-        raise _bad(who, trial_ids, steps, i, f"v_des_lvlh_mps = {v[i].tolist()} m/s is not finite (the trial fires)")
-    bad = np.flatnonzero(hold > np.iinfo(np.int64).max)
-    if bad.size:
-        i = int(bad[0])
-        raise _bad(who, trial_ids, steps, i, f"hold_steps = {hold[i]} does not fit int64")
-    bad = np.flatnonzero((mode < _INT8.min) | (mode > _INT8.max))
-    if bad.size:
-        i = int(bad[0])
-        raise _bad(who, trial_ids, steps, i, f"mode = {mode[i]} is outside int8's range {_INT8.min}..{_INT8.max}")
+    if v.dtype.kind == "f" and not np.isfinite(v).all():  # the whole array first: the common case costs one pass
+        bad = np.flatnonzero(fire & ~np.isfinite(v).all(axis=1))
+        if bad.size:
+            i = int(bad[0])
+            raise _bad(who, trial_ids, steps, i, f"v_des_lvlh_mps = {v[i].tolist()} m/s is not finite (the trial fires)")
+    if hold.dtype == np.uint64:
+        bad = np.flatnonzero(hold > np.iinfo(np.int64).max)
+        if bad.size:
+            i = int(bad[0])
+            raise _bad(who, trial_ids, steps, i, f"hold_steps = {hold[i]} does not fit int64")
+    if mode.dtype != np.int8:
+        bad = np.flatnonzero((mode < _INT8.min) | (mode > _INT8.max))
+        if bad.size:
+            i = int(bad[0])
+            raise _bad(who, trial_ids, steps, i, f"mode = {mode[i]} is outside int8's range {_INT8.min}..{_INT8.max}")
     if cmd.memory is None:
         return
     if not isinstance(cmd.memory, dict) or set(cmd.memory) != set(memory):
