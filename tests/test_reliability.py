@@ -414,3 +414,19 @@ def test_a_hanging_plugin_stops_the_study_at_the_stall_timeout_naming_it(tmp_pat
     assert "--stall-timeout (now 2 s)" in text and "run the same command again" in text
     if workers == "1":  # the other chunk (started first: it is the longer) finished and stays
         assert [r["trial_id"] for r in store.read_trials(out).to_pylist()] == [2, 3]
+
+
+@pytest.mark.parametrize("top,words", [
+    ("import time\ntime.sleep(60)\n", "did not finish importing within 1 s (line 2); it hangs"),
+    ("raise KeyboardInterrupt\n", "failed to import (line 1): KeyboardInterrupt"),
+])
+def test_a_plugin_that_hangs_or_interrupts_itself_at_import_exits_2_naming_it(tmp_path, monkeypatch, top, words):
+    from proxops.study import watchdog
+
+    monkeypatch.setattr(watchdog, "DEFAULT_S", 1.0)
+    path = tmp_path / "hangs.py"
+    path.write_text(top + HEAD[len("import sys\n"):].replace("MEMORY", "{}") + "            return cmd\n\n    return Bad()\n")
+    res = cli.invoke(app, ["run", "--controller", str(path)])
+    text = flat(res.output)
+    assert res.exit_code == 2, text
+    assert f"plugin {path} {words}" in text

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ast
 import hashlib
+import linecache
 import sys
 import traceback
 import types
@@ -39,6 +40,16 @@ def read(path: str | Path) -> str:
         raise PluginError(f"cannot read plugin {path}: {e.strerror or e}") from None
     except UnicodeDecodeError:
         raise PluginError(f"plugin {path} is not UTF-8 text") from None
+
+
+def own_interrupt(e: KeyboardInterrupt, file: str | None) -> bool:
+    """A KeyboardInterrupt a plugin raised itself (its innermost frame a ``raise`` in its own file), not Ctrl-C."""
+    tb = e.__traceback__
+    while tb is not None and tb.tb_next is not None:
+        tb = tb.tb_next
+    if tb is None or file is None or tb.tb_frame.f_code.co_filename != file:
+        return False
+    return linecache.getline(file, tb.tb_lineno).lstrip().startswith("raise")
 
 
 def _imported(tree: ast.AST, here: Path) -> list[tuple[Path, str]]:
@@ -104,15 +115,25 @@ def load(path: str | Path, source: str | None = None) -> list[str]:
     mod = types.ModuleType(f"proxops_plugin_{sha[:12]}")
     mod.__file__ = key
     sys.modules[mod.__name__] = mod  # dataclasses and pydantic resolve annotations through it
+    from proxops.study import watchdog
+
+    limit, ours = watchdog.DEFAULT_S, False
     try:
-        exec(compile(text, key, "exec"), mod.__dict__)  # noqa: S102 - running the user's own file is the point
-    except (Exception, SystemExit) as e:  # a plugin's sys.exit() must not end proxops
+        with watchdog.watch(f"plugin {key}'s import", limit) as beat:
+            ours = beat is not watchdog.unwatched  # not within a chunk's own watch
+            exec(compile(text, key, "exec"), mod.__dict__)  # noqa: S102 - running the user's own file is the point
+    except (Exception, SystemExit, KeyboardInterrupt, watchdog.ChunkStalled) as e:  # a plugin's sys.exit() must not end proxops
+        if (isinstance(e, KeyboardInterrupt) and not own_interrupt(e, key)) or (isinstance(e, watchdog.ChunkStalled)
+                                                                                and not ours):
+            raise  # Ctrl-C while it imported, or the chunk's watchdog: theirs to report
         sys.modules.pop(mod.__name__, None)
         _LOADED.pop(key, None)
         for name in set(controllers._REGISTRY) - set(before):
             controllers.unregister(name)
         frames = [f for f in traceback.extract_tb(e.__traceback__) if f.filename == key]
         where = f" (line {frames[-1].lineno})" if frames else ""
+        if isinstance(e, watchdog.ChunkStalled):
+            raise PluginError(f"plugin {key} did not finish importing within {limit:g} s{where}; it hangs") from None
         raise PluginError(f"plugin {key} failed to import{where}: {type(e).__name__}: {e}") from None
     names = sorted(n for n, f in controllers._REGISTRY.items() if before.get(n) is not f)
     if not names:

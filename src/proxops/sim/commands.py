@@ -10,12 +10,12 @@ trial, the step and the offending value.
 
 from __future__ import annotations
 
-import linecache
 import sys
 import traceback
 
 import numpy as np
 
+from proxops.gnc import plugins
 from proxops.gnc.records import Command, NavState
 
 _INT8 = np.iinfo(np.int8)
@@ -69,16 +69,6 @@ def _line(e: BaseException, file: str | None) -> int | None:
     return frames[-1].lineno if frames else None
 
 
-def _own_interrupt(e: KeyboardInterrupt, file: str | None) -> bool:
-    """A KeyboardInterrupt the controller raised itself (its innermost frame a ``raise`` in its own file), not Ctrl-C."""
-    tb = e.__traceback__
-    while tb is not None and tb.tb_next is not None:
-        tb = tb.tb_next
-    if tb is None or file is None or tb.tb_frame.f_code.co_filename != file:
-        return False
-    return linecache.getline(file, tb.tb_lineno).lstrip().startswith("raise")
-
-
 def call_user(ctrl, nav: NavState, memory: dict, trial_ids: np.ndarray, steps: np.ndarray) -> Command:
     """`ctrl.command(nav, memory)` for a user's controller: read-only inputs, the Command checked (`check`).
 
@@ -90,7 +80,7 @@ def call_user(ctrl, nav: NavState, memory: dict, trial_ids: np.ndarray, steps: n
     try:
         cmd = ctrl.command(_read_only(nav), {k: _frozen(v) for k, v in memory.items()})
     except KeyboardInterrupt as e:
-        if not _own_interrupt(e, file):
+        if not plugins.own_interrupt(e, file):
             raise  # Ctrl-C (or SIGTERM) while the controller ran: the run stops as it would anywhere else
         line = _line(e, file)
         raise ControllerError(f"{who} raised KeyboardInterrupt{f' (line {line})' if line else ''} {at}; a controller "

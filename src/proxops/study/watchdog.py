@@ -4,7 +4,8 @@ A chunk counts as making progress each time its batch of trials has advanced ano
 engine's progress report), and when it starts and ends. Where no progress comes for `DEFAULT_S`
 seconds (``proxops study --stall-timeout``), the chunk stops with `ChunkStalled`, naming the chunk,
 its trials and its controller's plugin file: a controller that hangs (sleeps, waits for input, loops
-forever in Python) stops the study with exit status 2, and the finished chunks stay.
+forever in Python) stops the study with exit status 2, and the finished chunks stay. A plugin file's
+import is watched the same way wherever it is imported (`proxops.gnc.plugins.load`).
 
 The watchdog is a real-time interval timer (``SIGALRM``) re-armed at each report, in the process that
 runs the chunk (the driver for one worker, each pool worker otherwise); it needs the process's main
@@ -29,7 +30,12 @@ class ChunkStalled(BaseException):
         return (type(self), self.args)
 
 
-def _noop(*_args) -> None:
+_active = False
+"""Whether a watch is running in this process (one at a time: the interval timer is the process's)."""
+
+
+def unwatched(*_args) -> None:
+    """What `watch` yields where it does not watch."""
     return None
 
 
@@ -38,8 +44,10 @@ def watch(what: str, limit_s: float | None):
     """Within the block, stop with `ChunkStalled` ("`what` made no progress for ...") unless the function it
     yields is called at least every `limit_s` seconds. No watchdog (the function does nothing) for a
     `limit_s` of None or 0, off the main thread, or where the platform has no interval timers."""
-    if not limit_s or threading.current_thread() is not threading.main_thread() or not hasattr(signal, "setitimer"):
-        yield _noop
+    global _active
+    if (_active or not limit_s or threading.current_thread() is not threading.main_thread()
+            or not hasattr(signal, "setitimer")):  # a watch within a watch: the outer one keeps watching
+        yield unwatched
         return
 
     def expired(_signum, _frame):
@@ -49,9 +57,11 @@ def watch(what: str, limit_s: float | None):
         signal.setitimer(signal.ITIMER_REAL, limit_s)
 
     old = signal.signal(signal.SIGALRM, expired)
+    _active = True
     beat()
     try:
         yield beat
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+        _active = False
