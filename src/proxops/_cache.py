@@ -64,14 +64,16 @@ def cache_dir() -> Path | None:
     ``~/.cache/proxops/numba``), ``<tmp>/proxops-numba-<uid>``. Raises OSError when none is.
     An unwritable ``NUMBA_CACHE_DIR`` is passed over for the per-user folders. Folders are created
     with mode 0700; one another user owns, or that is group- or world-writable, is passed over
-    with a message (`unsafe`): code planted there would run as this user.
+    with a message (`unsafe`): code planted there would run as this user. (The package's own
+    ``__pycache__`` is not checked: whoever can write there can already plant the bytecode Python
+    runs for proxops itself.)
     """
     tried = []
     if os.environ.get("NUMBA_CACHE_DIR"):
         if usable(Path(os.environ["NUMBA_CACHE_DIR"])):
             return None
         tried.append(os.environ["NUMBA_CACHE_DIR"] + " (NUMBA_CACHE_DIR)")
-    elif usable(Path(__file__).parent / "__pycache__"):
+    elif _writable(Path(__file__).parent / "__pycache__"):  # Python runs the package's bytecode from it anyway
         return None
     tried.append(str(Path(__file__).parent / "__pycache__"))
     xdg = os.environ.get("XDG_CACHE_HOME")

@@ -29,6 +29,7 @@ from proxops.cli_options import (
     parse_v0,
     run_config,
 )
+from proxops.study.watchdog import DEFAULT_S as STALL_S
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
 err = Console(stderr=True)
@@ -249,7 +250,7 @@ def study(
     scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file (e.g. from dask-jobqueue or dask-mpi)."),
     chunk_trials: int | None = typer.Option(None, min=1, help="Trials per chunk (results do not depend on it)."),
     report: bool = typer.Option(True, help="Write the report when the study is complete."),
-    stall_timeout: float = typer.Option(600.0, min=0.0, help="Stop the study when a chunk's trials make no progress "
+    stall_timeout: float = typer.Option(STALL_S, min=0.0, help="Stop the study when a chunk's trials make no progress "
                                         "for this many seconds (a controller that hangs); 0: never."),
 ) -> None:
     """Run a Monte Carlo study into a results folder (resumable), then write its report."""
