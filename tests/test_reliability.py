@@ -82,7 +82,7 @@ BAD_COMMANDS = [
     ("cmd = Command(np.zeros((n, 3)), np.ones(n, bool), np.ones(n, np.int64), np.full(n, 300))",
      "mode = 300 is outside int8's range"),
     ("cmd = Command(np.zeros((n, 3)), np.ones(n, bool), np.ones(n), np.zeros(n, np.int8))",
-     "hold_steps must be a integer array"),
+     "hold_steps must be an integer array"),
     ("cmd = (1, 2)", "must return a proxops Command, got tuple"),
     ("cmd = Command(np.zeros((n, 3)), np.ones(n, bool), np.ones(n, np.int64), np.zeros(n, np.int8), {'j': 1})",
      "memory must be None or a dict of the arrays init_memory() declared (k)"),
@@ -112,8 +112,8 @@ def test_a_bad_command_names_the_first_bad_trial_and_step(tmp_path):
         simulate(cfg, np.tile([2.54, 1.27, 0.94], (3, 1)), trial_ids=[10, 11, 12])
 
 
-def test_user_controller_inputs_are_read_only_and_the_truth_untouched(tmp_path):
-    """A controller handed by simulate(controller=...) sees read-only estimates; built-ins run as before."""
+def test_a_controller_object_passed_to_simulate_is_handed_read_only_estimates(tmp_path):
+    """Not only plugin files: any controller proxops does not ship (here one passed to simulate) is guarded."""
     seen = []
 
     class Peek:

@@ -110,8 +110,8 @@ def _field(cmd: Command, name: str, shape: tuple, kinds: str, who: str, trial_id
     a = np.asarray(value) if isinstance(value, (np.ndarray, list, tuple, np.generic, int, float, bool)) else None
     if a is None or a.dtype.kind not in kinds or a.shape != shape:
         got = type(value).__name__ if a is None else f"{a.dtype} array of shape {a.shape}"
-        want = {"b": "bool", "iu": "integer", "iuf": "float"}[kinds]
-        raise _bad(who, trial_ids, steps, 0, f"{name} must be a {want} array of shape {shape}, got {got}")
+        want = {"b": "a bool", "iu": "an integer", "iuf": "a float"}[kinds]
+        raise _bad(who, trial_ids, steps, 0, f"{name} must be {want} array of shape {shape}, got {got}")
     return a
 
 
