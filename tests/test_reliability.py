@@ -363,7 +363,7 @@ def test_the_live_viewer_shows_a_plugin_error_in_the_page_and_the_terminal(tmp_p
         state = json.loads((tmp_path / "state.json").read_text())
         assert f"controller 'bad' (plugin {path}) raised RuntimeError" in state["error"] and "at step 40" in state["error"]
         assert state["step"] == 39 and state["outcome"] == "running"  # the steps before it stay shown
-        assert viewer._error_md.visible and "&lt;b&gt;lost&lt;/b&gt; the port" in viewer._error_md.content
+        assert "&lt;b&gt;lost&lt;/b&gt; the port" in viewer._error_md.content
         assert viewer._player.is_alive() and not viewer.playing
         viewer.toggle_play()  # playing on does not call the controller again
         time.sleep(0.2)

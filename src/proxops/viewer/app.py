@@ -303,7 +303,7 @@ class SceneViewer:
                 "<small>blue: truth path, dots every 10 s · red: navigation estimate · "
                 "orange sphere at the port: capture region · ruler at the port: 10 cm, ticks 1 cm · grid: 10 cm cells, 1 m sections</small>"
             )
-        self._error_md = gui.add_markdown("", visible=False)
+        self._error_md = None  # the live trial's error, added to the panel when there is one
         with gui.add_folder("Now"):
             self._now_md = gui.add_markdown("")
         with gui.add_folder("Playback"):
@@ -469,9 +469,8 @@ class SceneViewer:
         self._slider.max = max(len(self.track) - 1, 1)
         print(f"proxops view: the live trial stopped after step {len(self.track) - 1}: {self.error}", file=sys.stderr,
               flush=True)
-        self._error_md.content = (f"**The live trial stopped** after step {len(self.track) - 1}:  \n"
-                                  f"{html.escape(self.error)}")
-        self._error_md.visible = True
+        self._error_md = self.server.gui.add_markdown(f"**The live trial stopped** after step {len(self.track) - 1}:  \n"
+                                                      f"{html.escape(self.error)}", order=-1.0)  # first in the panel
         for client in self.server.get_clients().values():
             client.add_notification("The live trial stopped", self.error, color="red", auto_close_seconds=None)
 
