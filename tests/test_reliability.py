@@ -137,7 +137,7 @@ def test_a_controller_object_passed_to_simulate_is_handed_read_only_estimates(tm
 def test_a_study_stops_at_a_bad_plugin_command_keeping_finished_chunks(tmp_path):
     path = plugin(tmp_path, "if nav.r_lvlh_m[0, 1] < 0.5:\n    cmd.v_des_lvlh_mps[:] = np.nan\n    cmd.fire[:] = True")
     study = tmp_path / "s.toml"
-    study.write_text(to_toml({**TINY, "archs": [{"name": "bad", "plugin": path}]}))
+    study.write_text(to_toml({**TINY, "archs": [{"name": "bad", "plugin": path}], "max_time_s": 30.0}))
     out = tmp_path / "out"
     res = cli.invoke(app, ["study", str(study), "--out", str(out), "--workers", "1", "--no-report"])
     text = flat(res.output)
@@ -204,7 +204,7 @@ def test_a_changed_helper_module_of_a_plugin_is_another_study(tmp_path, monkeypa
     (tmp_path / "speeds.py").write_text("from helpers.gains import GAIN\n")
     path = Path(plugin(tmp_path, "import speeds  # noqa: F401", name="p.py"))
     monkeypatch.syspath_prepend(str(tmp_path))
-    spec = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}]})
+    spec = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}], "max_time_s": 30.0})
     from proxops.gnc import plugins
 
     assert plugins.local_modules(path) == sorted(
@@ -212,7 +212,7 @@ def test_a_changed_helper_module_of_a_plugin_is_another_study(tmp_path, monkeypa
     out = tmp_path / "out"
     runner.run_study(spec, out, executors.InlineExecutor())
     (tmp_path / "helpers" / "gains.py").write_text("GAIN = 1.0\n")
-    changed = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}]})
+    changed = from_dict({**TINY, "archs": [{"name": "bad", "plugin": str(path)}], "max_time_s": 30.0})
     with pytest.raises(SpecError, match=r"different study .*gains\.py changed"):
         runner.prepare(changed, out)
 
