@@ -29,6 +29,7 @@ from proxops.cli_options import (
     parse_v0,
     run_config,
 )
+from proxops.study.watchdog import DEFAULT_S as STALL_S
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, help="proxops: batched rendezvous and docking testbed.")
 err = Console(stderr=True)
@@ -101,8 +102,12 @@ def run(
     if prog:
         prog.start()
     r0s, v0s = np.tile(r0, (trials, 1)), np.tile(v, (trials, 1))
+    from proxops.sim.commands import ControllerError
+
     try:
         res = simulate(cfg, r0s, v0s, seed=seed, record=trajectory is not None, progress=cb)
+    except ControllerError as e:  # a user's controller that raised or returned a bad Command
+        _fail(str(e))
     finally:
         if prog:
             prog.stop()
@@ -245,6 +250,8 @@ def study(
     scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file (e.g. from dask-jobqueue or dask-mpi)."),
     chunk_trials: int | None = typer.Option(None, min=1, help="Trials per chunk (results do not depend on it)."),
     report: bool = typer.Option(True, help="Write the report when the study is complete."),
+    stall_timeout: float = typer.Option(STALL_S, min=0.0, help="Stop the study when a chunk's trials make no progress "
+                                        "for this many seconds (a controller that hangs); 0: never."),
 ) -> None:
     """Run a Monte Carlo study into a results folder (resumable), then write its report."""
     from proxops.study import executors, runner
@@ -276,11 +283,19 @@ def study(
         _fail(str(e))
     if scheduler is not None and not scheduler.strip():
         _fail("option '--scheduler': empty address; give e.g. tcp://HOST:8786, or leave the option out to run locally.")
+    from proxops import _jit
+
+    _jit.aot_build()  # a damaged kernel build is said once, here, not again by each worker it starts
     try:
         executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:
         _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
     where = f"Dask cluster ({executor.workers} threads)" if scheduler or scheduler_file else f"{executor.workers} local worker(s)"
+    idle = runner.unused_settings(spec)
+    if idle:
+        cells = ", ".join(sorted({f"{c.sensor}/{c.filter}" for c in spec.sensors}))
+        err.print(f"[yellow]note:[/] {', '.join(idle)} {'is' if len(idle) == 1 else 'are'} set but no cell's sensor and "
+                  f"filter ({cells}) reads {'it' if len(idle) == 1 else 'them'}.", highlight=False)
     err.print(f"study [bold]{spec.name}[/]: {spec.n_trials:,} trials, profiles {', '.join(spec.profiles)}, on {where} -> {out}")
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
@@ -304,15 +319,30 @@ def study(
 
     wall = _time.perf_counter()
     from proxops.gnc.plugins import PluginError
+    from proxops.sim.commands import ControllerError
     from proxops.study import store
+    from proxops.study.watchdog import ChunkStalled
 
     stopped = _StopSignals()
     interrupted = False
     try:
         with stopped, prog:
-            runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False))
+            runner.run_study(spec, out, executor, progress=cb, notify=lambda m: err.print(f"[yellow]{m}[/]", highlight=False),
+                             stall_s=stall_timeout)
     except (store.StoreError, SpecError) as e:
         _fail(str(e))
+    except ControllerError as e:
+        interrupted = True  # the other workers' chunks are abandoned, not waited for
+        _fail(f"{e}. The finished chunks are kept in {out}; fix the controller and run the same command again.")
+    except ChunkStalled as e:
+        interrupted = True
+        _fail(f"{e}; stopped. The finished chunks are kept in {out}; fix the controller, or allow more time with "
+              f"--stall-timeout (now {stall_timeout:g} s), and run the same command again.")
+    except (executors.WorkerLost, MemoryError) as e:
+        interrupted = True
+        what = str(e) if isinstance(e, executors.WorkerLost) else "a chunk ran out of memory (MemoryError)"
+        _fail(f"{what}. The finished chunks are kept in {out}: run the same command again to resume, with fewer "
+              f"workers (--workers) or smaller chunks (--chunk-trials, now {spec.chunk_trials}) to need less memory.")
     except PluginError as e:  # a worker without what a plugin imports
         _fail(f"a worker could not import a plugin: {e}. Install what the plugin imports on every worker; the finished "
               "chunks are kept, so run the same command again.")
@@ -444,6 +474,7 @@ def tune_cmd(
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
     from proxops import tune as tuning
     from proxops.gnc import controllers
+    from proxops.sim.commands import ControllerError
     from proxops.study import executors, store
     from proxops.study.spec import ArchEntry, SpecError, load
 
@@ -506,6 +537,8 @@ def tune_cmd(
         interrupted = True
     except tuning.TuneError as e:
         _fail(str(e))
+    except (ControllerError, executors.WorkerLost) as e:  # the tuned controller raised, or a worker died
+        _fail(f"{e}. The evaluations so far are kept in {out}; run the same command to continue.")
     except store.StoreError as e:  # another tune holds the folder
         _fail(f"option '--out': {e}")
     finally:

@@ -23,13 +23,13 @@ from proxops import params as model_params
 from proxops.gnc import controllers, plugins
 from proxops.io import write_table
 from proxops.sim import RunConfig
-from proxops.study import store
+from proxops.study import resume, store, watchdog
 from proxops.study.chunk import PARAM_PREFIX, ChunkTask, result_rows, run_chunk
 from proxops.study.spec import REPS_STRIDE, SpecError, StudySpec, from_dict
 
 __all__ = [  # ChunkTask, run_chunk and result_rows live in proxops.study.chunk (what workers import), re-exported here
     "ChunkTask", "Group", "StudyFolderError", "groups", "plan", "prepare", "rerun_trial", "result_rows", "run_chunk",
-    "run_study", "stored_trial", "trial_task", "used_settings",
+    "run_study", "stored_trial", "trial_task", "unused_settings", "used_settings",
 ]
 
 
@@ -139,8 +139,15 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
         if manifest["digest"] != spec.digest():
             raise StudyFolderError(
                 f"output folder {out} holds a different study ({manifest.get('study', {}).get('name')!r}, "
-                f"digest {manifest.get('digest')}) than {spec.name!r} (digest {spec.digest()}); "
+                f"digest {manifest.get('digest')}) than {spec.name!r} (digest {spec.digest()}){_changed_inputs(manifest, spec)}; "
                 "use another folder or remove it."
+            )
+        changed = resume.changes(manifest, resume.fingerprint(used_settings(spec)))
+        if changed:
+            raise StudyFolderError(
+                f"output folder {out} was started with another model ({'; '.join(changed)}); resuming would pool "
+                "trials of two models in one study. Run the study into a new folder (--out NEW_FOLDER), or remove "
+                f"{out} to start it afresh."
             )
         tasks = plan(spec, manifest["chunk_trials"])  # resume with the chunking the folder was started with
         good, bad = store.verify_chunks(out, manifest)
@@ -160,6 +167,7 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
         "n_trials": spec.n_trials,
         "chunk_trials": spec.chunk_trials,
         "model": used_settings(spec),
+        "engine": resume.engine_digest(),
         "environment": store.environment(),
         "created_unix_s": time.time(),
         "chunks": {},
@@ -167,14 +175,24 @@ def prepare(spec: StudySpec, out: Path) -> tuple[dict, list[ChunkTask], dict[str
     return manifest, plan(spec, spec.chunk_trials), {}
 
 
-def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) -> dict:
+def _changed_inputs(manifest: dict, spec: StudySpec) -> str:
+    """' (FILE changed, ...)': the input files whose content differs from the folder's record ('' if none does)."""
+    then, now = manifest.get("inputs") or {}, spec.input_hashes()
+    names = sorted({k for k in then.keys() | now.keys() if then.get(k) != now.get(k)})
+    names = [k.split(":", 1)[1] if ":" in k else k.replace("_", " ") for k in names]
+    return f" ({', '.join(names[:3])} changed)" if names else ""
+
+
+def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None,
+              stall_s: float | None = watchdog.DEFAULT_S) -> dict:
     """Run the study's missing chunks into `out`; returns the manifest.
 
     Holds the folder's lock throughout (a second run into the same folder is
     refused at once). Each finished chunk is appended to the folder's journal
     (`store.append_journal`: constant time per chunk), which is compacted into the
     manifest when the run starts and when it ends. `progress(trials_done, trials_total)` is called as chunks
-    finish; `notify(message)` hears about chunks that failed verification and are re-run.
+    finish; `notify(message)` hears about chunks that failed verification and are re-run. A chunk whose trials
+    make no progress for `stall_s` seconds stops the study with `watchdog.ChunkStalled` (None or 0: no limit).
     """
     out = Path(out)
     prepare(spec, out)  # refuse before creating anything
@@ -194,6 +212,7 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
         if progress:
             progress(done, total)
         missing = sorted(missing, key=expected_work, reverse=True)  # longest first; ties in plan order
+        missing = [dataclasses.replace(t, stall_s=stall_s) for t in missing]
         for name, rows, traj in executor.map_unordered(run_chunk, missing):
             entry = {"trajectories": None}
             if traj is not None:
@@ -227,6 +246,13 @@ def used_settings(spec: StudySpec) -> dict:
     return out
 
 
+def unused_settings(spec: StudySpec) -> list[str]:
+    """The `[model]` settings and `[dispersions]` no cell of the study reads (its sensor and filter never do)."""
+    names = [*spec.model, *spec.dispersions]
+    cells = [(c.sensor, c.filter) for c in spec.sensors]
+    return [n for n in names if all(n in model_params.unused_by([n], sensor, filt) for sensor, filt in cells)]
+
+
 def _as_dict(p) -> dict | None:
     if p is None:
         return None
@@ -240,9 +266,10 @@ def _check_inputs(manifest: dict) -> None:
     st = manifest["study"]
     paths = {"camera_target": st.get("camera_target")}
     paths |= {f"plugin:{a['plugin']}": a["plugin"] for a in st.get("archs", []) if isinstance(a, dict) and a.get("plugin")}
-    what = {"camera_target": "camera target"}
+    what = {"camera_target": "camera target"} | {k: "plugin's module" for k in manifest.get("inputs") or {}
+                                                  if k.startswith("plugin-module:")}
     for key, recorded in (manifest.get("inputs") or {}).items():
-        path = paths.get(key)
+        path = key.split(":", 1)[1] if key.startswith("plugin-module:") else paths.get(key)
         if path is None:
             continue
         name = what.get(key, "plugin")
