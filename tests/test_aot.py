@@ -158,3 +158,66 @@ def test_study_chunks_run_from_the_build(build):
     out = subprocess.run([sys.executable, "-c", STUDY_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
                          capture_output=True, text=True, check=True, timeout=600)
     assert out.stdout.split() == ["False"]  # no argument types the build lacks, no numba to load
+
+
+LOCK_HOLDER = """
+import fcntl, os, sys, time
+fd = os.open(sys.argv[1], os.O_CREAT | os.O_RDWR)
+fcntl.flock(fd, fcntl.LOCK_EX)
+print("locked", flush=True)
+time.sleep(float(sys.argv[2]))
+"""
+
+
+def test_a_second_builder_waits_for_the_first_and_takes_its_build(build, tmp_path, monkeypatch):
+    """`build.ensure` while another process holds the folder's build lock: it waits, then loads that process's build
+    instead of building again."""
+    pytest.importorskip("fcntl")
+    from proxops import build as aot_build
+
+    where = tmp_path / "shared"
+    shutil.copytree(build, where)
+    so = next(where.glob("*.so"))
+    holder = subprocess.Popen([sys.executable, "-c", LOCK_HOLDER, str(where / aot_build.LOCK_FILE), "1.5"],
+                              stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+
+        def no_second_build(*args, **kwargs):
+            raise AssertionError("built again although a current build is there")
+
+        monkeypatch.setattr(aot_build, "build", no_second_build)
+        waited = []
+        assert aot_build.ensure(where, waiting=lambda: waited.append(holder.poll()), auto=True) == so
+        assert waited == [None]  # told while the holder still ran
+    finally:
+        holder.wait(timeout=30)
+
+
+def test_a_command_that_cannot_build_says_so_once_and_runs(tmp_path, monkeypatch):
+    """Where no build can be made (here: no C compiler), a command that would build says why and runs with the JIT;
+    the commands do not try again for the same sources and machine, `proxops compile` does."""
+    from typer.testing import CliRunner
+
+    from proxops import _jit
+    from proxops import build as aot_build
+    from proxops.cli import app
+
+    monkeypatch.setattr(aot_build, "missing_tools", lambda: "no C compiler (cc) to link the build with")
+    monkeypatch.setattr(_jit, "_aot_build", None)
+    for name in ("PROXOPS_AOT", aot_build.AUTO_ENV, "PROXOPS_NUMBA"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setenv("PROXOPS_AOT_DIR", str(tmp_path))
+    first = CliRunner().invoke(app, ["run", "--trials", "64", "--json"])
+    assert first.exit_code == 0, first.output
+    assert "building the engine's compiled kernels" in first.stderr
+    assert "not built (no C compiler (cc) to link the build with" in first.stderr
+    assert json.loads(first.stdout)["n_trials"] == 64
+    assert list(tmp_path.glob("*.failed"))
+    again = CliRunner().invoke(app, ["run", "--trials", "64", "--json"])
+    assert again.exit_code == 0 and "not built" not in again.stderr
+    explicit = CliRunner().invoke(app, ["compile"])
+    assert explicit.exit_code == 2 and "no C compiler" in explicit.stderr
+    monkeypatch.setenv(aot_build.AUTO_ENV, "0")
+    off = CliRunner().invoke(app, ["run", "--trials", "64", "--json"])
+    assert off.exit_code == 0 and "building" not in off.stderr

@@ -10,6 +10,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
+import sysconfig
 import tempfile
 from pathlib import Path
 
@@ -76,6 +78,94 @@ def _exports_release_gil():
 
 class BuildError(RuntimeError):
     """A build that cannot be made here (no C compiler, an unwritable folder)."""
+
+
+def missing_tools() -> str | None:
+    """Why no build can be made here (no C compiler, no Python headers), None where one can: checked in
+    milliseconds, before the minute a build takes."""
+    cc = (sysconfig.get_config_var("CC") or "cc").split()
+    if not cc or shutil.which(cc[0]) is None:
+        return f"no C compiler ({cc[0] if cc else 'cc'}) to link the build with"
+    include = sysconfig.get_paths().get("include")
+    if not include or not (Path(include) / "Python.h").is_file():
+        return "no Python headers (Python.h) to build against"
+    return None
+
+
+LOCK_FILE = ".proxops-build.lock"
+"""The lock file, in the build folder, that one building process holds (`ensure`)."""
+
+
+@contextlib.contextmanager
+def _locked(where: Path, waiting):
+    """Hold the folder's build lock for the block (an advisory ``flock``: released when the process ends, however
+    it ends); `waiting()` is called once if another process holds it. Where there is no ``fcntl`` (Windows) there
+    is no lock, and the builds' atomic renames alone keep a reader from a half-written build."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    fd = os.open(where / LOCK_FILE, os.O_CREAT | os.O_RDWR, 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            waiting()
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+AUTO_ENV = "PROXOPS_AUTO_BUILD"
+"""``PROXOPS_AUTO_BUILD=0``: the commands never build the kernels on their own (`auto_enabled`)."""
+
+
+def auto_enabled() -> bool:
+    """Whether a command that runs many trials builds the kernels itself when there is no current build: not with
+    ``PROXOPS_AUTO_BUILD=0``, ``PROXOPS_AOT=0`` (the build is ignored anyway) or ``PROXOPS_NUMBA=0``."""
+    return os.environ.get(AUTO_ENV) != "0" and os.environ.get("PROXOPS_AOT") != "0" and _jit.mode() != "0"
+
+
+def _failed_marker(where: Path) -> Path:
+    return where / (PREFIX + _aot._tag(identity()) + ".failed")
+
+
+def ensure(where: Path | None = None, status=None, waiting=None, force: bool = False, auto: bool = False) -> Path | None:
+    """The current build in `where` (default `folder()`), built now if there is none (or with `force`): its path.
+
+    One process builds at a time: others wait on the folder's lock (`waiting()` is told) and then find the build
+    it made. With `auto` (a command building on its own) a build that failed here before, for the same sources
+    and machine, is not tried again (None; `proxops compile` tries, and says why it fails); a failure
+    leaves that mark and raises `BuildError`. `status(text)` is told each stage, as `build` tells it."""
+    where = folder() if where is None else where
+    if where is None:
+        raise BuildError("no writable folder for the build (set PROXOPS_AOT_DIR)")
+    try:
+        where.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise BuildError(f"cannot create {where}: {e.strerror or e}") from None
+    with _locked(where, waiting or (lambda: None)):
+        current = None if force else _aot.load(where)
+        if current is not None:
+            return current.path
+        marker = _failed_marker(where)
+        if auto and marker.exists():
+            return None
+        try:
+            why = missing_tools()
+            if why is not None:
+                raise BuildError(f"{why}: numba.pycc needs a C compiler (cc) and Python's headers")
+            path = build(where, status)
+        except BuildError as e:
+            if auto:
+                with contextlib.suppress(OSError):
+                    marker.write_text(str(e) + "\n")
+            raise
+        marker.unlink(missing_ok=True)
+        _jit.restore(None)  # this process loads the new build at its next kernel
+        return path
 
 
 def build(where: Path | None = None, status=None) -> Path:

@@ -97,6 +97,10 @@ def run(
         raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
     check_output_file(trajectory, "--trajectory")
     check_run(cfg, r0, trials, record=trajectory is not None)
+    from proxops._jit import MIN_BATCH
+
+    if trials >= MIN_BATCH:  # a batch that runs compiled kernels
+        _auto_build()
     prog, cb = _progress_callback(not as_json and sys.stderr.isatty())
     if prog:
         prog.start()
@@ -276,6 +280,7 @@ def study(
         _fail(str(e))
     if scheduler is not None and not scheduler.strip():
         _fail("option '--scheduler': empty address; give e.g. tcp://HOST:8786, or leave the option out to run locally.")
+    _auto_build()  # before the workers start, so that they load it
     try:
         executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:
@@ -487,6 +492,7 @@ def tune_cmd(
         tuning._Store(out, settings)  # refuses a folder holding another tune before any work
     except tuning.TuneError as e:
         _fail(f"option '--out': {e}.")
+    _auto_build()
     try:
         executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:
@@ -618,10 +624,48 @@ def compile_cmd(
     t0 = time.perf_counter()
     try:
         with err.status("compiling") as status:
-            path = build.build(where, status=lambda text: status.update(text))
+            path = build.ensure(where, status=lambda text: status.update(text), force=force,
+                                waiting=lambda: err.print("another process is building the kernels: waiting for it"))
     except build.BuildError as e:
         _fail(str(e))
     err.print(f"wrote {path} in {time.perf_counter() - t0:.0f} s")
+
+
+def _auto_build() -> None:
+    """Build the engine's kernels ahead of time, saying so, where a command about to run many trials finds no
+    current build (`proxops.build.ensure`; ``PROXOPS_AUTO_BUILD=0`` turns this off). Once per machine and proxops
+    version: every later command and study worker then starts without numba. A build that cannot be made here
+    says why once and the command goes on with numba's JIT (the same results)."""
+    from proxops import _jit, build
+
+    if not build.auto_enabled() or _jit.aot_build() is not None:
+        return
+    import time
+
+    from proxops import _aot
+
+    where = _aot.folder()
+    if where is None:
+        return
+    t0, waited = time.perf_counter(), []
+
+    def waiting():
+        waited.append(True)
+        err.print("another process is building the kernels: waiting for it", highlight=False)
+
+    err.print("building the engine's compiled kernels ahead of time: once per machine and proxops version, about a "
+              "minute; later commands start without compiling (`proxops compile` does this on its own; "
+              f"{build.AUTO_ENV}=0 skips it)", highlight=False, soft_wrap=True)
+    try:
+        with err.status("building the kernels") as status:
+            path = build.ensure(where, status=lambda text: status.update(text), auto=True, waiting=waiting)
+    except build.BuildError as e:
+        err.print(f"[yellow]note:[/] the kernels were not built ({escape(str(e))}); numba's JIT runs them instead, "
+                  "with the same results.", highlight=False, soft_wrap=True)
+        return
+    if path is not None:
+        how = "another process built" if waited else "built"
+        err.print(f"{how} {path} in {time.perf_counter() - t0:.0f} s", highlight=False, soft_wrap=True)
 
 
 # `proxops view` lives in the viewer package (it imports this module's option types, so it comes last);
