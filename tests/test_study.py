@@ -151,6 +151,11 @@ BAD = [
     ({"archs": ["teleport"]}, "archs"),
     ({"sensors": [{"sensor": "exact", "trials": 3, "colour": "red"}]}, "sensors.0.colour"),
     ({"camera_target": "/no/such/target.json"}, "camera_target"),
+    ({"sweep": {"no_such_parameter": [1.0, 2.0]}}, "sweep.no_such_parameter"),
+    ({"sweep": {"laser_rel_error": [0.1, 3.0]}}, "sweep.laser_rel_error"),
+    ({"sweep": {"laser_rel_error": []}}, "sweep.laser_rel_error"),
+    ({"sweep": {"a": [0.9]}}, "sweep.a"),  # the reactive controller's, which the deliberative one lacks
+    ({"sweep": {"laser_rel_error": [0.1]}, "model": {"laser_rel_error": 0.1}}, "sweep.laser_rel_error"),
 ]
 
 
@@ -268,3 +273,45 @@ print(subprocess.run([sys.executable, "-c", code], input=blob, capture_output=Tr
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.split()
     assert out[1] == "7" and out[2:] == ["[]"], out
+
+
+SWEPT = {**SMALL, "archs": ["deliberative"], "sensors": [{"sensor": "laser", "trials": 3}],
+         "sweep": {"laser_rel_error": [0.0, 0.2], "approach_speed_mps": [0.01, 0.02]}}
+
+
+def test_a_sweep_is_one_cell_per_value_on_common_random_numbers(tmp_path):
+    """Each combination of swept values is a cell of its own whose trials are those of a study that sets the values
+    (the same draws, the same results); report.json's cells carry their swept values and the report plots them."""
+    spec = from_dict(SWEPT)
+    assert spec.n_trials == 4 * 2 * 3
+    out = tmp_path / "swept"
+    runner.run_study(spec, out, executors.InlineExecutor())
+    rows = rows_of(out)
+    labels = list(dict.fromkeys(r["label"] for r in rows))
+    assert labels == [f"deliberative approach_speed_mps={b} laser_rel_error={a}" for b in ("0.01", "0.02") for a in ("0", "0.2")]
+    one = {**SWEPT, "sweep": {}, "model": {"laser_rel_error": 0.2},
+           "archs": [{"name": "deliberative", "params": {"approach_speed_mps": 0.01}}]}
+    alone = tmp_path / "alone"
+    runner.run_study(from_dict(one), alone, executors.InlineExecutor())
+    keep = ("draw_id", "outcome_name", "time_s", "fuel_l1_mps", "n_burns", "miss_l2_m")
+    mine = [{k: r[k] for k in keep} for r in rows if r["label"] == labels[1]]
+    assert mine == [{k: r[k] for k in keep} for r in rows_of(alone)]
+    assert len({r["fuel_l1_mps"] for r in rows if r["draw_id"] == rows[0]["draw_id"]}) == 4  # the values matter
+    from proxops.report.build import build_report
+
+    build_report(out, workers=1)
+    rep = json.loads((out / "report.json").read_text())
+    got = {c["label"]: c["sweep"] for c in rep["cells"]}
+    assert got[labels[1]] == {"laser_rel_error": 0.2, "approach_speed_mps": 0.01}
+    names = sorted(e["name"] for e in rep["sweep"])
+    assert names == ["approach_speed_mps", "laser_rel_error"]
+    entry = next(e for e in rep["sweep"] if e["name"] == "laser_rel_error")
+    assert [p["value"] for p in entry["series"]["deliberative approach_speed_mps=0.01"]] == [0.0, 0.2]
+    assert any("against each swept value" in t for t in rep["figures"]["physical"])
+    manifest = store.read_manifest(out)
+    assert manifest["model"]["physical"]["archs"][labels[1]]["model"]["laser_rel_error"] == 0.2
+
+
+def test_a_study_without_a_sweep_keeps_its_digest():
+    assert "sweep" not in json.loads(from_dict(SMALL).canonical_json())
+    assert from_dict(SMALL).digest() == from_dict({**SMALL, "sweep": {}}).digest()

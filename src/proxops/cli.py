@@ -456,6 +456,9 @@ def tune_cmd(
         spec = load(study)
     except SpecError as e:
         _fail(str(e))
+    if spec.sweep:
+        _fail(f"option '--study': {study} has a [sweep] table (field 'sweep'); a tune evaluates each candidate on the "
+              "study's cells as they are: remove it (or set the values in [model]).")
     bad = [o for o in objective if o not in tuning.OBJECTIVES]
     if bad:
         _fail(f"option '--objective': unknown objective(s) {', '.join(bad)}; available: {', '.join(tuning.OBJECTIVES)}.")

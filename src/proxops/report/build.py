@@ -13,7 +13,7 @@ import numpy as np
 
 from proxops.io import write_atomic
 from proxops.paper_data import TABLE_COLUMNS, TABLES_IC_CM
-from proxops.report import dispersion, figures
+from proxops.report import dispersion, figures, sweep
 from proxops.report.stats import wilson_interval
 from proxops.report.tables import (
     METRIC_BY_KEY,
@@ -342,10 +342,11 @@ CAPTURE_FIGURE_MAX_ICS = 6
 
 
 def comparison_figures(con, group_cells: list[dict], dispersed: bool, fronts: list[dict],
-                       effects: list[dict]) -> list[tuple[str, bytes]]:
+                       effects: list[dict], swept: list[dict] = ()) -> list[tuple[str, bytes]]:
     """Capture rates, distributions, the fuel-time fronts of cell means (`fronts`: `pareto_fronts`'s entries of this
     group), and for drawn inputs the dispersion map and capture and fuel per bin of each input (`effects`:
-    `dispersion.parameter_effects`'s entries of this group) of one (profile, approach, sensor, filter)."""
+    `dispersion.parameter_effects`'s entries of this group) of one (profile, approach, sensor, filter); with a
+    `[sweep]`, the metrics against each swept value first (`swept`: `sweep.sweep_effects`'s entries of this group)."""
     c0 = group_cells[0]
     where = f"{c0['profile']}, {c0['approach']}, {_sensor(c0)}"
     n_ics = len({c["ic_group"] for c in group_cells})
@@ -354,6 +355,9 @@ def comparison_figures(con, group_cells: list[dict], dispersed: bool, fronts: li
     samples = _group_samples(con, c0["profile"], c0["approach"], c0["sensor"], c0["filter"])
     samples = {lab: samples[lab] for lab in labels if lab in samples}
     out = []
+    png = figures.sweep_figure(list(swept), f"against the swept values, {where}{pooled}")
+    if png is not None:
+        out.append((f"Capture rate and means against each swept value ({where}{pooled}; 95 % intervals)", png))
     if n_ics <= CAPTURE_FIGURE_MAX_ICS:
         rows = [(c["label"] if n_ics == 1 else f"{c['label']}, {c['ic_label']}", c["label"], c["capture_rate"], c["capture_rate_ci95"])
                 for c in group_cells]
@@ -439,7 +443,7 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     complete = n_rows == manifest["n_trials"]
     fronts = pareto_fronts(cells)
     inputs = dispersion.drawn_inputs(con, st)
-    effects = dispersion.parameter_effects(con, st, inputs)
+    effects, swept = dispersion.parameter_effects(con, st, inputs), sweep.sweep_effects(cells)
 
     # the paper's figures use the trial from (254, 127, 94) cm; else the first IC with stored trajectories
     stored_ics = [tuple(float(v) for v in ic) for ic in (st.get("trajectory_ics_cm") or [])]
@@ -457,7 +461,7 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     def of_group(entries, g):
         return [e for e in entries if (e["profile"], e["approach"], e["sensor"], e["filter"]) == g]
 
-    comp_figs = {g: comparison_figures(con, gc, dispersed, of_group(fronts, g), of_group(effects, g)) for g, gc in groups.items()}
+    comp_figs = {g: comparison_figures(con, gc, dispersed, *(of_group(x, g) for x in (fronts, effects, swept))) for g, gc in groups.items()}
     nav_errors, nav_figs = [], {}
     for profile, approach in sorted({(c["profile"], c["approach"]) for c in cells}):
         rows = figures.navigation_errors(con, VIEW, profile, approach)
@@ -496,6 +500,7 @@ def _build_report(root: Path) -> tuple[Path, Path]:
         "pareto": fronts,
         "navigation_error": nav_errors,
         "parameter_effects": effects,
+        "sweep": swept,
         "sensitivity": sens,
         "paired_note": paired["note"],
         "environment": manifest["environment"],

@@ -601,3 +601,46 @@ def binned_effects(entries: list[dict], quantity: str, title: str) -> PNG | None
     axes[0][0].legend(fontsize=7)
     fig.suptitle(title, fontsize=10)
     return _png(fig)
+
+
+def sweep_figure(entries: list[dict], title: str) -> PNG | None:
+    """Capture rate and each `proxops.report.sweep.SWEEP_METRICS` mean against the swept value, with 95 % intervals:
+    one row of panels per swept name (`sweep_effects`'s entries of one comparison), one line per series; a name
+    with values that are not all numbers gets one evenly spaced, named tick per value."""
+    from proxops.report.sweep import SWEEP_METRICS
+
+    if not entries:
+        return None
+    quantities = [("capture_rate", "capture rate (%)"), *((m, _SWEEP_TITLES.get(m, m)) for m in SWEEP_METRICS)]
+    fig, axes = plt.subplots(len(entries), len(quantities), figsize=(3.2 * len(quantities), 2.7 * len(entries)),
+                             squeeze=False, layout="tight")
+    colours = label_colours(list(dict.fromkeys(s for e in entries for s in e["series"])))
+    for row, e in zip(axes, entries):
+        ticks = list(dict.fromkeys(p["value"] for pts in e["series"].values() for p in pts))
+        for ax, (q, qtitle) in zip(row, quantities):
+            scale = 100.0 if q == "capture_rate" else 1.0
+            ci_key = "capture_rate_ci95" if q == "capture_rate" else q + "__ci95"
+            for lab, pts in e["series"].items():
+                got = [p for p in pts if p[q] is not None]
+                if not got:
+                    continue
+                x = [p["value"] if e["numeric"] else ticks.index(p["value"]) for p in got]
+                y = np.array([p[q] for p in got]) * scale
+                lo = [0.0 if p[ci_key] is None else yi - p[ci_key][0] * scale for yi, p in zip(y, got)]
+                hi = [0.0 if p[ci_key] is None else p[ci_key][1] * scale - yi for yi, p in zip(y, got)]
+                ax.errorbar(x, y, yerr=[lo, hi], fmt="-o", ms=3, lw=1.1, capsize=2, color=colours[lab], label=lab)
+            if not e["numeric"]:
+                ax.set_xticks(range(len(ticks)), [str(t) for t in ticks])
+            ax.set_xlabel(e["name"], fontsize=8)
+            ax.set_ylabel(qtitle, fontsize=8)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            if q == "capture_rate":
+                ax.set_ylim(-3, 103)
+        row[0].legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    return _png(fig)
+
+
+_SWEEP_TITLES = {"fuel_l1_cm_s": "mean fuel, L1 (cm/s), docked", "time_s": "mean time (s), docked",
+                 "contact_speed_l2_cm_s": "mean contact speed (cm/s), docked"}

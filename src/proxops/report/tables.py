@@ -16,6 +16,7 @@ import numpy as np
 
 from proxops.paper_data import TABLE_COLUMNS, TABLE_I, TABLE_II, TABLE_III, TABLES_IC_CM
 from proxops.report.stats import Z95, bootstrap_mean_interval, pareto_front, wilson_interval
+from proxops.study.spec import swept_labels
 
 SENSOR_ROWS = (("exact", "none"), ("laser", "none"), ("laser", "kalman"), ("camera", "none"), ("camera", "kalman"))
 PAPER_ARCHS = ("deliberative", "reactive")
@@ -87,7 +88,10 @@ def is_dispersed(study: dict) -> bool:
 
 
 def study_labels(study: dict) -> list[str]:
-    """The architecture labels in the order the study lists them."""
+    """The architecture labels in the order the study lists them (with a `[sweep]`, each one's swept labels)."""
+    swept = swept_labels(study)
+    if swept:
+        return list(swept)
     out = []
     for a in study.get("archs", []):
         out.append(a if isinstance(a, str) else (a.get("label") or a["name"]))
@@ -143,10 +147,12 @@ def cell_stats(con, study: dict | None = None) -> list[dict]:
     rel = con.execute(q)
     names = [d[0] for d in rel.description]
     order = {lab: i for i, lab in enumerate(study_labels(study))}
+    swept = swept_labels(study)
     out = []
     for rec in rel.fetchall():
         raw = dict(zip(names, rec))
         c = {k: raw[k] for k in ("profile", "label", "arch", "sensor", "filter", "approach")}
+        c["arch_label"], c["sweep"] = swept.get(c["label"], (c["label"], {}))
         c["ic_group"] = DISPERSED if dispersed else int(raw["ic_group"])
         if dispersed:
             c["x0_cm"] = c["y0_cm"] = c["z0_cm"] = None

@@ -53,10 +53,10 @@ class Group:
 
 def groups(spec: StudySpec) -> list[Group]:
     v0 = spec.initial_velocities_cm_s() / 100.0
-    model = tuple(sorted(spec.model.items()))
     out, first = [], 0
     for profile in spec.profiles:
-        for arch, source in spec.arch_configs():
+        for arch_cell, source in spec.arch_configs():
+            arch, model = arch_cell.entry, tuple(sorted(arch_cell.model.items()))
             for cell in spec.sensors:
                 approach = spec.cell_approach(cell)
                 ics_m = spec.initial_conditions_cm(approach) / 100.0
@@ -64,7 +64,7 @@ def groups(spec: StudySpec) -> list[Group]:
                                 dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=approach,
                                 camera_target=spec.camera_target, params=model,
                                 arch_params=controllers.freeze_params(arch.params), plugin=arch.plugin)
-                g = Group(len(out), cfg, arch.key, source, ics_m, v0, cell.trials, first)
+                g = Group(len(out), cfg, arch_cell.key, source, ics_m, v0, cell.trials, first)
                 out.append(g)
                 first += g.n_trials
     return out
@@ -214,8 +214,9 @@ def run_study(spec: StudySpec, out: Path, executor, progress=None, notify=None) 
 
 
 def used_settings(spec: StudySpec) -> dict:
-    """Every model parameter and every architecture's controller parameters, per profile, as the study runs them."""
-    out = {}
+    """Every model parameter and every architecture's controller parameters, per profile, as the study runs them
+    (with a `[sweep]`, each label's swept values and its own model values too)."""
+    out, swept = {}, {c.key: c.sweep for c in spec.arch_cells()}
     for g in groups(spec):
         entry = out.setdefault(g.cfg.profile, {"params": model_params.values(g.cfg.resolved_profile()), "archs": {}})
         if g.label not in entry["archs"]:
@@ -224,6 +225,9 @@ def used_settings(spec: StudySpec) -> dict:
             prof = g.cfg.resolved_profile()
             p = controllers.resolve_params(g.cfg.arch, prof.controller_params.get(g.cfg.arch), dict(g.cfg.arch_params))
             entry["archs"][g.label] = {"controller": g.cfg.arch, "plugin": g.cfg.plugin, "params": _as_dict(p)}
+            if spec.sweep:  # the values this label sweeps, and the model it runs where a model parameter is swept
+                entry["archs"][g.label]["sweep"] = swept[g.label]
+                entry["archs"][g.label]["model"] = model_params.values(prof)
     return out
 
 

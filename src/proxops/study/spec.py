@@ -43,6 +43,12 @@ Dispersed (the study file format: the Studies guide):
 
     [dispersions]
     laser_error = { uniform = [0.05, 0.15] }
+
+Swept (each value, or each combination of values, is a cell of its own on the same draws):
+
+    [sweep]
+    laser_rel_error = [0.0, 0.05, 0.1]      # a model parameter
+    approach_speed_mps = [0.01, 0.02]       # a controller parameter every architecture declares
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ import json
 import re
 import tomllib
 import zlib
+from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
 from typing import Literal
@@ -262,6 +269,59 @@ class Dispersion(_Frozen):
 _DISPERSION_TAG, _VELOCITY_TAG, _QMC_TAG = 0x50415241, 0x56454C4F, 0x514D4331  # fixed stream tags ("PARA", "VELO", "QMC1")
 
 
+MAX_SWEEP_CELLS = 1000
+"""The most combinations of swept values a study may have (each one multiplies its cells)."""
+
+
+@dataclass(frozen=True)
+class ArchCell:
+    """One architecture at one combination of the `[sweep]` values: a label of its own in the rows and the report."""
+
+    index: int
+    """The architecture's place in the study's `archs`."""
+    entry: ArchEntry
+    """The architecture, with any swept controller parameters in its `params`."""
+    key: str
+    """Its label: the architecture's, then each swept value (``deliberative laser_rel_error=0.05``)."""
+    model: dict
+    """The model settings it runs with: the study's `[model]` and the swept model parameters' values."""
+    sweep: dict
+    """The swept values of this cell ({name: value}; empty without a `[sweep]`)."""
+
+
+def sweep_text(value) -> str:
+    """A swept value as a label shows it."""
+    if isinstance(value, bool):
+        return str(value).lower()
+    return f"{value:g}" if isinstance(value, int | float) else str(value)
+
+
+def sweep_label(key: str, values: dict) -> str:
+    """The label of architecture `key` at the swept `values`."""
+    return " ".join([key, *(f"{n}={sweep_text(v)}" for n, v in values.items())])
+
+
+def sweep_combinations(sweep: dict) -> list[dict]:
+    """Every combination of the swept values, the names in alphabetical order (the last varies fastest; a
+    manifest's JSON sorts them too), each name's values in the file's order; [{}] without a sweep."""
+    names = sorted(sweep)
+    return [dict(zip(names, combo)) for combo in itertools.product(*(sweep[n] for n in names))]
+
+
+def swept_labels(study: dict) -> dict[str, tuple[str, dict]]:
+    """{label: (the architecture's own label, its swept values)} of a study as its manifest holds it
+    (`model_dump`), in the study's order; empty without a sweep."""
+    sweep = study.get("sweep") or {}
+    if not sweep:
+        return {}
+    out = {}
+    for a in study.get("archs", []):
+        key = a if isinstance(a, str) else (a.get("label") or a["name"])
+        for combo in sweep_combinations(sweep):
+            out[sweep_label(key, combo)] = (key, combo)
+    return out
+
+
 def _archs_as_tables(v):
     if isinstance(v, list):
         return [{"name": a} if isinstance(a, str) else a for a in v]
@@ -294,6 +354,9 @@ class StudySpec(_Frozen):
     """Model parameters set over every profile's values (`proxops params`; text for the few text parameters)."""
     dispersions: dict[str, Dispersion] = {}
     """Model parameters drawn per trial."""
+    sweep: dict[str, list[float | bool | str]] = {}
+    """Model or controller parameters, each with a list of values: every value (every combination, with several)
+    is a cell of each architecture, on the same initial states and draws (`arch_cells`)."""
     sensors: list[SensorCell] = Field(min_length=1)
     """The sensor cells, each with its own trial count."""
     dt_s: float | None = Field(default=None, ge=1e-6, le=10.0)  # the same limits as `--dt` (cli_options.MIN_DT_S, MAX_DT_S)
@@ -402,8 +465,6 @@ class StudySpec(_Frozen):
 
     @model_validator(mode="after")
     def _consistent(self):
-        from proxops import profiles
-        from proxops.sim import MAX_STEPS
 
         if self.max_time_s is not None and not np.isfinite(self.max_time_s):
             raise ValueError("max_time_s must be finite")
@@ -413,7 +474,6 @@ class StudySpec(_Frozen):
             if dup:
                 raise ValueError(f"{what} lists {', '.join(dup)} more than once (its trials would be pooled)")
         from proxops import params
-        from proxops.gnc import controllers
 
         if self.ics.sampler == "grid" and self.grid is None:
             raise ValueError("grid: a study needs a [grid] table, or an [ics] table with a drawing sampler (uniform, normal, lhs, sobol)")
@@ -431,61 +491,11 @@ class StudySpec(_Frozen):
         except params.ParamError as e:
             where = "dispersions" if e.name in self.dispersions else "model"
             raise ValueError(f"{where}.{e.name}: {e}") from None
+        self._check_sweep()
         normal_draws = {}  # drawn once: the draws do not depend on the profile
         for name in self.profiles:
-            base = profiles.get(name)
-            try:
-                params.validate(base, self.model)
-            except params.ParamError as e:
-                raise ValueError(f"model.{e.name}: {e} ({name} profile)" if e.name else f"model: {e}") from None
-            prof = base.with_params(self.model)
-            for pname, disp in self.dispersions.items():
-                try:
-                    p = params.check_dispersible(pname, prof)
-                    bounds = disp.uniform or []
-                    for b in bounds:
-                        p.check(b)
-                except params.ParamError as e:
-                    raise ValueError(f"dispersions.{pname}: {e} ({name} profile)") from None
-                if disp.normal is not None:
-                    if pname not in normal_draws:
-                        normal_draws[pname] = disp.draw(self.seed, pname, self.all_draw_ids())
-                    vals = normal_draws[pname]
-                    bad = [x for x in vals.tolist() if not _accepts(p, x)]
-                    if bad:
-                        raise ValueError(f"dispersions.{pname}: {len(bad)} of the {vals.size} normal draws fall outside the "
-                                         f"parameter's range {p.range_text} {p.unit} (e.g. {bad[0]:.4g}); use a smaller sigma "
-                                         "or a uniform range")
-            for i, c in enumerate(self.sensors):
-                try:  # a filter a profile's navigation cannot run
-                    prof.estimator(c.filter)
-                except ValueError as e:
-                    raise ValueError(f"sensors.{i}.filter: {e}") from None
-            for i, a, approach in ((i, a, ap) for ap in self.approaches() for i, a in enumerate(self.archs)):
-                port = profiles.APPROACH_PORTS_M[approach]
-                try:
-                    p = controllers.resolve_params(a.name, prof.controller_params.get(a.name), a.params)
-                except ValueError as e:
-                    raise ValueError(f"archs.{i}.params: {e}") from None
-                try:  # the factory itself may refuse a setting its model let through
-                    ctx = controllers.ControllerContext(prof.name, prof.n_radps, self.dt_s or prof.dt_s, port, p)
-                    controllers.make(a.name, ctx).init_memory(1)
-                except Exception as e:
-                    raise ValueError(f"archs.{i}: controller {a.name!r} cannot be built with these parameters in the "
-                                     f"{name} profile: {type(e).__name__}: {e}") from None
-            dt = self.dt_s or prof.dt_s
-            steps = (self.max_time_s or prof.max_time_s) / dt
-            if steps > MAX_STEPS:
-                raise ValueError(f"max_time_s / dt_s is {steps:.3g} steps, over the cap of {MAX_STEPS:,} steps per trial")
-            if prof.keepout_radius_m is not None:
-                ics = self.initial_conditions_cm()
-                inside = ics[np.linalg.norm(ics, axis=1) / 100.0 < prof.keepout_radius_m].tolist()
-                if inside:
-                    where = "grid" if self.ics.sampler == "grid" else "ics"
-                    raise ValueError(f"{where}: the initial condition {[round(x, 3) for x in inside[0]]} cm is inside the target's "
-                                     f"keep-out sphere ({prof.keepout_radius_m * 100:g} cm) of the {name} profile"
-                                     + ("" if where == "grid" else f" ({len(inside)} of {self.ics.n} drawn states are); "
-                                        "move center_cm or narrow the spread"))
+            for variant in self._model_variants():
+                self._check_profile(name, variant, normal_draws)
         self.check_chunks(self.chunk_trials)
         for i, c in enumerate(self.sensors):
             if "camera" in c.sensor and self.cell_approach(c) != "rbar":
@@ -503,6 +513,128 @@ class StudySpec(_Frozen):
             if tuple(float(x) for x in ic) not in cells:
                 raise ValueError(f"trajectory_ics_cm: {ic} is not an initial condition of the grid, so nothing would be stored")
         return self
+
+    def _check_profile(self, name: str, variant: dict, normal_draws: dict) -> None:
+        """The study's settings with the swept model values `variant` in profile `name`: dispersions, filters,
+        controllers, steps per trial, initial states outside the keep-out sphere."""
+        from proxops import params, profiles
+        from proxops.gnc import controllers
+        from proxops.sim import MAX_STEPS
+
+        base = profiles.get(name)
+        settings = {**self.model, **variant}
+        try:
+            params.validate(base, settings)
+            prof = base.with_params(settings)  # the settings together (a keep-out sphere that reaches the port)
+        except params.ParamError as e:
+            where = "sweep" if e.name in variant else "model"
+            raise ValueError(f"{where}.{e.name}: {e} ({name} profile)" if e.name else f"{where}: {e}") from None
+        for pname, disp in self.dispersions.items():
+            try:
+                p = params.check_dispersible(pname, prof)
+                bounds = disp.uniform or []
+                for b in bounds:
+                    p.check(b)
+            except params.ParamError as e:
+                raise ValueError(f"dispersions.{pname}: {e} ({name} profile)") from None
+            if disp.normal is not None:
+                if pname not in normal_draws:
+                    normal_draws[pname] = disp.draw(self.seed, pname, self.all_draw_ids())
+                vals = normal_draws[pname]
+                bad = [x for x in vals.tolist() if not _accepts(p, x)]
+                if bad:
+                    raise ValueError(f"dispersions.{pname}: {len(bad)} of the {vals.size} normal draws fall outside the "
+                                     f"parameter's range {p.range_text} {p.unit} (e.g. {bad[0]:.4g}); use a smaller sigma "
+                                     "or a uniform range")
+        for i, c in enumerate(self.sensors):
+            try:  # a filter a profile's navigation cannot run
+                prof.estimator(c.filter)
+            except ValueError as e:
+                raise ValueError(f"sensors.{i}.filter: {e}") from None
+        cells = [c for c in self.arch_cells() if c.model == settings]
+        for cell, approach in ((c, ap) for ap in self.approaches() for c in cells):
+            i, a = cell.index, cell.entry
+            port = profiles.APPROACH_PORTS_M[approach]
+            try:
+                p = controllers.resolve_params(a.name, prof.controller_params.get(a.name), a.params)
+            except ValueError as e:
+                swept = [k for k in cell.sweep if k not in params.PARAMS]
+                where = f"sweep.{swept[0]}" if len(swept) == 1 else "sweep" if swept else f"archs.{i}.params"
+                raise ValueError(f"{where}: {cell.key}: {e}") from None
+            try:  # the factory itself may refuse a setting its model let through
+                ctx = controllers.ControllerContext(prof.name, prof.n_radps, self.dt_s or prof.dt_s, port, p)
+                controllers.make(a.name, ctx).init_memory(1)
+            except Exception as e:
+                raise ValueError(f"archs.{i}: controller {a.name!r} cannot be built with these parameters in the "
+                                 f"{name} profile: {type(e).__name__}: {e}") from None
+        dt = self.dt_s or prof.dt_s
+        steps = (self.max_time_s or prof.max_time_s) / dt
+        if steps > MAX_STEPS:
+            raise ValueError(f"max_time_s / dt_s is {steps:.3g} steps, over the cap of {MAX_STEPS:,} steps per trial")
+        if prof.keepout_radius_m is not None:
+            ics = self.initial_conditions_cm()
+            inside = ics[np.linalg.norm(ics, axis=1) / 100.0 < prof.keepout_radius_m].tolist()
+            if inside:
+                where = "grid" if self.ics.sampler == "grid" else "ics"
+                raise ValueError(f"{where}: the initial condition {[round(x, 3) for x in inside[0]]} cm is inside the target's "
+                                 f"keep-out sphere ({prof.keepout_radius_m * 100:g} cm) of the {name} profile"
+                                 + ("" if where == "grid" else f" ({len(inside)} of {self.ics.n} drawn states are); "
+                                    "move center_cm or narrow the spread"))
+
+    def _check_sweep(self) -> None:
+        """Each swept name a model parameter (set neither in [model] nor in [dispersions]) or a controller parameter
+        every architecture declares (and none sets); each list non-empty and without repeats; not too many cells."""
+        from proxops import params
+        from proxops.gnc import controllers
+
+        n = 1
+        for name, values in self.sweep.items():
+            if not values:
+                raise ValueError(f"sweep.{name}: give a list of at least one value")
+            if len({(type(v), v) for v in values}) != len(values):
+                raise ValueError(f"sweep.{name}: lists a value more than once (its trials would be pooled)")
+            if any(isinstance(v, float) and not np.isfinite(v) for v in values):
+                raise ValueError(f"sweep.{name}: values must be finite")
+            n *= len(values)
+            if name in params.PARAMS:
+                for table in ("model", "dispersions"):
+                    if name in getattr(self, table):
+                        raise ValueError(f"sweep.{name}: also given in [{table}]; a parameter is set, dispersed or swept")
+                continue
+            for i, a in enumerate(self.archs):
+                model = controllers.params_model(a.name)
+                fields = _param_fields(model)
+                if name not in fields:
+                    raise ValueError(f"sweep.{name}: neither a model parameter (`proxops params`) nor a parameter of "
+                                     f"archs.{i} ({a.key!r}: " + (", ".join(fields) or "it declares none") + ")")
+                if name in a.params:
+                    raise ValueError(f"sweep.{name}: also set in archs.{i}.params; a parameter is set or swept")
+        if n > MAX_SWEEP_CELLS:
+            raise ValueError(f"sweep: {n:,} combinations of values, over the cap of {MAX_SWEEP_CELLS:,}")
+        try:
+            params.check_exclusive([*self.model, *self.dispersions, *(k for k in self.sweep if k in params.PARAMS)])
+        except params.ParamError as e:
+            raise ValueError(f"sweep.{e.name}: {e}") from None
+
+    def _model_variants(self) -> list[dict]:
+        """Every combination of the swept model parameters' values ([{}] where none is swept)."""
+        from proxops import params
+
+        return sweep_combinations({k: v for k, v in self.sweep.items() if k in params.PARAMS})
+
+    def arch_cells(self) -> list[ArchCell]:
+        """Each architecture at each combination of the swept values (`sweep_combinations`), the architectures
+        in the study's order."""
+        from proxops import params
+
+        out = []
+        for i, a in enumerate(self.archs):
+            for combo in sweep_combinations(self.sweep):
+                model = {**self.model, **{k: v for k, v in combo.items() if k in params.PARAMS}}
+                ctrl = {k: v for k, v in combo.items() if k not in params.PARAMS}
+                entry = a.model_copy(update={"params": {**a.params, **ctrl}}) if ctrl else a
+                out.append(ArchCell(i, entry, sweep_label(a.key, combo), model, combo))
+        return out
 
     def _check_sizes(self) -> None:
         """Refuse a study too large to plan, from its sizes alone (arithmetic: nothing is enumerated or drawn)."""
@@ -525,7 +657,7 @@ class StudySpec(_Frozen):
     def n_chunks(self, chunk_trials: int | None = None) -> int:
         """How many chunks the study plans with `chunk_trials` trials per chunk (default: its own), from its sizes."""
         size = chunk_trials or self.chunk_trials
-        per_state = len(self.archs) * self.n_states
+        per_state = self.n_arch_cells * self.n_states
         return sum(-(-per_state * c.trials // size) for c in self.sensors) * len(self.profiles)
 
     def check_chunks(self, chunk_trials: int) -> None:
@@ -585,19 +717,30 @@ class StudySpec(_Frozen):
         """The dispersed parameters' values for `draw_ids` ({name: (n,) array}; empty if none are dispersed)."""
         return {name: d.draw(self.seed, name, draw_ids) for name, d in sorted(self.dispersions.items())}
 
-    def arch_configs(self) -> list[tuple[ArchEntry, str | None]]:
-        """Each architecture with its plugin file's text (None for registered controllers)."""
+    def arch_configs(self) -> list[tuple[ArchCell, str | None]]:
+        """Each architecture cell (`arch_cells`) with its plugin file's text (None for registered controllers)."""
         from proxops.gnc import plugins
 
-        return [(a, None if a.plugin is None else plugins.read(a.plugin)) for a in self.archs]
+        texts = {}
+        for a in self.archs:
+            if a.plugin is not None and a.plugin not in texts:
+                texts[a.plugin] = plugins.read(a.plugin)
+        return [(c, texts.get(c.entry.plugin)) for c in self.arch_cells()]
 
     def with_profiles(self, profiles: list[str], source: str = "<dict>") -> StudySpec:
         """The same study in other profiles, validated again (its settings must hold in each)."""
         return from_dict({**self.model_dump(mode="json"), "profiles": list(profiles)}, source)
 
+    def _dump(self) -> dict:
+        """`model_dump` without an empty sweep (so a study without one keeps the digest it had before sweeps)."""
+        d = self.model_dump(mode="json")
+        if not d["sweep"]:
+            d.pop("sweep")
+        return d
+
     def canonical_json(self) -> str:
         """The spec as JSON with sorted keys: the same study always gives the same text (the digest's input)."""
-        return json.dumps(self.model_dump(mode="json"), sort_keys=True)
+        return json.dumps(self._dump(), sort_keys=True)
 
     def input_hashes(self) -> dict[str, str]:
         """SHA-256 of the content of every input file the study reads (the camera target model, plugin files)."""
@@ -615,15 +758,31 @@ class StudySpec(_Frozen):
     def digest(self) -> str:
         """Hash of everything that determines the study's results, input files' contents included
         (the chunk size does not)."""
-        d = self.model_dump(mode="json")
+        d = self._dump()
         d.pop("chunk_trials")
         d["inputs"] = self.input_hashes()
         return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
     @property
     def n_trials(self) -> int:
-        """The number of trials the study plans: profiles x architectures x initial states x trials per cell."""
-        return len(self.profiles) * len(self.archs) * self.n_states * sum(c.trials for c in self.sensors)
+        """The number of trials the study plans: profiles x architectures (x swept values) x initial states x trials per cell."""
+        return len(self.profiles) * self.n_arch_cells * self.n_states * sum(c.trials for c in self.sensors)
+
+    @property
+    def n_arch_cells(self) -> int:
+        """Architectures times combinations of swept values (`arch_cells`), from the sizes alone."""
+        return len(self.archs) * int(np.prod([len(v) for v in self.sweep.values()], dtype=np.int64))
+
+
+def _param_fields(model) -> list[str]:
+    """The field names of a controller's parameter model (a dataclass or a pydantic model; [] for None)."""
+    import dataclasses
+
+    if model is None:
+        return []
+    if dataclasses.is_dataclass(model):
+        return [f.name for f in dataclasses.fields(model)]
+    return list(getattr(model, "model_fields", {}))
 
 
 def _accepts(p, value) -> bool:
