@@ -25,6 +25,7 @@ from proxops.cli_options import (
     check_output_folder,
     check_plan_memory,
     check_run,
+    need_extra,
     parse_ic,
     parse_v0,
     run_config,
@@ -447,6 +448,7 @@ def tune_cmd(
     scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file."),
 ) -> None:
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
+    need_extra("tune", "proxops tune")
     from proxops import tune as tuning
     from proxops.gnc import controllers
     from proxops.study import executors, store
@@ -544,6 +546,7 @@ def camera_errors_cmd(
 ) -> None:
     """Render a sweep over range and lateral offset and plot the camera's estimate error (paper Fig. 7): both
     pipelines (camera-centroids, camera-circles), image formation off and on."""
+    need_extra("camera", "proxops camera-errors")
     from proxops.cli_options import check_output_file, parse_settings
     from proxops.profiles import PROFILES
     from proxops.truth.camera.figures import camera_errors
@@ -569,6 +572,7 @@ def camera_calibrate_cmd(
     target: Path | None = typer.Option(None, "--target", help="Target model file (JSON; default: the shipped target)."),
 ) -> None:
     """Fit the circle pipeline's range curve (p0 exp(p1 r) + p2 r^2 + p3 r + p4) on images rendered at known ranges."""
+    need_extra("camera", "proxops camera-calibrate")
     check_output_file(out, "--out")
     if target is not None and not target.is_file():
         _fail(f"--target: cannot read the target model file {target}")
@@ -590,6 +594,7 @@ def snapshot(
     out: Path = typer.Option(Path("snapshot"), "--out", help="Folder for the PNG images."),
 ) -> None:
     """Write what the camera sees at one pose: lights-on, lights-off, difference, mask and detection PNGs."""
+    need_extra("camera", "proxops snapshot")
     from proxops.truth.camera.figures import snapshot as take
     from proxops.truth.sensors import Dropout
 

@@ -127,6 +127,8 @@ def run_config(profile: ProfileName, arch: str | None, sensor: SensorName, filte
         PROFILES[profile.value].estimator(filter.value)
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="'--filter'") from None
+    if "camera" in sensor.value:
+        need_extra("camera", f"option '--sensor': the {sensor.value} sensor")
     if approach != "rbar" and "camera" in sensor.value:
         raise typer.BadParameter(f"the {sensor.value} sensor supports the R-bar approach only (its camera looks along -x)",
                                  param_hint="'--approach'")
@@ -245,3 +247,17 @@ def check_plan_memory(n_trials: int) -> None:
         raise typer.BadParameter(f"the study's {n_trials:,} trials need about {need / 2**30:.1f} GiB to plan, more than half "
                                  f"of the {have / 2**30:.1f} GiB available; split the study into smaller ones",
                                  param_hint="NAME")
+
+
+def need_extra(extra: str, what: str) -> None:
+    """Exit 2 naming the install line where the optional dependencies `extra` (`proxops.extras`) are missing."""
+    from proxops import extras
+
+    try:
+        extras.require(extra, what)
+    except extras.MissingExtra as e:
+        from rich.console import Console
+        from rich.markup import escape
+
+        Console(stderr=True).print(f"[bold red]error:[/] {escape(str(e))}.", highlight=False, soft_wrap=True)
+        raise typer.Exit(2) from None

@@ -140,6 +140,12 @@ class DaskExecutor:
 
     def __init__(self, address: str | None = None, scheduler_file: str | None = None, cluster=None,
                  timeout_s: float | None = None):
+        from proxops import extras
+
+        try:
+            extras.require("cluster", "a Dask cluster")
+        except extras.MissingExtra as e:
+            raise ExecutorError(str(e)) from None
         from distributed import Client
 
         timeout_s = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s

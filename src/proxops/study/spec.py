@@ -444,6 +444,14 @@ class StudySpec(_Frozen):
         bad = [c.sensor for c in v if c.sensor not in SENSORS]
         if bad:
             raise ValueError(f"unknown sensor(s) {bad}; available: {', '.join(SENSORS)}")
+        from proxops import extras
+
+        for i, c in enumerate(v):
+            if extras.camera_sensor(c.sensor):
+                try:
+                    extras.require("camera", f"the {c.sensor} sensor")
+                except extras.MissingExtra as e:
+                    raise ValueError(f"sensors.{i}.sensor: {e}") from None
         return v
 
     @field_validator("camera_target")

@@ -185,6 +185,9 @@ def _camera(name: str):
         port = profile.port_lvlh_m
         if not (port[0] > 0 and port[1] == 0 and port[2] == 0):
             raise ValueError(f"the {name} sensor supports the R-bar approach only (its camera looks along -x)")
+        from proxops import extras
+
+        extras.require("camera", f"the {name} sensor")
         from proxops.truth.camera import make_sensor  # imported here: OpenCV and GL load only when used
         from proxops.truth.camera.sensor import CameraOptions
 

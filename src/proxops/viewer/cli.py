@@ -19,6 +19,7 @@ from proxops.cli_options import (
     SensorName,
     Units,
     check_output_file,
+    need_extra,
     parse_ic,
     positive_finite,
     run_config,
@@ -50,6 +51,7 @@ def view(
     target: Path | None = typer.Option(None, help="The target model file (JSON) to draw and, with a camera sensor, to render."),
 ) -> None:
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
+    need_extra("viewer", "proxops view")
     from proxops.viewer.track import LiveTrial, from_file, from_study
 
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target, settings, approach.value, controller)
