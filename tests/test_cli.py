@@ -87,3 +87,64 @@ def test_params_shows_every_column_whole_at_any_width(columns, monkeypatch):
     if columns < 120:  # a narrow terminal has no room for a table's meaning column: every meaning is there whole
         for r in rows:
             assert " ".join(r["meaning"].split()) in text, r["name"]
+
+
+NEEDS_EXTRA = [
+    ("camera", ["run", "--sensor", "camera"], "the camera sensor"),
+    ("camera", ["run", "--sensor", "laser+camera", "--filter", "cw-kalman"], "the laser+camera sensor"),
+    ("camera", ["snapshot", "--out", "{tmp}/snap"], "proxops snapshot"),
+    ("viewer", ["view"], "proxops view"),
+    ("tune", ["tune", "reactive-axis", "--study", "{tmp}/s.toml", "--out", "{tmp}/t"], "proxops tune"),
+    ("cluster", ["study", "quick", "--out", "{tmp}/q", "--scheduler", "tcp://127.0.0.1:1"], "a Dask cluster"),
+    ("camera", ["study", "{tmp}/cam.toml", "--out", "{tmp}/c"], "sensors.0.sensor"),
+]
+
+
+@pytest.mark.parametrize("extra,args,what", NEEDS_EXTRA, ids=[" ".join(a[:2]) for _, a, _ in NEEDS_EXTRA])
+def test_a_command_needing_a_missing_extra_exits_2_naming_the_install_line(tmp_path, monkeypatch, extra, args, what):
+    """With the extra's modules absent (as in a core-only install), the command names it and its pip line, writes
+    nothing and exits 2."""
+    from proxops import extras
+
+    real = extras.missing
+    monkeypatch.setattr(extras, "missing", lambda name: list(extras.EXTRAS[name]) if name == extra else real(name))
+    (tmp_path / "s.toml").write_text('name = "s"\narchs = ["reactive-axis"]\n[grid]\napproach_cm = [254]\nlateral_cm = [0]\n'
+                                     'cross_cm = [94]\n[[sensors]]\nsensor = "exact"\ntrials = 1\n')
+    (tmp_path / "cam.toml").write_text((tmp_path / "s.toml").read_text().replace('"exact"', '"camera"'))
+    before = sorted(p.name for p in tmp_path.iterdir())
+    res = runner.invoke(app, [a.format(tmp=tmp_path) for a in args])
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.split())
+    assert f'pip install "proxops[{extra}]"' in text and what in text
+    assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+def test_single_unit_names_give_the_alias_results_bit_for_bit():
+    """laser_error and thruster_error (the paper's single error levels, each setting two quantities with different
+    units) are aliases: the names with one unit each, set to the same level, give the same trials to the bit, set
+    or drawn per trial; and `proxops params` shows every unit as one unit (or marks the alias)."""
+    import numpy as np
+
+    from proxops import params as P
+    from proxops.sim import RunConfig, simulate
+
+    r0 = np.array([[7.62, 1.27, 0.94], [12.7, -1.27, 0.0]] * 4)
+    levels = np.linspace(0.02, 0.3, len(r0))
+
+    def run(settings=(), per_trial=None):
+        cfg = RunConfig(profile="paper", arch="deliberative", sensor="laser", filter="kalman", params=tuple(settings))
+        res = simulate(cfg, r0, seed=5, params=per_trial)
+        return np.concatenate([res.metrics["fuel_l1_mps"], res.metrics["time_s"], res.r_final_lvlh_m.ravel()])
+
+    alias = run((("laser_error", 0.2), ("thruster_error", 0.01)))
+    split = run((("laser_abs_error_in", 0.2), ("laser_rel_error", 0.2), ("thruster_abs_error_in_s", 0.01),
+                 ("thruster_rel_error", 0.01)))
+    assert alias.tobytes() == split.tobytes()
+    assert alias.tobytes() != run().tobytes()
+    assert run(per_trial={"laser_error": levels}).tobytes() == \
+        run(per_trial={"laser_abs_error_in": levels, "laser_rel_error": levels}).tobytes()
+    assert run((("thruster_abs_error_mps", 0.01 * 0.0254), ("thruster_rel_error", 0.01))).tobytes() == \
+        run((("thruster_error", 0.01),)).tobytes()
+    for p in P.PARAMS.values():
+        assert "|" not in p.unit, p.name
+    assert {p.name for p in P.PARAMS.values() if p.unit == P.ALIAS_UNIT} == {"laser_error", "thruster_error"}

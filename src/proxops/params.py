@@ -13,6 +13,7 @@ line and a ``[model]`` table in a study file set them.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -136,7 +137,8 @@ def _camera(field: str, default):
 
 
 def _thruster_error_get(p):
-    return p.thruster.rel_error
+    th = p.thruster
+    return th.rel_error if math.isclose(th.abs_error_mps, th.rel_error * IN_M) else None
 
 
 def _thruster_error_set(p, v):
@@ -207,6 +209,9 @@ def _physical_only(fn):
 
 _P = []
 
+ALIAS_UNIT = "(alias)"
+"""The unit column of a parameter that sets others (each with its own unit) at once."""
+
 
 def _add(name, unit, meaning, getset, lo, hi, *, lo_open=False, kind=float, per_trial=None, check_text=None,
          text_range="text"):
@@ -271,17 +276,30 @@ _add("altitude_km", "km", "altitude of a circular orbit about the Earth (sets me
      100.0, 400_000.0)
 _add("dt_s", "s", "simulation time step", _top("dt_s"), 1e-6, 10.0)
 _add("max_time_s", "s", "time limit per trial (a trial still running then is a timeout)", _top("max_time_s"), 0.0, 1e9, lo_open=True)
-_add("laser_error", "in | fraction", "the paper's single laser error level: additive in inches and multiplicative as a fraction",
+_add("laser_abs_error_m", "m", "laser additive error half-width (uniform)", _field("laser", "abs_error_m"), 0.0, 10.0,
+     per_trial=_laser_parts(abs_error_m=lambda c: c))
+_add("laser_abs_error_in", "in", "laser additive error half-width (uniform), in inches as the paper gives it",
+     (lambda p: p.laser.abs_error_m / IN_M, lambda p, v: replace(p, laser=replace(p.laser, abs_error_m=v * IN_M))),
+     0.0, 10.0 / IN_M, per_trial=_laser_parts(abs_error_m=lambda c: c * IN_M))
+_add("laser_rel_error", "fraction", "laser multiplicative error half-width (uniform)", _field("laser", "rel_error"), 0.0, 1.0,
+     per_trial=_laser_parts(rel_error=lambda c: c))
+_add("laser_error", ALIAS_UNIT, "alias: laser_abs_error_in and laser_rel_error set to this one number at once (the paper's "
+     "single laser error level: e = 0.1 is +-0.1 in additive and +-10 % multiplicative; drawn once per trial when dispersed)",
      (lambda p: p.laser.rel_error if math.isclose(p.laser.abs_error_m, p.laser.rel_error * IN_M) else None,
       lambda p, v: replace(p, laser=replace(p.laser, abs_error_m=v * IN_M, rel_error=v))),
      0.0, 1.0, per_trial=_laser_parts(abs_error_m=lambda c: c * IN_M, rel_error=lambda c: c))
-_add("laser_abs_error_m", "m", "laser additive error half-width (uniform)", _field("laser", "abs_error_m"), 0.0, 10.0,
-     per_trial=_laser_parts(abs_error_m=lambda c: c))
-_add("laser_rel_error", "fraction", "laser multiplicative error half-width (uniform)", _field("laser", "rel_error"), 0.0, 1.0,
-     per_trial=_laser_parts(rel_error=lambda c: c))
 _add("laser_dropout_prob", "probability", "chance that a laser measurement is lost", _field("laser", "dropout_prob"), 0.0, 1.0,
      per_trial=_laser_parts(dropout_prob=lambda c: c))
-_add("thruster_error", "fraction | in/s", "thruster error level: relative magnitude error, and additive error in in/s",
+_add("thruster_rel_error", "fraction", "thruster relative magnitude error of each burn, half-width (uniform)",
+     _field("thruster", "rel_error"), 0.0, 0.5, per_trial=_thruster_parts(lambda th, c: {"rel_error": c}))
+_add("thruster_abs_error_mps", "m/s", "thruster additive error of each burn per axis, half-width (uniform)",
+     _field("thruster", "abs_error_mps"), 0.0, 1.0, per_trial=_thruster_parts(lambda th, c: {"abs_error_mps": c}))
+_add("thruster_abs_error_in_s", "in/s", "thruster additive error of each burn per axis, half-width (uniform), in in/s as the "
+     "paper gives it", (lambda p: p.thruster.abs_error_mps / IN_M,
+                        lambda p, v: replace(p, thruster=replace(p.thruster, abs_error_mps=v * IN_M))),
+     0.0, 1.0 / IN_M, per_trial=_thruster_parts(lambda th, c: {"abs_error_mps": c * IN_M}))
+_add("thruster_error", ALIAS_UNIT, "alias: thruster_rel_error and thruster_abs_error_in_s set to this one number at once "
+     "(the paper's single thruster error level; drawn once per trial when dispersed)",
      (_thruster_error_get, _thruster_error_set), 0.0, 0.5,
      per_trial=_thruster_parts(lambda th, c: {"rel_error": c, "abs_error_mps": c * IN_M}))
 _add("min_impulse_mps", "m/s", "smallest velocity change the thrusters deliver per axis", (_min_impulse_get, _min_impulse_set),
@@ -362,6 +380,9 @@ PARAMS: dict[str, Param] = {p.name: p for p in _P}
 """Every model parameter by name."""
 
 _EXCLUSIVE = (("mean_motion_radps", "altitude_km"), ("laser_error", "laser_abs_error_m"), ("laser_error", "laser_rel_error"),
+              ("laser_error", "laser_abs_error_in"), ("laser_abs_error_m", "laser_abs_error_in"),
+              *itertools.combinations(("thruster_abs_error_mps", "thruster_abs_error_in_s", "thruster_error"), 2),
+              ("thruster_error", "thruster_rel_error"),
               *(("camera_distortion_file", f"camera_{k}") for k in ("k1", "k2", "p1", "p2", "k3")))
 
 
