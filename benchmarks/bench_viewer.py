@@ -64,7 +64,7 @@ def page_load(repeats: int = 3) -> list[float]:
                 time.sleep(0.1)
             times = []
             with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path="/usr/bin/chromium", args=CHROMIUM_ARGS)
+                browser = p.chromium.launch(executable_path=os.environ.get("PROXOPS_CHROMIUM", "/usr/bin/chromium"), args=CHROMIUM_ARGS)
                 for _ in range(repeats):
                     while json.loads(state.read_text())["clients"] != 0:  # the previous page has gone
                         time.sleep(0.05)

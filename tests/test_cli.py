@@ -148,3 +148,13 @@ def test_single_unit_names_give_the_alias_results_bit_for_bit():
     for p in P.PARAMS.values():
         assert "|" not in p.unit, p.name
     assert {p.name for p in P.PARAMS.values() if p.unit == P.ALIAS_UNIT} == {"laser_error", "thruster_error"}
+
+
+def test_run_echoes_its_set_values():
+    res = runner.invoke(app, ["run", "--sensor", "laser", "--set", "laser_rel_error=0.05", "--set", "altitude_km=500"])
+    assert res.exit_code == 0, res.output
+    assert "with --set altitude_km=500, laser_rel_error=0.05" in " ".join(res.stdout.split())
+    plain = runner.invoke(app, ["run"])
+    assert "--set" not in plain.stdout
+    js = json.loads(runner.invoke(app, ["run", "--json", "--set", "laser_rel_error=0.05"]).stdout)
+    assert js["settings"] == {"laser_rel_error": 0.05}

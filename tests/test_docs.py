@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from browser_helpers import CHROMIUM
 from egl_helpers import renderer_or_skip
 
 ROOT = Path(__file__).parents[1]
 DOCS = ROOT / "docs"
 TUTORIALS = ROOT / "examples" / "tutorials"
-CHROMIUM = "/usr/bin/chromium"
 
 
 def _tutorial(script):

@@ -121,3 +121,38 @@ def test_a_second_tune_into_a_folder_in_use_exits_2_naming_it(tmp_path, study):
     assert "tune folder" in flat(res.output) and "in use by another proxops process" in flat(res.output), res.output
     assert "Traceback" not in res.output
     assert {k: v for k, v in _listing(out).items() if k != store.LOCK} == {k: v for k, v in before.items() if k != store.LOCK}
+
+
+def test_best_toml_names_its_plugin_relative_to_itself(tmp_path):
+    """A tuned plugin controller's best.toml gives the plugin's path relative to its own folder (as a study file
+    does), so the folder can move with the plugin; a study file beside it loads the entry."""
+    import shutil
+    from pathlib import Path
+
+    from proxops.study.spec import load
+
+    (tmp_path / "ctl").mkdir()
+    shutil.copy(Path(__file__).resolve().parents[1] / "examples" / "my_controller.py", tmp_path / "ctl" / "pd.py")
+    study = {**STUDY, "archs": [{"name": "pd-approach", "plugin": "ctl/pd.py"}], "max_time_s": 600.0}
+    (tmp_path / "study.toml").write_text(to_toml(study))
+    out = tmp_path / "runs" / "t"
+    res = cli.invoke(app, ["tune", "pd-approach", "--study", str(tmp_path / "study.toml"), "--out", str(out), "--budget", "4",
+                           "--pop-size", "4", "--workers", "1", "--min-capture", "0", "--space", "gain_per_s=0.01:0.04"])
+    assert res.exit_code == 0, res.output
+    best = tomllib.loads((out / "best.toml").read_text())["archs"][0]
+    assert best["plugin"] == "../../ctl/pd.py"
+    (out / "again.toml").write_text(to_toml({**study, "archs": [best]}))
+    assert load(out / "again.toml").archs[0].plugin == str((tmp_path / "ctl" / "pd.py").resolve())
+
+
+def test_a_tuned_candidate_below_min_capture_on_held_out_states_is_warned_about():
+    from proxops.tune import held_out_warning
+
+    def result(rate, n=10):
+        return {"held_out": [{"label": "starting settings", "capture_rate": 1.0, "n_docked": n, "n_trials": n},
+                             {"label": "tuned", "capture_rate": rate, "n_docked": round(rate * n), "n_trials": n}]}
+
+    warning = held_out_warning(result(0.8), 0.9)
+    assert warning and "80.0%" in warning and "8 of 10" in warning and "90.0%" in warning
+    assert held_out_warning(result(0.9), 0.9) is None
+    assert held_out_warning({"held_out": result(0.5)["held_out"][:1]}, 0.9) is None  # no tuned candidate

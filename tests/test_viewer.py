@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from browser_helpers import CHROMIUM
 from proxops.sim import RunConfig, simulate
 from proxops.viewer.track import LiveTrial, from_file, run_trial
 
 R0_M = np.array([2.54, 1.27, 0.94])  # the paper's (254, 127, 94) cm condition
 STEP = 600
-CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--use-gl=angle", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--headless"]
 
 
@@ -328,3 +328,17 @@ def test_view_of_a_file_with_a_bad_description_exits_2_naming_the_file(tmp_path,
     assert res.exit_code == 2, res.output
     assert words in text and "traj.csv" in text and "Traceback" not in text, res.output
     assert sorted(p.name for p in tmp_path.iterdir()) == before
+
+
+@pytest.mark.parametrize("speed,shown", [(20.0, "20x"), (0.5, "0.5x"), (25.0, "25x")])
+def test_the_speed_menu_shows_the_speed_it_plays_at(speed, shown):
+    """--speed 20 (not on the menu's list) plays at 20x and the menu says 20x, among the usual choices."""
+    from proxops.viewer.app import SceneViewer
+
+    cfg = RunConfig(profile="paper")
+    viewer = SceneViewer(run_trial(cfg, R0_M), speed=speed)
+    try:
+        assert viewer._speed.value == shown and viewer.speed == speed
+        assert {"1x", "5x", "10x", "25x", "100x", shown} == set(viewer._speed.options)
+    finally:
+        viewer.close()

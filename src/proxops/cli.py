@@ -112,7 +112,8 @@ def run(
         if prog:
             prog.stop()
     out = {"profile": cfg.profile, "arch": cfg.arch, "sensor": cfg.sensor, "filter": cfg.filter, "approach": cfg.approach,
-           "seed": seed, "initial_state": dict(zip(IC_COLUMNS, [*r0.tolist(), *v.tolist()]))}
+           "seed": seed, "initial_state": dict(zip(IC_COLUMNS, [*r0.tolist(), *v.tolist()])),
+           "settings": dict(cfg.params)}
     out.update(summarize(res.outcome, res.metrics))
     out["n_burns_total"] = int(res.metrics["n_burns"].sum())
     out["n_dropouts_total"] = int(res.metrics["n_dropouts"].sum())
@@ -150,6 +151,9 @@ def _print_summary(out: dict, trajectory: Path | None) -> None:
     moving = any(s[k] for k in IC_COLUMNS[3:])
     con.print(f"[bold]{out['arch']}[/] | sensor {out['sensor']} | filter {out['filter']} | profile {out['profile']} | "
               f"{out['approach']} | IC ({ic_cm}) cm" + (f", v0 ({v_cm}) cm/s" if moving else ""), highlight=False)
+    if out["settings"]:
+        con.print("with --set " + ", ".join(f"{k}={_param_text(v)}" for k, v in out["settings"].items()), highlight=False,
+                  markup=False)
     oc = ", ".join(f"{k} {v}" for k, v in out["outcomes"].items() if v)
     why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in out["collisions"].items() if v)
     con.print(f"{out['n_captured']}/{out['n_trials']} captured ({oc}{'; ' + why if why else ''}); "
@@ -531,6 +535,9 @@ def tune_cmd(
         t.add_row(h["label"], str(h["n_trials"]), f"{h['capture_rate']:.1%}",
                   *(f"{h[o]:.3f}" if h[o] < tuning.PENALTY else "-" for o in objective))
     con.print(t)
+    warning = tuning.held_out_warning(result, min_capture)
+    if warning:
+        err.print(f"[yellow]warning:[/] {escape(warning)}", highlight=False, soft_wrap=True)
     where = f"{out / tuning.BEST_FILE}, " if result["best"] else "(no feasible candidate: no best.toml) "
     err.print(f"wrote {where}{out / tuning.FRONT_FILE}, {out / tuning.REPORT_FILE}", highlight=False)
 

@@ -340,6 +340,17 @@ def _finish(settings: TuneSettings, folder: _Store, held: np.ndarray, executor) 
     return result
 
 
+def held_out_warning(result: dict, min_capture: float) -> str | None:
+    """What to tell a user whose tuned candidate docks less than `min_capture` of the held-out states' trials
+    (`tune`'s result), None where it docks enough or there is no tuned candidate."""
+    tuned = next((h for h in result["held_out"] if h["label"] == "tuned"), None)
+    if tuned is None or tuned["capture_rate"] >= min_capture:
+        return None
+    return (f"the tuned candidate docks {tuned['capture_rate']:.1%} of the held-out states' trials "
+            f"({tuned['n_docked']} of {tuned['n_trials']}), below --min-capture {min_capture:.1%}: it may be fitted to "
+            "the tuning states; check it on more states (a larger --holdout, or a study of its own) before using it")
+
+
 def _toml_value(v) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -350,12 +361,22 @@ def _toml_value(v) -> str:
     return repr(float(v))
 
 
+def _relative_to(path: Path, folder: Path) -> str:
+    """`path` relative to `folder` (POSIX separators), or as it is where it cannot be (another drive)."""
+    import os
+
+    try:
+        return Path(os.path.relpath(Path(path).resolve(), Path(folder).resolve())).as_posix()
+    except ValueError:
+        return str(path)
+
+
 def _write_best(path: Path, entry: dict, settings: TuneSettings) -> None:
     params = ", ".join(f"{k} = {_toml_value(v)}" for k, v in entry["params"].items())
     lines = [f"# proxops tune {settings.arch}: the feasible candidate with the least {OBJECTIVES[settings.objectives[0]][2]}",
              "[[archs]]", f"name = {json.dumps(entry['name'])}", f"label = {json.dumps(entry['label'])}"]
-    if "plugin" in entry:
-        lines.append(f"plugin = {json.dumps(entry['plugin'])}")
+    if "plugin" in entry:  # relative to this file's folder, as a study file's plugin is to the study file
+        lines.append(f"plugin = {json.dumps(_relative_to(Path(entry['plugin']), path.parent))}")
     lines.append(f"params = {{ {params} }}")
     from proxops.io import write_atomic
 

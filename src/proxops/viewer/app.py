@@ -77,6 +77,15 @@ def _from_rotation(rot: np.ndarray) -> np.ndarray:
 _CAM_FROM_BODY_WXYZ = _from_rotation(np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]]))
 
 
+SPEEDS = (1.0, 5.0, 10.0, 25.0, 100.0)
+"""The playback speeds the viewer's menu offers (with --speed's own value among them)."""
+
+
+def speed_choices(speed: float) -> tuple[str, ...]:
+    """The speed menu's entries: `SPEEDS` and `speed` (the --speed value), in order, as ``"<factor>x"``."""
+    return tuple(f"{v:g}x" for v in sorted({*SPEEDS, float(speed)}))
+
+
 class SceneViewer:
     """Serve one trial on a viser server.
 
@@ -282,8 +291,7 @@ class SceneViewer:
                 fwd = gui.add_button("step ▶")
             back.on_click(lambda _: self._user_step(-1))
             fwd.on_click(lambda _: self._user_step(+1))
-            self._speed = gui.add_dropdown("Speed", ("1x", "5x", "10x", "25x", "100x"), initial_value=f"{self.speed:g}x"
-                                           if f"{self.speed:g}x" in ("1x", "5x", "10x", "25x", "100x") else "1x")
+            self._speed = gui.add_dropdown("Speed", speed_choices(self.speed), initial_value=f"{self.speed:g}x")
             self._speed.on_update(lambda _: setattr(self, "speed", float(self._speed.value[:-1])))
             self._slider = gui.add_slider("Step", 0, max(self._last_step, 1), 1, 0)
             self._slider.on_update(self._on_slider)
