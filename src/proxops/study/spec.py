@@ -293,7 +293,7 @@ def sweep_text(value) -> str:
     """A swept value as a label shows it."""
     if isinstance(value, bool):
         return str(value).lower()
-    return f"{value:g}" if isinstance(value, int | float) else str(value)
+    return f"{value:.12g}" if isinstance(value, int | float) else str(value)
 
 
 def sweep_label(key: str, values: dict) -> str:
@@ -473,7 +473,6 @@ class StudySpec(_Frozen):
 
     @model_validator(mode="after")
     def _consistent(self):
-
         if self.max_time_s is not None and not np.isfinite(self.max_time_s):
             raise ValueError("max_time_s must be finite")
         for what, items in (("profiles", self.profiles), ("archs (labels)", [a.key for a in self.archs]),
@@ -605,6 +604,8 @@ class StudySpec(_Frozen):
                 raise ValueError(f"sweep.{name}: values must be finite")
             n *= len(values)
             if name in params.PARAMS:
+                if name in ("dt_s", "max_time_s") and getattr(self, name) is not None:
+                    raise ValueError(f"sweep.{name}: also given as the top-level {name}; give it once")
                 for table in ("model", "dispersions"):
                     if name in getattr(self, table):
                         raise ValueError(f"sweep.{name}: also given in [{table}]; a parameter is set, dispersed or swept")
