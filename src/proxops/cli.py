@@ -25,6 +25,7 @@ from proxops.cli_options import (
     check_output_folder,
     check_plan_memory,
     check_run,
+    need_extra,
     parse_ic,
     parse_v0,
     run_config,
@@ -98,6 +99,10 @@ def run(
         raise typer.BadParameter("must end in .parquet or .csv", param_hint="'--trajectory'")
     check_output_file(trajectory, "--trajectory")
     check_run(cfg, r0, trials, record=trajectory is not None)
+    from proxops._jit import MIN_BATCH
+
+    if trials >= MIN_BATCH:  # a batch that runs compiled kernels
+        _auto_build()
     prog, cb = _progress_callback(not as_json and sys.stderr.isatty())
     if prog:
         prog.start()
@@ -112,7 +117,8 @@ def run(
         if prog:
             prog.stop()
     out = {"profile": cfg.profile, "arch": cfg.arch, "sensor": cfg.sensor, "filter": cfg.filter, "approach": cfg.approach,
-           "seed": seed, "initial_state": dict(zip(IC_COLUMNS, [*r0.tolist(), *v.tolist()]))}
+           "seed": seed, "initial_state": dict(zip(IC_COLUMNS, [*r0.tolist(), *v.tolist()])),
+           "settings": dict(cfg.params)}
     out.update(summarize(res.outcome, res.metrics))
     out["n_burns_total"] = int(res.metrics["n_burns"].sum())
     out["n_dropouts_total"] = int(res.metrics["n_dropouts"].sum())
@@ -150,6 +156,9 @@ def _print_summary(out: dict, trajectory: Path | None) -> None:
     moving = any(s[k] for k in IC_COLUMNS[3:])
     con.print(f"[bold]{out['arch']}[/] | sensor {out['sensor']} | filter {out['filter']} | profile {out['profile']} | "
               f"{out['approach']} | IC ({ic_cm}) cm" + (f", v0 ({v_cm}) cm/s" if moving else ""), highlight=False)
+    if out["settings"]:
+        con.print("with --set " + ", ".join(f"{k}={_param_text(v)}" for k, v in out["settings"].items()), highlight=False,
+                  markup=False)
     oc = ", ".join(f"{k} {v}" for k, v in out["outcomes"].items() if v)
     why = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in out["collisions"].items() if v)
     con.print(f"{out['n_captured']}/{out['n_trials']} captured ({oc}{'; ' + why if why else ''}); "
@@ -283,6 +292,7 @@ def study(
         _fail(str(e))
     if scheduler is not None and not scheduler.strip():
         _fail("option '--scheduler': empty address; give e.g. tcp://HOST:8786, or leave the option out to run locally.")
+    _auto_build()  # before the workers start, so that they load it
     from proxops import _jit
 
     _jit.aot_build()  # a damaged kernel build is said once, here, not again by each worker it starts
@@ -472,6 +482,7 @@ def tune_cmd(
     scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file."),
 ) -> None:
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
+    need_extra("tune", "proxops tune")
     from proxops import tune as tuning
     from proxops.gnc import controllers
     from proxops.sim.commands import ControllerError
@@ -482,6 +493,9 @@ def tune_cmd(
         spec = load(study)
     except SpecError as e:
         _fail(str(e))
+    if spec.sweep:
+        _fail(f"option '--study': {study} has a [sweep] table (field 'sweep'); a tune evaluates each candidate on the "
+              "study's cells as they are: remove it (or set the values in [model]).")
     bad = [o for o in objective if o not in tuning.OBJECTIVES]
     if bad:
         _fail(f"option '--objective': unknown objective(s) {', '.join(bad)}; available: {', '.join(tuning.OBJECTIVES)}.")
@@ -518,6 +532,7 @@ def tune_cmd(
         tuning._Store(out, settings)  # refuses a folder holding another tune before any work
     except tuning.TuneError as e:
         _fail(f"option '--out': {e}.")
+    _auto_build()
     try:
         executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:
@@ -553,6 +568,9 @@ def tune_cmd(
         t.add_row(h["label"], str(h["n_trials"]), f"{h['capture_rate']:.1%}",
                   *(f"{h[o]:.3f}" if h[o] < tuning.PENALTY else "-" for o in objective))
     con.print(t)
+    warning = tuning.held_out_warning(result, min_capture)
+    if warning:
+        err.print(f"[yellow]warning:[/] {escape(warning)}", highlight=False, soft_wrap=True)
     where = f"{out / tuning.BEST_FILE}, " if result["best"] else "(no feasible candidate: no best.toml) "
     err.print(f"wrote {where}{out / tuning.FRONT_FILE}, {out / tuning.REPORT_FILE}", highlight=False)
 
@@ -568,6 +586,7 @@ def camera_errors_cmd(
 ) -> None:
     """Render a sweep over range and lateral offset and plot the camera's estimate error (paper Fig. 7): both
     pipelines (camera-centroids, camera-circles), image formation off and on."""
+    need_extra("camera", "proxops camera-errors")
     from proxops.cli_options import check_output_file, parse_settings
     from proxops.profiles import PROFILES
     from proxops.truth.camera.figures import camera_errors
@@ -593,6 +612,7 @@ def camera_calibrate_cmd(
     target: Path | None = typer.Option(None, "--target", help="Target model file (JSON; default: the shipped target)."),
 ) -> None:
     """Fit the circle pipeline's range curve (p0 exp(p1 r) + p2 r^2 + p3 r + p4) on images rendered at known ranges."""
+    need_extra("camera", "proxops camera-calibrate")
     check_output_file(out, "--out")
     if target is not None and not target.is_file():
         _fail(f"--target: cannot read the target model file {target}")
@@ -614,6 +634,7 @@ def snapshot(
     out: Path = typer.Option(Path("snapshot"), "--out", help="Folder for the PNG images."),
 ) -> None:
     """Write what the camera sees at one pose: lights-on, lights-off, difference, mask and detection PNGs."""
+    need_extra("camera", "proxops snapshot")
     from proxops.truth.camera.figures import snapshot as take
     from proxops.truth.sensors import Dropout
 
@@ -651,10 +672,48 @@ def compile_cmd(
     t0 = time.perf_counter()
     try:
         with err.status("compiling") as status:
-            path = build.build(where, status=lambda text: status.update(text))
+            path = build.ensure(where, status=lambda text: status.update(text), force=force,
+                                waiting=lambda: err.print("another process is building the kernels: waiting for it"))
     except build.BuildError as e:
         _fail(str(e))
     err.print(f"wrote {path} in {time.perf_counter() - t0:.0f} s")
+
+
+def _auto_build() -> None:
+    """Build the engine's kernels ahead of time, saying so, where a command about to run many trials finds no
+    current build (`proxops.build.ensure`; ``PROXOPS_AUTO_BUILD=0`` turns this off). Once per machine and proxops
+    version: every later command and study worker then starts without numba. A build that cannot be made here
+    says why once and the command goes on with numba's JIT (the same results)."""
+    from proxops import _jit, build
+
+    if not build.auto_enabled() or _jit.aot_build() is not None:
+        return
+    import time
+
+    from proxops import _aot
+
+    where = _aot.folder()
+    if where is None:
+        return
+    t0, waited = time.perf_counter(), []
+
+    def waiting():
+        waited.append(True)
+        err.print("another process is building the kernels: waiting for it", highlight=False)
+
+    err.print("building the engine's compiled kernels ahead of time: once per machine and proxops version, about a "
+              "minute; later commands start without compiling (`proxops compile` does this on its own; "
+              f"{build.AUTO_ENV}=0 skips it)", highlight=False, soft_wrap=True)
+    try:
+        with err.status("building the kernels") as status:
+            path = build.ensure(where, status=lambda text: status.update(text), auto=True, waiting=waiting)
+    except build.BuildError as e:
+        err.print(f"[yellow]note:[/] the kernels were not built ({escape(str(e))}); numba's JIT runs them instead, "
+                  "with the same results.", highlight=False, soft_wrap=True)
+        return
+    if path is not None:
+        how = "another process built" if waited else "built"
+        err.print(f"{how} {path} in {time.perf_counter() - t0:.0f} s", highlight=False, soft_wrap=True)
 
 
 # `proxops view` lives in the viewer package (it imports this module's option types, so it comes last);
