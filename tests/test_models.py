@@ -259,7 +259,7 @@ def test_reactive(case, as_coded, blind):
     r = np.where(g.random((len(r), 1)) < 0.1, np.nan, r) if blind else r  # a blind trial's estimate may be NaN
     step = g.integers(0, 1000, len(r))
     want = oracles.reactive(p, c.ctx.port_lvlh_m, c.axes, N_RADPS, DT, IN_M, r, v, valid, fixes)
-    for name, got in _loop_routes(reactive_mod._loop, c._values, step, valid, r, v, fixes).items():
+    for name, got in _loop_routes(reactive_mod._loop, c.packed, step, valid, r, v, fixes).items():
         _assert_same(got[:4], want, name)
 
 
@@ -273,7 +273,7 @@ def test_reactive_axis(case, lateral_b, path):
     c = reactive_axis.ReactiveAxis(_ctx(case[2]), p)
     want = oracles.reactive_axis(p, c.ctx.port_lvlh_m, reactive_mod.Reactive(c.ctx, reactive_mod.ReactiveParams()).axes,
                                  IN_M, r, valid)
-    for name, got in _loop_routes(reactive_axis._loop, c._values, np.zeros(len(r), np.int64), valid, r, v).items():
+    for name, got in _loop_routes(reactive_axis._loop, c.packed, np.zeros(len(r), np.int64), valid, r, v).items():
         _assert_same(got, want, name)
 
 
@@ -287,7 +287,7 @@ def test_deliberative(case, paper):
     c = deliberative.Deliberative(_ctx(case[2]), p)
     plan = r + g.normal(size=r.shape) * 0.01
     want = oracles.deliberative(p, c.ctx.port_lvlh_m, N_RADPS, c.hold_steps, r, valid, plan)
-    for name, got in _loop_routes(deliberative._loop, c._values, np.zeros(len(r), np.int64), valid, r, v, plan).items():
+    for name, got in _loop_routes(deliberative._loop, c.packed, np.zeros(len(r), np.int64), valid, r, v, plan).items():
         _assert_same(got, want, name)
 
 
@@ -303,7 +303,7 @@ def test_glideslope(case, n_pulses):
            "rho0_m": g.choice([0.0, 0.3, 5.0, 12.0], n), "pulse_steps": g.integers(1, 900, n),
            "next_pulse": step + g.integers(-3, 3, n)}
     want = oracles.glideslope(p, c.ctx.port_lvlh_m, c.corridor.axis, N_RADPS, DT, step, r, v, valid, mem)
-    for name, got in _loop_routes(glideslope_mod._loop, c._values, step, valid, r, v, *mem.values()).items():
+    for name, got in _loop_routes(glideslope_mod._loop, c.packed, step, valid, r, v, *mem.values()).items():
         _assert_same(got[:4], want[:4], name)
         _assert_same(got[4:], want[4].values(), name)
 
@@ -319,7 +319,7 @@ def test_hybrid(case, waypoints):
     leg = g.integers(-1, len(waypoints) + 1, len(r))
     u = glideslope_mod.Corridor.from_context(c.ctx).axis
     want = oracles.hybrid(p, c.ctx.port_lvlh_m, u, N_RADPS, c.replan_steps * DT, c.replan_steps, r, valid, leg)
-    for name, got in _loop_routes(hybrid._loop, c._values, np.zeros(len(r), np.int64), valid, r, v, leg).items():
+    for name, got in _loop_routes(hybrid._loop, c.packed, np.zeros(len(r), np.int64), valid, r, v, leg).items():
         _assert_same(got, want, name)
 
 
@@ -334,7 +334,7 @@ def test_lqr(case):
     u = glideslope_mod.Corridor.from_context(c.ctx).axis
     want = oracles.lqr(c.params, c.ctx.port_lvlh_m, u, N_RADPS, c.period_steps * DT, c.period_steps, c.gain_t, r, v,
                        valid, z)
-    for name, got in _loop_routes(lqr._loop, c._values, np.zeros(len(r), np.int64), valid, r, v, z).items():
+    for name, got in _loop_routes(lqr._loop, c.packed, np.zeros(len(r), np.int64), valid, r, v, z).items():
         _assert_same(got, want, name)
 
 
@@ -358,8 +358,8 @@ def test_settings_records_round_trip(name):
     """What compiled code rebuilds from the packed settings is the record itself."""
     c = ctl_registry.make(name, _ctx("vbar"))
     record = getattr(ctl, name.replace("-", "_") + "_record")
-    assert record(c._values) == c.settings
-    assert len(c._values) == len(ctl.pack(c.settings))
+    assert record(c.packed) == c.settings
+    assert len(c.packed) == len(ctl.pack(c.settings))
 
 
 def test_dominant_is_numpys_argmax():

@@ -97,7 +97,8 @@ class Deliberative:
         return controllers.deliberative_settings(self.params, self.ctx, self.hold_steps)
 
     @cached_property
-    def _values(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
         return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
@@ -108,7 +109,7 @@ class Deliberative:
                 raise ValueError("deliberative: plan_from_fix plans from the exact fix, NavState.r_plan_lvlh_m, "
                                  "which this navigation state lacks")
             plan = nav.r_plan_lvlh_m
-        return per_trial(_loop, self._values, nav, np.ascontiguousarray(plan, np.float64))
+        return per_trial(_loop, self.packed, nav, np.ascontiguousarray(plan, np.float64))
 
 
 _loop = loop("deliberative")

@@ -123,12 +123,13 @@ class Glideslope:
         return controllers.glideslope_settings(self.params, self.ctx, self.corridor.axis)
 
     @cached_property
-    def _values(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
         return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         new = {key: np.array(memory[key], dtype) for key, dtype in _MEMORY.items()}  # copies, updated in place
-        out = per_trial(_loop, self._values, nav, *new.values())
+        out = per_trial(_loop, self.packed, nav, *new.values())
         return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, new)
 
 

@@ -117,12 +117,13 @@ class Hybrid:
                                            self.replan_steps)
 
     @cached_property
-    def _values(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
         return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         leg = np.array(memory["leg"], np.int64)  # a copy, updated in place
-        out = per_trial(_loop, self._values, nav, leg)
+        out = per_trial(_loop, self.packed, nav, leg)
         return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, {"leg": leg})
 
 

@@ -139,12 +139,13 @@ class LQR:
                                         self.gain_t)
 
     @cached_property
-    def _values(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
         return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         z = np.array(memory["integral_ms"], np.float64)  # a copy, updated in place
-        out = per_trial(_loop, self._values, nav, z)
+        out = per_trial(_loop, self.packed, nav, z)
         return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, {"integral_ms": z})
 
 

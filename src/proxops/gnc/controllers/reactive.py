@@ -98,7 +98,8 @@ class Reactive:
         return controllers.reactive_settings(self.params, self.ctx, self.axes)
 
     @cached_property
-    def _values(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
         return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
@@ -111,7 +112,7 @@ class Reactive:
         blind_fixes = getattr(nav, "blind_fixes", None)
         n = nav.r_lvlh_m.shape[0]
         blind_fixes = np.zeros(n, np.int64) if blind_fixes is None else np.ascontiguousarray(blind_fixes, np.int64)
-        return per_trial(_loop, self._values, nav, blind_fixes)
+        return per_trial(_loop, self.packed, nav, blind_fixes)
 
 
 _loop = loop("reactive")

@@ -78,11 +78,12 @@ class ReactiveAxis:
         return controllers.reactive_axis_settings(self.params, self.ctx, axes)
 
     @cached_property
-    def _values(self) -> np.ndarray:
+    def packed(self) -> np.ndarray:
+        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
         return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
-        return per_trial(_loop, self._values, nav)
+        return per_trial(_loop, self.packed, nav)
 
 
 _loop = loop("reactive_axis")
