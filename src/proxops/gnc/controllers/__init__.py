@@ -29,11 +29,13 @@ import dataclasses
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Protocol
 
 import numpy as np
 
 from proxops.gnc.records import Command, NavState
+from proxops.models.controllers import pack
 
 
 @dataclass(frozen=True)
@@ -238,6 +240,16 @@ def make(name: str, ctx: ControllerContext) -> Controller:
 def mode_names(ctrl) -> tuple[str, ...]:
     """The names of a controller's mode codes (its own name alone if it declares none)."""
     return tuple(getattr(ctrl, "mode_names", None) or (getattr(ctrl, "name", type(ctrl).__name__),))
+
+
+class PerTrial:
+    """A controller written as a per-trial function (`proxops.models.controllers`): its ``settings`` record, and
+    that record `packed` as the float64 array its batched loop takes (`per_trial`)."""
+
+    @cached_property
+    def packed(self) -> np.ndarray:
+        """``settings`` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
+        return pack(self.settings)
 
 
 def per_trial(kernel, values: np.ndarray, nav: NavState, *inputs) -> Command:

@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.records import Command
 from proxops.models import controllers
 from proxops.models.controllers import CLOSING, FINAL_APPROACH, HOMING
@@ -70,7 +70,7 @@ gives the paper's 1 in/s approach instead of relying on thruster clipping."""
 
 
 @dataclass(frozen=True)
-class Deliberative:
+class Deliberative(PerTrial):
     ctx: ControllerContext
     params: DeliberativeParams
     name: str = "deliberative"
@@ -95,11 +95,6 @@ class Deliberative:
     def settings(self) -> controllers.DeliberativeSettings:
         """The per-trial planner's settings (`proxops.models.controllers.deliberative_command`)."""
         return controllers.deliberative_settings(self.params, self.ctx, self.hold_steps)
-
-    @cached_property
-    def packed(self) -> np.ndarray:
-        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
-        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         """Coasts one step where a trial has no estimate yet."""

@@ -26,7 +26,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.records import Command
 from proxops.models import controllers
 from proxops.models.controllers import ALIGN, GLIDE, START, TERMINAL, glideslope_duration_s, glideslope_range  # noqa: F401 - the phases and the law, public here
@@ -98,7 +98,7 @@ MODE_NAMES = ("align", "glideslope", "terminal")
 
 
 @dataclass(frozen=True)
-class Glideslope:
+class Glideslope(PerTrial):
     ctx: ControllerContext
     params: GlideslopeParams
     name: str = "glideslope"
@@ -121,11 +121,6 @@ class Glideslope:
     def settings(self) -> controllers.GlideslopeSettings:
         """The per-trial law's settings (`proxops.models.controllers.glideslope_command`)."""
         return controllers.glideslope_settings(self.params, self.ctx, self.corridor.axis)
-
-    @cached_property
-    def packed(self) -> np.ndarray:
-        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
-        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         new = {key: np.array(memory[key], dtype) for key, dtype in _MEMORY.items()}  # copies, updated in place

@@ -33,7 +33,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.controllers.glideslope import Corridor
 from proxops.gnc.records import Command
 from proxops.models import controllers
@@ -97,7 +97,7 @@ MODE_NAMES = ("transfer", "final approach", "path keeping", "keep-out", "speed l
 
 
 @dataclass(frozen=True)
-class Hybrid:
+class Hybrid(PerTrial):
     ctx: ControllerContext
     params: HybridParams
     name: str = "hybrid"
@@ -115,11 +115,6 @@ class Hybrid:
         """The per-trial law's settings (`proxops.models.controllers.hybrid_command`)."""
         return controllers.hybrid_settings(self.params, self.ctx, Corridor.from_context(self.ctx).axis,
                                            self.replan_steps)
-
-    @cached_property
-    def packed(self) -> np.ndarray:
-        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
-        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         leg = np.array(memory["leg"], np.int64)  # a copy, updated in place

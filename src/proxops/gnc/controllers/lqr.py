@@ -34,7 +34,7 @@ import numpy as np
 
 from proxops._jit import loop
 from proxops.cw import stm
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.controllers.glideslope import Corridor
 from proxops.gnc.records import Command
 from proxops.models import controllers
@@ -113,7 +113,7 @@ or held along the axis while the lateral offset is outside the corridor."""
 
 
 @dataclass(frozen=True)
-class LQR:
+class LQR(PerTrial):
     ctx: ControllerContext
     params: LQRParams
     name: str = "lqr"
@@ -137,11 +137,6 @@ class LQR:
         """The per-trial law's settings (`proxops.models.controllers.lqr_command`)."""
         return controllers.lqr_settings(self.params, self.ctx, Corridor.from_context(self.ctx).axis, self.period_steps,
                                         self.gain_t)
-
-    @cached_property
-    def packed(self) -> np.ndarray:
-        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
-        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         z = np.array(memory["integral_ms"], np.float64)  # a copy, updated in place

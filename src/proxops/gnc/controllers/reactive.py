@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.records import Command
 from proxops.models import controllers
 from proxops.units import IN_M
@@ -73,7 +73,7 @@ PHYSICAL_PARAMS = ReactiveParams()
 
 
 @dataclass(frozen=True)
-class Reactive:
+class Reactive(PerTrial):
     """Behaviours act on the approach axis (the port's dominant axis: x for R-bar,
     y for V-bar) and the two lateral axes ("stay on orbit", "stay in plane").
     The recorded mode is the dominant (largest-weight) behaviour, or "blind leg"."""
@@ -96,11 +96,6 @@ class Reactive:
     def settings(self) -> controllers.ReactiveSettings:
         """The per-trial law's settings (`proxops.models.controllers.reactive_command`)."""
         return controllers.reactive_settings(self.params, self.ctx, self.axes)
-
-    @cached_property
-    def packed(self) -> np.ndarray:
-        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
-        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         """The behaviours' command; where navigation counts blind fixes (`NavState.blind_fixes`), the blind

@@ -23,10 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import numpy as np
-
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.controllers.reactive import BEHAVIOURS, Reactive, ReactiveParams
 from proxops.gnc.records import Command
 from proxops.models import controllers
@@ -61,7 +59,7 @@ class ReactiveAxisParams:
 
 
 @dataclass(frozen=True)
-class ReactiveAxis:
+class ReactiveAxis(PerTrial):
     ctx: ControllerContext
     params: ReactiveAxisParams
     name: str = "reactive-axis"
@@ -76,11 +74,6 @@ class ReactiveAxis:
         `reactive`'s."""
         axes = Reactive(self.ctx, ReactiveParams()).axes
         return controllers.reactive_axis_settings(self.params, self.ctx, axes)
-
-    @cached_property
-    def packed(self) -> np.ndarray:
-        """`settings` as the float64 array the batched loop takes (`proxops.models.controllers.pack`)."""
-        return controllers.pack(self.settings)
 
     def command(self, nav, memory) -> Command:
         return per_trial(_loop, self.packed, nav)
