@@ -15,7 +15,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.records import Command
 from proxops.models import controllers
 from proxops.models.controllers import CLOSING, FINAL_APPROACH, HOMING
@@ -70,7 +70,7 @@ gives the paper's 1 in/s approach instead of relying on thruster clipping."""
 
 
 @dataclass(frozen=True)
-class Deliberative:
+class Deliberative(PerTrial):
     ctx: ControllerContext
     params: DeliberativeParams
     name: str = "deliberative"
@@ -96,14 +96,10 @@ class Deliberative:
         """The per-trial planner's settings (`proxops.models.controllers.deliberative_command`)."""
         return controllers.deliberative_settings(self.params, self.ctx, self.hold_steps)
 
-    def fused_part(self) -> tuple[int, np.ndarray, tuple[str, ...]]:
+    def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
         it keeps, by name."""
-        return controllers.DELIBERATIVE, self._values, ()
-
-    @cached_property
-    def _values(self) -> np.ndarray:
-        return controllers.pack(self.settings)
+        return controllers.DELIBERATIVE, self.packed, ()
 
     def command(self, nav, memory) -> Command:
         """Coasts one step where a trial has no estimate yet."""
@@ -113,7 +109,7 @@ class Deliberative:
                 raise ValueError("deliberative: plan_from_fix plans from the exact fix, NavState.r_plan_lvlh_m, "
                                  "which this navigation state lacks")
             plan = nav.r_plan_lvlh_m
-        return per_trial(_loop, self._values, nav, np.ascontiguousarray(plan, np.float64))
+        return per_trial(_loop, self.packed, nav, np.ascontiguousarray(plan, np.float64))
 
 
 _loop = loop("deliberative")

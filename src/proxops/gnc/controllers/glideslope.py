@@ -26,7 +26,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.records import Command
 from proxops.models import controllers
 from proxops.models.controllers import ALIGN, GLIDE, START, TERMINAL, glideslope_duration_s, glideslope_range  # noqa: F401 - the phases and the law, public here
@@ -98,7 +98,7 @@ MODE_NAMES = ("align", "glideslope", "terminal")
 
 
 @dataclass(frozen=True)
-class Glideslope:
+class Glideslope(PerTrial):
     ctx: ControllerContext
     params: GlideslopeParams
     name: str = "glideslope"
@@ -122,18 +122,14 @@ class Glideslope:
         """The per-trial law's settings (`proxops.models.controllers.glideslope_command`)."""
         return controllers.glideslope_settings(self.params, self.ctx, self.corridor.axis)
 
-    def fused_part(self) -> tuple[int, np.ndarray, tuple[str, ...]]:
+    def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
         it keeps, by name."""
-        return controllers.GLIDESLOPE, self._values, ("phase", "pulse", "rho0_m", "pulse_steps", "next_pulse")
-
-    @cached_property
-    def _values(self) -> np.ndarray:
-        return controllers.pack(self.settings)
+        return controllers.GLIDESLOPE, self.packed, ("phase", "pulse", "rho0_m", "pulse_steps", "next_pulse")
 
     def command(self, nav, memory) -> Command:
         new = {key: np.array(memory[key], dtype) for key, dtype in _MEMORY.items()}  # copies, updated in place
-        out = per_trial(_loop, self._values, nav, *new.values())
+        out = per_trial(_loop, self.packed, nav, *new.values())
         return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, new)
 
 

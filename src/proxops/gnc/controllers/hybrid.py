@@ -33,7 +33,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.controllers.glideslope import Corridor
 from proxops.gnc.records import Command
 from proxops.models import controllers
@@ -97,7 +97,7 @@ MODE_NAMES = ("transfer", "final approach", "path keeping", "keep-out", "speed l
 
 
 @dataclass(frozen=True)
-class Hybrid:
+class Hybrid(PerTrial):
     ctx: ControllerContext
     params: HybridParams
     name: str = "hybrid"
@@ -116,18 +116,14 @@ class Hybrid:
         return controllers.hybrid_settings(self.params, self.ctx, Corridor.from_context(self.ctx).axis,
                                            self.replan_steps)
 
-    def fused_part(self) -> tuple[int, np.ndarray, tuple[str, ...]]:
+    def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
         it keeps, by name."""
-        return controllers.HYBRID, self._values, ("leg",)
-
-    @cached_property
-    def _values(self) -> np.ndarray:
-        return controllers.pack(self.settings)
+        return controllers.HYBRID, self.packed, ("leg",)
 
     def command(self, nav, memory) -> Command:
         leg = np.array(memory["leg"], np.int64)  # a copy, updated in place
-        out = per_trial(_loop, self._values, nav, leg)
+        out = per_trial(_loop, self.packed, nav, leg)
         return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, {"leg": leg})
 
 

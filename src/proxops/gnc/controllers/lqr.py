@@ -34,7 +34,7 @@ import numpy as np
 
 from proxops._jit import loop
 from proxops.cw import stm
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.controllers.glideslope import Corridor
 from proxops.gnc.records import Command
 from proxops.models import controllers
@@ -113,7 +113,7 @@ or held along the axis while the lateral offset is outside the corridor."""
 
 
 @dataclass(frozen=True)
-class LQR:
+class LQR(PerTrial):
     ctx: ControllerContext
     params: LQRParams
     name: str = "lqr"
@@ -138,18 +138,14 @@ class LQR:
         return controllers.lqr_settings(self.params, self.ctx, Corridor.from_context(self.ctx).axis, self.period_steps,
                                         self.gain_t)
 
-    def fused_part(self) -> tuple[int, np.ndarray, tuple[str, ...]]:
+    def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
         it keeps, by name."""
-        return controllers.LQR, self._values, ("integral_ms",)
-
-    @cached_property
-    def _values(self) -> np.ndarray:
-        return controllers.pack(self.settings)
+        return controllers.LQR, self.packed, ("integral_ms",)
 
     def command(self, nav, memory) -> Command:
         z = np.array(memory["integral_ms"], np.float64)  # a copy, updated in place
-        out = per_trial(_loop, self._values, nav, z)
+        out = per_trial(_loop, self.packed, nav, z)
         return Command(out.v_des_lvlh_mps, out.fire, out.hold_steps, out.mode, {"integral_ms": z})
 
 

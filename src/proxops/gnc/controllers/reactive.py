@@ -17,7 +17,7 @@ from functools import cached_property
 import numpy as np
 
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.records import Command
 from proxops.models import controllers
 from proxops.units import IN_M
@@ -73,7 +73,7 @@ PHYSICAL_PARAMS = ReactiveParams()
 
 
 @dataclass(frozen=True)
-class Reactive:
+class Reactive(PerTrial):
     """Behaviours act on the approach axis (the port's dominant axis: x for R-bar,
     y for V-bar) and the two lateral axes ("stay on orbit", "stay in plane").
     The recorded mode is the dominant (largest-weight) behaviour, or "blind leg"."""
@@ -97,14 +97,10 @@ class Reactive:
         """The per-trial law's settings (`proxops.models.controllers.reactive_command`)."""
         return controllers.reactive_settings(self.params, self.ctx, self.axes)
 
-    def fused_part(self) -> tuple[int, np.ndarray, tuple[str, ...]]:
+    def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
         it keeps, by name."""
-        return controllers.REACTIVE, self._values, ()
-
-    @cached_property
-    def _values(self) -> np.ndarray:
-        return controllers.pack(self.settings)
+        return controllers.REACTIVE, self.packed, ()
 
     def command(self, nav, memory) -> Command:
         """The behaviours' command; where navigation counts blind fixes (`NavState.blind_fixes`), the blind
@@ -116,7 +112,7 @@ class Reactive:
         blind_fixes = getattr(nav, "blind_fixes", None)
         n = nav.r_lvlh_m.shape[0]
         blind_fixes = np.zeros(n, np.int64) if blind_fixes is None else np.ascontiguousarray(blind_fixes, np.int64)
-        return per_trial(_loop, self._values, nav, blind_fixes)
+        return per_trial(_loop, self.packed, nav, blind_fixes)
 
 
 _loop = loop("reactive")

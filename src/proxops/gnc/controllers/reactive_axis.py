@@ -23,10 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from functools import cached_property
 
-import numpy as np
-
 from proxops._jit import loop
-from proxops.gnc.controllers import ControllerContext, per_trial, register
+from proxops.gnc.controllers import ControllerContext, PerTrial, per_trial, register
 from proxops.gnc.controllers.reactive import BEHAVIOURS, Reactive, ReactiveParams
 from proxops.gnc.records import Command
 from proxops.models import controllers
@@ -61,7 +59,7 @@ class ReactiveAxisParams:
 
 
 @dataclass(frozen=True)
-class ReactiveAxis:
+class ReactiveAxis(PerTrial):
     ctx: ControllerContext
     params: ReactiveAxisParams
     name: str = "reactive-axis"
@@ -77,17 +75,13 @@ class ReactiveAxis:
         axes = Reactive(self.ctx, ReactiveParams()).axes
         return controllers.reactive_axis_settings(self.params, self.ctx, axes)
 
-    def fused_part(self) -> tuple[int, np.ndarray, tuple[str, ...]]:
+    def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
         it keeps, by name."""
-        return controllers.REACTIVE_AXIS, self._values, ()
-
-    @cached_property
-    def _values(self) -> np.ndarray:
-        return controllers.pack(self.settings)
+        return controllers.REACTIVE_AXIS, self.packed, ()
 
     def command(self, nav, memory) -> Command:
-        return per_trial(_loop, self._values, nav)
+        return per_trial(_loop, self.packed, nav)
 
 
 _loop = loop("reactive_axis")
