@@ -12,6 +12,13 @@ Run:
       R times with this one, and the ratios are printed. Each run also times the sensor model alone
       (`optics.expose`, noise on, per pixel value).
 
+  python benchmarks/bench_camera.py --renderers [--repeat R]
+      camera trials per hour per core with each renderer, alternating in one run: a paper-profile
+      reactive camera-circles trial from (1270, 127, 94) cm and physical-profile deliberative
+      camera-centroids trials (4 together) from 254 cm, with the moderngl renderer on Mesa's llvmpipe,
+      the fast renderer, and moderngl on a GPU where an NVIDIA (or other hardware) EGL device is present
+      (the script looks for one and says what it found).
+
 Rates are per CPU second of the process (all its threads), so "per core" holds on a shared
 machine; wall-clock rates are printed beside them. Timing lives here, never in a test's
 pass/fail (STYLE.md 8).
@@ -36,6 +43,11 @@ TRIAL_STEPS_PER_SIZE = 400
 IC_M = (2.54, 0.0, 0.0)
 
 
+def _renderer_name(renderer) -> str:
+    ctx = getattr(renderer, "ctx", None)
+    return renderer.name if ctx is None else f"moderngl on {ctx.info['GL_RENDERER']}"
+
+
 def _rate(fn, n: int) -> float:
     fn()  # warm up (shader compile, framebuffer allocation)
     t = time.perf_counter()
@@ -47,7 +59,7 @@ def _rate(fn, n: int) -> float:
 def single_views(n: int) -> None:
     sensor = CameraSensor()
     k = sensor.k
-    print(f"renderer: {sensor.renderer.ctx.info['GL_RENDERER']}, {k.width_px}x{k.height_px}, samples={sensor.renderer.samples}")
+    print(f"renderer: {_renderer_name(sensor.renderer)}, {k.width_px}x{k.height_px}, samples={sensor.renderer.samples}")
     cam = np.array([0.128 + 2.5, 0.05, -0.03])
     print(f"full frame render          : {_rate(lambda: sensor.renderer.render(cam, True), max(n // 5, 5)):8.1f} frames/s")
     plain = CameraSensor(samples=0)
@@ -120,7 +132,7 @@ def batched(poses: np.ndarray, n_trials: int) -> dict:
     sensor = physical_camera()
     streams = {b: Stream(trial_keys(0, np.arange(b))["sensor"]) for b in BATCH_SIZES}
     sensor.measure(poses[:8], None, Stream(trial_keys(0, np.arange(8))["sensor"]), 0)  # warm up
-    out = {"python": sys.executable, "renderer": sensor.renderer.ctx.info["GL_RENDERER"], "steps_per_trial": int(poses.shape[0]),
+    out = {"python": sys.executable, "renderer": _renderer_name(sensor.renderer), "steps_per_trial": int(poses.shape[0]),
            "sensor_ns": sensor_model_ns()}
     for b in BATCH_SIZES:
         calls = max(1, TRIAL_STEPS_PER_SIZE // b)
@@ -157,10 +169,85 @@ def _print(res: dict) -> None:
               f" -> {3600 * t['n'] / t['cpu_s']:7.0f} trials/hour/core")
 
 
+def egl_devices(max_devices: int = 4) -> list[tuple[int, str]]:
+    """(device index, GL_RENDERER) of each EGL device a moderngl context can be made on."""
+    import moderngl
+
+    found = []
+    for i in range(max_devices):
+        try:
+            ctx = moderngl.create_standalone_context(backend="egl", device_index=i)
+        except Exception:  # noqa: BLE001 - moderngl raises plain Exception subclasses
+            continue
+        name = ctx.info["GL_RENDERER"]
+        ctx.release()
+        if all(name != n for _, n in found):
+            found.append((i, name))
+    return found
+
+
+def _camera_trial(profile: str, arch: str, ic_m, renderer: str, ctx=None) -> tuple[float, float, dict]:
+    """CPU and wall seconds of camera trials from `ic_m` (k, 3), and their fuel (cm/s), with `renderer`
+    ("fast", "moderngl"; `ctx` an EGL context for moderngl, else the default device)."""
+    from dataclasses import replace
+
+    from proxops import profiles
+    from proxops.sim import RunConfig, simulate
+    from proxops.truth.camera.render import Renderer
+
+    p = profiles.get(profile)
+    sensor = p.sensor("camera")
+    sensor.options = replace(sensor.options, renderer=renderer)
+    sensor._renderer = None
+    if ctx is not None:
+        o = sensor.options
+        sensor._renderer = Renderer(sensor.model, sensor.k, o.sun_dir_lvlh, o.sun_intensity, o.led_intensity,
+                                    samples=o.samples, ctx=ctx)
+    _ = sensor.renderer
+    cpu, wall = time.process_time(), time.perf_counter()
+    res = simulate(RunConfig(profile=profile, arch=arch, sensor="camera"), np.asarray(ic_m, float), sensor=sensor, seed=7)
+    return time.process_time() - cpu, time.perf_counter() - wall, {"fuel_cm_s": [round(100 * float(x), 3) for x in res.metrics["fuel_l1_mps"]]}
+
+
+RENDERER_CASES = (
+    ("paper reactive camera-circles, 1 trial from (1270, 127, 94) cm", "paper", "reactive", [[12.70, 1.27, 0.94]]),
+    ("physical deliberative camera-centroids, 4 trials from 254 cm", "physical", "deliberative",
+     [[2.54, 0.0, 0.0], [2.54, 0.05, 0.0], [2.54, 0.0, 0.05], [2.54, -0.05, -0.03]]),
+)
+
+
+def renderers(repeat: int) -> None:
+    """Trials per hour per core with each renderer (module docstring), alternating in one run."""
+    import moderngl
+
+    devices = egl_devices()
+    print("EGL devices: " + (", ".join(f"#{i}: {n}" for i, n in devices) or "none"))
+    gpus = [(i, n) for i, n in devices if "llvmpipe" not in n.lower() and "softpipe" not in n.lower()]
+    if not gpus:
+        print("no GPU (hardware EGL device) on this machine: the GPU column is not measured")
+    sides = [("moderngl/llvmpipe", "moderngl", None), ("fast", "fast", None)]
+    if gpus:
+        sides.append((f"moderngl/{gpus[0][1]}", "moderngl", moderngl.create_standalone_context(backend="egl", device_index=gpus[0][0])))
+    _camera_trial("physical", "deliberative", [[0.9, 0.0, 0.0]], "fast")  # compile / load every kernel once
+    for label, profile, arch, ic in RENDERER_CASES:
+        cpu = {name: [] for name, _, _ in sides}
+        for _ in range(repeat):
+            for name, renderer, ctx in sides:  # alternate, so the machine's load falls on all alike
+                c, w, extra = _camera_trial(profile, arch, ic, renderer, ctx)
+                cpu[name].append(c)
+                print(f"  {label} | {name:24s}: {c:7.1f} cpu s ({w:6.1f} wall) -> {3600 * len(ic) / c:8.1f} trials/hour/core,"
+                      f" fuel {extra['fuel_cm_s']}", flush=True)
+        base = cpu[sides[0][0]]
+        for name, _, _ in sides[1:]:
+            print(f"  {label}: {name} / moderngl-llvmpipe, per CPU second, each repeat: "
+                  + ", ".join(f"{b / c:.2f}x" for b, c in zip(base, cpu[name])))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--batched", action="store_true")
+    ap.add_argument("--renderers", action="store_true")
     ap.add_argument("--compare", help="another interpreter (e.g. the previous commit's venv) to run the same workload")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--trials", type=int, default=4)
@@ -168,6 +255,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.worker:
         print(json.dumps(batched(np.load(args.worker), args.trials)))
+        return
+    if args.renderers:
+        renderers(args.repeat)
         return
     if not args.batched:
         single_views(args.steps)

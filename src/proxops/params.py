@@ -261,6 +261,11 @@ def _check_background(v):
         raise ValueError(f"unknown background; available: {', '.join(BACKGROUNDS)}")
 
 
+def _check_renderer(v):
+    if v not in ("fast", "moderngl"):
+        raise ValueError("unknown camera renderer; available: fast, moderngl")
+
+
 def _check_distortion_file(v):
     read_distortion_file(v)
 
@@ -331,6 +336,9 @@ _add("camera_distortion_file", "", "camera: lens distortion (k1, k2, p1, p2, k3)
      kind=str, check_text=_check_distortion_file, text_range="file")
 _add("camera_background", "", "camera: what shows behind the target (the R-bar camera looks down at the Earth)",
      _optics("background"), 0.0, 0.0, kind=str, check_text=_check_background, text_range=" | ".join(BACKGROUNDS))
+_add("camera_renderer", "", "camera: what renders the scene (fast: the analytic ray caster; moderngl: the GL "
+     "rasterizer it is tested against, on llvmpipe or a GPU)", _camera("renderer", "fast"), 0.0, 0.0, kind=str,
+     check_text=_check_renderer, text_range="fast | moderngl")
 _add("camera_earth_albedo", "fraction", "camera: mean reflectance of the Earth behind the target", _optics("earth_albedo"),
      0.0, 1.0)
 _add("camera_sun_angle_deg", "deg", "camera: angle between the optical axis and the sun (lights the target and Earth; "

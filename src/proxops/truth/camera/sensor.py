@@ -153,6 +153,10 @@ def marker_windows(
     return as_roi(w), as_roi(keep)
 
 
+RENDERERS = ("fast", "moderngl")
+"""The renderers `CameraOptions.renderer` names."""
+
+
 @dataclass(frozen=True)
 class CameraOptions:
     """Camera sensor settings (SI; pixels where named). Defaults are the paper's camera (docs/camera.md)."""
@@ -189,7 +193,14 @@ class CameraOptions:
     """Image formation on the rendered frames (exposure, noise, blur, background, sun glare, lens distortion;
     `proxops.truth.camera.optics`); off by default; on in both profiles (the paper profile at its fitted exposure)."""
 
+    renderer: str = "fast"
+    """What renders the scene: "fast" (`proxops.truth.camera.fast`: an analytic ray caster on the CPU, the
+    same scene, lights and multisampling) or "moderngl" (`proxops.truth.camera.render`: the rasterizer on
+    an EGL context, Mesa's llvmpipe or a GPU; the reference the fast one is tested against)."""
+
     def __post_init__(self):
+        if self.renderer not in RENDERERS:
+            raise ValueError(f"camera renderer must be one of {', '.join(RENDERERS)}, got {self.renderer!r}")
         if self.optics.distorted and self.region_only:
             # the lens moves the markers off their pinhole window: distort whole frames
             object.__setattr__(self, "region_only", False)
@@ -231,13 +242,15 @@ class CameraSensor:
 
     @property
     def renderer(self):
+        """The renderer `CameraOptions.renderer` names, made on first use (moderngl: raises RuntimeError
+        where no EGL context can be made)."""
         if self._renderer is None:
-            from proxops.truth.camera.render import Renderer
-
             o = self.options
-            self._renderer = Renderer(
-                self.model, self.k, o.sun_dir_lvlh, o.sun_intensity, o.led_intensity, samples=o.samples
-            )
+            if o.renderer == "fast":
+                from proxops.truth.camera.fast import FastRenderer as cls
+            else:
+                from proxops.truth.camera.render import Renderer as cls
+            self._renderer = cls(self.model, self.k, o.sun_dir_lvlh, o.sun_intensity, o.led_intensity, samples=o.samples)
         return self._renderer
 
     # ---- the overridable stages: form the images, detect, estimate
