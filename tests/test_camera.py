@@ -34,6 +34,12 @@ def sensor():
 
 
 @pytest.fixture(scope="module")
+def gl():
+    """The reference renderer's sensor (moderngl), for what is about the GL renderer itself."""
+    return renderer_or_skip(CameraSensor(renderer="moderngl"))
+
+
+@pytest.fixture(scope="module")
 def pnp(sensor):
     p = CameraPnPSensor()
     p._renderer = sensor.renderer  # same options: share the context
@@ -358,16 +364,16 @@ def test_batched_views_are_bit_identical_to_one_view_at_a_time(sensor):
             np.testing.assert_array_equal(sensor.estimate(det), batch.r_lvlh_m[i])
 
 
-def test_the_lights_off_image_is_a_render_without_the_led(sensor):
+def test_the_lights_off_image_is_a_render_without_the_led(gl):
     """The off attachment of the one draw equals what a renderer whose LED is dark draws as its on image."""
     from proxops.truth.camera.render import Renderer
 
-    o = sensor.options
-    dark = Renderer(sensor.model, sensor.k, o.sun_dir_lvlh, o.sun_intensity, 0.0, samples=o.samples, ctx=sensor.renderer.ctx)
+    o = gl.options
+    dark = Renderer(gl.model, gl.k, o.sun_dir_lvlh, o.sun_intensity, 0.0, samples=o.samples, ctx=gl.renderer.ctx)
     try:
         for range_m in (0.6, 2.5, 12.7):
             r = _pose(range_m, True)
-            on, off = sensor.render_pair(r)
+            on, off = gl.render_pair(r)
             np.testing.assert_array_equal(off, dark.render(r, True))
             assert on.astype(int).sum() > off.astype(int).sum()  # the LED adds light
     finally:
@@ -387,11 +393,12 @@ def test_the_frame_generator_depends_on_the_trial_and_frame_only():
     assert cam.frame_rng(None, 7, 1) is None
 
 
-def test_a_view_does_not_depend_on_what_was_rendered_before(sensor):
+def test_a_view_does_not_depend_on_what_was_rendered_before(gl):
     """Neither the framebuffer's size (grown by a full frame) nor another renderer's context made current
     in between changes a view's pixels."""
+    sensor = gl
     before = [a.copy() for a in sensor.render_pair(_pose(7.6, False))]
-    fresh = CameraSensor()  # its own context, current once made
+    fresh = CameraSensor(renderer="moderngl")  # its own context, current once made
     r = _pose(2.5, True)
     o = fresh.options
     _, rois = plan_views(r[None], fresh.model, fresh.k, fresh.min_range_m, o.max_range_m, o.margin_px)
@@ -405,8 +412,9 @@ def test_a_view_does_not_depend_on_what_was_rendered_before(sensor):
     fresh.renderer.release()
 
 
-def test_the_window_resolve_equals_moderngls_whole_framebuffer_resolve(sensor):
+def test_the_window_resolve_equals_moderngls_whole_framebuffer_resolve(gl):
     """The glBlitFramebuffer of the window gives the pixels `copy_framebuffer` (the fallback) gives."""
+    sensor = gl
     rnd = sensor.renderer
     assert rnd._blit is not None  # EGL gives the entry points on Mesa
     views = [(_pose(0.6, True), (500, 200, 400, 380)), (_pose(7.6, False), (780, 430, 40, 40))]

@@ -60,11 +60,19 @@ def _same_as(sensor_a, sensor_b, **changes):
     return s
 
 
-def test_every_window_holds_the_full_frames_pixels(sensor):
+@pytest.fixture(scope="module")
+def gl():
+    """The reference (moderngl) renderer's sensor: its windows are scissored full-frame draws."""
+    return renderer_or_skip(CameraSensor(renderer="moderngl"))
+
+
+@pytest.mark.parametrize("which", ["sensor", "gl"])
+def test_every_window_holds_the_full_frames_pixels(which, request):
     """Union windows, marker windows and arbitrary windows: on, off and coverage equal the full frame's, bit for bit.
 
     (A window drawn through its own sub-frustum at the framebuffer's origin, as before, differed from the full
-    frame in ~1 of 10,000 pixel values, by up to 41 levels at edges.)"""
+    frame in ~1 of 10,000 pixel values, by up to 41 levels at edges.) Both renderers."""
+    sensor = request.getfixturevalue(which)
     r = _poses(24, 0.3, 14.0, 20261220)
     o = sensor.options
     reason, roi = plan_views(r, sensor.model, sensor.k, sensor.min_range_m, o.max_range_m, o.margin_px)
