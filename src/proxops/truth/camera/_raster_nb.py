@@ -4,11 +4,14 @@ A separate module, imported only by `fast` (numba's cache reloads its module-lev
 processes). Every view of a batch is cast in one call. The camera looks along -x with a fixed attitude
 (`geometry.R_CAM_FROM_LVLH`), so the ray through image point (u, v) is ``cam + t (-1, X, -Y)`` with
 ``X = (u - cx) / fx``, ``Y = (v - cy) / fy``, and ``t`` is the depth: a marker disc (plane x = const)
-projects to an exact axis-aligned ellipse and a box's +x face to an exact rectangle; a box's side faces
-are found by the slab test. Per pixel, each multisample position takes the nearest surface it hits;
-each surface a pixel's samples hit is shaded once, at the pixel centre's ray on that surface's plane
-(what a multisampling rasterizer does), with the reference renderer's Phong terms; each sample's colour
-is quantised to 8 bits and the samples averaged (the multisample resolve).
+projects to an axis-aligned ellipse (the reference's inscribed polygon of it, tested by angle sector) and
+a box's +x face to a rectangle; a box's side faces are found by the slab test. Per pixel, each
+multisample position takes the nearest surface it hits; each surface a pixel's samples hit is shaded
+at the pixel centre's ray on that surface's plane (what a multisampling rasterizer does), with the
+reference renderer's Phong terms; each sample's colour is quantised to 8 bits and the samples averaged
+(the multisample resolve). A pixel whose footprint one surface holds entirely (`_uniform`) is shaded
+once without casting its samples, and a front surface's colours at a pixel, which depend on the pixel
+and the material alone, are kept once computed (`_surface`).
 """
 
 import math
@@ -229,8 +232,11 @@ def _surface(s, col, row, cam, Xc, Yc, discs, disc_mat, boxes, box_mat, mats, li
     position, so its colours are a function of the pixel and its material alone: those come from (and go
     into, on first use) `table` (materials, rows, cols, 7: on rgb, off rgb, filled)."""
     n_disc = discs.shape[0]
-    front = s < n_disc or (s - n_disc) % 6 == 1
-    if not front:
+    if s < n_disc:
+        front = cam[0] > discs[s, 0]
+    else:
+        front = (s - n_disc) % 6 == 1 and cam[0] > boxes[(s - n_disc) // 6, 3]
+    if not front:  # a side face, or a front one the camera is behind (seen from its back)
         _shade(cam, Xc, Yc, s, discs, disc_mat, boxes, box_mat, mats, light, out_on, out_off)
         return
     m = disc_mat[s] if s < n_disc else box_mat[(s - n_disc) // 6]
@@ -252,14 +258,14 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
     """Cast every view's window into the flat outputs.
 
     cams (n, 3) m; rois (n, 4) (col0, row0, width, height); offsets (n,) each view's first row in the flat
-    outputs (row-major pixels of its window); k = (fx, fy, cx, cy, disc segments); discs (nd, 4) = (x, y, z, radius) m;
-    boxes (nb, 6) = (low corner, high corner) m; a disc is the regular polygon of k[4] sides inscribed in its
-    radius (0: the circle); disc_mat, box_mat their material rows of mats (nm, 5) =
-    (diffuse rgb, specular, shininess); light = (sun direction (3,), sun, LED, ambient, gain); samples (ns, 2)
-    the multisample offsets from the pixel's top-left corner, px; order (m, 2) the surfaces (kind 0 disc, 1
-    box; index) nearest first, each wholly in front of the next, or empty where they are not (then every
-    sample of every pixel is cast); table the front surfaces' colours per material and pixel (`_surface`). on, off (N, 3) uint8 and alpha (N,)
-    uint8 (covered samples' share of 255, rounded) are written."""
+    outputs (row-major pixels of its window); k = (fx, fy, cx, cy, disc segments); discs (nd, 4) = (x, y, z,
+    radius) m, each the regular polygon of k[4] sides inscribed in its radius (0: the circle); boxes (nb, 6) =
+    (low corner, high corner) m; disc_mat, box_mat their material rows of mats (nm, 5) = (diffuse rgb,
+    specular, shininess); light = (sun direction (3,), sun, LED, ambient, gain); samples (ns, 2) the
+    multisample offsets from the pixel's top-left corner, px; order (m, 2) the surfaces (kind 0 disc, 1 box;
+    index) nearest first, each wholly in front of the next, or empty where they are not (then every sample of
+    every pixel is cast); table the front surfaces' colours per material and pixel (`_surface`). on, off
+    (N, 3) uint8 and alpha (N,) uint8 (the covered samples' share of 255, rounded) are written."""
     n_disc, n_samp = discs.shape[0], samples.shape[0]
     disc_px, box_px = np.empty((n_disc, 6)), np.empty((boxes.shape[0], 9))
     ids = np.empty(n_samp, np.int64)
@@ -281,7 +287,8 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
                 Xc, Yc = (col - k[2]) / k[0], (row - k[3]) / k[1]
                 one = -2
                 if order.shape[0]:
-                    one = _uniform(col + s_lo_u, col + s_hi_u, row + s_lo_v, row + s_hi_v, order, n_disc, disc_px, box_px, inner)
+                    one = _uniform(col + s_lo_u, col + s_hi_u, row + s_lo_v, row + s_hi_v, order, n_disc, disc_px, box_px,
+                                   inner)
                 if one == _NONE:
                     for ch in range(3):
                         on[p, ch], off[p, ch] = 0, 0

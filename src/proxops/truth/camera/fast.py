@@ -1,8 +1,9 @@
 """The fast renderer: the same scene as `render.Renderer`, cast analytically on the CPU in compiled code.
 
 The target is boxes and flat discs, and the camera's attitude is fixed (looking along -x), so every
-surface's image is exact and cheap: a marker disc is an axis-aligned ellipse, a box's face toward the
-camera a rectangle, its side faces what the slab test finds. Each pixel of a window is cast at the
+surface's image is exact and cheap: a marker disc is an axis-aligned ellipse (drawn as the reference's
+64-sided polygon of it), a box's face toward the camera a rectangle, its side faces what the slab test
+finds. Each pixel of a window is cast at the
 reference renderer's four multisample positions, the surface nearest at each is shaded once per pixel
 with the reference's Phong terms (ambient, sun diffuse and Blinn specular, the inspector's LED at the
 camera), each sample is quantised to 8 bits and the samples averaged, as the multisample resolve does;
