@@ -163,3 +163,11 @@ def test_a_window_is_the_full_frames_pixels():
 def test_unknown_renderer_is_refused():
     with pytest.raises(ValueError, match="renderer"):
         CameraOptions(renderer="vulkan")
+
+
+def test_the_renderer_is_a_model_parameter():
+    assert type(profiles.PAPER.sensor("camera").renderer) is FastRenderer  # the default, in both profiles
+    cam = profiles.PAPER.with_params({"camera_renderer": "moderngl"}).sensor("camera")
+    assert cam.options.renderer == "moderngl" and cam.circles.fallback  # the profile's other settings kept
+    with pytest.raises(ValueError, match="renderer"):
+        profiles.PHYSICAL.with_params({"camera_renderer": "opengl"})
