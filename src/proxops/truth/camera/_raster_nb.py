@@ -133,7 +133,10 @@ def _shade(cam, Xc, Yc, s, discs, disc_mat, boxes, box_mat, mats, light, out_on,
     d0, d1, d2 = -1.0, Xc, -Yc
     da = d0 if axis == 0 else (d1 if axis == 1 else d2)
     t = (coord - cam[axis]) / da if da != 0.0 else cam[0] - coord
-    c0, c1, c2 = t, -t * d1, -t * d2  # camera - point
+    if axis == 0 and t > 0.0:  # a front surface: (camera - point) / t, so that the colour is the pixel's alone
+        c0, c1, c2 = 1.0, -d1, -d2
+    else:
+        c0, c1, c2 = t, -t * d1, -t * d2  # camera - point
     inv = 1.0 / math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
     c0, c1, c2 = c0 * inv, c1 * inv, c2 * inv
     nc = n0 * c0 + n1 * c1 + n2 * c2
