@@ -115,3 +115,66 @@ def contact(r, v, port, capture_l1, capture_radius, contact_max, keepout):
     out = np.where(docked, 1, np.where(inside | (near & fast), 2, 0))
     why = np.where(docked, 0, np.where(inside, 1, np.where(near & fast, 2, 0)))
     return out, why
+
+
+# ---- perturbed truth: both absolute orbits integrated independently (scipy DOP853), the offset read in LVLH
+EARTH = dict(mu=3.986004418e14, r_e=6378137.0, j2=1.08262668e-3, w_e=7.292115e-5)
+VALLADO_EXP = np.array([  # Vallado (2013) Table 8-4: base altitude km, density kg/m^3, scale height km
+    (0, 1.225, 7.249), (25, 3.899e-2, 6.349), (30, 1.774e-2, 6.682), (40, 3.972e-3, 7.554), (50, 1.057e-3, 8.382),
+    (60, 3.206e-4, 7.714), (70, 8.770e-5, 6.549), (80, 1.905e-5, 5.799), (90, 3.396e-6, 5.382),
+    (100, 5.297e-7, 5.877), (110, 9.661e-8, 7.263), (120, 2.438e-8, 9.473), (130, 8.484e-9, 12.636),
+    (140, 3.845e-9, 16.149), (150, 2.070e-9, 22.523), (180, 5.464e-10, 29.740), (200, 2.789e-10, 37.105),
+    (250, 7.248e-11, 45.546), (300, 2.418e-11, 53.628), (350, 9.518e-12, 53.298), (400, 3.725e-12, 58.515),
+    (450, 1.585e-12, 60.828), (500, 6.967e-13, 63.822), (600, 1.454e-13, 71.835), (700, 3.614e-14, 88.667),
+    (800, 1.170e-14, 124.64), (900, 5.245e-15, 181.05), (1000, 3.019e-15, 268.00)])
+
+
+def air_density(r_m, model, value):
+    """Constant `value`, or the exponential table (times `value`) at the altitude over the equatorial radius."""
+    if model == "constant":
+        return value
+    h = (r_m - EARTH["r_e"]) / 1000.0
+    row = VALLADO_EXP[max(np.searchsorted(VALLADO_EXP[:, 0], h, side="right") - 1, 0)]
+    return value * row[1] * np.exp(-(h - row[0]) / row[2])
+
+
+def orbit_acceleration(r, v, j2, b, model, value):
+    """Total acceleration of one craft: central gravity, J2 (zonal, z the pole), drag in a co-rotating atmosphere."""
+    mu, re = EARTH["mu"], EARTH["r_e"]
+    rn = np.linalg.norm(r)
+    a = -mu * r / rn**3
+    zr2 = (r[2] / rn) ** 2
+    a = a - 1.5 * j2 * mu * re**2 / rn**5 * r * np.array([1 - 5 * zr2, 1 - 5 * zr2, 3 - 5 * zr2])
+    va = v - np.cross([0.0, 0.0, EARTH["w_e"]], r)
+    return a - 0.5 * air_density(rn, model, value) * b * np.linalg.norm(va) * va
+
+
+def lvlh_axes(r, v):
+    x = r / np.linalg.norm(r)
+    z = np.cross(r, v) / np.linalg.norm(np.cross(r, v))
+    return np.array([x, np.cross(z, x), z])  # rows: inertial -> LVLH
+
+
+def perturbed_relative(rho0, rhodot0, times, a_m, e=0.0, inc_deg=51.6, j2=0.0, atmosphere="constant", density=0.0,
+                       b_chaser=0.0, b_target=0.0, rtol=1e-13):
+    """The inspector's LVLH offset at `times` (n, 3) when both orbits are integrated with DOP853 from the stated
+    conventions: target at perigee (RAAN 0, argument of perigee 0); inspector at v_t + R (w0 x rho0 + rhodot0),
+    w0 = (0, 0, |r x v| / |r|^2)."""
+    from scipy.integrate import solve_ivp
+
+    mu, i = EARTH["mu"], np.radians(inc_deg)
+    rp = a_m * (1 - e)
+    vp = np.sqrt(mu * (1 + e) / rp)
+    r_t, v_t = np.array([rp, 0.0, 0.0]), vp * np.array([0.0, np.cos(i), np.sin(i)])
+    rot = lvlh_axes(r_t, v_t)
+    w0 = np.array([0.0, 0.0, np.linalg.norm(np.cross(r_t, v_t)) / rp**2])
+    r_c = r_t + rot.T @ rho0
+    v_c = v_t + rot.T @ (np.cross(w0, rho0) + rhodot0)
+
+    def rhs(_t, y):
+        return np.concatenate([y[3:6], orbit_acceleration(y[:3], y[3:6], j2, b_target, atmosphere, density),
+                               y[9:12], orbit_acceleration(y[6:9], y[9:12], j2, b_chaser, atmosphere, density)])
+
+    sol = solve_ivp(rhs, (0.0, times[-1]), np.concatenate([r_t, v_t, r_c, v_c]), method="DOP853", rtol=rtol,
+                    atol=1e-12, t_eval=times)
+    return np.array([lvlh_axes(y[:3], y[3:6]) @ (y[6:9] - y[:3]) for y in sol.y.T])

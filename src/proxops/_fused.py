@@ -59,7 +59,7 @@ def eligible(model, state) -> bool:
     """True where `run` can advance this model's trials (every part built in, with scalar settings or per-trial
     values of the dispersible ones, navigation without filter hooks) and numba can run."""
     prof, ctl = model.profile, model.controller
-    if state.ctrl or type(ctl) not in FUSED_CONTROLLERS:
+    if model.propagator.kind != "cw" or state.ctrl or type(ctl) not in FUSED_CONTROLLERS:
         return False
     if type(ctl) is Deliberative and not (ctl.params.plan_from_fix or ctl.params.approach_speed_mps is not None):
         return False

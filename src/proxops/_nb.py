@@ -64,8 +64,8 @@ def _nan_to_num(a):  # pragma: no cover - compiled: numpy's nan_to_num of one fl
     return a
 
 
-AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "paper_thruster", "physical_thruster", "mems_report",
-               "laser", "hold", "random_walk", "coast", "pow_exp", "fused")
+AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "orbit_step", "paper_thruster", "physical_thruster",
+               "mems_report", "laser", "hold", "random_walk", "coast", "pow_exp", "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
 replaced there by `fused` on threads)."""
 
@@ -78,6 +78,7 @@ uniform = _kernel(batch.uniform)
 symmetric = _kernel(batch.symmetric)
 after_step = _kernel(batch.after_step)
 cw_step = _kernel(batch.cw_step)
+orbit_step = _kernel(batch.orbit_step)
 paper_thruster = _kernel(batch.paper_thruster)
 physical_thruster = _kernel(batch.physical_thruster)
 mems_report = _kernel(batch.mems_report)

@@ -21,6 +21,7 @@ import numpy as np
 
 from proxops.cw import MU_EARTH_M3PS2, mean_motion
 from proxops.truth.camera.optics import BACKGROUNDS, Optics, read_distortion_file
+from proxops.truth.dynamics import ATMOSPHERES, MIN_PERIGEE_ALTITUDE_M, TRUTH_MODELS, OrbitPropagator
 from proxops.truth.imu import MemsIMU
 from proxops.truth.sensors import FusedSensor, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster
@@ -197,6 +198,29 @@ def _altitude_set(p, v):
     return replace(p, n_radps=mean_motion(EARTH_RADIUS_M + v * 1000.0))
 
 
+def _truth(field: str):
+    """get/set of `profile.truth.<field>`, in the profiles that propagate the velocity (not `paper`'s frozen one)."""
+    get, set_ = _field("truth", field)
+    return (lambda p: None if p.frozen_velocity else get(p)), set_
+
+
+def _truth_parts(field: str):
+    def apply(parts, col):
+        if isinstance(parts.get("propagator"), OrbitPropagator):
+            parts = {**parts, "propagator": replace(parts["propagator"], **{field: col[:, 0]})}
+        return parts
+
+    return apply
+
+
+def _choice(options):
+    def check(v):
+        if v not in options:
+            raise ValueError(f"available: {', '.join(options)}")
+
+    return check
+
+
 def _paper_only(fn):
     return lambda p: fn(p) if p.capture_l1_m is not None else None
 
@@ -358,6 +382,29 @@ _add("kalman_p0_m2", "m^2", "Kalman filter: initial variance", _field("kalman", 
 _add("kalman_use_reported_sigma", "", "Kalman filter: weigh each measurement by the sigma the sensor states with it",
      _field("kalman", "use_reported_sigma"), 0.0, 1.0, kind=bool)
 
+# truth beyond CW (listed last: a study's per-trial draws of the parameters above are made in listing order)
+_add("truth_model", "", "truth dynamics: cw (the CW state transition), two-body (both orbits, the target's possibly eccentric) "
+     "or j2 (two-body plus the Earth's J2); drag is on where atmosphere_density_kg_per_m3 or atmosphere_model says",
+     _truth("model"), 0.0, 0.0, kind=str, check_text=_choice(TRUTH_MODELS), text_range=" | ".join(TRUTH_MODELS))
+_add("eccentricity", "", "eccentricity of the target's orbit (it starts at perigee; two-body and j2 truth)",
+     _truth("eccentricity"), 0.0, 0.5)
+_add("inclination_deg", "deg", "inclination of the target's orbit (RAAN 0; matters for J2 and the rotating atmosphere)",
+     _truth("inclination_deg"), 0.0, 180.0)
+_add("atmosphere_model", "", "drag's air density: constant (atmosphere_density_kg_per_m3 everywhere) or exponential "
+     "(Vallado's table of density against altitude)", _truth("atmosphere"), 0.0, 0.0, kind=str,
+     check_text=_choice(ATMOSPHERES), text_range=" | ".join(ATMOSPHERES))
+_add("atmosphere_density_kg_per_m3", "kg/m^3", "air density for drag (constant model; 0: no drag), or the exponential "
+     "model's density at the target's initial altitude (0: the table's own)", _truth("density_kg_per_m3"), 0.0, 1.0,
+     per_trial=_truth_parts("density_kg_per_m3"))
+_add("chaser_ballistic_m2_per_kg", "m^2/kg", "the inspector's ballistic coefficient C_D A / m (drag)",
+     _truth("chaser_ballistic_m2_per_kg"), 0.0, 100.0, per_trial=_truth_parts("chaser_ballistic_m2_per_kg"))
+_add("target_ballistic_m2_per_kg", "m^2/kg", "the target's ballistic coefficient C_D A / m (drag)",
+     _truth("target_ballistic_m2_per_kg"), 0.0, 100.0, per_trial=_truth_parts("target_ballistic_m2_per_kg"))
+
+TRUTH_PARAMS = ("eccentricity", "inclination_deg", "atmosphere_model", "atmosphere_density_kg_per_m3",
+                "chaser_ballistic_m2_per_kg", "target_ballistic_m2_per_kg")
+"""The settings of truth beyond CW (meaningless, and refused, with ``truth_model = cw``)."""
+
 PARAMS: dict[str, Param] = {p.name: p for p in _P}
 """Every model parameter by name."""
 
@@ -420,6 +467,7 @@ def apply(profile, settings: dict):
     if profile.keepout_radius_m is not None and profile.keepout_radius_m >= port_m and "keepout_radius_m" in settings:
         raise ParamError(f"keepout_radius_m = {profile.keepout_radius_m:g} m reaches the docking port ({port_m:g} m from the "
                          "CW origin): no trial could dock", "keepout_radius_m")
+    _check_truth(profile, settings)
     th = profile.thruster
     top = getattr(th, "max_dv_per_burn_mps", None) or getattr(th, "max_speed_l1_mps", None)
     if ("min_impulse_mps" in settings or "max_dv_per_axis_mps" in settings) and _min_impulse_get(profile) > top:
@@ -428,9 +476,30 @@ def apply(profile, settings: dict):
     return profile
 
 
+def _check_truth(profile, settings) -> None:
+    """Refuse settings of truth beyond CW under the CW truth (they would do nothing) and a target orbit whose
+    perigee is inside the atmosphere's lowest layers."""
+    truth = getattr(profile, "truth", None)
+    if truth is None or profile.frozen_velocity:
+        return
+    given = [name for name in TRUTH_PARAMS if name in settings]
+    if truth.model == "cw" and given:
+        raise ParamError(f"{given[0]} is set but truth_model is cw, which has no such effect (a circular target, no "
+                         "perturbation); set truth_model = two-body or j2 as well", given[0])
+    a_m = (MU_EARTH_M3PS2 / profile.n_radps**2) ** (1.0 / 3.0)
+    perigee = a_m * (1.0 - truth.eccentricity) - EARTH_RADIUS_M
+    if perigee < MIN_PERIGEE_ALTITUDE_M and ("eccentricity" in settings or truth.eccentricity > 0.0):
+        raise ParamError(f"eccentricity = {truth.eccentricity:g} puts the target's perigee at {perigee / 1000.0:.0f} km "
+                         f"altitude (a = {a_m / 1000.0:.0f} km), below {MIN_PERIGEE_ALTITUDE_M / 1000.0:.0f} km",
+                         "eccentricity")
+
+
 def check_dispersible(name: str, profile) -> Param:
     """The parameter `name` of `profile` if it may be drawn per trial (ParamError naming the ones that may otherwise)."""
     p = lookup(name, profile)
+    if name in TRUTH_PARAMS and profile.truth.model == "cw":
+        raise ParamError(f"model parameter {name!r} is drawn per trial but truth_model is cw, which has no such effect; "
+                         "set truth_model = two-body or j2", name)
     if p.per_trial is None:
         per = ", ".join(q.name for q in available(profile) if q.per_trial is not None)
         raise ParamError(f"model parameter {name!r} holds for a whole run and cannot differ per trial; "

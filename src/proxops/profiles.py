@@ -11,6 +11,7 @@ from proxops.cw import mean_motion
 from proxops.gnc.controllers import deliberative, reactive
 from proxops.gnc.estimators import ESTIMATORS, RandomWalkKalman
 from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S, Optics
+from proxops.truth.dynamics import TruthSettings
 from proxops.truth.imu import MemsIMU, PerfectIMU
 from proxops.truth.sensors import SENSORS, LaserSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster, Thruster
@@ -53,6 +54,8 @@ class Profile:
     """The pipeline the sensor named plain ``camera`` runs: "camera-centroids" or "camera-circles"."""
     camera_circles: tuple[tuple[str, object], ...] = ()
     """`CirclesOptions` settings that differ from their defaults (the circle pipeline), as (name, value) pairs."""
+    truth: TruthSettings = field(default_factory=TruthSettings)
+    """The truth model and the target's orbit (CW by default; `proxops.truth.dynamics`)."""
 
     def with_params(self, settings: dict) -> Profile:
         """The same profile with named model parameters changed (`proxops.params`; validated)."""

@@ -2,7 +2,8 @@
 
 A model here is a plain Python function of one trial's floats and integers (and small read-only
 arrays shared by every trial, such as a step map): the counter-based draws (`draws`), the CW
-propagation of truth and of navigation's estimate (`cw`), the step's decisions (`decisions`:
+propagation of truth and of navigation's estimate (`cw`), truth beyond CW (`orbits`: two-body, J2
+and drag), the step's decisions (`decisions`:
 divergence, the running diagnostics, capture, collision and the time limit), the laser sensor
 (`sensors`), the per-axis estimators (`estimators`), the thrusters (`thrusters`) and the IMU
 (`imu`). Nothing in them loops over trials, allocates, or knows which
@@ -26,7 +27,7 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-MODULES = ("draws", "cw", "decisions", "sensors", "estimators", "thrusters", "imu", "batch")
+MODULES = ("draws", "cw", "orbits", "decisions", "sensors", "estimators", "thrusters", "imu", "batch")
 """The modules of per-trial functions (`register` compiles every function they list in ``KERNELS``)."""
 
 
@@ -40,8 +41,8 @@ _registered = False
 
 
 def register(numba) -> None:
-    """Make every listed function callable from numba-compiled code (inlined where called); the functions
-    themselves stay plain Python. Called once, by `proxops._nb`, before any kernel compiles."""
+    """Make every listed function callable from numba-compiled code (inlined where called, unless its module's
+    ``INLINE`` says "never": then LLVM decides); the functions themselves stay plain Python. Called once, by `proxops._nb`, before any kernel compiles."""
     global _registered
     if _registered:
         return
@@ -49,6 +50,7 @@ def register(numba) -> None:
 
     for name in MODULES:
         module = importlib.import_module(f"{__name__}.{name}")
+        inline = getattr(module, "INLINE", "always")
         for fn in module.KERNELS:
-            register_jitable(inline="always")(getattr(module, fn))
+            register_jitable(inline=inline)(getattr(module, fn))
     _registered = True

@@ -8,7 +8,7 @@ broadcast).
 
 import numpy as np
 
-from proxops.models import cw, decisions, estimators, imu, sensors, thrusters
+from proxops.models import cw, decisions, estimators, imu, orbits, sensors, thrusters
 from proxops.models.draws import counter, unit
 
 KERNELS = ()
@@ -20,6 +20,18 @@ def cw_step(r, v, p, r_new, v_new):
     for i in range(r.shape[0]):
         r_new[i, 0], r_new[i, 1], r_new[i, 2], v_new[i, 0], v_new[i, 1], v_new[i, 2] = cw.propagate(
             p, False, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+
+
+def orbit_step(target, r, v, j2, atmosphere, density, chaser_b, target_b, h, n_sub, target_new, r_new, v_new):
+    """`orbits.propagate` of every trial: the target's inertial state `target` (n, 6) and the LVLH offset one step
+    later (`density`, `chaser_b`, `target_b`: (n,) per trial)."""
+    for i in range(r.shape[0]):
+        m = orbits.Orbit(j2, atmosphere, density[i], chaser_b[i], target_b[i], h, n_sub)
+        t = (target[i, 0], target[i, 1], target[i, 2], target[i, 3], target[i, 4], target[i, 5])
+        t, r_new[i, 0], r_new[i, 1], r_new[i, 2], v_new[i, 0], v_new[i, 1], v_new[i, 2] = orbits.propagate(
+            m, t, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+        for j in range(6):
+            target_new[i, j] = t[j]
 
 
 def uniform(keys, steps, k, max_draws, out):

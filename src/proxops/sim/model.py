@@ -13,7 +13,7 @@ from proxops.gnc import controllers
 from proxops.gnc.navigation import Navigator
 from proxops.sim.config import MAX_STEPS, RunConfig, StepCapError
 from proxops.sim.outcomes import NEAR_PORT_M
-from proxops.truth.dynamics import CWPropagator
+from proxops.truth.dynamics import CWPropagator, OrbitPropagator, propagator
 
 GLIDE_STEPS = 128
 """The longest coast the compiled loops clear in one piece (a longer one is cleared piece by piece)."""
@@ -37,8 +37,8 @@ class Model:
     """Navigation: the estimator and the dead-reckoned velocity."""
     controller: object
     """The controller (`proxops.gnc.controllers.Controller`)."""
-    propagator: CWPropagator
-    """The truth propagator (the CW state transition over one step)."""
+    propagator: CWPropagator | OrbitPropagator
+    """The truth propagator: the CW state transition over one step, or truth beyond CW (its ``kind`` says which)."""
     max_steps: int
     """The time limit in steps."""
 
@@ -79,7 +79,7 @@ class Model:
             sensor=sensor,
             navigator=Navigator.for_sensor(prof.estimator(cfg.filter), prof.n_radps, prof.dt_s, sensor, prof.frozen_velocity),
             controller=controllers.make(cfg.arch, ctx) if controller is None else controller,
-            propagator=CWPropagator(prof.n_radps, prof.dt_s, prof.frozen_velocity),
+            propagator=propagator(prof.truth, prof.n_radps, prof.dt_s, prof.frozen_velocity),
             max_steps=int(round(max_time / prof.dt_s)),
         )
 
@@ -129,9 +129,10 @@ class Model:
         return controllers.mode_names(self.controller)
 
     def components(self, trial_params: dict[str, np.ndarray] | None = None) -> dict:
-        """The sensor, thrusters and IMU ({"sensor", "thruster", "imu"}), with per-trial parameter values
-        ({name: (n,) array}) in place of their settings where given."""
-        parts = {"sensor": self.sensor, "thruster": self.profile.thruster, "imu": self.profile.imu}
+        """The sensor, thrusters, IMU and truth propagator ({"sensor", "thruster", "imu", "propagator"}), with
+        per-trial parameter values ({name: (n,) array}) in place of their settings where given."""
+        parts = {"sensor": self.sensor, "thruster": self.profile.thruster, "imu": self.profile.imu,
+                 "propagator": self.propagator}
         if not trial_params:
             return parts
         from proxops import params

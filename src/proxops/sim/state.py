@@ -128,6 +128,9 @@ class State:
     """Highest truth speed within `NEAR_PORT_M` of the port so far (0 until the first such step)."""
     n_cone_violations: np.ndarray
     """Steps taken within the profile's approach-cone range of the port but outside the cone."""
+    truth: dict[str, np.ndarray] = field(default_factory=dict)
+    """The truth propagator's per-trial state besides the relative one (its ``init_memory``: none for CW; the
+    target's inertial state for truth beyond CW)."""
     telemetry: Telemetry | None = field(default=None, repr=False)
     """What happened in the step that made this state (None for an initial state or a selection)."""
 

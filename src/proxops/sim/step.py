@@ -98,6 +98,7 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         closest_step=closest_step,
         vmax_near_mps=vmax_near,
         n_cone_violations=n_cone,
+        truth=model.propagator.init_memory(n),
     )
 
 
@@ -195,7 +196,10 @@ def step(model: Model, state: State, controller=None) -> State:
 
     # ---- truth: propagate; GNC: predict the estimate and dead-reckon the velocity (physical),
     # or dead-reckon only the trials whose sensor is blind (paper)
-    r_next, v_next = model.propagator.step(r, v)
+    prop = model.propagator
+    if state.params and prop.kind != "cw":  # per-trial values of its settings (density, ballistic coefficients)
+        prop = model.components(state.params)["propagator"]
+    r_next, v_next, truth_next = prop.advance(r, v, state.truth)
     nav_next = model.navigator.coast(nav) if prof.frozen_velocity else model.navigator.propagate(nav)
     if running is None:
         k_next = k + 1
@@ -203,6 +207,7 @@ def step(model: Model, state: State, controller=None) -> State:
         col = running[:, None]
         r_next, v_next = np.where(col, r_next, r), np.where(col, v_next, v)
         nav_next = {key: np.where(running.reshape((-1,) + (1,) * (a.ndim - 1)), a, nav[key]) for key, a in nav_next.items()}
+        truth_next = {key: np.where(col, a, state.truth[key]) for key, a in truth_next.items()}
         k_next = np.where(running, k + 1, k)
     outcome, collision, closest, closest_step, vmax_near, n_cone = _after_step(
         model, k_next, next_due, r_next, v_next, running, state.outcome, state.collision, state.closest_m,
@@ -212,7 +217,7 @@ def step(model: Model, state: State, controller=None) -> State:
         ctrl=cmem, imu=state.imu, keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel_l1,
         fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=outcome, collision=collision,
         params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax_near,
-        n_cone_violations=n_cone, telemetry=tel,
+        n_cone_violations=n_cone, truth=truth_next, telemetry=tel,
     )
 
 
