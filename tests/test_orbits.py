@@ -197,3 +197,46 @@ def test_cw_truth_refuses_dispersed_drag():
 def test_paper_profile_has_only_cw_truth():
     with pytest.raises(ParamError, match="paper"):
         profiles.PAPER.with_params({"truth_model": "j2"})
+
+
+@pytest.mark.parametrize("model", ["two-body", "j2"])
+def test_cli_free_drift_over_one_orbit_matches_the_reference(model):
+    # from 100 m and 1 km, circular and e = 0.005, drag off and on: the final state `proxops run` reports
+    import json
+
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+
+    t = round(ORBIT_S)
+    cases = (((100.0, 0.0, 0.0), 0.0, 0.0), ((0.0, 1000.0, 20.0), 0.005, 3e-11))
+    if model == "j2":  # the other pairings of start, eccentricity and drag
+        cases = (((-700.0, 700.0, 0.0), 0.0, 3e-11), ((60.0, -80.0, 0.0), 0.005, 0.0))
+    for (x, y, z), e, density in cases:
+        sets = [f"truth_model={model}", f"eccentricity={e}", f"atmosphere_density_kg_per_m3={density}"]
+        res = CliRunner().invoke(app, ["run", "--arch", "none", "--sensor", "exact", "--ic", f"{x},{y},{z}", "--units", "m",
+                                       "--max-time", str(t), "--dt", "1", "--json", "--per-trial",
+                                       *[a for s in sets for a in ("--set", s)]])
+        assert res.exit_code == 0, res.output
+        row = json.loads(res.stdout)["trials"][0]
+        ref = oracles.perturbed_relative(np.array([x, y, z]), np.zeros(3), np.array([0.0, float(t)]), A_M,
+                                         j2=orbits.J2_EARTH if model == "j2" else 0.0, e=e, density=density,
+                                         b_chaser=0.01, b_target=0.005)[-1]
+        assert np.linalg.norm([row["xf_m"] - ref[0], row["yf_m"] - ref[1], row["zf_m"] - ref[2]]) < 0.01
+
+
+def test_cli_refuses_impossible_truth_settings():
+    from typer.testing import CliRunner
+
+    from proxops.cli import app
+
+    for sets, field in ((["eccentricity=0.001"], "eccentricity"), (["truth_model=j2", "eccentricity=0.3"], "eccentricity"),
+                        (["truth_model=hill"], "truth_model"), (["truth_model=j2", "chaser_ballistic_m2_per_kg=-1"],
+                                                                "chaser_ballistic_m2_per_kg")):
+        res = CliRunner().invoke(app, ["run", "--arch", "none", "--max-time", "10", *[a for s in sets for a in ("--set", s)]])
+        assert res.exit_code == 2 and field in res.output, res.output
+    res = CliRunner().invoke(app, ["params"])
+    assert res.exit_code == 0
+    for name in ("truth_model", "eccentricity", "inclination_deg", "atmosphere_model", "atmosphere_density_kg_per_m3",
+                 "chaser_ballistic_m2_per_kg", "target_ballistic_m2_per_kg"):
+        assert name in res.output
