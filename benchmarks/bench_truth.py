@@ -1,0 +1,67 @@
+"""Truth beyond CW: the cost of a trial under J2 + drag against the same trial under CW truth, on the per-step route.
+
+Both sides run the same batch (the paper's 27 grid initial conditions, cycled) with the same controller, sensor
+and filter, one after the other in the same process (kernels compiled and warmed first), alternating for
+``--repeat`` rounds; each side's CPU seconds are summed over the rounds. Reported: trial-steps/s of each side and
+their ratio, plus CW on its default route (fused trials or coasts, which truth beyond CW does not take yet).
+
+    python benchmarks/bench_truth.py [--trials 64] [--max-time 300] [--repeat 3] [--arch deliberative]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import platform
+import time
+
+import numpy as np
+
+from proxops.paper_data import GRID_X_CM, GRID_Y_CM, GRID_Z_CM
+from proxops.sim import RunConfig, simulate
+
+GRID_M = np.array(list(itertools.product(GRID_X_CM, GRID_Y_CM, GRID_Z_CM))) / 100.0
+J2_DRAG = (("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11))
+
+
+def timed(cfg: RunConfig, r0: np.ndarray, **kw) -> tuple[float, int]:
+    t0 = time.process_time()
+    res = simulate(cfg, r0, seed=1, parallel=False, **kw)
+    return time.process_time() - t0, int(res.metrics["n_steps"].sum())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trials", type=int, default=64)
+    ap.add_argument("--max-time", type=float, default=300.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--arch", default="deliberative")
+    ap.add_argument("--sensor", default="laser")
+    ap.add_argument("--filter", default="kalman")
+    a = ap.parse_args()
+    r0 = GRID_M[np.arange(a.trials) % len(GRID_M)]
+    base = dict(arch=a.arch, sensor=a.sensor, filter=a.filter, max_time_s=a.max_time)
+    sides = {
+        "cw, per step": (RunConfig(**base), dict(fused=False, coast_jumps=False)),
+        "j2 + drag, per step": (RunConfig(**base, params=J2_DRAG), dict(fused=False, coast_jumps=False)),
+        "cw, default route": (RunConfig(**base), {}),
+    }
+    for cfg, kw in sides.values():  # compile and warm up
+        simulate(cfg, r0, seed=1, parallel=False, **kw)
+    cpu = dict.fromkeys(sides, 0.0)
+    steps = dict.fromkeys(sides, 0)
+    for _ in range(a.repeat):
+        for name, (cfg, kw) in sides.items():
+            s, n = timed(cfg, r0, **kw)
+            cpu[name] += s
+            steps[name] += n
+    print(f"{a.trials} trials of {a.arch} / {a.sensor} / {a.filter}, {a.max_time:g} s, {a.repeat} alternating rounds, "
+          f"{platform.processor() or platform.machine()}, one thread")
+    for name in sides:
+        print(f"  {name:22s} {steps[name] / cpu[name]:12,.0f} trial-steps/s  ({cpu[name]:.2f} CPU s)")
+    per_step = (cpu["j2 + drag, per step"] / steps["j2 + drag, per step"]) / (cpu["cw, per step"] / steps["cw, per step"])
+    print(f"  a trial-step under j2 + drag costs {per_step:.2f}x one under cw on the per-step route")
+
+
+if __name__ == "__main__":
+    main()
