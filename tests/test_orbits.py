@@ -240,3 +240,19 @@ def test_cli_refuses_impossible_truth_settings():
     for name in ("truth_model", "eccentricity", "inclination_deg", "atmosphere_model", "atmosphere_density_kg_per_m3",
                  "chaser_ballistic_m2_per_kg", "target_ballistic_m2_per_kg"):
         assert name in res.output
+
+
+def test_a_study_sets_and_disperses_truth_beyond_cw(tmp_path):
+    from proxops.study.spec import SpecError, from_dict
+
+    study = {"name": "drag", "seed": 1, "archs": ["deliberative"], "max_time_s": 100.0,
+             "grid": {"approach_cm": [254.0], "lateral_cm": [0.0], "cross_cm": [0.0]},
+             "sensors": [{"sensor": "exact", "trials": 2}],
+             "model": {"truth_model": "j2", "atmosphere_model": "exponential"},
+             "dispersions": {"chaser_ballistic_m2_per_kg": {"uniform": [0.005, 0.02]}}}
+    spec = from_dict(study)
+    assert spec.model["truth_model"] == "j2"
+    with pytest.raises(SpecError, match="eccentricity"):
+        from_dict({**study, "model": {"eccentricity": 0.01}})  # under the CW truth
+    with pytest.raises(SpecError, match="chaser_ballistic_m2_per_kg"):
+        from_dict({**study, "model": {}})  # drawn per trial under the CW truth
