@@ -22,7 +22,7 @@ from proxops._aot import PREFIX, folder, identity
 def _warm_up() -> None:
     """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
     both profiles, both controllers, each built-in sensor and filter, fused and stepped, recorded or not,
-    dispersed or not, one trial (whose broadcast arrays are read-only) and many."""
+    dispersed or not, one trial (whose broadcast arrays are read-only) and many; truth beyond CW."""
     from proxops.sim import RunConfig, simulate
 
     many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
@@ -39,6 +39,10 @@ def _warm_up() -> None:
                     simulate(cfg, many[1:2], fused=fused)
                     if sensor == "laser":  # per-trial settings
                         simulate(cfg, many, fused=fused, parallel=False, params=dispersed)
+    # truth beyond CW (the per-step route), its settings shared and per trial
+    cfg = RunConfig(arch="deliberative", max_time_s=10.0, params=(("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11)))
+    simulate(cfg, many, parallel=False)
+    simulate(cfg, many, parallel=False, params={"chaser_ballistic_m2_per_kg": np.linspace(0.0, 0.02, len(many))})
 
 
 def _signatures() -> dict[str, list]:
