@@ -17,7 +17,8 @@ def can_coast(model: Model) -> bool:
     other truth model), navigation propagates only its mean (no estimator with a per-step ``predict``, such as
     cw-kalman's covariance) and numba can run."""
     nav = model.navigator
-    return model.propagator.kind == "cw" and nav._predict is None and _velocity_check(nav) is not False and _coast_kernel.numba_impl() is not None
+    return (model.propagator.kind == "cw" and nav._predict is None and _velocity_check(nav) is not False
+            and _coast_kernel.numba_impl() is not None)
 
 
 def _velocity_check(navigator):
