@@ -54,8 +54,10 @@ def _numbers(settings) -> bool:
 
 def eligible(model, state) -> bool:
     """True where `run` can advance this model's trials and numba can run: every part declares its fused model
-    (`part`) with settings that are numbers, the controller is one the loop runs, and navigation has no
-    velocity check (the camera's)."""
+    (`part`) with settings that are numbers, the truth is CW, and navigation has no velocity check (the
+    camera's)."""
+    if model.propagator.kind != "cw":  # truth beyond CW: the per-step route
+        return False
     ctl = part(model.controller)  # (kind, settings, memory keys)
     if ctl is None or set(state.ctrl) != set(ctl[2]) or sum(
             int(np.prod(np.shape(state.ctrl[key])[1:], dtype=np.int64)) for key in ctl[2]) > MEMORY_COLUMNS:
@@ -176,6 +178,7 @@ def _state(state, tr: Trials, keys, cov, random_walk: bool):
         keys=state.keys, next_due=tr.next_due, mode=tr.mode, fuel_l1_mps=tr.fuel1, fuel_l2_mps=tr.fuel2,
         n_burns=tr.burns, n_dropouts=tr.drops, outcome=tr.outcome, collision=tr.collision, params=state.params,
         closest_m=tr.closest, closest_step=tr.closest_step, vmax_near_mps=tr.vmax, n_cone_violations=tr.n_cone,
+        truth=state.truth,
     )
 
 

@@ -53,8 +53,8 @@ _stamp()
 models.register(numba)
 
 
-AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "paper_thruster", "physical_thruster", "mems_report",
-               "laser", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn", "cw_kalman_fuse",
+AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "orbit_step", "paper_thruster", "physical_thruster",
+               "mems_report", "laser", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn", "cw_kalman_fuse",
                "velocity_check_fix", "velocity_check_propagate", "blind_position", "cw_targeting", "reactive",
                "reactive_axis", "deliberative", "glideslope", "hybrid", "lqr", "coast", "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
@@ -69,6 +69,7 @@ uniform = _kernel(batch.uniform)
 symmetric = _kernel(batch.symmetric)
 after_step = _kernel(batch.after_step)
 cw_step = _kernel(batch.cw_step)
+orbit_step = _kernel(batch.orbit_step)
 paper_thruster = _kernel(batch.paper_thruster)
 physical_thruster = _kernel(batch.physical_thruster)
 mems_report = _kernel(batch.mems_report)

@@ -2,7 +2,8 @@
 
 A model here is a plain Python function of one trial's floats and integers (and small read-only
 arrays shared by every trial, such as a step map): the counter-based draws (`draws`), the CW
-propagation of truth and of navigation's estimate (`cw`), the step's decisions (`decisions`:
+propagation of truth and of navigation's estimate (`cw`), truth beyond CW (`orbits`: two-body, J2
+and drag), the step's decisions (`decisions`:
 divergence, the running diagnostics, capture, collision and the time limit), the laser sensor
 (`sensors`), the per-axis estimators (`estimators`), the CW Kalman filter (`kalman`), navigation's
 velocity check (`navigation`), the thrusters (`thrusters`), the IMU (`imu`) and the six built-in
@@ -29,8 +30,8 @@ from __future__ import annotations
 import importlib
 from pathlib import Path
 
-MODULES = ("draws", "cw", "decisions", "sensors", "estimators", "kalman", "navigation", "thrusters", "imu",
-           "controllers", "batch")
+MODULES = ("draws", "cw", "orbits", "decisions", "sensors", "estimators", "kalman", "navigation", "thrusters",
+           "imu", "controllers", "batch")
 """The modules of per-trial functions (`register` compiles every function they list in ``KERNELS``)."""
 
 
@@ -44,9 +45,11 @@ _registered = False
 
 
 def register(numba) -> None:
-    """Make every listed function callable from numba-compiled code (inlined where called, but for a module's
-    ``OUTLINED`` ones: loops over small arrays, which numba's inliner mis-scopes; LLVM still inlines them where
-    it pays); the functions themselves stay plain Python. Called once, by `proxops._nb`, before any kernel compiles."""
+    """Make every listed function callable from numba-compiled code, inlined where called (numba's IR inlining),
+    but for a module's ``OUTLINED`` functions (loops over small arrays, which numba's inliner mis-scopes) and every
+    function of a module whose ``INLINE`` is "never" (a large kernel numba's inlining would take minutes to compile):
+    those LLVM inlines where it pays. The functions themselves stay plain Python. Called once, by `proxops._nb`,
+    before any kernel compiles."""
     global _registered
     if _registered:
         return
@@ -55,9 +58,10 @@ def register(numba) -> None:
     for name in MODULES:
         module = importlib.import_module(f"{__name__}.{name}")
         outlined = getattr(module, "OUTLINED", ())
+        inline = getattr(module, "INLINE", "always")
         for fn in module.KERNELS:
-            if fn in outlined:
+            if fn in outlined or inline == "never":
                 register_jitable(getattr(module, fn))
             else:
-                register_jitable(inline="always")(getattr(module, fn))
+                register_jitable(inline=inline)(getattr(module, fn))
     _registered = True

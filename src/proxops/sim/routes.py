@@ -14,10 +14,12 @@ from proxops.sim.state import State
 
 
 def can_coast(model: Model) -> bool:
-    """True where `coast` can advance this model's waiting trials: navigation propagates only its mean
-    (no estimator with a per-step ``predict``, such as cw-kalman's covariance) and numba can run."""
+    """True where `coast` can advance this model's waiting trials: the truth is CW (the compiled coast runs no
+    other truth model), navigation propagates only its mean (no estimator with a per-step ``predict``, such as
+    cw-kalman's covariance) and numba can run."""
     nav = model.navigator
-    return nav._predict is None and _velocity_check(nav) is not False and _coast_kernel.numba_impl() is not None
+    return (model.propagator.kind == "cw" and nav._predict is None and _velocity_check(nav) is not False
+            and _coast_kernel.numba_impl() is not None)
 
 
 def _velocity_check(navigator):
@@ -72,7 +74,7 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
         keys=state.keys, next_due=state.next_due, mode=state.mode, fuel_l1_mps=state.fuel_l1_mps,
         fuel_l2_mps=state.fuel_l2_mps, n_burns=state.n_burns, n_dropouts=state.n_dropouts, outcome=outcome,
         collision=collision, params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax,
-        n_cone_violations=n_cone,
+        n_cone_violations=n_cone, truth=state.truth,
     )
 
 
