@@ -152,13 +152,7 @@ def ensure(where: Path | None = None, status=None, waiting=None, force: bool = F
     it made. With `auto` (a command building on its own) a build that failed here before, for the same sources
     and machine, is not tried again (None; `proxops compile` tries, and says why it fails); a failure
     leaves that mark and raises `BuildError`. `status(text)` is told each stage, as `build` tells it."""
-    where = folder() if where is None else where
-    if where is None:
-        raise BuildError("no writable folder for the build (set PROXOPS_AOT_DIR)")
-    try:
-        where.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise BuildError(f"cannot create {where}: {e.strerror or e}") from None
+    where = _folder(where)
     with _locked(where, waiting or (lambda: None)):
         current = None if force else _aot.load(where)
         if current is not None:
@@ -181,12 +175,8 @@ def ensure(where: Path | None = None, status=None, waiting=None, force: bool = F
         return path
 
 
-def build(where: Path | None = None, status=None) -> Path:
-    """Compile the kernels ahead of time into `where` (default `folder()`): the path of the new build.
-
-    `status(text)` is told each stage. Older builds in the folder for this Python and CPU are removed. Takes about a
-    minute (numba compiles each kernel again; a C compiler links the module)."""
-    say = status or (lambda text: None)
+def _folder(where: Path | None) -> Path:
+    """The build folder (`where`, default `folder()`), created where missing."""
     where = folder() if where is None else where
     if where is None:
         raise BuildError("no writable folder for the build (set PROXOPS_AOT_DIR)")
@@ -194,6 +184,16 @@ def build(where: Path | None = None, status=None) -> Path:
         where.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise BuildError(f"cannot create {where}: {e.strerror or e}") from None
+    return where
+
+
+def build(where: Path | None = None, status=None) -> Path:
+    """Compile the kernels ahead of time into `where` (default `folder()`): the path of the new build.
+
+    `status(text)` is told each stage. Older builds in the folder for this Python and CPU are removed. Takes about a
+    minute (numba compiles each kernel again; a C compiler links the module)."""
+    say = status or (lambda text: None)
+    where = _folder(where)
     saved, numba_mode = _jit.force_jit(), os.environ.get("PROXOPS_NUMBA")
     os.environ["PROXOPS_NUMBA"] = "1"  # the warm-up's small batches compiled too
     try:
