@@ -1,6 +1,6 @@
-"""Gymnasium environments over the engine's batched step.
+"""``proxops/Docking-v0``: the engine's step one time step at a time, with delta-v actions in m/s.
 
-``import proxops.gym`` registers ``proxops/Docking-v0``:
+``import proxops.gym`` registers it (``proxops/Docking-v1``, `proxops.gym.docking`, is the task designed for learning):
 
     env = gymnasium.make("proxops/Docking-v0", profile="physical", sensor="laser", filter="kalman")
     envs = gymnasium.make_vec("proxops/Docking-v0", num_envs=4096, vectorization_mode="vector_entry_point")
@@ -503,12 +503,5 @@ def _assign(full, mask, part):
     out[mask] = part
     return out
 
-
-def _register() -> None:
-    if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="proxops.gym:DockingEnv", vector_entry_point="proxops.gym:DockingVectorEnv")
-
-
-_register()
 
 __all__ = ["ENV_ID", "ControllerPolicy", "DockingEnv", "DockingVectorEnv", "EnvOptions"]
