@@ -82,6 +82,7 @@ nav:
       - tutorials/index.md
       - Your controller in a dispersed study: tutorials/controller-study.md
       - A policy through the vector env: tutorials/gym-policy.md
+      - Train a docking policy with PPO: tutorials/rl-docking.md
       - A camera trial: tutorials/camera.md
   - Benchmarks: benchmarks.md
   - Reference:

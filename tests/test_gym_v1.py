@@ -9,7 +9,7 @@ from gymnasium.utils.env_checker import check_env
 
 import proxops.gym as pg
 from proxops.gym.safety import SimplexRTA, SpeedLimit
-from proxops.sim import Model, Outcome, init_state, step
+from proxops.sim import Model, init_state, step
 
 sb3 = pytest.importorskip("stable_baselines3")
 
@@ -109,12 +109,12 @@ def test_collision_terminates_with_its_penalty_and_leaving_the_region_truncates(
     assert term and info["outcome"] == "collision" and info["reward_components"]["collision"] == -20.0
     env = gymnasium.make(pg.ENV_ID_V1, r0_lvlh_m=(12.0, 0.0, 0.0), max_distance_m=13.0).unwrapped
     env.reset(seed=0)
-    for k in range(100):
+    decisions = 0
+    while not (decisions and (term or trunc)) and decisions < 100:
         *_, term, trunc, info = env.step(np.array([1.0, 0.0, 0.0], np.float32))
-        if term or trunc:
-            break
+        decisions += 1
     assert trunc and not term and info["truncated_by"] == "bounds" and info["outcome"] == "running"
-    assert 15 < k < 25  # 1 m at 2.54 cm/s: about 40 s, 20 decisions of 2 s
+    assert 15 < decisions < 25  # 1 m at 2.54 cm/s: about 40 s, 20 decisions of 2 s
 
 
 def test_simplex_rta_takes_over_before_the_keep_out_sphere_and_the_speed_limit():

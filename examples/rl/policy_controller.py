@@ -49,6 +49,7 @@ def _load(policy_dir: str):
     return _CACHE[policy_dir]
 
 
+# --8<-- [start:controller]
 @register("ppo-policy", params=PolicyParams)
 def make(ctx):
     p = ctx.params or PolicyParams()
@@ -57,3 +58,4 @@ def make(ctx):
     ctrl = PolicyController(lambda obs: model.predict(obs, deterministic=True)[0], task, name="ppo-policy")
     ctrl.check_context(ctx)
     return ctrl
+# --8<-- [end:controller]

@@ -25,10 +25,12 @@ DEFAULT_TASK = {"profile": "physical", "sensor": "exact", "filter": "none"}
 """The task trained by default: the `physical` profile, the paper's R-bar box of starts (the task's defaults)."""
 
 
+# --8<-- [start:ppo]
 def ppo_settings(num_envs: int) -> dict:
     """PPO's settings for `num_envs` environments: rollouts of 16,384 decisions, 10 epochs of minibatches of 2,048."""
     return dict(n_steps=max(16, 16384 // num_envs), batch_size=2048, n_epochs=10, gamma=0.995, gae_lambda=0.95,
                 learning_rate=3e-4, clip_range=0.2, ent_coef=0.0, policy_kwargs=dict(net_arch=[64, 64], log_std_init=-1.5))
+# --8<-- [end:ppo]
 
 
 def train(out: Path, steps: int, num_envs: int, seed: int, task: dict) -> dict:
@@ -64,8 +66,10 @@ def train(out: Path, steps: int, num_envs: int, seed: int, task: dict) -> dict:
                 print(f"{rows[-1]['decisions']:>9} decisions  {rows[-1]['wall_s']:>7.0f} s  return {rows[-1]['mean_return']:7.2f}  "
                       f"docked {100 * rows[-1]['docking_rate']:5.1f} % of {len(self.returns)}", flush=True)
 
+    # --8<-- [start:learn]
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0, **ppo_settings(num_envs))
     model.learn(steps, callback=Curve())
+    # --8<-- [end:learn]
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     model.save(out / "policy.zip")
     (out / "task.json").write_text(json.dumps(env.options.to_dict(), indent=2) + "\n")
