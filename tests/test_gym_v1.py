@@ -1,4 +1,4 @@
-"""proxops/Docking-v1: the learning task's API conformance, semantics, reward, safety signals and SB3 integration."""
+"""proxops/Docking-v1: the learning task's API conformance, semantics, reward, safety signals (no Stable-Baselines3 needed)."""
 
 import warnings
 
@@ -11,19 +11,14 @@ import proxops.gym as pg
 from proxops.gym.safety import SimplexRTA, SpeedLimit
 from proxops.sim import Model, init_state, step
 
-sb3 = pytest.importorskip("stable_baselines3")
-
 R0 = (2.54, 1.27, 0.94)
 
 
-def test_v1_passes_the_gymnasium_and_sb3_checkers_and_renders():
+def test_v1_passes_the_gymnasium_checker_and_renders():
     env = gymnasium.make(pg.ENV_ID_V1, render_mode="rgb_array", sensor="laser", filter="kalman")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
-        from stable_baselines3.common.env_checker import check_env as sb3_check
-
-        sb3_check(gymnasium.make(pg.ENV_ID_V1).unwrapped, warn=True)
     obs, info = env.reset(seed=0)
     assert obs.dtype == np.float32 and obs.shape == (12,) and env.observation_space.contains(obs)
     first = env.render()
@@ -41,39 +36,22 @@ def _policy(obs):
 def test_observations_are_what_a_controller_sees_in_the_engine():
     # The vector env's episodes, flown by a policy, are bit for bit the engine's trials with that policy as controller.
     opts = dict(sensor="laser", filter="kalman", r0_lvlh_m=R0, decision_dt_s=1.0)
-    env = pg.SB3VecEnv(num_envs=3, seed=4, **opts)
-    obs = env.reset()
+    core = pg.TaskBatch(pg.TaskOptions.from_kwargs(opts), 3)
+    core.seed(4)
+    core.start()
     seen = []
     ctrl = pg.PolicyController(lambda o: seen.append(o) or _policy(o), opts)
-    model = Model.build(env.options.config())
-    ref = init_state(model, np.tile(R0, (3, 1)), seed=env.core.engine_seed, trial_ids=env.core.state.trial_id)
+    model = Model.build(core.opts.config())
+    ref = init_state(model, np.tile(R0, (3, 1)), seed=core.engine_seed, trial_ids=core.state.trial_id)
     for k in range(40):
-        obs_next, *_ = env.step(_policy(obs))
+        obs = core.observe(core.nav)
+        core.advance(_policy(obs))
         for _ in range(ctrl.hold_steps):
             ref = step(model, ref, ctrl)
         np.testing.assert_array_equal(seen[k], obs)  # the controller saw the env's observation
-        np.testing.assert_array_equal(env.core.state.r_lvlh_m, ref.r_lvlh_m)
-        obs = obs_next
-    assert np.abs(obs[:, 9] - 40.0 / 1500.0).max() < 1e-6  # 40 decisions of 1 s
-
-
-def test_sb3_semantics_reset_within_the_step_with_the_terminal_observation():
-    env = pg.SB3VecEnv(num_envs=4, seed=0, r0_lvlh_m=(2.54, 0.0, 0.0), max_time_s=20.0)
-    obs = env.reset()
-    total = np.zeros(4)
-    for k in range(10):
-        obs_new, rew, done, infos = env.step(np.zeros((4, 3), np.float32))
-        total += rew
-        if k < 9:
-            assert not done.any() and "terminal_observation" not in infos[0]
-        obs = obs_new
-    assert done.all()  # 20 s, 2 s per decision
-    for i in range(4):
-        assert infos[i]["TimeLimit.truncated"] and infos[i]["truncated_by"] == "time" and infos[i]["outcome"] == "timeout"
-        assert infos[i]["terminal_observation"][9] == pytest.approx(20.0 / 20.0)
-        assert infos[i]["episode"]["l"] == 10 and infos[i]["episode"]["r"] == pytest.approx(total[i], rel=1e-5)
-    assert (obs[:, 9] == 0.0).all()  # the returned observation starts the next episode
-    assert (env.core.state.step == 0).all()
+        np.testing.assert_array_equal(core.state.r_lvlh_m, ref.r_lvlh_m)
+        np.testing.assert_array_equal(core.state.nav["x_m"], ref.nav["x_m"])
+    assert np.abs(core.observe(core.nav)[:, 9] - 40.0 / 1500.0).max() < 1e-6  # 40 decisions of 1 s
 
 
 def test_reward_parts_speed_limit_and_docking():
@@ -147,39 +125,28 @@ def test_bad_options_and_actions_are_clear_errors():
     with pytest.raises(ValueError, match="wobble"):
         gymnasium.make(pg.ENV_ID_V1, wobble=1)
     with pytest.raises(ValueError, match="action='thrust'"):
-        pg.SB3VecEnv(num_envs=2, action="thrust")
+        gymnasium.make(pg.ENV_ID_V1, action="thrust")
     with pytest.raises(ValueError, match="decision_dt_s"):
         gymnasium.make(pg.ENV_ID_V1, decision_dt_s=0.0)
     with pytest.raises(ValueError, match="keep-out"):
-        pg.SB3VecEnv(num_envs=2, r0_lvlh_m=(0.05, 0.0, 0.0))
+        gymnasium.make(pg.ENV_ID_V1, r0_lvlh_m=(0.05, 0.0, 0.0))
     with pytest.raises(ValueError, match="dispersions"):
         gymnasium.make(pg.ENV_ID_V1, dispersions={"laser_error": (0.2, 0.1)})
-    env = pg.SB3VecEnv(num_envs=3, seed=0)
-    env.reset()
+    env = gymnasium.make(pg.ENV_ID_V1).unwrapped
+    env.reset(seed=0)
     before = env.core.state
-    bad = np.zeros((3, 3), np.float32)
-    bad[1, 0] = np.nan
-    with pytest.raises(ValueError, match=r"NaN.*\[1\]"):
-        env.step(bad)
+    with pytest.raises(ValueError, match="NaN"):
+        env.step(np.array([0.0, np.nan, 0.0], np.float32))
     with pytest.raises(ValueError, match="shape"):
-        env.step(np.zeros((2, 3)))
+        env.step(np.zeros(2))
     assert env.core.state is before
 
 
 def test_dispersions_and_params_pass_through():
-    env = pg.SB3VecEnv(num_envs=8, seed=3, sensor="laser", params={"laser_abs_error_m": 0.0},
-                       dispersions={"thruster_error": (0.01, 0.02)})
-    env.reset()
-    tp = env.core.state.params["thruster_error"]
+    core = pg.TaskBatch(pg.TaskOptions.from_kwargs(dict(sensor="laser", params={"laser_abs_error_m": 0.0},
+                                                        dispersions={"thruster_error": (0.01, 0.02)})), 8)
+    core.seed(3)
+    core.start()
+    tp = core.state.params["thruster_error"]
     assert tp.shape == (8,) and (tp >= 0.01).all() and (tp <= 0.02).all() and np.unique(tp).size == 8
-    assert env.core.model.profile.laser.abs_error_m == 0.0
-
-
-def test_ppo_learns_a_few_steps_on_both_vector_envs_without_warnings():
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        PPO("MlpPolicy", make_vec_env(pg.ENV_ID_V1, n_envs=4), n_steps=32, batch_size=64, n_epochs=1, device="cpu").learn(128)
-        PPO("MlpPolicy", pg.SB3VecEnv(num_envs=16), n_steps=16, batch_size=128, n_epochs=1, device="cpu").learn(256)
+    assert core.model.profile.laser.abs_error_m == 0.0

@@ -4,8 +4,9 @@
     proxops study examples/rl/study.toml --out runs/rl-study
 
 The policy is read from ``policy.zip`` and the task it was trained on from ``task.json`` in the
-folder `policy_dir` (default ``runs/ppo-docking``, relative to the working directory, or the
-environment variable PROXOPS_POLICY_DIR). The controller builds the environment's observation
+folder `policy_dir`: by default the environment variable PROXOPS_POLICY_DIR, else
+``runs/ppo-docking`` (where train_ppo.py writes, relative to the working directory) if it holds
+a policy, else ``examples/rl/trained`` (the policy of the tutorial's recorded run, shipped). The controller builds the environment's observation
 from what navigation knows at each decision (`proxops.gym.PolicyController`), runs the policy
 deterministically and commands its desired velocity, held for the task's decision interval.
 """
@@ -25,7 +26,8 @@ from proxops.gym import PolicyController
 class PolicyParams:
     """Where the trained policy lies: a study's ``params = { policy_dir = "..." }`` is checked against this."""
 
-    policy_dir: str = os.environ.get("PROXOPS_POLICY_DIR", "runs/ppo-docking")
+    policy_dir: str = os.environ.get("PROXOPS_POLICY_DIR") or (
+        "runs/ppo-docking" if Path("runs/ppo-docking/policy.zip").is_file() else str(Path(__file__).parent / "trained"))
     """Folder holding policy.zip and task.json (as train_ppo.py writes them)."""
 
     def __post_init__(self):

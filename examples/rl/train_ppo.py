@@ -1,7 +1,7 @@
 """Train PPO (Stable-Baselines3) on proxops/Docking-v1 through `SB3VecEnv`, save the policy and its learning curve.
 
     pip install "proxops[rl]"
-    python examples/rl/train_ppo.py                      # defaults: 64 envs, 3M decisions, out runs/ppo-docking
+    python examples/rl/train_ppo.py                      # defaults: 64 envs, 1.5M decisions, out runs/ppo-docking
     python examples/rl/train_ppo.py --steps 200000 --out runs/quick
 
 Writes into --out: ``policy.zip`` (the SB3 model), ``task.json`` (the task's options, which
@@ -110,7 +110,7 @@ def plot_curve(rows: list[dict], path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("runs/ppo-docking"))
-    ap.add_argument("--steps", type=int, default=3_000_000, help="decisions to train on, over all environments")
+    ap.add_argument("--steps", type=int, default=1_500_000, help="decisions to train on, over all environments")
     ap.add_argument("--num-envs", type=int, default=64)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--task", type=json.loads, default={}, help="task options over the defaults, as JSON")
