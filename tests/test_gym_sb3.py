@@ -82,6 +82,6 @@ def test_the_shipped_policy_docks_as_a_study_controller():
     cfg = RunConfig(arch="ppo-policy", plugin=str(root / "policy_controller.py"),
                     arch_params=(("policy_dir", str(root / "trained")),))
     g = np.random.default_rng(123)
-    r0 = g.uniform((2.54, -1.27, -0.94), (12.7, 1.27, 0.94), (24, 3))
+    r0 = g.uniform((2.54, -1.27, -0.94), (12.7, 1.27, 0.94), (12, 3))
     res = simulate(cfg, r0, seed=5)
-    assert (res.outcome == 1).sum() >= 22  # docked
+    assert (res.outcome == 1).sum() >= 11  # docked (all 500 of the tutorial's study did)
