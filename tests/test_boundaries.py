@@ -26,7 +26,7 @@ def test_gnc_never_imports_the_truth_side():
 
 
 def test_the_core_never_imports_the_cli_report_or_viewer():
-    core = [SRC / "cw.py", SRC / "rng.py", SRC / "profiles.py", SRC / "trajectory.py", SRC / "gym.py"]
+    core = [SRC / "cw.py", SRC / "rng.py", SRC / "profiles.py", SRC / "trajectory.py"] + sorted((SRC / "gym").rglob("*.py"))
     core += sorted((SRC / "sim").rglob("*.py")) + sorted((SRC / "models").rglob("*.py")) + sorted((SRC / "gnc").rglob("*.py")) + sorted((SRC / "truth").rglob("*.py")) + sorted((SRC / "study").rglob("*.py"))
     for path in core:
         bad = {m for m in _imports(path) if m.startswith(("proxops.cli", "proxops.report", "proxops.viewer"))}

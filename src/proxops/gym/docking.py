@@ -52,6 +52,10 @@ class TaskBatch:
 
     Attributes
     ----------
+    opts : TaskOptions
+        The task's options.
+    n : int
+        Number of episodes.
     model : proxops.sim.Model
         The engine configuration (controller ``none``: the agent's actions fly it).
     hold : int
@@ -60,6 +64,20 @@ class TaskBatch:
         The thrusters' per-burn limit per axis, m/s: an action of 1 on an axis.
     observe : Observer
         Observation from a `NavState`.
+    limit : SpeedLimit
+        The task's speed limit.
+    rta : SimplexRTA or None
+        The run-time assurance (``safety="simplex"``).
+    dispersions : dict
+        {parameter: (low, high)} drawn per episode.
+    engine_seed, next_trial : int
+        The engine's seed and the next episode's trial id (its draws' key).
+    rng : numpy.random.Generator
+        The start and dispersion draws.
+    returns : (n,) float
+        Each episode's return so far.
+    overrides : (n,) int
+        Each episode's run-time-assurance overrides so far.
     state : proxops.sim.State or None
         The batch's engine state (None before the first reset).
     nav : NavState or None
@@ -229,6 +247,10 @@ class DockingEnvV1(gymnasium.Env):
 
     Attributes
     ----------
+    options : TaskOptions
+        The task's options, as validated.
+    core : TaskBatch
+        The batched task with one episode (its engine `model` and `state`).
     observation_space : gymnasium.spaces.Box
         (12,) float32 in [-1, 1] (`proxops.gym.task`).
     action_space : gymnasium.spaces.Box

@@ -30,8 +30,24 @@ class PolicyController:
 
     Attributes
     ----------
+    options : TaskOptions
+        The task's options.
+    policy : callable
+        The policy.
+    name : str
+        The controller's name.
+    observe : Observer
+        The task's observation.
     hold_steps : int
         Engine steps per decision.
+    dt_s : float
+        The task's time step, s.
+    port_lvlh_m : (3,) array
+        The task's docking port, m.
+    limit_mps : float
+        The thrusters' per-burn limit, m/s (an action of 1).
+    rta : SimplexRTA or None
+        The task's run-time assurance, if any.
     mode_names : tuple of str
         "policy", or "rta backup" where the run-time assurance took over.
     """

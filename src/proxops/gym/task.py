@@ -84,8 +84,10 @@ class TaskOptions:
         Parameters drawn per episode, uniform in [low, high]: ``{"laser_error": (0.05, 0.15)}``
         (those `proxops params` marks "per trial").
     r0_lvlh_m : (3,) tuple or None
-        A fixed start, m; None draws one per episode in the box `r0_low_m` .. `r0_high_m`
-        (the paper's R-bar box by default: 2.54 to 12.7 m along x, +-1.27 m along y, +-0.94 m along z).
+        A fixed start, m; None draws one per episode in the box `r0_low_m` .. `r0_high_m`.
+    r0_low_m, r0_high_m : (3,) tuple
+        Corners of the start box in the target's LVLH frame, m (the paper's R-bar box by default:
+        2.54 to 12.7 m along x, +-1.27 m along y, +-0.94 m along z).
     v0_sigma_mps : float
         1-sigma of a normal initial velocity per axis, m/s (0: starts at rest).
     decision_dt_s : float
