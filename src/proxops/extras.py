@@ -13,7 +13,7 @@ EXTRAS = {
     "viewer": ("viser",),                # `proxops view`
     "cluster": ("distributed", "dask"),  # studies and tunes on a Dask cluster (--scheduler, --scheduler-file)
     "tune": ("pymoo",),                  # `proxops tune`
-    # "rl": the reinforcement-learning baselines (Stable-Baselines3)
+    "rl": ("stable_baselines3", "torch"),  # proxops.gym.SB3VecEnv and examples/rl (Stable-Baselines3 on torch)
 }
 """Each extra's importable modules (the pyproject's optional dependencies of the same name)."""
 

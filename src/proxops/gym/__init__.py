@@ -28,11 +28,11 @@ from proxops.gym.v0 import ENV_ID, OBS_BOUND, OBS_DIM, ControllerPolicy, Docking
 
 def __getattr__(name: str):
     if name == "SB3VecEnv":  # imported on first use: Stable-Baselines3 and torch are the optional `rl` extra
-        try:
-            from proxops.gym.sb3 import SB3VecEnv
-        except ModuleNotFoundError as e:
-            raise ModuleNotFoundError(f"proxops.gym.SB3VecEnv needs Stable-Baselines3 ({e}); install it with "
-                                      "pip install \"proxops[rl]\"") from None
+        from proxops.extras import require
+
+        require("rl", "proxops.gym.SB3VecEnv")  # (MissingExtra, an ImportError, naming the install line)
+        from proxops.gym.sb3 import SB3VecEnv
+
         return SB3VecEnv
     raise AttributeError(f"module 'proxops.gym' has no attribute {name!r}")
 
