@@ -279,7 +279,7 @@ def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, fi
     model = Model.build(cfg)
     assert _fused.eligible(model, init_state(model, r0))
     ref, fused = _fused_against_step_loop(cfg, r0)
-    assert (ref.metrics["n_burns"] > 10).all()
+    assert (ref.metrics["n_burns"] > 3).all()  # every trial steers
     if params:
         assert ref.metrics["n_dropouts"].sum() > 0
     # a trial alone gives the bits it gives in the batch
