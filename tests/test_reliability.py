@@ -164,7 +164,7 @@ def test_a_resume_refuses_a_changed_model_default(half_done, monkeypatch):
     phys = profiles.PROFILES["physical"]
     monkeypatch.setitem(profiles.PROFILES, "physical",
                         dataclasses.replace(phys, thruster=dataclasses.replace(phys.thruster, rel_error=0.05)))
-    with pytest.raises(SpecError, match=r"another model .*physical\.params\.thruster_error: 1e-05 then, 0\.05 now"):
+    with pytest.raises(SpecError, match=r"another model .*physical\.params\.thruster_rel_error: 1e-05 then, 0\.05 now"):
         runner.prepare(spec, out)
 
 

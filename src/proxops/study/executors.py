@@ -112,7 +112,7 @@ class ProcessExecutor:
                     try:
                         result = f.result()
                     except BrokenProcessPool:
-                        raise WorkerLost(sorted(names[g] for g in done | running)) from None
+                        raise WorkerLost(sorted(names[g] for g in done | running if g in names)) from None
                     del names[f]
                     yield result
         finally:
