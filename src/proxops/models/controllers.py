@@ -263,10 +263,11 @@ def reactive_axis_command(s, k_step, ok, e0, e1, e2, w0, w1, w2):
 # ---- deliberative
 
 DeliberativeSettings = namedtuple("DeliberativeSettings", "n final_m closing_m t0 t1 t2 hold0 hold1 hold2 "
-                                                          "plan_from_fix approach port0 port1 port2")
+                                                          "plan_from_fix approach port0 port1 port2 trig")
 """The mean motion, the final-approach and closing thresholds (widened by 1e-9 relative), each mode's burn time
 and hold steps (homing, closing, final approach), whether to plan from the exact fix, the approach speed
-(physical), the port."""
+(physical), the port, and `trig`: each mode's fixed horizon as `targeting` takes it apart (``n t``, its sine and
+cosine, the sine of its half; 4 per mode), computed once rather than at every burn."""
 
 
 def deliberative_settings(params, ctx, hold_steps):
@@ -275,16 +276,22 @@ def deliberative_settings(params, ctx, hold_steps):
     p, tol = params, 1.0 + 1e-9  # inclusive thresholds: round values converted between units land inside
     if not p.plan_from_fix and p.approach_speed_mps is None:
         raise ValueError("deliberative: a plan from the estimate (plan_from_fix false) needs approach_speed_mps")
-    return DeliberativeSettings(float(ctx.n_radps), p.final_approach_m * tol, p.closing_m * tol, *p.burn_time_s,
+    n = float(ctx.n_radps)
+    trig = ()
+    for t in p.burn_time_s:
+        nt = n * t
+        trig += (nt, float(np.sin(nt)), float(np.cos(nt)), float(np.sin(0.5 * nt)))
+    return DeliberativeSettings(n, p.final_approach_m * tol, p.closing_m * tol, *p.burn_time_s,
                                 *(int(h) for h in hold_steps), bool(p.plan_from_fix),
                                 0.0 if p.approach_speed_mps is None else p.approach_speed_mps,
-                                *(float(x) for x in ctx.port_lvlh_m))
+                                *(float(x) for x in ctx.port_lvlh_m), trig)
 
 
 def deliberative_record(v):
     """`DeliberativeSettings` from `pack`'s array."""
+    trig = (v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25])
     return DeliberativeSettings(v[0], v[1], v[2], v[3], v[4], v[5], int(v[6]), int(v[7]), int(v[8]), v[9] != 0.0,
-                                v[10], v[11], v[12], v[13])
+                                v[10], v[11], v[12], v[13], trig)
 
 
 def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
@@ -297,8 +304,10 @@ def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
     md = FINAL_APPROACH if dist0 <= s.final_m else (CLOSING if dist0 <= s.closing_m else HOMING)
     t = s.t2 if md == FINAL_APPROACH else (s.t1 if md == CLOSING else s.t0)
     hold = s.hold2 if md == FINAL_APPROACH else (s.hold1 if md == CLOSING else s.hold0)
-    if s.plan_from_fix:
-        d0, d1, d2 = targeting(s.n, t, f0, f1, f2, s.port0, s.port1, s.port2)
+    if s.plan_from_fix:  # over the mode's fixed horizon (its sines computed once: `DeliberativeSettings.trig`)
+        j = 4 * md
+        d0, d1, d2 = aimed(s.n, s.trig[j], s.trig[j + 1], s.trig[j + 2], s.trig[j + 3], f0, f1, f2, s.port0, s.port1,
+                           s.port2)
         return d0, d1, d2, md, True, hold
     horizon = maximum(t, norm(e0 - s.port0, e1 - s.port1, e2 - s.port2) / s.approach)
     d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, s.port0, s.port1, s.port2)
