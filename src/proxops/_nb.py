@@ -251,6 +251,21 @@ def _axis(hold, x, p, z, sigma, valid, first, started, q, r, p0, reported):  # p
 
 
 @numba.njit(inline="always")
+def _settings(cv):  # pragma: no cover - compiled
+    # every controller kind's settings record, read from one padded array (`_command` takes the one of its kind)
+    return (controllers.reactive_record(cv), controllers.reactive_axis_record(cv), controllers.deliberative_record(cv),
+            controllers.glideslope_record(cv), controllers.hybrid_record(cv), controllers.lqr_record(cv))
+
+
+@numba.njit(inline="always")
+def _count(fuel1, fuel2, burns, drops, dv0, dv1, dv2, valid):  # pragma: no cover - compiled
+    # the counters after a due step's change dv: L1 and L2 fuel, burns, dropped measurements
+    l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
+    return (fuel1 + l1dv, fuel2 + np.sqrt((dv0 * dv0 + dv1 * dv1) + dv2 * dv2), burns + (1 if l1dv > 0.0 else 0),
+            drops + (0 if valid else 1))
+
+
+@numba.njit(inline="always")
 def _command(kind, recs, ki, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2, mem):  # pragma: no cover - compiled
     # the controller of kind `kind` (`controllers.KINDS`; `recs`: every kind's settings record, `mem`: its memory,
     # f the exact fix): (desired velocity, mode, fire, hold steps, new memory). Numbers only, as `_measure`
@@ -308,34 +323,27 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
     lim = decisions.limits(values, flags, port, axis)
     frozen, cw_kalman = lim.frozen, est.kind == estimators.CW_KALMAN
     w, fp = np.empty((3, 6)), np.empty((6, 6))  # the CW filter's scratch (this call's own: threads share nothing)
-    cv = ctl.values
-    recs = (controllers.reactive_record(cv), controllers.reactive_axis_record(cv), controllers.deliberative_record(cv),
-            controllers.glideslope_record(cv), controllers.hybrid_record(cv), controllers.lqr_record(cv))
+    recs = _settings(ctl.values)
     for i in idx:
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         fresh = True  # the coast under way has not been tried for quiet
         dv0 = dv1 = dv2 = 0.0  # (a recorded row of a step that is not due reads none of these)
-        z0 = z1 = z2 = np.nan
-        valid = True
+        z0, z1, z2, valid = np.nan, np.nan, np.nan, True
         while True:
             due = ki == nd
             if due:  # ---- the controller is due: sense, estimate, command, actuate, report
-                # the settings' tables: one row per trial, or one for all (read as numbers: no array views here)
-                j = i if sens.shape[0] > 1 else 0
-                laser = sens[j, 0] != 0.0
-                z0, z1, z2, s0, s1, s2, valid = _measure(laser, sens[j, 1], sens[j, 2], sens[j, 3], est.reported,
-                                                         k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
+                # each settings table's row: one per trial, or one for all (read as numbers: no array views here)
+                j, tj, ij = (i if sens.shape[0] > 1 else 0), (i if thp.shape[0] > 1 else 0), (i if imup.shape[0] > 1 else 0)
+                z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] != 0.0, sens[j, 1], sens[j, 2], sens[j, 3],
+                                                         est.reported, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
                 # estimator: none (hold the latest fix), the per-axis random-walk Kalman filter, or the CW one
                 zs, ss = (z0, z1, z2), (s0, s1, s2)
-                if cw_kalman:  # (the laser's sigma proportional to the position: its relative error's share)
-                    rl = 0.0
-                    if laser:  # (a statement: numba inlines a call in a conditional expression badly)
-                        rl = sensors.laser_sigma_rel(sens[j, 2])
+                if cw_kalman:  # (the laser's sigma proportional to the position; 0 for the exact sensor's row)
+                    rl = sensors.laser_sigma_rel(sens[j, 2])
                     started[i] = kalman.fuse(x[i], nv[i], est.cov[i], started[i], valid, zs, ss, (rl, rl, rl), w)
                 else:
-                    first = valid and not started[i]
-                    started[i] = started[i] or valid
+                    first, started[i] = valid and not started[i], started[i] or valid
                     for a in range(3):
                         x[i, a], p_m2[i, a] = _axis(est.kind == estimators.HOLD, x[i, a], p_m2[i, a], zs[a], ss[a],
                                                     valid, first, started[i], est.q_m2, est.r_m2, est.p0_m2,
@@ -345,23 +353,17 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
                     ctl.kind, recs, ki, started[i], x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2], r[i, 0],
                     r[i, 1], r[i, 2], (cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4]))
                 cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4] = mem
-                j = i if thp.shape[0] > 1 else 0
                 v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust(
-                    (thp[j, 0], thp[j, 1], thp[j, 2], thp[j, 3], thp[j, 4]), k_thruster[i], ki, fire, d0, d1, d2,
+                    (thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]), k_thruster[i], ki, fire, d0, d1, d2,
                     v[i, 0], v[i, 1], v[i, 2], nv[i, 0], nv[i, 1], nv[i, 2])
-                j = i if imup.shape[0] > 1 else 0
-                q0, q1, q2 = _report(imup[j, 0] != 0.0, imup[j, 1], imup[j, 2], k_imu[i], ki, dv0, dv1, dv2,
+                q0, q1, q2 = _report(imup[ij, 0] != 0.0, imup[ij, 1], imup[ij, 2], k_imu[i], ki, dv0, dv1, dv2,
                                      imu_scale[i, 0], imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1],
                                      imu_bias[i, 2])
                 nv[i, 0], nv[i, 1], nv[i, 2] = nv[i, 0] + q0, nv[i, 1] + q1, nv[i, 2] + q2
                 if cw_kalman:
                     kalman.cov_burn(est.cov[i], q0, q1, q2, est.accel, est.scale_error, est.bias, est.vrw2)
-                # counters
-                l1dv = (np.abs(dv0) + np.abs(dv1)) + np.abs(dv2)
-                fuel1[i] = fuel1[i] + l1dv
-                fuel2[i] = fuel2[i] + np.sqrt((dv0 * dv0 + dv1 * dv1) + dv2 * dv2)
-                burns[i] += 1 if l1dv > 0.0 else 0
-                drops[i] += 0 if valid else 1
+                fuel1[i], fuel2[i], burns[i], drops[i] = _count(fuel1[i], fuel2[i], burns[i], drops[i], dv0, dv1, dv2,
+                                                                valid)
                 mode[i] = md
                 nd = ki + max(hold, 1)
                 fresh = True
@@ -374,10 +376,23 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
             elif bnd is not None and fresh and not due:
                 fresh = False
                 span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
-                if span >= 2 and _glide(i, span, r, v, x, nv, prior, started, blind, p, q, frozen, port, bnd, lim):
-                    for _ in range(span - 1 if cw_kalman else 0):
-                        kalman.cov_predict(est.phi, est.cov[i], fp)
-                    ki += span - 1
+                if span >= 2:
+                    own, navigate = frozen or started[i], not frozen or blind[i]
+                    m0, m1, m2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
+                    moved, truth, mean = _glide(span, (r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]),
+                                                (m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen, navigate, port,
+                                                bnd, lim)
+                    if moved:
+                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = truth
+                        if navigate:
+                            m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2] = mean
+                            if own:
+                                x[i, 0], x[i, 1], x[i, 2] = m0, m1, m2
+                            else:
+                                prior[i, 0], prior[i, 1], prior[i, 2] = m0, m1, m2
+                        for _ in range(span - 1 if cw_kalman else 0):
+                            kalman.cov_predict(est.phi, est.cov[i], fp)
+                        ki += span - 1
             # ---- propagate the truth, and navigation's mean (physical) or the blind trials' position (paper)
             r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
             r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
@@ -403,27 +418,16 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
 
 
 @numba.njit(inline="always")
-def _glide(i, span, r, v, x, nv, prior, started, blind, p, q, frozen, port, bnd, lim):  # pragma: no cover - compiled
-    # a quiet coast of trial i (`quiet`): its `span` steps but the last propagated with nothing decided between
-    # them, truth and navigation's mean in place; False (nothing moved) where the coast is not quiet
-    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+def _glide(span, truth, mean, p, q, frozen, navigate, port, bnd, lim):  # pragma: no cover - compiled
+    # a quiet coast (`quiet`) from the truth (r, v) and navigation's mean (x, w): its `span` steps but the last
+    # propagated with nothing decided between them; (whether it was quiet, the new truth, the new mean). Numbers
+    # in and out (the step maps and bounds aside): an array argument costs reference counting at every call
+    r0, r1, r2, v0, v1, v2 = truth
     n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
     if not quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
-        return False
-    own = frozen or started[i]
-    x0, x1, x2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
-    navigate = not frozen or blind[i]
-    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(span - 1, (r0, r1, r2, v0, v1, v2),
-                                                           (x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen,
-                                                           navigate)
-    r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
-    if navigate:
-        if own:
-            x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
-        else:
-            prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
-        nv[i, 0], nv[i, 1], nv[i, 2] = w0, w1, w2
-    return True
+        return False, truth, mean
+    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(span - 1, truth, mean, p, q, frozen, navigate)
+    return True, (r0, r1, r2, v0, v1, v2), (x0, x1, x2, w0, w1, w2)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)

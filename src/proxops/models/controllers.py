@@ -142,14 +142,13 @@ the unit speed, the inch), the approach and lateral axes, the port, and the blin
 speed and range, the side of the port the approach comes from, the time step and the mean motion."""
 
 
-def reactive_settings(params, ctx, axes):
-    """`ReactiveSettings` of `proxops.gnc.controllers.reactive.ReactiveParams` (`axes`: approach, lateral, lateral)."""
-    from proxops.units import IN_M
-
+def reactive_settings(params, ctx, axes, inch_m):
+    """`ReactiveSettings` of `proxops.gnc.controllers.reactive.ReactiveParams` (`axes`: approach, lateral, lateral;
+    `inch_m`: the inch the law's constants are in, m)."""
     p, port = params, tuple(float(x) for x in ctx.port_lvlh_m)
     g_scale = p.sigma_in**2 if p.gaussian_as_coded else 2.0 * p.sigma_in**2
     blind = p.blind_speed_mps is not None
-    return ReactiveSettings(p.a, p.b, g_scale, bool(p.gaussian_as_coded), p.unit_speed_mps, IN_M, *axes, *port, blind,
+    return ReactiveSettings(p.a, p.b, g_scale, bool(p.gaussian_as_coded), p.unit_speed_mps, inch_m, *axes, *port, blind,
                             p.blind_speed_mps if blind else 0.0, p.blind_range_m, float(np.sign(port[axes[0]])),
                             float(ctx.dt_s), float(ctx.n_radps))
 
@@ -220,12 +219,11 @@ ReactiveAxisSettings = namedtuple("ReactiveAxisSettings", "a b g_scale unit inch
 station keeping's amplitude and ``2 sigma^2`` (in^2), and the path-keeping weights' scale."""
 
 
-def reactive_axis_settings(params, ctx, axes):
-    """`ReactiveAxisSettings` of `proxops.gnc.controllers.reactive_axis.ReactiveAxisParams`."""
-    from proxops.units import IN_M
-
+def reactive_axis_settings(params, ctx, axes, inch_m):
+    """`ReactiveAxisSettings` of `proxops.gnc.controllers.reactive_axis.ReactiveAxisParams` (`inch_m`: as
+    `reactive_settings`)."""
     p, port = params, tuple(float(x) for x in ctx.port_lvlh_m)
-    return ReactiveAxisSettings(p.a, p.b, 2.0 * p.sigma_in**2, p.unit_speed_mps, IN_M, *axes, *port, p.lateral_b,
+    return ReactiveAxisSettings(p.a, p.b, 2.0 * p.sigma_in**2, p.unit_speed_mps, inch_m, *axes, *port, p.lateral_b,
                                 2.0 * p.lateral_sigma_in**2, p.path_scale)
 
 

@@ -95,7 +95,7 @@ class Reactive(PerTrial):
     @cached_property
     def settings(self) -> controllers.ReactiveSettings:
         """The per-trial law's settings (`proxops.models.controllers.reactive_command`)."""
-        return controllers.reactive_settings(self.params, self.ctx, self.axes)
+        return controllers.reactive_settings(self.params, self.ctx, self.axes, IN_M)
 
     def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory

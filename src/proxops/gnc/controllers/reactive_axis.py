@@ -73,7 +73,7 @@ class ReactiveAxis(PerTrial):
         """The per-trial law's settings (`proxops.models.controllers.reactive_axis_command`); the axes are
         `reactive`'s."""
         axes = Reactive(self.ctx, ReactiveParams()).axes
-        return controllers.reactive_axis_settings(self.params, self.ctx, axes)
+        return controllers.reactive_axis_settings(self.params, self.ctx, axes, IN_M)
 
     def fused_part(self) -> tuple:
         """This controller on the fused route (`proxops._fused`): its kind, its packed settings and the memory
