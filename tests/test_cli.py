@@ -1,6 +1,7 @@
 """`proxops run`: JSON output, trajectory files, and bad input exiting 2 with the option named."""
 
 import json
+import re
 
 import pyarrow.parquet as pq
 import pytest
@@ -67,6 +68,13 @@ def test_bad_input_exits_2_naming_option(args, option, tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
 
 
+def _number(word: str):
+    try:
+        return float(word.rstrip(","))  # (a unitless value is followed by a comma: "name = 0, range [0, 1]")
+    except ValueError:
+        return None
+
+
 @pytest.mark.parametrize("columns", [80, 100, 250])
 def test_params_shows_every_column_whole_at_any_width(columns, monkeypatch):
     """`proxops params` in an 80-column or piped terminal keeps every parameter's value, unit, range and
@@ -82,8 +90,9 @@ def test_params_shows_every_column_whole_at_any_width(columns, monkeypatch):
     for r in rows:
         assert r["name"] in text and r["unit"] in text and r["range"] in text, r["name"]
         if isinstance(r["value"], float) and not isinstance(r["value"], bool):
-            after = text.split(r["name"], 1)[1].replace("=", " ").split()
-            assert float(after[0]) == pytest.approx(r["value"], rel=1e-5), r["name"]  # six significant digits
+            # the word after the name's own cell (the name may also appear in other parameters' meanings)
+            shown = [_number(w) for w in re.findall(rf"(?<![\w.]){re.escape(r['name'])}(?:=|\s)+(\S+)", text)]
+            assert any(x is not None and x == pytest.approx(r["value"], rel=1e-5) for x in shown), r["name"]
     if columns < 120:  # a narrow terminal has no room for a table's meaning column: every meaning is there whole
         for r in rows:
             assert " ".join(r["meaning"].split()) in text, r["name"]
