@@ -9,6 +9,7 @@ import math
 from proxops.models.draws import symmetric
 
 SQRT3 = math.sqrt(3.0)
+"""The square root of 3: a uniform error of half-width w has the standard deviation w / SQRT3."""
 
 KERNELS = ("laser_axis", "laser_sigma", "laser_sigma_rel", "laser_dropped")
 """The functions compiled code may call (`proxops.models.register`)."""
