@@ -33,10 +33,16 @@ def rate(envs, seconds: float) -> tuple[float, int]:
     limit = float(envs.single_action_space.high[0])
     g = np.random.default_rng(1)
     actions = [g.uniform(-0.1 * limit, 0.1 * limit, (n, 3)) for _ in range(8)]
+    return _timed(envs, actions, seconds)
+
+
+def _timed(envs, actions, seconds: float) -> tuple[float, int]:
+    """Env-steps per second stepping `envs` through `actions` in turn for about `seconds` (after one warm-up step)."""
+    n = envs.num_envs
     envs.step(actions[0])
     steps, t0 = 0, time.perf_counter()
     while True:
-        envs.step(actions[steps % 8])
+        envs.step(actions[steps % len(actions)])
         steps += 1
         dt = time.perf_counter() - t0
         if dt >= seconds and steps >= 3:
@@ -49,14 +55,7 @@ def sb3_rate(envs, seconds: float) -> tuple[float, int]:
     envs.reset()
     g = np.random.default_rng(1)
     actions = [g.uniform(-1.0, 1.0, (n, 3)).astype(np.float32) for _ in range(8)]
-    envs.step(actions[0])
-    steps, t0 = 0, time.perf_counter()
-    while True:
-        envs.step(actions[steps % 8])
-        steps += 1
-        dt = time.perf_counter() - t0
-        if dt >= seconds and steps >= 3:
-            return steps * n / dt, steps
+    return _timed(envs, actions, seconds)
 
 
 def bench_v1(n: int, opts: dict, seconds: float, rounds: int) -> None:
