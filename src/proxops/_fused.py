@@ -67,6 +67,8 @@ def eligible(model, state) -> bool:
         return False
     if getattr(model.navigator, "check", None) is not None:  # navigation's velocity check (camera sensors)
         return False
+    if ctl[0] == controllers.USER:  # a user's kernel: numba's JIT, which compiled it
+        return model.controller.compiled is not None
     return _kernel.numba_impl() is not None
 
 
@@ -125,6 +127,15 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     rest = (tr, sc, sens, _estimator(est, cov), thp, imup, Controller(int(kind), padded), rec,
             model.coast_bounds if jumps and kind not in _STEPPING else None)
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
+    if kind == controllers.USER:  # a user's kernel in place of the built-in controller (numba's JIT)
+        from proxops import _nb
+
+        user = model.controller.compiled
+        if threads == 1:
+            _nb.fused_kernel(user, idx, *rest)
+        else:
+            _nb.fused_kernel_parallel(threads * PARTS_PER_THREAD, user, idx, *rest)
+        return _finish(model, state, tr, keys, cov, rec, recorder)
     kernel = _kernel.numba_impl()
     if threads == 1:
         kernel(idx, *rest)
@@ -134,10 +145,16 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         _nb.fused_parallel(threads * PARTS_PER_THREAD, idx, *rest)
     else:  # the ahead-of-time build: no numba threads without numba
         _on_threads(kernel, threads, idx, rest)
+    return _finish(model, state, tr, keys, cov, rec, recorder)
+
+
+def _finish(model, state, tr, keys, cov, rec, recorder):
+    """The recorded trials' rows to `recorder`, and the advanced State."""
     for i in np.flatnonzero(rec.slot >= 0).tolist():
         b = rec.buf[rec.slot[i], : rec.rows[rec.slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))
-    return _state(state, tr, keys, cov if cw_kalman else None, type(est) is RandomWalkKalman)
+    est = model.navigator.estimator
+    return _state(state, tr, keys, cov if type(est) is CWKalman else None, type(est) is RandomWalkKalman)
 
 
 def _trials(state, keys) -> Trials:

@@ -222,8 +222,11 @@ def _report(mems, accel, vrw, key, ki, dv0, dv1, dv2, s0, s1, s2, b0, b1, b2):  
 
 
 @numba.njit(inline="always")
-def _record(b, ki, r, v, x, nv, i, md, due, dv, z, valid):  # pragma: no cover - compiled
-    # a recorded trial's telemetry row b of step ki (`proxops.sim.Telemetry`'s fields)
+def _record(buf, rows, j, ki, r, v, x, nv, i, md, due, dv, z, valid):  # pragma: no cover - compiled
+    # the next telemetry row of the recorded trial i (`buf[j]`, `rows[j]` of them written) at step ki
+    # (`proxops.sim.Telemetry`'s fields)
+    b = buf[j, rows[j]]
+    rows[j] += 1
     b[0] = ki
     for a in range(3):
         b[1 + a], b[4 + a], b[7 + a], b[10 + a] = r[i, a], v[i, a], x[i, a], nv[i, a]
@@ -291,6 +294,14 @@ def _command(kind, recs, ki, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2, mem):  # pr
 
 
 @numba.njit(inline="always")
+def _user(command):  # pragma: no cover - compiled
+    # a user kernel's command (`proxops.gnc.controllers.kernel`) in the types of `_command`'s
+    d0, d1, d2, md, fire, hold, m = command
+    return (float(d0), float(d1), float(d2), int(md), bool(fire), int(hold),
+            (float(m[0]), float(m[1]), float(m[2]), float(m[3]), float(m[4])))
+
+
+@numba.njit(inline="always")
 def _thrust(th, key, ki, fire, d0, d1, d2, v0, v1, v2, n0, n1, n2):  # pragma: no cover - compiled
     # the thrusters (`th`: their settings row's numbers): the paper's (the desired velocity d against the true one v), or
     # the physical ones (the change from the velocity n navigation knows): (new true velocity, delivered change)
@@ -310,12 +321,8 @@ def _thrust(th, key, ki, fire, d0, d1, d2, v0, v1, v2, n0, n1, n2):  # pragma: n
     return v0 + dv0, v1 + dv1, v2 + dv2, dv0, dv1, dv2
 
 
-# whole trials of the built-in models: every part of a step in the step's order, each the per-trial function
-# the batched step calls (`proxops._fused.run`'s records: the trials' state `tr`, the scene `sc`, each part's
-# settings, the recorder `rec`; `bnd`: the coasts' bounds, None for no quiet coasts); a trial's steps depend only
-# on its own values
-@numba.njit(cache=True, nogil=True)
-def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+    # `fused`, with `user` None, or a user's kernel in place of the built-in controller (numba prunes the other branch)
     (r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision,
      closest, closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, cmem) = tr
     p, q, port, axis, values, flags = sc
@@ -328,12 +335,10 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
         cl, cls, vm, nc = closest[i], closest_step[i], vmax[i], n_cone[i]
         fresh = True  # the coast under way has not been tried for quiet
-        dv0 = dv1 = dv2 = 0.0  # (a recorded row of a step that is not due reads none of these)
-        z0, z1, z2, valid = np.nan, np.nan, np.nan, True
+        dv0, dv1, dv2, z0, z1, z2, valid = 0.0, 0.0, 0.0, np.nan, np.nan, np.nan, True  # (read where due)
         while True:
             due = ki == nd
-            if due:  # ---- the controller is due: sense, estimate, command, actuate, report
-                # each settings table's row: one per trial, or one for all (read as numbers: no array views here)
+            if due:  # ---- sense, estimate, command, actuate, report (each table's row: the trial's, or the one)
                 j, tj, ij = (i if sens.shape[0] > 1 else 0), (i if thp.shape[0] > 1 else 0), (i if imup.shape[0] > 1 else 0)
                 z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] != 0.0, sens[j, 1], sens[j, 2], sens[j, 3],
                                                          est.reported, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
@@ -349,9 +354,13 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
                                                     valid, first, started[i], est.q_m2, est.r_m2, est.p0_m2,
                                                     est.reported)
                 blind[i] = started[i] and not valid
-                d0, d1, d2, md, fire, hold, mem = _command(
-                    ctl.kind, recs, ki, started[i], x[i, 0], x[i, 1], x[i, 2], nv[i, 0], nv[i, 1], nv[i, 2], r[i, 0],
-                    r[i, 1], r[i, 2], (cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4]))
+                mem = (cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4])
+                if user is None:
+                    d0, d1, d2, md, fire, hold, mem = _command(ctl.kind, recs, ki, started[i], x[i, 0], x[i, 1], x[i, 2],
+                                                               nv[i, 0], nv[i, 1], nv[i, 2], r[i, 0], r[i, 1], r[i, 2], mem)
+                else:
+                    d0, d1, d2, md, fire, hold, mem = _user(user(ctl.values, ki, started[i], x[i, 0], x[i, 1], x[i, 2],
+                                                                 nv[i, 0], nv[i, 1], nv[i, 2], mem))
                 cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4] = mem
                 v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust(
                     (thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]), k_thruster[i], ki, fire, d0, d1, d2,
@@ -368,11 +377,8 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
                 nd = ki + max(hold, 1)
                 fresh = True
             if slot[i] >= 0:  # a recorded trial: this step's telemetry row
-                j = slot[i]
-                _record(buf[j, rows[j]], ki, r, v, x, nv, i, mode[i], due, (dv0, dv1, dv2), (z0, z1, z2), valid)
-                rows[j] += 1
-            # `bnd` None: never a quiet coast (a compiled version of its own, without this code, so a reactive
-            # trial's loop stays as it was); a coast is tried once, at its first step
+                _record(buf, rows, slot[i], ki, r, v, x, nv, i, mode[i], due, (dv0, dv1, dv2), (z0, z1, z2), valid)
+            # `bnd` None: never a quiet coast (compiled without this code); a coast is tried once, at its first step
             elif bnd is not None and fresh and not due:
                 fresh = False
                 span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
@@ -430,10 +436,43 @@ def _glide(span, truth, mean, p, q, frozen, navigate, port, bnd, lim):  # pragma
     return True, (r0, r1, r2, v0, v1, v2), (x0, x1, x2, w0, w1, w2)
 
 
+_builtin = numba.njit(cache=True, nogil=True)(_trials)
+_own = numba.njit(nogil=True)(_trials)
+"""`_trials` compiled twice: for the built-in controllers (cached), and for users' kernels, never cached (numba's
+cache would not see a change to the user's file)."""
+
+
+@numba.njit(cache=True, nogil=True)
+def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+    # whole trials of the built-in models: every part of a step in the step's order, each the per-trial function
+    # the batched step calls (`proxops._fused.run`'s records: the trials' state `tr`, the scene `sc`, each part's
+    # settings, the recorder `rec`; `bnd`: the coasts' bounds, None for no quiet coasts); a trial's steps depend
+    # only on its own values
+    _builtin(None, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+
+
+@numba.njit(nogil=True)
+def fused_kernel(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+    # `fused` with a user controller's kernel `user` in place of the built-in controller
+    _own(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+
+
 @numba.njit(cache=True, nogil=True, parallel=True)
 def fused_parallel(parts, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
     for c in numba.prange(parts):
-        fused(idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+        _builtin(None, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+
+
+@numba.njit(nogil=True, parallel=True)
+def fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
+    # `fused_parallel` with a user controller's kernel (`fused_kernel`)
+    m = idx.shape[0]
+    for c in numba.prange(parts):
+        _own(user, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+
+
+kernel_controller = numba.njit(nogil=True)(batch.kernel_controller)
+"""`proxops.models.batch.kernel_controller` (a user's kernel over a batch): never cached, as `_own`."""

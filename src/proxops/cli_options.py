@@ -195,12 +195,15 @@ def available_memory_bytes() -> int:
 def check_run(cfg, r0, trials: int, record: bool = False) -> None:
     """Refuse a run that cannot work before it starts: too many steps, a start inside the target,
     more memory than the machine has (exit 2 naming the option)."""
+    from proxops.gnc.controllers.kernel import KernelError
     from proxops.sim import Model, StepCapError, init_state
 
     try:
         model = Model.build(cfg)
     except StepCapError as e:
         raise typer.BadParameter(str(e), param_hint="'--max-time' / '--dt'") from None
+    except KernelError as e:  # a plugin controller's kernel numba cannot compile
+        raise typer.BadParameter(str(e), param_hint="'--controller'") from None
     except ValueError as e:
         raise typer.BadParameter(str(e), param_hint="'--set'") from None
     except Exception as e:  # a controller's own factory refusing (a plugin's, say)

@@ -235,6 +235,17 @@ def deliberative(values, step, valid, r, v, plan, v_des, fire, hold, mode):
             plan[i, 2])
 
 
+def kernel_controller(kernel, values, step, valid, r, v, mem, v_des, fire, hold, mode):
+    """A user controller's per-trial function `kernel` (`proxops.gnc.controllers.kernel`) of every trial; its
+    memory `mem` (n, 5) updated in place."""
+    for i in range(r.shape[0]):
+        d0, d1, d2, md, f, h, m = kernel(values, step[i], valid[i], r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2],
+                                         (mem[i, 0], mem[i, 1], mem[i, 2], mem[i, 3], mem[i, 4]))
+        v_des[i, 0], v_des[i, 1], v_des[i, 2], mode[i], fire[i], hold[i] = d0, d1, d2, md, f, h
+        for j in range(5):
+            mem[i, j] = m[j]
+
+
 def glideslope(values, step, valid, r, v, phase, pulse, rho0, pulse_steps, next_pulse, v_des, fire, hold, mode):
     """`controllers.glideslope_command` of every trial; the memory (`phase` .. `next_pulse`) updated in place."""
     s = controllers.glideslope_record(values)

@@ -29,8 +29,9 @@ KERNELS = ("maximum", "minimum", "clip", "nan_to_num", "norm", "steps", "dominan
            "hybrid_command", "lqr_record", "lqr_feedback", "lqr_command")
 """The functions compiled code may call (`proxops.models.register`)."""
 
-REACTIVE, REACTIVE_AXIS, DELIBERATIVE, GLIDESLOPE, HYBRID, LQR = range(6)
-"""The controllers' kinds on the fused route (`proxops._fused`, each class's ``fused_part``)."""
+REACTIVE, REACTIVE_AXIS, DELIBERATIVE, GLIDESLOPE, HYBRID, LQR, USER = range(7)
+"""The controllers' kinds on the fused route (`proxops._fused`, each class's ``fused_part``; `USER`: a user's
+kernel, `proxops.gnc.controllers.kernel`)."""
 
 BLIND_LEG = 5
 """Reactive: the mode of the blind leg (after the five behaviours)."""

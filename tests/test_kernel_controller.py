@@ -1,0 +1,98 @@
+"""A user's controller written as a per-trial kernel (`proxops.gnc.controllers.kernel`): the fused loop, the
+compiled per-step loop and plain Python give the same bits; memory is kept; a kernel numba cannot compile
+stops the run with exit status 2 naming its file."""
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from proxops.cli import app
+from proxops.gnc.controllers import register, unregister
+from proxops.gnc.controllers.kernel import KernelController, KernelError
+from proxops.sim import Model, RunConfig, simulate
+
+pytestmark = pytest.mark.slow  # numba compiles the fused loop for the kernel (never cached): minutes
+
+
+def tiring(s, step, ok, x0, x1, x2, v0, v1, v2, mem):
+    """Toward the port at s[0] m/s for the first s[1] plans, then at half that; mem[0] counts the plans, mem[1]
+    holds the step of the latest."""
+    if not ok:
+        return 0.0, 0.0, 0.0, 0, False, 1, mem
+    t0, t1, t2 = s[2] - x0, s[3] - x1, s[4] - x2
+    dist = math.sqrt((t0 * t0 + t1 * t1) + t2 * t2)
+    tired = mem[0] >= s[1]
+    f = (0.5 * s[0] if tired else s[0]) / max(dist, 1e-9)
+    return t0 * f, t1 * f, t2 * f, 1 if tired else 0, True, 10, (mem[0] + 1.0, float(step), mem[2], mem[3], mem[4])
+
+
+@pytest.fixture(scope="module")
+def arch():
+    @register("test-tiring")
+    def make(ctx):
+        return KernelController("test-tiring", tiring, (0.02, 20.0, *ctx.port_lvlh_m), memory=("plans", "last"),
+                                mode_names=("fresh", "tired"))
+
+    yield "test-tiring"
+    unregister("test-tiring")
+
+
+R0 = np.array([[2.54, 1.27, 0.94], [3.0, -0.5, 0.2], [1.5, 0.8, -0.6], [4.0, 0.0, 0.0]] * 8)
+
+
+def _columns(res):
+    return {"outcome": res.outcome, **res.metrics}
+
+
+def test_routes_agree_to_the_bit(arch, monkeypatch):
+    cfg = RunConfig(profile="physical", arch=arch, sensor="laser", filter="kalman")
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    fused = simulate(cfg, R0, seed=3, parallel=False)
+    stepped = simulate(cfg, R0, seed=3, fused=False, coast_jumps=False)
+    monkeypatch.setenv("PROXOPS_NUMBA", "0")
+    plain = simulate(cfg, R0, seed=3)
+    assert set(np.unique(fused.outcome)) == {1}  # they dock
+    # the memory matters: the trials that planned more than 20 times slowed down (mode "tired")
+    assert 0 < int(np.sum(fused.metrics["n_burns"] > 20)) < len(R0)
+    for other in (stepped, plain):
+        for name, col in _columns(fused).items():
+            np.testing.assert_array_equal(col, _columns(other)[name], err_msg=name)
+
+
+def test_memory_reaches_the_kernel(arch, monkeypatch):
+    """A kernel whose memory were dropped would never tire: every burn at full speed, fewer steps."""
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    cfg = RunConfig(profile="physical", arch=arch, sensor="exact")
+    res = simulate(cfg, R0[:1], seed=1, record=True, parallel=False)
+    t, mode = res.trajectory["t_s"], res.trajectory["mode"]  # calls every 10 steps from step 0: the 21st at 200
+    tired = t >= (200 - 0.5) * Model.build(cfg).profile.dt_s
+    assert (mode[~tired] == "fresh").all() and (mode[tired] == "tired").all() and tired.any()
+
+
+def test_a_kernel_numba_cannot_compile_exits_2(tmp_path):
+    bad = tmp_path / "bad_kernel.py"
+    bad.write_text(textwrap.dedent('''
+        from proxops.gnc.controllers import register
+        from proxops.gnc.controllers.kernel import KernelController
+
+        def command(s, step, ok, x0, x1, x2, v0, v1, v2, mem):
+            return {"v": x0}, 0.0, 0.0, 0, True, 1, mem  # a dict: not a number
+
+        @register("bad-kernel")
+        def make(ctx):
+            return KernelController("bad-kernel", command)
+    '''))
+    res = CliRunner().invoke(app, ["run", "--controller", str(bad), "--trials", "1"], env={"PROXOPS_NUMBA": "1"})
+    assert res.exit_code == 2, res.output
+    text = " ".join(res.output.split())
+    assert "bad_kernel.py" in text and "does not compile" in text
+
+
+def test_settings_and_memory_limits():
+    with pytest.raises(KernelError, match="64"):
+        KernelController("big", tiring, np.zeros(65))
+    with pytest.raises(KernelError, match="at most 5"):
+        KernelController("many", tiring, (), memory=tuple("abcdef"))
