@@ -4,7 +4,8 @@ Where every part of a configuration declares the model this loop runs for it (``
 `part`: the exact or laser sensor; no filter, the per-axis Kalman filter or the CW Kalman
 filter; the paper or physical thrusters; the perfect or MEMS IMU), with settings that are
 numbers or per-trial values of the dispersible ones, with any of the six built-in
-controllers (its memory in the loop) and navigation without the camera's velocity
+controllers or a user's controller written as a kernel (`proxops.gnc.controllers.kernel`; its
+memory in the loop either way) and navigation without the camera's velocity
 check, `run` advances each trial from its state to its outcome in one numba loop instead of one
 `proxops.sim.step` call per time step: sense, estimate, command, actuate, report,
 propagate, diagnostics, capture, collision and the time limit, each the per-trial
