@@ -55,8 +55,7 @@ def test_routes_agree_to_the_bit(arch, monkeypatch):
     monkeypatch.setenv("PROXOPS_NUMBA", "0")
     plain = simulate(cfg, R0, seed=3)
     assert set(np.unique(fused.outcome)) == {1}  # they dock
-    # the memory matters: the trials that planned more than 20 times slowed down (mode "tired")
-    assert 0 < int(np.sum(fused.metrics["n_burns"] > 20)) < len(R0)
+    assert (fused.metrics["n_burns"] > 20).all()  # every trial tired: its memory took part
     for other in (stepped, plain):
         for name, col in _columns(fused).items():
             np.testing.assert_array_equal(col, _columns(other)[name], err_msg=name)
@@ -72,23 +71,28 @@ def test_memory_reaches_the_kernel(arch, monkeypatch):
     assert (mode[~tired] == "fresh").all() and (mode[tired] == "tired").all() and tired.any()
 
 
-def test_a_kernel_numba_cannot_compile_exits_2(tmp_path):
+@pytest.mark.parametrize(("body", "says"), [
+    ("return x0.speed, 0.0, 0.0, 0, True, 1, mem", "does not compile"),  # a float has no attribute
+    ("return {'v': x0}, 0.0, 0.0, 0, True, 1, mem", "not (vx, vy, vz"),  # compiles, returns a dict
+    ("return 0.0, 0.0, 0.0, 0, True, 1, (x0,)", "not (vx, vy, vz"),  # one float of memory
+])
+def test_a_kernel_numba_cannot_compile_exits_2(tmp_path, body, says):
     bad = tmp_path / "bad_kernel.py"
-    bad.write_text(textwrap.dedent('''
+    bad.write_text(textwrap.dedent(f'''
         from proxops.gnc.controllers import register
         from proxops.gnc.controllers.kernel import KernelController
 
         def command(s, step, ok, x0, x1, x2, v0, v1, v2, mem):
-            return {"v": x0}, 0.0, 0.0, 0, True, 1, mem  # a dict: not a number
+            {body}
 
         @register("bad-kernel")
         def make(ctx):
             return KernelController("bad-kernel", command)
     '''))
-    res = CliRunner().invoke(app, ["run", "--controller", str(bad), "--trials", "1"], env={"PROXOPS_NUMBA": "1"})
+    res = CliRunner().invoke(app, ["run", "--controller", str(bad), "--trials", "1"], env={"PROXOPS_NUMBA": "1", "COLUMNS": "500"})
     assert res.exit_code == 2, res.output
-    text = " ".join(res.output.split())
-    assert "bad_kernel.py" in text and "does not compile" in text
+    text = " ".join(res.output.replace("│", " ").split())
+    assert "bad_kernel.py" in text and says in text
 
 
 def test_settings_and_memory_limits():

@@ -71,8 +71,22 @@ def compiled(fn: Callable):
         reason = " ".join(str(e).split())
         raise KernelError(f"the kernel {fn.__qualname__} ({_where(fn)}) does not compile with numba: "
                           f"{reason[:600]}") from None
+    out = jitted.nopython_signatures[0].return_type
+    if not _command_type(out, types):
+        raise KernelError(f"the kernel {fn.__qualname__} ({_where(fn)}) returns {out}, not (vx, vy, vz, mode, fire, "
+                          f"hold_steps, mem): three floats, an integer, a boolean, an integer and {MEMORY} floats")
     _compiled[fn] = jitted
     return jitted
+
+
+def _command_type(t, types) -> bool:
+    """True where numba's type `t` is the kernel's return: (3 numbers, an integer, a boolean or number, an integer,
+    `MEMORY` numbers)."""
+    if not isinstance(t, types.BaseTuple) or len(t) != 7 or not isinstance(t[6], types.BaseTuple) or len(t[6]) != MEMORY:
+        return False
+    numbers = (*t[:3], t[4], *t[6])
+    return (all(isinstance(x, (types.Number, types.Boolean)) for x in numbers)
+            and all(isinstance(x, (types.Integer, types.Boolean)) for x in (t[3], t[5])))
 
 
 class KernelController:
