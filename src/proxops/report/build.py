@@ -7,6 +7,7 @@ import html
 import json
 import re
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -429,8 +430,72 @@ def build_report(root: Path, workers: int | None = None) -> tuple[Path, Path]:
         return _build_report(Path(root))
 
 
+@dataclass
+class _Study:
+    """What the report shows of one study folder, computed once: report.json's content and the page's parts."""
+
+    root: Path
+    manifest: dict
+    dispersed: bool
+    cells: list[dict]
+    ranking: list[dict]
+    tables: dict
+    n_rows: int
+    parameters: dict[str, dict[str, float]]
+    outcome_totals: dict[str, int]
+    fronts: list[dict]
+    inputs: list
+    effects: list[dict]
+    swept: list[dict]
+    groups: dict[tuple, list[dict]]
+    """(profile, approach, sensor, filter) -> its cells, in order."""
+    paper_figs: dict[str, list[tuple[str, figures.PNG]]]
+    comp_figs: dict[tuple, list[tuple[str, figures.PNG]]]
+    nav_errors: list[dict]
+    nav_figs: dict[str, list[tuple]]
+    """profile -> ((profile, approach), title, png, rows) per approach with a figure."""
+    paired: dict
+    sens: dict
+    camera_fig: Path | None
+
+    @property
+    def st(self) -> dict:
+        return self.manifest["study"]
+
+    @property
+    def complete(self) -> bool:
+        return self.n_rows == self.manifest["n_trials"]
+
+    @property
+    def profiles(self) -> list[str]:
+        return list(dict.fromkeys(c["profile"] for c in self.cells))
+
+    @property
+    def group_anchor(self) -> dict[tuple, str]:
+        return {g: "cmp-" + "-".join(_slug(k) for k in g) for g in self.groups}
+
+    def pairs_of(self, g: tuple) -> list[dict]:
+        """The paired differences of comparison `g`."""
+        return _of_group(self.paired["pairs"], g)
+
+
+def _of_group(entries: list[dict], g: tuple) -> list[dict]:
+    """The entries of comparison `g` (profile, approach, sensor, filter)."""
+    return [e for e in entries if (e["profile"], e["approach"], e["sensor"], e["filter"]) == g]
+
+
 def _build_report(root: Path) -> tuple[Path, Path]:
-    manifest = store.read_manifest(root)
+    s = _analyse(root, store.read_manifest(root))
+    js_path = root / "report.json"
+    store.write_json_atomic(js_path, _report_json(s))
+    html_path = root / "report.html"
+    text = _report_html(s)
+    write_atomic(html_path, lambda tmp: Path(tmp).write_text(text))
+    return html_path, js_path
+
+
+def _analyse(root: Path, manifest: dict) -> _Study:
+    """The study's tables and statistics, with its figures sent to the pool first so that they draw meanwhile."""
     st = manifest["study"]
     dispersed = is_dispersed(st)
     con = store.connect(root)
@@ -440,28 +505,42 @@ def _build_report(root: Path) -> tuple[Path, Path]:
     n_rows = con.execute("SELECT count(*) FROM trials").fetchone()[0]
     parameters = dispersed_parameters(con)
     outcome_totals = dict(con.execute("SELECT outcome_name, count(*) FROM trials GROUP BY ALL ORDER BY ALL").fetchall())
-    complete = n_rows == manifest["n_trials"]
     fronts = pareto_fronts(cells)
     inputs = dispersion.drawn_inputs(con, st)
     effects, swept = dispersion.parameter_effects(con, st, inputs), sweep.sweep_effects(cells)
-
-    # the paper's figures use the trial from (254, 127, 94) cm; else the first IC with stored trajectories
-    stored_ics = [tuple(float(v) for v in ic) for ic in (st.get("trajectory_ics_cm") or [])]
-    fig_ic = FIGURE_IC_CM if FIGURE_IC_CM in stored_ics or not stored_ics else stored_ics[0]
-    paper_profiles = {c["profile"] for c in paper_cells(cells, st)}
-    paper_figs = {}
-    for profile in sorted(paper_profiles):
-        trajs = figures.load_sample_trajectories(con, profile, fig_ic)
-        paper_figs[profile] = figures.paper_figures(trajs, ic_label(*fig_ic))
-
-    groups: dict[tuple, list[dict]] = {}  # (profile, approach, sensor, filter) -> cells, in order
+    paper_figs = _paper_figures(con, cells, st)
+    groups: dict[tuple, list[dict]] = {}
     for c in cells:
         groups.setdefault(group_key(c)[:4], []).append(c)
+    comp_figs = {g: comparison_figures(con, gc, dispersed, *(_of_group(x, g) for x in (fronts, effects, swept)))
+                 for g, gc in groups.items()}
+    nav_errors, nav_figs = _navigation(con, cells)
+    # after the figures: computed while the pool draws them
+    paired = paired_differences(con, st)
+    sens = dispersion.sensitivity(con, st, inputs)
+    camera_fig = None
+    if any("camera" in c["sensor"] for c in cells):
+        camera_fig = _camera_characterisation(root, next(c["profile"] for c in cells if "camera" in c["sensor"]))
+    return _Study(root=root, manifest=manifest, dispersed=dispersed, cells=cells, ranking=ranking, tables=tables,
+                  n_rows=n_rows, parameters=parameters, outcome_totals=outcome_totals, fronts=fronts, inputs=inputs,
+                  effects=effects, swept=swept, groups=groups, paper_figs=paper_figs, comp_figs=comp_figs,
+                  nav_errors=nav_errors, nav_figs=nav_figs, paired=paired, sens=sens, camera_fig=camera_fig)
 
-    def of_group(entries, g):
-        return [e for e in entries if (e["profile"], e["approach"], e["sensor"], e["filter"]) == g]
 
-    comp_figs = {g: comparison_figures(con, gc, dispersed, *(of_group(x, g) for x in (fronts, effects, swept))) for g, gc in groups.items()}
+def _paper_figures(con, cells: list[dict], st: dict) -> dict[str, list[tuple[str, figures.PNG]]]:
+    """The paper's figures per profile with paper cells: of the trial from (254, 127, 94) cm, else of the first
+    initial condition with stored trajectories."""
+    stored_ics = [tuple(float(v) for v in ic) for ic in (st.get("trajectory_ics_cm") or [])]
+    fig_ic = FIGURE_IC_CM if FIGURE_IC_CM in stored_ics or not stored_ics else stored_ics[0]
+    paper_figs = {}
+    for profile in sorted({c["profile"] for c in paper_cells(cells, st)}):
+        trajs = figures.load_sample_trajectories(con, profile, fig_ic)
+        paper_figs[profile] = figures.paper_figures(trajs, ic_label(*fig_ic))
+    return paper_figs
+
+
+def _navigation(con, cells: list[dict]) -> tuple[list[dict], dict[str, list[tuple]]]:
+    """The navigation error rows of every (profile, approach), and per profile its figures (`_Study.nav_figs`)."""
     nav_errors, nav_figs = [], {}
     for profile, approach in sorted({(c["profile"], c["approach"]) for c in cells}):
         rows = figures.navigation_errors(con, VIEW, profile, approach)
@@ -470,116 +549,166 @@ def _build_report(root: Path) -> tuple[Path, Path]:
         if png is not None:
             nav_figs.setdefault(profile, []).append(
                 ((profile, approach), f"Navigation error per sensor and filter ({profile}, {approach})", png, rows))
-    # after the figures: computed while the pool draws them
-    paired = paired_differences(con, st)
-    sens = dispersion.sensitivity(con, st, inputs)
-    pairs_by_group: dict[tuple, list[dict]] = {}
-    for p in paired["pairs"]:
-        pairs_by_group.setdefault((p["profile"], p["approach"], p["sensor"], p["filter"]), []).append(p)
+    return nav_errors, nav_figs
 
-    camera_fig = None
-    if any("camera" in c["sensor"] for c in cells):
-        camera_fig = _camera_characterisation(root, next(c["profile"] for c in cells if "camera" in c["sensor"]))
 
-    profiles = list(dict.fromkeys(c["profile"] for c in cells))
-    figure_titles = {p: [t for t, _ in paper_figs.get(p, [])] + [t for g, f in comp_figs.items() if g[0] == p for t, _ in f]
-                     + [t for _, t, _, _ in nav_figs.get(p, [])] for p in profiles}
-    report = {
-        "study": st["name"],
-        "digest": manifest["digest"],
-        "complete": complete,
-        "n_trials": n_rows,
-        "n_trials_planned": manifest["n_trials"],
-        "outcomes": outcome_totals,
-        "dispersed": dispersed,
-        "parameters": parameters,
-        "tables": tables,
-        "cells": cells,
-        "paired": paired["pairs"],
-        "ranking": ranking,
-        "pareto": fronts,
-        "navigation_error": nav_errors,
-        "parameter_effects": effects,
-        "sweep": swept,
-        "sensitivity": sens,
-        "paired_note": paired["note"],
-        "environment": manifest["environment"],
+def _report_json(s: _Study) -> dict:
+    """report.json's content."""
+    figure_titles = {p: [t for t, _ in s.paper_figs.get(p, [])] + [t for g, f in s.comp_figs.items() if g[0] == p for t, _ in f]
+                     + [t for _, t, _, _ in s.nav_figs.get(p, [])] for p in s.profiles}
+    return {
+        "study": s.st["name"],
+        "digest": s.manifest["digest"],
+        "complete": s.complete,
+        "n_trials": s.n_rows,
+        "n_trials_planned": s.manifest["n_trials"],
+        "outcomes": s.outcome_totals,
+        "dispersed": s.dispersed,
+        "parameters": s.parameters,
+        "tables": s.tables,
+        "cells": s.cells,
+        "paired": s.paired["pairs"],
+        "ranking": s.ranking,
+        "pareto": s.fronts,
+        "navigation_error": s.nav_errors,
+        "parameter_effects": s.effects,
+        "sweep": s.swept,
+        "sensitivity": s.sens,
+        "paired_note": s.paired["note"],
+        "environment": s.manifest["environment"],
         "figures": figure_titles,
-        "camera_characterisation": None if camera_fig is None else str(camera_fig.relative_to(root)),
+        "camera_characterisation": None if s.camera_fig is None else str(s.camera_fig.relative_to(s.root)),
         "generated_unix_s": time.time(),
     }
-    js_path = root / "report.json"
-    store.write_json_atomic(js_path, report)
 
-    toc: list[tuple[int, str, str]] = []  # (level, anchor, title) of every section, in page order
 
-    def heading(level: int, title: str, anchor: str) -> str:
-        anchor = f"{anchor}-{len(toc)}" if any(a == anchor for _, a, _ in toc) else anchor
-        toc.append((level, anchor, title))
+class _Toc:
+    """The page's sections as their headings are written: (level, anchor, title), in page order."""
+
+    def __init__(self):
+        self.entries: list[tuple[int, str, str]] = []
+
+    def heading(self, level: int, title: str, anchor: str) -> str:
+        """The heading's HTML, recorded in the table of contents (a repeated anchor gets a number)."""
+        anchor = f"{anchor}-{len(self.entries)}" if any(a == anchor for _, a, _ in self.entries) else anchor
+        self.entries.append((level, anchor, title))
         return f"<h{level} id='{anchor}'>{title}</h{level}>"
 
-    group_anchor = {g: "cmp-" + "-".join(_slug(k) for k in g) for g in groups}
-    env = manifest["environment"]
+
+def _report_html(s: _Study) -> str:
+    """report.html's text: the study's heading and table of contents, the summary, each profile's section, and
+    the sections over the whole study."""
+    toc = _Toc()
+    body = _summary_section(s, toc)
+    for profile in s.profiles:
+        body += _profile_section(s, toc, profile)
+    body += _study_sections(s, toc)
+    return "\n".join(_page_head(s, toc) + body + ["</body></html>"])
+
+
+def _page_head(s: _Study, toc: _Toc) -> list[str]:
+    """The page's head, title, what the study ran and the table of contents."""
+    st, manifest, cells, env = s.st, s.manifest, s.cells, s.manifest["environment"]
     approaches = ", ".join(dict.fromkeys(c["approach"] for c in cells))
-    ic_desc = (f"initial states drawn by the {_esc(st['ics']['sampler'])} sampler" if dispersed
+    ic_desc = (f"initial states drawn by the {_esc(st['ics']['sampler'])} sampler" if s.dispersed
                else f"{len({c['ic_group'] for c in cells})} grid initial condition(s)")
-    body = [heading(2, "Summary", "summary"),
+    return [
+        f"<!doctype html><html><head><meta charset='utf-8'><title>proxops report: {_esc(st['name'])}</title><style>{CSS}</style></head><body>",
+        f"<h1>proxops study <em>{_esc(st['name'])}</em></h1>",
+        f"<p class='meta'>{s.n_rows:,} of {_esc(_count(manifest['n_trials']))} trials{'' if s.complete else ' (incomplete: resume the study to finish)'}; "
+        f"profiles {_esc(', '.join(s.profiles))}; labels {_esc(', '.join(dict.fromkeys(c['label'] for c in cells)))}; "
+        f"approach {_esc(approaches)}; {ic_desc}; seed {_esc(st.get('seed'))}; digest {_esc(manifest['digest'])}.<br>"
+        f"proxops {_esc(env['proxops'])}, numpy {_esc(env['numpy'])} ({_esc(env['blas'])}), {_esc(env['cpu'])}.</p>",
+        ("" if not s.parameters else "<p class='meta'>Dispersed parameters (range over the trials): " + ", ".join(
+            f"<code>{_esc(k)}</code> {v['min']:.4g} to {v['max']:.4g}" for k, v in s.parameters.items()) + ".</p>"),
+        "<p>Outcomes: " + ", ".join(f"{_esc(k)} {v:,}" for k, v in s.outcome_totals.items()) + ". Means are over captured (docked) trials "
+        "(closest approach: over all trials), &plusmn; one standard error; capture-rate intervals are Wilson 95 % score intervals. "
+        "Paired differences compare two labels on the same initial state and noise draws.</p>",
+        _toc_html(toc.entries),
+    ]
+
+
+def _summary_section(s: _Study, toc: _Toc) -> list[str]:
+    """Every comparison's labels in rank order, and the drawn input each metric depends on most."""
+    body = [toc.heading(2, "Summary", "summary"),
             "<p>Every comparison's labels in rank order: by capture rate (higher first), then by fuel. Means are over "
             "docked trials, pooled over the comparison's initial conditions, with 95 % intervals (capture rate: Wilson; "
             "means: &plusmn; 1.96 standard errors); #n is the label's rank in that column (1 = best).</p>",
-            _summary_html(ranking, group_anchor)]
-    strongest = _strongest_inputs(sens["cells"], sens["outcomes"])
+            _summary_html(s.ranking, s.group_anchor)]
+    strongest = _strongest_inputs(s.sens["cells"], s.sens["outcomes"])
     if strongest:
         body.append("<p>The drawn input each metric depends on most (first-order sensitivity index S1, "
                     "<a href='#sensitivity'>below</a>):</p><ul>" + "".join(strongest) + "</ul>")
-    for profile in profiles:
-        body.append(heading(2, f"Profile <code>{_esc(profile)}</code>", f"profile-{_slug(profile)}"))
-        if profile in PROFILE_NOTES:
-            body.append(f"<p>{PROFILE_NOTES[profile]}</p>")
-        tabs = tables.get(profile)
-        if tabs:
-            body.append("<p><span class='paper'>Grey</span> columns are the paper's published values, which it truncates "
-                        "rather than rounds (2.53 stands for [2.53, 2.54)).</p>")
-            if tabs["table_I"]:
-                body.append(heading(3, "Table I: exact sensor, noisy thrusters", f"table-i-{profile}") + _table_i_html(tabs["table_I"]))
-            ic = ic_label(*TABLES_IC_CM)
-            if tabs["table_II"]:
-                body.append(heading(3, f"Table II: deliberative, all sensors, IC {ic} cm", f"table-ii-{profile}")
-                            + _table_ii_html(tabs["table_II"]))
-            if tabs["table_III"]:
-                body.append(heading(3, f"Table III: reactive, all sensors, IC {ic} cm", f"table-iii-{profile}")
-                            + _table_ii_html(tabs["table_III"]))
-        if paper_figs.get(profile):
-            body.append(heading(3, "The paper's figures", f"paper-figures-{profile}"))
-        for title, png in paper_figs.get(profile, []):
-            body.append(_img(title, png))
-        for g, gc in groups.items():
-            if g[0] != profile:
-                continue
-            show_ic = not dispersed and len({c["ic_group"] for c in gc}) > 1
-            show_arch = any(c["label"] != c["arch"] for c in gc)
-            ic_text = "dispersed initial states" if dispersed else (f"IC {gc[0]['ic_label']} cm" if not show_ic else "per initial condition")
-            body.append(heading(3, f"Comparison: {_esc(g[1])} approach, sensor {_esc(_sensor(gc[0]))}, {ic_text}", group_anchor[g]))
-            body.append(_headline_html(gc, show_ic, show_arch))
-            body.append("<details><summary>distributions of every metric (sd, percentiles, max)</summary>"
-                        + _distribution_html(gc, show_ic) + "</details>")
-            if g in pairs_by_group:
-                body.append("<h4>Paired differences on common trials (bootstrap 95 % intervals)</h4>"
-                            + _paired_html(pairs_by_group[g], show_ic))
-            for title, png in comp_figs[g]:
-                body.append(_img(title, png))
-            sens_cells = of_group(sens["cells"], g)
-            if sens_cells:
-                body.append("<h4>Sensitivity of each metric to the drawn inputs (RBD-FAST first-order indices)</h4>"
-                            + _sensitivity_html(sens_cells, [d.name for d in inputs], sens["outcomes"]))
-        for (_, approach), title, png, rows in nav_figs.get(profile, []):
-            body.append(heading(3, f"Navigation error, {_esc(approach)}", f"nav-{_slug(profile)}-{_slug(approach)}"))
-            body.append(_img(title, png) + "<p>RMS distance between the navigation estimate and the truth over each recorded "
-                        "trial's steps after the first fix; the point is the mean over the recorded trials (n) with its "
-                        "95 % bootstrap interval (the exact sensor's error is zero).</p>" + _navigation_html(rows))
-    if sens["cells"]:
-        body.append(heading(2, "Sensitivity to the drawn inputs", "sensitivity")
-                    + f"<p>{_esc(sens['method'])}: the share of each metric's variance over the trials that one drawn input "
+    return body
+
+
+def _profile_section(s: _Study, toc: _Toc, profile: str) -> list[str]:
+    """One profile: its note, the paper's tables and figures, each comparison, the navigation error."""
+    body = [toc.heading(2, f"Profile <code>{_esc(profile)}</code>", f"profile-{_slug(profile)}")]
+    if profile in PROFILE_NOTES:
+        body.append(f"<p>{PROFILE_NOTES[profile]}</p>")
+    body += _paper_tables_section(toc, profile, s.tables.get(profile))
+    if s.paper_figs.get(profile):
+        body.append(toc.heading(3, "The paper's figures", f"paper-figures-{profile}"))
+    for title, png in s.paper_figs.get(profile, []):
+        body.append(_img(title, png))
+    for g, gc in s.groups.items():
+        if g[0] == profile:
+            body += _comparison_section(s, toc, g, gc)
+    for (_, approach), title, png, rows in s.nav_figs.get(profile, []):
+        body.append(toc.heading(3, f"Navigation error, {_esc(approach)}", f"nav-{_slug(profile)}-{_slug(approach)}"))
+        body.append(_img(title, png) + "<p>RMS distance between the navigation estimate and the truth over each recorded "
+                    "trial's steps after the first fix; the point is the mean over the recorded trials (n) with its "
+                    "95 % bootstrap interval (the exact sensor's error is zero).</p>" + _navigation_html(rows))
+    return body
+
+
+def _paper_tables_section(toc: _Toc, profile: str, tabs: dict | None) -> list[str]:
+    """The paper's Tables I-III of one profile, those it has."""
+    if not tabs:
+        return []
+    body = ["<p><span class='paper'>Grey</span> columns are the paper's published values, which it truncates "
+            "rather than rounds (2.53 stands for [2.53, 2.54)).</p>"]
+    if tabs["table_I"]:
+        body.append(toc.heading(3, "Table I: exact sensor, noisy thrusters", f"table-i-{profile}") + _table_i_html(tabs["table_I"]))
+    ic = ic_label(*TABLES_IC_CM)
+    if tabs["table_II"]:
+        body.append(toc.heading(3, f"Table II: deliberative, all sensors, IC {ic} cm", f"table-ii-{profile}")
+                    + _table_ii_html(tabs["table_II"]))
+    if tabs["table_III"]:
+        body.append(toc.heading(3, f"Table III: reactive, all sensors, IC {ic} cm", f"table-iii-{profile}")
+                    + _table_ii_html(tabs["table_III"]))
+    return body
+
+
+def _comparison_section(s: _Study, toc: _Toc, g: tuple, gc: list[dict]) -> list[str]:
+    """One comparison (profile, approach, sensor, filter): headline and distribution tables, paired differences,
+    its figures and its sensitivity indices."""
+    show_ic = not s.dispersed and len({c["ic_group"] for c in gc}) > 1
+    show_arch = any(c["label"] != c["arch"] for c in gc)
+    ic_text = "dispersed initial states" if s.dispersed else (f"IC {gc[0]['ic_label']} cm" if not show_ic else "per initial condition")
+    body = [toc.heading(3, f"Comparison: {_esc(g[1])} approach, sensor {_esc(_sensor(gc[0]))}, {ic_text}", s.group_anchor[g]),
+            _headline_html(gc, show_ic, show_arch),
+            "<details><summary>distributions of every metric (sd, percentiles, max)</summary>"
+            + _distribution_html(gc, show_ic) + "</details>"]
+    pairs = s.pairs_of(g)
+    if pairs:
+        body.append("<h4>Paired differences on common trials (bootstrap 95 % intervals)</h4>" + _paired_html(pairs, show_ic))
+    for title, png in s.comp_figs[g]:
+        body.append(_img(title, png))
+    sens_cells = _of_group(s.sens["cells"], g)
+    if sens_cells:
+        body.append("<h4>Sensitivity of each metric to the drawn inputs (RBD-FAST first-order indices)</h4>"
+                    + _sensitivity_html(sens_cells, [d.name for d in s.inputs], s.sens["outcomes"]))
+    return body
+
+
+def _study_sections(s: _Study, toc: _Toc) -> list[str]:
+    """The sections over the whole study: sensitivity, the camera's error sweep, every cell."""
+    body = []
+    if s.sens["cells"]:
+        body.append(toc.heading(2, "Sensitivity to the drawn inputs", "sensitivity")
+                    + f"<p>{_esc(s.sens['method'])}: the share of each metric's variance over the trials that one drawn input "
                     "explains alone (0: none, 1: all), estimated from the trials as run (Tarantola et al. 2006, with "
                     "Tissot and Prieur's bias correction), &plusmn; the half-width of a 95 % bootstrap interval; each label's "
                     "largest index in bold where, less that half-width, it exceeds 0.05. Metrics over docked trials are "
@@ -587,36 +716,18 @@ def _build_report(root: Path) -> tuple[Path, Path]:
                     "For independent inputs the indices add up to at most 1; the rest is interaction and noise. Per "
                     "comparison in its section above, and in report.json under "
                     "<code>sensitivity</code>.</p>")
-    if paired["note"]:
-        body.append(f"<p class='meta'>No paired differences: {_esc(paired['note'])}.</p>")
-    if camera_fig is not None:
-        b64 = base64.b64encode(camera_fig.read_bytes()).decode()
-        body.append(heading(2, "Camera sensor: estimate error against range (Fig. 7)", "camera")
+    if s.paired["note"]:
+        body.append(f"<p class='meta'>No paired differences: {_esc(s.paired['note'])}.</p>")
+    if s.camera_fig is not None:
+        b64 = base64.b64encode(s.camera_fig.read_bytes()).decode()
+        body.append(toc.heading(2, "Camera sensor: estimate error against range (Fig. 7)", "camera")
                     + "<p>Rendered sweep over range and off-axis angle (<code>proxops camera-errors</code>): RMS error of "
                     "each pipeline (sub-pixel centroids with the size + offset estimate and with solvePnP, the "
                     "authors' circles) with the camera's image formation (noise, blur, background) off and on.</p>"
                     f"<img alt='camera error against range' src='data:image/png;base64,{b64}'>")
-    body.append(heading(2, "Every cell: capture rate, outcomes and means", "cells")
-                + "<details><summary>show all cells</summary>" + _cells_html(cells) + "</details>")
-
-    head = [
-        f"<!doctype html><html><head><meta charset='utf-8'><title>proxops report: {_esc(st['name'])}</title><style>{CSS}</style></head><body>",
-        f"<h1>proxops study <em>{_esc(st['name'])}</em></h1>",
-        f"<p class='meta'>{n_rows:,} of {_esc(_count(manifest['n_trials']))} trials{'' if complete else ' (incomplete: resume the study to finish)'}; "
-        f"profiles {_esc(', '.join(profiles))}; labels {_esc(', '.join(dict.fromkeys(c['label'] for c in cells)))}; "
-        f"approach {_esc(approaches)}; {ic_desc}; seed {_esc(st.get('seed'))}; digest {_esc(manifest['digest'])}.<br>"
-        f"proxops {_esc(env['proxops'])}, numpy {_esc(env['numpy'])} ({_esc(env['blas'])}), {_esc(env['cpu'])}.</p>",
-        ("" if not parameters else "<p class='meta'>Dispersed parameters (range over the trials): " + ", ".join(
-            f"<code>{_esc(k)}</code> {v['min']:.4g} to {v['max']:.4g}" for k, v in parameters.items()) + ".</p>"),
-        "<p>Outcomes: " + ", ".join(f"{_esc(k)} {v:,}" for k, v in outcome_totals.items()) + ". Means are over captured (docked) trials "
-        "(closest approach: over all trials), &plusmn; one standard error; capture-rate intervals are Wilson 95 % score intervals. "
-        "Paired differences compare two labels on the same initial state and noise draws.</p>",
-        _toc_html(toc),
-    ]
-    html_path = root / "report.html"
-    text = "\n".join(head + body + ["</body></html>"])
-    write_atomic(html_path, lambda tmp: Path(tmp).write_text(text))
-    return html_path, js_path
+    body.append(toc.heading(2, "Every cell: capture rate, outcomes and means", "cells")
+                + "<details><summary>show all cells</summary>" + _cells_html(s.cells) + "</details>")
+    return body
 
 
 def _slug(text: str) -> str:
