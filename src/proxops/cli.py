@@ -263,7 +263,31 @@ def study(
                                         "for this many seconds (a controller that hangs); 0: never."),
 ) -> None:
     """Run a Monte Carlo study into a results folder (resumable), then write its report."""
-    from proxops.study import executors, runner
+    import time
+
+    spec = _study_spec(name, out, profile, workers, scheduler, scheduler_file, chunk_trials)
+    _auto_build()  # before the workers start, so that they load it
+    from proxops import _jit
+
+    _jit.aot_build()  # a damaged kernel build is said once, here, not again by each worker it starts
+    executor = _make_executor(workers, scheduler, scheduler_file)
+    _announce_study(spec, out, executor, bool(scheduler or scheduler_file))
+    wall = time.perf_counter()
+    stopped = _StopSignals()
+    if _run_study(spec, out, executor, stopped, stall_timeout):
+        again = " ".join(["proxops", *sys.argv[1:]]) if sys.argv[1:2] == ["study"] else f"proxops study {name} --out {out}"
+        err.print(f"interrupted ({stopped.name}); the finished chunks are kept in {out}. Resume with the same command:\n  {again}",
+                  highlight=False, soft_wrap=True)
+        raise typer.Exit(128 + stopped.signum)
+    err.print(f"done in {time.perf_counter() - wall:.1f} s; results in {out}/trials (query with DuckDB: proxops.study.store.connect)")
+    if report:
+        _write_report(out)
+
+
+def _study_spec(name: str, out: Path, profile: str | None, workers: int | None, scheduler: str | None,
+                scheduler_file: Path | None, chunk_trials: int | None):
+    """`study`'s options checked: the study spec to run into `out` (prepared, nothing run yet); exit 2 on bad input."""
+    from proxops.study import runner
     from proxops.study.spec import SpecError, resolve
 
     try:
@@ -292,48 +316,66 @@ def study(
         _fail(str(e))
     if scheduler is not None and not scheduler.strip():
         _fail("option '--scheduler': empty address; give e.g. tcp://HOST:8786, or leave the option out to run locally.")
-    _auto_build()  # before the workers start, so that they load it
-    from proxops import _jit
+    return spec
 
-    _jit.aot_build()  # a damaged kernel build is said once, here, not again by each worker it starts
+
+def _make_executor(workers: int | None, scheduler: str | None, scheduler_file: Path | None):
+    """The executor (local processes or a Dask cluster) of the `--workers`, `--scheduler` and `--scheduler-file` options;
+    exit 2 where it cannot start."""
+    from proxops.study import executors
+
     try:
-        executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
+        return executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
     except executors.ExecutorError as e:
         _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
-    where = f"Dask cluster ({executor.workers} threads)" if scheduler or scheduler_file else f"{executor.workers} local worker(s)"
+
+
+def _announce_study(spec, out: Path, executor, on_cluster: bool) -> None:
+    """Say what the study runs, where, and which of its settings no cell reads."""
+    from proxops.study import runner
+
+    where = f"Dask cluster ({executor.workers} threads)" if on_cluster else f"{executor.workers} local worker(s)"
     idle = runner.unused_settings(spec)
     if idle:
         cells = ", ".join(sorted({f"{c.sensor}/{c.filter}" for c in spec.sensors}))
         err.print(f"[yellow]note:[/] {', '.join(idle)} {'is' if len(idle) == 1 else 'are'} set but no cell's sensor and "
                   f"filter ({cells}) reads {'it' if len(idle) == 1 else 'them'}.", highlight=False)
     err.print(f"study [bold]{spec.name}[/]: {spec.n_trials:,} trials, profiles {', '.join(spec.profiles)}, on {where} -> {out}")
+
+
+def _trials_progress(n_trials: int):
+    """A progress bar over a study's trials, and its callback (done, total), which shows the rate since its first call."""
+    import time
+
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
     prog = Progress(
         TextColumn("[bold]trials"), BarColumn(), TextColumn("{task.completed:,.0f}/{task.total:,.0f}"),
         TextColumn("{task.fields[rate]}"), TimeRemainingColumn(), console=err,
     )
+    task = prog.add_task("study", total=n_trials, rate="")
     t0, start_done = [None], [0]
 
     def cb(done, total):
-        import time
-
         if t0[0] is None:
             t0[0], start_done[0] = time.perf_counter(), done
         dt = time.perf_counter() - t0[0]
         rate = (done - start_done[0]) / dt if dt > 0 else 0.0
         prog.update(task, completed=done, total=total, rate=f"{rate:,.0f} trials/s")
 
-    task = prog.add_task("study", total=spec.n_trials, rate="")
-    import time as _time
+    return prog, cb
 
-    wall = _time.perf_counter()
+
+def _run_study(spec, out: Path, executor, stopped: _StopSignals, stall_timeout: float) -> bool:
+    """Run the study on `executor` with a progress bar, then close it; True where a signal (`stopped`) interrupted
+    it. A failure exits 2 with what to do next; the finished chunks are kept."""
     from proxops.gnc.plugins import PluginError
     from proxops.sim.commands import ControllerError
-    from proxops.study import store
+    from proxops.study import executors, runner, store
+    from proxops.study.spec import SpecError
     from proxops.study.watchdog import ChunkStalled
 
-    stopped = _StopSignals()
+    prog, cb = _trials_progress(spec.n_trials)
     interrupted = False
     try:
         with stopped, prog:
@@ -363,14 +405,7 @@ def study(
         interrupted = True
     finally:
         executor.close(now=interrupted)
-    if interrupted:
-        again = " ".join(["proxops", *sys.argv[1:]]) if sys.argv[1:2] == ["study"] else f"proxops study {name} --out {out}"
-        err.print(f"interrupted ({stopped.name}); the finished chunks are kept in {out}. Resume with the same command:\n  {again}",
-                  highlight=False, soft_wrap=True)
-        raise typer.Exit(128 + stopped.signum)
-    err.print(f"done in {_time.perf_counter() - wall:.1f} s; results in {out}/trials (query with DuckDB: proxops.study.store.connect)")
-    if report:
-        _write_report(out)
+    return interrupted
 
 
 class _StopSignals:
@@ -483,10 +518,20 @@ def tune_cmd(
 ) -> None:
     """Tune a controller's parameters on a study's cells (NSGA-II; resumable), checked on held-out initial states."""
     need_extra("tune", "proxops tune")
+    settings = _tune_settings(arch, study, out, budget, objective, space, min_capture, holdout, pop_size)
+    _auto_build()
+    executor = _make_executor(workers, scheduler, scheduler_file)
+    err.print(f"tune [bold]{arch}[/] on {escape(settings.study.name)}: {budget} candidates over "
+              + escape(", ".join(f"{k} [{a:g}, {b:g}]" for k, (a, b) in settings.space.items())) + f" -> {out}", highlight=False)
+    _print_tune_result(_run_tune(settings, out, executor), settings, out)
+
+
+def _tune_settings(arch: str, study: Path, out: Path, budget: int, objective: list[str], space: list[str],
+                   min_capture: float, holdout: float, pop_size: int):
+    """`tune`'s options checked, the folder `out` included (one holding another tune is refused): the tune's settings;
+    exit 2 on bad input."""
     from proxops import tune as tuning
     from proxops.gnc import controllers
-    from proxops.sim.commands import ControllerError
-    from proxops.study import executors, store
     from proxops.study.spec import ArchEntry, SpecError, load
 
     try:
@@ -532,18 +577,21 @@ def tune_cmd(
         tuning._Store(out, settings)  # refuses a folder holding another tune before any work
     except tuning.TuneError as e:
         _fail(f"option '--out': {e}.")
-    _auto_build()
-    try:
-        executor = executors.make_executor(workers, scheduler, str(scheduler_file) if scheduler_file else None)
-    except executors.ExecutorError as e:
-        _fail(f"option '--scheduler{'-file' if scheduler_file else ''}': {e}.")
-    err.print(f"tune [bold]{arch}[/] on {escape(spec.name)}: {budget} candidates over "
-              + escape(", ".join(f"{k} [{a:g}, {b:g}]" for k, (a, b) in box.items())) + f" -> {out}", highlight=False)
+    return settings
+
+
+def _run_tune(settings, out: Path, executor) -> dict:
+    """Run the tune on `executor` with a progress bar, then close it; its result. A failure exits 2, a signal
+    128 + its number, each saying that the evaluations so far are kept."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from proxops import tune as tuning
+    from proxops.sim.commands import ControllerError
+    from proxops.study import executors, store
 
     prog = Progress(TextColumn("[bold]candidates"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                     TimeRemainingColumn(), console=err)
-    task = prog.add_task("tune", total=budget)
+    task = prog.add_task("tune", total=settings.budget)
     stopped, interrupted = _StopSignals(), False
     try:
         with stopped, prog:
@@ -561,14 +609,21 @@ def tune_cmd(
     if interrupted:
         err.print(f"interrupted ({stopped.name}); evaluations so far are kept in {out}. Run the same command to continue.")
         raise typer.Exit(128 + stopped.signum)
-    con = Console()
-    t = Table("held-out states", "trials", "captured", *objective, title=f"{arch}: {result['n_evaluations']} candidates, "
+    return result
+
+
+def _print_tune_result(result: dict, settings, out: Path) -> None:
+    """The held-out comparison as a table, a warning where it falls short, and the files written."""
+    from proxops import tune as tuning
+
+    objective = settings.objectives
+    t = Table("held-out states", "trials", "captured", *objective, title=f"{settings.arch}: {result['n_evaluations']} candidates, "
               f"{result['n_feasible']} feasible, {result['n_front']} on the front")
     for h in result["held_out"]:
         t.add_row(h["label"], str(h["n_trials"]), f"{h['capture_rate']:.1%}",
                   *(f"{h[o]:.3f}" if h[o] < tuning.PENALTY else "-" for o in objective))
-    con.print(t)
-    warning = tuning.held_out_warning(result, min_capture)
+    Console().print(t)
+    warning = tuning.held_out_warning(result, settings.min_capture)
     if warning:
         err.print(f"[yellow]warning:[/] {escape(warning)}", highlight=False, soft_wrap=True)
     where = f"{out / tuning.BEST_FILE}, " if result["best"] else "(no feasible candidate: no best.toml) "
