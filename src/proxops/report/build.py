@@ -337,7 +337,6 @@ def _group_samples(con, profile: str, approach: str, sensor: str, filt: str) -> 
     return out
 
 
-"""Trials columns of per-trial (dispersed) model parameters: ``param__<name>``."""
 CAPTURE_FIGURE_MAX_ICS = 6
 """With more initial conditions than this, the capture-rate figure pools them per label."""
 

@@ -7,7 +7,8 @@ the same (tests compare them). The numeric coefficients come in as arrays (`opti
 the float32 ones `optics._expose_args` builds), not as globals: numba freezes globals into its cache,
 which would go stale if they were edited; the few structural ones left here (hash multipliers, table
 offsets) mirror `optics`, and the bit-equality test would catch a mismatch. The expose kernel uses
-numpy's error model (no zero-division checks), without which LLVM does not vectorise its first pass.
+numpy's error model (no zero-division checks), without which LLVM does not vectorise its first pass; its
+per-row stages are ``inline="always"`` helpers, compiled into it under that model (no call per row).
 """
 
 import math
@@ -135,7 +136,7 @@ def _first_pass(src, row_out, flag, base, fr, keys, noisy, scale_e, g, adc):  # 
     tail and dark values flagged; True where any is. `g` = (acklam, inv24, read2, sixth, three_halves, q_tail,
     small_e)."""
     acklam, inv24, read2, sixth, three_halves, q_tail, small_e = g
-    full, dn_per_e, zero, half, top = adc
+    _, _, zero, half, _ = adc
     one = np.float32(1.0)
     any_flag = False
     for j in range(src.shape[0]):
