@@ -17,8 +17,9 @@ from gymnasium import spaces
 from proxops._rows import l1, l2
 from proxops.gnc.records import Command, NavState
 from proxops.gym import task as T
+from proxops.gym.episodes import EpisodeBatch
 from proxops.rng import Stream
-from proxops.sim import OUTCOME_NAMES, Model, Outcome, can_coast, coast, init_state, metrics, step
+from proxops.sim import Outcome, can_coast, coast, step
 
 
 @dataclass(frozen=True)
@@ -40,7 +41,7 @@ def spaces_v1() -> tuple[spaces.Box, spaces.Box]:
     return (spaces.Box(-1.0, 1.0, (T.OBS_DIM_V1,), np.float32), spaces.Box(-1.0, 1.0, (3,), np.float32))
 
 
-class TaskBatch:
+class TaskBatch(EpisodeBatch):
     """n episodes of the docking task as one batched engine state (the core of every v1 environment).
 
     Parameters
@@ -54,14 +55,11 @@ class TaskBatch:
     ----------
     opts : TaskOptions
         The task's options.
-    n : int
-        Number of episodes.
-    model : proxops.sim.Model
-        The engine configuration (controller ``none``: the agent's actions fly it).
+    n, model, limit_mps, state, engine_seed, next_trial, rng
+        As `proxops.gym.episodes.EpisodeBatch` (`limit_mps`: an action of 1 on an axis; `rng` also
+        draws the initial velocities and dispersed parameters).
     hold : int
         Engine steps per decision.
-    limit_mps : float
-        The thrusters' per-burn limit per axis, m/s: an action of 1 on an axis.
     observe : Observer
         Observation from a `NavState`.
     limit : SpeedLimit
@@ -70,57 +68,36 @@ class TaskBatch:
         The run-time assurance (``safety="simplex"``).
     dispersions : dict
         {parameter: (low, high)} drawn per episode.
-    engine_seed, next_trial : int
-        The engine's seed and the next episode's trial id (its draws' key).
-    rng : numpy.random.Generator
-        The start and dispersion draws.
     returns : (n,) float
         Each episode's return so far.
     overrides : (n,) int
         Each episode's run-time-assurance overrides so far.
-    state : proxops.sim.State or None
-        The batch's engine state (None before the first reset).
     nav : NavState or None
         What a controller sees at each episode's next decision (the observation's source).
+    action_words : str
+        What an action is, for the error a wrongly shaped one gets.
     """
 
+    action_words = "in [-1, 1] per axis"
+
     def __init__(self, opts: T.TaskOptions, n: int):
-        self.opts = opts
-        self.n = n
-        self.model = Model.build(opts.config())
+        super().__init__(opts, n)
         self.hold = T.decision_steps(opts, self.model)
-        self.limit_mps = float(self.model.profile.thruster.max_command_mps)
         self.observe = T.observer(opts, self.model)
         self.limit = self.observe.limit
         self.rta = T.rta(opts, self.model)
         self.dispersions = opts.dispersion_ranges()
         self._coasts = can_coast(self.model)
-        self.state = None
         self.nav = None
-        self.engine_seed = 0
-        self.next_trial = 0
-        self.rng = np.random.default_rng()
         self.returns = np.zeros(n)
         self.overrides = np.zeros(n, np.int64)
 
-    def seed(self, seed: int) -> None:
-        """Re-seed the initial-state draws and the engine's noise (episode ids start again at 0)."""
-        self.rng = np.random.default_rng(seed)
-        self.engine_seed = int(self.rng.integers(0, 2**62))
-        self.next_trial = 0
-
-    def fresh(self, m: int):
-        """Initial states of `m` new episodes (new starts, new trial ids, new dispersed parameters)."""
+    def draw_more(self, m: int) -> dict:
+        """The initial velocities (`v0_sigma_mps`) and dispersed parameters of `m` new episodes."""
         o = self.opts
-        if o.r0_lvlh_m is not None:
-            r0 = np.tile(np.asarray(o.r0_lvlh_m, dtype=np.float64), (m, 1))
-        else:
-            r0 = self.rng.uniform(np.asarray(o.r0_low_m, dtype=np.float64), np.asarray(o.r0_high_m, dtype=np.float64), (m, 3))
         v0 = self.rng.normal(0.0, o.v0_sigma_mps, (m, 3)) if o.v0_sigma_mps > 0 else None
         params = {k: self.rng.uniform(lo, hi, m) for k, (lo, hi) in self.dispersions.items()} or None
-        ids = self.next_trial + np.arange(m, dtype=np.int64)
-        self.next_trial += m
-        return init_state(self.model, r0, v0, seed=self.engine_seed, trial_ids=ids, params=params)
+        return {"v0_lvlh_mps": v0, "params": params}
 
     def preview(self, state) -> NavState:
         """What a controller would see at each trial's next step: navigation after that step's measurement.
@@ -151,17 +128,6 @@ class TaskBatch:
         self.nav = NavState(*(_put(a, idx, b) for a, b in zip(_fields(self.nav), _fields(nav))))
         self.returns[idx] = 0.0
         self.overrides[idx] = 0
-
-    def check_actions(self, actions, shape) -> np.ndarray:
-        """Actions as float64 (n, 3); ValueError for a wrong shape or a non-finite value (nothing stepped)."""
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != shape:
-            raise ValueError(f"{T.ENV_ID_V1}: action must have shape {shape} (in [-1, 1] per axis), got {a.shape}")
-        bad = ~np.isfinite(a).reshape(-1, 3).all(axis=1)
-        if bad.any():
-            where = "" if len(shape) == 1 else f" for environment(s) {np.flatnonzero(bad)[:10].tolist()}"
-            raise ValueError(f"{T.ENV_ID_V1}: action holds NaN or infinite values{where}; no environment was stepped")
-        return a.reshape(-1, 3)
 
     def advance(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:
         """One decision of every environment: (reward, terminated, truncated, info arrays); updates `state`, `nav`."""
@@ -204,13 +170,6 @@ class TaskBatch:
                 "truncated_by": np.where(oc == Outcome.TIMEOUT, "time", np.where(out, "bounds", "")),
                 "rta_speed_override": speed_ovr, "rta_keepout_override": keep_ovr, "rta_overrides": self.overrides.copy()}
         return reward, terminated, truncated, info
-
-    def outcome_info(self) -> dict:
-        """Outcome names, trial ids and the trial metrics (`proxops.sim.METRICS`), as arrays."""
-        out = {"outcome": np.array([OUTCOME_NAMES.get(int(c), "running") for c in self.state.outcome], dtype=object),
-               "trial_id": self.state.trial_id.copy()}
-        out.update({k: np.asarray(v) for k, v in metrics(self.model, self.state).items()})
-        return out
 
 
 def _fields(nav: NavState) -> tuple:
@@ -281,10 +240,7 @@ class DockingEnvV1(gymnasium.Env):
             Must be empty: the task's options are given to `gymnasium.make`.
         """
         super().reset(seed=seed)
-        if options:
-            raise ValueError(f"{T.ENV_ID_V1}: reset() takes no options (got {sorted(options)}); pass them to gymnasium.make")
-        if seed is not None or self.core.state is None:
-            self.core.seed(int(self.np_random.integers(0, 2**62)))
+        self.core.reset_seed(self.np_random, seed, options, "gymnasium.make")
         self.core.start()
         self._done = bool(self.core.state.outcome[0] != Outcome.RUNNING)
         self._trace = [self.core.state.r_lvlh_m[0].copy()]
@@ -298,10 +254,7 @@ class DockingEnvV1(gymnasium.Env):
         ("time", "bounds" or ""), the outcome name and the trial's metrics.
         """
         core = self.core
-        if core.state is None:
-            raise RuntimeError(f"{T.ENV_ID_V1}: call reset() before step()")
-        if self._done:
-            raise RuntimeError(f"{T.ENV_ID_V1}: the episode has ended; call reset()")
+        core.check_stepping(self._done)
         a = core.check_actions(action, (3,))
         reward, term, trunc, info = core.advance(a)
         self._done = bool(term[0] or trunc[0])

@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from proxops.gym import task as T
 from proxops.gym.docking import TaskBatch, row_info, rows_info, spaces_v1
+from proxops.gym.episodes import check_num_envs
 
 
 class SB3VecEnv(VecEnv):
@@ -51,13 +52,12 @@ class SB3VecEnv(VecEnv):
     """
 
     def __init__(self, num_envs: int = 64, seed: int | None = None, **options):
-        if not (isinstance(num_envs, (int, np.integer)) and not isinstance(num_envs, bool) and num_envs >= 1):
-            raise ValueError(f"{T.ENV_ID_V1}: num_envs must be a positive integer, got {num_envs!r}")
+        num_envs = check_num_envs(num_envs, T.ENV_ID_V1)
         self.options = T.TaskOptions.from_kwargs(options)
-        self.core = TaskBatch(self.options, int(num_envs))
+        self.core = TaskBatch(self.options, num_envs)
         self._render_mode = self.options.render_mode
         obs_space, act_space = spaces_v1()
-        super().__init__(int(num_envs), obs_space, act_space)
+        super().__init__(num_envs, obs_space, act_space)
         self._first_seed = seed
         self._actions = None
         self._lengths = np.zeros(self.num_envs, np.int64)
@@ -84,8 +84,7 @@ class SB3VecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         """Remember the actions (num_envs, 3) for `step_wait` (ValueError for a wrong shape or NaN)."""
-        if self.core.state is None:
-            raise RuntimeError(f"{T.ENV_ID_V1}: call reset() before step()")
+        self.core.check_stepping()
         self._actions = self.core.check_actions(actions, (self.num_envs, 3))
 
     def step_wait(self):

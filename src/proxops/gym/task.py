@@ -40,14 +40,16 @@ or on leaving the sphere of `max_distance_m` about the target (``info["truncated
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 
 from proxops._rows import l2
 from proxops.gnc.records import NavState
+from proxops.gym.episodes import EngineOptions
 from proxops.gym.safety import SimplexRTA, SpeedLimit
-from proxops.gym.v0 import EnvOptions
+from proxops.sim import RunConfig
 
 ENV_ID_V1 = "proxops/Docking-v1"
 """The Gymnasium id of the learning task."""
@@ -64,30 +66,23 @@ REWARD_COMPONENTS = ("progress", "delta_v", "speed_limit", "docking", "collision
 _CHOICES = {"action": ("velocity", "delta_v"), "observe": ("estimate", "truth"), "safety": ("none", "simplex"),
             "render_mode": (None, "rgb_array")}
 _POSITIVE = ("decision_dt_s", "max_distance_m", "progress_scale_m", "speed_limit_v0_mps")
-_FINITE = ("progress_weight", "delta_v_weight", "speed_limit_weight", "dock_bonus", "collision_penalty", "speed_limit_k",
-           "v0_sigma_mps")
+_FINITE = ("progress_weight", "delta_v_weight", "speed_limit_weight", "dock_bonus", "collision_penalty", "speed_limit_k")
 
 
 @dataclass(frozen=True)
-class TaskOptions:
+class TaskOptions(EngineOptions):
     """Every option of ``proxops/Docking-v1`` (keywords of `gymnasium.make`, `SB3VecEnv`, `make_vec_env`'s env_kwargs).
 
     Attributes
     ----------
-    profile, sensor, filter, approach : str
-        The model profile, position sensor, estimator and approach ("rbar" or "vbar"), as for `proxops run`.
-    dt_s, max_time_s : float or None
-        The engine's time step and the episode's time limit, s (None: the profile's).
+    profile, sensor, filter, approach, dt_s, max_time_s, r0_lvlh_m, r0_low_m, r0_high_m
+        The engine's models, its time step and the episode's time limit, and the starts (the paper's
+        R-bar box by default): see `proxops.gym.episodes.EngineOptions`.
     params : dict
         Model parameters set over the profile's (`proxops params` lists them), e.g. ``{"laser_error": 0.05}``.
     dispersions : dict
         Parameters drawn per episode, uniform in [low, high]: ``{"laser_error": (0.05, 0.15)}``
         (those `proxops params` marks "per trial").
-    r0_lvlh_m : (3,) tuple or None
-        A fixed start, m; None draws one per episode in the box `r0_low_m` .. `r0_high_m`.
-    r0_low_m, r0_high_m : (3,) tuple
-        Corners of the start box in the target's LVLH frame, m (the paper's R-bar box by default:
-        2.54 to 12.7 m along x, +-1.27 m along y, +-0.94 m along z).
     v0_sigma_mps : float
         1-sigma of a normal initial velocity per axis, m/s (0: starts at rest).
     decision_dt_s : float
@@ -106,19 +101,14 @@ class TaskOptions:
         The reward's weights (module docstring).
     render_mode : str or None
         None or "rgb_array" (`render()` returns an (H, W, 3) uint8 image of the approach).
+    env_id : str
+        ``proxops/Docking-v1``, which its error messages start with.
     """
 
-    profile: str = "physical"
-    sensor: str = "exact"
-    filter: str = "none"
-    approach: str = "rbar"
-    dt_s: float | None = None
-    max_time_s: float | None = None
+    env_id: ClassVar[str] = ENV_ID_V1
+
     params: dict | None = None
     dispersions: dict | None = None
-    r0_lvlh_m: tuple[float, float, float] | None = None
-    r0_low_m: tuple[float, float, float] = (2.54, -1.27, -0.94)
-    r0_high_m: tuple[float, float, float] = (12.7, 1.27, 0.94)
     v0_sigma_mps: float = 0.0
     decision_dt_s: float = 2.0
     action: str = "velocity"
@@ -135,52 +125,32 @@ class TaskOptions:
     collision_penalty: float = 20.0
     render_mode: str | None = None
 
-    @classmethod
-    def from_kwargs(cls, kwargs: dict) -> TaskOptions:
-        """The options from keyword arguments, validated (ValueError naming an unknown option or a bad value)."""
-        known = [f.name for f in fields(cls)]
-        unknown = sorted(set(kwargs) - set(known))
-        if unknown:
-            raise ValueError(f"{ENV_ID_V1}: unknown option(s) {', '.join(unknown)}; available: {', '.join(sorted(known))}")
-        opts = cls(**kwargs)
-        opts.check()
-        return opts
-
-    def to_dict(self) -> dict:
-        """The options as a JSON-ready dict (what `from_kwargs` takes back)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
     def check(self) -> None:
         """Raise ValueError naming the first bad option (and check the engine configuration builds)."""
         for name, allowed in _CHOICES.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{ENV_ID_V1}: option {name}={getattr(self, name)!r} is unknown; available: "
                                  f"{', '.join(map(str, allowed))}")
-        for name in _POSITIVE + _FINITE:
-            v = getattr(self, name)
-            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and np.isfinite(v)
-            if not ok or (name in _POSITIVE and v <= 0) or (name == "v0_sigma_mps" and v < 0):
-                kind = "a positive" if name in _POSITIVE else "a non-negative" if name == "v0_sigma_mps" else "a"
-                raise ValueError(f"{ENV_ID_V1}: option {name} must be {kind} finite number, got {v!r}")
+        for name in _POSITIVE:
+            self.check_number(name, positive=True)
+        for name in _FINITE:
+            self.check_number(name)
+        self.check_number("v0_sigma_mps", non_negative=True)
         for name in ("params", "dispersions"):
             if getattr(self, name) is not None and not isinstance(getattr(self, name), dict):
                 raise ValueError(f"{ENV_ID_V1}: option {name} must be a dict of parameter names, got {getattr(self, name)!r}")
         self.config()
         self.dispersion_ranges()
 
-    def config(self):
-        """The engine's `RunConfig` (controller ``none``: the agent flies it), validated as ``proxops/Docking-v0``'s."""
-        v0 = EnvOptions(profile=self.profile, sensor=self.sensor, filter=self.filter, approach=self.approach, dt_s=self.dt_s,
-                        max_time_s=self.max_time_s, r0_lvlh_m=self.r0_lvlh_m, r0_low_m=self.r0_low_m, r0_high_m=self.r0_high_m)
-        try:
-            cfg = v0.config()
-            if self.params:
+    def config(self) -> RunConfig:
+        """The engine's `RunConfig` (controller ``none``: the agent flies it) with `params` set; ValueError naming a bad option."""
+        cfg = super().config()
+        if self.params:
+            try:
                 cfg = replace(cfg, params=tuple(sorted(self.params.items())))
                 cfg.resolved_profile()  # unknown names and bad values raise here
-        except (KeyError, TypeError) as e:
-            raise ValueError(f"{ENV_ID_V1}: {e}") from None
-        except ValueError as e:
-            raise ValueError(str(e).replace("proxops/Docking-v0", ENV_ID_V1)) from None
+            except (KeyError, TypeError) as e:
+                raise ValueError(f"{ENV_ID_V1}: {e}") from None
         return cfg
 
     def dispersion_ranges(self) -> dict[str, tuple[float, float]]:

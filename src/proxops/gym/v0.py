@@ -32,7 +32,8 @@ the outcome name and the trial metrics (`proxops.sim.METRICS`).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
+from typing import ClassVar
 
 import gymnasium
 import numpy as np
@@ -44,7 +45,8 @@ from proxops._rows import l1, l2
 from proxops.gnc import controllers
 from proxops.gnc.navigation import Navigator
 from proxops.gnc.records import Command, NavState
-from proxops.sim import OUTCOME_NAMES, Model, Outcome, RunConfig, init_state, metrics, step
+from proxops.gym.episodes import EngineOptions, EpisodeBatch, check_num_envs
+from proxops.sim import Outcome, step
 
 ENV_ID = "proxops/Docking-v0"
 """The Gymnasium id that ``import proxops.gym`` registers."""
@@ -54,120 +56,31 @@ OBS_DIM = 7
 
 
 @dataclass(frozen=True)
-class EnvOptions:
+class EnvOptions(EngineOptions):
     """Every option of the docking environments (keyword arguments of `gymnasium.make`).
 
     Attributes
     ----------
-    profile, sensor, filter, approach : str
-        The model profile, position sensor, estimator and approach ("rbar" or "vbar"), as for `proxops run`.
-    dt_s, max_time_s : float or None
-        Time step and episode time limit, s (None: the profile's).
-    r0_lvlh_m : (3,) tuple or None
-        A fixed initial offset from the CW origin, m; None draws one per episode
-        uniformly in the box `r0_low_m` .. `r0_high_m` (the paper's grid by default).
-    r0_low_m, r0_high_m : (3,) tuple
-        Corners of that box in the target's LVLH frame, m (default: the paper's R-bar grid,
-        2.54 to 12.7 m along x, +-1.27 m along y, +-0.94 m along z).
+    profile, sensor, filter, approach, dt_s, max_time_s, r0_lvlh_m, r0_low_m, r0_high_m
+        The engine's models, time step and limit, and the starts: see `proxops.gym.episodes.EngineOptions`.
     progress_per_m, fuel_per_mps, dock_bonus, collision_penalty : float
         Reward weights (see the module docstring).
+    env_id : str
+        ``proxops/Docking-v0``, which its error messages start with.
     """
 
-    profile: str = "physical"
-    sensor: str = "exact"
-    filter: str = "none"
-    approach: str = "rbar"
-    dt_s: float | None = None
-    max_time_s: float | None = None
-    r0_lvlh_m: tuple[float, float, float] | None = None
-    r0_low_m: tuple[float, float, float] = (2.54, -1.27, -0.94)
-    r0_high_m: tuple[float, float, float] = (12.7, 1.27, 0.94)
+    env_id: ClassVar[str] = ENV_ID
+
     progress_per_m: float = 100.0
     fuel_per_mps: float = 100.0
     dock_bonus: float = 10.0
     collision_penalty: float = 10.0
 
-    @classmethod
-    def from_kwargs(cls, kwargs: dict) -> EnvOptions:
-        """The options from `gymnasium.make` keyword arguments, validated.
-
-        Raises
-        ------
-        ValueError
-            Naming an unknown option or a bad value (see `config`).
-        """
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(kwargs) - known)
-        if unknown:
-            raise ValueError(f"{ENV_ID}: unknown option(s) {', '.join(unknown)}; available: {', '.join(sorted(known))}")
-        opts = cls(**kwargs)
-        opts.config()  # validates the names
-        return opts
-
-    def config(self) -> RunConfig:
-        """The engine configuration the environments run (controller ``none``: the agent's actions fly it).
-
-        Raises
-        ------
-        ValueError
-            Naming the option: an unknown profile, sensor, filter or approach, a non-positive time, a
-            start that is not three finite numbers (m), a non-finite reward weight, an inverted box, a
-            `dt_s` or a start beyond the limits of `proxops run`, or a start (box) inside the keep-out sphere.
-        """
-        from proxops.gnc.estimators import ESTIMATORS
-        from proxops.profiles import APPROACH_PORTS_M, PROFILES
-        from proxops.truth.sensors import SENSORS
-
-        for name, value, known in (("profile", self.profile, PROFILES), ("sensor", self.sensor, SENSORS),
-                                   ("filter", self.filter, ESTIMATORS), ("approach", self.approach, APPROACH_PORTS_M)):
-            if value not in known:
-                raise ValueError(f"{ENV_ID}: option {name}={value!r} is unknown; available: {', '.join(known)}")
-        for name in ("dt_s", "max_time_s"):
-            v = getattr(self, name)
-            if v is not None and not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{ENV_ID}: option {name} must be a positive finite number, got {v!r}")
-        for name in ("r0_lvlh_m", "r0_low_m", "r0_high_m"):
-            v = getattr(self, name)
-            if v is not None and (np.shape(v) != (3,) or not np.isfinite(np.asarray(v, dtype=float)).all()):
-                raise ValueError(f"{ENV_ID}: option {name} must be three finite numbers (m), got {v!r}")
+    def check(self) -> None:
+        """Raise ValueError naming the first bad option: the engine's (`config`), then a non-finite reward weight."""
+        self.config()
         for name in ("progress_per_m", "fuel_per_mps", "dock_bonus", "collision_penalty"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not np.isfinite(v):
-                raise ValueError(f"{ENV_ID}: option {name} must be a finite number, got {v!r}")
-        if np.any(np.asarray(self.r0_low_m) > np.asarray(self.r0_high_m)):
-            raise ValueError(f"{ENV_ID}: option r0_low_m {self.r0_low_m} exceeds r0_high_m {self.r0_high_m}")
-        self._check_limits(PROFILES[self.profile].keepout_radius_m)
-        return RunConfig(profile=self.profile, sensor=self.sensor, filter=self.filter, approach=self.approach,
-                         dt_s=self.dt_s, max_time_s=self.max_time_s, arch="none")
-
-    def _check_limits(self, keepout_m: float | None) -> None:
-        """The limits `proxops run` puts on --dt and --ic, and no start inside the keep-out sphere (checked here,
-        not at some later autoreset that happens to draw such a start)."""
-        from proxops.sim.config import MAX_DT_S, MAX_OFFSET_M, MIN_DT_S
-
-        if self.dt_s is not None and not MIN_DT_S <= self.dt_s <= MAX_DT_S:
-            raise ValueError(f"{ENV_ID}: option dt_s must lie in [{MIN_DT_S:g}, {MAX_DT_S:g}] s (as `proxops run --dt`), "
-                             f"got {self.dt_s!r}")
-        named = ("r0_lvlh_m",) if self.r0_lvlh_m is not None else ("r0_low_m", "r0_high_m")
-        for name in named:
-            far = float(np.abs(np.asarray(getattr(self, name), dtype=float)).max())
-            if far > MAX_OFFSET_M:
-                raise ValueError(f"{ENV_ID}: option {name} {getattr(self, name)} holds an offset of {far:.3g} m, beyond the "
-                                 f"{MAX_OFFSET_M:g} m a relative-motion model covers (as `proxops run --ic`)")
-        if keepout_m is None:
-            return
-        if self.r0_lvlh_m is not None:
-            d = float(np.linalg.norm(self.r0_lvlh_m))
-            if d < keepout_m:
-                raise ValueError(f"{ENV_ID}: option r0_lvlh_m {self.r0_lvlh_m} is {d:.3g} m from the CW origin, inside the "
-                                 f"target's keep-out sphere ({keepout_m:g} m) of the {self.profile} profile")
-            return
-        closest = np.clip(0.0, np.asarray(self.r0_low_m, dtype=float), np.asarray(self.r0_high_m, dtype=float))
-        d = float(np.linalg.norm(closest))
-        if d < keepout_m:
-            raise ValueError(f"{ENV_ID}: the start box r0_low_m {self.r0_low_m} .. r0_high_m {self.r0_high_m} reaches into "
-                             f"the target's keep-out sphere ({keepout_m:g} m around the CW origin) of the {self.profile} "
-                             f"profile: its point {closest.tolist()} is {d:.3g} m away; move the box out of the sphere")
+            self.check_number(name)
 
 
 @dataclass(frozen=True)
@@ -183,43 +96,16 @@ class _ActionController:
         return Command(nav.v_lvlh_mps + self.dv_lvlh_mps, fire, np.ones(n, np.int64), np.zeros(n, np.int8))
 
 
-class _Batch:
+class _Batch(EpisodeBatch):
     """The shared core: a model, a batched state of n environments, resets, rewards and observations."""
 
-    def __init__(self, opts: EnvOptions, n: int):
-        self.opts = opts
-        self.model = Model.build(opts.config())
-        self.n = n
-        self.limit = float(self.model.profile.thruster.max_command_mps)
-        self.state = None
-        self.engine_seed = 0
-        self.next_trial = 0
-        self.rng = np.random.default_rng()
-
-    def seed(self, seed: int | None) -> None:
-        self.rng = np.random.default_rng(seed)
-        self.engine_seed = int(self.rng.integers(0, 2**62))
-        self.next_trial = 0
+    action_words = "delta-v per axis, m/s"
 
     def reset(self, np_random, seed, options, where: str):
         """The environments' reset: re-seed when asked (or first), then fresh episodes for all of them."""
-        if options:
-            raise ValueError(f"{ENV_ID}: reset() takes no options (got {sorted(options)}); pass them to {where}")
-        if seed is not None or self.state is None:
-            self.seed(int(np_random.integers(0, 2**62)))
+        self.reset_seed(np_random, seed, options, where)
         self.state = self.fresh(self.n)
         return self.state
-
-    def fresh(self, m: int):
-        """Initial states of `m` new episodes (new initial offsets, new trial ids)."""
-        o = self.opts
-        if o.r0_lvlh_m is not None:
-            r0 = np.tile(np.asarray(o.r0_lvlh_m, dtype=np.float64), (m, 1))
-        else:
-            r0 = self.rng.uniform(np.asarray(o.r0_low_m, dtype=np.float64), np.asarray(o.r0_high_m, dtype=np.float64), (m, 3))
-        ids = self.next_trial + np.arange(m, dtype=np.int64)
-        self.next_trial += m
-        return init_state(self.model, r0, seed=self.engine_seed, trial_ids=ids)
 
     def observe(self, state) -> np.ndarray:
         nav = state.nav
@@ -227,14 +113,8 @@ class _Batch:
         return np.concatenate([r, nav["v_mps"], (state.step * self.model.dt_s)[:, None]], axis=1)
 
     def check_actions(self, actions, shape) -> np.ndarray:
-        a = np.asarray(actions, dtype=np.float64)
-        if a.shape != shape:
-            raise ValueError(f"{ENV_ID}: action must have shape {shape} (delta-v per axis, m/s), got {a.shape}")
-        bad = ~np.isfinite(a).reshape(-1, 3).all(axis=1)
-        if bad.any():
-            where = "" if len(shape) == 1 else f" for environment(s) {np.flatnonzero(bad)[:10].tolist()}"
-            raise ValueError(f"{ENV_ID}: action holds NaN or infinite values{where}; no environment was stepped")
-        return np.clip(a, -self.limit, self.limit).reshape(-1, 3)
+        """Actions as float64 (n, 3), clipped to the per-burn limit; ValueError for a wrong shape or a non-finite value."""
+        return np.clip(super().check_actions(actions, shape), -self.limit_mps, self.limit_mps)
 
     def advance(self, state, dv):
         """Step `state` with delta-v commands `dv`; returns (new state, reward, terminated, truncated)."""
@@ -251,10 +131,7 @@ class _Batch:
 
     def info(self, state, mask=None) -> dict:
         """Outcome names and trial metrics of the environments (vector form: arrays with `_key` masks)."""
-        m = metrics(self.model, state)
-        out = {"outcome": np.array([OUTCOME_NAMES.get(int(c), "running") for c in state.outcome], dtype=object)}
-        out.update({k: np.asarray(v) for k, v in m.items()})
-        out["trial_id"] = state.trial_id.copy()
+        out = self.outcome_info(state)
         if mask is not None:
             for k in list(out):
                 out["_" + k] = mask.copy()
@@ -271,7 +148,16 @@ def _spaces(limit: float):
     return obs, act
 
 
-class DockingEnv(gymnasium.Env):
+class _Options:
+    """The options of an environment built on a `_Batch` (its ``_core``)."""
+
+    @property
+    def options(self) -> EnvOptions:
+        """The environment's options, as validated."""
+        return self._core.opts
+
+
+class DockingEnv(_Options, gymnasium.Env):
     """One docking episode at a time (see the module docstring for spaces and reward).
 
     Parameters
@@ -292,13 +178,8 @@ class DockingEnv(gymnasium.Env):
 
     def __init__(self, **options):
         self._core = _Batch(EnvOptions.from_kwargs(options), 1)
-        self.observation_space, self.action_space = _spaces(self._core.limit)
+        self.observation_space, self.action_space = _spaces(self._core.limit_mps)
         self._done = True
-
-    @property
-    def options(self) -> EnvOptions:
-        """The environment's options, as validated."""
-        return self._core.opts
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start a new episode; returns (observation (7,), info).
@@ -322,10 +203,7 @@ class DockingEnv(gymnasium.Env):
         and the trial's metrics. Raises ValueError for a wrong shape or a non-finite action.
         """
         core = self._core
-        if core.state is None:
-            raise RuntimeError(f"{ENV_ID}: call reset() before step()")
-        if self._done:
-            raise RuntimeError(f"{ENV_ID}: the episode has ended; call reset()")
+        core.check_stepping(self._done)
         dv = core.check_actions(action, (3,))
         core.state, reward, term, trunc = core.advance(core.state, dv)
         self._done = bool(term[0] or trunc[0])
@@ -336,7 +214,7 @@ class DockingEnv(gymnasium.Env):
         return {k: (v[0].item() if hasattr(v[0], "item") else v[0]) for k, v in info.items()}
 
 
-class DockingVectorEnv(VectorEnv):
+class DockingVectorEnv(_Options, VectorEnv):
     """`num_envs` docking episodes advanced as one batched engine state, with next-step autoreset.
 
     An environment that terminates or truncates is reset on the following
@@ -365,19 +243,12 @@ class DockingVectorEnv(VectorEnv):
     """No rendering; next-step autoreset."""
 
     def __init__(self, num_envs: int = 1, **options):
-        if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):
-            raise ValueError(f"{ENV_ID}: num_envs must be a positive integer, got {num_envs!r}")
-        self.num_envs = int(num_envs)
+        self.num_envs = check_num_envs(num_envs, ENV_ID)
         self._core = _Batch(EnvOptions.from_kwargs(options), self.num_envs)
-        self.single_observation_space, self.single_action_space = _spaces(self._core.limit)
+        self.single_observation_space, self.single_action_space = _spaces(self._core.limit_mps)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._pending = np.zeros(self.num_envs, bool)
-
-    @property
-    def options(self) -> EnvOptions:
-        """The environments' options, as validated."""
-        return self._core.opts
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start new episodes in every environment; returns (observations (num_envs, 7), info).
@@ -404,8 +275,7 @@ class DockingVectorEnv(VectorEnv):
         environment, for a wrong shape or a non-finite action.
         """
         core = self._core
-        if core.state is None:
-            raise RuntimeError(f"{ENV_ID}: call reset() before step()")
+        core.check_stepping()
         dv = core.check_actions(actions, (self.num_envs, 3))
         reset = self._pending
         n = self.num_envs
