@@ -13,6 +13,9 @@ from proxops.sim import Model, RunConfig, init_state, step
 
 R0 = (2.54, 1.27, 0.94)
 
+# Gymnasium tells every user of v0 that v1 exists: expected here, where v0 itself is under test
+pytestmark = pytest.mark.filterwarnings("ignore:.*proxops/Docking-v0 is out of date:DeprecationWarning")
+
 
 def make_vec(n, **kw):
     return gymnasium.make_vec(pg.ENV_ID, num_envs=n, vectorization_mode="vector_entry_point", **kw)

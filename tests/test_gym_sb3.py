@@ -1,12 +1,17 @@
 """proxops/Docking-v1 with Stable-Baselines3 (the `rl` extra): SB3's checker, SB3VecEnv's semantics, PPO runs on both."""
 
+import runpy
 import warnings
+from pathlib import Path
 
 import gymnasium
+import gymnasium.utils.passive_env_checker
 import numpy as np
 import pytest
 
 import proxops.gym as pg
+
+EXAMPLES = Path(__file__).parents[1] / "examples" / "rl"
 
 pytest.importorskip("stable_baselines3")
 
@@ -62,23 +67,49 @@ def test_seeded_resets_repeat_the_episodes():
     assert not np.array_equal(a.reset(), b.reset())
 
 
-def test_ppo_learns_a_few_steps_on_both_vector_envs_without_warnings():
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
+def _env_warnings(n_steps):
+    """The example check script's checks (check_env, render, PPO on both vector envs): failures and env warnings."""
+    check = runpy.run_path(str(EXAMPLES / "check_sb3.py"))
+    rows = check["run"](n_steps)
+    assert len(rows) == 5
+    failed = [(name, result) for name, result, _, _ in rows if result.startswith("FAILED")]
+    warned = [(name, str(w.message)) for name, _, _, seen in rows for w in seen if check["is_env_warning"](w)]
+    return failed, warned
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        PPO("MlpPolicy", make_vec_env(pg.ENV_ID_V1, n_envs=4), n_steps=32, batch_size=64, n_epochs=1, device="cpu").learn(128)
-        PPO("MlpPolicy", pg.SB3VecEnv(num_envs=16), n_steps=16, batch_size=128, n_epochs=1, device="cpu").learn(256)
+
+def test_ppo_learns_on_both_vector_envs_without_warnings_about_the_env():
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny networks: more threads only wait on each other on a shared machine
+    try:
+        assert _env_warnings(16) == ([], [])
+    finally:
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+def test_ppo_defaults_learn_2048_on_both_vector_envs_without_warnings_about_the_env():
+    # PPO("MlpPolicy", env).learn(2048) with PPO's defaults: minutes on two cores
+    assert _env_warnings(None) == ([], [])
+
+
+def test_env_warnings_are_told_from_others():
+    check = runpy.run_path(str(EXAMPLES / "check_sb3.py"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        gymnasium.utils.passive_env_checker.check_obs(np.zeros(2, np.float64), gymnasium.spaces.Box(-1, 1, (2,), np.float32),
+                                                      "step")  # float64 for a float32 space: Gymnasium warns
+        warnings.warn("not about the env", UserWarning, stacklevel=1)
+    flags = [check["is_env_warning"](w) for w in caught]
+    assert len(flags) >= 2 and all(flags[:-1]) and not flags[-1]  # Gymnasium's (one or more), then ours
 
 
 def test_the_shipped_policy_docks_as_a_study_controller():
     # The tutorial's trained policy, flown by the engine (not the env) through the plugin, from starts it never saw.
-    from pathlib import Path
-
     from proxops.sim import RunConfig, simulate
 
-    root = Path(__file__).parents[1] / "examples" / "rl"
+    root = EXAMPLES
     cfg = RunConfig(arch="ppo-policy", plugin=str(root / "policy_controller.py"),
                     arch_params=(("policy_dir", str(root / "trained")),))
     g = np.random.default_rng(123)

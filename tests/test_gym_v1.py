@@ -128,8 +128,10 @@ def test_bad_options_and_actions_are_clear_errors():
         gymnasium.make(pg.ENV_ID_V1, action="thrust")
     with pytest.raises(ValueError, match="decision_dt_s"):
         gymnasium.make(pg.ENV_ID_V1, decision_dt_s=0.0)
-    with pytest.raises(ValueError, match="keep-out"):
+    with pytest.raises(ValueError, match=r"^proxops/Docking-v1: option r0_lvlh_m .* keep-out"):  # the engine options' check
         gymnasium.make(pg.ENV_ID_V1, r0_lvlh_m=(0.05, 0.0, 0.0))
+    with pytest.raises(ValueError, match=r"^proxops/Docking-v1: option sensor='sonar' is unknown"):
+        gymnasium.make(pg.ENV_ID_V1, sensor="sonar")
     with pytest.raises(ValueError, match="dispersions"):
         gymnasium.make(pg.ENV_ID_V1, dispersions={"laser_error": (0.2, 0.1)})
     env = gymnasium.make(pg.ENV_ID_V1).unwrapped
