@@ -166,10 +166,44 @@ def test_cw_kalman_predict(n, seed, dt):
     p = spd(np.random.default_rng(seed), n)
     phi = stm(0.0011, dt)
     ref = oracles.cw_kalman_predict(p, phi)
+    none = np.zeros((0, 3))
     for name, f in routes(cw_kalman._predict).items():  # plain: trial by trial below 16 trials, columns above
         out = p.copy()
-        f(out, phi, np.empty((6, 6)))
+        f(out, phi, np.empty((6, 6)), np.zeros((6, 6)), False, np.zeros((6, 0)), none, none)
         np.testing.assert_array_equal(out, ref, err_msg=name)
+
+
+@FAST
+@given(n=st.integers(1, 40), seed=st.integers(0, 2**31), bias=st.booleans())
+def test_cw_kalman_predict_with_noise_and_bias(n, seed, bias):
+    # the 9-state filter's transition [[Phi, Gamma], [0, I]] on the covariance, plus Q; the mean moved by Gamma b
+    g = np.random.default_rng(seed)
+    m = 9 if bias else 6
+    a = g.normal(size=(n, m, m)) * 1e-3
+    p = a @ a.transpose(0, 2, 1)
+    phi = np.eye(m)
+    phi[:6, :6] = stm(0.0011, 1.0)
+    gamma = g.normal(size=(6, m - 6))
+    phi[:6, 6:] = gamma
+    q = g.normal(size=(m, m)) * 1e-6
+    q = q @ q.T
+    x, v = g.normal(size=(n, 3)), g.normal(size=(n, m - 3))
+    ref_p = np.einsum("ab,nbc,dc->nad", phi, p, phi) + q
+    ref_x, ref_v = x.copy(), v.copy()
+    if bias:
+        ref_x += v[:, 3:] @ gamma[:3].T
+        ref_v[:, :3] += v[:, 3:] @ gamma[3:].T
+    outs = {}
+    for name, f in routes(cw_kalman._predict).items():
+        out, xo, vo = p.copy(), x.copy(), v.copy()
+        f(out, phi, np.empty((m, m)), q, True, np.ascontiguousarray(gamma), xo, vo)
+        assert np.array_equal(out, out.transpose(0, 2, 1)), name
+        np.testing.assert_allclose(out, ref_p, rtol=1e-10, atol=1e-18, err_msg=name)
+        np.testing.assert_allclose(xo, ref_x, rtol=1e-12, atol=1e-15, err_msg=name)
+        np.testing.assert_allclose(vo, ref_v, rtol=1e-12, atol=1e-15, err_msg=name)
+        outs[name] = (out, xo, vo)
+    for a_, b_ in zip(outs["plain"], outs["compiled"]):  # the same bits on both routes
+        np.testing.assert_array_equal(a_, b_)
 
 
 @FAST
@@ -203,6 +237,36 @@ def test_cw_kalman_fuse(z, seed, with_rel):
         f(*out, zm[None], sigma[None], (np.zeros((n, 3)) if rel is None else rel)[None], valid[None], np.zeros((3, 6)))
         for a, b in zip(out, ref):
             np.testing.assert_array_equal(a, b, err_msg=name)
+
+
+@FAST
+@given(z=rows(scales=(0.01, 1.0, 10.0)), seed=st.integers(0, 2**31))
+def test_cw_kalman_fuse_with_bias_state(z, seed):
+    # 9 states (position, velocity, acceleration bias): the same bits on both routes, and the bias moved by its
+    # correlation with the position (the 6-state oracle's position and velocity where there is none)
+    g = np.random.default_rng(seed)
+    n = len(z)
+    started = g.random(n) < 0.6
+    x = np.where(started[:, None], z + 0.01 * g.normal(size=z.shape), np.nan)
+    vb = np.hstack((1e-3 * g.normal(size=z.shape), 1e-6 * g.normal(size=z.shape)))
+    a = g.normal(size=(n, 9, 9)) * 1e-2
+    p = a @ a.transpose(0, 2, 1) + 1e-9 * np.eye(9)
+    valid = g.random(n) < 0.7
+    zm = np.where(valid[:, None], z, np.nan)
+    sigma = np.abs(g.normal(size=z.shape)) * 1e-2 + 1e-4
+    outs = {}
+    for name, f in routes(cw_kalman._fuse).items():
+        out = [x.copy(), vb.copy(), p.copy(), started.copy()]
+        f(*out, zm[None], sigma[None], np.zeros((1, n, 3)), valid[None], np.zeros((3, 9)))
+        outs[name] = out
+    for a_, b_ in zip(outs["plain"], outs["compiled"]):
+        np.testing.assert_array_equal(a_, b_)
+    moved = valid & started
+    assert (outs["plain"][1][moved, 3:] != vb[moved, 3:]).all() and (outs["plain"][1][~moved, 3:] == vb[~moved, 3:]).all()
+    p6 = p[:, :6, :6].copy()
+    p6_ref = oracles.cw_kalman_fuse(x, vb[:, :3], p6, started, zm, sigma, valid, None)
+    first = valid & ~started  # a first fix reads nothing of the bias
+    np.testing.assert_array_equal(outs["plain"][0][first], p6_ref[0][first])
 
 
 @FAST

@@ -312,6 +312,16 @@ def test_a_sweep_is_one_cell_per_value_on_common_random_numbers(tmp_path):
     assert manifest["model"]["physical"]["archs"][labels[1]]["model"]["laser_rel_error"] == 0.2
 
 
+def test_a_truth_model_sweep_shares_the_model_table_and_runs_cw_without_it():
+    drag = {"atmosphere_density_kg_per_m3": 2.4e-11, "chaser_ballistic_m2_per_kg": 0.015}
+    base = {**SMALL, "archs": ["deliberative"], "sensors": [{"sensor": "exact", "trials": 1}], "model": drag}
+    cells = {c.key: c.model for c in from_dict({**base, "sweep": {"truth_model": ["cw", "j2"]}}).arch_cells()}
+    assert cells == {"deliberative truth_model=cw": {"truth_model": "cw"},
+                     "deliberative truth_model=j2": {**drag, "truth_model": "j2"}}
+    with pytest.raises(SpecError, match="atmosphere_density_kg_per_m3 is set but truth_model is cw"):
+        from_dict(base)  # without the sweep the drag settings would do nothing: refused as before
+
+
 def test_a_study_without_a_sweep_keeps_its_digest():
     assert "sweep" not in json.loads(from_dict(SMALL).canonical_json())
     assert from_dict(SMALL).digest() == from_dict({**SMALL, "sweep": {}}).digest()

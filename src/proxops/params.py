@@ -427,6 +427,32 @@ _add("chaser_ballistic_m2_per_kg", "m^2/kg", "the inspector's ballistic coeffici
 _add("target_ballistic_m2_per_kg", "m^2/kg", "the target's ballistic coefficient C_D A / m (drag)",
      _truth("target_ballistic_m2_per_kg"), 0.0, 100.0, per_trial=_truth_parts("target_ballistic_m2_per_kg"))
 
+
+
+def _cw_kalman(field: str):
+    """get/set of `profile.cw_kalman.<field>`, in the profiles whose navigation can run the filter (not `paper`'s
+    frozen velocity); the process noise as the filter runs with it (its default depends on the truth model)."""
+    get, set_ = _field("cw_kalman", field)
+
+    def value(p):
+        if p.frozen_velocity:
+            return None
+        return p.cw_kalman.accel_psd(p.truth.model) if field == "accel_psd_m2_per_s3" else get(p)
+
+    return value, set_
+
+
+# the cw-kalman filter's tuning for truth beyond CW
+_add("cw_kalman_accel_psd_m2_per_s3", "m^2/s^3", "cw-kalman: white acceleration noise per axis, power spectral density "
+     "(accelerations its CW model lacks; default 0 under truth_model = cw, under the others 3e-10, or 0 with "
+     "cw_kalman_drag_bias)",
+     _cw_kalman("accel_psd_m2_per_s3"), 0.0, 1.0)
+_add("cw_kalman_drag_bias", "", "cw-kalman: estimate a constant acceleration bias (differential drag) as three more states",
+     _cw_kalman("drag_bias"), 0.0, 1.0, kind=bool)
+_add("cw_kalman_drag_bias_sigma_mps2", "m/s^2", "cw-kalman: prior 1-sigma of the acceleration bias state along-track "
+     "(a tenth of it radially and cross-track)",
+     _cw_kalman("drag_bias_sigma_mps2"), 0.0, 1.0, lo_open=True)
+
 TRUTH_PARAMS = ("eccentricity", "inclination_deg", "atmosphere_model", "atmosphere_density_kg_per_m3",
                 "chaser_ballistic_m2_per_kg", "target_ballistic_m2_per_kg")
 """The settings of truth beyond CW (meaningless, and refused, with ``truth_model = cw``)."""
@@ -548,7 +574,8 @@ def unused_by(settings, sensor: str, filter: str) -> list[str]:
     unused = []
     for name in settings:
         if (name.startswith("laser_") and "laser" not in sensor) or (name.startswith("camera_") and "camera" not in sensor) \
-                or (name.startswith("kalman_") and filter != "kalman"):
+                or (name.startswith("kalman_") and filter != "kalman") \
+                or (name.startswith("cw_kalman_") and filter != "cw-kalman"):
             unused.append(name)
     return unused
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 
 from proxops.cw import mean_motion
 from proxops.gnc.controllers import deliberative, reactive
+from proxops.gnc.cw_kalman import CWKalmanSettings
 from proxops.gnc.estimators import ESTIMATORS, RandomWalkKalman
 from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S, Optics
 from proxops.truth.dynamics import TruthSettings
@@ -56,6 +57,8 @@ class Profile:
     """`CirclesOptions` settings that differ from their defaults (the circle pipeline), as (name, value) pairs."""
     truth: TruthSettings = field(default_factory=TruthSettings)
     """The truth model and the target's orbit (CW by default; `proxops.truth.dynamics`)."""
+    cw_kalman: CWKalmanSettings = field(default_factory=CWKalmanSettings)
+    """The cw-kalman filter's process noise and bias state (`proxops.gnc.cw_kalman`)."""
 
     def with_params(self, settings: dict) -> Profile:
         """The same profile with named model parameters changed (`proxops.params`; validated)."""

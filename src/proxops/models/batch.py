@@ -146,10 +146,16 @@ def random_walk(x, p, started, z, sigma, valid, q, r, p0, reported, x_new, p_new
         started_new[i] = s
 
 
-def cw_kalman_predict(p, phi, fp):
-    """`kalman.cov_predict` of every trial's covariance `p` (n, 6, 6), in place (`fp`: (6, 6) scratch)."""
+def cw_kalman_predict(p, phi, fp, q, noise, gamma, x, v):
+    """`kalman.cov_predict` of every trial's covariance `p` (n, m, m), in place (`fp`: (m, m) scratch), plus the
+    process noise `q` (m, m) where `noise`; where the state has a bias (`gamma` (6, 3), not (6, 0)), first
+    `kalman.bias_drift` of every trial's mean `x` (n, 3) and `v` (n, 6)."""
     for i in range(p.shape[0]):
+        if gamma.shape[1] > 0:
+            kalman.bias_drift(gamma, x[i], v[i])
         kalman.cov_predict(phi, p[i], fp)
+        if noise:
+            kalman.cov_add(p[i], q)
 
 
 def cw_kalman_burn(p, dv, accel, scale_error, bias, vrw2):

@@ -1,39 +1,61 @@
 """The CW Kalman filter of one trial: covariance prediction, burns and position fixes
 (`proxops.gnc.cw_kalman.CWKalman` states the model).
 
-A trial's state is its position ``x`` (3,), velocity ``v`` (3,) and covariance ``p`` (6, 6) of
-``[x, v]``, updated in place; ``w`` is a (3, 6) scratch row block the caller owns (nothing here
-allocates). Sums over the state's six entries run in a fixed order, so a trial's bits do not
+A trial's state is its position ``x`` (3,), the rest ``v`` (3,): the velocity, or (6,): the
+velocity and a constant acceleration bias, and the covariance ``p`` (m, m) of ``[x, v]`` (m = 6 or
+9), updated in place; ``w`` is an (3, m) scratch row block the caller owns (nothing here
+allocates). Sums over the state's entries run in a fixed order, so a trial's bits do not
 depend on the route or the batch it is in.
 
-`cov_predict` has no branch: given ``p`` and ``fp`` as (6, 6, n) stacks of whole columns it
-predicts n trials at once, with the same bits.
+`cov_predict`, `cov_add` and `bias_drift` have no branch: given ``p`` and ``fp`` as (m, m, n)
+stacks of whole columns (and ``x``, ``v`` as (3, n), (6, n)) they predict n trials at once, with
+the same bits.
 """
 
-KERNELS = ("cov_predict", "burn_variance", "cov_burn", "fuse", "scalar_update")
+KERNELS = ("cov_predict", "cov_add", "bias_drift", "burn_variance", "cov_burn", "fuse", "scalar_update")
 """The functions compiled code may call (`proxops.models.register`)."""
-OUTLINED = ("cov_predict", "fuse", "scalar_update")
+OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update")
 """Compiled as functions of their own, not inlined (`proxops.models.register`)."""
 
 
 def cov_predict(phi, p, fp):
     """``p <- (Phi p Phi^T + (Phi p Phi^T)^T) / 2`` in place (`fp`: scratch of p's shape)."""
-    for a in range(6):
-        for b in range(6):
+    m = p.shape[0]
+    for a in range(m):
+        for b in range(m):
             s = phi[a, 0] * p[0, b]
-            for j in range(1, 6):
+            for j in range(1, m):
                 s = s + phi[a, j] * p[j, b]
             fp[a, b] = s
-    for a in range(6):
-        for b in range(a, 6):
+    for a in range(m):
+        for b in range(a, m):
             o_ab = fp[a, 0] * phi[b, 0]
             o_ba = fp[b, 0] * phi[a, 0]
-            for k in range(1, 6):
+            for k in range(1, m):
                 o_ab = o_ab + fp[a, k] * phi[b, k]
                 o_ba = o_ba + fp[b, k] * phi[a, k]
             s = 0.5 * (o_ab + o_ba)
             p[a, b] = s
             p[b, a] = s
+
+
+def cov_add(p, q):
+    """``p <- p + Q`` in place, for a symmetric `q` of p's size (a step's process noise), exactly symmetric."""
+    m = p.shape[0]
+    for a in range(m):
+        for b in range(a, m):
+            s = p[a, b] + q[a, b]
+            p[a, b] = s
+            p[b, a] = s
+
+
+def bias_drift(gamma, x, v):
+    """The mean's share of a constant acceleration bias ``b = v[3:6]`` over one step, in place: ``[x, v[:3]] +=
+    Gamma b`` (`gamma`: (6, 3), the bias's column block of the augmented transition)."""
+    for a in range(3):
+        x[a] = x[a] + ((gamma[a, 0] * v[3] + gamma[a, 1] * v[4]) + gamma[a, 2] * v[5])
+    for a in range(3):
+        v[a] = v[a] + ((gamma[3 + a, 0] * v[3] + gamma[3 + a, 1] * v[4]) + gamma[3 + a, 2] * v[5])
 
 
 def burn_variance(dv, tau, scale_error, bias, vrw2):
@@ -75,7 +97,7 @@ def fuse(x, v, p, started, valid, z, sigma, rel, w):
     if first:
         for a in range(3):
             x[a] = z[a]
-            for b in range(6):
+            for b in range(p.shape[0]):
                 p[a, b] = 0.0
                 p[b, a] = 0.0
         for a in range(3):
@@ -89,19 +111,21 @@ def fuse(x, v, p, started, valid, z, sigma, rel, w):
 def scalar_update(x, v, p, axis, z, r, w):
     """The Kalman update with one position component ``z = x[axis] + noise(r)``, in Joseph form written with
     exactly symmetric terms: with the column ``c = p[:, axis]``, ``s = c[axis] + r`` and ``k = c / s``,
-    ``x += k (z - x[axis])`` and ``p <- p - (k c^T + c k^T) + s k k^T``. Nothing where ``s`` is not
+    ``[x, v] += k (z - x[axis])`` and ``p <- p - (k c^T + c k^T) + s k k^T``. Nothing where ``s`` is not
     positive (an exact sensor on an exact estimate). Rows 1 and 2 of `w` hold c and k."""
     s = p[axis, axis] + r
     if not s > 0.0:
         return
-    for j in range(6):
+    n = p.shape[0]
+    for j in range(n):
         w[1, j] = p[j, axis]
-    for j in range(6):
+    for j in range(n):
         w[2, j] = w[1, j] / s
     innov = z - x[axis]
     for j in range(3):
         x[j] = x[j] + w[2, j] * innov
+    for j in range(n - 3):
         v[j] = v[j] + w[2, 3 + j] * innov
-    for j in range(6):
-        for m in range(6):
+    for j in range(n):
+        for m in range(n):
             p[j, m] = (p[j, m] - (w[2, j] * w[1, m] + w[2, m] * w[1, j])) + s * (w[2, j] * w[2, m])

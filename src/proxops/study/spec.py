@@ -301,6 +301,18 @@ def sweep_label(key: str, values: dict) -> str:
     return " ".join([key, *(f"{n}={sweep_text(v)}" for n, v in values.items())])
 
 
+def cell_model(model: dict, swept: dict) -> dict:
+    """The model settings of a cell: the study's `[model]` with the cell's swept model values `swept`; where those
+    set ``truth_model = "cw"``, without `[model]`'s settings of truth beyond CW (`proxops.params.TRUTH_PARAMS`: the
+    CW truth has none), so that one `[model]` serves a sweep of the truth model over ``cw`` and the others."""
+    from proxops import params
+
+    out = {**model, **swept}
+    if swept.get("truth_model") == "cw":
+        out = {k: v for k, v in out.items() if k not in params.TRUTH_PARAMS or k in swept}
+    return out
+
+
 def sweep_combinations(sweep: dict) -> list[dict]:
     """Every combination of the swept values, the names in alphabetical order (the last varies fastest; a
     manifest's JSON sorts them too), each name's values in the file's order; [{}] without a sweep."""
@@ -529,7 +541,7 @@ class StudySpec(_Frozen):
         from proxops.sim import MAX_STEPS
 
         base = profiles.get(name)
-        settings = {**self.model, **variant}
+        settings = cell_model(self.model, variant)
         try:
             params.validate(base, settings)
             prof = base.with_params(settings)  # the settings together (a keep-out sphere that reaches the port)
@@ -639,7 +651,7 @@ class StudySpec(_Frozen):
         out = []
         for i, a in enumerate(self.archs):
             for combo in sweep_combinations(self.sweep):
-                model = {**self.model, **{k: v for k, v in combo.items() if k in params.PARAMS}}
+                model = cell_model(self.model, {k: v for k, v in combo.items() if k in params.PARAMS})
                 ctrl = {k: v for k, v in combo.items() if k not in params.PARAMS}
                 entry = a.model_copy(update={"params": {**a.params, **ctrl}}) if ctrl else a
                 out.append(ArchCell(i, entry, sweep_label(a.key, combo), model, combo))
