@@ -83,9 +83,9 @@ class CWKalman:
     coast of ``t``. The default under truth beyond CW, ``q = 3e-10 m^2/s^3``, is 0.11 mm/s over
     40 s, about what differential drag of 3.6e-6 m/s^2 (a 289 km orbit, ballistic coefficients
     0.015 and 0.01 m^2/kg) gives over the same time (0.14 mm/s). A constant acceleration is not
-    white noise: with that drag the filter is then consistent for the deliberative and hybrid
-    controllers and conservative for the others (NEES 4-6 of 6), where zero noise makes it
-    overconfident (NEES in the hundreds after a few minutes).
+    white noise: with that drag the filter is then conservative (mean NEES 3.7-5.7 of 6 over
+    an approach from the paper's grid), where zero noise makes it overconfident (NEES over
+    100 after five minutes).
 
     *Drag bias* (`drag_bias`). Differential drag is nearly constant in LVLH over an
     approach; with the bias on, the state gains a constant acceleration ``b`` (3 more
