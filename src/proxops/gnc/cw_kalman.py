@@ -1,15 +1,17 @@
 """The 6-state linear Kalman filter on the Clohessy-Wiltshire model (position and velocity, LVLH).
 
 State ``[x, y, z, vx, vy, vz]`` (m, m/s) per trial, covariance (n_trials, 6, 6) in
-m^2, m^2/s and m^2/s^2. The filter lives inside navigation's memory: the
+m^2, m^2/s and m^2/s^2; with the optional drag bias state, ``[.., bx, by, bz]`` (m/s^2)
+and (n_trials, 9, 9). The filter lives inside navigation's memory: the
 navigator propagates the mean every step with the CW transition (as it does
-for every estimator) and calls `CWKalman.predict` for the covariance, adds each
+for every estimator) and calls `CWKalman.predict` for the covariance (and the bias's
+share of the mean), adds each
 burn the IMU reports to the velocity and calls `CWKalman.burn` for the
 uncertainty that report carries, and feeds each measurement batch to
 `CWKalman.update`.
 
 The arithmetic is one trial's, written once in `proxops.models.kalman` (sums over the
-6-long state axis in a fixed order, no BLAS), so a trial's bits do not depend on the
+state axis in a fixed order, no BLAS), so a trial's bits do not depend on the
 batch or the route it runs in.
 """
 
@@ -89,7 +91,7 @@ class CWKalman:
 
     *Drag bias* (`drag_bias`). Differential drag is nearly constant in LVLH over an
     approach; with the bias on, the state gains a constant acceleration ``b`` (3 more
-    states, prior ``N(0, sigma_b^2 I)``, `drag_bias_sigma_mps2`). The transition becomes
+    states, a zero-mean prior, its along-track 1-sigma `drag_bias_sigma_mps2`). The transition becomes
     ``[[Phi, Gamma], [0, I]]`` with ``Gamma = int_0^dt Phi(s) B ds``; the navigator
     propagates the mean of ``[x, v]`` with ``Phi`` and `predict` adds ``Gamma b``
     (`proxops.models.kalman.bias_drift`); the fixes update ``b`` through its correlation
@@ -148,7 +150,7 @@ class CWKalman:
     drag_bias : bool
         Estimate a constant acceleration bias too (9 states).
     drag_bias_sigma_mps2 : float
-        The bias's prior 1-sigma per axis.
+        The bias's prior 1-sigma along-track (`BIAS_PRIOR_SHAPE` across).
     """
 
     n_radps: float

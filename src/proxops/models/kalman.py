@@ -3,7 +3,7 @@
 
 A trial's state is its position ``x`` (3,), the rest ``v`` (3,): the velocity, or (6,): the
 velocity and a constant acceleration bias, and the covariance ``p`` (m, m) of ``[x, v]`` (m = 6 or
-9), updated in place; ``w`` is an (3, m) scratch row block the caller owns (nothing here
+9), updated in place; ``w`` is a (3, m) scratch row block the caller owns (nothing here
 allocates). Sums over the state's entries run in a fixed order, so a trial's bits do not
 depend on the route or the batch it is in.
 
