@@ -181,12 +181,14 @@ def quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, event_m, keepout)
 def glide(steps, truth, mean, p, q, frozen, navigate):  # pragma: no cover - compiled
     # `steps` steps of the truth (r, v) and, where `navigate`, of navigation's mean (x, w), each propagated as
     # `proxops.sim.step` propagates one (with `frozen`, the paper's: the velocities held)
+    # (two loops: one state's six numbers fit the registers, both states' do not, and spilling one onto the stack
+    # at every step lengthens each step's chain of dependent operations)
     r0, r1, r2, v0, v1, v2 = truth
-    x0, x1, x2, w0, w1, w2 = mean
     for _ in range(steps):
         r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r0, r1, r2, v0, v1, v2)
-        if navigate:
-            x0, x1, x2, w0, w1, w2 = cw.propagate(q, frozen, x0, x1, x2, w0, w1, w2)
+    x0, x1, x2, w0, w1, w2 = mean
+    for _ in range(steps if navigate else 0):
+        x0, x1, x2, w0, w1, w2 = cw.propagate(q, frozen, x0, x1, x2, w0, w1, w2)
     return r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2
 
 
