@@ -6,6 +6,10 @@
 - The tutorials in ``examples/tutorials/`` are run at a small size; their figures
   become ``tutorials/figures/*.png`` and what they print replaces the
   ``<!-- output: NAME -->`` markers of the tutorial pages.
+
+With ``PROXOPS_DOCS_RUNS=FOLDER`` the tutorials run into ``FOLDER/NAME/`` and stay
+there, each with ``result.pickle`` (what it printed and returned), so that the tests of
+the built site check the very runs the site shows instead of running them again.
 """
 
 from __future__ import annotations
@@ -14,8 +18,10 @@ import contextlib
 import io
 import logging
 import os
+import pickle
 import re
 import runpy
+import shutil
 import tempfile
 from enum import Enum
 from pathlib import Path
@@ -33,6 +39,9 @@ RUNS = {
     "gym-policy": ("gym_policy_eval.py", {"episodes": 16, "num_envs": 16}),
     "camera": ("camera_trial.py", {"sweep_ranges_m": (0.5, 1.0, 2.5, 5.0, 7.6, 12.7)}),
 }
+
+RUNS_ENV = "PROXOPS_DOCS_RUNS"
+RESULT_FILE = "result.pickle"
 
 _outputs: dict[str, str] = {}
 _tmp: tempfile.TemporaryDirectory | None = None
@@ -125,29 +134,38 @@ def cli_reference() -> str:
 
 
 # ------------------------------------------------------------------ tutorials
-def run_tutorial(name: str, out_dir: Path) -> tuple[str, dict[str, Path]]:
-    """Run tutorial `name` at its small size into `out_dir`: (what it printed, {figure name: PNG path})."""
+def run_tutorial(name: str, out_dir: Path) -> tuple[str, dict]:
+    """Run tutorial `name` at its small size into `out_dir`: (what it printed, what its `tutorial` returned)."""
     script, kw = RUNS[name]
     mod = runpy.run_path(str(TUTORIALS / script), run_name=f"proxops_tutorial_{name.replace('-', '_')}")
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         result = mod["tutorial"](out_dir, **kw)
-    return buf.getvalue(), result["figures"]
+    return buf.getvalue(), result
 
 
 def on_files(files, config):
     global _tmp
     files.append(File.generated(config, "reference/cli.md", content=cli_reference()))
-    _tmp = tempfile.TemporaryDirectory(prefix="proxops-docs-")
+    keep = os.environ.get(RUNS_ENV)
+    if keep:
+        base = Path(keep).resolve()
+    else:
+        _tmp = tempfile.TemporaryDirectory(prefix="proxops-docs-")
+        base = Path(_tmp.name)
     os.environ.setdefault("MPLBACKEND", "Agg")
     for name in RUNS:
         log.info("running tutorial %s", name)
+        out_dir = base / name
+        shutil.rmtree(out_dir, ignore_errors=True)  # a kept folder of an earlier build: the study would resume from it
         try:
-            out, figures = run_tutorial(name, Path(_tmp.name) / name)
+            out, result = run_tutorial(name, out_dir)
         except Exception as e:  # the site shows what the tutorials do: one that fails stops the build
             raise PluginError(f"tutorial {name} (examples/tutorials/{RUNS[name][0]}) failed: {type(e).__name__}: {e}") from e
+        if keep:
+            (out_dir / RESULT_FILE).write_bytes(pickle.dumps({"printed": out, "result": result}))
         _outputs[name] = out
-        for fig, path in figures.items():
+        for fig, path in result["figures"].items():
             files.append(File.generated(config, f"tutorials/figures/{name}-{fig}.png", abs_src_path=str(path)))
     return files
 

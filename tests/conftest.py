@@ -1,5 +1,9 @@
+import functools
+import inspect
 import os
+import re
 
+import pytest
 from hypothesis import settings
 
 # the tests choose between the ahead-of-time kernels and numba's JIT themselves (test_aot.py): a build made by
@@ -12,3 +16,50 @@ os.environ.setdefault("PROXOPS_AUTO_BUILD", "0")
 settings.register_profile("ci", derandomize=True, deadline=None, max_examples=60)
 settings.register_profile("dev", deadline=None, max_examples=100)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")
+
+
+# ------------------------------------------------------------------ markers found from what a test does
+# `egl`, `browser` and `subprocess` (registered in pyproject.toml) are given by what the test's code, its fixtures'
+# code or the module-level helpers it calls use, so a new test is marked without anyone remembering to: `slow` is
+# written on the test, from its measured time (CONTRIBUTING.md).
+USES = {
+    "egl": re.compile(r"\brenderer_or_skip\("),                  # renders with the headless EGL camera
+    "browser": re.compile(r"\bplaywright\b"),                    # drives Chromium
+    "subprocess": re.compile(r"\bsubprocess\.|\bPopen\("),      # starts another Python (or command)
+}
+
+
+TESTS = os.path.dirname(os.path.abspath(__file__))
+
+
+@functools.cache
+def _source(fn) -> str:
+    try:
+        return inspect.getsource(fn)
+    except (OSError, TypeError):
+        return ""
+
+
+def _code_of(item) -> str:
+    fn = getattr(item, "function", None)
+    if fn is None:
+        return ""
+    parts = [_source(fn)]
+    module = inspect.getmodule(fn)
+    for name in fn.__code__.co_names:  # the module's own helpers the test calls (one level)
+        helper = getattr(module, name, None)
+        if inspect.isfunction(helper) and inspect.getmodule(helper) is module:
+            parts.append(_source(helper))
+    for defs in item._fixtureinfo.name2fixturedefs.values():  # every fixture of ours in its closure
+        for d in defs:
+            if getattr(inspect.getmodule(d.func), "__file__", "").startswith(TESTS):
+                parts.append(_source(d.func))
+    return "\n".join(parts)
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        code = _code_of(item)
+        for marker, pattern in USES.items():
+            if pattern.search(code):
+                item.add_marker(getattr(pytest.mark, marker))

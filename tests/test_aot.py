@@ -1,5 +1,6 @@
 """Kernels built ahead of time (`proxops compile`) give the JIT's bits, without importing numba."""
 
+import hashlib
 import json
 import os
 import shutil
@@ -18,11 +19,30 @@ def _env(**extra) -> dict:
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    """A build made by `proxops compile` into a folder of its own."""
+def damaged(tmp_path_factory):
+    """A folder holding a damaged build (its module cut short, as by a full disk or a killed copy), a run and a study
+    in it, then `proxops compile` repairing it: (folder, the module's path, run, study, compile). The build it
+    leaves is the one the other tests read: the kernels are compiled once for this module."""
+    from proxops import _aot, _jit
+
     where = tmp_path_factory.mktemp("aot")
-    done = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(where)),
-                          capture_output=True, text=True, timeout=900)
+    so, manifest = _aot._paths(where, _aot._tag(_aot.identity()))
+    whole = bytes(range(256)) * 64
+    so.write_bytes(whole[: len(whole) // 3])  # its manifest records the hash of the whole file, as a build writes it
+    manifest.write_text(json.dumps({"identity": _aot.identity(), "sha256": hashlib.sha256(whole).hexdigest(), "exports": []}))
+    env = _env(PROXOPS_AOT_DIR=str(where))
+    run = subprocess.run([sys.executable, "-m", "proxops", "run", "--trials", str(2 * _jit.MIN_BATCH), "--json"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    study = subprocess.run([sys.executable, "-m", "proxops", "study", "quick", "--out", str(tmp_path_factory.mktemp("study") / "s"),
+                            "--workers", "2", "--no-report"], env=env, capture_output=True, text=True, timeout=600)
+    fix = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=env, capture_output=True, text=True, timeout=900)
+    return where, so, run, study, fix
+
+
+@pytest.fixture(scope="module")
+def build(damaged):
+    """A build made by `proxops compile` into a folder of its own."""
+    where, _, _, _, done = damaged
     assert done.returncode == 0, done.stderr
     assert "wrote" in done.stderr
     return where
@@ -160,30 +180,18 @@ def test_study_chunks_run_from_the_build(build):
     assert out.stdout.split() == ["False"]  # no argument types the build lacks, no numba to load
 
 
-def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(build, tmp_path):
+def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(damaged):
     from proxops import _aot, _jit
 
-    copy = tmp_path / "damaged"
-    copy.mkdir(mode=0o700)
-    for f in build.glob(_aot.PREFIX + "*"):
-        shutil.copy(f, copy / f.name)
-    so = next(copy.glob(_aot.PREFIX + "*" + _aot._SUFFIX))
-    so.write_bytes(so.read_bytes()[: so.stat().st_size // 3])  # cut short, as by a full disk or a killed copy
-    run = subprocess.run([sys.executable, "-m", "proxops", "run", "--trials", str(2 * _jit.MIN_BATCH), "--json"],
-                         env=_env(PROXOPS_AOT_DIR=str(copy)), capture_output=True, text=True, timeout=600)
+    where, so, run, study, fix = damaged
     assert run.returncode == 0, run.stderr
     said = [line for line in run.stderr.splitlines() if "compiled kernel build" in line]
     assert len(said) == 1 and str(so) in said[0] and "does not match" in said[0] and "proxops compile" in said[0]
     assert json.loads(run.stdout)["n_trials"] == 2 * _jit.MIN_BATCH
-    study = subprocess.run([sys.executable, "-m", "proxops", "study", "quick", "--out", str(tmp_path / "s"), "--workers",
-                            "2", "--no-report"], env=_env(PROXOPS_AOT_DIR=str(copy)), capture_output=True, text=True,
-                           timeout=600)
     assert study.returncode == 0, study.stderr
     assert study.stderr.count("compiled kernel build") == 1  # said by the driver, not again by each worker
-    fix = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(copy)),
-                         capture_output=True, text=True, timeout=900)
     assert fix.returncode == 0 and "wrote" in fix.stderr, fix.stderr
-    assert _aot.load(copy) is not None
+    assert _aot.load(where) is not None
 
 
 LOCK_HOLDER = """

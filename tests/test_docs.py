@@ -1,11 +1,17 @@
 """The documentation site: its tutorials run and say what they show, its recipes run, its CLI reference is
 the commands', every public name in its API reference has a summary, and the built site opens in Chromium.
+
+The site is built once per CI run: `.ci/run` builds it (`mkdocs build --strict`, with ``PROXOPS_DOCS_RUNS`` keeping
+the tutorials' runs) before the tests, and these tests read that build when it is newer than every file it is made
+from (``PROXOPS_SITE_DIR`` names another build); otherwise they build the site themselves. The tutorial tests check
+the runs the site shows where that build kept them, so each tutorial runs once.
 """
 
 import functools
 import http.server
 import json
 import os
+import pickle
 import re
 import runpy
 import subprocess
@@ -24,8 +30,69 @@ DOCS = ROOT / "docs"
 TUTORIALS = ROOT / "examples" / "tutorials"
 
 
+SITE = ROOT / "site"  # mkdocs.yml's site_dir
+SITE_ENV = "PROXOPS_SITE_DIR"
+RUNS_ENV = "PROXOPS_DOCS_RUNS"  # docs/hooks.py: where a build keeps its tutorials' runs
+# what the site is made from; caches and build products inside those folders do not count
+SOURCES = (DOCS, ROOT / "examples", ROOT / "src", ROOT / "mkdocs.yml")
+NOT_SOURCES = {"__pycache__", ".pyc", ".nbi", ".nbc", ".so"}
+
+
 def _tutorial(script):
     return runpy.run_path(str(TUTORIALS / script), run_name="tutorial_under_test")
+
+
+def _hooks():
+    pytest.importorskip("mkdocs")
+    return runpy.run_path(str(DOCS / "hooks.py"))
+
+
+def _newest_source_mtime() -> float:
+    newest = 0.0
+    for src in SOURCES:
+        for f in [src] if src.is_file() else src.rglob("*"):
+            if f.is_file() and not (NOT_SOURCES & {f.suffix, *f.parts}):
+                newest = max(newest, f.stat().st_mtime)
+    return newest
+
+
+def _fresh(path: Path) -> bool:
+    """`path` exists and was written after every file the site is made from was last changed."""
+    return path.is_file() and path.stat().st_mtime > _newest_source_mtime()
+
+
+@functools.cache
+def _kept_runs() -> Path | None:
+    """The folder where the build under test kept its tutorials' runs, if it is that build's."""
+    runs = os.environ.get(RUNS_ENV)
+    return Path(runs) if runs and _prebuilt_site() is not None else None
+
+
+@functools.cache
+def _prebuilt_site() -> Path | None:
+    """A site already built from this checkout: ``PROXOPS_SITE_DIR`` (it must be there), else a fresh ``site/``."""
+    named = os.environ.get(SITE_ENV)
+    if named:
+        assert (Path(named) / "index.html").is_file(), f"{SITE_ENV}={named}: no built site there"
+        return Path(named)
+    return SITE if _fresh(SITE / "search" / "search_index.json") else None  # the last file a build writes
+
+
+def tutorial_run(name: str, tmp_path_factory) -> tuple[str, dict, Path]:
+    """(what tutorial `name` printed, what it returned, its folder) at the site's size: the run the built site shows
+    where its build kept it, else a run of its own."""
+    kept = _kept_runs()
+    if kept is not None and _fresh(kept / name / "result.pickle"):
+        done = pickle.loads((kept / name / "result.pickle").read_bytes())
+        return done["printed"], done["result"], kept / name
+    out = tmp_path_factory.mktemp(name) / name
+    printed, result = _hooks()["run_tutorial"](name, out)
+    return printed, result, out
+
+
+def tutorial_size(name: str) -> dict:
+    """The keyword arguments the site runs tutorial `name` with."""
+    return _hooks()["RUNS"][name][1]
 
 
 def _python_blocks(md: Path) -> list[str]:
@@ -35,22 +102,21 @@ def _python_blocks(md: Path) -> list[str]:
 # ------------------------------------------------------------------ tutorial 1 and the results store
 @pytest.fixture(scope="module")
 def controller_study(tmp_path_factory):
-    out = tmp_path_factory.mktemp("controllers")
-    mod = _tutorial("controller_study.py")
-    result = mod["tutorial"](out, states=4)
-    return mod, out / "study", result
+    printed, result, out = tutorial_run("controller-study", tmp_path_factory)
+    return _tutorial("controller_study.py"), out / "study", result, printed
 
 
 def test_controller_tutorial_compares_the_plugin_with_the_built_ins(controller_study, capsys):
-    mod, folder, result = controller_study
+    mod, folder, result, printed = controller_study
     from proxops.study import store
 
+    n = tutorial_size("controller-study")["states"]
     report = result["report"]
     cells = {c["label"]: c for c in report["cells"]}
     assert set(cells) == {"pd-approach", "deliberative", "glideslope", "lqr"}
-    assert all(c["n_trials"] == 4 and c["ic_group"] == "dispersed" for c in cells.values())
+    assert all(c["n_trials"] == n and c["ic_group"] == "dispersed" for c in cells.values())
     # the plugin controller and the deliberative one dock every dispersed trial (as the page shows)
-    assert cells["pd-approach"]["n_docked"] == cells["deliberative"]["n_docked"] == 4
+    assert cells["pd-approach"]["n_docked"] == cells["deliberative"]["n_docked"] == n
     # what the tutorial prints is the store's content: capture counts and paired fuel differences from raw rows
     con = store.connect(folder)
     counts = dict(con.execute("SELECT label, count(*) FILTER (WHERE outcome_name = 'docked') FROM trials GROUP BY label").fetchall())
@@ -61,6 +127,7 @@ def test_controller_tutorial_compares_the_plugin_with_the_built_ins(controller_s
         GROUP BY b.label""").fetchall())
     mod["print_summary"](report)
     out = capsys.readouterr().out
+    assert out in printed  # the summary the site shows is this report's
     for label, diff in paired.items():
         line = next(line for line in out.splitlines() if line.strip().startswith(label) and "pairs:" in line)
         assert f"{diff:+.2f} cm/s fuel" in line, (label, diff, line)
@@ -72,7 +139,8 @@ def test_controller_tutorial_compares_the_plugin_with_the_built_ins(controller_s
 
 
 def test_results_store_recipes_run_on_the_tutorial_folder(controller_study, tmp_path, monkeypatch, capsys):
-    _, folder, _ = controller_study
+    _, folder, _, _ = controller_study
+    n = tutorial_size("controller-study")["states"]
     (tmp_path / "runs").mkdir()
     (tmp_path / "runs" / "controllers").symlink_to(folder)
     monkeypatch.chdir(tmp_path)
@@ -83,14 +151,16 @@ def test_results_store_recipes_run_on_the_tutorial_folder(controller_study, tmp_
         exec(compile(block, "docs/results-store.md", "exec"), ns)
     # the paired recipe pairs the same draws: each label's pairs are the trials both docked
     pairs = {label: n for label, n, *_ in ns["paired"].fetchall()}
-    assert pairs == {"glideslope": 4, "lqr": 4, "pd-approach": 4}
+    assert pairs == {"glideslope": n, "lqr": n, "pd-approach": n}
     assert len(ns["worst"]) == 3 and ns["worst"][0][2] >= ns["worst"][-1][2]
     lines = (tmp_path / "trials.csv").read_text().splitlines()
-    assert lines[0] == "label,trial_id,time_s,fuel_l1_mps" and len(lines) == 1 + 16
+    assert lines[0] == "label,trial_id,time_s,fuel_l1_mps" and len(lines) == 1 + 4 * n  # four labels
 
 
 # ------------------------------------------------------------------ tutorial 2
 def test_gym_tutorial_policies_fly_the_same_episodes():
+    # its own run, not the site's: `evaluate` lists a round's episodes in the order they end, which pairs the two
+    # policies' episodes one to one at this size and seed (checked below: the fuel term explains each difference)
     mod = _tutorial("gym_policy_eval.py")
     a = mod["evaluate"]("deliberative", episodes=8, num_envs=8, seed=4)
     b = mod["evaluate"]("approach", episodes=8, num_envs=8, seed=4)
@@ -113,10 +183,9 @@ def test_gym_tutorial_policy_is_a_function_of_the_observation():
 
 
 # ------------------------------------------------------------------ tutorial 3
-def test_camera_tutorial_from_snapshot_to_camera_errors(tmp_path):
+def test_camera_tutorial_from_snapshot_to_camera_errors(tmp_path_factory):
     renderer_or_skip()
-    mod = _tutorial("camera_trial.py")
-    res = mod["tutorial"](tmp_path, sweep_ranges_m=(0.5, 2.5, 12.7))
+    _, res, _ = tutorial_run("camera", tmp_path_factory)
     assert res["snapshot"]["reason"] == 0  # markers detected at (500, 20, -10) cm
     trial = res["trial"]
     assert trial["outcome"] == "docked"
@@ -126,7 +195,7 @@ def test_camera_tutorial_from_snapshot_to_camera_errors(tmp_path):
     assert near[trial["dropout"] == "too close"].max() < 0.25  # blind only in the last centimetres
     on_axis = res["errors"]["on_axis"]
     size = next(e for name, e in on_axis.items() if "size+offset" in name)  # the paper's size and offset estimate
-    assert sorted(size) == [0.5, 2.5, 12.7]
+    assert sorted(size) == sorted(tutorial_size("camera")["sweep_ranges_m"])
     assert size[2.5] < 1e-3 and size[12.7] < 1e-2  # range error under 0.1 % at 2.5 m, 1 % at 12.7 m
     for name in ("lights-on", "detection", "difference", "trial", "errors"):
         assert res["figures"][name].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -263,10 +332,14 @@ def test_every_public_name_in_the_api_reference_has_a_summary_line():
 # ------------------------------------------------------------------ the built site, in Chromium
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
+    """The built site: the one this checkout's build left (see the module's docstring), else a strict build of our own."""
     pytest.importorskip("mkdocs")
+    built = _prebuilt_site()
+    if built is not None:
+        return built
     renderer_or_skip()  # the build runs the camera tutorial
     out = tmp_path_factory.mktemp("site")
-    env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
+    env = {k: v for k, v in os.environ.items() if k != RUNS_ENV} | {"NO_MKDOCS_2_WARNING": "1"}
     proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)], cwd=ROOT, env=env,
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr[-4000:]
