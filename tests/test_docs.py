@@ -316,11 +316,12 @@ def test_every_public_name_in_the_api_reference_has_a_summary_line():
             if m.is_class:
                 walk(m, attributes_section(m))
 
+    package = loader.load("proxops")  # once: each load() walks the whole package again
     targets = list(_documented_objects())
     assert {"proxops.sim", "proxops.gnc.records", "proxops.gnc.controllers", "proxops.truth.sensors", "proxops.gnc.estimators",
             "proxops.study.spec", "proxops.study.store", "proxops.gym"} <= set(targets)
     for t in targets:
-        obj = loader.load(t)
+        obj = package[t.removeprefix("proxops.")] if t != "proxops" else package
         seen += 1
         if not summary(obj):
             missing.append(obj.path)
