@@ -72,6 +72,7 @@ print(json.dumps({"runs": out, "numba": "numba" in sys.modules, "threads": _fuse
 """
 
 
+@pytest.mark.slow
 def test_build_gives_the_jit_bits_and_never_imports_numba(build):
     ahead = subprocess.run([sys.executable, "-c", SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build), NUMBA_NUM_THREADS="3"),
                            capture_output=True, text=True, check=True)
@@ -87,6 +88,7 @@ def test_build_gives_the_jit_bits_and_never_imports_numba(build):
     assert all(max(r["n_steps"]) > 100 for r in reactive)  # the reactive trials ran (and drew, and weighed)
 
 
+@pytest.mark.slow
 def test_a_stale_build_is_not_loaded(build, tmp_path):
     from proxops import _aot
 
@@ -123,6 +125,7 @@ print(json.dumps({"ahead": type(kernel).__module__, "before": before, "after": "
 """
 
 
+@pytest.mark.slow
 def test_arguments_the_build_lacks_go_to_the_jit(build):
     out = json.loads(subprocess.run([sys.executable, "-c", MISMATCH_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
                                     capture_output=True, text=True, check=True).stdout)
@@ -148,6 +151,7 @@ def test_arg_keys_name_numbas_types():
     assert len(set(arrays)) == len(arrays)
 
 
+@pytest.mark.slow
 def test_compile_again_is_up_to_date_and_an_unusable_folder_exits_2(build, tmp_path):
     again = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(build)),
                            capture_output=True, text=True, timeout=120)
@@ -174,12 +178,14 @@ print("numba" in sys.modules)
 """
 
 
+@pytest.mark.slow
 def test_study_chunks_run_from_the_build(build):
     out = subprocess.run([sys.executable, "-c", STUDY_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
                          capture_output=True, text=True, check=True, timeout=600)
     assert out.stdout.split() == ["False"]  # no argument types the build lacks, no numba to load
 
 
+@pytest.mark.slow
 def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(damaged):
     from proxops import _aot, _jit
 
@@ -203,6 +209,7 @@ time.sleep(float(sys.argv[2]))
 """
 
 
+@pytest.mark.slow
 def test_a_second_builder_waits_for_the_first_and_takes_its_build(build, tmp_path, monkeypatch):
     """`build.ensure` while another process holds the folder's build lock: it waits, then loads that process's build
     instead of building again."""

@@ -75,6 +75,7 @@ def test_edge_curve_is_the_authors_fit():
     assert EDGE_CALIBRATION.range_m(3.0) == pytest.approx(expected_in * 0.0254, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_calibration_regenerated_equals_the_shipped_file(tmp_path, circles):
     out = tmp_path / "cal.json"
     res = runner.invoke(app, ["camera-calibrate", "--out", str(out)])
@@ -199,6 +200,7 @@ def _contact(profile: str, sensor: str) -> tuple[float, int, int]:
     return float(res.metrics["contact_speed_l1_mps"][0]), int(res.metrics["n_dropouts"][0]), int(res.outcome[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile, sensor", [("paper", "camera-centroids")])
 def test_reactive_lands_blind_as_softly_as_seeing(circles, profile, sensor):
     # the centroid pipeline has no fallback: the last ~17 cm are flown on navigation alone
@@ -246,6 +248,7 @@ def _paper_row(arch: str, filt: str) -> dict:
     return {k: float(v[0]) / CM_M for k, v in res.metrics.items() if k in ("fuel_l1_mps", "contact_speed_l1_mps")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("filt, paper_fuel_cm_s", [("none", 2.65), ("kalman", 2.60)])
 def test_deliberative_camera_rows(circles, filt, paper_fuel_cm_s):
     assert abs(_paper_row("deliberative", filt)["fuel_l1_mps"] - paper_fuel_cm_s) < 0.1
@@ -257,6 +260,7 @@ def _reactive_fuel_cm_s(sensor: str, filt: str) -> float:
     return float(res.metrics["fuel_l1_mps"][0]) / CM_M
 
 
+@pytest.mark.slow
 def test_reactive_camera_kalman_row(circles):
     row = _paper_row("reactive", "kalman")
     assert 26.44 / 2 < row["fuel_l1_mps"] < 26.44 * 2  # Table III: 26.44 cm/s
@@ -265,6 +269,7 @@ def test_reactive_camera_kalman_row(circles):
     assert _reactive_fuel_cm_s("laser", "kalman") > row["fuel_l1_mps"] > _reactive_fuel_cm_s("exact", "none")
 
 
+@pytest.mark.slow
 def test_reactive_camera_row_has_the_papers_fuel_and_order(circles):
     # the image noise fitted to the authors' log is what makes the reactive camera row: noise-free
     # frames give 30 cm/s, under half the paper's 116.65
@@ -325,6 +330,7 @@ def test_read_log_names_the_file_and_columns(tmp_path):
     assert log["step"].tolist() == [3]
 
 
+@pytest.mark.slow
 def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
     # a "log" made by this camera + filter at one exposure, along a straight approach from 3.5 m;
     # the fit must pick that exposure out of three an order of magnitude apart

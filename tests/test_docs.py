@@ -106,6 +106,7 @@ def controller_study(tmp_path_factory):
     return _tutorial("controller_study.py"), out / "study", result, printed
 
 
+@pytest.mark.slow
 def test_controller_tutorial_compares_the_plugin_with_the_built_ins(controller_study, capsys):
     mod, folder, result, printed = controller_study
     from proxops.study import store
@@ -138,6 +139,7 @@ def test_controller_tutorial_compares_the_plugin_with_the_built_ins(controller_s
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_results_store_recipes_run_on_the_tutorial_folder(controller_study, tmp_path, monkeypatch, capsys):
     _, folder, _, _ = controller_study
     n = tutorial_size("controller-study")["states"]
@@ -158,6 +160,7 @@ def test_results_store_recipes_run_on_the_tutorial_folder(controller_study, tmp_
 
 
 # ------------------------------------------------------------------ tutorial 2
+@pytest.mark.slow
 def test_gym_tutorial_policies_fly_the_same_episodes():
     # its own run, not the site's: `evaluate` lists a round's episodes in the order they end, which pairs the two
     # policies' episodes one to one at this size and seed (checked below: the fuel term explains each difference)
@@ -183,6 +186,7 @@ def test_gym_tutorial_policy_is_a_function_of_the_observation():
 
 
 # ------------------------------------------------------------------ tutorial 3
+@pytest.mark.slow
 def test_camera_tutorial_from_snapshot_to_camera_errors(tmp_path_factory):
     renderer_or_skip()
     _, res, _ = tutorial_run("camera", tmp_path_factory)
@@ -347,6 +351,7 @@ def site(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_site_builds_strictly_with_generated_pages(site):
     cli = (site / "reference" / "cli" / "index.html").read_text()
     assert "proxops camera-errors" in cli and "--max-time" in cli
@@ -382,6 +387,7 @@ def _heading(page, tag):
     return page.locator(f"article {tag}").first.inner_text().replace("\u00b6", "").strip()  # less the permalink mark
 
 
+@pytest.mark.slow
 def test_site_opens_in_chromium(served):
     pw = pytest.importorskip("playwright.sync_api")
     if not Path(CHROMIUM).exists():

@@ -11,6 +11,8 @@ import pytest
 from proxops.study import store
 from toml_helpers import to_toml
 
+pytestmark = pytest.mark.slow
+
 STUDY = {
     "name": "long", "seed": 3, "archs": ["reactive"], "max_time_s": 1500.0, "chunk_trials": 2,
     "grid": {"approach_cm": [1270.0], "lateral_cm": [127.0], "cross_cm": [94.0]},

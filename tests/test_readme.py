@@ -12,6 +12,8 @@ from proxops.study import runner
 from proxops.study.chunk import run_chunk
 from proxops.study.spec import builtin
 
+pytestmark = pytest.mark.slow
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 IC_CM = [1270.0, 127.0, 94.0]
 EXACT_BURNS = (("imu_bias_mps2", 0.0), ("imu_scale_error", 0.0), ("imu_vrw_mps_per_sqrt_s", 0.0))
