@@ -352,15 +352,27 @@ def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
     assert fit["exposure_s"] == true_exposure, fit["table"]
 
 
-@pytest.mark.parametrize("exposure", ["0", "-1e-3", "1e-6"])  # not positive; a gain past its range
-def test_the_exposure_fit_refuses_impossible_exposures_with_exit_2(tmp_path, exposure):
+@pytest.mark.parametrize("exposure, own_process", [("0", True), ("-1e-3", False), ("1e-6", False)])  # not positive; a gain past its range
+def test_the_exposure_fit_refuses_impossible_exposures_with_exit_2(tmp_path, exposure, own_process, monkeypatch, capsys):
+    # one through a Python of its own (`python -m`, as a user runs it); the others in this process: the same code
+    import runpy
     import subprocess
     import sys
+    import warnings
 
     log = tmp_path / "log.csv"
     log.write_text("step_index,x_in,y_in,z_in,vx_in_s,vy_in_s,vz_in_s,est_x_in,est_y_in,est_z_in\n"
                    "3,100,10,-5,-1,0,0,98,10,-5\n")
-    res = subprocess.run([sys.executable, "-m", "proxops.truth.camera.calibrate", str(log), "5e-3", exposure],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2, res.stderr
-    assert "Traceback" not in res.stderr and "exposure" in res.stderr and res.stdout == ""
+    module = "proxops.truth.camera.calibrate"
+    if own_process:
+        res = subprocess.run([sys.executable, "-m", module, str(log), "5e-3", exposure], capture_output=True, text=True, timeout=120)
+        status, out, err = res.returncode, res.stdout, res.stderr
+    else:
+        monkeypatch.setattr(sys, "argv", [module, str(log), "5e-3", exposure])
+        with pytest.raises(SystemExit) as exited, warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # runpy: the module is imported already
+            runpy.run_module(module, run_name="__main__")
+        status = exited.value.code
+        out, err = capsys.readouterr()
+    assert status == 2, err
+    assert "Traceback" not in err and "exposure" in err and out == ""
