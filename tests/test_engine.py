@@ -133,18 +133,40 @@ def test_workers_one_and_two_give_identical_rows_and_rerun_reproduces_them(tmp_p
         assert stored == fresh, trial
 
 
+class _ChunksHolding:
+    """An executor running only the chunks that hold any of `trials`, on `inner`: the others stay missing."""
+
+    def __init__(self, trials, inner):
+        self.trials, self.inner = set(trials), inner
+
+    def map_unordered(self, fn, tasks):
+        return self.inner.map_unordered(fn, [t for t in tasks if self.trials & set(t.trial_ids.tolist())])
+
+
+@pytest.mark.slow
 def test_rerun_exits_0_on_sampled_trials_of_the_paper_study_in_both_profiles(tmp_path):
-    # The README's main job (32,400 trials, chunks of 900 mixing initial conditions), then
-    # `proxops rerun` on trials of every cell kind: each alone equals its stored row.
+    # The README's main job (32,400 trials, chunks of 900 mixing initial conditions): the chunks that hold trials of
+    # every cell kind, planned and run as the whole study runs them (two workers), then `proxops rerun` on those
+    # trials: each alone equals its stored row. The whole study is timed by benchmarks/bench_study.py.
     from typer.testing import CliRunner
 
     from proxops.cli import app
+    from proxops.study import store
+    from proxops.study.spec import builtin
 
-    cli = CliRunner()
+    sampled = (0, 2_777, 5_555, 8_333, 13_456, 16_199, 16_200, 19_001, 23_999, 27_123, 32_399)
+    spec = builtin("paper").with_profiles(["paper", "physical"])
+    assert spec.n_trials == 32_400
     out = tmp_path / "paper"
-    res = cli.invoke(app, ["study", "paper", "--profile", "paper,physical", "--out", str(out), "--workers", "2", "--no-report"])
-    assert res.exit_code == 0, res.output
-    for trial in (0, 2_777, 5_555, 8_333, 13_456, 16_199, 16_200, 19_001, 23_999, 27_123, 32_399):
+    pool = executors.ProcessExecutor(2)
+    try:
+        runner.run_study(spec, out, _ChunksHolding(sampled, pool))
+    finally:
+        pool.close()
+    stored = {r["trial_id"] for r in store.read_trials(out).select(["trial_id"]).to_pylist()}
+    assert set(sampled) <= stored and len(stored) < spec.n_trials / 2
+    cli = CliRunner()
+    for trial in sampled:
         res = cli.invoke(app, ["rerun", str(out), "--trial", str(trial)])
         assert res.exit_code == 0, (trial, res.output)
         assert "identical" in res.output
