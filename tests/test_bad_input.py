@@ -120,6 +120,7 @@ def test_output_folders_that_are_files_are_refused(tmp_path, command):
     assert f.read_text() == "x"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("address", ["tcp://127.0.0.1:9", "not a url", "tcp://127.0.0.1:notaport"])
 def test_an_unreachable_or_malformed_scheduler_exits_2_within_the_timeout(tmp_path, address, monkeypatch):
     from proxops.study import executors
@@ -190,6 +191,7 @@ def test_rerun_and_view_of_a_study_with_no_chunks_exit_2(tmp_path):
         assert res.exit_code == 2 and "no completed chunks" in " ".join(res.output.replace("│", " ").split()), (args, res.output)
 
 
+@pytest.mark.slow
 def test_a_study_that_runs_out_of_disk_exits_2_and_keeps_its_chunks(tmp_path):
     import resource
     import subprocess
@@ -209,6 +211,7 @@ def test_a_study_that_runs_out_of_disk_exits_2_and_keeps_its_chunks(tmp_path):
     assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
 
 
+@pytest.mark.slow
 def test_a_camera_sweep_too_sparse_to_fit_exits_2_and_writes_nothing(tmp_path):
     """With the markers in view at two ranges only, the covariance model cannot be fitted: exit 2, no folder."""
     pytest.importorskip("moderngl")

@@ -5,6 +5,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SRC = Path(__file__).parents[1] / "src" / "proxops"
 
 
@@ -44,6 +46,7 @@ def test_the_models_and_the_kernel_layer_import_nothing_above_them():
         assert not bad, f"{name} imports {bad}"
 
 
+@pytest.mark.slow
 def test_running_trials_loads_no_front_end():
     code = (
         "import sys, numpy as np; from proxops.sim import RunConfig, simulate; import proxops.gym; "

@@ -98,6 +98,7 @@ def test_pnp_position_error_is_bounded(pnp, range_m, bound):
     assert max(errs) < bound * range_m
 
 
+@pytest.mark.slow
 def test_region_rendering_gives_the_full_frame_result(sensor):
     """The window is a scissored part of the full frame's draw: the same pixels, so the same blobs and centroids
     (marker windows close in included)."""
@@ -142,6 +143,7 @@ def test_batch_equals_single_trials(sensor):
         sensor.measure(r[0], None, None, 0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch", ["deliberative", "reactive"])
 def test_camera_trials_from_254_cm_dock(sensor, pnp, arch, monkeypatch):
     """A short camera trial (both architectures, both camera variants) from 254 cm docks (physical profile).
@@ -201,6 +203,7 @@ def test_target_model_round_trips_and_rejects_mistakes(tmp_path):
         TargetModel.from_dict(bad)
 
 
+@pytest.mark.slow
 def test_trial_starting_out_of_view_runs_to_an_outcome(sensor):
     """Issue 4: a trial that starts with dropouts coasts through them and runs to an outcome.
 
@@ -213,6 +216,7 @@ def test_trial_starting_out_of_view_runs_to_an_outcome(sensor):
     assert res.outcome[0] == Outcome.DOCKED
 
 
+@pytest.mark.slow
 def test_camera_cells_fill_the_report_tables(sensor, tmp_path):
     """Issue 4: camera and camera+Kalman rows of Table II, from a (one-trial) camera study, and Fig. 7."""
     import json as _json
@@ -238,6 +242,7 @@ def test_camera_cells_fill_the_report_tables(sensor, tmp_path):
     assert "Fig. 7" in (tmp_path / "s" / "report.html").read_text()
 
 
+@pytest.mark.slow
 def test_user_target_model_file(sensor, tmp_path):
     """Users bring their own target: a JSON file given to `run --target` (and studies' camera_target)."""
     import json as _json
@@ -293,6 +298,7 @@ def test_the_frame_rate_is_a_model_parameter():
     assert cam.options.frame_rate_hz == 5.0 and cam.options.dt_s == prof.dt_s
 
 
+@pytest.mark.slow
 def test_render_coverage_is_the_targets_sample_fraction(sensor):
     """Alpha coverage: 1 on the target, 0 where the clear background shows, quarter steps at 4x MSAA edges."""
     r = _pose(12.7, False)
@@ -339,6 +345,7 @@ def _varied_poses() -> np.ndarray:
     return np.concatenate([seen, unseen])[rng.permutation(24)]
 
 
+@pytest.mark.slow
 def test_batched_views_are_bit_identical_to_one_view_at_a_time(sensor):
     """A trial's images, detection and position do not depend on the other trials measured with it."""
     r = _varied_poses()
@@ -364,6 +371,7 @@ def test_batched_views_are_bit_identical_to_one_view_at_a_time(sensor):
             np.testing.assert_array_equal(sensor.estimate(det), batch.r_lvlh_m[i])
 
 
+@pytest.mark.slow
 def test_the_lights_off_image_is_a_render_without_the_led(gl):
     """The off attachment of the one draw equals what a renderer whose LED is dark draws as its on image."""
     from proxops.truth.camera.render import Renderer
@@ -393,6 +401,7 @@ def test_the_frame_generator_depends_on_the_trial_and_frame_only():
     assert cam.frame_rng(None, 7, 1) is None
 
 
+@pytest.mark.slow
 def test_a_view_does_not_depend_on_what_was_rendered_before(gl):
     """Neither the framebuffer's size (grown by a full frame) nor another renderer's context made current
     in between changes a view's pixels."""

@@ -147,6 +147,7 @@ def test_without_the_velocity_check_navigation_counts_nothing():
     assert "blind_fixes" not in mem and nav.state(mem, np.zeros(1), np.zeros(1, np.int64)).blind_fixes is None
 
 
+@pytest.mark.slow
 def test_reactive_camera_trial_that_drifted_off_blind_now_docks():
     """A real camera trial (rendered, image formation on): reactive from (254, 0, 0) cm, seed 0, trial 1.
 

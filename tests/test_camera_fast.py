@@ -85,6 +85,7 @@ def _both(res) -> np.ndarray:
     return np.array([a.reason == Dropout.NONE and b.reason == Dropout.NONE for a, b in zip(res["fast"], res["ref"])])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["centroids", "pnp", "circles"])
 def test_same_detections(runs, name):
     res = runs[name]
@@ -133,6 +134,7 @@ def test_pnp_pose_within_its_stated_sigma(runs):
     assert np.all(np.abs(est_f - est_r) <= sigma)
 
 
+@pytest.mark.slow
 def test_fast_renders_the_reference_pixels_but_at_marker_edges():
     """Full frames close in and far out: every pixel's coverage is the reference's, and colours differ by
     more than one level (the rounding of the shading) only at a few marker-edge pixels (a sample within

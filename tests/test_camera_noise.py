@@ -173,6 +173,7 @@ def _cornish_fisher_cdf(x, mean_e, read_e):
     return stats.norm.cdf(z)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("read_e", [0.0, 3.0])
 def test_the_gaussian_approximations_quantiles_are_within_an_electron_of_the_exact(read_e):
     """The documented bound on the approximation above the threshold: every quantile (1e-5 to 1 - 1e-5) lies
@@ -316,6 +317,7 @@ def test_distorting_then_undistorting_points_is_the_identity():
     np.testing.assert_allclose(undistort_points(d, K, COEFFS), uv, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_a_distorted_image_puts_a_spot_where_the_lens_model_says():
     u0, v0 = 1200.3, 250.7
     cols, rows = np.meshgrid(np.arange(K.width_px), np.arange(K.height_px))
@@ -400,6 +402,7 @@ def test_the_sun_angle_parameter_points_the_sun_from_the_optical_axis():
     assert sun_offfield_deg(K, (-np.cos(np.radians(50)), np.sin(np.radians(50)), 0.0)) == pytest.approx(50 - 48, abs=0.05)
 
 
+@pytest.mark.slow
 def test_sun_in_the_field_is_a_glare_dropout_and_far_from_it_is_harmless(gl):
     r = np.array([PLANE_X_M + 2.5, 0.05, 0.0])
     rng = np.random.default_rng(0)
@@ -430,6 +433,7 @@ def test_a_trial_sees_the_same_noise_alone_and_in_a_batch(gl):
     assert np.array_equal(plain.measure(r, None, stream, 40).r_lvlh_m, plain.measure(r, None, stream, 41).r_lvlh_m)
 
 
+@pytest.mark.slow
 def test_simulated_camera_trials_do_not_depend_on_their_batch(gl):
     cfg = RunConfig(profile="physical", sensor="camera", max_time_s=12.0)
     r0 = np.array([[2.54, 0.3, 0.1], [2.0, -0.2, 0.15]])
@@ -450,6 +454,7 @@ def test_both_profiles_form_images_the_paper_profile_at_its_fitted_exposure():
 
 
 # ---- the stated covariance
+@pytest.mark.slow
 def test_the_covariance_model_regenerates_at_small_size_and_states_the_error(gl, tmp_path):
     from proxops.truth.camera.figures import DEFAULT_RANGES_M, camera_errors
 

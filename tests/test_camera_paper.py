@@ -352,6 +352,7 @@ def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
     assert fit["exposure_s"] == true_exposure, fit["table"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("exposure, own_process", [("0", True), ("-1e-3", False), ("1e-6", False)])  # not positive; a gain past its range
 def test_the_exposure_fit_refuses_impossible_exposures_with_exit_2(tmp_path, exposure, own_process, monkeypatch, capsys):
     # one through a Python of its own (`python -m`, as a user runs it); the others in this process: the same code

@@ -66,6 +66,7 @@ def gl():
     return renderer_or_skip(CameraSensor(renderer="moderngl"))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("which", ["sensor", "gl"])
 def test_every_window_holds_the_full_frames_pixels(which, request):
     """Union windows, marker windows and arbitrary windows: on, off and coverage equal the full frame's, bit for bit.
@@ -128,6 +129,7 @@ def test_marker_windows_keep_each_disc_with_its_margin(sensor):
         assert (cam._marker_plan(r, None, roi[0]) is not None) == windows  # far off the union is fewer pixels
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["physical", "paper"])
 def test_marker_window_frames_equal_the_unions_where_kept(sensor, profile):
     """Image formation on (noise from one seed, blur, motion blur, the Earth): a marker window's formed frames
@@ -158,6 +160,7 @@ def test_marker_window_frames_equal_the_unions_where_kept(sensor, profile):
     assert used >= 6
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["physical", "paper"])
 @pytest.mark.parametrize("pipeline", ["camera-centroids", "camera-pnp"])
 def test_measures_with_marker_windows_equal_the_unions(sensor, profile, pipeline):
@@ -181,6 +184,7 @@ def test_measures_with_marker_windows_equal_the_unions(sensor, profile, pipeline
     assert sum(p is not None for p in plans) >= 12  # the windows were used, not the union
 
 
+@pytest.mark.slow
 def test_lights_off_bound_holds_and_gates_the_marker_windows(sensor):
     """The bound on a lights-off pixel is at or above every value formed (noise on) and below 255 in both profiles;
     an exposure or glare that could saturate the lights-off frame sends the sensor back to the union (the

@@ -44,6 +44,7 @@ def _grid(approach):
     return GRID_M if approach == "rbar" else GRID_M[:, [1, 0, 2]]  # V-bar: the grid along +y
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("approach", ["rbar", "vbar"])
 @pytest.mark.parametrize("profile,sensor,filt", [("paper", "exact", "none"), ("paper", "laser", "kalman"),
                                                  ("physical", "exact", "none"), ("physical", "laser", "kalman"),
@@ -62,6 +63,7 @@ def test_every_grid_cell_same_with_and_without_coast_jumps(profile, sensor, filt
     assert (ref.outcome == Outcome.DOCKED).mean() > 0.5  # the comparison covers whole approaches
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch", ["glideslope", "lqr", "hybrid", "none"])
 def test_other_controllers_same_with_and_without_coast_jumps(arch):
     for profile in ("paper", "physical"):
@@ -123,6 +125,7 @@ def _coast_against_steps(cfg, r0, controller, n_calls=6, v0=None):
     return s
 
 
+@pytest.mark.slow
 def test_coasts_ending_in_every_outcome_physical():
     cfg = RunConfig(profile="physical", arch="none", max_time_s=30.0)
     r0 = np.array([[0.5, 0.0, 0.0], [0.55, 0.0, 0.0], [0.5, 0.05, 0.0], [3.0, 0.0, 0.0], [2.0, 0.3, 0.2]])
@@ -138,6 +141,7 @@ def test_coasts_ending_in_every_outcome_physical():
     assert s.vmax_near_mps[0] > 0 and s.n_cone_violations[2] > 0
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:overflow encountered")
 def test_coasts_paper_capture_only_at_calls_and_divergence():
     cfg = RunConfig(profile="paper", arch="none", max_time_s=60.0)
@@ -156,6 +160,7 @@ def test_coasts_paper_capture_only_at_calls_and_divergence():
     np.testing.assert_array_equal(jump.r_lvlh_m, ref.r_lvlh_m)
 
 
+@pytest.mark.slow
 def test_physical_navigation_before_the_first_fix_and_through_dropouts():
     cfg = RunConfig(profile="physical", arch="deliberative", sensor="laser",
                     params=(("laser_dropout_prob", 0.3),))
@@ -173,6 +178,7 @@ def test_a_filter_with_per_step_prediction_is_not_jumped():
     _assert_same(simulate(cfg, GRID_M[:5], coast_jumps=False), simulate(cfg, GRID_M[:5]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile,arch,filt", [("physical", "deliberative", "kalman"), ("paper", "reactive", "none"),
                                                ("physical", "reactive", "kalman"), ("physical", "lqr", "none")])
 def test_recording_some_trials_changes_no_result(profile, arch, filt):
@@ -192,6 +198,7 @@ def test_recording_some_trials_changes_no_result(profile, arch, filt):
         np.testing.assert_array_equal(vals, some.trajectory[col][some.trajectory["trial_id"] == 5], err_msg=col)
 
 
+@pytest.mark.slow
 def test_coasts_with_navigations_velocity_check():
     """A sensor that asks for navigation's velocity check (the camera's, here given to a laser with dropouts, so
     that trials coast blind): the check's dead-reckoned fix and the blind trials' corrected position, bit for bit."""
@@ -260,6 +267,7 @@ def _coast_truth(model, r, v, steps):
     return np.array(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["paper", "physical"])
 @given(direction=st.tuples(*[st.floats(-1.0, 1.0)] * 3), range_m=st.floats(0.5, 20.0),
        velocity=st.tuples(*[st.floats(-0.2, 0.2)] * 3), steps=st.integers(2, 51))
@@ -287,6 +295,7 @@ def test_a_coast_cleared_as_quiet_decides_nothing_inside(profile, direction, ran
     assert (steps_d < 0).all() or (steps_d > 0).all()  # the closest approach is the first or the last step's
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["paper", "physical"])
 def test_most_coasts_of_a_deliberative_approach_are_quiet(profile):
     """What the fused loop's quiet coasts save is real: most of a trial's coast steps far from the port clear."""

@@ -33,6 +33,7 @@ def small_study(tmp_path_factory):
 LABELS = {"deliberative", "deliberative-2cm/s", "pd-approach", "lateral-first"}
 
 
+@pytest.mark.slow
 def test_every_label_has_rows_intervals_percentiles_and_figures(small_study):
     _, out = small_study
     rep = json.loads((out / "report.json").read_text())
@@ -74,6 +75,7 @@ def test_the_trials_table_holds_states_dispersions_and_common_draws(small_study)
     assert used["params"]["capture_radius_m"] == 0.01
 
 
+@pytest.mark.slow
 def test_any_trial_reruns_alone(small_study):
     _, out = small_study
     con = store.connect(out)

@@ -37,6 +37,7 @@ def test_streams_are_addressable():
     assert 0.0 <= u.min() and u.max() < 1.0 and abs(u.mean() - 0.5) < 0.01
 
 
+@pytest.mark.slow
 def test_paper_thruster_rules():
     th = PaperThruster()
     m = th.min_speed_mps
@@ -59,6 +60,7 @@ def test_paper_thruster_rules():
     assert np.all(np.abs(out[:4, 1:]) <= th.abs_error_mps)  # zero desired axes jitter within e_abs
 
 
+@pytest.mark.slow
 def test_physical_thruster_limits():
     th = PhysicalThruster()
     dv = np.array([[0.5 * th.min_impulse_mps, 0.001, -1.0]])
@@ -75,6 +77,7 @@ def test_exact_sensor():
     assert m.valid.all() and not m.reason.any()
 
 
+@pytest.mark.slow
 def test_laser_two_step_uniform_noise():
     # paper V-B2: (p + U(-e, e)) * U(1 - e, 1 + e), e = 0.1 (inches for the additive step)
     n = 40000
@@ -156,6 +159,7 @@ def test_laser_states_its_noise_from_the_measurement_not_the_truth():
     assert np.ptp(m.sigma_m[:, 0]) > 0.01  # varies with the measured range, though the truth is fixed
 
 
+@pytest.mark.slow
 def test_mems_imu_reports_burns_with_errors_of_the_stated_size():
     imu = MemsIMU()
     n = 20000
@@ -184,6 +188,7 @@ def test_mems_imu_reports_burns_with_errors_of_the_stated_size():
     assert (a[n // 2 :] != dv[n // 2 :]).all()
 
 
+@pytest.mark.slow
 @given(st.lists(st.floats(-50, 50), min_size=1, max_size=60), st.lists(st.booleans(), min_size=60, max_size=60))
 def test_kalman_variance_stays_positive_and_bounded(zs, valid):
     # Per-axis filter: its covariance is diagonal, so symmetric; it must stay positive and

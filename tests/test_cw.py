@@ -42,6 +42,7 @@ def test_stm_composition(t1, t2, n):
     np.testing.assert_allclose(stm(n, t1 + t2), stm(n, t1) @ stm(n, t2), rtol=1e-7, atol=1e-7 * max(1.0, (t1 + t2)))
 
 
+@pytest.mark.slow
 @given(st.floats(0.0, 1e5), st.floats(-50.0, 50.0))
 def test_an_along_track_offset_at_rest_is_an_equilibrium(t, y0):
     # CW equilibria: any point on the target's orbit (x = z = 0) with zero relative velocity stays put;
@@ -73,6 +74,7 @@ def test_propagator_full_and_frozen():
     assert v2 is v  # paper profile: velocity not propagated
 
 
+@pytest.mark.slow
 def test_targeting_reaches_target():
     rng = np.random.default_rng(3)
     r0 = rng.uniform(-10, 10, (6, 3))

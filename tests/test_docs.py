@@ -292,6 +292,7 @@ def _documented_objects():
         yield from re.findall(r"^::: ([\w.]+)", md.read_text(), re.M)
 
 
+@pytest.mark.slow
 def test_every_public_name_in_the_api_reference_has_a_summary_line():
     griffe = pytest.importorskip("griffe")
     loader = griffe.GriffeLoader(search_paths=[str(ROOT / "src")], docstring_parser=griffe.Parser.numpy)

@@ -115,6 +115,7 @@ SMALL_PAPER = {
 }
 
 
+@pytest.mark.slow
 def test_workers_one_and_two_give_identical_rows_and_rerun_reproduces_them(tmp_path):
     spec = from_dict(SMALL_PAPER)
     runner.run_study(spec, tmp_path / "one", executors.ProcessExecutor(1))
@@ -144,6 +145,7 @@ class _ChunksHolding:
 
 
 @pytest.mark.slow
+@pytest.mark.slow
 def test_rerun_exits_0_on_sampled_trials_of_the_paper_study_in_both_profiles(tmp_path):
     # The README's main job (32,400 trials, chunks of 900 mixing initial conditions): the chunks that hold trials of
     # every cell kind, planned and run as the whole study runs them (two workers), then `proxops rerun` on those
@@ -172,6 +174,7 @@ def test_rerun_exits_0_on_sampled_trials_of_the_paper_study_in_both_profiles(tmp
         assert "identical" in res.output
 
 
+@pytest.mark.slow
 def test_rerun_exits_0_on_sampled_trials_of_the_quick_study_in_both_profiles(tmp_path):
     from typer.testing import CliRunner
 

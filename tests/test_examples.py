@@ -3,6 +3,8 @@
 import runpy
 from pathlib import Path
 
+import pytest
+
 
 def test_readme_controller_example(capsys):
     runpy.run_path(str(Path(__file__).parents[1] / "examples" / "my_controller.py"), run_name="__main__")
@@ -10,6 +12,7 @@ def test_readme_controller_example(capsys):
     assert "'docked': 50" in out
 
 
+@pytest.mark.slow
 def test_gym_policy_example_docks_through_the_vector_env():
     # The tutorial's evaluation at small size: the deliberative controller as a policy docks.
     mod = runpy.run_path(str(Path(__file__).parents[1] / "examples" / "gym_policy.py"))

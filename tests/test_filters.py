@@ -80,6 +80,7 @@ OPS = st.lists(
 )
 
 
+@pytest.mark.slow
 @given(OPS)
 def test_covariance_stays_symmetric_positive_semidefinite(ops):
     nav = _navigator()
@@ -198,6 +199,7 @@ def test_nees_is_consistent(laser_mc, t_s):
     assert lo <= nees.mean() <= hi, (t_s, nees.mean(), lo, hi)
 
 
+@pytest.mark.slow
 def test_position_error_lower_than_the_per_axis_filter():
     # The same 200 trials (same seed and draw ids: the same laser and IMU noise at the start).
     r0 = np.tile(IC_M, (N_MC, 1))
@@ -269,6 +271,7 @@ def gl_ok():
     renderer_or_skip()
 
 
+@pytest.mark.slow
 def test_laser_camera_docks_and_the_camera_tightens_the_estimate(gl_ok):
     cfg = {"profile": "physical", "arch": "deliberative", "filter": "cw-kalman"}
     r0 = np.array([IC_M])

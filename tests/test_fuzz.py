@@ -3,6 +3,7 @@
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from typer.testing import CliRunner
@@ -40,6 +41,7 @@ def _ok(res):
     assert res.exception is None or isinstance(res.exception, SystemExit), repr(res.exception)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(study_files(), st.booleans())
 def test_random_study_files_exit_0_or_2(spec, garble):
@@ -74,6 +76,7 @@ options = st.fixed_dictionaries({}, optional={
 })
 
 
+@pytest.mark.slow
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(options)
 def test_random_run_options_exit_0_or_2(opts):

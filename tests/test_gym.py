@@ -84,6 +84,7 @@ def test_vector_env_equals_each_trial_through_the_engine():
             np.testing.assert_array_equal(_observation(one, model.dt_s)[0], outs[k][i])
 
 
+@pytest.mark.slow
 def test_autoreset_next_step_and_docking_with_a_builtin_controller():
     envs = make_vec(6, r0_lvlh_m=R0)
     obs, _ = envs.reset(seed=2)

@@ -62,6 +62,7 @@ def test_seeded_resets_repeat_the_episodes():
     assert not np.array_equal(a.reset(), b.reset())
 
 
+@pytest.mark.slow
 def test_ppo_learns_a_few_steps_on_both_vector_envs_without_warnings():
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
@@ -72,6 +73,7 @@ def test_ppo_learns_a_few_steps_on_both_vector_envs_without_warnings():
         PPO("MlpPolicy", pg.SB3VecEnv(num_envs=16), n_steps=16, batch_size=128, n_epochs=1, device="cpu").learn(256)
 
 
+@pytest.mark.slow
 def test_the_shipped_policy_docks_as_a_study_controller():
     # The tutorial's trained policy, flown by the engine (not the env) through the plugin, from starts it never saw.
     from pathlib import Path

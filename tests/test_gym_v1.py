@@ -14,6 +14,7 @@ from proxops.sim import Model, init_state, step
 R0 = (2.54, 1.27, 0.94)
 
 
+@pytest.mark.slow
 def test_v1_passes_the_gymnasium_checker_and_renders():
     env = gymnasium.make(pg.ENV_ID_V1, render_mode="rgb_array", sensor="laser", filter="kalman")
     with warnings.catch_warnings():

@@ -40,6 +40,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow
 def test_whole_trials_identical_with_and_without_numba():
     runs = []
     for flag in ("1", "0"):
@@ -110,6 +111,7 @@ def _expected():
     return oracles.cw6(r, v, stm(0.0011, 0.1).T.copy())
 
 
+@pytest.mark.slow
 def test_unwritable_home_and_package_cache_in_a_per_user_temporary_folder(tmp_path):
     tmpdir = tmp_path / "tmp"
     tmpdir.mkdir()
@@ -124,6 +126,7 @@ def test_unwritable_home_and_package_cache_in_a_per_user_temporary_folder(tmp_pa
     assert first.stderr == second.stderr == ""
 
 
+@pytest.mark.slow
 def test_unwritable_numba_cache_dir_is_passed_over(tmp_path):
     tmpdir, ro = tmp_path / "tmp", tmp_path / "ro"
     tmpdir.mkdir()
@@ -138,6 +141,7 @@ def test_unwritable_numba_cache_dir_is_passed_over(tmp_path):
     assert not list(ro.iterdir())
 
 
+@pytest.mark.slow
 def test_no_writable_cache_folder_runs_the_numpy_path_with_one_warning(tmp_path):
     tmpdir = tmp_path / "tmp"
     tmpdir.mkdir()
@@ -164,6 +168,7 @@ print(json.dumps({"at_import": at_import, "after_one": after_one, "after_many": 
 """
 
 
+@pytest.mark.slow
 def test_start_up_imports_no_heavy_module_and_one_trial_no_numba():
     env = {k: v for k, v in os.environ.items() if k != "PROXOPS_NUMBA"}
     out = json.loads(subprocess.run([sys.executable, "-c", LAZY_SCRIPT], env=env, capture_output=True, text=True,
@@ -184,6 +189,7 @@ print(" ".join(m for m in ("numba", "scipy", "pydantic", "pyarrow", "importlib.m
 """
 
 
+@pytest.mark.slow
 def test_run_of_one_trial_imports_no_start_up_weight():
     # a one-trial command: no compiler, no validation library (typer 0.29 built one per option), no scan of the
     # installed packages' entry points (only a name not built in needs it), no progress bar (not a terminal)
@@ -211,6 +217,7 @@ print(json.dumps({**loaded, "dot": dot_ok, "attr": hasattr(scipy.linalg.cython_b
 """
 
 
+@pytest.mark.slow
 def test_loading_numba_does_not_import_scipy_linalg_and_blas_still_works():
     env = {k: v for k, v in os.environ.items() if k != "PROXOPS_NUMBA"}
     out = json.loads(subprocess.run([sys.executable, "-c", BLAS_SCRIPT], env=env, capture_output=True, text=True,
@@ -261,6 +268,7 @@ def _fused_against_step_loop(cfg, r0):
     return ref, fused
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch", ["deliberative", "reactive"])
 @pytest.mark.parametrize("approach", ["rbar", "vbar"])
 @pytest.mark.parametrize("profile,sensor,filt,params", [
@@ -288,6 +296,7 @@ def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, fi
         assert alone.metrics[m][0] == fused.metrics[m][5], m
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch", ["glideslope", "hybrid", "lqr", "reactive-axis"])
 @pytest.mark.parametrize("profile,filt", [("paper", "kalman"), ("physical", "cw-kalman")])
 def test_fused_controllers_with_memory_equal_the_step_loop(monkeypatch, arch, profile, filt):
@@ -304,6 +313,7 @@ def test_fused_controllers_with_memory_equal_the_step_loop(monkeypatch, arch, pr
     assert (ref.metrics["n_burns"] > 3).all()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch,profile,sensor,filt", [("deliberative", "paper", "laser", "kalman"),
                                                        ("reactive", "physical", "laser", "none")])
 def test_fused_trials_spread_over_threads_give_the_serial_bits(monkeypatch, arch, profile, sensor, filt):
@@ -343,6 +353,7 @@ def test_fused_path_not_taken_for_what_it_does_not_model():
     assert _fused.eligible(Model.build(RunConfig(sensor="laser"), sensor=LaserSensor()), init_state(model, r0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", ["paper", "physical"])
 def test_dispersed_trials_run_fused_with_the_step_loops_bits(profile, monkeypatch):
     from proxops import _fused

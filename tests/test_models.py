@@ -40,6 +40,7 @@ def keys_steps(n, seed):
     return rng.trial_keys(seed, np.arange(n))["thruster"], g.integers(0, 10**9, n).astype(np.int64)
 
 
+@pytest.mark.slow
 @FAST
 @given(r=rows(), v=rows(), dt=st.sampled_from([0.1, 1.0, 60.0]))
 def test_cw_step(r, v, dt):
@@ -52,6 +53,7 @@ def test_cw_step(r, v, dt):
         np.testing.assert_array_equal(out[1], ref[1], err_msg=name)
 
 
+@pytest.mark.slow
 @FAST
 @given(n=st.integers(1, 50), seed=st.integers(0, 2**40), k=st.integers(1, 7), offset=st.integers(0, 9))
 def test_draws(n, seed, k, offset):
@@ -86,6 +88,7 @@ def test_paper_thruster(v, seed):
         np.testing.assert_array_equal(dv, ref - v, err_msg=name)
 
 
+@pytest.mark.slow
 @FAST
 @given(v=rows(), known=rows(), seed=st.integers(0, 2**31))
 def test_physical_thruster(v, known, seed):
@@ -119,6 +122,7 @@ def test_mems_imu(dv, seed):
         np.testing.assert_array_equal(out, ref, err_msg=name)
 
 
+@pytest.mark.slow
 @FAST
 @given(r=rows(scales=(0.0, 0.1, 3.0, 300.0)), seed=st.integers(0, 2**31), prob=st.sampled_from([0.0, 0.3, 1.0]))
 def test_laser(r, seed, prob):
@@ -133,6 +137,7 @@ def test_laser(r, seed, prob):
         np.testing.assert_array_equal(d, d_ref, err_msg=name)
 
 
+@pytest.mark.slow
 @FAST
 @given(z=rows(scales=(0.01, 1.0, 10.0)), seed=st.integers(0, 2**31), reported=st.booleans())
 def test_random_walk_kalman(z, seed, reported):
@@ -184,6 +189,7 @@ def test_cw_kalman_burn(dv, accel):
         assert not p[:, :3].any() and not p[:, 3:, :3].any()
 
 
+@pytest.mark.slow
 @FAST
 @given(z=rows(scales=(0.01, 1.0, 10.0)), seed=st.integers(0, 2**31), with_rel=st.booleans())
 def test_cw_kalman_fuse(z, seed, with_rel):
@@ -402,6 +408,7 @@ def test_hybrid(case, waypoints):
         _assert_same(got, want, name)
 
 
+@pytest.mark.slow
 @FAST
 @given(case=nav_cases())
 def test_lqr(case):
@@ -417,6 +424,7 @@ def test_lqr(case):
         _assert_same(got, want, name)
 
 
+@pytest.mark.slow
 @FAST
 @given(r=rows(scales=(0.0, 0.01, 1.0, 12.7)), seed=st.integers(0, 2**31))
 def test_targeting(r, seed):

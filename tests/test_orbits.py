@@ -40,6 +40,7 @@ def drift(prop, r0, v0, steps):
     return r, v
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_one_orbit_matches_dop853_of_both_orbits(case):
     truth, ref_args = CASES[case]
@@ -199,6 +200,7 @@ def test_paper_profile_has_only_cw_truth():
         profiles.PAPER.with_params({"truth_model": "j2"})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["two-body", "j2"])
 def test_cli_free_drift_over_one_orbit_matches_the_reference(model):
     # from 100 m and 1 km, circular and e = 0.005, drag off and on: the final state `proxops run` reports

@@ -19,6 +19,7 @@ def test_grid_docks_within_paper_criteria(arch):
     assert (res.metrics["contact_speed_l2_mps"] <= 0.03).all()
 
 
+@pytest.mark.slow
 def test_free_drift_does_not_dock():
     res = simulate(RunConfig(profile="physical", arch="none", max_time_s=300.0), GRID_M[:3])
     assert (res.outcome == Outcome.TIMEOUT).all()

@@ -197,6 +197,7 @@ def test_the_cli_refuses_to_resume_across_versions_and_writes_nothing(half_done,
     assert sorted(p.name for p in (out / "trials").iterdir()) == before
 
 
+@pytest.mark.slow
 def test_a_changed_helper_module_of_a_plugin_is_another_study(tmp_path, monkeypatch):
     (tmp_path / "helpers").mkdir()
     (tmp_path / "helpers" / "__init__.py").write_text("")
@@ -228,6 +229,7 @@ class _Shuffled(executors.InlineExecutor):
             yield done[i]
 
 
+@pytest.mark.slow
 def test_a_tune_gives_the_same_front_and_best_entry_whatever_order_chunks_finish_in(tmp_path, monkeypatch):
     study = tmp_path / "study.toml"
     study.write_text(to_toml({
@@ -302,6 +304,7 @@ def test_a_build_whose_file_does_not_match_its_manifest_is_not_loaded(tmp_path, 
 
 # ---- a worker that dies, a plugin that raises inside a tune ------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_chunk_says_which_chunk_and_how_to_resume(tmp_path):
     path = plugin(tmp_path, "if nav.r_lvlh_m[0, 1] < 0.5:\n    import os, signal\n    os.kill(os.getpid(), signal.SIGKILL)")
     study = tmp_path / "s.toml"
@@ -342,6 +345,7 @@ def test_a_study_notes_model_settings_and_dispersions_no_cell_reads(tmp_path):
 
 # ---- the live viewer ---------------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_the_live_viewer_shows_a_plugin_error_in_the_page_and_the_terminal(tmp_path, capfd):
     pytest.importorskip("viser")
     import json
@@ -396,6 +400,7 @@ def test_the_viewer_websocket_refuses_other_sites_pages(tmp_path):
 
 # ---- a controller that hangs -------------------------------------------------------------------------------------
 
+@pytest.mark.slow
 @pytest.mark.parametrize("workers", ["1", "2"])
 def test_a_hanging_plugin_stops_the_study_at_the_stall_timeout_naming_it(tmp_path, workers):
     import time

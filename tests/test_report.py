@@ -222,6 +222,7 @@ def _paper_like_cells(labels_archs, sensors=(("exact", "none"),), ics_m=((2.54, 
     return cells
 
 
+@pytest.mark.slow
 def test_custom_labels_have_no_paper_tables_and_no_reactive_block(tmp_path):
     archs = [{"name": "reactive", "label": "reactive-gain2", "params": {"gain": 2.0}}, {"name": "myplugin", "label": "myplugin"}]
     cells = _paper_like_cells([("reactive-gain2", "reactive"), ("myplugin", "myplugin")], ics_m=((12.7, 1.27, 0.94), (2.54, 0.0, 0.0)))
@@ -239,6 +240,7 @@ def test_custom_labels_have_no_paper_tables_and_no_reactive_block(tmp_path):
     assert page.count("data:image/png;base64,") >= 3  # capture rates, distributions, fuel-time fronts
 
 
+@pytest.mark.slow
 def test_custom_study_with_trajectories_draws_each_label_speed(tmp_path):
     cells = _paper_like_cells([("mine-a", "myplugin"), ("mine-b", "myplugin")])
     table = trials_table(cells)
@@ -258,6 +260,7 @@ def test_custom_study_with_trajectories_draws_each_label_speed(tmp_path):
     assert not any(t.startswith("Fig.") for t in rep["figures"]["paper"])
 
 
+@pytest.mark.slow
 def test_paper_tables_use_only_unlabelled_builtins(tmp_path):
     cells = _paper_like_cells([("deliberative", "deliberative"), ("reactive-fast", "reactive")],
                               ics_m=((12.7, 1.27, 0.94), (2.54, 0.0, 0.0)))
@@ -286,6 +289,7 @@ def test_vbar_study_has_no_paper_tables():
     assert paper_tables(cell_stats(connect_table(trials_table(cells)), {"archs": ["deliberative", "reactive"]})) == {}
 
 
+@pytest.mark.slow
 def test_dispersed_study_report_has_the_map(tmp_path):
     n = 60
     rng = np.random.default_rng(2)
@@ -308,6 +312,7 @@ def _images(html_path) -> list[str]:
     return re.findall(r"data:image/png;base64,([^']+)'", html_path.read_text())
 
 
+@pytest.mark.slow
 def test_figures_drawn_by_worker_processes_are_the_figures_drawn_here(tmp_path):
     n = 40
     rng = np.random.default_rng(5)
@@ -431,6 +436,7 @@ def _dispersed_study(tmp_path, n=400, seed=8):
     return write_study(tmp_path / "disp", trials_table(cells), study), laser, thruster, outcome, cells
 
 
+@pytest.mark.slow
 def test_report_opens_with_a_summary_and_a_table_of_contents(tmp_path):
     root, *_ = _dispersed_study(tmp_path)
     html_path, js_path = build_report(root)
@@ -445,6 +451,7 @@ def test_report_opens_with_a_summary_and_a_table_of_contents(tmp_path):
     assert [r["label"] for r in group["rows"]] == ["alpha", "beta"]  # the same capture, alpha spends 1 cm/s less
 
 
+@pytest.mark.slow
 def test_mean_and_standard_error_cells_do_not_wrap(tmp_path):
     root, *_ = _dispersed_study(tmp_path)
     page = build_report(root)[0].read_text()
@@ -453,6 +460,7 @@ def test_mean_and_standard_error_cells_do_not_wrap(tmp_path):
     assert re.search(r"td\{[^}]*white-space:nowrap", page)
 
 
+@pytest.mark.slow
 def test_pareto_fronts_compare_labels_per_initial_condition(tmp_path):
     # at the near state "quick" beats "slow" in both; at the far one "slow" is cheaper and "quick" faster; "waste"
     # is beaten everywhere. Pooled single trials would put the near state's trials on every front.
@@ -486,6 +494,7 @@ def test_navigation_error_is_the_mean_over_recorded_trials_with_an_interval():
     assert (got["rms_m__min"], got["rms_m__max"]) == pytest.approx((0.01, 0.06))
 
 
+@pytest.mark.slow
 def test_capture_and_fuel_per_bin_of_each_dispersed_parameter(tmp_path):
     from proxops.report.dispersion import parameter_effects
 
@@ -512,6 +521,7 @@ def test_capture_and_fuel_per_bin_of_each_dispersed_parameter(tmp_path):
     assert parameter_effects(connect_table(trials_table([{"label": "a", "n": 5}])), {}) == []  # nothing drawn, nothing binned
 
 
+@pytest.mark.slow
 def test_sensitivity_finds_the_input_each_metric_depends_on(tmp_path):
     root, _, _, outcome, _ = _dispersed_study(tmp_path)
     html_path, js_path = build_report(root)
@@ -527,6 +537,7 @@ def test_sensitivity_finds_the_input_each_metric_depends_on(tmp_path):
     assert "id='sensitivity'" in page and "<code>thruster_error</code>" in page
 
 
+@pytest.mark.slow
 def test_a_study_that_draws_nothing_has_no_sensitivity(tmp_path):
     cells = _paper_like_cells([("deliberative", "deliberative"), ("reactive", "reactive")])
     root = write_study(tmp_path / "grid", trials_table(cells), {"name": "grid", "archs": ["deliberative", "reactive"]})
@@ -534,6 +545,7 @@ def test_a_study_that_draws_nothing_has_no_sensitivity(tmp_path):
     assert rep["sensitivity"]["cells"] == [] and rep["sensitivity"]["note"] and rep["parameter_effects"] == []
 
 
+@pytest.mark.slow
 def test_sensitivity_from_worker_processes_is_the_sensitivity_computed_here(tmp_path):
     root, *_ = _dispersed_study(tmp_path, n=128)
     here = json.loads(build_report(root, workers=1)[1].read_text())["sensitivity"]

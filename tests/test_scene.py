@@ -45,6 +45,7 @@ def test_quaternion_round_trip(q):
     assert np.allclose(q2, q if q[0] >= 0 else -q, atol=1e-9) or np.allclose(quat_to_matrix(q2), r, atol=1e-12)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(trees())
 def test_world_pose_is_product_of_chain(tree_paths):
@@ -57,6 +58,7 @@ def test_world_pose_is_product_of_chain(tree_paths):
         assert np.allclose(node.world().matrix(), product, atol=1e-9)
 
 
+@pytest.mark.slow
 @settings(max_examples=60, deadline=None)
 @given(trees(), st.data())
 def test_reparent_keep_world_keeps_every_world_pose(tree_paths, data):
@@ -73,6 +75,7 @@ def test_reparent_keep_world_keeps_every_world_pose(tree_paths, data):
         assert np.allclose(n.world().matrix(), before[id(n)], atol=1e-7), n.path
 
 
+@pytest.mark.slow
 @settings(max_examples=30, deadline=None)
 @given(trees(), pose)
 def test_reparent_without_keep_world_keeps_local_pose(tree_paths, parent_pose):
@@ -110,6 +113,7 @@ def test_paths_and_change_tracking():
     assert tree.to_dict()["nodes"]["/a/b"]["world_position_m"] == [3.0, 2.0, 0.0]
 
 
+@pytest.mark.slow
 @given(vec3.filter(lambda v: np.linalg.norm(v - [0.127, 0, 0]) > 1e-3))
 def test_rpo_scene_follows_the_truth_and_points_at_the_port(r):
     tree = rpo_scene((0.127, 0.0, 0.0))

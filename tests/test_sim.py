@@ -29,6 +29,7 @@ CASES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile,arch,sensor,filt", CASES)
 def test_batched_equals_single_trial(profile, arch, sensor, filt):
     cfg = RunConfig(profile=profile, arch=arch, sensor=sensor, filter=filt, **SHORT)
@@ -90,6 +91,7 @@ class ConstantSensor:
         return MeasurementBatch(np.tile([3.0, 0.2, 0.1], (n, 1)), np.ones(n, bool), np.zeros((n, 3)), np.zeros(n, np.int8))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("arch", ["deliberative", "reactive"])
 def test_controller_sees_only_estimates(arch, monkeypatch):
     # Spy on what the controller receives: a NavState built from the measurement alone.

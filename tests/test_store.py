@@ -33,6 +33,7 @@ def _ids(out):
     return sorted(r["trial_id"] for r in store.read_trials(out).to_pylist())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["truncate", "empty", "garbage"])
 def test_a_damaged_chunk_is_rerun_and_never_read(tmp_path, damage):
     out = tmp_path / "s"
@@ -61,6 +62,7 @@ def test_a_damaged_trajectory_chunk_is_rerun(tmp_path):
     assert store.completed_chunks(out) == {t.name for t in runner.plan(from_dict(SMALL))}
 
 
+@pytest.mark.slow
 def test_foreign_and_copied_files_are_ignored(tmp_path):
     out = tmp_path / "s"
     _run(out)
@@ -159,6 +161,7 @@ def test_a_second_run_into_a_locked_folder_exits_2_naming_the_holder(tmp_path):
     _run(out)  # released: runs (nothing left to do)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["it's", "run [1]", "with space", "données-é", "a*b?c"])
 def test_any_folder_name_works_for_study_report_rerun_and_view(tmp_path, name):
     out = tmp_path / name / "s"
@@ -235,6 +238,7 @@ def test_resealing_a_forged_entry_still_fails_verification(tmp_path):
         store.read_manifest(out)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["gs:", "s3:", "file:"])
 def test_folder_names_that_look_like_uris_are_local_folders(tmp_path, name, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -297,6 +301,7 @@ def test_chunk_bookkeeping_appends_to_a_journal_instead_of_rewriting_the_manifes
     assert len(store.read_manifest(out)["chunks"]) == 8 and _ids(out) == list(range(8))
 
 
+@pytest.mark.slow
 def test_an_interrupted_journal_is_read_and_a_resumed_study_ends_identical(tmp_path):
     spec = from_dict({**SMALL, "chunk_trials": 1})
     clean, broken = tmp_path / "clean", tmp_path / "broken"
@@ -330,6 +335,7 @@ def test_a_damaged_journal_line_is_refused_with_exit_2(tmp_path):
     assert res.exit_code == 2 and "journal" in res.output and "line 1" in res.output, res.output
 
 
+@pytest.mark.slow
 def test_a_resealed_forged_manifest_cannot_put_markup_into_the_report(tmp_path):
     out = tmp_path / "s"
     _run(out)

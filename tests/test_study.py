@@ -40,6 +40,7 @@ def content_hash(out: Path) -> str:
     return hashlib.sha256(json.dumps(rows_of(out), sort_keys=True, default=str).encode()).hexdigest()
 
 
+@pytest.mark.slow
 def test_chunk_size_and_executor_invariance(tmp_path):
     spec = from_dict(SMALL)
     runner.run_study(spec, tmp_path / "a", executors.InlineExecutor())
@@ -82,6 +83,7 @@ def test_chunks_start_longest_first(tmp_path):
     assert len(rows_of(tmp_path / "s")) == spec.n_trials
 
 
+@pytest.mark.slow
 def test_dask_local_cluster_matches_process_pool(tmp_path):
     from distributed import LocalCluster
 
@@ -110,6 +112,7 @@ def test_resume_runs_only_missing_chunks(tmp_path):
     assert len(rows_of(out)) == spec.n_trials
 
 
+@pytest.mark.slow
 def test_sigkill_mid_study_then_resume_loses_nothing(tmp_path):
     study = dict(SMALL, name="crash", chunk_trials=1)
     study["sensors"] = [{"sensor": "laser", "filter": "kalman", "trials": 10}]
@@ -221,6 +224,7 @@ def test_rerun_matches_stored_row(tmp_path):
     assert res.exit_code == 2
 
 
+@pytest.mark.slow
 def test_report_paper_profile_table_i(tmp_path):
     # The paper profile on the Table I initial conditions: the report must show Table I
     # within the core tolerances (0.15 s, 0.015 cm/s beyond the printed digit).
@@ -256,6 +260,7 @@ def test_report_paper_profile_table_i(tmp_path):
     assert all(c["capture_rate"] == 1.0 for c in cells) and len(cells) == 24
 
 
+@pytest.mark.slow
 def test_a_worker_running_a_chunk_imports_neither_the_spec_nor_the_store():
     # a pool worker unpickles a ChunkTask and runs it: pydantic (the spec) and pyarrow/DuckDB (the store) are the
     # driver's alone, and cost every worker a quarter of a second of start-up
@@ -279,6 +284,7 @@ SWEPT = {**SMALL, "archs": ["deliberative"], "sensors": [{"sensor": "laser", "tr
          "sweep": {"laser_rel_error": [0.0, 0.2], "approach_speed_mps": [0.01, 0.02]}}
 
 
+@pytest.mark.slow
 def test_a_sweep_is_one_cell_per_value_on_common_random_numbers(tmp_path):
     """Each combination of swept values is a cell of its own whose trials are those of a study that sets the values
     (the same draws, the same results); report.json's cells carry their swept values and the report plots them."""

@@ -247,6 +247,7 @@ def test_a_plugin_import_error_says_where(tmp_path):
     assert res.exit_code == 2 and "registers no controller" in flat(res.output), res.output
 
 
+@pytest.mark.slow
 def test_a_plugin_from_a_file_runs_through_run_and_a_study_on_worker_processes(tmp_path):
     plugin = write_plugin(tmp_path, "hop-c")
     res = cli.invoke(app, ["run", "--controller", str(plugin), "--json"])
@@ -273,6 +274,7 @@ def test_bad_spec_dict_errors_are_one_paragraph():
     assert "dispersions.laser_error" in str(e.value) and "\n" not in str(e.value)
 
 
+@pytest.mark.slow
 def test_dask_workers_run_a_plugin_from_the_shipped_text(tmp_path):
     import dataclasses
 
@@ -376,6 +378,7 @@ print(scanned_for_builtin, "ep-coast" in controllers.available(), int(res.metric
 """
 
 
+@pytest.mark.slow
 def test_a_controller_an_installed_package_declares_loads_by_its_entry_point_name(tmp_path):
     # a package on the path declaring `ep-coast` in the proxops.controllers entry-point group, as pip installs one
     pkg = tmp_path / "epctl"

@@ -32,6 +32,7 @@ def study(tmp_path):
     return path
 
 
+@pytest.mark.slow
 def test_a_tune_writes_its_front_best_entry_and_report_and_resumes(tmp_path, study):
     out = tmp_path / "t"
     res = cli.invoke(app, ["tune", "reactive", "--study", str(study), "--out", str(out), *ARGS])
@@ -123,6 +124,7 @@ def test_a_second_tune_into_a_folder_in_use_exits_2_naming_it(tmp_path, study):
     assert {k: v for k, v in _listing(out).items() if k != store.LOCK} == {k: v for k, v in before.items() if k != store.LOCK}
 
 
+@pytest.mark.slow
 def test_best_toml_names_its_plugin_relative_to_itself(tmp_path):
     """A tuned plugin controller's best.toml gives the plugin's path relative to its own folder (as a study file
     does), so the folder can move with the plugin; a study file beside it loads the entry."""

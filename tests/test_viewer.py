@@ -184,6 +184,7 @@ def _status(url):
         return e.code
 
 
+@pytest.mark.slow
 def test_serves_the_page_and_404s_outside_the_assets(served):
     base = served["url"].rstrip("/")
     assert _status(base + "/") == 200
@@ -211,6 +212,7 @@ def _chromium_or_skip():
     return pw
 
 
+@pytest.mark.slow
 def test_browser_shows_a_scene_that_matches_the_truth(served, tmp_path):
     pw = _chromium_or_skip()
     with pw.sync_playwright() as p:
