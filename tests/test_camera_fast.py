@@ -95,6 +95,7 @@ def test_same_detections(runs, name):
     assert np.mean(found_f != found_r) <= MAX_FLIPPED[name]
 
 
+@pytest.mark.slow
 def test_blob_centroids_agree_to_five_hundredths_of_a_pixel(runs):
     res = runs["centroids"]
     both = _both(res)

@@ -56,6 +56,7 @@ def test_every_label_has_rows_intervals_percentiles_and_figures(small_study):
     assert html.count("data:image/png;base64,") >= 4
 
 
+@pytest.mark.slow
 def test_the_trials_table_holds_states_dispersions_and_common_draws(small_study):
     _, out = small_study
     con = store.connect(out)
