@@ -142,7 +142,7 @@ def test_controller_tutorial_compares_the_plugin_with_the_built_ins(controller_s
 @pytest.mark.slow
 def test_results_store_recipes_run_on_the_tutorial_folder(controller_study, tmp_path, monkeypatch, capsys):
     _, folder, _, _ = controller_study
-    n = tutorial_size("controller-study")["states"]
+    states = tutorial_size("controller-study")["states"]
     (tmp_path / "runs").mkdir()
     (tmp_path / "runs" / "controllers").symlink_to(folder)
     monkeypatch.chdir(tmp_path)
@@ -153,10 +153,10 @@ def test_results_store_recipes_run_on_the_tutorial_folder(controller_study, tmp_
         exec(compile(block, "docs/results-store.md", "exec"), ns)
     # the paired recipe pairs the same draws: each label's pairs are the trials both docked
     pairs = {label: n for label, n, *_ in ns["paired"].fetchall()}
-    assert pairs == {"glideslope": n, "lqr": n, "pd-approach": n}
+    assert pairs == {"glideslope": states, "lqr": states, "pd-approach": states}
     assert len(ns["worst"]) == 3 and ns["worst"][0][2] >= ns["worst"][-1][2]
     lines = (tmp_path / "trials.csv").read_text().splitlines()
-    assert lines[0] == "label,trial_id,time_s,fuel_l1_mps" and len(lines) == 1 + 4 * n  # four labels
+    assert lines[0] == "label,trial_id,time_s,fuel_l1_mps" and len(lines) == 1 + 4 * states  # four labels
 
 
 # ------------------------------------------------------------------ tutorial 2
