@@ -1,5 +1,6 @@
 """Kernels built ahead of time (`proxops compile`) give the JIT's bits, without importing numba."""
 
+import hashlib
 import json
 import os
 import shutil
@@ -18,11 +19,30 @@ def _env(**extra) -> dict:
 
 
 @pytest.fixture(scope="module")
-def build(tmp_path_factory):
-    """A build made by `proxops compile` into a folder of its own."""
+def damaged(tmp_path_factory):
+    """A folder holding a damaged build (its module cut short, as by a full disk or a killed copy), a run and a study
+    in it, then `proxops compile` repairing it: (folder, the module's path, run, study, compile). The build it
+    leaves is the one the other tests read: the kernels are compiled once for this module."""
+    from proxops import _aot, _jit
+
     where = tmp_path_factory.mktemp("aot")
-    done = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(where)),
-                          capture_output=True, text=True, timeout=900)
+    so, manifest = _aot._paths(where, _aot._tag(_aot.identity()))
+    whole = bytes(range(256)) * 64
+    so.write_bytes(whole[: len(whole) // 3])  # its manifest records the hash of the whole file, as a build writes it
+    manifest.write_text(json.dumps({"identity": _aot.identity(), "sha256": hashlib.sha256(whole).hexdigest(), "exports": []}))
+    env = _env(PROXOPS_AOT_DIR=str(where))
+    run = subprocess.run([sys.executable, "-m", "proxops", "run", "--trials", str(2 * _jit.MIN_BATCH), "--json"],
+                         env=env, capture_output=True, text=True, timeout=600)
+    study = subprocess.run([sys.executable, "-m", "proxops", "study", "quick", "--out", str(tmp_path_factory.mktemp("study") / "s"),
+                            "--workers", "2", "--no-report"], env=env, capture_output=True, text=True, timeout=600)
+    fix = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=env, capture_output=True, text=True, timeout=900)
+    return where, so, run, study, fix
+
+
+@pytest.fixture(scope="module")
+def build(damaged):
+    """A build made by `proxops compile` into a folder of its own."""
+    where, _, _, _, done = damaged
     assert done.returncode == 0, done.stderr
     assert "wrote" in done.stderr
     return where
@@ -52,6 +72,7 @@ print(json.dumps({"runs": out, "numba": "numba" in sys.modules, "threads": _fuse
 """
 
 
+@pytest.mark.slow
 def test_build_gives_the_jit_bits_and_never_imports_numba(build):
     ahead = subprocess.run([sys.executable, "-c", SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build), NUMBA_NUM_THREADS="3"),
                            capture_output=True, text=True, check=True)
@@ -67,6 +88,7 @@ def test_build_gives_the_jit_bits_and_never_imports_numba(build):
     assert all(max(r["n_steps"]) > 100 for r in reactive)  # the reactive trials ran (and drew, and weighed)
 
 
+@pytest.mark.slow
 def test_a_stale_build_is_not_loaded(build, tmp_path):
     from proxops import _aot
 
@@ -103,6 +125,7 @@ print(json.dumps({"ahead": type(kernel).__module__, "before": before, "after": "
 """
 
 
+@pytest.mark.slow
 def test_arguments_the_build_lacks_go_to_the_jit(build):
     out = json.loads(subprocess.run([sys.executable, "-c", MISMATCH_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
                                     capture_output=True, text=True, check=True).stdout)
@@ -128,6 +151,7 @@ def test_arg_keys_name_numbas_types():
     assert len(set(arrays)) == len(arrays)
 
 
+@pytest.mark.slow
 def test_compile_again_is_up_to_date_and_an_unusable_folder_exits_2(build, tmp_path):
     again = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(build)),
                            capture_output=True, text=True, timeout=120)
@@ -154,36 +178,26 @@ print("numba" in sys.modules)
 """
 
 
+@pytest.mark.slow
 def test_study_chunks_run_from_the_build(build):
     out = subprocess.run([sys.executable, "-c", STUDY_SCRIPT], env=_env(PROXOPS_AOT_DIR=str(build)),
                          capture_output=True, text=True, check=True, timeout=600)
     assert out.stdout.split() == ["False"]  # no argument types the build lacks, no numba to load
 
 
-def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(build, tmp_path):
+@pytest.mark.slow
+def test_a_damaged_build_is_reported_once_the_jit_runs_and_compile_repairs_it(damaged):
     from proxops import _aot, _jit
 
-    copy = tmp_path / "damaged"
-    copy.mkdir(mode=0o700)
-    for f in build.glob(_aot.PREFIX + "*"):
-        shutil.copy(f, copy / f.name)
-    so = next(copy.glob(_aot.PREFIX + "*" + _aot._SUFFIX))
-    so.write_bytes(so.read_bytes()[: so.stat().st_size // 3])  # cut short, as by a full disk or a killed copy
-    run = subprocess.run([sys.executable, "-m", "proxops", "run", "--trials", str(2 * _jit.MIN_BATCH), "--json"],
-                         env=_env(PROXOPS_AOT_DIR=str(copy)), capture_output=True, text=True, timeout=600)
+    where, so, run, study, fix = damaged
     assert run.returncode == 0, run.stderr
     said = [line for line in run.stderr.splitlines() if "compiled kernel build" in line]
     assert len(said) == 1 and str(so) in said[0] and "does not match" in said[0] and "proxops compile" in said[0]
     assert json.loads(run.stdout)["n_trials"] == 2 * _jit.MIN_BATCH
-    study = subprocess.run([sys.executable, "-m", "proxops", "study", "quick", "--out", str(tmp_path / "s"), "--workers",
-                            "2", "--no-report"], env=_env(PROXOPS_AOT_DIR=str(copy)), capture_output=True, text=True,
-                           timeout=600)
     assert study.returncode == 0, study.stderr
     assert study.stderr.count("compiled kernel build") == 1  # said by the driver, not again by each worker
-    fix = subprocess.run([sys.executable, "-m", "proxops", "compile"], env=_env(PROXOPS_AOT_DIR=str(copy)),
-                         capture_output=True, text=True, timeout=900)
     assert fix.returncode == 0 and "wrote" in fix.stderr, fix.stderr
-    assert _aot.load(copy) is not None
+    assert _aot.load(where) is not None
 
 
 LOCK_HOLDER = """
@@ -195,6 +209,7 @@ time.sleep(float(sys.argv[2]))
 """
 
 
+@pytest.mark.slow
 def test_a_second_builder_waits_for_the_first_and_takes_its_build(build, tmp_path, monkeypatch):
     """`build.ensure` while another process holds the folder's build lock: it waits, then loads that process's build
     instead of building again."""

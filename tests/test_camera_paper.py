@@ -75,6 +75,7 @@ def test_edge_curve_is_the_authors_fit():
     assert EDGE_CALIBRATION.range_m(3.0) == pytest.approx(expected_in * 0.0254, rel=1e-12)
 
 
+@pytest.mark.slow
 def test_calibration_regenerated_equals_the_shipped_file(tmp_path, circles):
     out = tmp_path / "cal.json"
     res = runner.invoke(app, ["camera-calibrate", "--out", str(out)])
@@ -199,6 +200,7 @@ def _contact(profile: str, sensor: str) -> tuple[float, int, int]:
     return float(res.metrics["contact_speed_l1_mps"][0]), int(res.metrics["n_dropouts"][0]), int(res.outcome[0])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile, sensor", [("paper", "camera-centroids")])
 def test_reactive_lands_blind_as_softly_as_seeing(circles, profile, sensor):
     # the centroid pipeline has no fallback: the last ~17 cm are flown on navigation alone
@@ -246,6 +248,7 @@ def _paper_row(arch: str, filt: str) -> dict:
     return {k: float(v[0]) / CM_M for k, v in res.metrics.items() if k in ("fuel_l1_mps", "contact_speed_l1_mps")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("filt, paper_fuel_cm_s", [("none", 2.65), ("kalman", 2.60)])
 def test_deliberative_camera_rows(circles, filt, paper_fuel_cm_s):
     assert abs(_paper_row("deliberative", filt)["fuel_l1_mps"] - paper_fuel_cm_s) < 0.1
@@ -257,6 +260,7 @@ def _reactive_fuel_cm_s(sensor: str, filt: str) -> float:
     return float(res.metrics["fuel_l1_mps"][0]) / CM_M
 
 
+@pytest.mark.slow
 def test_reactive_camera_kalman_row(circles):
     row = _paper_row("reactive", "kalman")
     assert 26.44 / 2 < row["fuel_l1_mps"] < 26.44 * 2  # Table III: 26.44 cm/s
@@ -265,6 +269,7 @@ def test_reactive_camera_kalman_row(circles):
     assert _reactive_fuel_cm_s("laser", "kalman") > row["fuel_l1_mps"] > _reactive_fuel_cm_s("exact", "none")
 
 
+@pytest.mark.slow
 def test_reactive_camera_row_has_the_papers_fuel_and_order(circles):
     # the image noise fitted to the authors' log is what makes the reactive camera row: noise-free
     # frames give 30 cm/s, under half the paper's 116.65
@@ -325,6 +330,7 @@ def test_read_log_names_the_file_and_columns(tmp_path):
     assert log["step"].tolist() == [3]
 
 
+@pytest.mark.slow
 def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
     # a "log" made by this camera + filter at one exposure, along a straight approach from 3.5 m;
     # the fit must pick that exposure out of three an order of magnitude apart
@@ -346,15 +352,28 @@ def test_fit_exposure_recovers_the_noise_of_a_log_made_with_it(circles):
     assert fit["exposure_s"] == true_exposure, fit["table"]
 
 
-@pytest.mark.parametrize("exposure", ["0", "-1e-3", "1e-6"])  # not positive; a gain past its range
-def test_the_exposure_fit_refuses_impossible_exposures_with_exit_2(tmp_path, exposure):
+@pytest.mark.slow
+@pytest.mark.parametrize("exposure, own_process", [("0", True), ("-1e-3", False), ("1e-6", False)])  # not positive; a gain past its range
+def test_the_exposure_fit_refuses_impossible_exposures_with_exit_2(tmp_path, exposure, own_process, monkeypatch, capsys):
+    # one through a Python of its own (`python -m`, as a user runs it); the others in this process: the same code
+    import runpy
     import subprocess
     import sys
+    import warnings
 
     log = tmp_path / "log.csv"
     log.write_text("step_index,x_in,y_in,z_in,vx_in_s,vy_in_s,vz_in_s,est_x_in,est_y_in,est_z_in\n"
                    "3,100,10,-5,-1,0,0,98,10,-5\n")
-    res = subprocess.run([sys.executable, "-m", "proxops.truth.camera.calibrate", str(log), "5e-3", exposure],
-                         capture_output=True, text=True, timeout=120)
-    assert res.returncode == 2, res.stderr
-    assert "Traceback" not in res.stderr and "exposure" in res.stderr and res.stdout == ""
+    module = "proxops.truth.camera.calibrate"
+    if own_process:
+        res = subprocess.run([sys.executable, "-m", module, str(log), "5e-3", exposure], capture_output=True, text=True, timeout=120)
+        status, out, err = res.returncode, res.stdout, res.stderr
+    else:
+        monkeypatch.setattr(sys, "argv", [module, str(log), "5e-3", exposure])
+        with pytest.raises(SystemExit) as exited, warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # runpy: the module is imported already
+            runpy.run_module(module, run_name="__main__")
+        status = exited.value.code
+        out, err = capsys.readouterr()
+    assert status == 2, err
+    assert "Traceback" not in err and "exposure" in err and out == ""

@@ -77,6 +77,7 @@ def _env_warnings(n_steps):
     return failed, warned
 
 
+@pytest.mark.slow
 def test_ppo_learns_on_both_vector_envs_without_warnings_about_the_env():
     import torch
 
@@ -105,6 +106,7 @@ def test_env_warnings_are_told_from_others():
     assert len(flags) >= 2 and all(flags[:-1]) and not flags[-1]  # Gymnasium's (one or more), then ours
 
 
+@pytest.mark.slow
 def test_the_shipped_policy_docks_as_a_study_controller():
     # The tutorial's trained policy, flown by the engine (not the env) through the plugin, from starts it never saw.
     from proxops.sim import RunConfig, simulate
