@@ -107,6 +107,7 @@ def with_bias():
     return {arch: _approach(arch, (("cw_kalman_drag_bias", True),)) for arch in ARCHS}
 
 
+@pytest.mark.slow
 def test_nees_in_band_under_j2_and_drag_with_the_bias_state(with_bias):
     checks = len(ARCHS) * len(TIMES_S)
     for arch, by_time in with_bias.items():
@@ -116,6 +117,7 @@ def test_nees_in_band_under_j2_and_drag_with_the_bias_state(with_bias):
             assert lo <= nees.mean() <= hi, (arch, t, nees.size, nees.mean(), lo, hi)
 
 
+@pytest.mark.slow
 def test_bias_state_finds_the_differential_drag(with_bias):
     # drag against the air's velocity relative to the craft (co-rotating air): along -y, of 1/2 rho v^2 dB
     a_m = (MU_M3PS2 / profiles.PHYSICAL.n_radps**2) ** (1.0 / 3.0)
@@ -128,6 +130,7 @@ def test_bias_state_finds_the_differential_drag(with_bias):
         assert np.abs(b[:, [0, 2]].mean(axis=0)).max() < 0.1 * abs(expected), (arch, b.mean(axis=0))
 
 
+@pytest.mark.slow
 def test_white_noise_alone_is_never_overconfident_and_none_is():
     checks = len(TIMES_S)
     for arch in ("deliberative", "lqr"):
