@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
-import scipy.linalg
 
 from proxops._jit import compiled, loop, select
 from proxops._rows import COLUMNS_FROM
@@ -203,7 +202,9 @@ class CWKalman:
         g[3:6] = np.eye(3)
         vl = np.zeros((2 * m, 2 * m))
         vl[:m, :m], vl[:m, m:], vl[m:, m:] = -a, self.accel_psd_m2_per_s3 * (g @ g.T), a.T
-        e = scipy.linalg.expm(vl * self.dt_s)
+        from scipy.linalg import expm  # (here: scipy stays out of the start-up)
+
+        e = expm(vl * self.dt_s)
         phi_m = e[m:, m:].T
         q = phi_m @ e[:m, m:]
         phi = np.eye(m)
