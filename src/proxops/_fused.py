@@ -89,10 +89,8 @@ PARTS_PER_THREAD = 8
 """Shares of the batch per thread (trials differ in length: more, smaller shares even the threads' loads)."""
 
 
-MEMORY_COLUMNS = 5
-"""The most memory columns a fused controller keeps (`proxops._records.Trials.cmem`)."""
-SETTINGS_SIZE = 64
-"""The most settings a fused controller packs (every kind's record is read from one padded array)."""
+MEMORY_COLUMNS, SETTINGS_SIZE = controllers.MEMORY_COLUMNS, controllers.SETTINGS_SIZE
+"""The most memory columns a fused controller keeps (`proxops._records.Trials.cmem`) and settings it packs."""
 
 _STEPPING = (controllers.REACTIVE, controllers.REACTIVE_AXIS)
 """Controllers due at every step: compiled without the quiet-coast test, which they would never pass."""
@@ -136,7 +134,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
             _nb.fused_kernel(user, idx, *rest)
         else:
             _nb.fused_kernel_parallel(threads * PARTS_PER_THREAD, user, idx, *rest)
-        return _finish(model, state, tr, keys, cov, rec, recorder)
+        return _finish(model, state, tr, keys, cov if cw_kalman else None, rec, recorder)
     kernel = _kernel.numba_impl()
     if threads == 1:
         kernel(idx, *rest)
@@ -146,16 +144,15 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         _nb.fused_parallel(threads * PARTS_PER_THREAD, idx, *rest)
     else:  # the ahead-of-time build: no numba threads without numba
         _on_threads(kernel, threads, idx, rest)
-    return _finish(model, state, tr, keys, cov, rec, recorder)
+    return _finish(model, state, tr, keys, cov if cw_kalman else None, rec, recorder)
 
 
 def _finish(model, state, tr, keys, cov, rec, recorder):
-    """The recorded trials' rows to `recorder`, and the advanced State."""
+    """The recorded trials' rows to `recorder`, and the advanced State (`cov`: the CW filter's, or None)."""
     for i in np.flatnonzero(rec.slot >= 0).tolist():
         b = rec.buf[rec.slot[i], : rec.rows[rec.slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))
-    est = model.navigator.estimator
-    return _state(state, tr, keys, cov if type(est) is CWKalman else None, type(est) is RandomWalkKalman)
+    return _state(state, tr, keys, cov, type(model.navigator.estimator) is RandomWalkKalman)
 
 
 def _trials(state, keys) -> Trials:

@@ -33,6 +33,11 @@ REACTIVE, REACTIVE_AXIS, DELIBERATIVE, GLIDESLOPE, HYBRID, LQR, USER = range(7)
 """The controllers' kinds on the fused route (`proxops._fused`, each class's ``fused_part``; `USER`: a user's
 kernel, `proxops.gnc.controllers.kernel`)."""
 
+MEMORY_COLUMNS = 5
+"""The most memory floats a fused controller keeps per trial (a user's kernel receives and returns all of them)."""
+SETTINGS_SIZE = 64
+"""The most settings a fused controller packs (every kind's record is read from one padded array)."""
+
 BLIND_LEG = 5
 """Reactive: the mode of the blind leg (after the five behaviours)."""
 HOMING, CLOSING, FINAL_APPROACH = 0, 1, 2

@@ -27,11 +27,8 @@ import numpy as np
 from proxops import _jit
 from proxops.gnc.records import Command
 from proxops.models import batch
-
-MEMORY = 5
-"""The floats of memory a kernel controller keeps per trial."""
-SETTINGS = 64
-"""The most settings a kernel controller takes (the fused loop pads every controller's settings to this)."""
+from proxops.models.controllers import MEMORY_COLUMNS as MEMORY
+from proxops.models.controllers import SETTINGS_SIZE as SETTINGS
 
 _compiled: dict[Callable, object] = {}
 """Each kernel function, compiled (numba compiles a function once per process)."""
