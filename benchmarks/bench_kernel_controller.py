@@ -2,8 +2,8 @@
 
 Both controllers steer toward the port at a speed proportional to the distance (examples/my_controller.py,
 examples/kernel_controller.py); the same starts, the same sensor and filter, in one process. Prints trials/s
-and trial-steps/s of each, and their ratio; the kernel's compile time is printed apart (it is paid once per
-process).
+and trial-steps/s of each, and their ratio; the first run's time is printed apart (the kernel's compile, once per
+process, and the first time on a machine the fused loop's, which numba then caches).
 
     python benchmarks/bench_kernel_controller.py [--trials 2000] [--repeat 3]
 """
@@ -34,7 +34,7 @@ def main() -> None:
                           rng.uniform(-1.0, 1.0, a.trials)])
     t0 = time.perf_counter()
     simulate(RunConfig(profile="physical", arch="pd-kernel", sensor="laser", filter="kalman"), r0[:8], seed=1)
-    print(f"kernel compile (first run, 8 trials): {time.perf_counter() - t0:.1f} s")
+    print(f"first run (compiles, 8 trials): {time.perf_counter() - t0:.1f} s")
     print(f"{'controller':<34}{'trials/s':>12}{'trial-steps/s':>16}")
     rates = {}
     for label, arch, fused in (("pd-approach (numpy, per step)", "pd-approach", True),

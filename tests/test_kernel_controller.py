@@ -2,7 +2,11 @@
 compiled per-step loop and plain Python give the same bits; memory is kept; a kernel numba cannot compile
 stops the run with exit status 2 naming its file."""
 
+import json
 import math
+import os
+import subprocess
+import sys
 import textwrap
 
 import numpy as np
@@ -14,7 +18,7 @@ from proxops.gnc.controllers import register, unregister
 from proxops.gnc.controllers.kernel import KernelController, KernelError
 from proxops.sim import Model, RunConfig, simulate
 
-pytestmark = pytest.mark.slow  # numba compiles the fused loop for the kernel (never cached): minutes
+pytestmark = pytest.mark.slow  # numba compiles the fused loop for kernels (cached): minutes on a fresh checkout
 
 
 def tiring(s, step, ok, x0, x1, x2, v0, v1, v2, mem):
@@ -100,3 +104,70 @@ def test_settings_and_memory_limits():
         KernelController("big", tiring, np.zeros(65))
     with pytest.raises(KernelError, match="at most 5"):
         KernelController("many", tiring, (), memory=tuple("abcdef"))
+
+
+def test_one_loop_serves_every_kernel(arch, monkeypatch):
+    """Two kernels, one compiled whole-trial loop (the user's kernel is an argument of one function type)."""
+    from proxops import _nb
+
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    other = "test-tiring-slow"
+
+    @register(other)
+    def make(ctx):
+        return KernelController(other, tiring, (0.01, 20.0, *ctx.port_lvlh_m), memory=("plans", "last"))
+
+    try:
+        runs = [simulate(RunConfig(profile="physical", arch=a, sensor="exact"), R0[:4], seed=2, parallel=False)
+                for a in (arch, other)]
+    finally:
+        unregister(other)
+    assert not np.array_equal(runs[0].metrics["fuel_l1_mps"], runs[1].metrics["fuel_l1_mps"])
+    loops = [d for (fn, _), d in _nb._entries.items() if fn is _nb._fused_kernel]
+    assert len(loops) == 1 and len(loops[0].signatures) == 1
+
+
+PROBE = textwrap.dedent('''
+    import json, sys
+    import numpy as np
+    from proxops import _nb
+    from proxops.gnc import plugins
+    from proxops.sim import RunConfig, simulate
+
+    plugins.load(sys.argv[1])
+    res = simulate(RunConfig(profile="physical", arch="probe-kernel", sensor="exact"), np.array([[2.54, 1.27, 0.94]]),
+                   seed=1, parallel=False)
+    (loop,) = [d for (fn, _), d in _nb._entries.items() if fn is _nb._fused_kernel]
+    print(json.dumps({"fuel": float(res.metrics["fuel_l1_mps"][0]), "compiled": sum(loop.stats.cache_misses.values())}))
+''')
+
+
+def test_an_edited_kernel_file_runs_its_new_code_with_the_cached_loop(tmp_path):
+    probe, kernel = tmp_path / "probe.py", tmp_path / "probe_kernel.py"
+    probe.write_text(PROBE)
+    seen = []
+    for speed in (0.02, 0.012):
+        kernel.write_text(textwrap.dedent(f'''
+            import math
+            from proxops.gnc.controllers import register
+            from proxops.gnc.controllers.kernel import KernelController
+
+            def command(s, step, ok, x0, x1, x2, v0, v1, v2, mem):
+                if not ok:
+                    return 0.0, 0.0, 0.0, 0, False, 1, mem
+                t0, t1, t2 = s[0] - x0, s[1] - x1, s[2] - x2
+                f = {speed} / max(math.sqrt(t0 * t0 + t1 * t1 + t2 * t2), 1e-9)
+                return t0 * f, t1 * f, t2 * f, 0, True, 10, mem
+
+            @register("probe-kernel")
+            def make(ctx):
+                return KernelController("probe-kernel", command, ctx.port_lvlh_m)
+        '''))
+        out = subprocess.run([sys.executable, str(probe), str(kernel)], capture_output=True, text=True, timeout=900,
+                             env={**os.environ, "PROXOPS_NUMBA": "1"})
+        assert out.returncode == 0, out.stderr
+        seen.append(json.loads(out.stdout.strip().splitlines()[-1]))
+    # the second process loaded the loop the first compiled (or loaded) from numba's cache, and ran the edited
+    # kernel: slower, so a different fuel
+    assert seen[1]["compiled"] == 0
+    assert seen[0]["fuel"] != seen[1]["fuel"]

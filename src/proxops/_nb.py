@@ -361,8 +361,8 @@ def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: 
                     d0, d1, d2, md, fire, hold, mem = _command(ctl.kind, recs, ki, started[i], x[i, 0], x[i, 1], x[i, 2],
                                                                nv[i, 0], nv[i, 1], nv[i, 2], r[i, 0], r[i, 1], r[i, 2], mem)
                 else:
-                    d0, d1, d2, md, fire, hold, mem = _user(user(ctl.values, ki, started[i], x[i, 0], x[i, 1], x[i, 2],
-                                                                 nv[i, 0], nv[i, 1], nv[i, 2], mem))
+                    d0, d1, d2, md, fire, hold, mem = user(ctl.values, ki, started[i], x[i, 0], x[i, 1], x[i, 2],
+                                                           nv[i, 0], nv[i, 1], nv[i, 2], mem)
                 cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4] = mem
                 v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust(
                     (thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]), k_thruster[i], ki, fire, d0, d1, d2,
@@ -438,10 +438,31 @@ def _glide(span, truth, mean, p, q, frozen, navigate, port, bnd, lim):  # pragma
     return True, (r0, r1, r2, v0, v1, v2), (x0, x1, x2, w0, w1, w2)
 
 
-_builtin = numba.njit(cache=True, nogil=True)(_trials)
-_own = numba.njit(nogil=True)(_trials)
-"""`_trials` compiled twice: for the built-in controllers (cached), and for users' kernels, never cached (numba's
-cache would not see a change to the user's file)."""
+_loop = numba.njit(cache=True, nogil=True)(_trials)
+"""`_trials`, compiled for the built-in controllers (`user` None) and for users' kernels (`user` a function of
+type `USER_FUNCTION`)."""
+
+_F8 = numba.types.float64
+USER_COMMAND = numba.types.Tuple((_F8, _F8, _F8, numba.types.int64, numba.types.boolean, numba.types.int64,
+                                  numba.types.UniTuple(_F8, controllers.MEMORY_COLUMNS)))(
+    numba.types.Array(_F8, 1, "C"), numba.types.int64, numba.types.boolean, _F8, _F8, _F8, _F8, _F8, _F8,
+    numba.types.UniTuple(_F8, controllers.MEMORY_COLUMNS))
+"""The signature of every user kernel as the loops call it: `_command`'s types."""
+USER_FUNCTION = numba.types.FunctionType(USER_COMMAND)
+"""The type the loops take a user's kernel as: a function of that signature, whatever the user's file. The loops
+are compiled once for it and cached; each process passes its own compilation of the user's file (`user_command`),
+so an edited file never runs stale code."""
+
+
+def user_command(compiled):
+    """A user's kernel, compiled by numba (`proxops.gnc.controllers.kernel.compiled`), as a `USER_FUNCTION`:
+    its results converted to `_command`'s types."""
+
+    @numba.njit(USER_COMMAND, nogil=True)
+    def command(s, step, ok, x0, x1, x2, v0, v1, v2, mem):  # pragma: no cover - compiled
+        return _user(compiled(s, step, ok, x0, x1, x2, v0, v1, v2, mem))
+
+    return command
 
 
 @numba.njit(cache=True, nogil=True)
@@ -450,13 +471,12 @@ def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
     # the batched step calls (`proxops._fused.run`'s records: the trials' state `tr`, the scene `sc`, each part's
     # settings, the recorder `rec`; `bnd`: the coasts' bounds, None for no quiet coasts); a trial's steps depend
     # only on its own values
-    _builtin(None, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    _loop(None, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
 
 
-@numba.njit(nogil=True)
-def fused_kernel(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+def _fused_kernel(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused` with a user controller's kernel `user` in place of the built-in controller
-    _own(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    _loop(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
@@ -465,16 +485,43 @@ def fused_parallel(parts, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # 
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
     for c in numba.prange(parts):
-        _builtin(None, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+        _loop(None, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
 
 
-@numba.njit(nogil=True, parallel=True)
-def fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
-    # `fused_parallel` with a user controller's kernel (`fused_kernel`)
+def _fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
+    # `fused_parallel` with a user controller's kernel (`_fused_kernel`)
     m = idx.shape[0]
     for c in numba.prange(parts):
-        _own(user, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+        _loop(user, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
 
 
-kernel_controller = numba.njit(nogil=True)(batch.kernel_controller)
-"""`proxops.models.batch.kernel_controller` (a user's kernel over a batch): never cached, as `_own`."""
+_entries: dict = {}
+"""The loops that take a user's kernel, compiled, by their function and argument types."""
+
+
+def _entry(fn, args, user_at: int, parallel: bool = False):
+    # `fn` compiled for `args` with an explicit signature in which the user's kernel (`args[user_at]`) is a
+    # `USER_FUNCTION`: without one, numba would type the kernel by its own identity and compile (and cache) a
+    # variant of the loop per kernel and process
+    sig = tuple(USER_FUNCTION if j == user_at else numba.typeof(a) for j, a in enumerate(args))
+    if (fn, sig) not in _entries:
+        _entries[fn, sig] = numba.njit(sig, cache=True, nogil=True, parallel=parallel)(fn)
+    return _entries[fn, sig]
+
+
+def fused_kernel(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd) -> None:
+    """`fused` with a user controller's kernel (a `USER_FUNCTION`: `user_command`) in place of the built-in one."""
+    args = (user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    _entry(_fused_kernel, args, 0)(*args)
+
+
+def fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd) -> None:
+    """`fused_parallel` with a user controller's kernel (`fused_kernel`)."""
+    args = (parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    _entry(_fused_kernel_parallel, args, 1, parallel=True)(*args)
+
+
+def kernel_controller(user, values, step, valid, r, v, mem, v_des, fire, hold, mode) -> None:
+    """`proxops.models.batch.kernel_controller`: a user's kernel (a `USER_FUNCTION`) over a batch."""
+    args = (user, values, step, valid, r, v, mem, v_des, fire, hold, mode)
+    _entry(batch.kernel_controller, args, 0)(*args)

@@ -11,9 +11,9 @@ fix yet; ``x``: the estimated position (m, LVLH); ``v``: navigation's velocity (
 memory, five floats (a controller that keeps none passes it back). It returns the desired velocity (m/s),
 the mode's index, whether to fire, the steps until it wants to be called again (>= 1) and the new memory.
 
-Where numba runs, the function is compiled (once per process; a function numba cannot compile stops the
-run naming the file and the reason) and the fused whole-trial loop calls it in place of a built-in
-controller; the per-step route calls it trial by trial, compiled or as plain Python. Every route runs the
+Where numba runs, the function is compiled (once per process, in a second or so; a function numba cannot
+compile stops the run naming the file and the reason) and the fused whole-trial loop calls it in place of a
+built-in controller (that loop is compiled once, for every kernel, and kept in numba's cache); the per-step route calls it trial by trial, compiled or as plain Python. Every route runs the
 same function, so the results are the same.
 """
 
@@ -46,7 +46,8 @@ def _where(fn) -> str:
 
 
 def compiled(fn: Callable):
-    """`fn` compiled by numba for the kernel's argument types, or None where numba does not run here.
+    """`fn` compiled by numba for the kernel's argument types, as the loops call it (`proxops._nb.USER_FUNCTION`),
+    or None where numba does not run here.
 
     Raises
     ------
@@ -72,8 +73,10 @@ def compiled(fn: Callable):
     if not _command_type(out, types):
         raise KernelError(f"the kernel {fn.__qualname__} ({_where(fn)}) returns {out}, not (vx, vy, vz, mode, fire, "
                           f"hold_steps, mem): three floats, an integer, a boolean, an integer and {MEMORY} floats")
-    _compiled[fn] = jitted
-    return jitted
+    from proxops import _nb
+
+    _compiled[fn] = _nb.user_command(jitted)
+    return _compiled[fn]
 
 
 def _command_type(t, types) -> bool:
