@@ -11,6 +11,9 @@ from hypothesis import settings
 os.environ.setdefault("PROXOPS_AOT", "0")
 # nor may a command under test build the kernels on its own (a minute; `proxops compile` builds them)
 os.environ.setdefault("PROXOPS_AUTO_BUILD", "0")
+# error paragraphs are wrapped to the terminal: wide enough that no file name under a test's folder (whose path is
+# longer under pytest-xdist's workers) is cut inside the name
+os.environ.setdefault("COLUMNS", "200")
 
 
 settings.register_profile("ci", derandomize=True, deadline=None, max_examples=60)

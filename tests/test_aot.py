@@ -14,7 +14,9 @@ pytest.importorskip("numba")
 
 
 def _env(**extra) -> dict:
-    env = {k: v for k, v in os.environ.items() if k not in ("PROXOPS_AOT", "PROXOPS_AOT_DIR", "PROXOPS_NUMBA")}
+    # (PROXOPS_AOT_WARNED: set by an earlier test's damaged build in this process, it would silence the report)
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PROXOPS_AOT", "PROXOPS_AOT_DIR", "PROXOPS_NUMBA", "PROXOPS_AOT_WARNED")}
     return {**env, **extra}
 
 

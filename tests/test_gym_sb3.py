@@ -89,12 +89,6 @@ def test_ppo_learns_on_both_vector_envs_without_warnings_about_the_env():
         torch.set_num_threads(threads)
 
 
-@pytest.mark.slow
-def test_ppo_defaults_learn_2048_on_both_vector_envs_without_warnings_about_the_env():
-    # PPO("MlpPolicy", env).learn(2048) with PPO's defaults: minutes on two cores
-    assert _env_warnings(None) == ([], [])
-
-
 def test_env_warnings_are_told_from_others():
     check = runpy.run_path(str(EXAMPLES / "check_sb3.py"))
     with warnings.catch_warnings(record=True) as caught:

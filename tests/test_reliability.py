@@ -292,7 +292,7 @@ def test_a_build_whose_file_does_not_match_its_manifest_is_not_loaded(tmp_path, 
 
     from proxops import _aot
 
-    monkeypatch.delenv(_aot.WARNED, raising=False)
+    monkeypatch.setenv(_aot.WARNED, "")  # (not yet reported; and restored after, not left set for later tests)
     tag = _aot._tag(_aot.identity())
     so, manifest = _aot._paths(tmp_path, tag)
     so.write_bytes(b"\x7fELF planted")
