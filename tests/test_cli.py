@@ -18,7 +18,7 @@ def test_run_json_keys():
     out = json.loads(res.stdout)
     assert {"profile", "arch", "sensor", "filter", "n_trials", "n_captured", "outcomes", "summary"} <= set(out)
     assert set(out["summary"]) == {
-        "time_s", "fuel_l1_cm_s", "fuel_l2_cm_s", "miss_l2_cm", "miss_yz_l1_cm", "contact_speed_l2_cm_s", "contact_speed_l1_cm_s",
+        "time_s", "fuel_l1_cm_s", "fuel_l2_cm_s", "propellant_kg", "miss_l2_cm", "miss_yz_l1_cm", "contact_speed_l2_cm_s", "contact_speed_l1_cm_s",
         "n_burns", "n_dropouts",
     }
     assert out["n_trials"] == 5 and out["outcomes"]["docked"] == 5

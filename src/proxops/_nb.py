@@ -74,6 +74,7 @@ paper_thruster = _kernel(batch.paper_thruster)
 physical_thruster = _kernel(batch.physical_thruster)
 mems_report = _kernel(batch.mems_report)
 laser = _kernel(batch.laser)
+lidar = _kernel(batch.lidar)  # not built ahead of time (`AOT_KERNELS`): no fused part, numba's JIT
 hold = _kernel(batch.hold)
 random_walk = _kernel(batch.random_walk)
 cw_kalman_predict = _kernel(batch.cw_kalman_predict)

@@ -24,7 +24,7 @@ from proxops.cw import MU_EARTH_M3PS2, mean_motion
 from proxops.truth.camera.optics import BACKGROUNDS, Optics, read_distortion_file
 from proxops.truth.dynamics import ATMOSPHERES, MIN_PERIGEE_ALTITUDE_M, TRUTH_MODELS, OrbitPropagator
 from proxops.truth.imu import MemsIMU
-from proxops.truth.sensors import FusedSensor, LaserSensor
+from proxops.truth.sensors import FusedSensor, HandoverSensor, LaserSensor, LidarSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster
 from proxops.units import IN_M
 
@@ -167,6 +167,20 @@ def _laser_parts(**fields):
         elif isinstance(sensor, FusedSensor):  # laser+camera: its laser part
             inner = tuple(replace(s, **values) if isinstance(s, LaserSensor) else s for s in sensor.sensors)
             parts = {**parts, "sensor": replace(sensor, sensors=inner)}
+        elif isinstance(sensor, HandoverSensor):  # lidar+laser: its laser part
+            parts = {**parts, "sensor": replace(sensor, laser=replace(sensor.laser, **values))}
+        return parts
+
+    return apply
+
+
+def _lidar_parts(field):
+    def apply(parts, col):
+        sensor = parts["sensor"]
+        if isinstance(sensor, LidarSensor):
+            parts = {**parts, "sensor": replace(sensor, **{field: col})}
+        elif isinstance(sensor, HandoverSensor):  # lidar+laser: its lidar part
+            parts = {**parts, "sensor": replace(sensor, lidar=replace(sensor.lidar, **{field: col}))}
         return parts
 
     return apply
@@ -453,6 +467,23 @@ _add("cw_kalman_drag_bias_sigma_mps2", "m/s^2", "cw-kalman: prior 1-sigma of the
      "(a tenth of it radially and cross-track)",
      _cw_kalman("drag_bias_sigma_mps2"), 0.0, 1.0, lo_open=True)
 
+# propellant and the far-range lidar (listed after the others: a study's per-trial draws are made in listing order,
+# so the draws of the parameters above stay what they were)
+_add("isp_s", "s", "thrusters' specific impulse (propellant_kg by the rocket equation; 70 s: cold-gas nitrogen)",
+     _top("isp_s"), 0.0, 1e5, lo_open=True)
+_add("chaser_mass_kg", "kg", "the inspector's initial mass (propellant_kg by the rocket equation)", _top("chaser_mass_kg"),
+     0.0, 1e6, lo_open=True)
+_add("lidar_range_sigma_m", "m", "lidar: 1-sigma of the range, constant part (Gaussian)", _field("lidar", "range_sigma_m"),
+     0.0, 100.0, per_trial=_lidar_parts("range_sigma_m"))
+_add("lidar_range_sigma_rel", "fraction", "lidar: 1-sigma of the range, part proportional to the range (in quadrature "
+     "with the constant part)", _field("lidar", "range_sigma_rel"), 0.0, 0.5, per_trial=_lidar_parts("range_sigma_rel"))
+_add("lidar_bearing_sigma_rad", "rad", "lidar: 1-sigma of the azimuth and of the elevation (Gaussian)",
+     _field("lidar", "bearing_sigma_rad"), 0.0, 0.1, per_trial=_lidar_parts("bearing_sigma_rad"))
+_add("lidar_max_range_m", "m", "lidar: no return beyond this range", _field("lidar", "max_range_m"), 0.0, 1e6,
+     lo_open=True, per_trial=_lidar_parts("max_range_m"))
+_add("lidar_handover_range_m", "m", "lidar+laser: the laser's fixes join the lidar's once the lidar reads a range "
+     "inside this", _top("lidar_handover_range_m"), 0.0, 1e6)
+
 TRUTH_PARAMS = ("eccentricity", "inclination_deg", "atmosphere_model", "atmosphere_density_kg_per_m3",
                 "chaser_ballistic_m2_per_kg", "target_ballistic_m2_per_kg")
 """The settings of truth beyond CW (meaningless, and refused, with ``truth_model = cw``)."""
@@ -523,6 +554,10 @@ def apply(profile, settings: dict):
         raise ParamError(f"keepout_radius_m = {profile.keepout_radius_m:g} m reaches the docking port ({port_m:g} m from the "
                          "CW origin): no trial could dock", "keepout_radius_m")
     _check_truth(profile, settings)
+    given = [n for n in ("lidar_handover_range_m", "lidar_max_range_m") if n in settings]
+    if given and profile.lidar_handover_range_m > profile.lidar.max_range_m:
+        raise ParamError(f"lidar_handover_range_m = {profile.lidar_handover_range_m:g} m exceeds lidar_max_range_m = "
+                         f"{profile.lidar.max_range_m:g} m: the lidar never reads a range that far", given[0])
     th = profile.thruster
     top = getattr(th, "max_dv_per_burn_mps", None) or getattr(th, "max_speed_l1_mps", None)
     if ("min_impulse_mps" in settings or "max_dv_per_axis_mps" in settings) and _min_impulse_get(profile) > top:
@@ -574,6 +609,8 @@ def unused_by(settings, sensor: str, filter: str) -> list[str]:
     unused = []
     for name in settings:
         if (name.startswith("laser_") and "laser" not in sensor) or (name.startswith("camera_") and "camera" not in sensor) \
+                or (name.startswith("lidar_") and "lidar" not in sensor) \
+                or (name == "lidar_handover_range_m" and sensor != "lidar+laser") \
                 or (name.startswith("kalman_") and filter != "kalman") \
                 or (name.startswith("cw_kalman_") and filter != "cw-kalman"):
             unused.append(name)

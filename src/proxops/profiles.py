@@ -14,7 +14,7 @@ from proxops.gnc.estimators import ESTIMATORS, RandomWalkKalman
 from proxops.truth.camera.optics import REFERENCE_EXPOSURE_S, Optics
 from proxops.truth.dynamics import TruthSettings
 from proxops.truth.imu import MemsIMU, PerfectIMU
-from proxops.truth.sensors import SENSORS, LaserSensor
+from proxops.truth.sensors import SENSORS, LaserSensor, LidarSensor
 from proxops.truth.thrusters import PaperThruster, PhysicalThruster, Thruster
 from proxops.units import CM_M, IN_M
 
@@ -33,6 +33,14 @@ class Profile:
     imu: PerfectIMU | MemsIMU = field(default_factory=PerfectIMU)
     """How each burn's delta-v is reported to navigation."""
     laser: LaserSensor = field(default_factory=LaserSensor)
+    lidar: LidarSensor = field(default_factory=LidarSensor)
+    """The far-range lidar (`lidar` and `lidar+laser` sensors)."""
+    lidar_handover_range_m: float = 15.0
+    """`lidar+laser`: the laser joins the lidar inside this range, m."""
+    isp_s: float = 70.0
+    """The thrusters' specific impulse, s (the `propellant_kg` metric): cold-gas nitrogen's class."""
+    chaser_mass_kg: float = 50.0
+    """The inspector's initial mass, kg (the `propellant_kg` metric): a small inspector satellite."""
     kalman: RandomWalkKalman = field(default_factory=RandomWalkKalman)
     controller_params: dict = field(default_factory=dict)
     """Controller name -> the parameter object its factory receives (`ControllerContext.params`)."""

@@ -11,6 +11,7 @@ SUMMARY_COLUMNS = {
     "time_s": ("time_s", 1.0),
     "fuel_l1_cm_s": ("fuel_l1_mps", 100.0),
     "fuel_l2_cm_s": ("fuel_l2_mps", 100.0),
+    "propellant_kg": ("propellant_kg", 1.0),
     "miss_l2_cm": ("miss_l2_m", 100.0),
     "miss_yz_l1_cm": ("miss_yz_l1_m", 100.0),
     "contact_speed_l2_cm_s": ("contact_speed_l2_mps", 100.0),

@@ -112,6 +112,18 @@ def laser(r, keys, steps, abs_error, rel_error, dropout_prob, z, sigma, dropped)
         dropped[i] = sensors.laser_dropped(keys[i], steps[i], dropout_prob[i])
 
 
+def lidar(r, keys, steps, range_sigma, range_sigma_rel, bearing_sigma, max_range, z, sigma, dropped):
+    """The lidar's measurement of every trial: the Cartesian fixes, their stated sigmas, and no return beyond
+    `max_range` (m, of the true range)."""
+    for i in range(r.shape[0]):
+        rho, az, el = sensors.lidar_measure(r[i, 0], r[i, 1], r[i, 2], keys[i], steps[i], range_sigma[i],
+                                            range_sigma_rel[i], bearing_sigma[i])
+        z[i, 0], z[i, 1], z[i, 2] = sensors.lidar_fix(rho, az, el)
+        sigma[i, 0], sigma[i, 1], sigma[i, 2] = sensors.lidar_sigma(rho, az, el, range_sigma[i], range_sigma_rel[i],
+                                                                    bearing_sigma[i])
+        dropped[i] = sensors.lidar_polar(r[i, 0], r[i, 1], r[i, 2])[0] > max_range[i]
+
+
 def hold(x, started, z, valid, x_new, started_new):
     """No filter, for every trial: the latest valid measurement."""
     for i in range(x.shape[0]):

@@ -1,17 +1,20 @@
-"""The laser range finder of one trial, one axis at a time (`proxops.truth.sensors.LaserSensor` states it).
+"""The laser range finder and the far-range lidar of one trial (`proxops.truth.sensors` states them).
 
-It draws from the trial's sensor stream (`key`) at `step`: draws 0-2 the axes' additive errors,
+The laser, one axis at a time, draws from the trial's sensor stream (`key`) at `step`: draws 0-2 the axes' additive errors,
 3-5 their multiplicative errors, 6 the dropout.
 """
 
 import math
 
-from proxops.models.draws import symmetric
+import numpy as np
+
+from proxops.models.draws import MAX_DRAWS, counter, symmetric, unit
 
 SQRT3 = math.sqrt(3.0)
 """The square root of 3: a uniform error of half-width w has the standard deviation w / SQRT3."""
 
-KERNELS = ("laser_axis", "laser_sigma", "laser_sigma_rel", "laser_dropped")
+KERNELS = ("laser_axis", "laser_sigma", "laser_sigma_rel", "laser_dropped", "lidar_normal", "lidar_range_sigma",
+           "lidar_polar", "lidar_measure", "lidar_fix", "lidar_sigma")
 """The functions compiled code may call (`proxops.models.register`)."""
 
 
@@ -36,3 +39,56 @@ def laser_sigma_rel(rel_error):
 def laser_dropped(key, step, dropout_prob):
     """True where the measurement of `step` drops out (with probability `dropout_prob`)."""
     return dropout_prob > 0.0 and 0.5 * (symmetric(key, step, 6) + 1.0) < dropout_prob
+
+
+# ---- the far-range lidar (`proxops.truth.sensors.LidarSensor` states it): draws 7-12 of the trial's sensor stream
+# at `step` (after the laser's seven, so that lidar+laser's two noises are independent)
+
+LIDAR_FIRST_DRAW = 7
+"""The lidar's first draw of a step: draws 7-9 the three normals' radii, 10-12 their angles (Box-Muller)."""
+
+
+def lidar_normal(key, step, j):
+    """Standard normal draw `j` (0 range, 1 azimuth, 2 elevation) of the lidar at `step` (Box-Muller of two
+    uniforms, as `proxops.rng.Stream.normal`)."""
+    u = unit(key, counter(step, LIDAR_FIRST_DRAW + j, MAX_DRAWS))
+    w = unit(key, counter(step, LIDAR_FIRST_DRAW + 3 + j, MAX_DRAWS))
+    return np.sqrt(-2.0 * np.log(1.0 - u)) * np.cos(2.0 * np.pi * w)  # 1 - u lies in (0, 1]
+
+
+def lidar_range_sigma(rho, range_sigma, range_sigma_rel):
+    """The range's 1-sigma at range `rho`, m: a constant part and one proportional to the range, independent
+    (added in quadrature)."""
+    t = range_sigma_rel * rho
+    return np.sqrt(range_sigma * range_sigma + t * t)
+
+
+def lidar_polar(r0, r1, r2):
+    """Range (m), azimuth about LVLH z from x and elevation from the x-y plane (rad) of the position."""
+    return np.sqrt((r0 * r0 + r1 * r1) + r2 * r2), np.arctan2(r1, r0), np.arctan2(r2, np.sqrt(r0 * r0 + r1 * r1))
+
+
+def lidar_measure(r0, r1, r2, key, step, range_sigma, range_sigma_rel, bearing_sigma):
+    """The lidar's reading of the true position: range, azimuth and elevation, each with its Gaussian error
+    (the range's sigma at the true range), as ``(range_m, azimuth_rad, elevation_rad)``."""
+    rho, az, el = lidar_polar(r0, r1, r2)
+    return (rho + lidar_range_sigma(rho, range_sigma, range_sigma_rel) * lidar_normal(key, step, 0),
+            az + bearing_sigma * lidar_normal(key, step, 1), el + bearing_sigma * lidar_normal(key, step, 2))
+
+
+def lidar_fix(rho, az, el):
+    """The Cartesian fix (LVLH, m) of a range, azimuth and elevation."""
+    ce = np.cos(el)
+    return rho * ce * np.cos(az), rho * ce * np.sin(az), rho * np.sin(el)
+
+
+def lidar_sigma(rho, az, el, range_sigma, range_sigma_rel, bearing_sigma):
+    """The stated 1-sigma per LVLH axis of the fix of a reading (its covariance's diagonal, to first order, at the
+    measured values): the range's error along the line of sight, the azimuth's ``bearing_sigma rho cos(el)``
+    across it horizontally, the elevation's ``bearing_sigma rho`` across it vertically, independent."""
+    ce, se, ca, sa = np.cos(el), np.sin(el), np.cos(az), np.sin(az)
+    s_r = lidar_range_sigma(rho, range_sigma, range_sigma_rel)
+    s_a, s_e = bearing_sigma * rho * ce, bearing_sigma * rho
+    return (np.sqrt((ce * ca * s_r) ** 2 + (sa * s_a) ** 2 + (se * ca * s_e) ** 2),
+            np.sqrt((ce * sa * s_r) ** 2 + (ca * s_a) ** 2 + (se * sa * s_e) ** 2),
+            np.sqrt((se * s_r) ** 2 + (ce * s_e) ** 2))

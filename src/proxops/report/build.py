@@ -41,7 +41,7 @@ COLUMN_TITLES = {  # the paper's own column labels (Tables II-III)
     "miss_yz_l1_cm": "Distance (cm)",
     "contact_speed_l1_cm_s": "Rate (cm/s)",
 }
-HEADLINE = ("fuel_l1_cm_s", "fuel_l2_cm_s", "time_s", "contact_speed_l1_cm_s", "closest_approach_cm")
+HEADLINE = ("fuel_l1_cm_s", "fuel_l2_cm_s", "propellant_g", "time_s", "contact_speed_l1_cm_s", "closest_approach_cm")
 """Metrics in each comparison's headline table (the rest are in its distribution table)."""
 DISTRIBUTION_FIGURE = (("fuel_l1_cm_s", "fuel, L1 (cm/s)"), ("time_s", "time (s)"), ("contact_speed_l1_cm_s", "contact speed, L1 (cm/s)"))
 

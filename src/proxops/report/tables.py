@@ -43,6 +43,7 @@ class Metric:
 METRICS = (
     Metric("fuel_l1_cm_s", "fuel_l1_mps", 100.0, "fuel, L1 (cm/s)"),
     Metric("fuel_l2_cm_s", "fuel_l2_mps", 100.0, "fuel, L2 (cm/s)"),
+    Metric("propellant_g", "propellant_kg", 1000.0, "propellant (g)"),
     Metric("time_s", "time_s", 1.0, "time (s)"),
     Metric("miss_l2_cm", "miss_l2_m", 100.0, "miss, L2 (cm)"),
     Metric("miss_yz_l1_cm", "miss_yz_l1_m", 100.0, "lateral miss, L1 (cm)"),
@@ -62,6 +63,7 @@ _OPTIONAL = {  # column: SQL for it when an older study folder lacks it
     "draw_id": "CAST(NULL AS BIGINT)",
     "collision_reason": "''",
     "closest_approach_m": "CAST(NULL AS DOUBLE)",
+    "propellant_kg": "CAST(NULL AS DOUBLE)",
     "x0_m": "x0_cm / 100.0",
     "y0_m": "y0_cm / 100.0",
     "z0_m": "z0_cm / 100.0",

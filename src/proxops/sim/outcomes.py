@@ -46,6 +46,7 @@ METRICS = (
     "time_s",
     "fuel_l1_mps",
     "fuel_l2_mps",
+    "propellant_kg",
     "miss_l2_m",
     "miss_yz_l1_m",
     "contact_speed_l2_mps",
@@ -62,6 +63,8 @@ METRICS = (
 The last four are diagnostics over the whole trial: the closest approach to the port
 and when, the highest speed within 1 m of it (0 if never that close), and the
 steps spent inside the approach-cone range but outside the cone.
+``propellant_kg`` is the propellant the L1 delta-v costs by the rocket equation (the profile's ``isp_s`` and
+``chaser_mass_kg``; `proxops.truth.thrusters.propellant_kg`).
 ``miss_yz_l1_m`` is the paper's "distance": the L1 miss across the approach axis
 (|y|+|z| for the R-bar approach, |x|+|z| for V-bar)."""
 

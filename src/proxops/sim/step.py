@@ -12,6 +12,7 @@ from proxops.sim.config import MAX_SEED
 from proxops.sim.model import Model
 from proxops.sim.outcomes import _RUNNING
 from proxops.sim.state import _ALL, State, Telemetry, _take
+from proxops.truth.thrusters import propellant_kg
 
 
 def _check_shape(name, a, n):
@@ -233,6 +234,7 @@ def metrics(model: Model, state: State) -> dict[str, np.ndarray]:
         "time_s": state.step * model.dt_s,
         "fuel_l1_mps": state.fuel_l1_mps,
         "fuel_l2_mps": state.fuel_l2_mps,
+        "propellant_kg": propellant_kg(state.fuel_l1_mps, model.profile.isp_s, model.profile.chaser_mass_kg),
         "miss_l2_m": l2(d),
         "miss_yz_l1_m": np.abs(d[:, lat[0]]) + np.abs(d[:, lat[1]]),
         "contact_speed_l2_mps": l2(state.v_lvlh_mps),

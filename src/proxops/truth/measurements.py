@@ -28,7 +28,7 @@ class Dropout(IntEnum):
     TOO_CLOSE = 5
     """Camera: the pattern no longer fits the image (the last ~17 cm), or the camera is behind the marker plane."""
     TOO_FAR = 6
-    """Camera: beyond its maximum range."""
+    """Beyond the sensor's maximum range (camera, lidar), or outside the laser's hand-over range (lidar+laser)."""
     SUN_GLARE = 7
     """The camera's lights-off frame is saturated (sunlight in or near the field): nothing can be differenced."""
 

@@ -84,6 +84,75 @@ class LaserSensor:
 _laser_kernel = loop("laser")
 
 
+@dataclass(frozen=True)
+class LidarSensor:
+    """A scanning rendezvous lidar: range and bearing (azimuth, elevation) of the target, out to `max_range_m`.
+
+    The reading of the true position is its range ``rho``, azimuth ``atan2(y, x)`` and elevation
+    ``atan2(z, hypot(x, y))`` in LVLH, each with an independent Gaussian error: the range's 1-sigma
+    ``sqrt(range_sigma_m^2 + (range_sigma_rel rho)^2)``, the angles' `bearing_sigma_rad`
+    (`proxops.models.sensors`). The batch carries the Cartesian fix of that reading and, per axis, the
+    1-sigma of the fix's covariance diagonal (the range's error along the line of sight, the angles' across
+    it), evaluated at the reading. Beyond `max_range_m` (of the true range) nothing returns (`Dropout.TOO_FAR`).
+    It declares no fused part: its trials take the per-step route.
+    """
+
+    range_sigma_m: float = 0.01
+    """The range's 1-sigma, constant part, m."""
+    range_sigma_rel: float = 2e-4
+    """The range's 1-sigma, part proportional to the range (a fraction of it)."""
+    bearing_sigma_rad: float = 1e-4
+    """The 1-sigma of the azimuth and of the elevation, rad."""
+    max_range_m: float = 3000.0
+    """No return beyond this range, m."""
+    name: str = "lidar"
+    """The sensor's name."""
+
+    def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        """Cartesian fixes, m, each with its stated sigma per axis; beyond the maximum range none (see
+        `Sensor.measure`)."""
+        n = r_lvlh_m.shape[0]
+        r, sigma, dropped = np.empty_like(r_lvlh_m), np.empty_like(r_lvlh_m), np.empty(n, np.bool_)
+        _lidar_kernel(np.ascontiguousarray(r_lvlh_m, np.float64), stream.keys, stream.steps(step, 13),
+                      *per_trial(n, self.range_sigma_m, self.range_sigma_rel, self.bearing_sigma_rad,
+                                 self.max_range_m), r, sigma, dropped)
+        return _batch(r, sigma, dropped, reason=Dropout.TOO_FAR)
+
+
+_lidar_kernel = loop("lidar")
+
+
+@dataclass(frozen=True)
+class HandoverSensor:
+    """The lidar throughout, and the laser too once the lidar reads a range inside `handover_range_m`.
+
+    Each time a measurement is due both measure (the lidar draws 7-12 of the trial's sensor stream, the laser
+    0-6: independent noises); the laser's part is valid only where the lidar returned a fix whose range is at
+    most `handover_range_m` (else it is missing, `Dropout.TOO_FAR`). The batch is fused (`fuse_batches`: its
+    parts the lidar's and the laser's), so a filter fuses both parts in turn inside the hand-over range, the
+    lidar's alone outside it. It declares no fused part: its trials take the per-step route.
+    """
+
+    lidar: LidarSensor
+    laser: LaserSensor
+    handover_range_m: float = 15.0
+    """The laser joins inside this range (as the lidar reads it), m."""
+    name: str = "lidar+laser"
+    """The sensor's name."""
+
+    def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
+        """The lidar's and the laser's batches, fused; the laser's valid only inside the hand-over range."""
+        far = self.lidar.measure(r_lvlh_m, v_lvlh_mps, stream, step)
+        near = self.laser.measure(r_lvlh_m, v_lvlh_mps, stream, step)
+        rho = np.sqrt(np.sum(np.square(far.r_lvlh_m), axis=1))  # NaN where the lidar returned nothing
+        inside = far.valid & (rho <= np.reshape(self.handover_range_m, -1))
+        valid = near.valid & inside
+        reason = np.where(valid, np.int8(0), np.where(near.valid, np.int8(Dropout.TOO_FAR), near.reason)).astype(np.int8)
+        near = MeasurementBatch(np.where(valid[:, None], near.r_lvlh_m, np.nan), valid, near.sigma_m, reason,
+                                near.sigma_rel)
+        return fuse_batches((far, near))
+
+
 def fuse_batches(parts: tuple[MeasurementBatch, ...]) -> MeasurementBatch:
     """One batch carrying every part (`MeasurementBatch.parts`); its own fields are, per trial, the
     valid part with the smallest stated variance (the first on a tie), or the first part where none is valid."""
@@ -184,6 +253,17 @@ def _exact(profile, camera_target=None):
 @register_sensor("laser", "the paper's laser range finder (two-step uniform noise)")
 def _laser(profile, camera_target=None):
     return profile.laser
+
+
+@register_sensor("lidar", "far-range scanning lidar: range and bearing, Gaussian noise, no return beyond its "
+                           "maximum range")
+def _lidar(profile, camera_target=None):
+    return profile.lidar
+
+
+@register_sensor("lidar+laser", "the lidar, and the laser fused with it inside lidar_handover_range_m")
+def _lidar_laser(profile, camera_target=None):
+    return HandoverSensor(profile.lidar, profile.laser, profile.lidar_handover_range_m)
 
 
 def _camera(name: str):

@@ -98,3 +98,16 @@ _physical = loop("physical_thruster")
 
 
 Thruster = PaperThruster | PhysicalThruster
+
+
+G0_MPS2 = 9.80665
+"""Standard gravity, m/s^2: the specific impulse's exhaust velocity is ``isp_s * G0_MPS2``."""
+
+
+def propellant_kg(dv_mps, isp_s: float, mass0_kg: float) -> np.ndarray:
+    """Propellant spent for a total velocity change `dv_mps` ((n,) m/s) by a craft of initial mass `mass0_kg` with
+    thrusters of specific impulse `isp_s`: Tsiolkovsky's rocket equation, ``m0 (1 - exp(-dv / (isp g0)))``, kg.
+
+    The thrusters fire per axis, each axis's burn from its own propellant, so the velocity change the
+    propellant pays for is the trial's per-axis (L1) total, `fuel_l1_mps`."""
+    return -mass0_kg * np.expm1(-np.asarray(dv_mps, np.float64) / (isp_s * G0_MPS2))
