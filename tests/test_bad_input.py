@@ -34,6 +34,11 @@ def _one_paragraph(output: str) -> None:
     (["--seed", str(2**63)], "--seed"),
     (["--trials", "100000000000"], "--trials"),
     (["--trials", "5000000"], "GiB"),  # recorded: every step of five million trials cannot fit in memory
+    (["--set", "isp_s=-300"], "isp_s"),
+    (["--set", "chaser_mass_kg=0"], "chaser_mass_kg"),
+    (["--sensor", "lidar", "--set", "lidar_bearing_sigma_rad=-1e-4"], "lidar_bearing_sigma_rad"),
+    (["--sensor", "lidar", "--set", "lidar_max_range_m=0"], "lidar_max_range_m"),
+    (["--sensor", "lidar+laser", "--set", "lidar_handover_range_m=4000"], "lidar_handover_range_m"),
 ])
 def test_run_refuses_impossible_values_at_once(tmp_path, args, names):
     t0 = time.monotonic()
@@ -90,6 +95,9 @@ def test_a_full_disk_is_a_clean_error_and_leaves_no_temporary_file(tmp_path, mon
     ({"trajectories_per_cell": 10**15}, "trajectories_per_cell"),
     ({"grid": {"approach_cm": [5.0], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "keep-out"),
     ({"grid": {"approach_cm": [1e300], "lateral_cm": [0.0], "cross_cm": [0.0]}}, "approach_cm"),
+    ({"model": {"isp_s": -220.0}}, "isp_s"),
+    ({"model": {"chaser_mass_kg": 0.0}}, "chaser_mass_kg"),
+    ({"model": {"lidar_range_sigma_m": -0.01}}, "lidar_range_sigma_m"),
 ])
 def test_bad_study_values_exit_2_naming_the_field_and_write_nothing(tmp_path, change, field):
     f = tmp_path / "bad.toml"

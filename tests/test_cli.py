@@ -3,6 +3,7 @@
 import json
 import re
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
@@ -167,3 +168,29 @@ def test_run_echoes_its_set_values():
     assert "--set" not in plain.stdout
     js = json.loads(runner.invoke(app, ["run", "--json", "--set", "laser_rel_error=0.05"]).stdout)
     assert js["settings"] == {"laser_rel_error": 0.05}
+
+
+@pytest.mark.parametrize("settings,isp_s,mass_kg", [([], 70.0, 50.0), (["--set", "isp_s=220", "--set", "chaser_mass_kg=12.5"], 220.0, 12.5)])
+def test_propellant_is_the_rocket_equation_of_each_trials_delta_v(settings, isp_s, mass_kg):
+    """propellant_kg = m0 (1 - exp(-dv / (Isp g0))) of the trial's per-axis delta-v (its thrusters fire per axis)."""
+    res = runner.invoke(app, ["run", "--sensor", "laser", "--filter", "kalman", "--trials", "3", "--json", "--per-trial",
+                              *settings])
+    assert res.exit_code == 0, res.output
+    out = json.loads(res.stdout)
+    dv = np.array([t["fuel_l1_mps"] for t in out["trials"]])
+    expected = mass_kg * (1.0 - np.exp(-dv / (isp_s * 9.80665)))
+    got = np.array([t["propellant_kg"] for t in out["trials"]])
+    assert dv.min() > 0.05 and len(set(dv.tolist())) == 3
+    np.testing.assert_allclose(got, expected, rtol=1e-9)
+    assert out["summary"]["propellant_kg"] == pytest.approx(expected.mean(), rel=1e-9)
+    params = {r["name"]: r for r in json.loads(runner.invoke(app, ["params", "--json", *settings]).stdout)}
+    assert params["isp_s"]["value"] == isp_s and params["chaser_mass_kg"]["value"] == mass_kg
+    assert params["isp_s"]["unit"] == "s" and params["chaser_mass_kg"]["unit"] == "kg"
+
+
+def test_params_lists_the_lidar_settings():
+    rows = {r["name"]: r for r in json.loads(runner.invoke(app, ["params", "--json"]).stdout)}
+    for name, unit in (("lidar_range_sigma_m", "m"), ("lidar_range_sigma_rel", "fraction"),
+                       ("lidar_bearing_sigma_rad", "rad"), ("lidar_max_range_m", "m"), ("lidar_handover_range_m", "m")):
+        assert rows[name]["unit"] == unit and rows[name]["meaning"], name
+    assert rows["lidar_max_range_m"]["value"] >= 2000.0

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
@@ -331,3 +332,16 @@ def test_a_truth_model_sweep_shares_the_model_table_and_runs_cw_without_it():
 def test_a_study_without_a_sweep_keeps_its_digest():
     assert "sweep" not in json.loads(from_dict(SMALL).canonical_json())
     assert from_dict(SMALL).digest() == from_dict({**SMALL, "sweep": {}}).digest()
+
+
+@pytest.mark.slow
+def test_the_trials_table_has_the_propellant_of_each_trials_delta_v(tmp_path):
+    """The study's `[model]` sets the propellant's settings; propellant_kg is the rocket equation of fuel_l1_mps."""
+    spec = from_dict({**SMALL, "archs": ["deliberative"], "sensors": [{"sensor": "laser", "filter": "kalman", "trials": 3}],
+                      "model": {"isp_s": 150.0, "chaser_mass_kg": 8.0}})
+    runner.run_study(spec, tmp_path / "s", executors.InlineExecutor())
+    rows = rows_of(tmp_path / "s")
+    dv = np.array([r["fuel_l1_mps"] for r in rows])
+    assert dv.min() > 0.0
+    np.testing.assert_allclose([r["propellant_kg"] for r in rows], 8.0 * (1.0 - np.exp(-dv / (150.0 * 9.80665))),
+                               rtol=1e-9)
