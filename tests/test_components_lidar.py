@@ -164,7 +164,7 @@ def test_the_handover_fixes_reach_the_filter():
     """With lidar+laser the laser's fixes count inside the hand-over range and only there (its dropouts do not
     change the lidar's trials outside it)."""
     r0 = np.array([[40.0, 0.0, 0.0]])
-    cfg = dict(profile="physical", arch="lqr", filter="cw-kalman", max_time_s=1500.0)
+    cfg = dict(profile="physical", arch="lqr", filter="cw-kalman", max_time_s=6000.0)
     never = simulate(RunConfig(sensor="lidar+laser", params=(("lidar_handover_range_m", 0.0),), **cfg), r0, seed=2)
     lidar = simulate(RunConfig(sensor="lidar", **cfg), r0, seed=2)
     both = simulate(RunConfig(sensor="lidar+laser", **cfg), r0, seed=2)
@@ -172,3 +172,17 @@ def test_the_handover_fixes_reach_the_filter():
         assert never.metrics[m][0] == lidar.metrics[m][0], m  # no hand-over: the lidar alone, bit for bit
     assert both.metrics["fuel_l1_mps"][0] != lidar.metrics["fuel_l1_mps"][0]
     assert both.outcome[0] == lidar.outcome[0] == 1
+
+
+@pytest.mark.slow
+def test_a_dispersed_lidar_setting_acts_like_the_same_value_set_for_the_whole_run():
+    values = np.array([0.005, 0.05, 0.2])
+    r0 = np.tile([[30.0, 2.0, -1.0]], (3, 1))
+    cfg = dict(profile="physical", arch="lqr", sensor="lidar+laser", filter="cw-kalman", max_time_s=300.0)
+    disp = simulate(RunConfig(**cfg), r0, seed=4, params={"lidar_range_sigma_m": values, "laser_rel_error": values})
+    for i, v in enumerate(values):
+        one = simulate(RunConfig(**cfg, params=(("lidar_range_sigma_m", v), ("laser_rel_error", v))), r0[:1], seed=4,
+                       trial_ids=[i])
+        for m in ("fuel_l1_mps", "closest_approach_m", "n_burns"):
+            assert one.metrics[m][0] == disp.metrics[m][i], (m, i)
+    assert len(set(disp.metrics["fuel_l1_mps"].tolist())) == 3
