@@ -134,7 +134,9 @@ class HandoverSensor:
     """
 
     lidar: LidarSensor
+    """The far-range lidar."""
     laser: LaserSensor
+    """The laser that joins it."""
     handover_range_m: float = 15.0
     """The laser joins inside this range (as the lidar reads it), m."""
     name: str = "lidar+laser"
