@@ -6,8 +6,8 @@ Run it with each tree's ``src`` first on the path and compare the JSON files (ev
     PYTHONPATH=src python benchmarks/digests.py engine /tmp/after.json
 
 ``engine``: both profiles, exact and laser, the three filters, the six controllers, R-bar and V-bar,
-fused, stepped, coast and recorded routes, ``--set``, ``v0`` and 200-trial batches (490 digests, about
-10 minutes on two cores). ``dispersed``: every dispersible parameter drawn per trial (96 digests). A third
+fused, stepped, coast and recorded routes, the lidar sensors, ``--set``, ``v0`` and 200-trial batches (494
+digests, about 10 minutes on two cores). ``dispersed``: every dispersible parameter drawn per trial (96 digests). A third
 argument keeps only the cells whose name contains it (``engine /tmp/a.json cw-kalman``).
 """
 
@@ -57,6 +57,12 @@ def engine(only: str = "") -> dict:
                                 out[f"{prof}/{sensor}/{filt}/{arch}/{appr}/{route}"] = digest(simulate(cfg, R0[appr], seed=7, **kw))
                             except Exception as e:
                                 out[f"{prof}/{sensor}/{filt}/{arch}/{appr}/{route}"] = "ERR " + type(e).__name__ + str(e)[:80]
+    for sensor in ("lidar", "lidar+laser"):  # the per-step route (no fused part)
+        for filt in ("kalman", "cw-kalman"):
+            name = f"physical/{sensor}/{filt}/lqr/rbar/fused"
+            if only in name:
+                cfg = RunConfig(profile="physical", arch="lqr", sensor=sensor, filter=filt, max_time_s=1500.0)
+                out[name] = digest(simulate(cfg, R0["rbar"], seed=7))
     if only:
         return out
     # dispersions, --set and v0
