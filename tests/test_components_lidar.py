@@ -34,6 +34,7 @@ def _polar(p: np.ndarray):
     return rho, np.arctan2(p[:, 1], p[:, 0]), np.arcsin(p[:, 2] / rho)
 
 
+@pytest.mark.slow  # 40,000 draws: the compiled loop
 @pytest.mark.parametrize("where,lidar", [
     # far: the range's proportional part dominates; an off-axis line of sight (every LVLH axis sees each error)
     ((1200.0, -900.0, 500.0), LidarSensor()),
@@ -105,6 +106,7 @@ def test_the_laser_joins_inside_the_handover_range():
     assert np.array_equal(wide.measure(p, 0 * p, _stream(n), 2).parts[1].valid, ranges <= 50.0)
 
 
+@pytest.mark.slow
 def test_the_laser_and_lidar_noises_of_one_step_are_independent():
     n = 20000
     p = np.tile((0.0, 10.0, 0.0), (n, 1))
@@ -135,10 +137,32 @@ def test_the_compiled_lidar_loop_gives_the_plain_loops_bits():
     settings = [np.full(n, v) for v in (0.01, 2e-4, 1e-4, 3000.0)]
     outs = []
     for fn in (batch.lidar, _nb.lidar):
-        z, s, d = np.empty((n, 3)), np.empty((n, 3)), np.empty(n, np.bool_)
+        z, s, u, su, d = np.empty((n, 3)), np.empty((n, 3)), np.empty((n, 3, 3)), np.empty((n, 3)), np.empty(n, np.bool_)
         with np.errstate(over="ignore"):  # the draws' wrapping arithmetic
-            fn(r, keys, steps, *settings, z, s, d)
-        outs.append((z, s, d))
+            fn(r, keys, steps, *settings, z, s, u, su, d)
+        outs.append((z, s, u, su, d))
+    for a, b in zip(*outs):
+        assert np.array_equal(a, b)
+    assert outs[0][4].sum() > 0 and not outs[0][4].all()  # some beyond the maximum range, not all
+
+
+@pytest.mark.slow
+def test_the_compiled_directional_update_gives_the_plain_loops_bits():
+    pytest.importorskip("numba")
+    from proxops import _nb
+    from proxops.models import batch
+
+    n = 16
+    g = np.random.default_rng(4)
+    p = g.uniform(-1500.0, 1500.0, (n, 3))
+    m = LidarSensor().measure(p, 0 * p, _stream(n), 9)
+    a = g.normal(size=(n, 6, 6))
+    cov0 = np.einsum("nij,nkj->nik", a, a)
+    outs = []
+    for fn in (batch.cw_kalman_fuse_directions, _nb.cw_kalman_fuse_directions):
+        x, v, cov, started = p + 1.0, np.zeros((n, 3)), cov0.copy(), np.arange(n) % 3 > 0
+        fn(x, v, cov, started, m.r_lvlh_m, m.axes_lvlh, m.sigma_axes_m, m.valid, np.zeros((3, 6)))
+        outs.append((x, v, cov, started))
     for a, b in zip(*outs):
         assert np.array_equal(a, b)
 
@@ -186,3 +210,50 @@ def test_a_dispersed_lidar_setting_acts_like_the_same_value_set_for_the_whole_ru
         for m in ("fuel_l1_mps", "closest_approach_m", "n_burns"):
             assert one.metrics[m][0] == disp.metrics[m][i], (m, i)
     assert len(set(disp.metrics["fuel_l1_mps"].tolist())) == 3
+
+
+def _lidar_covariance(batch) -> np.ndarray:
+    """The fix's covariance from its stated directions and sigmas, (n, 3, 3)."""
+    u, s = batch.axes_lvlh, batch.sigma_axes_m
+    return np.einsum("nki,nk,nkj->nij", u, s**2, u)
+
+
+def test_the_stated_directions_are_orthonormal_and_give_the_stated_diagonal():
+    g = np.random.default_rng(8)
+    p = g.uniform(-1700.0, 1700.0, (200, 3))  # all within the maximum range
+    m = LidarSensor().measure(p, 0 * p, _stream(200), 1)
+    u = m.axes_lvlh
+    np.testing.assert_allclose(np.einsum("nki,nli->nkl", u, u), np.broadcast_to(np.eye(3), (200, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(u[:, 0], m.r_lvlh_m / np.linalg.norm(m.r_lvlh_m, axis=1)[:, None], atol=1e-12)
+    cov = _lidar_covariance(m)
+    np.testing.assert_allclose(np.sqrt(np.einsum("nii->ni", cov)), m.sigma_m, rtol=1e-12)
+
+
+def test_cw_kalman_fuses_a_lidar_fix_with_its_full_covariance():
+    """The filter's update against the textbook one, K = P H^T (H P H^T + R)^-1 with the fix's full R."""
+    from proxops.gnc.cw_kalman import CWKalman
+
+    n = 5
+    g = np.random.default_rng(3)
+    truth = g.uniform(-1500.0, 1500.0, (n, 3))
+    meas = LidarSensor(range_sigma_m=0.5, bearing_sigma_rad=2e-3).measure(truth, 0 * truth, _stream(n), 3)
+    a = g.normal(size=(n, 6, 6))
+    p0 = np.einsum("nij,nkj->nik", a, a) + 0.1 * np.eye(6)
+    x0, v0 = truth + g.normal(0.0, 2.0, (n, 3)), g.normal(0.0, 0.01, (n, 3))
+    filt = CWKalman(n_radps=0.0011, dt_s=0.1)
+    mem = {"x_m": x0, "v_mps": v0, "cov_rv": p0, "started": np.ones(n, bool)}
+    out = filt.update(mem, meas)
+    h = np.hstack([np.eye(3), np.zeros((3, 3))])
+    r = _lidar_covariance(meas)
+    k = p0 @ h.T @ np.linalg.inv(h @ p0 @ h.T + r)
+    state = np.hstack([x0, v0])[..., None] + k @ (meas.r_lvlh_m - x0)[..., None]
+    i_kh = np.eye(6) - k @ h
+    p_new = i_kh @ p0 @ i_kh.transpose(0, 2, 1) + k @ r @ k.transpose(0, 2, 1)
+    np.testing.assert_allclose(out["x_m"], state[:, :3, 0], rtol=1e-10, atol=1e-9)
+    np.testing.assert_allclose(out["v_mps"], state[:, 3:, 0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(out["cov_rv"], p_new, rtol=1e-8, atol=1e-10)
+    # the first fix: the position and its full covariance, no correlation with the velocity
+    first = filt.update({**mem, "started": np.zeros(n, bool)}, meas)
+    np.testing.assert_allclose(first["cov_rv"][:, :3, :3], r, rtol=1e-12, atol=1e-15)
+    assert np.all(first["cov_rv"][:, :3, 3:] == 0.0) and np.array_equal(first["x_m"], meas.r_lvlh_m)
+    assert np.array_equal(first["cov_rv"][:, 3:, 3:], p0[:, 3:, 3:])

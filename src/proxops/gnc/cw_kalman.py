@@ -251,10 +251,18 @@ class CWKalman:
         return mem
 
     def update(self, mem: dict, meas) -> dict:
-        """Fuse one measurement batch (every part of a fused batch in turn); returns the new memory."""
-        parts = [(part.r_lvlh_m, part.sigma_m, part.valid, getattr(part, "sigma_rel", None))
-                 for part in getattr(meas, "parts", ()) or (meas,)]
-        x, v, p, started = fuse_parts(mem["x_m"], self._rest(mem), mem["cov_rv"], mem["started"], parts)
+        """Fuse one measurement batch (every part of a fused batch in turn); returns the new memory. A part with
+        error directions of its own (`MeasurementBatch.axes_lvlh`, the lidar's) is fused with its full
+        covariance (`fuse_directions`)."""
+        batches = getattr(meas, "parts", ()) or (meas,)
+        state = mem["x_m"], self._rest(mem), mem["cov_rv"], mem["started"]
+        if all(getattr(b, "axes_lvlh", None) is None for b in batches):
+            state = fuse_parts(*state, [_part(b) for b in batches])
+        else:  # part by part, in order (each trial's arithmetic is the same as in one call)
+            for b in batches:
+                state = fuse_parts(*state, [_part(b)]) if getattr(b, "axes_lvlh", None) is None else \
+                    fuse_directions(*state, b.r_lvlh_m, b.axes_lvlh, b.sigma_axes_m, b.valid)
+        x, v, p, started = state
         return {**mem, "x_m": x, "cov_rv": p, "started": started, **self._split(v)}
 
     def _rest(self, mem: dict) -> np.ndarray:
@@ -299,6 +307,11 @@ class CWKalman:
         p = np.zeros((dv.shape[0], 6, 6))
         _burn(p, dv, *self.burn_settings)
         return np.ascontiguousarray(p[:, 3:, 3:].diagonal(axis1=1, axis2=2))
+
+
+def _part(b) -> tuple:
+    """A measurement batch as `fuse_parts` takes it."""
+    return b.r_lvlh_m, b.sigma_m, b.valid, getattr(b, "sigma_rel", None)
 
 
 def _checked_dv(dv_reported_lvlh_mps) -> np.ndarray:
@@ -364,6 +377,28 @@ def fuse_parts(x_m, v_mps, p, started, parts):
     return x, v, cov, s
 
 
+def fuse_directions(x_m, v_mps, p, started, z_m, axes_lvlh, sigma_axes_m, valid):
+    """One position fix whose errors are independent along its own directions fused into the state
+    (`proxops.models.kalman.fuse_directions`); returns new ``(x_m, v_mps, cov_rv, started)``.
+
+    Parameters
+    ----------
+    x_m, v_mps, p, started : as `fuse_position`.
+    z_m : (n, 3) the measured position, m (NaN where invalid).
+    axes_lvlh : (n, 3, 3) row k the fix's error direction k, LVLH unit vectors.
+    sigma_axes_m : (n, 3) the 1-sigma along each direction, m.
+    valid : (n,) bool.
+    """
+    n = np.shape(x_m)[0]
+    x, v = np.array(x_m, np.float64, copy=True), np.array(v_mps, np.float64, copy=True)
+    cov, s = np.array(p, np.float64, order="C", copy=True), np.array(started, np.bool_, copy=True)
+    _fuse_directions(x, v, cov, s, np.ascontiguousarray(np.broadcast_to(z_m, (n, 3)), np.float64),
+                     np.ascontiguousarray(np.broadcast_to(axes_lvlh, (n, 3, 3)), np.float64),
+                     np.ascontiguousarray(np.broadcast_to(sigma_axes_m, (n, 3)), np.float64),
+                     np.ascontiguousarray(np.broadcast_to(valid, (n,)), np.bool_), np.zeros((3, cov.shape[1])))
+    return x, v, cov, s
+
+
 def _predict_plain(p, phi, fp, q, noise, gamma, x, v):
     """`batch.cw_kalman_predict` as plain Python: on whole columns of the batch from `COLUMNS_FROM` trials
     (`cov_predict`, `cov_add` and `bias_drift` have no branch, so (m, m, n) stacks broadcast), else trial by
@@ -382,3 +417,4 @@ def _predict_plain(p, phi, fp, q, noise, gamma, x, v):
 _predict = select(_predict_plain, lambda: compiled("cw_kalman_predict"), aot=True, eager=True)
 _burn = loop("cw_kalman_burn", eager=True)
 _fuse = loop("cw_kalman_fuse", eager=True)
+_fuse_directions = loop("cw_kalman_fuse_directions", eager=True)

@@ -112,15 +112,22 @@ def laser(r, keys, steps, abs_error, rel_error, dropout_prob, z, sigma, dropped)
         dropped[i] = sensors.laser_dropped(keys[i], steps[i], dropout_prob[i])
 
 
-def lidar(r, keys, steps, range_sigma, range_sigma_rel, bearing_sigma, max_range, z, sigma, dropped):
-    """The lidar's measurement of every trial: the Cartesian fixes, their stated sigmas, and no return beyond
-    `max_range` (m, of the true range)."""
+def lidar(r, keys, steps, range_sigma, range_sigma_rel, bearing_sigma, max_range, z, sigma, axes, sigma_axes, dropped):
+    """The lidar's measurement of every trial: the Cartesian fixes, their stated sigmas per LVLH axis, the fixes'
+    error directions `axes` (n, 3, 3: line of sight, azimuth, elevation) with the 1-sigma along each `sigma_axes`,
+    and no return beyond `max_range` (m, of the true range)."""
     for i in range(r.shape[0]):
         rho, az, el = sensors.lidar_measure(r[i, 0], r[i, 1], r[i, 2], keys[i], steps[i], range_sigma[i],
                                             range_sigma_rel[i], bearing_sigma[i])
         z[i, 0], z[i, 1], z[i, 2] = sensors.lidar_fix(rho, az, el)
         sigma[i, 0], sigma[i, 1], sigma[i, 2] = sensors.lidar_sigma(rho, az, el, range_sigma[i], range_sigma_rel[i],
                                                                     bearing_sigma[i])
+        sigma_axes[i, 0], sigma_axes[i, 1], sigma_axes[i, 2] = sensors.lidar_principal_sigma(
+            rho, el, range_sigma[i], range_sigma_rel[i], bearing_sigma[i])
+        d = sensors.lidar_directions(az, el)
+        for k in range(3):
+            for a in range(3):
+                axes[i, k, a] = d[3 * k + a]
         dropped[i] = sensors.lidar_polar(r[i, 0], r[i, 1], r[i, 2])[0] > max_range[i]
 
 
@@ -184,6 +191,14 @@ def cw_kalman_fuse(x, v, p, started, z, sigma, rel, valid, w):
             started[i] = kalman.fuse(x[i], v[i], p[i], started[i], valid[j, i], (z[j, i, 0], z[j, i, 1], z[j, i, 2]),
                                      (sigma[j, i, 0], sigma[j, i, 1], sigma[j, i, 2]),
                                      (rel[j, i, 0], rel[j, i, 1], rel[j, i, 2]), w)
+
+
+def cw_kalman_fuse_directions(x, v, p, started, z, axes, sigma_axes, valid, w):
+    """`kalman.fuse_directions` of every trial, in place: one measurement part whose errors are independent along
+    the directions `axes` (n, 3, 3) with the 1-sigmas `sigma_axes` (n, 3) (`w`: (3, m) scratch)."""
+    for i in range(x.shape[0]):
+        started[i] = kalman.fuse_directions(x[i], v[i], p[i], started[i], valid[i], (z[i, 0], z[i, 1], z[i, 2]),
+                                            axes[i], (sigma_axes[i, 0], sigma_axes[i, 1], sigma_axes[i, 2]), w)
 
 
 def velocity_check_fix(valid, fix_dr, fix_age, z, sigma, fix_sigma, v_err, p, s2, dt, gain):

@@ -12,9 +12,10 @@ stacks of whole columns (and ``x``, ``v`` as (3, n), (6, n)) they predict n tria
 the same bits.
 """
 
-KERNELS = ("cov_predict", "cov_add", "bias_drift", "burn_variance", "cov_burn", "fuse", "scalar_update")
+KERNELS = ("cov_predict", "cov_add", "bias_drift", "burn_variance", "cov_burn", "fuse", "scalar_update",
+           "fuse_directions", "direction_update")
 """The functions compiled code may call (`proxops.models.register`)."""
-OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update")
+OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update", "fuse_directions", "direction_update")
 """Compiled as functions of their own, not inlined (`proxops.models.register`)."""
 
 
@@ -122,6 +123,54 @@ def scalar_update(x, v, p, axis, z, r, w):
     for j in range(n):
         w[2, j] = w[1, j] / s
     innov = z - x[axis]
+    for j in range(3):
+        x[j] = x[j] + w[2, j] * innov
+    for j in range(n - 3):
+        v[j] = v[j] + w[2, 3 + j] * innov
+    for j in range(n):
+        for m in range(n):
+            p[j, m] = (p[j, m] - (w[2, j] * w[1, m] + w[2, m] * w[1, j])) + s * (w[2, j] * w[2, m])
+
+
+def fuse_directions(x, v, p, started, valid, z, u, s, w):
+    """One position fix whose error is independent along three orthonormal directions, fused into the trial's
+    state in place; returns the new `started`.
+
+    `z`: the measured position (3-tuple); `u`: (3, 3), row k the unit direction k (LVLH); `s`: the 1-sigma along
+    each direction (3-tuple). The fix's covariance is ``R = sum_k s_k^2 u_k u_k^T``. The first valid fix sets the
+    position to `z`, its covariance to `R` and zeroes the position-velocity correlation; later ones update along
+    each direction in turn (`direction_update`: sequential scalar updates are exact for noises independent along
+    the directions). An invalid fix changes nothing."""
+    if valid and not started:
+        for a in range(3):
+            x[a] = z[a]
+            for b in range(p.shape[0]):
+                p[a, b] = 0.0
+                p[b, a] = 0.0
+        for a in range(3):
+            for b in range(3):
+                p[a, b] = ((s[0] * s[0]) * (u[0, a] * u[0, b]) + (s[1] * s[1]) * (u[1, a] * u[1, b])) \
+                    + (s[2] * s[2]) * (u[2, a] * u[2, b])
+    elif valid:
+        for k in range(3):
+            direction_update(x, v, p, u[k, 0], u[k, 1], u[k, 2], z, s[k] * s[k], w)
+    return started or valid
+
+
+def direction_update(x, v, p, h0, h1, h2, z, r, w):
+    """The Kalman update with one component of a position fix, ``h . z = h . x + noise(r)`` for the unit direction
+    ``h = (h0, h1, h2)``, in Joseph form with exactly symmetric terms as `scalar_update` (with the column
+    ``c = p[:, :3] h``, ``s = h . c[:3] + r``). Nothing where ``s`` is not positive. Rows 1 and 2 of `w` hold c and
+    k."""
+    n = p.shape[0]
+    for j in range(n):
+        w[1, j] = (p[j, 0] * h0 + p[j, 1] * h1) + p[j, 2] * h2
+    s = ((h0 * w[1, 0] + h1 * w[1, 1]) + h2 * w[1, 2]) + r
+    if not s > 0.0:
+        return
+    for j in range(n):
+        w[2, j] = w[1, j] / s
+    innov = ((h0 * z[0] + h1 * z[1]) + h2 * z[2]) - ((h0 * x[0] + h1 * x[1]) + h2 * x[2])
     for j in range(3):
         x[j] = x[j] + w[2, j] * innov
     for j in range(n - 3):

@@ -14,7 +14,7 @@ SQRT3 = math.sqrt(3.0)
 """The square root of 3: a uniform error of half-width w has the standard deviation w / SQRT3."""
 
 KERNELS = ("laser_axis", "laser_sigma", "laser_sigma_rel", "laser_dropped", "lidar_normal", "lidar_range_sigma",
-           "lidar_polar", "lidar_measure", "lidar_fix", "lidar_sigma")
+           "lidar_polar", "lidar_measure", "lidar_fix", "lidar_sigma", "lidar_principal_sigma", "lidar_directions")
 """The functions compiled code may call (`proxops.models.register`)."""
 
 
@@ -92,3 +92,16 @@ def lidar_sigma(rho, az, el, range_sigma, range_sigma_rel, bearing_sigma):
     return (np.sqrt((ce * ca * s_r) ** 2 + (sa * s_a) ** 2 + (se * ca * s_e) ** 2),
             np.sqrt((ce * sa * s_r) ** 2 + (ca * s_a) ** 2 + (se * sa * s_e) ** 2),
             np.sqrt((se * s_r) ** 2 + (ce * s_e) ** 2))
+
+
+def lidar_principal_sigma(rho, el, range_sigma, range_sigma_rel, bearing_sigma):
+    """The fix's 1-sigmas along its three error directions (`lidar_directions`), m: the range's, the azimuth's
+    ``bearing_sigma rho cos(el)`` and the elevation's ``bearing_sigma rho``."""
+    return lidar_range_sigma(rho, range_sigma, range_sigma_rel), bearing_sigma * rho * np.cos(el), bearing_sigma * rho
+
+
+def lidar_directions(az, el):
+    """The fix's error directions as 9 numbers, three LVLH unit vectors in turn: the line of sight, the azimuth's
+    (horizontal, across it) and the elevation's (across both)."""
+    ce, se, ca, sa = np.cos(el), np.sin(el), np.cos(az), np.sin(az)
+    return ce * ca, ce * sa, se, -sa, ca, 0.0, -se * ca, -se * sa, ce

@@ -60,6 +60,15 @@ class MeasurementBatch:
         the valid part with the smallest stated variance (``sum(sigma_m^2)``; the first on a
         tie): valid where any part is, with the first part's reason where none is. Empty
         for a single sensor.
+    axes_lvlh : (n_trials, 3, 3) or None
+        Where the error is independent along three orthonormal directions other than the
+        LVLH axes (the lidar's range and bearing): row k of each trial's matrix is direction
+        k, LVLH; `sigma_axes_m` holds the 1-sigma along each. `sigma_m` is then the square
+        root of the covariance's diagonal, for estimators that weigh each LVLH axis alone;
+        `proxops.gnc.cw_kalman` updates along the directions with the full covariance.
+        None: the errors are independent per LVLH axis, as `sigma_m` states them.
+    sigma_axes_m : (n_trials, 3) or None
+        The 1-sigma along each of `axes_lvlh`, m.
     """
 
     r_lvlh_m: np.ndarray
@@ -68,6 +77,8 @@ class MeasurementBatch:
     reason: np.ndarray
     sigma_rel: np.ndarray | None = None
     parts: tuple = ()
+    axes_lvlh: np.ndarray | None = None
+    sigma_axes_m: np.ndarray | None = None
 
 
 class Sensor(Protocol):

@@ -9,7 +9,7 @@ fused sensors implement the same `measure` signature.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,9 +91,10 @@ class LidarSensor:
     The reading of the true position is its range ``rho``, azimuth ``atan2(y, x)`` and elevation
     ``atan2(z, hypot(x, y))`` in LVLH, each with an independent Gaussian error: the range's 1-sigma
     ``sqrt(range_sigma_m^2 + (range_sigma_rel rho)^2)``, the angles' `bearing_sigma_rad`
-    (`proxops.models.sensors`). The batch carries the Cartesian fix of that reading and, per axis, the
-    1-sigma of the fix's covariance diagonal (the range's error along the line of sight, the angles' across
-    it), evaluated at the reading. Beyond `max_range_m` (of the true range) nothing returns (`Dropout.TOO_FAR`).
+    (`proxops.models.sensors`). The batch carries the Cartesian fix of that reading, its error directions
+    (`MeasurementBatch.axes_lvlh`: the line of sight and the two across it) with the 1-sigma along each (the
+    range's, ``bearing_sigma_rad rho cos(el)``, ``bearing_sigma_rad rho``) and, per LVLH axis, the 1-sigma of
+    the fix's covariance diagonal, all evaluated at the reading. Beyond `max_range_m` (of the true range) nothing returns (`Dropout.TOO_FAR`).
     It declares no fused part: its trials take the per-step route.
     """
 
@@ -113,10 +114,11 @@ class LidarSensor:
         `Sensor.measure`)."""
         n = r_lvlh_m.shape[0]
         r, sigma, dropped = np.empty_like(r_lvlh_m), np.empty_like(r_lvlh_m), np.empty(n, np.bool_)
+        axes, sigma_axes = np.empty((n, 3, 3)), np.empty((n, 3))
         _lidar_kernel(np.ascontiguousarray(r_lvlh_m, np.float64), stream.keys, stream.steps(step, 13),
                       *per_trial(n, self.range_sigma_m, self.range_sigma_rel, self.bearing_sigma_rad,
-                                 self.max_range_m), r, sigma, dropped)
-        return _batch(r, sigma, dropped, reason=Dropout.TOO_FAR)
+                                 self.max_range_m), r, sigma, axes, sigma_axes, dropped)
+        return replace(_batch(r, sigma, dropped, reason=Dropout.TOO_FAR), axes_lvlh=axes, sigma_axes_m=sigma_axes)
 
 
 _lidar_kernel = loop("lidar")
