@@ -126,7 +126,10 @@ class CWKalman:
     own stated variance, ``R = diag(sigma_m^2)`` (`MeasurementBatch.sigma_m`), one
     axis at a time (sequential scalar updates are exact for a diagonal R and need
     no matrix inverse), in Joseph form so the covariance stays symmetric and
-    positive semi-definite. A part that dropped out updates nothing.
+    positive semi-definite. A part whose errors are independent along directions of its own
+    (`MeasurementBatch.axes_lvlh`: the lidar's line of sight and the two across it) updates
+    along those directions instead, one scalar update each, which is exact for its full
+    covariance (`proxops.models.kalman.fuse_directions`). A part that dropped out updates nothing.
 
     *Start.* Navigation knows the deployment velocity exactly and is told the
     deployment position only to dead-reckon until the first fix (`Navigator`), so
