@@ -66,3 +66,15 @@ def pytest_collection_modifyitems(config, items):
         for marker, pattern in USES.items():
             if pattern.search(code):
                 item.add_marker(getattr(pytest.mark, marker))
+
+
+# ------------------------------------------------------------------ parallel runs (pytest-xdist's `-n`)
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_make_scheduler(config, log):
+    """A test file's tests on one worker (`--dist loadfile`) unless another `--dist` is asked for: the expensive
+    module fixtures (a kernel build, a study folder, a rendered sweep) are then built once, not once per worker."""
+    if config.getvalue("dist") == "load":
+        from xdist.scheduler import LoadFileScheduling
+
+        return LoadFileScheduling(config, log)
+    return None
