@@ -24,8 +24,8 @@ import numpy as np
 
 KERNELS = ("maximum", "minimum", "clip", "nan_to_num", "norm", "steps", "dominant", "aimed", "targeting",
            "reactive_weights", "reactive_law", "reactive_record", "reactive_command", "reactive_axis_record",
-           "reactive_axis_command", "deliberative_record", "deliberative_command", "split", "glideslope_range",
-           "glideslope_duration_s", "glideslope_record", "glideslope_command", "hybrid_record", "hybrid_leg",
+           "reactive_axis_command", "leg_aim", "deliberative_record", "deliberative_command", "split", "glideslope_range",
+           "glideslope_duration_s", "capped_range", "capped_duration_s", "glideslope_pulses", "glideslope_record", "glideslope_command", "hybrid_record", "hybrid_leg",
            "hybrid_command", "lqr_record", "lqr_feedback", "lqr_command")
 """The functions compiled code may call (`proxops.models.register`)."""
 
@@ -267,11 +267,31 @@ def reactive_axis_command(s, k_step, ok, e0, e1, e2, w0, w1, w2):
 # ---- deliberative
 
 DeliberativeSettings = namedtuple("DeliberativeSettings", "n final_m closing_m t0 t1 t2 hold0 hold1 hold2 "
-                                                          "plan_from_fix approach port0 port1 port2 trig")
+                                                          "plan_from_fix approach port0 port1 port2 trig u0 u1 u2 "
+                                                          "leg_m max_horizon")
 """The mean motion, the final-approach and closing thresholds (widened by 1e-9 relative), each mode's burn time
 and hold steps (homing, closing, final approach), whether to plan from the exact fix, the approach speed
-(physical), the port, and `trig`: each mode's fixed horizon as `targeting` takes it apart (``n t``, its sine and
-cosine, the sine of its half; 4 per mode), computed once rather than at every burn."""
+(physical), the port, `trig`: each mode's fixed horizon as `targeting` takes it apart (``n t``, its sine and
+cosine, the sine of its half; 4 per mode), computed once rather than at every burn, the docking axis, the longest
+leg (m) and the longest horizon (s, `max_horizon_s`)."""
+
+
+def max_horizon_s(n, max_transfer_s, guard_rad):
+    """The longest transfer a planner flies: `max_transfer_s`, and never within `guard_rad` of half an orbit
+    (``n t = pi``), where the two-impulse CW transfer's cross-track solution divides by ``sin(n t) = 0`` and the
+    in-plane one swings far from the line between its ends (longer horizons come back near ``k pi`` again)."""
+    return min(max_transfer_s, (math.pi - guard_rad) / n)
+
+
+def leg_aim(port0, port1, port2, u0, u1, u2, leg_m, rho, l0, l1, l2, x, dist):
+    """The point a leg aims at: the point of the docking axis `u` at range `x` from the port, where the estimate
+    (range `rho`, lateral offset `l`, `dist` from that point) is within `leg_m` of it; else the axis point `leg_m`
+    from the estimate toward it (an intermediate waypoint on the axis, never nearer the port than `x`), or the
+    axis point abreast of the estimate where its lateral offset exceeds `leg_m`."""
+    if dist > leg_m:
+        back = np.sqrt(maximum(leg_m * leg_m - ((l0 * l0 + l1 * l1) + l2 * l2), 0.0))
+        x = maximum(rho - back, x)
+    return port0 + x * u0, port1 + x * u1, port2 + x * u2
 
 
 def deliberative_settings(params, ctx, hold_steps):
@@ -285,23 +305,27 @@ def deliberative_settings(params, ctx, hold_steps):
     for t in p.burn_time_s:
         nt = n * t
         trig += (nt, float(np.sin(nt)), float(np.cos(nt)), float(np.sin(0.5 * nt)))
+    approach = 0.0 if p.approach_speed_mps is None else p.approach_speed_mps
+    port = tuple(float(x) for x in ctx.port_lvlh_m)
+    axis = np.asarray(port) / np.linalg.norm(port) if np.linalg.norm(port) > 0 else np.zeros(3)
+    horizon = max_horizon_s(n, p.max_transfer_s, p.horizon_guard_rad)
     return DeliberativeSettings(n, p.final_approach_m * tol, p.closing_m * tol, *p.burn_time_s,
-                                *(int(h) for h in hold_steps), bool(p.plan_from_fix),
-                                0.0 if p.approach_speed_mps is None else p.approach_speed_mps,
-                                *(float(x) for x in ctx.port_lvlh_m), trig)
+                                *(int(h) for h in hold_steps), bool(p.plan_from_fix), approach, *port, trig,
+                                *(float(x) for x in axis), approach * horizon, horizon)
 
 
 def deliberative_record(v):
     """`DeliberativeSettings` from `pack`'s array."""
     trig = (v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25])
     return DeliberativeSettings(v[0], v[1], v[2], v[3], v[4], v[5], int(v[6]), int(v[7]), int(v[8]), v[9] != 0.0,
-                                v[10], v[11], v[12], v[13], trig)
+                                v[10], v[11], v[12], v[13], trig, v[26], v[27], v[28], v[29], v[30])
 
 
 def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
     """Sense-Plan-Act: the mode from the estimated distance to the CW origin, and the first impulse of the CW
     transfer to the port over its burn time, from the exact fix `f` (`plan_from_fix`) or from the estimate over
-    ``max(burn time, distance / approach speed)`` with the speed capped there. Coasts one step where not `ok`."""
+    ``max(burn time, distance / approach speed)`` (at most `max_horizon`) with the speed capped there; an estimate
+    more than a leg from the port aims at the axis point a leg ahead (`leg_aim`). Coasts one step where not `ok`."""
     if not ok:
         return 0.0, 0.0, 0.0, 0, False, 1
     dist0 = norm(e0, e1, e2)
@@ -313,8 +337,14 @@ def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
         d0, d1, d2 = aimed(s.n, s.trig[j], s.trig[j + 1], s.trig[j + 2], s.trig[j + 3], f0, f1, f2, s.port0, s.port1,
                            s.port2)
         return d0, d1, d2, md, True, hold
-    horizon = maximum(t, norm(e0 - s.port0, e1 - s.port1, e2 - s.port2) / s.approach)
-    d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, s.port0, s.port1, s.port2)
+    c0, c1, c2 = s.port0, s.port1, s.port2
+    dist = norm(e0 - c0, e1 - c1, e2 - c2)
+    if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
+        rho, l0, l1, l2 = split(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, e0, e1, e2)
+        c0, c1, c2 = leg_aim(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.leg_m, rho, l0, l1, l2, 0.0, dist)
+        dist = norm(e0 - c0, e1 - c1, e2 - c2)
+    horizon = minimum(maximum(t, dist / s.approach), s.max_horizon)
+    d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)
     f = minimum(1.0, s.approach / maximum(norm(d0, d1, d2), 1e-300))
     return d0 * f, d1 * f, d2 * f, md, True, hold
 
@@ -331,10 +361,12 @@ def split(port0, port1, port2, u0, u1, u2, x0, x1, x2):
 # ---- glideslope
 
 GlideslopeSettings = namedtuple("GlideslopeSettings", "n dt port0 port1 port2 u0 u1 u2 slope rate n_pulses "
-                                                      "align_speed align_min tolerance term_steps term_drop sense")
+                                                      "align_speed align_min tolerance term_steps term_drop sense "
+                                                      "max_rate max_period max_dv")
 """The mean motion, the time step, the port and the docking axis, the glideslope's a and c, its pulses, the
 alignment transfer's speed, shortest time and tolerance, the terminal re-aim's steps and the range it closes in
-them, the steps between senses."""
+them, the steps between senses, the highest range rate, the longest time between pulses (s) and the largest change
+per axis a burn gives (the thrusters' per-burn limit)."""
 
 
 def glideslope_settings(params, ctx, axis):
@@ -343,13 +375,14 @@ def glideslope_settings(params, ctx, axis):
     term = steps(p.terminal_period_s, dt)
     return GlideslopeSettings(float(ctx.n_radps), dt, *(float(x) for x in ctx.port_lvlh_m), *(float(x) for x in axis),
                               p.slope_per_s, p.final_rate_mps, int(p.n_pulses), p.align_speed_mps, p.align_min_s,
-                              p.align_tolerance_m, term, p.final_rate_mps * term * dt, steps(p.sense_s, dt))
+                              p.align_tolerance_m, term, p.final_rate_mps * term * dt, steps(p.sense_s, dt),
+                              p.max_rate_mps, p.max_pulse_period_s, p.max_pulse_dv_mps)
 
 
 def glideslope_record(v):
     """`GlideslopeSettings` from `pack`'s array."""
     return GlideslopeSettings(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], int(v[10]), v[11], v[12],
-                              v[13], int(v[14]), v[15], int(v[16]))
+                              v[13], int(v[14]), v[15], int(v[16]), v[17], v[18], v[19])
 
 
 def glideslope_range(rho0_m, slope_per_s, final_rate_mps, t_s):
@@ -363,11 +396,41 @@ def glideslope_duration_s(rho0_m, slope_per_s, final_rate_mps):
     return math.log1p(slope_per_s * maximum(rho0_m, 0.0) / final_rate_mps) / slope_per_s
 
 
+def capped_range(rho0_m, slope_per_s, final_rate_mps, max_rate_mps, t_s):
+    """The glideslope with its range rate capped at `max_rate_mps`: from a range beyond ``rho_s = (max rate - c) / a``
+    (where ``a rho + c`` reaches the cap) the range falls at the cap until `rho_s`, then as `glideslope_range`."""
+    rho_s = (max_rate_mps - final_rate_mps) / slope_per_s
+    if not rho0_m > rho_s:
+        return glideslope_range(rho0_m, slope_per_s, final_rate_mps, t_s)
+    t1 = (rho0_m - rho_s) / max_rate_mps
+    if t_s <= t1:
+        return rho0_m - max_rate_mps * t_s
+    return glideslope_range(rho_s, slope_per_s, final_rate_mps, t_s - t1)
+
+
+def capped_duration_s(rho0_m, slope_per_s, final_rate_mps, max_rate_mps):
+    """The time the capped glideslope (`capped_range`) takes from range rho0 to the port."""
+    rho_s = (max_rate_mps - final_rate_mps) / slope_per_s
+    if not rho0_m > rho_s:
+        return glideslope_duration_s(rho0_m, slope_per_s, final_rate_mps)
+    return (rho0_m - rho_s) / max_rate_mps + glideslope_duration_s(rho_s, slope_per_s, final_rate_mps)
+
+
+def glideslope_pulses(s, duration_s):
+    """The glideslope's pulses over `duration_s`: `n_pulses`, or more where they would be over `max_period` apart."""
+    n = math.ceil(duration_s / s.max_period)
+    if not n > s.n_pulses:
+        return s.n_pulses
+    return int(n)
+
+
 def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0, pulse_steps, next_pulse):
     """The glideslope (`proxops.gnc.controllers.glideslope`): a due trial (`k_step` >= `next_pulse`) aligns with
     the axis, starts the glideslope, fires its next pulse, or re-aims on the terminal leg; returns the command
     (the estimated velocity `w` where it does not fire) and the new memory (phase, pulses fired, the range where the
-    glideslope began, the steps between pulses, the step of the next pulse)."""
+    glideslope began, the steps between pulses, the step of the next pulse). A burn that asks more than `max_dv` on
+    an axis (the thrusters give only that) is planned again after `sense` steps: the pulse is not counted and an
+    alignment starts again."""
     if not ok:
         e0 = e1 = e2 = 0.0
     rho, l0, l1, l2 = split(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, e0, e1, e2)
@@ -375,31 +438,41 @@ def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0
     due = ok and k_step >= next_pulse
     start_align = due and phase == START and lat_m > s.tolerance
     start_glide = due and ((phase == START and not start_align) or phase == ALIGN)
+    duration = capped_duration_s(rho0, s.slope, s.rate, s.max_rate)
     if start_glide:  # a trial on the axis, or one whose alignment transfer has ended, starts its glideslope here
         rho0 = maximum(rho, 0.0)
-        pulse_steps = steps(glideslope_duration_s(rho0, s.slope, s.rate) / s.n_pulses, s.dt)
+        duration = capped_duration_s(rho0, s.slope, s.rate, s.max_rate)
+        pulse_steps = steps(duration / glideslope_pulses(s, duration), s.dt)
         pulse, phase = 0, GLIDE
     elif start_align:
         phase = ALIGN
+    n_pulses = glideslope_pulses(s, duration)
     gliding = due and phase == GLIDE
     fire = start_align or gliding or (due and phase == TERMINAL)
     d0, d1, d2 = w0, w1, w2
     period = s.term_steps
+    saturated = False
     if fire:
         if start_align:
             period = steps(maximum(s.align_min, lat_m / s.align_speed), s.dt)
             rho_t = rho
         elif gliding:
             period = pulse_steps
-            leg_s = glideslope_duration_s(rho0, s.slope, s.rate) / s.n_pulses
-            rho_t = 0.0 if pulse + 1 >= s.n_pulses else glideslope_range(rho0, s.slope, s.rate, (pulse + 1) * leg_s)
+            leg_s = duration / n_pulses
+            rho_t = 0.0 if pulse + 1 >= n_pulses else capped_range(rho0, s.slope, s.rate, s.max_rate,
+                                                                   (pulse + 1) * leg_s)
         else:  # terminal: close at c along the axis and regain the axis within one re-aim period
             rho_t = maximum(rho - s.term_drop, 0.0)
         d0, d1, d2 = targeting(s.n, period * s.dt, e0, e1, e2, s.port0 + rho_t * s.u0, s.port1 + rho_t * s.u1,
                                s.port2 + rho_t * s.u2)
-    if gliding:
+        saturated = np.abs(d0 - w0) > s.max_dv or np.abs(d1 - w1) > s.max_dv or np.abs(d2 - w2) > s.max_dv
+    if saturated:  # the burn falls short: plan it again from where it leaves the trial, one sense later
+        period = s.sense
+        if start_align:
+            phase = START
+    elif gliding:
         pulse += 1
-        if pulse >= s.n_pulses:
+        if pulse >= n_pulses:
             # the last pulse's leg is flown with terminal re-aims: they catch the drift a bias in the
             # dead-reckoned velocity builds up over a whole leg, where it would miss the port
             phase, period = TERMINAL, s.term_steps
@@ -413,12 +486,13 @@ def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0
 
 HybridSettings = namedtuple("HybridSettings", "n port0 port1 port2 u0 u1 u2 n_wp ranges radius approach replan "
                                               "replan_steps tan_corridor min_halfwidth keepout_m keepout_speed "
-                                              "keepout_weight path_time path_weight speed_gain port_speed")
+                                              "keepout_weight path_time path_weight speed_gain port_speed "
+                                              "leg_m max_horizon")
 """The mean motion, the port and the docking axis, the waypoints (their count, and `ranges`: their ranges along
 the axis, then the port's 0, padded with zeros to ``MAX_WAYPOINTS + 1``), the waypoint radius, the approach speed,
 the re-plan period (s, and in steps), the corridor (tangent of its half-angle, half-width at the port), the
 keep-out behaviour's trigger radius (sphere and margin), speed and weight, path keeping's time and weight, the
-speed limit's gain and port speed."""
+speed limit's gain and port speed, the longest leg (m) and the longest horizon (s, `max_horizon_s`)."""
 
 
 def hybrid_settings(params, ctx, axis, replan_steps):
@@ -427,18 +501,20 @@ def hybrid_settings(params, ctx, axis, replan_steps):
     if len(p.waypoints_m) > MAX_WAYPOINTS:
         raise ValueError(f"hybrid: at most {MAX_WAYPOINTS} waypoints, got {len(p.waypoints_m)}")
     ranges = tuple(float(x) for x in p.waypoints_m) + (0.0,) * (MAX_WAYPOINTS + 1 - len(p.waypoints_m))
+    horizon = max_horizon_s(float(ctx.n_radps), p.max_transfer_s, p.horizon_guard_rad)
     return HybridSettings(float(ctx.n_radps), *(float(x) for x in ctx.port_lvlh_m), *(float(x) for x in axis),
                           len(p.waypoints_m), ranges, p.waypoint_radius_m, p.approach_speed_mps,
                           replan_steps * ctx.dt_s, int(replan_steps), float(np.tan(np.radians(p.corridor_deg))),
                           p.corridor_min_halfwidth_m, p.keepout_radius_m + p.keepout_margin_m, p.keepout_speed_mps,
-                          p.keepout_weight, p.path_time_s, p.path_weight, p.speed_gain_per_s, p.port_speed_mps)
+                          p.keepout_weight, p.path_time_s, p.path_weight, p.speed_gain_per_s, p.port_speed_mps,
+                          p.approach_speed_mps * horizon, horizon)
 
 
 def hybrid_record(v):
     """`HybridSettings` from `pack`'s array."""
     ranges = (v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16])
     return HybridSettings(v[0], v[1], v[2], v[3], v[4], v[5], v[6], int(v[7]), ranges, v[17], v[18], v[19],
-                          int(v[20]), v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29])
+                          int(v[20]), v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29], v[30], v[31])
 
 
 def hybrid_leg(s, rho, e0, e1, e2, leg):
@@ -460,7 +536,8 @@ def hybrid_leg(s, rho, e0, e1, e2, leg):
 
 
 def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
-    """The hybrid (`proxops.gnc.controllers.hybrid`): a speed-capped CW transfer to the waypoint aimed at, blended
+    """The hybrid (`proxops.gnc.controllers.hybrid`): a speed-capped CW transfer to the waypoint aimed at (over at
+    most `max_horizon`; one more than a leg away: to the axis point a leg ahead, `leg_aim`), blended
     by eq. (4) with the keep-out and path-keeping behaviours that fire, then the speed limit. Returns the command
     and the new waypoint index (`leg`, unchanged where not `ok`)."""
     if not ok:
@@ -469,7 +546,11 @@ def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
     new_leg = hybrid_leg(s, rho, e0, e1, e2, leg)
     x = s.ranges[new_leg]
     c0, c1, c2 = s.port0 + x * s.u0, s.port1 + x * s.u1, s.port2 + x * s.u2
-    horizon = maximum(s.replan, norm(e0 - c0, e1 - c1, e2 - c2) / s.approach)
+    dist = norm(e0 - c0, e1 - c1, e2 - c2)
+    if dist > s.leg_m:
+        c0, c1, c2 = leg_aim(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.leg_m, rho, l0, l1, l2, x, dist)
+        dist = norm(e0 - c0, e1 - c1, e2 - c2)
+    horizon = minimum(maximum(s.replan, dist / s.approach), s.max_horizon)
     p0, p1, p2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)
     f = minimum(1.0, s.approach / maximum(norm(p0, p1, p2), 1e-300))
     p0, p1, p2 = p0 * f, p1 * f, p2 * f

@@ -3,7 +3,10 @@
 Plan picks a trajectory type from the sensed distance to the CW origin
 (final approach, closing, homing), each with its burn time; the burn's desired
 velocity is the first impulse of the CW two-impulse transfer to the docking
-port; Act then coasts for the burn's duration before sensing again.
+port; Act then coasts for the burn's duration before sensing again. In the
+`physical` profile a start more than a leg (approach speed x `max_transfer_s`)
+from the port aims each plan at the docking-axis point a leg ahead, and no
+horizon comes within `horizon_guard_rad` of half an orbit.
 """
 
 from __future__ import annotations
@@ -49,6 +52,13 @@ class DeliberativeParams:
     """Paper profile: a burn lasts as many steps as the float loop takes; else round(T / dt)."""
     approach_speed_mps: float | None = None
     """Physical profile: plan over max(burn time, distance / approach speed) and cap the speed there."""
+    max_transfer_s: float = 600.0
+    """Physical profile: the longest transfer planned, s. A start farther than approach speed times this from the
+    port flies legs of that length to intermediate waypoints on the docking axis (each re-plan aims at the axis
+    point that far ahead), so a far start follows the corridor at the approach speed."""
+    horizon_guard_rad: float = 0.5
+    """Physical profile: no transfer is planned over a horizon with n t within this of pi or beyond (there the CW
+    transfer's cross-track solution divides by sin(n t) = 0 and its in-plane arc swings far off the line), rad."""
 
     def __post_init__(self):
         if not 0 < self.final_approach_m <= self.closing_m < math.inf:
@@ -58,6 +68,10 @@ class DeliberativeParams:
             raise ValueError(f"burn_time_s needs three positive finite times (homing, closing, final approach), got {self.burn_time_s}")
         if self.approach_speed_mps is not None and not 0 < self.approach_speed_mps < math.inf:
             raise ValueError(f"approach_speed_mps must be positive and finite, got {self.approach_speed_mps}")
+        if not 0 < self.max_transfer_s < math.inf:
+            raise ValueError(f"max_transfer_s must be positive and finite, got {self.max_transfer_s}")
+        if not 0 < self.horizon_guard_rad < math.pi:
+            raise ValueError(f"horizon_guard_rad must lie in (0, pi), got {self.horizon_guard_rad}")
 
 
 

@@ -82,11 +82,23 @@ class GlideslopeParams:
     """Between pulses the controller senses (and coasts) this often, s."""
     terminal_period_s: float = 5.0
     """After the last pulse, a trial not yet docked re-aims this often (and regains the axis in that time), s."""
+    max_rate_mps: float = 1.0 * IN_M
+    """The highest range rate, m/s: from a range where a rho + c exceeds it, the range falls at this rate until the
+    law's own rate is lower (the `physical` thrusters' per-burn limit: a pulse from rest asks about this much)."""
+    max_pulse_period_s: float = 45.0
+    """The longest time between pulses, s: a long glideslope fires more than `n_pulses` (each pulse then cancels
+    only that long a drift of the CW accelerations)."""
+    max_pulse_dv_mps: float = 1.0 * IN_M
+    """The largest change per axis one burn gives (set it to the thrusters' `max_dv_per_axis_mps`), m/s: a burn
+    that asks more is planned again one sense later, from where the short burn left the trial."""
 
     def __post_init__(self):
-        for name in ("slope_per_s", "final_rate_mps", "align_speed_mps", "align_min_s", "sense_s", "terminal_period_s"):
+        for name in ("slope_per_s", "final_rate_mps", "align_speed_mps", "align_min_s", "sense_s", "terminal_period_s",
+                     "max_pulse_period_s", "max_pulse_dv_mps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.max_rate_mps > self.final_rate_mps:
+            raise ValueError(f"max_rate_mps must exceed final_rate_mps, got {self.max_rate_mps} and {self.final_rate_mps}")
         if self.n_pulses < 1:
             raise ValueError(f"n_pulses must be at least 1, got {self.n_pulses}")
         if not self.align_tolerance_m >= 0:

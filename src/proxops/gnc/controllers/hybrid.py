@@ -73,6 +73,11 @@ class HybridParams:
     """Speed limit per metre of distance to the port, 1/s."""
     port_speed_mps: float = 0.015
     """Speed limit at the port, m/s (within the 3 cm/s contact limit)."""
+    max_transfer_s: float = 600.0
+    """The longest transfer planned, s: a waypoint farther than approach speed times this is reached through
+    intermediate points on the docking axis (each re-plan aims at the axis point that far ahead)."""
+    horizon_guard_rad: float = 0.5
+    """No transfer is planned over a horizon with n t within this of pi or beyond, rad."""
 
     def __post_init__(self):
         w = self.waypoints_m
@@ -81,12 +86,14 @@ class HybridParams:
         if len(w) > MAX_WAYPOINTS:
             raise ValueError(f"waypoints_m takes at most {MAX_WAYPOINTS} waypoints, got {len(w)}")
         for name in ("waypoint_radius_m", "approach_speed_mps", "replan_s", "corridor_min_halfwidth_m", "keepout_speed_mps",
-                     "path_time_s", "speed_gain_per_s", "port_speed_mps"):
+                     "path_time_s", "speed_gain_per_s", "port_speed_mps", "max_transfer_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         for name in ("keepout_radius_m", "keepout_margin_m", "keepout_weight", "path_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.horizon_guard_rad < np.pi:
+            raise ValueError(f"horizon_guard_rad must lie in (0, pi), got {self.horizon_guard_rad}")
         if not 0 < self.corridor_deg < 90:
             raise ValueError(f"corridor_deg must lie in (0, 90), got {self.corridor_deg}")
         if not self.port_speed_mps <= self.approach_speed_mps:
