@@ -303,8 +303,25 @@ def reactive_axis(p, port, axes, inch, r, valid):
     return out * p.unit_speed_mps, valid.copy(), np.ones(n, np.int64), np.where(valid, argmax_first(share), 0).astype(np.int8)
 
 
+def leg_target(port, u, leg_m, r, aim_range):
+    """The point a leg aims at: the axis point at `aim_range`, or where that is more than `leg_m` away, the axis
+    point `leg_m` from r toward it (not nearer the port than it; abreast of r past a lateral offset of `leg_m`)."""
+    port = np.asarray(port)
+    aim = port + aim_range[:, None] * u
+    far = l2(r - aim) > leg_m
+    rho, lat = corridor_split(port, u, r)
+    sq = lat * lat
+    back = np.sqrt(np.maximum(leg_m * leg_m - (sq[:, 0] + sq[:, 1] + sq[:, 2]), 0.0))
+    return np.where(far[:, None], port + np.maximum(rho - back, aim_range)[:, None] * u, aim)
+
+
+def max_horizon(n_radps, max_transfer_s, guard_rad):
+    return min(max_transfer_s, (math.pi - guard_rad) / n_radps)
+
+
 def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
-    """(v_des, fire, hold, mode) of Sense-Plan-Act: coast where not valid."""
+    """(v_des, fire, hold, mode) of Sense-Plan-Act: coast where not valid; far from the port, legs to the axis point
+    a leg (approach speed x longest horizon) ahead."""
     d = l2(r)
     tol = 1.0 + 1e-9
     mode = np.where(d <= p.final_approach_m * tol, 2, np.where(d <= p.closing_m * tol, 1, 0))
@@ -313,8 +330,11 @@ def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
     if p.plan_from_fix:
         v_des = targeting(n_radps, burn_t, plan, port)
     else:
-        horizon = np.maximum(burn_t, l2(r - port) / p.approach_speed_mps)
-        v_des = targeting(n_radps, horizon, r, port)
+        t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
+        u = port / np.linalg.norm(port)
+        target = leg_target(port, u, p.approach_speed_mps * t_max, r, np.zeros(len(r)))
+        horizon = np.minimum(np.maximum(burn_t, l2(r - target) / p.approach_speed_mps), t_max)
+        v_des = targeting(n_radps, horizon, r, target)
         v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_des), 1e-300))[:, None]
     return (np.where(valid[:, None], v_des, 0.0), valid.copy(), np.where(valid, np.asarray(hold_steps)[mode], 1),
             np.where(valid, mode, 0).astype(np.int8))
@@ -326,8 +346,25 @@ def corridor_split(port, u, r):
     return rho, rel - rho[:, None] * u
 
 
+def glideslope_law(p, rho0, t):
+    """The range along the glideslope after t from rho0 (Hablani et al.), its rate capped at `max_rate_mps`: at the
+    cap down to ``rho_s = (cap - c) / a``, then ``(rho_s + c/a) exp(-a t') - c/a``; and its duration."""
+    a, c, vmax = p.slope_per_s, p.final_rate_mps, p.max_rate_mps
+    k, rho_s = c / a, (vmax - c) / a
+    capped = rho0 > rho_s
+    start = np.where(capped, rho_s, rho0)
+    t1 = np.where(capped, (rho0 - rho_s) / vmax, 0.0)
+    log_part = np.array([math.log1p(x) for x in (a * np.maximum(start, 0.0) / c).tolist()]) / a
+    duration = np.where(capped, t1 + log_part, log_part)
+    rho = np.where(capped & (t <= t1), rho0 - vmax * t,
+                   (start + k) * libm_exp(-a * np.where(capped, t - t1, t)) - k)
+    return rho, duration
+
+
 def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
-    """(v_des, fire, hold, mode, memory) of the glideslope with its alignment and terminal legs."""
+    """(v_des, fire, hold, mode, memory) of the glideslope with its alignment and terminal legs; a burn asking more
+    than `max_pulse_dv_mps` on an axis is planned again one sense later (the pulse not counted, an alignment begun
+    again)."""
     def steps(t):
         return np.maximum(1, np.rint(np.asarray(t) / dt)).astype(np.int64)
 
@@ -336,29 +373,32 @@ def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
     lat_m = l2(lat)
     phase, pulse, rho0, pulse_steps, next_pulse = (mem[k] for k in ("phase", "pulse", "rho0_m", "pulse_steps",
                                                                     "next_pulse"))
-    a, c, n_p = p.slope_per_s, p.final_rate_mps, p.n_pulses
     due = valid & (step >= next_pulse)
     start_align = due & (phase == 0) & (lat_m > p.align_tolerance_m)
     start_glide = due & (((phase == 0) & ~start_align) | (phase == 1))
     rho0 = np.where(start_glide, np.maximum(rho, 0.0), rho0)
-    duration = np.array([math.log1p(x) for x in (a * np.maximum(rho0, 0.0) / c).tolist()]) / a
+    _, duration = glideslope_law(p, rho0, np.zeros(len(r)))
+    n_p = np.maximum(p.n_pulses, np.ceil(duration / p.max_pulse_period_s)).astype(np.int64)
     pulse_steps = np.where(start_glide, steps(duration / n_p), pulse_steps)
     pulse = np.where(start_glide, 0, pulse)
     phase = np.where(start_align, 1, np.where(start_glide, 2, phase)).astype(np.int8)
     gliding, terminal = due & (phase == 2), due & (phase == 3)
     align_steps = steps(np.maximum(p.align_min_s, lat_m / p.align_speed_mps))
-    k = c / a
-    wp = np.where(pulse + 1 >= n_p, 0.0, (rho0 + k) * libm_exp(-a * ((pulse + 1) * (duration / n_p))) - k)
+    law, _ = glideslope_law(p, rho0, (pulse + 1) * (duration / n_p))
+    wp = np.where(pulse + 1 >= n_p, 0.0, law)
     term_steps = steps(p.terminal_period_s)
-    term_rho = np.maximum(rho - c * term_steps * dt, 0.0)
+    term_rho = np.maximum(rho - p.final_rate_mps * term_steps * dt, 0.0)
     rho_t = np.where(start_align, rho, np.where(gliding, wp, term_rho))
     leg = np.where(start_align, align_steps, np.where(gliding, pulse_steps, term_steps))
     v_des = targeting(n_radps, leg * dt, r, np.asarray(port) + rho_t[:, None] * u)
     fire = start_align | gliding | terminal
-    pulse = np.where(gliding, pulse + 1, pulse)
-    ended = gliding & (pulse >= n_p)
+    saturated = fire & (np.abs(v_des - v) > p.max_pulse_dv_mps).any(axis=1)
+    phase = np.where(saturated & start_align, 0, phase).astype(np.int8)
+    pulse = np.where(gliding & ~saturated, pulse + 1, pulse)
+    ended = gliding & ~saturated & (pulse >= n_p)
     phase = np.where(ended, 3, phase).astype(np.int8)
     period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps, term_steps))
+    period = np.where(saturated, steps(p.sense_s), period)
     next_pulse = np.where(fire, step + period, next_pulse)
     hold = np.where(valid, np.clip(next_pulse - step, 1, steps(p.sense_s)), 1)
     memory = {"phase": phase, "pulse": pulse, "rho0_m": rho0, "pulse_steps": pulse_steps, "next_pulse": next_pulse}
@@ -377,8 +417,10 @@ def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
     for _ in range(n_wp):
         reached = (leg < n_wp) & (l2(r - (port + ranges[leg][:, None] * u)) < p.waypoint_radius_m)
         leg = np.where(reached, leg + 1, leg)
-    target = port + ranges[leg][:, None] * u
-    v_plan = targeting(n_radps, np.maximum(replan_s, l2(r - target) / p.approach_speed_mps), r, target)
+    t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
+    target = leg_target(port, u, p.approach_speed_mps * t_max, r, ranges[leg])
+    v_plan = targeting(n_radps, np.minimum(np.maximum(replan_s, l2(r - target) / p.approach_speed_mps), t_max), r,
+                       target)
     v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
     outside = l2(lat) > np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
     r_m = l2(r)

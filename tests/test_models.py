@@ -364,7 +364,7 @@ def _ctx(approach, params=None):
 
 
 def nav_cases(n_max=30):
-    """Positions from the port out to 15 m (on and off the docking axis, some past the port), velocities, some
+    """Positions from the port out to 1.5 km (on and off the docking axis, some past the port), velocities, some
     trials without an estimate."""
     return st.tuples(st.integers(1, n_max), st.integers(0, 2**31), st.sampled_from(["rbar", "vbar"]))
 
@@ -373,8 +373,8 @@ def _nav(n, seed, approach):
     g = np.random.default_rng(seed)
     port = np.asarray(PORTS[approach])
     axis = port / np.linalg.norm(port)
-    rho = g.choice([-0.05, 0.0, 0.01, 0.2, 0.5, 2.0, 8.0, 15.0], n) * g.uniform(0.5, 1.5, n)
-    lateral = g.normal(size=(n, 3)) * g.choice([0.0, 1e-3, 0.05, 0.5, 3.0], (n, 1))
+    rho = g.choice([-0.05, 0.0, 0.01, 0.2, 0.5, 2.0, 8.0, 15.0, 100.0, 1000.0], n) * g.uniform(0.5, 1.5, n)
+    lateral = g.normal(size=(n, 3)) * g.choice([0.0, 1e-3, 0.05, 0.5, 3.0, 30.0], (n, 1))
     r = port + rho[:, None] * axis + lateral - (lateral @ axis)[:, None] * axis
     v = g.normal(size=(n, 3)) * g.choice([0.0, 1e-3, 0.02], (n, 1))
     valid = g.random(n) < 0.85
@@ -449,7 +449,7 @@ def test_glideslope(case, n_pulses):
     c = glideslope_mod.Glideslope(_ctx(case[2]), p)
     step = g.integers(0, 3000, n)
     mem = {"phase": g.integers(0, 4, n).astype(np.int8), "pulse": g.integers(0, n_pulses + 1, n),
-           "rho0_m": g.choice([0.0, 0.3, 5.0, 12.0], n), "pulse_steps": g.integers(1, 900, n),
+           "rho0_m": g.choice([0.0, 0.3, 5.0, 12.0, 100.0, 1000.0], n), "pulse_steps": g.integers(1, 900, n),
            "next_pulse": step + g.integers(-3, 3, n)}
     want = oracles.glideslope(p, c.ctx.port_lvlh_m, c.corridor.axis, N_RADPS, DT, step, r, v, valid, mem)
     for name, got in _loop_routes(glideslope_mod._loop, c.packed, step, valid, r, v, *mem.values()).items():
