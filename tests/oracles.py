@@ -386,7 +386,7 @@ def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
     align_steps = steps(np.maximum(p.align_min_s, lat_m / p.align_speed_mps))
     law, _ = glideslope_law(p, rho0, (pulse + 1) * (duration / n_p))
     wp = np.where(pulse + 1 >= n_p, 0.0, law)
-    term_steps = steps(p.terminal_period_s)
+    term_steps = steps(np.clip(rho / p.final_rate_mps, steps(p.sense_s) * dt, steps(p.terminal_period_s) * dt))
     term_rho = np.maximum(rho - p.final_rate_mps * term_steps * dt, 0.0)
     rho_t = np.where(start_align, rho, np.where(gliding, wp, term_rho))
     leg = np.where(start_align, align_steps, np.where(gliding, pulse_steps, term_steps))
@@ -397,7 +397,8 @@ def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
     pulse = np.where(gliding & ~saturated, pulse + 1, pulse)
     ended = gliding & ~saturated & (pulse >= n_p)
     phase = np.where(ended, 3, phase).astype(np.int8)
-    period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps, term_steps))
+    period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps,
+                                                         np.where(ended, steps(p.terminal_period_s), term_steps)))
     period = np.where(saturated, steps(p.sense_s), period)
     next_pulse = np.where(fire, step + period, next_pulse)
     hold = np.where(valid, np.clip(next_pulse - step, 1, steps(p.sense_s)), 1)

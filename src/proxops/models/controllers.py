@@ -361,11 +361,10 @@ def split(port0, port1, port2, u0, u1, u2, x0, x1, x2):
 # ---- glideslope
 
 GlideslopeSettings = namedtuple("GlideslopeSettings", "n dt port0 port1 port2 u0 u1 u2 slope rate n_pulses "
-                                                      "align_speed align_min tolerance term_steps term_drop sense "
+                                                      "align_speed align_min tolerance term_steps sense "
                                                       "max_rate max_period max_dv")
 """The mean motion, the time step, the port and the docking axis, the glideslope's a and c, its pulses, the
-alignment transfer's speed, shortest time and tolerance, the terminal re-aim's steps and the range it closes in
-them, the steps between senses, the highest range rate, the longest time between pulses (s) and the largest change
+alignment transfer's speed, shortest time and tolerance, the terminal re-aim's steps, the steps between senses, the highest range rate, the longest time between pulses (s) and the largest change
 per axis a burn gives (the thrusters' per-burn limit)."""
 
 
@@ -375,14 +374,14 @@ def glideslope_settings(params, ctx, axis):
     term = steps(p.terminal_period_s, dt)
     return GlideslopeSettings(float(ctx.n_radps), dt, *(float(x) for x in ctx.port_lvlh_m), *(float(x) for x in axis),
                               p.slope_per_s, p.final_rate_mps, int(p.n_pulses), p.align_speed_mps, p.align_min_s,
-                              p.align_tolerance_m, term, p.final_rate_mps * term * dt, steps(p.sense_s, dt),
+                              p.align_tolerance_m, term, steps(p.sense_s, dt),
                               p.max_rate_mps, p.max_pulse_period_s, p.max_pulse_dv_mps)
 
 
 def glideslope_record(v):
     """`GlideslopeSettings` from `pack`'s array."""
     return GlideslopeSettings(v[0], v[1], v[2], v[3], v[4], v[5], v[6], v[7], v[8], v[9], int(v[10]), v[11], v[12],
-                              v[13], int(v[14]), v[15], int(v[16]), v[17], v[18], v[19])
+                              v[13], int(v[14]), int(v[15]), v[16], v[17], v[18])
 
 
 def glideslope_range(rho0_m, slope_per_s, final_rate_mps, t_s):
@@ -461,8 +460,11 @@ def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0
             leg_s = duration / n_pulses
             rho_t = 0.0 if pulse + 1 >= n_pulses else capped_range(rho0, s.slope, s.rate, s.max_rate,
                                                                    (pulse + 1) * leg_s)
-        else:  # terminal: close at c along the axis and regain the axis within one re-aim period
-            rho_t = maximum(rho - s.term_drop, 0.0)
+        else:  # terminal: close at c along the axis and regain the axis within one re-aim period, which shrinks
+            # to the sense period over the last c x period: a bias in the dead-reckoned velocity parks a re-aim
+            # that bias times its period off the port (after a long approach, more than the capture radius)
+            period = steps(clip(rho / s.rate, s.sense * s.dt, s.term_steps * s.dt), s.dt)
+            rho_t = maximum(rho - s.rate * period * s.dt, 0.0)
         d0, d1, d2 = targeting(s.n, period * s.dt, e0, e1, e2, s.port0 + rho_t * s.u0, s.port1 + rho_t * s.u1,
                                s.port2 + rho_t * s.u2)
         saturated = np.abs(d0 - w0) > s.max_dv or np.abs(d1 - w1) > s.max_dv or np.abs(d2 - w2) > s.max_dv
