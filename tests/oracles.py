@@ -304,19 +304,32 @@ def reactive_axis(p, port, axes, inch, r, valid):
 
 
 def leg_target(port, u, leg_m, r, aim_range):
-    """The point a leg aims at: the axis point at `aim_range`, or where that is more than `leg_m` away, the axis
-    point `leg_m` from r toward it (not nearer the port than it; abreast of r past a lateral offset of `leg_m`)."""
+    """The axis point `leg_m` from r toward the axis point at `aim_range` (not nearer the port than it; abreast of r
+    past a lateral offset of `leg_m`)."""
     port = np.asarray(port)
-    aim = port + aim_range[:, None] * u
-    far = l2(r - aim) > leg_m
     rho, lat = corridor_split(port, u, r)
     sq = lat * lat
     back = np.sqrt(np.maximum(leg_m * leg_m - (sq[:, 0] + sq[:, 1] + sq[:, 2]), 0.0))
-    return np.where(far[:, None], port + np.maximum(rho - back, aim_range)[:, None] * u, aim)
+    return port + np.maximum(rho - back, aim_range)[:, None] * u
 
 
 def max_horizon(n_radps, max_transfer_s, guard_rad):
     return min(max_transfer_s, (math.pi - guard_rad) / n_radps)
+
+
+def far_leg(n_radps, port, u, approach, speed_max, t_max, t_min, r, aim_range):
+    """Each far trial's leg: the transfer one leg (approach x horizon) ahead over the longest horizon, t_max halved
+    while its first impulse is faster than speed_max and the half is at least t_min."""
+    t_min = np.broadcast_to(np.asarray(t_min, float), r.shape[:1])
+    t = np.full(len(r), t_max)
+    out, done = np.zeros_like(r), np.zeros(len(r), bool)
+    while not done.all():
+        v = targeting(n_radps, t, r, leg_target(port, u, approach * t, r, aim_range))
+        accept = ~done & ((l2(v) <= speed_max) | ~(0.5 * t >= t_min))
+        out[accept] = v[accept]
+        done |= accept
+        t = np.where(done, t, 0.5 * t)
+    return out
 
 
 def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
@@ -332,9 +345,11 @@ def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
     else:
         t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
         u = port / np.linalg.norm(port)
-        target = leg_target(port, u, p.approach_speed_mps * t_max, r, np.zeros(len(r)))
-        horizon = np.minimum(np.maximum(burn_t, l2(r - target) / p.approach_speed_mps), t_max)
-        v_des = targeting(n_radps, horizon, r, target)
+        v, far = p.approach_speed_mps, l2(r - port) > p.approach_speed_mps * t_max
+        v_des = targeting(n_radps, np.minimum(np.maximum(burn_t, l2(r - port) / v), t_max), r, port)
+        if far.any():
+            v_des[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), t_max, burn_t[far], r[far],
+                                 np.zeros(far.sum()))
         v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_des), 1e-300))[:, None]
     return (np.where(valid[:, None], v_des, 0.0), valid.copy(), np.where(valid, np.asarray(hold_steps)[mode], 1),
             np.where(valid, mode, 0).astype(np.int8))
@@ -419,9 +434,12 @@ def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
         reached = (leg < n_wp) & (l2(r - (port + ranges[leg][:, None] * u)) < p.waypoint_radius_m)
         leg = np.where(reached, leg + 1, leg)
     t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
-    target = leg_target(port, u, p.approach_speed_mps * t_max, r, ranges[leg])
-    v_plan = targeting(n_radps, np.minimum(np.maximum(replan_s, l2(r - target) / p.approach_speed_mps), t_max), r,
-                       target)
+    target = port + ranges[leg][:, None] * u
+    v, far = p.approach_speed_mps, l2(r - target) > p.approach_speed_mps * t_max
+    v_plan = targeting(n_radps, np.minimum(np.maximum(replan_s, l2(r - target) / v), t_max), r, target)
+    if far.any():
+        v_plan[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), t_max, replan_s, r[far],
+                              ranges[leg][far])
     v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
     outside = l2(lat) > np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
     r_m = l2(r)

@@ -24,7 +24,7 @@ import numpy as np
 
 KERNELS = ("maximum", "minimum", "clip", "nan_to_num", "norm", "steps", "dominant", "aimed", "targeting",
            "reactive_weights", "reactive_law", "reactive_record", "reactive_command", "reactive_axis_record",
-           "reactive_axis_command", "leg_aim", "deliberative_record", "deliberative_command", "split", "glideslope_range",
+           "reactive_axis_command", "leg_aim", "leg_plan", "deliberative_record", "deliberative_command", "split", "glideslope_range",
            "glideslope_duration_s", "capped_range", "capped_duration_s", "glideslope_pulses", "glideslope_record", "glideslope_command", "hybrid_record", "hybrid_leg",
            "hybrid_command", "lqr_record", "lqr_feedback", "lqr_command")
 """The functions compiled code may call (`proxops.models.register`)."""
@@ -268,12 +268,12 @@ def reactive_axis_command(s, k_step, ok, e0, e1, e2, w0, w1, w2):
 
 DeliberativeSettings = namedtuple("DeliberativeSettings", "n final_m closing_m t0 t1 t2 hold0 hold1 hold2 "
                                                           "plan_from_fix approach port0 port1 port2 trig u0 u1 u2 "
-                                                          "leg_m max_horizon")
+                                                          "leg_m max_horizon leg_speed")
 """The mean motion, the final-approach and closing thresholds (widened by 1e-9 relative), each mode's burn time
 and hold steps (homing, closing, final approach), whether to plan from the exact fix, the approach speed
 (physical), the port, `trig`: each mode's fixed horizon as `targeting` takes it apart (``n t``, its sine and
 cosine, the sine of its half; 4 per mode), computed once rather than at every burn, the docking axis, the longest
-leg (m) and the longest horizon (s, `max_horizon_s`)."""
+leg (m), the longest horizon (s, `max_horizon_s`) and the fastest first impulse of a far leg (m/s, `leg_plan`)."""
 
 
 def max_horizon_s(n, max_transfer_s, guard_rad):
@@ -294,6 +294,21 @@ def leg_aim(port0, port1, port2, u0, u1, u2, leg_m, rho, l0, l1, l2, x, dist):
     return port0 + x * u0, port1 + x * u1, port2 + x * u2
 
 
+def leg_plan(n, port0, port1, port2, u0, u1, u2, approach, speed_max, t_max, t_min, rho, l0, l1, l2, x, e0, e1,
+             e2):
+    """A far estimate's leg toward the docking-axis point at range `x`: the first impulse of the CW transfer to the
+    axis point one leg (`approach` times the horizon) ahead (`leg_aim`), over the longest horizon, from `t_max`
+    halved down to no less than `t_min`, whose impulse is at most `speed_max` (far out on R-bar the gravity
+    gradient makes a long leg ask several times the approach speed and swing across the axis)."""
+    t = t_max
+    while True:
+        c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
+        d0, d1, d2 = targeting(n, t, e0, e1, e2, c0, c1, c2)
+        if norm(d0, d1, d2) <= speed_max or not 0.5 * t >= t_min:
+            return d0, d1, d2
+        t = 0.5 * t
+
+
 def deliberative_settings(params, ctx, hold_steps):
     """`DeliberativeSettings` of `proxops.gnc.controllers.deliberative.DeliberativeParams` (`hold_steps`: each
     mode's)."""
@@ -311,14 +326,15 @@ def deliberative_settings(params, ctx, hold_steps):
     horizon = max_horizon_s(n, p.max_transfer_s, p.horizon_guard_rad)
     return DeliberativeSettings(n, p.final_approach_m * tol, p.closing_m * tol, *p.burn_time_s,
                                 *(int(h) for h in hold_steps), bool(p.plan_from_fix), approach, *port, trig,
-                                *(float(x) for x in axis), approach * horizon, horizon)
+                                *(float(x) for x in axis), approach * horizon, horizon,
+                                approach * (1.0 + p.leg_speed_margin))
 
 
 def deliberative_record(v):
     """`DeliberativeSettings` from `pack`'s array."""
     trig = (v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25])
     return DeliberativeSettings(v[0], v[1], v[2], v[3], v[4], v[5], int(v[6]), int(v[7]), int(v[8]), v[9] != 0.0,
-                                v[10], v[11], v[12], v[13], trig, v[26], v[27], v[28], v[29], v[30])
+                                v[10], v[11], v[12], v[13], trig, v[26], v[27], v[28], v[29], v[30], v[31])
 
 
 def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
@@ -337,14 +353,14 @@ def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
         d0, d1, d2 = aimed(s.n, s.trig[j], s.trig[j + 1], s.trig[j + 2], s.trig[j + 3], f0, f1, f2, s.port0, s.port1,
                            s.port2)
         return d0, d1, d2, md, True, hold
-    c0, c1, c2 = s.port0, s.port1, s.port2
-    dist = norm(e0 - c0, e1 - c1, e2 - c2)
+    dist = norm(e0 - s.port0, e1 - s.port1, e2 - s.port2)
     if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
         rho, l0, l1, l2 = split(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, e0, e1, e2)
-        c0, c1, c2 = leg_aim(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.leg_m, rho, l0, l1, l2, 0.0, dist)
-        dist = norm(e0 - c0, e1 - c1, e2 - c2)
-    horizon = minimum(maximum(t, dist / s.approach), s.max_horizon)
-    d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)
+        d0, d1, d2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
+                              s.max_horizon, t, rho, l0, l1, l2, 0.0, e0, e1, e2)
+    else:
+        horizon = minimum(maximum(t, dist / s.approach), s.max_horizon)
+        d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, s.port0, s.port1, s.port2)
     f = minimum(1.0, s.approach / maximum(norm(d0, d1, d2), 1e-300))
     return d0 * f, d1 * f, d2 * f, md, True, hold
 
@@ -489,12 +505,13 @@ def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0
 HybridSettings = namedtuple("HybridSettings", "n port0 port1 port2 u0 u1 u2 n_wp ranges radius approach replan "
                                               "replan_steps tan_corridor min_halfwidth keepout_m keepout_speed "
                                               "keepout_weight path_time path_weight speed_gain port_speed "
-                                              "leg_m max_horizon")
+                                              "leg_m max_horizon leg_speed")
 """The mean motion, the port and the docking axis, the waypoints (their count, and `ranges`: their ranges along
 the axis, then the port's 0, padded with zeros to ``MAX_WAYPOINTS + 1``), the waypoint radius, the approach speed,
 the re-plan period (s, and in steps), the corridor (tangent of its half-angle, half-width at the port), the
 keep-out behaviour's trigger radius (sphere and margin), speed and weight, path keeping's time and weight, the
-speed limit's gain and port speed, the longest leg (m) and the longest horizon (s, `max_horizon_s`)."""
+speed limit's gain and port speed, the longest leg (m), the longest horizon (s, `max_horizon_s`) and the fastest
+first impulse of a far leg (m/s, `leg_plan`)."""
 
 
 def hybrid_settings(params, ctx, axis, replan_steps):
@@ -509,14 +526,15 @@ def hybrid_settings(params, ctx, axis, replan_steps):
                           replan_steps * ctx.dt_s, int(replan_steps), float(np.tan(np.radians(p.corridor_deg))),
                           p.corridor_min_halfwidth_m, p.keepout_radius_m + p.keepout_margin_m, p.keepout_speed_mps,
                           p.keepout_weight, p.path_time_s, p.path_weight, p.speed_gain_per_s, p.port_speed_mps,
-                          p.approach_speed_mps * horizon, horizon)
+                          p.approach_speed_mps * horizon, horizon, p.approach_speed_mps * (1.0 + p.leg_speed_margin))
 
 
 def hybrid_record(v):
     """`HybridSettings` from `pack`'s array."""
     ranges = (v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16])
     return HybridSettings(v[0], v[1], v[2], v[3], v[4], v[5], v[6], int(v[7]), ranges, v[17], v[18], v[19],
-                          int(v[20]), v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29], v[30], v[31])
+                          int(v[20]), v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29], v[30], v[31],
+                          v[32])
 
 
 def hybrid_leg(s, rho, e0, e1, e2, leg):
@@ -549,11 +567,12 @@ def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
     x = s.ranges[new_leg]
     c0, c1, c2 = s.port0 + x * s.u0, s.port1 + x * s.u1, s.port2 + x * s.u2
     dist = norm(e0 - c0, e1 - c1, e2 - c2)
-    if dist > s.leg_m:
-        c0, c1, c2 = leg_aim(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.leg_m, rho, l0, l1, l2, x, dist)
-        dist = norm(e0 - c0, e1 - c1, e2 - c2)
-    horizon = minimum(maximum(s.replan, dist / s.approach), s.max_horizon)
-    p0, p1, p2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)
+    if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
+        p0, p1, p2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
+                              s.max_horizon, s.replan, rho, l0, l1, l2, x, e0, e1, e2)
+    else:
+        horizon = minimum(maximum(s.replan, dist / s.approach), s.max_horizon)
+        p0, p1, p2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)
     f = minimum(1.0, s.approach / maximum(norm(p0, p1, p2), 1e-300))
     p0, p1, p2 = p0 * f, p1 * f, p2 * f
     # the reactive layer: which safety behaviours fire, and the blend

@@ -27,6 +27,7 @@ speed limit), else the plan's leg.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -78,6 +79,9 @@ class HybridParams:
     intermediate points on the docking axis (each re-plan aims at the axis point that far ahead)."""
     horizon_guard_rad: float = 0.5
     """No transfer is planned over a horizon with n t within this of pi or beyond, rad."""
+    leg_speed_margin: float = 0.05
+    """A far leg's transfer may start at up to (1 + this) times the approach speed; a leg that asks more
+    is halved (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
 
     def __post_init__(self):
         w = self.waypoints_m
@@ -92,6 +96,8 @@ class HybridParams:
         for name in ("keepout_radius_m", "keepout_margin_m", "keepout_weight", "path_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.leg_speed_margin < math.inf:
+            raise ValueError(f"leg_speed_margin must be >= 0 and finite, got {self.leg_speed_margin}")
         if not 0 < self.horizon_guard_rad < np.pi:
             raise ValueError(f"horizon_guard_rad must lie in (0, pi), got {self.horizon_guard_rad}")
         if not 0 < self.corridor_deg < 90:
