@@ -317,19 +317,26 @@ def max_horizon(n_radps, max_transfer_s, guard_rad):
     return min(max_transfer_s, (math.pi - guard_rad) / n_radps)
 
 
-def far_leg(n_radps, port, u, approach, speed_max, t_max, t_min, r, aim_range):
-    """Each far trial's leg: the transfer one leg (approach x horizon) ahead over the longest horizon, t_max halved
-    while its first impulse is faster than speed_max and the half is at least t_min."""
+def far_leg(n_radps, port, u, approach, speed_max, t_max, t_min, r, aim_range, bisections=20):
+    """Each far trial's leg: the transfer one leg (approach x horizon) ahead over the longest horizon in [t_min,
+    t_max] whose first impulse is at most speed_max (t_max if it is; t_min if even that is faster; else bisected)."""
     t_min = np.broadcast_to(np.asarray(t_min, float), r.shape[:1])
-    t = np.full(len(r), t_max)
-    out, done = np.zeros_like(r), np.zeros(len(r), bool)
-    while not done.all():
-        v = targeting(n_radps, t, r, leg_target(port, u, approach * t, r, aim_range))
-        accept = ~done & ((l2(v) <= speed_max) | ~(0.5 * t >= t_min))
-        out[accept] = v[accept]
-        done |= accept
-        t = np.where(done, t, 0.5 * t)
-    return out
+
+    def plan(t):
+        return targeting(n_radps, t, r, leg_target(port, u, approach * t, r, aim_range))
+
+    hi = np.full(len(r), float(t_max))
+    v_hi, v_lo = plan(hi), plan(t_min)
+    lo, out = t_min.copy(), v_lo.copy()
+    for _ in range(bisections):
+        mid = 0.5 * (lo + hi)
+        v_mid = plan(mid)
+        ok = l2(v_mid) <= speed_max
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+        out = np.where(ok[:, None], v_mid, out)
+    long_ok = (l2(v_hi) <= speed_max) | ~(t_min < t_max)
+    short_fast = ~(l2(v_lo) <= speed_max)
+    return np.where(long_ok[:, None], v_hi, np.where(short_fast[:, None], v_lo, out))
 
 
 def deliberative(p, port, n_radps, hold_steps, r, valid, plan):

@@ -24,7 +24,8 @@ import numpy as np
 
 KERNELS = ("maximum", "minimum", "clip", "nan_to_num", "norm", "steps", "dominant", "aimed", "targeting",
            "reactive_weights", "reactive_law", "reactive_record", "reactive_command", "reactive_axis_record",
-           "reactive_axis_command", "leg_aim", "leg_plan", "deliberative_record", "deliberative_command", "split", "glideslope_range",
+           "reactive_axis_command", "leg_aim", "leg_transfer", "leg_plan",
+           "deliberative_record", "deliberative_command", "split", "glideslope_range",
            "glideslope_duration_s", "capped_range", "capped_duration_s", "glideslope_pulses", "glideslope_record", "glideslope_command", "hybrid_record", "hybrid_leg",
            "hybrid_command", "lqr_record", "lqr_feedback", "lqr_command")
 """The functions compiled code may call (`proxops.models.register`)."""
@@ -294,19 +295,37 @@ def leg_aim(port0, port1, port2, u0, u1, u2, leg_m, rho, l0, l1, l2, x, dist):
     return port0 + x * u0, port1 + x * u1, port2 + x * u2
 
 
+LEG_BISECTIONS = 20
+"""`leg_plan`: the bisections of a far leg's horizon (the horizon is found to ``2**-20`` of its range)."""
+
+
+def leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, t, rho, l0, l1, l2, x, e0, e1, e2):
+    """The first impulse of the CW transfer over `t` to the axis point one leg (`approach` times `t`) ahead."""
+    c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
+    return targeting(n, t, e0, e1, e2, c0, c1, c2)
+
+
 def leg_plan(n, port0, port1, port2, u0, u1, u2, approach, speed_max, t_max, t_min, rho, l0, l1, l2, x, e0, e1,
              e2):
     """A far estimate's leg toward the docking-axis point at range `x`: the first impulse of the CW transfer to the
-    axis point one leg (`approach` times the horizon) ahead (`leg_aim`), over the longest horizon, from `t_max`
-    halved down to no less than `t_min`, whose impulse is at most `speed_max` (far out on R-bar the gravity
-    gradient makes a long leg ask several times the approach speed and swing across the axis)."""
-    t = t_max
-    while True:
-        c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
-        d0, d1, d2 = targeting(n, t, e0, e1, e2, c0, c1, c2)
-        if norm(d0, d1, d2) <= speed_max or not 0.5 * t >= t_min:
-            return d0, d1, d2
-        t = 0.5 * t
+    axis point one leg (`approach` times the horizon) ahead (`leg_aim`), over the longest horizon in
+    ``[t_min, t_max]`` whose impulse is at most `speed_max` (bisected, so that the plan changes smoothly with the
+    estimate: far out on R-bar the gravity gradient makes a long leg ask several times the approach speed)."""
+    d0, d1, d2 = leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, t_max, rho, l0, l1, l2, x, e0, e1, e2)
+    if norm(d0, d1, d2) <= speed_max or not t_min < t_max:
+        return d0, d1, d2
+    lo, hi = t_min, t_max
+    d0, d1, d2 = leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, lo, rho, l0, l1, l2, x, e0, e1, e2)
+    if not norm(d0, d1, d2) <= speed_max:
+        return d0, d1, d2
+    for _ in range(LEG_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        m0, m1, m2 = leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, mid, rho, l0, l1, l2, x, e0, e1, e2)
+        if norm(m0, m1, m2) <= speed_max:
+            lo, d0, d1, d2 = mid, m0, m1, m2
+        else:
+            hi = mid
+    return d0, d1, d2
 
 
 def deliberative_settings(params, ctx, hold_steps):
