@@ -318,25 +318,24 @@ def max_horizon(n_radps, max_transfer_s, guard_rad):
 
 
 def far_leg(n_radps, port, u, approach, speed_max, t_max, t_min, r, aim_range, bisections=20):
-    """Each far trial's leg: the transfer one leg (approach x horizon) ahead over the longest horizon in [t_min,
-    t_max] whose first impulse is at most speed_max (t_max if it is; t_min if even that is faster; else bisected)."""
+    """Each far trial's leg: the transfer one leg (approach x horizon) ahead, over the longest horizon in [t_min,
+    t_max] over which a leg along the axis from r's range starts at no more than speed_max (t_max where it does,
+    else bisected from t_min)."""
+    port = np.asarray(port)
     t_min = np.broadcast_to(np.asarray(t_min, float), r.shape[:1])
+    rho, _ = corridor_split(port, u, r)
 
-    def plan(t):
-        return targeting(n_radps, t, r, leg_target(port, u, approach * t, r, aim_range))
+    def axis_speed(t):
+        return l2(targeting(n_radps, t, port + rho[:, None] * u, port + (rho - approach * t)[:, None] * u))
 
     hi = np.full(len(r), float(t_max))
-    v_hi, v_lo = plan(hi), plan(t_min)
-    lo, out = t_min.copy(), v_lo.copy()
+    lo = t_min.copy()
     for _ in range(bisections):
         mid = 0.5 * (lo + hi)
-        v_mid = plan(mid)
-        ok = l2(v_mid) <= speed_max
+        ok = axis_speed(mid) <= speed_max
         lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-        out = np.where(ok[:, None], v_mid, out)
-    long_ok = (l2(v_hi) <= speed_max) | ~(t_min < t_max)
-    short_fast = ~(l2(v_lo) <= speed_max)
-    return np.where(long_ok[:, None], v_hi, np.where(short_fast[:, None], v_lo, out))
+    t = np.where((axis_speed(np.full(len(r), float(t_max))) <= speed_max) | ~(t_min < t_max), t_max, lo)
+    return targeting(n_radps, t, r, leg_target(port, u, approach * t, r, aim_range))
 
 
 def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
@@ -355,8 +354,8 @@ def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
         v, far = p.approach_speed_mps, l2(r - port) > p.approach_speed_mps * t_max
         v_des = targeting(n_radps, np.minimum(np.maximum(burn_t, l2(r - port) / v), t_max), r, port)
         if far.any():
-            v_des[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), t_max, burn_t[far], r[far],
-                                 np.zeros(far.sum()))
+            v_des[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), min(p.leg_time_s, t_max),
+                                 burn_t[far], r[far], np.zeros(far.sum()))
         v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_des), 1e-300))[:, None]
     return (np.where(valid[:, None], v_des, 0.0), valid.copy(), np.where(valid, np.asarray(hold_steps)[mode], 1),
             np.where(valid, mode, 0).astype(np.int8))
@@ -445,8 +444,8 @@ def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
     v, far = p.approach_speed_mps, l2(r - target) > p.approach_speed_mps * t_max
     v_plan = targeting(n_radps, np.minimum(np.maximum(replan_s, l2(r - target) / v), t_max), r, target)
     if far.any():
-        v_plan[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), t_max, replan_s, r[far],
-                              ranges[leg][far])
+        v_plan[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), min(p.leg_time_s, t_max),
+                              replan_s, r[far], ranges[leg][far])
     v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
     outside = l2(lat) > np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
     r_m = l2(r)

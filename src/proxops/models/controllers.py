@@ -24,7 +24,7 @@ import numpy as np
 
 KERNELS = ("maximum", "minimum", "clip", "nan_to_num", "norm", "steps", "dominant", "aimed", "targeting",
            "reactive_weights", "reactive_law", "reactive_record", "reactive_command", "reactive_axis_record",
-           "reactive_axis_command", "leg_aim", "leg_transfer", "leg_plan",
+           "reactive_axis_command", "leg_aim", "axis_leg_speed", "leg_plan",
            "deliberative_record", "deliberative_command", "split", "glideslope_range",
            "glideslope_duration_s", "capped_range", "capped_duration_s", "glideslope_pulses", "glideslope_record", "glideslope_command", "hybrid_record", "hybrid_leg",
            "hybrid_command", "lqr_record", "lqr_feedback", "lqr_command")
@@ -269,12 +269,13 @@ def reactive_axis_command(s, k_step, ok, e0, e1, e2, w0, w1, w2):
 
 DeliberativeSettings = namedtuple("DeliberativeSettings", "n final_m closing_m t0 t1 t2 hold0 hold1 hold2 "
                                                           "plan_from_fix approach port0 port1 port2 trig u0 u1 u2 "
-                                                          "leg_m max_horizon leg_speed")
+                                                          "leg_m max_horizon leg_speed leg_time")
 """The mean motion, the final-approach and closing thresholds (widened by 1e-9 relative), each mode's burn time
 and hold steps (homing, closing, final approach), whether to plan from the exact fix, the approach speed
 (physical), the port, `trig`: each mode's fixed horizon as `targeting` takes it apart (``n t``, its sine and
 cosine, the sine of its half; 4 per mode), computed once rather than at every burn, the docking axis, the longest
-leg (m), the longest horizon (s, `max_horizon_s`) and the fastest first impulse of a far leg (m/s, `leg_plan`)."""
+leg (m), the longest horizon (s, `max_horizon_s`), the fastest first impulse of a far leg (m/s, `leg_plan`) and a
+far leg's longest horizon (s)."""
 
 
 def max_horizon_s(n, max_transfer_s, guard_rad):
@@ -299,33 +300,34 @@ LEG_BISECTIONS = 20
 """`leg_plan`: the bisections of a far leg's horizon (the horizon is found to ``2**-20`` of its range)."""
 
 
-def leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, t, rho, l0, l1, l2, x, e0, e1, e2):
-    """The first impulse of the CW transfer over `t` to the axis point one leg (`approach` times `t`) ahead."""
-    c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
-    return targeting(n, t, e0, e1, e2, c0, c1, c2)
+def axis_leg_speed(n, port0, port1, port2, u0, u1, u2, approach, t, rho):
+    """The speed of the first impulse that carries a CW coast along the docking axis `u`, from the axis point at
+    range `rho` to the one a leg (`approach` times `t`) nearer, in `t`."""
+    x0, x1, x2 = port0 + rho * u0, port1 + rho * u1, port2 + rho * u2
+    b = rho - approach * t
+    d0, d1, d2 = targeting(n, t, x0, x1, x2, port0 + b * u0, port1 + b * u1, port2 + b * u2)
+    return norm(d0, d1, d2)
 
 
 def leg_plan(n, port0, port1, port2, u0, u1, u2, approach, speed_max, t_max, t_min, rho, l0, l1, l2, x, e0, e1,
              e2):
     """A far estimate's leg toward the docking-axis point at range `x`: the first impulse of the CW transfer to the
     axis point one leg (`approach` times the horizon) ahead (`leg_aim`), over the longest horizon in
-    ``[t_min, t_max]`` whose impulse is at most `speed_max` (bisected, so that the plan changes smoothly with the
-    estimate: far out on R-bar the gravity gradient makes a long leg ask several times the approach speed)."""
-    d0, d1, d2 = leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, t_max, rho, l0, l1, l2, x, e0, e1, e2)
-    if norm(d0, d1, d2) <= speed_max or not t_min < t_max:
-        return d0, d1, d2
-    lo, hi = t_min, t_max
-    d0, d1, d2 = leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, lo, rho, l0, l1, l2, x, e0, e1, e2)
-    if not norm(d0, d1, d2) <= speed_max:
-        return d0, d1, d2
-    for _ in range(LEG_BISECTIONS):
-        mid = 0.5 * (lo + hi)
-        m0, m1, m2 = leg_transfer(n, port0, port1, port2, u0, u1, u2, approach, mid, rho, l0, l1, l2, x, e0, e1, e2)
-        if norm(m0, m1, m2) <= speed_max:
-            lo, d0, d1, d2 = mid, m0, m1, m2
-        else:
-            hi = mid
-    return d0, d1, d2
+    ``[t_min, t_max]`` over which such a leg along the axis from the estimate's range starts at no more than
+    `speed_max` (bisected: far out on R-bar the gravity gradient makes a long leg ask several times the approach
+    speed; the horizon depends on the range alone, so the plan changes smoothly along the approach)."""
+    t = t_max
+    if not axis_leg_speed(n, port0, port1, port2, u0, u1, u2, approach, t, rho) <= speed_max and t_min < t_max:
+        lo, hi = t_min, t_max
+        for _ in range(LEG_BISECTIONS):
+            mid = 0.5 * (lo + hi)
+            if axis_leg_speed(n, port0, port1, port2, u0, u1, u2, approach, mid, rho) <= speed_max:
+                lo = mid
+            else:
+                hi = mid
+        t = lo
+    c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
+    return targeting(n, t, e0, e1, e2, c0, c1, c2)
 
 
 def deliberative_settings(params, ctx, hold_steps):
@@ -346,14 +348,15 @@ def deliberative_settings(params, ctx, hold_steps):
     return DeliberativeSettings(n, p.final_approach_m * tol, p.closing_m * tol, *p.burn_time_s,
                                 *(int(h) for h in hold_steps), bool(p.plan_from_fix), approach, *port, trig,
                                 *(float(x) for x in axis), approach * horizon, horizon,
-                                approach * (1.0 + p.leg_speed_margin))
+                                approach * (1.0 + p.leg_speed_margin), min(p.leg_time_s, horizon))
 
 
 def deliberative_record(v):
     """`DeliberativeSettings` from `pack`'s array."""
     trig = (v[14], v[15], v[16], v[17], v[18], v[19], v[20], v[21], v[22], v[23], v[24], v[25])
     return DeliberativeSettings(v[0], v[1], v[2], v[3], v[4], v[5], int(v[6]), int(v[7]), int(v[8]), v[9] != 0.0,
-                                v[10], v[11], v[12], v[13], trig, v[26], v[27], v[28], v[29], v[30], v[31])
+                                v[10], v[11], v[12], v[13], trig, v[26], v[27], v[28], v[29], v[30], v[31],
+                                v[32])
 
 
 def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
@@ -376,7 +379,7 @@ def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
     if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
         rho, l0, l1, l2 = split(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, e0, e1, e2)
         d0, d1, d2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
-                              s.max_horizon, t, rho, l0, l1, l2, 0.0, e0, e1, e2)
+                              s.leg_time, t, rho, l0, l1, l2, 0.0, e0, e1, e2)
     else:
         horizon = minimum(maximum(t, dist / s.approach), s.max_horizon)
         d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, s.port0, s.port1, s.port2)
@@ -524,13 +527,13 @@ def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0
 HybridSettings = namedtuple("HybridSettings", "n port0 port1 port2 u0 u1 u2 n_wp ranges radius approach replan "
                                               "replan_steps tan_corridor min_halfwidth keepout_m keepout_speed "
                                               "keepout_weight path_time path_weight speed_gain port_speed "
-                                              "leg_m max_horizon leg_speed")
+                                              "leg_m max_horizon leg_speed leg_time")
 """The mean motion, the port and the docking axis, the waypoints (their count, and `ranges`: their ranges along
 the axis, then the port's 0, padded with zeros to ``MAX_WAYPOINTS + 1``), the waypoint radius, the approach speed,
 the re-plan period (s, and in steps), the corridor (tangent of its half-angle, half-width at the port), the
 keep-out behaviour's trigger radius (sphere and margin), speed and weight, path keeping's time and weight, the
-speed limit's gain and port speed, the longest leg (m), the longest horizon (s, `max_horizon_s`) and the fastest
-first impulse of a far leg (m/s, `leg_plan`)."""
+speed limit's gain and port speed, the longest leg (m), the longest horizon (s, `max_horizon_s`), the fastest
+first impulse of a far leg (m/s, `leg_plan`) and a far leg's longest horizon (s)."""
 
 
 def hybrid_settings(params, ctx, axis, replan_steps):
@@ -545,7 +548,8 @@ def hybrid_settings(params, ctx, axis, replan_steps):
                           replan_steps * ctx.dt_s, int(replan_steps), float(np.tan(np.radians(p.corridor_deg))),
                           p.corridor_min_halfwidth_m, p.keepout_radius_m + p.keepout_margin_m, p.keepout_speed_mps,
                           p.keepout_weight, p.path_time_s, p.path_weight, p.speed_gain_per_s, p.port_speed_mps,
-                          p.approach_speed_mps * horizon, horizon, p.approach_speed_mps * (1.0 + p.leg_speed_margin))
+                          p.approach_speed_mps * horizon, horizon, p.approach_speed_mps * (1.0 + p.leg_speed_margin),
+                          min(p.leg_time_s, horizon))
 
 
 def hybrid_record(v):
@@ -553,7 +557,7 @@ def hybrid_record(v):
     ranges = (v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16])
     return HybridSettings(v[0], v[1], v[2], v[3], v[4], v[5], v[6], int(v[7]), ranges, v[17], v[18], v[19],
                           int(v[20]), v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29], v[30], v[31],
-                          v[32])
+                          v[32], v[33])
 
 
 def hybrid_leg(s, rho, e0, e1, e2, leg):
@@ -588,7 +592,7 @@ def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
     dist = norm(e0 - c0, e1 - c1, e2 - c2)
     if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
         p0, p1, p2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
-                              s.max_horizon, s.replan, rho, l0, l1, l2, x, e0, e1, e2)
+                              s.leg_time, s.replan, rho, l0, l1, l2, x, e0, e1, e2)
     else:
         horizon = minimum(maximum(s.replan, dist / s.approach), s.max_horizon)
         p0, p1, p2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)

@@ -59,9 +59,12 @@ class DeliberativeParams:
     horizon_guard_rad: float = 0.5
     """Physical profile: no transfer is planned over a horizon with n t within this of pi or beyond (there the CW
     transfer's cross-track solution divides by sin(n t) = 0 and its in-plane arc swings far off the line), rad."""
-    leg_speed_margin: float = 0.05
-    """Physical profile: a far leg's transfer may start at up to (1 + this) times the approach speed; a leg that asks more
-    is halved (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
+    leg_time_s: float = 150.0
+    """Physical profile: a far leg's longest horizon, s (a leg is the approach speed times its horizon; shorter legs keep closer
+    to the docking axis, longer ones ride the CW drift for less delta-v)."""
+    leg_speed_margin: float = 0.25
+    """Physical profile: a far leg along the docking axis may start at up to (1 + this) times the approach speed; its horizon is the longest
+    that does (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
 
     def __post_init__(self):
         if not 0 < self.final_approach_m <= self.closing_m < math.inf:
@@ -73,6 +76,8 @@ class DeliberativeParams:
             raise ValueError(f"approach_speed_mps must be positive and finite, got {self.approach_speed_mps}")
         if not 0 < self.max_transfer_s < math.inf:
             raise ValueError(f"max_transfer_s must be positive and finite, got {self.max_transfer_s}")
+        if not 0 < self.leg_time_s < math.inf:
+            raise ValueError(f"leg_time_s must be positive and finite, got {self.leg_time_s}")
         if not 0 <= self.leg_speed_margin < math.inf:
             raise ValueError(f"leg_speed_margin must be >= 0 and finite, got {self.leg_speed_margin}")
         if not 0 < self.horizon_guard_rad < math.pi:

@@ -79,9 +79,12 @@ class HybridParams:
     intermediate points on the docking axis (each re-plan aims at the axis point that far ahead)."""
     horizon_guard_rad: float = 0.5
     """No transfer is planned over a horizon with n t within this of pi or beyond, rad."""
-    leg_speed_margin: float = 0.05
-    """A far leg's transfer may start at up to (1 + this) times the approach speed; a leg that asks more
-    is halved (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
+    leg_time_s: float = 150.0
+    """A far leg's longest horizon, s (a leg is the approach speed times its horizon; shorter legs keep closer
+    to the docking axis, longer ones ride the CW drift for less delta-v)."""
+    leg_speed_margin: float = 0.25
+    """A far leg along the docking axis may start at up to (1 + this) times the approach speed; its horizon is the longest
+    that does (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
 
     def __post_init__(self):
         w = self.waypoints_m
@@ -96,6 +99,8 @@ class HybridParams:
         for name in ("keepout_radius_m", "keepout_margin_m", "keepout_weight", "path_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.leg_time_s < math.inf:
+            raise ValueError(f"leg_time_s must be positive and finite, got {self.leg_time_s}")
         if not 0 <= self.leg_speed_margin < math.inf:
             raise ValueError(f"leg_speed_margin must be >= 0 and finite, got {self.leg_speed_margin}")
         if not 0 < self.horizon_guard_rad < np.pi:
