@@ -442,7 +442,8 @@ def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
     t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
     target = port + ranges[leg][:, None] * u
     v, far = p.approach_speed_mps, l2(r - target) > p.approach_speed_mps * t_max
-    v_plan = targeting(n_radps, np.minimum(np.maximum(replan_s, l2(r - target) / v), t_max), r, target)
+    shortest = np.where(leg >= n_wp, p.port_min_horizon_s, replan_s)
+    v_plan = targeting(n_radps, np.minimum(np.maximum(shortest, l2(r - target) / v), t_max), r, target)
     if far.any():
         v_plan[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), min(p.leg_time_s, t_max),
                               replan_s, r[far], ranges[leg][far])

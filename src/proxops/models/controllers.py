@@ -527,13 +527,14 @@ def glideslope_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, phase, pulse, rho0
 HybridSettings = namedtuple("HybridSettings", "n port0 port1 port2 u0 u1 u2 n_wp ranges radius approach replan "
                                               "replan_steps tan_corridor min_halfwidth keepout_m keepout_speed "
                                               "keepout_weight path_time path_weight speed_gain port_speed "
-                                              "leg_m max_horizon leg_speed leg_time")
+                                              "leg_m max_horizon leg_speed leg_time port_horizon")
 """The mean motion, the port and the docking axis, the waypoints (their count, and `ranges`: their ranges along
 the axis, then the port's 0, padded with zeros to ``MAX_WAYPOINTS + 1``), the waypoint radius, the approach speed,
 the re-plan period (s, and in steps), the corridor (tangent of its half-angle, half-width at the port), the
 keep-out behaviour's trigger radius (sphere and margin), speed and weight, path keeping's time and weight, the
 speed limit's gain and port speed, the longest leg (m), the longest horizon (s, `max_horizon_s`), the fastest
-first impulse of a far leg (m/s, `leg_plan`) and a far leg's longest horizon (s)."""
+first impulse of a far leg (m/s, `leg_plan`), a far leg's longest horizon (s) and the shortest horizon to the port
+(s)."""
 
 
 def hybrid_settings(params, ctx, axis, replan_steps):
@@ -549,7 +550,7 @@ def hybrid_settings(params, ctx, axis, replan_steps):
                           p.corridor_min_halfwidth_m, p.keepout_radius_m + p.keepout_margin_m, p.keepout_speed_mps,
                           p.keepout_weight, p.path_time_s, p.path_weight, p.speed_gain_per_s, p.port_speed_mps,
                           p.approach_speed_mps * horizon, horizon, p.approach_speed_mps * (1.0 + p.leg_speed_margin),
-                          min(p.leg_time_s, horizon))
+                          min(p.leg_time_s, horizon), p.port_min_horizon_s)
 
 
 def hybrid_record(v):
@@ -557,7 +558,7 @@ def hybrid_record(v):
     ranges = (v[8], v[9], v[10], v[11], v[12], v[13], v[14], v[15], v[16])
     return HybridSettings(v[0], v[1], v[2], v[3], v[4], v[5], v[6], int(v[7]), ranges, v[17], v[18], v[19],
                           int(v[20]), v[21], v[22], v[23], v[24], v[25], v[26], v[27], v[28], v[29], v[30], v[31],
-                          v[32], v[33])
+                          v[32], v[33], v[34])
 
 
 def hybrid_leg(s, rho, e0, e1, e2, leg):
@@ -594,7 +595,10 @@ def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
         p0, p1, p2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
                               s.leg_time, s.replan, rho, l0, l1, l2, x, e0, e1, e2)
     else:
-        horizon = minimum(maximum(s.replan, dist / s.approach), s.max_horizon)
+        # (to the port at least `port_horizon`, not the re-plan period: a bias in the dead-reckoned velocity parks
+        # the plan that bias times its horizon off the port, outside the corridor, where keep-out pushes it away)
+        shortest = s.port_horizon if new_leg >= s.n_wp else s.replan
+        horizon = minimum(maximum(shortest, dist / s.approach), s.max_horizon)
         p0, p1, p2 = targeting(s.n, horizon, e0, e1, e2, c0, c1, c2)
     f = minimum(1.0, s.approach / maximum(norm(p0, p1, p2), 1e-300))
     p0, p1, p2 = p0 * f, p1 * f, p2 * f

@@ -79,6 +79,9 @@ class HybridParams:
     intermediate points on the docking axis (each re-plan aims at the axis point that far ahead)."""
     horizon_guard_rad: float = 0.5
     """No transfer is planned over a horizon with n t within this of pi or beyond, rad."""
+    port_min_horizon_s: float = 0.2
+    """The shortest horizon of the plan to the port, s (a bias in the dead-reckoned velocity parks the plan about
+    that bias times its horizon off the port: after a long approach under drag, outside the corridor at the port)."""
     leg_time_s: float = 150.0
     """A far leg's longest horizon, s (a leg is the approach speed times its horizon; shorter legs keep closer
     to the docking axis, longer ones ride the CW drift for less delta-v)."""
@@ -93,7 +96,7 @@ class HybridParams:
         if len(w) > MAX_WAYPOINTS:
             raise ValueError(f"waypoints_m takes at most {MAX_WAYPOINTS} waypoints, got {len(w)}")
         for name in ("waypoint_radius_m", "approach_speed_mps", "replan_s", "corridor_min_halfwidth_m", "keepout_speed_mps",
-                     "path_time_s", "speed_gain_per_s", "port_speed_mps", "max_transfer_s"):
+                     "path_time_s", "speed_gain_per_s", "port_speed_mps", "max_transfer_s", "port_min_horizon_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         for name in ("keepout_radius_m", "keepout_margin_m", "keepout_weight", "path_weight"):
