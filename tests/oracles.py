@@ -450,7 +450,7 @@ def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
     v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
     outside = l2(lat) > np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
     r_m = l2(r)
-    keepout = valid & outside & (r_m < p.keepout_radius_m + p.keepout_margin_m) & (rho < 0.0)
+    keepout = valid & outside & (r_m < p.keepout_radius_m + p.keepout_margin_m)
     path = valid & outside & (leg >= 1)
     w_ko, w_path = np.where(keepout, p.keepout_weight, 0.0), np.where(path, p.path_weight, 0.0)
     v_ko = (p.keepout_speed_mps / np.maximum(r_m, 1e-300))[:, None] * r

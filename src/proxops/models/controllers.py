@@ -605,9 +605,7 @@ def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
     # the reactive layer: which safety behaviours fire, and the blend
     outside = norm(l0, l1, l2) > maximum(s.min_halfwidth, maximum(rho, 0.0) * s.tan_corridor)
     r_m = norm(e0, e1, e2)
-    # (keep-out only past the port plane, rho < 0: in front of it no point lies inside the target's sphere, and
-    # at the port it fired on every approach a velocity bias set beside the corridor, and cycled with the plan)
-    keepout = ok and outside and r_m < s.keepout_m and rho < 0.0
+    keepout = ok and outside and r_m < s.keepout_m
     path = ok and outside and new_leg >= 1
     w_ko = s.keepout_weight if keepout else 0.0
     w_path = s.path_weight if path else 0.0
