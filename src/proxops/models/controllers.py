@@ -309,25 +309,26 @@ def axis_leg_speed(n, port0, port1, port2, u0, u1, u2, approach, t, rho):
     return norm(d0, d1, d2)
 
 
-def leg_plan(n, port0, port1, port2, u0, u1, u2, approach, speed_max, t_max, t_min, rho, l0, l1, l2, x, e0, e1,
-             e2):
-    """A far estimate's leg toward the docking-axis point at range `x`: the first impulse of the CW transfer to the
-    axis point one leg (`approach` times the horizon) ahead (`leg_aim`), over the longest horizon in
-    ``[t_min, t_max]`` over which such a leg along the axis from the estimate's range starts at no more than
-    `speed_max` (bisected: far out on R-bar the gravity gradient makes a long leg ask several times the approach
-    speed; the horizon depends on the range alone, so the plan changes smoothly along the approach)."""
-    t = t_max
-    if not axis_leg_speed(n, port0, port1, port2, u0, u1, u2, approach, t, rho) <= speed_max and t_min < t_max:
-        lo, hi = t_min, t_max
+def leg_plan(s, t_min, rho, l0, l1, l2, x, e0, e1, e2):
+    """A far estimate's leg toward the docking-axis point at range `x` (`s`: a planner's settings, with its mean
+    motion, port, axis, approach speed, far-leg speed bound and far-leg horizon): the first impulse of the CW
+    transfer to the axis point one leg (the approach speed times the horizon) ahead (`leg_aim`), over the longest
+    horizon in ``[t_min, leg_time]`` over which such a leg along the axis from the estimate's range starts at no
+    more than `leg_speed` (bisected: far out on R-bar the gravity gradient makes a long leg ask several times the
+    approach speed; the horizon depends on the range alone, so the plan changes smoothly along the approach)."""
+    port0, port1, port2, u0, u1, u2, approach = s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach
+    t = s.leg_time
+    if not axis_leg_speed(s.n, port0, port1, port2, u0, u1, u2, approach, t, rho) <= s.leg_speed and t_min < t:
+        lo, hi = t_min, t
         for _ in range(LEG_BISECTIONS):
             mid = 0.5 * (lo + hi)
-            if axis_leg_speed(n, port0, port1, port2, u0, u1, u2, approach, mid, rho) <= speed_max:
+            if axis_leg_speed(s.n, port0, port1, port2, u0, u1, u2, approach, mid, rho) <= s.leg_speed:
                 lo = mid
             else:
                 hi = mid
         t = lo
     c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
-    return targeting(n, t, e0, e1, e2, c0, c1, c2)
+    return targeting(s.n, t, e0, e1, e2, c0, c1, c2)
 
 
 def deliberative_settings(params, ctx, hold_steps):
@@ -378,8 +379,7 @@ def deliberative_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, f0, f1, f2):
     dist = norm(e0 - s.port0, e1 - s.port1, e2 - s.port2)
     if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
         rho, l0, l1, l2 = split(s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, e0, e1, e2)
-        d0, d1, d2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
-                              s.leg_time, t, rho, l0, l1, l2, 0.0, e0, e1, e2)
+        d0, d1, d2 = leg_plan(s, t, rho, l0, l1, l2, 0.0, e0, e1, e2)
     else:
         horizon = minimum(maximum(t, dist / s.approach), s.max_horizon)
         d0, d1, d2 = targeting(s.n, horizon, e0, e1, e2, s.port0, s.port1, s.port2)
@@ -592,8 +592,7 @@ def hybrid_command(s, k_step, ok, e0, e1, e2, w0, w1, w2, leg):
     c0, c1, c2 = s.port0 + x * s.u0, s.port1 + x * s.u1, s.port2 + x * s.u2
     dist = norm(e0 - c0, e1 - c1, e2 - c2)
     if dist > s.leg_m:  # far: a leg to the axis point a leg ahead
-        p0, p1, p2 = leg_plan(s.n, s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach, s.leg_speed,
-                              s.leg_time, s.replan, rho, l0, l1, l2, x, e0, e1, e2)
+        p0, p1, p2 = leg_plan(s, s.replan, rho, l0, l1, l2, x, e0, e1, e2)
     else:
         # (to the port at least `port_horizon`, not the re-plan period: a bias in the dead-reckoned velocity parks
         # the plan that bias times its horizon off the port, outside the corridor, where keep-out pushes it away)

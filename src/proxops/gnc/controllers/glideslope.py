@@ -14,6 +14,11 @@ to the corridor's entry point at its own range along the axis ("align"), then fl
 the glideslope. From the last pulse on, the trial re-aims every terminal period, closing at the terminal
 rate: each re-aim targets the axis point ``c`` times the period closer ("terminal").
 
+From far out the law's first rate ``a rho0 + c`` exceeds what one burn gives, so the rate is capped
+(``max_rate_mps``: at the cap down to the range where the law's own rate is lower), a long glideslope
+fires a pulse at least every ``max_pulse_period_s``, and a burn that asks more than the thrusters' per-burn
+limit (``max_pulse_dv_mps``) is planned again one sense later instead of being counted.
+
 This module also holds `Corridor`, the docking-axis geometry the corridor-tracking
 controllers (`lqr`, `hybrid`) share.
 """
