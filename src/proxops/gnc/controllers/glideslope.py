@@ -85,7 +85,7 @@ class GlideslopeParams:
     """A start closer than this to the docking axis begins the glideslope at once, m."""
     sense_s: float = 1.0
     """Between pulses the controller senses (and coasts) this often, s."""
-    terminal_period_s: float = 5.0
+    terminal_period_s: float = 2.0
     """After the last pulse, a trial not yet docked re-aims this often (and regains the axis in that time), s."""
     max_rate_mps: float = 1.0 * IN_M
     """The highest range rate, m/s: from a range where a rho + c exceeds it, the range falls at this rate until the

@@ -56,9 +56,9 @@ class HybridParams:
     """Time between re-plans (and burns), s."""
     corridor_deg: float = 20.0
     """Half-angle of the corridor about the docking axis, seen from the port, deg."""
-    corridor_min_halfwidth_m: float = 0.03
-    """The corridor's half-width at the port, m (3 cm: after a long approach under drag a bias in the dead-reckoned
-    velocity sets the approach a centimetre or two beside the axis, where at 1 cm keep-out and the plan cycled)."""
+    corridor_min_halfwidth_m: float = 0.05
+    """The corridor's half-width at the port, m (5 cm: after a long approach under drag a bias in the dead-reckoned
+    velocity sets the approach centimetres beside the axis, where at 1 cm keep-out and the plan cycled)."""
     keepout_radius_m: float = 4.5 * IN_M
     """Radius of the target's keep-out sphere about the CW origin (the physical profile's), m."""
     keepout_margin_m: float = 0.05
