@@ -303,8 +303,44 @@ def reactive_axis(p, port, axes, inch, r, valid):
     return out * p.unit_speed_mps, valid.copy(), np.ones(n, np.int64), np.where(valid, argmax_first(share), 0).astype(np.int8)
 
 
+def leg_target(port, u, leg_m, r, aim_range):
+    """The axis point `leg_m` from r toward the axis point at `aim_range` (not nearer the port than it; abreast of r
+    past a lateral offset of `leg_m`)."""
+    port = np.asarray(port)
+    rho, lat = corridor_split(port, u, r)
+    sq = lat * lat
+    back = np.sqrt(np.maximum(leg_m * leg_m - (sq[:, 0] + sq[:, 1] + sq[:, 2]), 0.0))
+    return port + np.maximum(rho - back, aim_range)[:, None] * u
+
+
+def max_horizon(n_radps, max_transfer_s, guard_rad):
+    return min(max_transfer_s, (math.pi - guard_rad) / n_radps)
+
+
+def far_leg(n_radps, port, u, approach, speed_max, t_max, t_min, r, aim_range, bisections=20):
+    """Each far trial's leg: the transfer one leg (approach x horizon) ahead, over the longest horizon in [t_min,
+    t_max] over which a leg along the axis from r's range starts at no more than speed_max (t_max where it does,
+    else bisected from t_min)."""
+    port = np.asarray(port)
+    t_min = np.broadcast_to(np.asarray(t_min, float), r.shape[:1])
+    rho, _ = corridor_split(port, u, r)
+
+    def axis_speed(t):
+        return l2(targeting(n_radps, t, port + rho[:, None] * u, port + (rho - approach * t)[:, None] * u))
+
+    hi = np.full(len(r), float(t_max))
+    lo = t_min.copy()
+    for _ in range(bisections):
+        mid = 0.5 * (lo + hi)
+        ok = axis_speed(mid) <= speed_max
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    t = np.where((axis_speed(np.full(len(r), float(t_max))) <= speed_max) | ~(t_min < t_max), t_max, lo)
+    return targeting(n_radps, t, r, leg_target(port, u, approach * t, r, aim_range))
+
+
 def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
-    """(v_des, fire, hold, mode) of Sense-Plan-Act: coast where not valid."""
+    """(v_des, fire, hold, mode) of Sense-Plan-Act: coast where not valid; far from the port, legs to the axis point
+    a leg (approach speed x longest horizon) ahead."""
     d = l2(r)
     tol = 1.0 + 1e-9
     mode = np.where(d <= p.final_approach_m * tol, 2, np.where(d <= p.closing_m * tol, 1, 0))
@@ -313,8 +349,13 @@ def deliberative(p, port, n_radps, hold_steps, r, valid, plan):
     if p.plan_from_fix:
         v_des = targeting(n_radps, burn_t, plan, port)
     else:
-        horizon = np.maximum(burn_t, l2(r - port) / p.approach_speed_mps)
-        v_des = targeting(n_radps, horizon, r, port)
+        t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
+        u = port / np.linalg.norm(port)
+        v, far = p.approach_speed_mps, l2(r - port) > p.approach_speed_mps * t_max
+        v_des = targeting(n_radps, np.minimum(np.maximum(burn_t, l2(r - port) / v), t_max), r, port)
+        if far.any():
+            v_des[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), min(p.leg_time_s, t_max),
+                                 burn_t[far], r[far], np.zeros(far.sum()))
         v_des = v_des * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_des), 1e-300))[:, None]
     return (np.where(valid[:, None], v_des, 0.0), valid.copy(), np.where(valid, np.asarray(hold_steps)[mode], 1),
             np.where(valid, mode, 0).astype(np.int8))
@@ -326,8 +367,25 @@ def corridor_split(port, u, r):
     return rho, rel - rho[:, None] * u
 
 
+def glideslope_law(p, rho0, t):
+    """The range along the glideslope after t from rho0 (Hablani et al.), its rate capped at `max_rate_mps`: at the
+    cap down to ``rho_s = (cap - c) / a``, then ``(rho_s + c/a) exp(-a t') - c/a``; and its duration."""
+    a, c, vmax = p.slope_per_s, p.final_rate_mps, p.max_rate_mps
+    k, rho_s = c / a, (vmax - c) / a
+    capped = rho0 > rho_s
+    start = np.where(capped, rho_s, rho0)
+    t1 = np.where(capped, (rho0 - rho_s) / vmax, 0.0)
+    log_part = np.array([math.log1p(x) for x in (a * np.maximum(start, 0.0) / c).tolist()]) / a
+    duration = np.where(capped, t1 + log_part, log_part)
+    rho = np.where(capped & (t <= t1), rho0 - vmax * t,
+                   (start + k) * libm_exp(-a * np.where(capped, t - t1, t)) - k)
+    return rho, duration
+
+
 def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
-    """(v_des, fire, hold, mode, memory) of the glideslope with its alignment and terminal legs."""
+    """(v_des, fire, hold, mode, memory) of the glideslope with its alignment and terminal legs; a burn asking more
+    than `max_pulse_dv_mps` on an axis is planned again one sense later (the pulse not counted, an alignment begun
+    again)."""
     def steps(t):
         return np.maximum(1, np.rint(np.asarray(t) / dt)).astype(np.int64)
 
@@ -336,29 +394,33 @@ def glideslope(p, port, u, n_radps, dt, step, r, v, valid, mem):
     lat_m = l2(lat)
     phase, pulse, rho0, pulse_steps, next_pulse = (mem[k] for k in ("phase", "pulse", "rho0_m", "pulse_steps",
                                                                     "next_pulse"))
-    a, c, n_p = p.slope_per_s, p.final_rate_mps, p.n_pulses
     due = valid & (step >= next_pulse)
     start_align = due & (phase == 0) & (lat_m > p.align_tolerance_m)
     start_glide = due & (((phase == 0) & ~start_align) | (phase == 1))
     rho0 = np.where(start_glide, np.maximum(rho, 0.0), rho0)
-    duration = np.array([math.log1p(x) for x in (a * np.maximum(rho0, 0.0) / c).tolist()]) / a
+    _, duration = glideslope_law(p, rho0, np.zeros(len(r)))
+    n_p = np.maximum(p.n_pulses, np.ceil(duration / p.max_pulse_period_s)).astype(np.int64)
     pulse_steps = np.where(start_glide, steps(duration / n_p), pulse_steps)
     pulse = np.where(start_glide, 0, pulse)
     phase = np.where(start_align, 1, np.where(start_glide, 2, phase)).astype(np.int8)
     gliding, terminal = due & (phase == 2), due & (phase == 3)
     align_steps = steps(np.maximum(p.align_min_s, lat_m / p.align_speed_mps))
-    k = c / a
-    wp = np.where(pulse + 1 >= n_p, 0.0, (rho0 + k) * libm_exp(-a * ((pulse + 1) * (duration / n_p))) - k)
-    term_steps = steps(p.terminal_period_s)
-    term_rho = np.maximum(rho - c * term_steps * dt, 0.0)
+    law, _ = glideslope_law(p, rho0, (pulse + 1) * (duration / n_p))
+    wp = np.where(pulse + 1 >= n_p, 0.0, law)
+    term_steps = steps(np.clip(rho / p.final_rate_mps, steps(p.sense_s) * dt, steps(p.terminal_period_s) * dt))
+    term_rho = np.maximum(rho - p.final_rate_mps * term_steps * dt, 0.0)
     rho_t = np.where(start_align, rho, np.where(gliding, wp, term_rho))
     leg = np.where(start_align, align_steps, np.where(gliding, pulse_steps, term_steps))
     v_des = targeting(n_radps, leg * dt, r, np.asarray(port) + rho_t[:, None] * u)
     fire = start_align | gliding | terminal
-    pulse = np.where(gliding, pulse + 1, pulse)
-    ended = gliding & (pulse >= n_p)
+    saturated = fire & (np.abs(v_des - v) > p.max_pulse_dv_mps).any(axis=1)
+    phase = np.where(saturated & start_align, 0, phase).astype(np.int8)
+    pulse = np.where(gliding & ~saturated, pulse + 1, pulse)
+    ended = gliding & ~saturated & (pulse >= n_p)
     phase = np.where(ended, 3, phase).astype(np.int8)
-    period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps, term_steps))
+    period = np.where(start_align, align_steps, np.where(gliding & ~ended, pulse_steps,
+                                                         np.where(ended, steps(p.terminal_period_s), term_steps)))
+    period = np.where(saturated, steps(p.sense_s), period)
     next_pulse = np.where(fire, step + period, next_pulse)
     hold = np.where(valid, np.clip(next_pulse - step, 1, steps(p.sense_s)), 1)
     memory = {"phase": phase, "pulse": pulse, "rho0_m": rho0, "pulse_steps": pulse_steps, "next_pulse": next_pulse}
@@ -377,8 +439,14 @@ def hybrid(p, port, u, n_radps, replan_s, replan_steps, r, valid, leg0):
     for _ in range(n_wp):
         reached = (leg < n_wp) & (l2(r - (port + ranges[leg][:, None] * u)) < p.waypoint_radius_m)
         leg = np.where(reached, leg + 1, leg)
+    t_max = max_horizon(n_radps, p.max_transfer_s, p.horizon_guard_rad)
     target = port + ranges[leg][:, None] * u
-    v_plan = targeting(n_radps, np.maximum(replan_s, l2(r - target) / p.approach_speed_mps), r, target)
+    v, far = p.approach_speed_mps, l2(r - target) > p.approach_speed_mps * t_max
+    shortest = np.where(leg >= n_wp, p.port_min_horizon_s, replan_s)
+    v_plan = targeting(n_radps, np.minimum(np.maximum(shortest, l2(r - target) / v), t_max), r, target)
+    if far.any():
+        v_plan[far] = far_leg(n_radps, port, u, v, v * (1.0 + p.leg_speed_margin), min(p.leg_time_s, t_max),
+                              replan_s, r[far], ranges[leg][far])
     v_plan = v_plan * np.minimum(1.0, p.approach_speed_mps / np.maximum(l2(v_plan), 1e-300))[:, None]
     outside = l2(lat) > np.maximum(p.corridor_min_halfwidth_m, np.maximum(rho, 0.0) * np.tan(np.radians(p.corridor_deg)))
     r_m = l2(r)

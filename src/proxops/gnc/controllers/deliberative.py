@@ -3,7 +3,10 @@
 Plan picks a trajectory type from the sensed distance to the CW origin
 (final approach, closing, homing), each with its burn time; the burn's desired
 velocity is the first impulse of the CW two-impulse transfer to the docking
-port; Act then coasts for the burn's duration before sensing again.
+port; Act then coasts for the burn's duration before sensing again. In the
+`physical` profile a start more than a leg (approach speed x `max_transfer_s`)
+from the port aims each plan at the docking-axis point a leg ahead, and no
+horizon comes within `horizon_guard_rad` of half an orbit.
 """
 
 from __future__ import annotations
@@ -49,6 +52,19 @@ class DeliberativeParams:
     """Paper profile: a burn lasts as many steps as the float loop takes; else round(T / dt)."""
     approach_speed_mps: float | None = None
     """Physical profile: plan over max(burn time, distance / approach speed) and cap the speed there."""
+    max_transfer_s: float = 600.0
+    """Physical profile: the longest transfer planned, s. A start farther than approach speed times this from the
+    port flies legs of that length to intermediate waypoints on the docking axis (each re-plan aims at the axis
+    point that far ahead), so a far start follows the corridor at the approach speed."""
+    horizon_guard_rad: float = 0.5
+    """Physical profile: no transfer is planned over a horizon with n t within this of pi or beyond (there the CW
+    transfer's cross-track solution divides by sin(n t) = 0 and its in-plane arc swings far off the line), rad."""
+    leg_time_s: float = 150.0
+    """Physical profile: a far leg's longest horizon, s (a leg is the approach speed times its horizon; shorter legs keep closer
+    to the docking axis, longer ones ride the CW drift for less delta-v)."""
+    leg_speed_margin: float = 0.25
+    """Physical profile: a far leg along the docking axis may start at up to (1 + this) times the approach speed; its horizon is the longest
+    that does (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
 
     def __post_init__(self):
         if not 0 < self.final_approach_m <= self.closing_m < math.inf:
@@ -58,6 +74,14 @@ class DeliberativeParams:
             raise ValueError(f"burn_time_s needs three positive finite times (homing, closing, final approach), got {self.burn_time_s}")
         if self.approach_speed_mps is not None and not 0 < self.approach_speed_mps < math.inf:
             raise ValueError(f"approach_speed_mps must be positive and finite, got {self.approach_speed_mps}")
+        if not 0 < self.max_transfer_s < math.inf:
+            raise ValueError(f"max_transfer_s must be positive and finite, got {self.max_transfer_s}")
+        if not 0 < self.leg_time_s < math.inf:
+            raise ValueError(f"leg_time_s must be positive and finite, got {self.leg_time_s}")
+        if not 0 <= self.leg_speed_margin < math.inf:
+            raise ValueError(f"leg_speed_margin must be >= 0 and finite, got {self.leg_speed_margin}")
+        if not 0 < self.horizon_guard_rad < math.pi:
+            raise ValueError(f"horizon_guard_rad must lie in (0, pi), got {self.horizon_guard_rad}")
 
 
 

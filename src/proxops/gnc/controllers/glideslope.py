@@ -14,6 +14,11 @@ to the corridor's entry point at its own range along the axis ("align"), then fl
 the glideslope. From the last pulse on, the trial re-aims every terminal period, closing at the terminal
 rate: each re-aim targets the axis point ``c`` times the period closer ("terminal").
 
+From far out the law's first rate ``a rho0 + c`` exceeds what one burn gives, so the rate is capped
+(``max_rate_mps``: at the cap down to the range where the law's own rate is lower), a long glideslope
+fires a pulse at least every ``max_pulse_period_s``, and a burn that asks more than the thrusters' per-burn
+limit (``max_pulse_dv_mps``) is planned again one sense later instead of being counted.
+
 This module also holds `Corridor`, the docking-axis geometry the corridor-tracking
 controllers (`lqr`, `hybrid`) share.
 """
@@ -80,13 +85,25 @@ class GlideslopeParams:
     """A start closer than this to the docking axis begins the glideslope at once, m."""
     sense_s: float = 1.0
     """Between pulses the controller senses (and coasts) this often, s."""
-    terminal_period_s: float = 5.0
+    terminal_period_s: float = 2.0
     """After the last pulse, a trial not yet docked re-aims this often (and regains the axis in that time), s."""
+    max_rate_mps: float = 1.0 * IN_M
+    """The highest range rate, m/s: from a range where a rho + c exceeds it, the range falls at this rate until the
+    law's own rate is lower (the `physical` thrusters' per-burn limit: a pulse from rest asks about this much)."""
+    max_pulse_period_s: float = 45.0
+    """The longest time between pulses, s: a long glideslope fires more than `n_pulses` (each pulse then cancels
+    only that long a drift of the CW accelerations)."""
+    max_pulse_dv_mps: float = 1.0 * IN_M
+    """The largest change per axis one burn gives (set it to the thrusters' `max_dv_per_axis_mps`), m/s: a burn
+    that asks more is planned again one sense later, from where the short burn left the trial."""
 
     def __post_init__(self):
-        for name in ("slope_per_s", "final_rate_mps", "align_speed_mps", "align_min_s", "sense_s", "terminal_period_s"):
+        for name in ("slope_per_s", "final_rate_mps", "align_speed_mps", "align_min_s", "sense_s", "terminal_period_s",
+                     "max_pulse_period_s", "max_pulse_dv_mps"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.max_rate_mps > self.final_rate_mps:
+            raise ValueError(f"max_rate_mps must exceed final_rate_mps, got {self.max_rate_mps} and {self.final_rate_mps}")
         if self.n_pulses < 1:
             raise ValueError(f"n_pulses must be at least 1, got {self.n_pulses}")
         if not self.align_tolerance_m >= 0:

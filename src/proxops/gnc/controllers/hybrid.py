@@ -27,6 +27,7 @@ speed limit), else the plan's leg.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -55,8 +56,9 @@ class HybridParams:
     """Time between re-plans (and burns), s."""
     corridor_deg: float = 20.0
     """Half-angle of the corridor about the docking axis, seen from the port, deg."""
-    corridor_min_halfwidth_m: float = 0.01
-    """The corridor's half-width at the port, m."""
+    corridor_min_halfwidth_m: float = 0.05
+    """The corridor's half-width at the port, m (5 cm: after a long approach under drag a bias in the dead-reckoned
+    velocity sets the approach centimetres beside the axis, where at 1 cm keep-out and the plan cycled)."""
     keepout_radius_m: float = 4.5 * IN_M
     """Radius of the target's keep-out sphere about the CW origin (the physical profile's), m."""
     keepout_margin_m: float = 0.05
@@ -73,6 +75,20 @@ class HybridParams:
     """Speed limit per metre of distance to the port, 1/s."""
     port_speed_mps: float = 0.015
     """Speed limit at the port, m/s (within the 3 cm/s contact limit)."""
+    max_transfer_s: float = 600.0
+    """The longest transfer planned, s: a waypoint farther than approach speed times this is reached through
+    intermediate points on the docking axis (each re-plan aims at the axis point that far ahead)."""
+    horizon_guard_rad: float = 0.5
+    """No transfer is planned over a horizon with n t within this of pi or beyond, rad."""
+    port_min_horizon_s: float = 0.2
+    """The shortest horizon of the plan to the port, s (a bias in the dead-reckoned velocity parks the plan about
+    that bias times its horizon off the port: after a long approach under drag, outside the corridor at the port)."""
+    leg_time_s: float = 150.0
+    """A far leg's longest horizon, s (a leg is the approach speed times its horizon; shorter legs keep closer
+    to the docking axis, longer ones ride the CW drift for less delta-v)."""
+    leg_speed_margin: float = 0.25
+    """A far leg along the docking axis may start at up to (1 + this) times the approach speed; its horizon is the longest
+    that does (down to the re-plan period): far out on R-bar the gravity gradient asks more of a long leg."""
 
     def __post_init__(self):
         w = self.waypoints_m
@@ -81,12 +97,18 @@ class HybridParams:
         if len(w) > MAX_WAYPOINTS:
             raise ValueError(f"waypoints_m takes at most {MAX_WAYPOINTS} waypoints, got {len(w)}")
         for name in ("waypoint_radius_m", "approach_speed_mps", "replan_s", "corridor_min_halfwidth_m", "keepout_speed_mps",
-                     "path_time_s", "speed_gain_per_s", "port_speed_mps"):
+                     "path_time_s", "speed_gain_per_s", "port_speed_mps", "max_transfer_s", "port_min_horizon_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         for name in ("keepout_radius_m", "keepout_margin_m", "keepout_weight", "path_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.leg_time_s < math.inf:
+            raise ValueError(f"leg_time_s must be positive and finite, got {self.leg_time_s}")
+        if not 0 <= self.leg_speed_margin < math.inf:
+            raise ValueError(f"leg_speed_margin must be >= 0 and finite, got {self.leg_speed_margin}")
+        if not 0 < self.horizon_guard_rad < np.pi:
+            raise ValueError(f"horizon_guard_rad must lie in (0, pi), got {self.horizon_guard_rad}")
         if not 0 < self.corridor_deg < 90:
             raise ValueError(f"corridor_deg must lie in (0, 90), got {self.corridor_deg}")
         if not self.port_speed_mps <= self.approach_speed_mps:
