@@ -524,6 +524,13 @@ def fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, r
 
 
 def kernel_controller(user, values, step, valid, r, v, mem, v_des, fire, hold, mode) -> None:
-    """`proxops.models.batch.kernel_controller`: a user's kernel (a `USER_FUNCTION`) over a batch."""
+    """`proxops.models.batch.kernel_controller`: a user's kernel (a `USER_FUNCTION`) over a batch. Its arguments
+    always have the same types (`KernelController.command`'s arrays), so the loop is looked up once."""
+    global _kernel_controller
     args = (user, values, step, valid, r, v, mem, v_des, fire, hold, mode)
-    _entry(batch.kernel_controller, args, 0)(*args)
+    if _kernel_controller is None:
+        _kernel_controller = _entry(batch.kernel_controller, args, 0)
+    _kernel_controller(*args)
+
+
+_kernel_controller = None
