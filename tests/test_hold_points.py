@@ -8,11 +8,12 @@ import math
 import numpy as np
 import pytest
 
+from proxops import _fused
 from proxops.gnc.controllers import ControllerContext, make
 from proxops.gnc.controllers.glideslope import GlideslopeParams
 from proxops.gnc.records import NavState
 from proxops.models import controllers as ctl
-from proxops.sim import Outcome, RunConfig, simulate
+from proxops.sim import Model, Outcome, RunConfig, init_state, simulate
 from proxops.units import IN_M
 
 N_RADPS, DT_S = 0.0011596575, 0.1
@@ -103,3 +104,21 @@ def test_a_start_from_a_hold_point_docks_without_entering_the_keepout_sphere(arc
     assert (res.metrics["time_s"] < 1.4 * range_m / APPROACH_MPS).all()
     assert (res.metrics["fuel_l1_mps"] < 0.03 * range_m).all()
     assert np.linalg.norm(res.r_final_lvlh_m, axis=1).max() < 0.2
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("arch", "approach"), [("deliberative", "rbar"), ("glideslope", "vbar"), ("hybrid", "rbar")])
+def test_far_legs_give_the_same_bits_fused_and_step_by_step(arch, approach):
+    # the far legs' plans (bisected horizons, waypoints on the axis) are per-trial functions both routes call: the
+    # fused whole-trial loop and the per-step route agree to the bit, the laser's noise and the filter included
+    cfg = RunConfig(profile="physical", arch=arch, sensor="laser", filter="kalman", approach=approach, max_time_s=600.0)
+    r0 = _start(approach, 100.0, 2) + np.array([[0.0, 0.0, 3.0], [2.0, 1.0, -3.0]])
+    model = Model.build(cfg)
+    assert _fused.eligible(model, init_state(model, r0))
+    fused = simulate(cfg, r0, seed=4, parallel=False)
+    stepped = simulate(cfg, r0, seed=4, fused=False, coast_jumps=False)
+    assert (fused.metrics["n_burns"] > 10).all()  # the far legs flew (600 s: still far out, nothing decided yet)
+    np.testing.assert_array_equal(fused.outcome, stepped.outcome)
+    np.testing.assert_array_equal(fused.r_final_lvlh_m, stepped.r_final_lvlh_m)
+    for name, col in fused.metrics.items():
+        np.testing.assert_array_equal(col, stepped.metrics[name], err_msg=name)
