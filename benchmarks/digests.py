@@ -59,7 +59,7 @@ def engine(only: str = "") -> dict:
                                 out[f"{prof}/{sensor}/{filt}/{arch}/{appr}/{route}"] = "ERR " + type(e).__name__ + str(e)[:80]
     for sensor in ("lidar", "lidar+laser"):  # the per-step route (no fused part)
         for filt in ("kalman", "cw-kalman"):
-            name = f"physical/{sensor}/{filt}/lqr/rbar/fused"
+            name = f"physical/{sensor}/{filt}/lqr/rbar/stepped"
             if only in name:
                 cfg = RunConfig(profile="physical", arch="lqr", sensor=sensor, filter=filt, max_time_s=1500.0)
                 out[name] = digest(simulate(cfg, R0["rbar"], seed=7))

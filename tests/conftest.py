@@ -71,7 +71,8 @@ def pytest_collection_modifyitems(config, items):
 # ------------------------------------------------------------------ parallel runs (pytest-xdist's `-n`)
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config, log):
-    """A test file's tests on one worker (`--dist loadfile`) unless another `--dist` is asked for: the expensive
+    """A test file's tests on one worker (`--dist loadfile`) where xdist would spread them (`-n` alone, or
+    `--dist load`; another `--dist` is kept): the expensive
     module fixtures (a kernel build, a study folder, a rendered sweep) are then built once, not once per worker."""
     if config.getvalue("dist") == "load":
         from xdist.scheduler import LoadFileScheduling

@@ -56,7 +56,7 @@ def test_no_transfer_is_planned_near_half_an_orbit():
 
 
 def test_the_glideslope_rate_is_capped():
-    # a + c rho0 is 0.11 m/s from 100 m: the capped law falls at the cap first, then as Hablani's law
+    # a rho0 + c is 0.11 m/s from 100 m: the capped law falls at the cap first, then as Hablani's law
     a, c, cap = 0.001, 0.01, APPROACH_MPS
     rho_s = (cap - c) / a
     assert ctl.capped_range(100.0, a, c, cap, 10.0) == pytest.approx(100.0 - 10.0 * cap)

@@ -106,25 +106,35 @@ def test_settings_and_memory_limits():
         KernelController("many", tiring, (), memory=tuple("abcdef"))
 
 
-def test_one_loop_serves_every_kernel(arch, monkeypatch):
-    """Two kernels, one compiled whole-trial loop (the user's kernel is an argument of one function type)."""
-    from proxops import _nb
+def steady(s, step, ok, x0, x1, x2, v0, v1, v2, mem):
+    """Toward the port at s[0] m/s throughout (`tiring`'s settings and memory, another law)."""
+    if not ok:
+        return 0.0, 0.0, 0.0, 0, False, 1, mem
+    t0, t1, t2 = s[2] - x0, s[3] - x1, s[4] - x2
+    f = s[0] / max(math.sqrt((t0 * t0 + t1 * t1) + t2 * t2), 1e-9)
+    return t0 * f, t1 * f, t2 * f, 0, True, 10, (mem[0] + 1.0, float(step), mem[2], mem[3], mem[4])
 
+
+def test_one_fused_loop_runs_each_kernel_it_is_given(arch, monkeypatch):
+    """Two kernels through the one compiled loop (a kernel is an argument of it, not compiled into it): each run
+    is its own kernel's, the bits of that kernel on the per-step route."""
     monkeypatch.setenv("PROXOPS_NUMBA", "1")
-    other = "test-tiring-slow"
+    other = "test-steady"
 
     @register(other)
     def make(ctx):
-        return KernelController(other, tiring, (0.01, 20.0, *ctx.port_lvlh_m), memory=("plans", "last"))
+        return KernelController(other, steady, (0.02, 20.0, *ctx.port_lvlh_m), memory=("plans", "last"))
 
     try:
-        runs = [simulate(RunConfig(profile="physical", arch=a, sensor="exact"), R0[:4], seed=2, parallel=False)
-                for a in (arch, other)]
+        cfgs = [RunConfig(profile="physical", arch=a, sensor="exact") for a in (arch, other)]
+        fused = [simulate(c, R0[:4], seed=2, parallel=False) for c in cfgs]
+        stepped = simulate(cfgs[1], R0[:4], seed=2, fused=False, coast_jumps=False)
     finally:
         unregister(other)
-    assert not np.array_equal(runs[0].metrics["fuel_l1_mps"], runs[1].metrics["fuel_l1_mps"])
-    loops = [d for (fn, _), d in _nb._entries.items() if fn is _nb._fused_kernel]
-    assert len(loops) == 1 and len(loops[0].signatures) == 1
+    # `steady` never tires: fewer, faster legs than `tiring`'s
+    assert (fused[1].metrics["time_s"] < fused[0].metrics["time_s"]).all()
+    for name, col in _columns(fused[1]).items():
+        np.testing.assert_array_equal(col, _columns(stepped)[name], err_msg=name)
 
 
 PROBE = textwrap.dedent('''

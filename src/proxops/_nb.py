@@ -54,7 +54,8 @@ models.register(numba)
 
 
 AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "orbit_step", "paper_thruster", "physical_thruster",
-               "mems_report", "laser", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn", "cw_kalman_fuse",
+               "mems_report", "laser", "lidar", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn",
+               "cw_kalman_fuse", "cw_kalman_fuse_directions",
                "velocity_check_fix", "velocity_check_propagate", "blind_position", "cw_targeting", "reactive",
                "reactive_axis", "deliberative", "glideslope", "hybrid", "lqr", "coast", "fused")
 """The kernels `proxops compile` builds ahead of time (the ones Python calls; `fused_parallel` is
@@ -74,7 +75,7 @@ paper_thruster = _kernel(batch.paper_thruster)
 physical_thruster = _kernel(batch.physical_thruster)
 mems_report = _kernel(batch.mems_report)
 laser = _kernel(batch.laser)
-lidar = _kernel(batch.lidar)  # these two not built ahead of time (`AOT_KERNELS`): no fused part, numba's JIT
+lidar = _kernel(batch.lidar)
 cw_kalman_fuse_directions = _kernel(batch.cw_kalman_fuse_directions)
 hold = _kernel(batch.hold)
 random_walk = _kernel(batch.random_walk)

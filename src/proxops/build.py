@@ -26,7 +26,7 @@ def _warm_up() -> None:
     """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
     both profiles, the two fused controllers with each built-in sensor and filter, fused and stepped, recorded or
     not, dispersed or not, one trial (whose broadcast arrays are read-only) and many; the other four controllers
-    stepped; `proxops.cw.targeting_velocity`; and truth beyond CW."""
+    stepped; `proxops.cw.targeting_velocity`; truth beyond CW; and the far-range sensors."""
     from proxops.sim import RunConfig, simulate
 
     many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
@@ -54,6 +54,11 @@ def _warm_up() -> None:
     cfg = RunConfig(arch="deliberative", max_time_s=10.0, params=(("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11)))
     simulate(cfg, many, parallel=False)
     simulate(cfg, many, parallel=False, params={"chaser_ballistic_m2_per_kg": np.linspace(0.0, 0.02, len(many))})
+    # the far-range sensors (the per-step route), with both filters, their settings shared and per trial
+    for sensor, filt in (("lidar", "kalman"), ("lidar", "cw-kalman"), ("lidar+laser", "cw-kalman")):
+        cfg = RunConfig(arch="lqr", sensor=sensor, filter=filt, max_time_s=10.0)
+        simulate(cfg, many, parallel=False)
+        simulate(cfg, many, parallel=False, params={"lidar_range_sigma_m": np.linspace(0.005, 0.02, len(many))})
 
 
 def _signatures() -> dict[str, list]:

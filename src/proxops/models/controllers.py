@@ -285,14 +285,12 @@ def max_horizon_s(n, max_transfer_s, guard_rad):
     return min(max_transfer_s, (math.pi - guard_rad) / n)
 
 
-def leg_aim(port0, port1, port2, u0, u1, u2, leg_m, rho, l0, l1, l2, x, dist):
-    """The point a leg aims at: the point of the docking axis `u` at range `x` from the port, where the estimate
-    (range `rho`, lateral offset `l`, `dist` from that point) is within `leg_m` of it; else the axis point `leg_m`
-    from the estimate toward it (an intermediate waypoint on the axis, never nearer the port than `x`), or the
+def leg_aim(port0, port1, port2, u0, u1, u2, leg_m, rho, l0, l1, l2, x):
+    """The point a leg aims at: the point of the docking axis `u` `leg_m` from the estimate (range `rho` along the
+    axis, lateral offset `l`) toward the port, an intermediate waypoint never nearer the port than range `x`; the
     axis point abreast of the estimate where its lateral offset exceeds `leg_m`."""
-    if dist > leg_m:
-        back = np.sqrt(maximum(leg_m * leg_m - ((l0 * l0 + l1 * l1) + l2 * l2), 0.0))
-        x = maximum(rho - back, x)
+    back = np.sqrt(maximum(leg_m * leg_m - ((l0 * l0 + l1 * l1) + l2 * l2), 0.0))
+    x = maximum(rho - back, x)
     return port0 + x * u0, port1 + x * u1, port2 + x * u2
 
 
@@ -317,7 +315,7 @@ def leg_plan(s, t_min, rho, l0, l1, l2, x, e0, e1, e2):
     more than `leg_speed` (bisected: far out on R-bar the gravity gradient makes a long leg ask several times the
     approach speed; the horizon depends on the range alone, so the plan changes smoothly along the approach)."""
     port0, port1, port2, u0, u1, u2, approach = s.port0, s.port1, s.port2, s.u0, s.u1, s.u2, s.approach
-    t = s.leg_time
+    t = max(s.leg_time, t_min)
     if not axis_leg_speed(s.n, port0, port1, port2, u0, u1, u2, approach, t, rho) <= s.leg_speed and t_min < t:
         lo, hi = t_min, t
         for _ in range(LEG_BISECTIONS):
@@ -327,7 +325,7 @@ def leg_plan(s, t_min, rho, l0, l1, l2, x, e0, e1, e2):
             else:
                 hi = mid
         t = lo
-    c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x, np.inf)
+    c0, c1, c2 = leg_aim(port0, port1, port2, u0, u1, u2, approach * t, rho, l0, l1, l2, x)
     return targeting(s.n, t, e0, e1, e2, c0, c1, c2)
 
 

@@ -13,9 +13,10 @@ the same bits.
 """
 
 KERNELS = ("cov_predict", "cov_add", "bias_drift", "burn_variance", "cov_burn", "fuse", "scalar_update",
-           "fuse_directions", "direction_update")
+           "joseph_update", "fuse_directions", "direction_update")
 """The functions compiled code may call (`proxops.models.register`)."""
-OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update", "fuse_directions", "direction_update")
+OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update", "joseph_update", "fuse_directions",
+            "direction_update")
 """Compiled as functions of their own, not inlined (`proxops.models.register`)."""
 
 
@@ -111,18 +112,23 @@ def fuse(x, v, p, started, valid, z, sigma, rel, w):
 
 def scalar_update(x, v, p, axis, z, r, w):
     """The Kalman update with one position component ``z = x[axis] + noise(r)``, in Joseph form written with
-    exactly symmetric terms: with the column ``c = p[:, axis]``, ``s = c[axis] + r`` and ``k = c / s``,
-    ``[x, v] += k (z - x[axis])`` and ``p <- p - (k c^T + c k^T) + s k k^T``. Nothing where ``s`` is not
-    positive (an exact sensor on an exact estimate). Rows 1 and 2 of `w` hold c and k."""
+    exactly symmetric terms (`joseph_update`, with the column ``c = p[:, axis]`` and ``s = c[axis] + r``). Nothing
+    where ``s`` is not positive (an exact sensor on an exact estimate). Rows 1 and 2 of `w` hold c and k."""
     s = p[axis, axis] + r
     if not s > 0.0:
         return
+    for j in range(p.shape[0]):
+        w[1, j] = p[j, axis]
+    joseph_update(x, v, p, s, z - x[axis], w)
+
+
+def joseph_update(x, v, p, s, innov, w):
+    """A scalar measurement's update, in Joseph form written with exactly symmetric terms: with the column
+    ``c = P H^T`` in row 1 of `w`, the innovation's variance `s` and the innovation `innov`, ``k = c / s`` (row 2 of
+    `w`), ``[x, v] += k innov`` and ``p <- p - (k c^T + c k^T) + s k k^T``."""
     n = p.shape[0]
     for j in range(n):
-        w[1, j] = p[j, axis]
-    for j in range(n):
         w[2, j] = w[1, j] / s
-    innov = z - x[axis]
     for j in range(3):
         x[j] = x[j] + w[2, j] * innov
     for j in range(n - 3):
@@ -159,22 +165,12 @@ def fuse_directions(x, v, p, started, valid, z, u, s, w):
 
 def direction_update(x, v, p, h0, h1, h2, z, r, w):
     """The Kalman update with one component of a position fix, ``h . z = h . x + noise(r)`` for the unit direction
-    ``h = (h0, h1, h2)``, in Joseph form with exactly symmetric terms as `scalar_update` (with the column
-    ``c = p[:, :3] h``, ``s = h . c[:3] + r``). Nothing where ``s`` is not positive. Rows 1 and 2 of `w` hold c and
-    k."""
-    n = p.shape[0]
-    for j in range(n):
+    ``h = (h0, h1, h2)``, as `scalar_update` (`joseph_update` with the column ``c = p[:, :3] h`` and
+    ``s = h . c[:3] + r``). Nothing where ``s`` is not positive. Rows 1 and 2 of `w` hold c and k."""
+    for j in range(p.shape[0]):
         w[1, j] = (p[j, 0] * h0 + p[j, 1] * h1) + p[j, 2] * h2
     s = ((h0 * w[1, 0] + h1 * w[1, 1]) + h2 * w[1, 2]) + r
     if not s > 0.0:
         return
-    for j in range(n):
-        w[2, j] = w[1, j] / s
     innov = ((h0 * z[0] + h1 * z[1]) + h2 * z[2]) - ((h0 * x[0] + h1 * x[1]) + h2 * x[2])
-    for j in range(3):
-        x[j] = x[j] + w[2, j] * innov
-    for j in range(n - 3):
-        v[j] = v[j] + w[2, 3 + j] * innov
-    for j in range(n):
-        for m in range(n):
-            p[j, m] = (p[j, m] - (w[2, j] * w[1, m] + w[2, m] * w[1, j])) + s * (w[2, j] * w[2, m])
+    joseph_update(x, v, p, s, innov, w)

@@ -83,15 +83,14 @@ def lidar_fix(rho, az, el):
 
 
 def lidar_sigma(rho, az, el, range_sigma, range_sigma_rel, bearing_sigma):
-    """The stated 1-sigma per LVLH axis of the fix of a reading (its covariance's diagonal, to first order, at the
-    measured values): the range's error along the line of sight, the azimuth's ``bearing_sigma rho cos(el)``
-    across it horizontally, the elevation's ``bearing_sigma rho`` across it vertically, independent."""
-    ce, se, ca, sa = np.cos(el), np.sin(el), np.cos(az), np.sin(az)
-    s_r = lidar_range_sigma(rho, range_sigma, range_sigma_rel)
-    s_a, s_e = bearing_sigma * rho * ce, bearing_sigma * rho
-    return (np.sqrt((ce * ca * s_r) ** 2 + (sa * s_a) ** 2 + (se * ca * s_e) ** 2),
-            np.sqrt((ce * sa * s_r) ** 2 + (ca * s_a) ** 2 + (se * sa * s_e) ** 2),
-            np.sqrt((se * s_r) ** 2 + (ce * s_e) ** 2))
+    """The stated 1-sigma per LVLH axis of the fix of a reading: the square roots of the diagonal of its covariance
+    ``sum_k s_k^2 u_k u_k^T`` (to first order, at the measured values), the sigmas `lidar_principal_sigma` along
+    the error directions `lidar_directions`."""
+    s0, s1, s2 = lidar_principal_sigma(rho, el, range_sigma, range_sigma_rel, bearing_sigma)
+    d00, d01, d02, d10, d11, d12, d20, d21, d22 = lidar_directions(az, el)
+    return (np.sqrt(((s0 * d00) ** 2 + (s1 * d10) ** 2) + (s2 * d20) ** 2),
+            np.sqrt(((s0 * d01) ** 2 + (s1 * d11) ** 2) + (s2 * d21) ** 2),
+            np.sqrt(((s0 * d02) ** 2 + (s1 * d12) ** 2) + (s2 * d22) ** 2))
 
 
 def lidar_principal_sigma(rho, el, range_sigma, range_sigma_rel, bearing_sigma):

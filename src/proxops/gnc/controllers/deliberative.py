@@ -4,8 +4,9 @@ Plan picks a trajectory type from the sensed distance to the CW origin
 (final approach, closing, homing), each with its burn time; the burn's desired
 velocity is the first impulse of the CW two-impulse transfer to the docking
 port; Act then coasts for the burn's duration before sensing again. In the
-`physical` profile a start more than a leg (approach speed x `max_transfer_s`)
-from the port aims each plan at the docking-axis point a leg ahead, and no
+`physical` profile a start farther from the port than the approach speed x
+`max_transfer_s` flies far legs: each plan aims at the docking-axis point one
+leg (the approach speed x a horizon of at most `leg_time_s`) ahead, and no
 horizon comes within `horizon_guard_rad` of half an orbit.
 """
 
@@ -54,8 +55,8 @@ class DeliberativeParams:
     """Physical profile: plan over max(burn time, distance / approach speed) and cap the speed there."""
     max_transfer_s: float = 600.0
     """Physical profile: the longest transfer planned, s. A start farther than approach speed times this from the
-    port flies legs of that length to intermediate waypoints on the docking axis (each re-plan aims at the axis
-    point that far ahead), so a far start follows the corridor at the approach speed."""
+    port flies far legs to intermediate waypoints on the docking axis (each re-plan aims at the axis point one leg
+    ahead, `leg_time_s`), so a far start follows the corridor at the approach speed."""
     horizon_guard_rad: float = 0.5
     """Physical profile: no transfer is planned over a horizon with n t within this of pi or beyond (there the CW
     transfer's cross-track solution divides by sin(n t) = 0 and its in-plane arc swings far off the line), rad."""

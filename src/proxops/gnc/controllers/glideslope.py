@@ -11,8 +11,9 @@ next waypoint ``rho(m T / N)``; the last one targets the port itself.
 
 Here the line is the docking axis. A trial that starts off the axis first transfers
 to the corridor's entry point at its own range along the axis ("align"), then flies
-the glideslope. From the last pulse on, the trial re-aims every terminal period, closing at the terminal
-rate: each re-aim targets the axis point ``c`` times the period closer ("terminal").
+the glideslope. From the last pulse on, the trial re-aims every terminal period (shrinking to the sense
+period over the last ``c`` x period of range), closing at the terminal rate: each re-aim targets the axis point
+``c`` times the period closer ("terminal").
 
 From far out the law's first rate ``a rho0 + c`` exceeds what one burn gives, so the rate is capped
 (``max_rate_mps``: at the cap down to the range where the law's own rate is lower), a long glideslope
@@ -86,7 +87,8 @@ class GlideslopeParams:
     sense_s: float = 1.0
     """Between pulses the controller senses (and coasts) this often, s."""
     terminal_period_s: float = 2.0
-    """After the last pulse, a trial not yet docked re-aims this often (and regains the axis in that time), s."""
+    """After the last pulse, a trial not yet docked re-aims this often (and regains the axis in that time), s; the
+    period shrinks to `sense_s` over the last ``c`` x this of range."""
     max_rate_mps: float = 1.0 * IN_M
     """The highest range rate, m/s: from a range where a rho + c exceeds it, the range falls at this rate until the
     law's own rate is lower (the `physical` thrusters' per-burn limit: a pulse from rest asks about this much)."""

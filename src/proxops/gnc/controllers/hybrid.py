@@ -3,9 +3,12 @@
 The deliberative layer (as the paper's section VI-A, re-planned from the estimate)
 flies CW transfers (`proxops.models.controllers.targeting`) through a sequence of waypoints
 on the docking axis (`glideslope.Corridor`) and then to the port: each re-plan aims at
-the current waypoint over ``max(replan period, distance / approach speed)`` with the
-speed capped at the approach speed; a waypoint is passed once the estimate is within
-its radius. The reactive layer (in the spirit of section VI-B) holds three behaviours,
+the current waypoint over ``max(replan period, distance / approach speed)`` (to the port:
+at least ``port_min_horizon_s``), never over more than ``max_transfer_s`` nor near half an
+orbit (``horizon_guard_rad``), with the speed capped at the approach speed; a waypoint
+farther than ``max_transfer_s`` of flight is reached through far legs to points on the axis
+(``leg_time_s``); a waypoint is passed once the estimate is within its radius. The reactive
+layer (in the spirit of section VI-B) holds three behaviours,
 each with a condition under which it fires:
 
 - keep-out: inside ``keepout_radius_m + keepout_margin_m`` of the CW origin and outside
@@ -77,7 +80,7 @@ class HybridParams:
     """Speed limit at the port, m/s (within the 3 cm/s contact limit)."""
     max_transfer_s: float = 600.0
     """The longest transfer planned, s: a waypoint farther than approach speed times this is reached through
-    intermediate points on the docking axis (each re-plan aims at the axis point that far ahead)."""
+    intermediate points on the docking axis (each re-plan aims at the axis point one far leg ahead, `leg_time_s`)."""
     horizon_guard_rad: float = 0.5
     """No transfer is planned over a horizon with n t within this of pi or beyond, rad."""
     port_min_horizon_s: float = 0.2
@@ -97,9 +100,11 @@ class HybridParams:
         if len(w) > MAX_WAYPOINTS:
             raise ValueError(f"waypoints_m takes at most {MAX_WAYPOINTS} waypoints, got {len(w)}")
         for name in ("waypoint_radius_m", "approach_speed_mps", "replan_s", "corridor_min_halfwidth_m", "keepout_speed_mps",
-                     "path_time_s", "speed_gain_per_s", "port_speed_mps", "max_transfer_s", "port_min_horizon_s"):
+                     "path_time_s", "speed_gain_per_s", "port_speed_mps", "port_min_horizon_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 < self.max_transfer_s < math.inf:
+            raise ValueError(f"max_transfer_s must be positive and finite, got {self.max_transfer_s}")
         for name in ("keepout_radius_m", "keepout_margin_m", "keepout_weight", "path_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
