@@ -13,10 +13,10 @@ the same bits.
 """
 
 KERNELS = ("cov_predict", "cov_add", "bias_drift", "burn_variance", "cov_burn", "fuse", "scalar_update",
-           "joseph_update", "fuse_directions", "direction_update")
+           "joseph_update", "first_fix", "fuse_directions", "direction_update")
 """The functions compiled code may call (`proxops.models.register`)."""
-OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update", "joseph_update", "fuse_directions",
-            "direction_update")
+OUTLINED = ("cov_predict", "cov_add", "bias_drift", "fuse", "scalar_update", "joseph_update", "first_fix",
+            "fuse_directions", "direction_update")
 """Compiled as functions of their own, not inlined (`proxops.models.register`)."""
 
 
@@ -97,17 +97,23 @@ def fuse(x, v, p, started, valid, z, sigma, rel, w):
         t = s * s - (ra * za) * (ra * za)
         w[0, a] = (t if not t < 0.0 else 0.0) + (ra * xp) * (ra * xp)
     if first:
-        for a in range(3):
-            x[a] = z[a]
-            for b in range(p.shape[0]):
-                p[a, b] = 0.0
-                p[b, a] = 0.0
+        first_fix(x, p, z)
         for a in range(3):
             p[a, a] = w[0, a]
     if update:
         for a in range(3):
             scalar_update(x, v, p, a, z[a], w[0, a], w)
     return started or valid
+
+
+def first_fix(x, p, z):
+    """A first position fix `z` (3-tuple): the position set to it, and its rows and columns of the covariance `p`
+    zeroed (the caller writes the fix's own covariance into the position block)."""
+    for a in range(3):
+        x[a] = z[a]
+        for b in range(p.shape[0]):
+            p[a, b] = 0.0
+            p[b, a] = 0.0
 
 
 def scalar_update(x, v, p, axis, z, r, w):
@@ -148,11 +154,7 @@ def fuse_directions(x, v, p, started, valid, z, u, s, w):
     each direction in turn (`direction_update`: sequential scalar updates are exact for noises independent along
     the directions). An invalid fix changes nothing."""
     if valid and not started:
-        for a in range(3):
-            x[a] = z[a]
-            for b in range(p.shape[0]):
-                p[a, b] = 0.0
-                p[b, a] = 0.0
+        first_fix(x, p, z)
         for a in range(3):
             for b in range(3):
                 p[a, b] = ((s[0] * s[0]) * (u[0, a] * u[0, b]) + (s[1] * s[1]) * (u[1, a] * u[1, b])) \
