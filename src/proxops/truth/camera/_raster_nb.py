@@ -255,6 +255,18 @@ def _surface(s, col, row, cam, Xc, Yc, discs, disc_mat, boxes, box_mat, mats, li
         out_off[ch] = table[m, row, col, 3 + ch]
 
 
+@numba.njit(inline="always")
+def _front_materials(cam, discs, disc_mat, boxes, box_mat, surf_mat):  # pragma: no cover - compiled
+    """surf_mat[s] = the material of surface s (`_hit`'s numbering) where `_surface` takes its colours from the
+    table (a +x-facing surface the camera is in front of), else -1."""
+    n_disc = discs.shape[0]
+    for i in range(n_disc):
+        surf_mat[i] = disc_mat[i] if cam[0] > discs[i, 0] else -1
+    for b in range(boxes.shape[0]):
+        for f in range(6):
+            surf_mat[n_disc + 6 * b + f] = box_mat[b] if f == 1 and cam[0] > boxes[b, 3] else -1
+
+
 @numba.njit(cache=True, nogil=True)
 def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, light, samples, order, table, on,
                  off, alpha):  # pragma: no cover
@@ -272,6 +284,7 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
     n_disc, n_samp = discs.shape[0], samples.shape[0]
     disc_px, box_px = np.empty((n_disc, 6)), np.empty((boxes.shape[0], 9))
     ids = np.empty(n_samp, np.int64)
+    surf_mat = np.empty(n_disc + 6 * boxes.shape[0], np.int64)
     s_on, s_off = np.zeros(3), np.zeros(3)
     acc_on, acc_off = np.zeros(3), np.zeros(3)
     s_lo_u, s_hi_u = samples[:, 0].min() - 0.5, samples[:, 0].max() - 0.5
@@ -281,6 +294,7 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
     for view in range(cams.shape[0]):
         cam = cams[view]
         _screen(cam, k, discs, boxes, disc_px, box_px)
+        _front_materials(cam, discs, disc_mat, boxes, box_mat, surf_mat)
         c0, r0, w, h = rois[view, 0], rois[view, 1], rois[view, 2], rois[view, 3]
         for i in range(h):
             row = r0 + i
@@ -298,9 +312,15 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
                     alpha[p] = 0
                     continue
                 if one >= 0:
-                    _surface(one, col, row, cam, Xc, Yc, discs, disc_mat, boxes, box_mat, mats, light, table, s_on, s_off)
-                    for ch in range(3):
-                        on[p, ch], off[p, ch] = np.uint8(s_on[ch]), np.uint8(s_off[ch])
+                    m = surf_mat[one]
+                    if m >= 0 and table[m, row, col, 6]:  # a front surface's colours, already in the table
+                        for ch in range(3):
+                            on[p, ch], off[p, ch] = table[m, row, col, ch], table[m, row, col, 3 + ch]
+                    else:
+                        _surface(one, col, row, cam, Xc, Yc, discs, disc_mat, boxes, box_mat, mats, light, table, s_on,
+                                 s_off)
+                        for ch in range(3):
+                            on[p, ch], off[p, ch] = np.uint8(s_on[ch]), np.uint8(s_off[ch])
                     alpha[p] = 255
                     continue
                 same, covered = True, 0
