@@ -228,6 +228,135 @@ def _uniform(u0, u1, v0, v1, order, n_disc, disc_px, box_px, inner):  # pragma: 
     return _NONE
 
 
+_FAR = 1 << 40
+"""A column no window reaches: the edge of an interval that is unbounded on that side."""
+
+
+_REACH = 1.0 + 1e-6
+"""A footprint farther than this from a disc's centre (in circumradii) has no sample on it, whatever the rounding."""
+
+
+@numba.njit(inline="always")
+def _lo_edge(x, s):  # pragma: no cover - compiled
+    """The smallest column c with ``not (c + s < x)`` (the comparison `_uniform` makes, in its arithmetic)."""
+    if not x > -1e300:
+        return -_FAR
+    if not x < 1e300:
+        return _FAR
+    c = np.int64(math.ceil(x - s))
+    while not (c - 1 + s < x):
+        c -= 1
+    while c + s < x:
+        c += 1
+    return c
+
+
+@numba.njit(inline="always")
+def _hi_edge(x, s):  # pragma: no cover - compiled
+    """The largest column c with ``not (c + s > x)``."""
+    if not x < 1e300:
+        return _FAR
+    if not x > -1e300:
+        return -_FAR
+    c = np.int64(math.floor(x - s))
+    while not (c + 1 + s > x):
+        c += 1
+    while c + s > x:
+        c -= 1
+    return c
+
+
+@numba.njit(inline="always")
+def _corners_in(col, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):  # pragma: no cover - compiled
+    """`_uniform`'s test that the footprint of column `col` (rows v0..v1) lies within disc i's inscribed circle."""
+    u0, u1 = col + s_lo_u, col + s_hi_u
+    return (_in_disc(u0, v0, disc_px, i, inner) and _in_disc(u1, v0, disc_px, i, inner)
+            and _in_disc(u0, v1, disc_px, i, inner) and _in_disc(u1, v1, disc_px, i, inner))
+
+
+@numba.njit(inline="always")
+def _inside_cols(s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):  # pragma: no cover - compiled
+    """The columns (first, last; first > last where none) whose footprint `_corners_in` disc i. Each corner's
+    test is monotone in the distance of its column from the disc's centre (every operation in it is), so the
+    columns form one interval, symmetric about the footprint-centred column m up to rounding: if it holds any,
+    it holds one of round(m) - 1 .. round(m) + 1 (one farther would put round(m) well inside); its edges are
+    walked to from the analytic ones with the test itself."""
+    m = disc_px[i, 0] - 0.5 * (s_lo_u + s_hi_u)
+    c = np.int64(math.floor(m + 0.5))
+    if _corners_in(c, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        start = c
+    elif _corners_in(c - 1, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        start = c - 1
+    elif _corners_in(c + 1, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        start = c + 1
+    else:
+        return np.int64(1), np.int64(0)
+    dv = max(abs(v0 - disc_px[i, 1]), abs(v1 - disc_px[i, 1])) * disc_px[i, 5]
+    half = disc_px[i, 2] * math.sqrt(max(inner * inner - dv * dv, 0.0)) - 0.5 * (s_hi_u - s_lo_u)
+    lo = min(start, np.int64(math.floor(m - half)))
+    while lo < start and not _corners_in(lo, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        lo += 1
+    while _corners_in(lo - 1, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        lo -= 1
+    hi = max(start, np.int64(math.ceil(m + half)))
+    while hi > start and not _corners_in(hi, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        hi -= 1
+    while _corners_in(hi + 1, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):
+        hi += 1
+    return lo, hi
+
+
+@numba.njit(inline="always")
+def _row_spans(s_lo_u, s_hi_u, v0, v1, order, disc_px, box_px, inner, spans):  # pragma: no cover - compiled
+    """For one row (footprint rows v0..v1), spans[q] = the columns (first, last of each) where surface order[q]
+    overlaps the footprint, then where it holds it wholly: `_uniform`'s tests, row by row, as intervals
+    (`_lo_edge`, `_hi_edge`, `_inside_cols`), so that `_row_labels` gives `_uniform`'s answer per column."""
+    for q in range(order.shape[0]):
+        kind, i = order[q, 0], order[q, 1]
+        spans[q, 0], spans[q, 1], spans[q, 2], spans[q, 3] = 1, 0, 1, 0
+        if kind == 0:
+            uc, vc, ru, rv = disc_px[i, 0], disc_px[i, 1], disc_px[i, 2], disc_px[i, 3]
+            if v1 < vc - rv or v0 > vc + rv:
+                continue
+            # where the footprint may reach the disc: its circumcircle grown by a margin far above rounding
+            # (a column left out has every sample outside the disc, as `_hit` tests them), clipped to its box
+            dv = 0.0 if v0 <= vc <= v1 else min(abs(v0 - vc), abs(v1 - vc)) * disc_px[i, 5]
+            if dv >= _REACH:
+                continue
+            half = ru * math.sqrt(_REACH * _REACH - dv * dv)
+            spans[q, 0] = max(_lo_edge(uc - ru, s_hi_u), np.int64(math.floor(uc - half - s_hi_u)) - 1)
+            spans[q, 1] = min(_hi_edge(uc + ru, s_lo_u), np.int64(math.ceil(uc + half - s_lo_u)) + 1)
+            spans[q, 2], spans[q, 3] = _inside_cols(s_lo_u, s_hi_u, v0, v1, disc_px, i, inner)
+            continue
+        if box_px[i, 4] > 0.0 and box_px[i, 2] <= v0 and v1 <= box_px[i, 3]:
+            spans[q, 2], spans[q, 3] = _lo_edge(box_px[i, 0], s_lo_u), _hi_edge(box_px[i, 1], s_hi_u)
+        if not (v1 < box_px[i, 7] or v0 > box_px[i, 8]):
+            spans[q, 0], spans[q, 1] = _lo_edge(box_px[i, 5], s_hi_u), _hi_edge(box_px[i, 6], s_lo_u)
+
+
+@numba.njit(inline="always")
+def _paint(label, c0, lo, hi, value):  # pragma: no cover - compiled
+    """label[col - c0] = value for the columns lo..hi inside the row's window."""
+    a, b = max(lo - c0, 0), min(hi - c0, label.shape[0] - 1)
+    for j in range(a, b + 1):
+        label[j] = value
+
+
+@numba.njit(inline="always")
+def _row_labels(c0, order, n_disc, spans, label):  # pragma: no cover - compiled
+    """label[j] = `_uniform`'s answer at column c0 + j of the row whose `_row_spans` are `spans`: the surfaces
+    painted farthest first, so that each column keeps the first surface (nearest) whose test decides it."""
+    label[:] = _NONE
+    for q in range(order.shape[0] - 1, -1, -1):
+        kind, i = order[q, 0], order[q, 1]
+        if kind == 0:
+            _paint(label, c0, spans[q, 0], spans[q, 1], -2)
+            _paint(label, c0, max(spans[q, 0], spans[q, 2]), min(spans[q, 1], spans[q, 3]), i)
+        else:
+            _paint(label, c0, spans[q, 0], spans[q, 1], -2)
+            _paint(label, c0, spans[q, 2], spans[q, 3], n_disc + 6 * i + 1)
+
+
 @numba.njit(inline="always")
 def _surface(s, col, row, cam, Xc, Yc, discs, disc_mat, boxes, box_mat, mats, light, table, out_on, out_off):  # pragma: no cover
     """Surface s's 8-bit colours at pixel (col, row) into out_on, out_off. A surface facing +x (a disc, a box's
@@ -285,6 +414,8 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
     disc_px, box_px = np.empty((n_disc, 6)), np.empty((boxes.shape[0], 9))
     ids = np.empty(n_samp, np.int64)
     surf_mat = np.empty(n_disc + 6 * boxes.shape[0], np.int64)
+    spans = np.empty((order.shape[0], 4), np.int64)
+    label = np.empty(max(rois[:, 2].max(), 1) if rois.shape[0] else 1, np.int64)
     s_on, s_off = np.zeros(3), np.zeros(3)
     acc_on, acc_off = np.zeros(3), np.zeros(3)
     s_lo_u, s_hi_u = samples[:, 0].min() - 0.5, samples[:, 0].max() - 0.5
@@ -298,14 +429,16 @@ def render_views(cams, rois, offsets, k, discs, disc_mat, boxes, box_mat, mats, 
         c0, r0, w, h = rois[view, 0], rois[view, 1], rois[view, 2], rois[view, 3]
         for i in range(h):
             row = r0 + i
+            if order.shape[0]:
+                _row_spans(s_lo_u, s_hi_u, row + s_lo_v, row + s_hi_v, order, disc_px, box_px, inner, spans)
+                _row_labels(c0, order, n_disc, spans, label[:w])
             for j in range(w):
                 col = c0 + j
                 p = offsets[view] + i * w + j
                 Xc, Yc = (col - k[2]) / k[0], (row - k[3]) / k[1]
                 one = -2
                 if order.shape[0]:
-                    one = _uniform(col + s_lo_u, col + s_hi_u, row + s_lo_v, row + s_hi_v, order, n_disc, disc_px, box_px,
-                                   inner)
+                    one = label[j]
                 if one == _NONE:
                     for ch in range(3):
                         on[p, ch], off[p, ch] = 0, 0
