@@ -19,6 +19,11 @@ Run:
       the fast renderer, and moderngl on a GPU where an NVIDIA (or other hardware) EGL device is present
       (the script looks for one and says what it found).
 
+  python benchmarks/bench_camera.py --trials-vs OTHER_SRC [--repeat R] [--with-moderngl]
+      the same two camera trials (`--renderers`' cases) with the fast renderer, each in a fresh process
+      whose `PYTHONPATH` is this tree's `src` or OTHER_SRC (e.g. a worktree of an earlier commit),
+      alternating R times, and the ratios; with --with-moderngl also OTHER_SRC's moderngl renderer.
+
 Rates are per CPU second of the process (all its threads), so "per core" holds on a shared
 machine; wall-clock rates are printed beside them. Timing lives here, never in a test's
 pass/fail (STYLE.md 8).
@@ -243,6 +248,40 @@ def renderers(repeat: int) -> None:
                   + ", ".join(f"{b / c:.2f}x" for b, c in zip(base, cpu[name])))
 
 
+def _trial_worker(spec: str) -> None:
+    """Run one `RENDERER_CASES` case (``index:renderer``) after a warm-up and print its CPU s as JSON."""
+    index, renderer = spec.split(":")
+    _camera_trial("physical", "deliberative", [[0.9, 0.0, 0.0]], renderer)  # compile / load every kernel once
+    _camera_trial("paper", "reactive", [[1.0, 0.1, 0.05]], renderer)
+    _, profile, arch, ic = RENDERER_CASES[int(index)]
+    cpu, wall, extra = _camera_trial(profile, arch, ic, renderer)
+    print(json.dumps({"cpu_s": cpu, "wall_s": wall, **extra}))
+
+
+def trials_vs(other_src: Path, repeat: int, with_moderngl: bool) -> None:
+    """This tree's camera trials against another tree's, each side in its own process (module docstring)."""
+    import os
+
+    here = Path(__file__).resolve().parents[1] / "src"
+    sides = [("this tree, fast", here, "fast"), (f"{other_src}, fast", other_src, "fast")]
+    if with_moderngl:
+        sides.append((f"{other_src}, moderngl", other_src, "moderngl"))
+    for index, (label, _, _, ic) in enumerate(RENDERER_CASES):
+        cpu = {name: [] for name, _, _ in sides}
+        for _ in range(repeat):
+            for name, src, renderer in sides:  # alternate, so the machine's load falls on all alike
+                env = {**os.environ, "PYTHONPATH": str(src)}
+                cmd = [sys.executable, str(Path(__file__).resolve()), "--trial-worker", f"{index}:{renderer}"]
+                out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
+                res = json.loads(out.strip().splitlines()[-1])
+                cpu[name].append(res["cpu_s"])
+                print(f"  {label} | {name}: {res['cpu_s']:7.1f} cpu s ({res['wall_s']:6.1f} wall) ->"
+                      f" {3600 * len(ic) / res['cpu_s']:8.1f} trials/hour/core, fuel {res['fuel_cm_s']}", flush=True)
+        for name, _, _ in sides[1:]:
+            print(f"  {label}: this tree against {name}, per CPU second, each repeat: "
+                  + ", ".join(f"{o / n:.2f}x" for n, o in zip(cpu[sides[0][0]], cpu[name])), flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=100)
@@ -251,8 +290,17 @@ def main() -> None:
     ap.add_argument("--compare", help="another interpreter (e.g. the previous commit's venv) to run the same workload")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--trials", type=int, default=4)
+    ap.add_argument("--trials-vs", type=Path, help="another tree's src: its camera trials against this tree's")
+    ap.add_argument("--with-moderngl", action="store_true")
     ap.add_argument("--worker", help=argparse.SUPPRESS)  # poses .npy: run the workload, print JSON
+    ap.add_argument("--trial-worker", help=argparse.SUPPRESS)  # index:renderer: run one case, print JSON
     args = ap.parse_args()
+    if args.trial_worker:
+        _trial_worker(args.trial_worker)
+        return
+    if args.trials_vs:
+        trials_vs(args.trials_vs.resolve(), args.repeat, args.with_moderngl)
+        return
     if args.worker:
         print(json.dumps(batched(np.load(args.worker), args.trials)))
         return

@@ -264,8 +264,9 @@ class CameraCirclesSensor(CameraSensor):
     def detect_images(self, on, off, origin) -> CircleDetection:
         """`detect_circles` on the pair; a lights-off frame saturated by the sun (with the image formation
         on) is a SUN_GLARE failure, as for the centroid pipeline. Lens distortion is not undone: the
-        authors' pipeline reads radii and centres on the image as it is."""
-        if self.options.optics.enabled and glare_saturated(off):
+        authors' pipeline reads radii and centres on the image as it is. The test is skipped where no
+        lights-off pixel can saturate (`CameraSensor.glare_possible`)."""
+        if self.glare_possible and glare_saturated(off):
             return _failed(Dropout.SUN_GLARE, 0)
         return detect_circles(on, off, self.classes, origin, self.circles)
 

@@ -393,6 +393,11 @@ def sun_hidden_by_earth(sun_dir_lvlh) -> bool:
 def sun_glare_level(o: Optics, k: Intrinsics, sun_dir_lvlh) -> float:
     """Veiling glare over the frame, fraction of full scale: `o.sun_glare` with the sun in the field or at
     its edge, falling tenfold per `o.sun_glare_falloff_deg` outside; 0 where the Earth background hides the sun."""
+    return _sun_glare_level(o, k, tuple(float(x) for x in np.ravel(sun_dir_lvlh)))
+
+
+@lru_cache(maxsize=16)
+def _sun_glare_level(o: Optics, k: Intrinsics, sun_dir_lvlh: tuple) -> float:
     if o.background == "earth" and sun_hidden_by_earth(sun_dir_lvlh):
         return 0.0
     off = max(sun_offfield_deg(k, sun_dir_lvlh), 0.0)

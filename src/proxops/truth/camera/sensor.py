@@ -232,6 +232,7 @@ class CameraSensor:
         self.classes = colour_classes(self.model)
         self._renderer = None
         self._windows_ok = None
+        self._glare_possible = None
         self.window_origin_px = (0, 0)
         """Full-frame (col, row) of the top-left pixel of the images `form_images` is given."""
 
@@ -304,16 +305,28 @@ class CameraSensor:
             ok = (o.region_only and o.marker_windows and type(self).form_images is CameraSensor.form_images
                   and type(self).detect_images in _WINDOW_DETECTORS)
             if ok and o.optics.enabled:
-                ok = not o.optics.distorted and not lights_off_can_saturate(
-                    o.optics, self.k, lights_off_radiance_max(self.model, o.sun_intensity), o.sun_dir_lvlh,
-                    o.sun_intensity)
+                ok = not o.optics.distorted and not self.glare_possible
             self._windows_ok = bool(ok)
         return self._windows_ok
+
+    @property
+    def glare_possible(self) -> bool:
+        """Whether a lights-off frame could be saturated by the sun (`optics.glare_saturated`): False where the
+        image formation is `CameraSensor`'s own and no lights-off pixel can reach 255 whatever the pose, window
+        and noise (`optics.lights_off_can_saturate`), so the detectors skip the test (it would find nothing)."""
+        if self._glare_possible is None:
+            o = self.options
+            self._glare_possible = bool(
+                o.optics.enabled and (type(self).form_images is not CameraSensor.form_images or o.optics.distorted
+                                      or lights_off_can_saturate(o.optics, self.k,
+                                                                 lights_off_radiance_max(self.model, o.sun_intensity),
+                                                                 o.sun_dir_lvlh, o.sun_intensity)))
+        return self._glare_possible
 
     def detect_images(self, on, off, origin) -> Detection:
         """One image pair -> `Detection`; `origin` = (col, row) of the images' top-left pixel in the full frame."""
         o = self.options.optics
-        if o.enabled and glare_saturated(off):
+        if self.glare_possible and glare_saturated(off):
             return Detection(int(Dropout.SUN_GLARE), np.full((5, 2), np.nan), np.full(5, np.nan), 0)
         det = detect_markers(on, off, self.classes, self.k, origin, self.options.size_ratio_max)
         if o.distorted and det.reason == Dropout.NONE:  # the centroids back onto the pinhole image
