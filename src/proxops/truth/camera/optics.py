@@ -222,7 +222,20 @@ def gaussian_kernel(sigma_px: float) -> np.ndarray:
 
 
 def blur_kernel(psf_sigma_px: float, motion_px) -> np.ndarray:
-    """The PSF convolved with the motion line (odd, centred, sums to one)."""
+    """The PSF convolved with the motion line (odd, centred, sums to one; read-only). The last few are kept:
+    a frame pair and each of its marker windows blur with the same one."""
+    d = np.asarray(motion_px, float).reshape(2)
+    return _blur_kernel(float(psf_sigma_px), float(d[0]), float(d[1]))
+
+
+@lru_cache(maxsize=8)
+def _blur_kernel(psf_sigma_px: float, dcol_px: float, drow_px: float) -> np.ndarray:
+    ker = _make_blur_kernel(psf_sigma_px, (dcol_px, drow_px))
+    ker.flags.writeable = False
+    return ker
+
+
+def _make_blur_kernel(psf_sigma_px: float, motion_px) -> np.ndarray:
     import cv2
 
     g = gaussian_kernel(psf_sigma_px)
@@ -452,7 +465,13 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 
 def noise_keys(seed: int) -> np.ndarray:
-    """The four 32-bit keys (as uint64) of a frame pair's noise, from the seed drawn for it (SplitMix64)."""
+    """The four 32-bit keys (as uint64) of a frame pair's noise, from the seed drawn for it (SplitMix64;
+    the last few kept, shared: both frames and every marker window of a pair use them; not to be written)."""
+    return _noise_keys(int(seed))
+
+
+@lru_cache(maxsize=8)
+def _noise_keys(seed: int) -> np.ndarray:
     s = np.array([seed], np.uint64)
     m1, m2 = _mix(s)[0], _mix(s ^ np.uint64(0xD1B54A32D192ED03))[0]
     low = np.uint64(0xFFFFFFFF)
