@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -115,12 +116,13 @@ class TargetModel:
     """The docking port point (the port plate's face centre) in the target body frame, m."""
 
     # ---- derived views used by the renderer and the detector
-    @property
+    # computed once per model (the camera asks for them every frame); the arrays are read-only
+    @cached_property
     def central(self) -> Marker:
         """The central marker."""
         return next(m for m in self.markers if m.role == "central")
 
-    @property
+    @cached_property
     def outer(self) -> tuple[Marker, ...]:
         """The four outer markers, ordered by angle in the (y, z) plane about the central marker."""
         c = np.asarray(self.central.center_m)
@@ -128,10 +130,19 @@ class TargetModel:
         ang = [np.arctan2(m.center_m[2] - c[2], m.center_m[1] - c[1]) for m in outer]
         return tuple(m for _, m in sorted(zip(ang, outer), key=lambda t: t[0]))
 
-    @property
+    @cached_property
     def marker_centers_m(self) -> np.ndarray:
-        """(5, 3) marker centres: central first, then the outer ones in `outer` order."""
-        return np.array([self.central.center_m] + [m.center_m for m in self.outer])
+        """(5, 3) marker centres: central first, then the outer ones in `outer` order (read-only)."""
+        centers = np.array([self.central.center_m] + [m.center_m for m in self.outer])
+        centers.flags.writeable = False
+        return centers
+
+    @cached_property
+    def marker_radii_m(self) -> np.ndarray:
+        """(5,) marker radii in `marker_centers_m` order, m (read-only)."""
+        radii = 0.5 * np.array([self.central.diameter_m] + [m.diameter_m for m in self.outer])
+        radii.flags.writeable = False
+        return radii
 
     @property
     def outer_spread_m(self) -> float:

@@ -68,7 +68,7 @@ def plan_views(
     roi : (n, 4) int64 pixel window (col0, row0, width, height) holding every marker plus `margin_px`.
     """
     centers = model.marker_centers_m
-    radii = 0.5 * np.array([model.central.diameter_m] + [m.diameter_m for m in model.outer])
+    radii = model.marker_radii_m
     range_m = r_lvlh_m[:, 0] - centers[0, 0]  # camera to marker plane, along the optical axis
     reason = np.zeros(r_lvlh_m.shape[0], np.int8)
     reason[range_m > max_range_m] = Dropout.TOO_FAR
@@ -135,7 +135,7 @@ def marker_windows(
         `pad_px` on every side that is not on the union's edge (there both replicate the same border pixels).
     """
     centers = model.marker_centers_m
-    radii = 0.5 * np.array([model.central.diameter_m] + [m.diameter_m for m in model.outer])
+    radii = model.marker_radii_m
     r = np.asarray(r_lvlh_m, float).reshape(1, 3)
     range_m = float(r[0, 0] - centers[0, 0])
     uv = project(centers, r, k)[0]  # (5, 2)
