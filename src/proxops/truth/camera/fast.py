@@ -125,20 +125,23 @@ class FastRenderer:
         n = cams.shape[0]
         if cams.shape != (n, 3) or rois.shape != (n, 4):
             raise ValueError(f"need (n, 3) positions and (n, 4) windows, got {cams.shape} and {rois.shape}")
-        if n and (rois[:, 2:].min() < 1 or rois[:, 2].max() > self.k.width_px or rois[:, 3].max() > self.k.height_px):
+        wh = rois[:, 2:].tolist()
+        if any(w < 1 or h < 1 or w > self.k.width_px or h > self.k.height_px for w, h in wh):
             raise ValueError("every window must be at least 1 px and at most the full frame")
-        sizes = rois[:, 2] * rois[:, 3]
-        offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        total = int(offsets[-1])
+        offsets = [0]
+        for w, h in wh:
+            offsets.append(offsets[-1] + w * h)
+        total = offsets[-1]
         on, off = np.empty((total, 3), np.uint8), np.empty((total, 3), np.uint8)
         alpha = np.empty(total, np.uint8)
-        self._render_views(cams, rois, offsets[:-1], self._k, self._discs, self._disc_mat, self._boxes, self._box_mat,
-                           self._mats, self._light, self._pattern, self._order, self._table, on, off, alpha)
-        for i in range(n):
-            a, b = int(offsets[i]), int(offsets[i + 1])
-            h, w = int(rois[i, 3]), int(rois[i, 2])
-            yield (i, on[a:b].reshape(h, w, 3), off[a:b].reshape(h, w, 3),
-                   alpha[a:b].reshape(h, w).astype(np.float32) * np.float32(1.0 / 255.0))
+        self._render_views(cams, rois, np.array(offsets[:-1], np.int64), self._k, self._discs, self._disc_mat,
+                           self._boxes, self._box_mat, self._mats, self._light, self._pattern, self._order, self._table,
+                           on, off, alpha)
+        coverage = alpha.astype(np.float32)
+        coverage *= np.float32(1.0 / 255.0)
+        for i, (w, h) in enumerate(wh):
+            a, b = offsets[i], offsets[i + 1]
+            yield i, on[a:b].reshape(h, w, 3), off[a:b].reshape(h, w, 3), coverage[a:b].reshape(h, w)
 
     def release(self) -> None:
         """Nothing to release (no GL objects); the reference renderer's interface."""

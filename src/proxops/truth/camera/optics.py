@@ -665,13 +665,19 @@ def draw_noise_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63, dtype=np.int64))
 
 
+@lru_cache(maxsize=8)
+def _sensor_constants32(read_noise_e: float) -> np.ndarray:
+    """The expose kernels' float32 constants for a read noise (shared, not to be written)."""
+    return np.array([2.0**-24, read_noise_e**2, 1.0 / 6.0, 1.5, *_ACKLAM_A, *_ACKLAM_B, 0.5 - 0.02425,
+                     POISSON_EXACT_BELOW_E, read_noise_e], np.float32)
+
+
 def _expose_args(lin: np.ndarray, o: Optics, seed: int | None, origin, frame: int) -> tuple:
     """The arguments of the expose kernels (both twins) before `out`."""
     if seed is not None and int(origin[0]) + lin.shape[1] > 8192:
         raise ValueError("the noise counters cover frames up to 8192 pixels wide")
     keys = noise_keys(seed) if seed is not None else np.zeros(4, np.uint64)
-    c32 = np.array([2.0**-24, o.read_noise_e**2, 1.0 / 6.0, 1.5, *_ACKLAM_A, *_ACKLAM_B, 0.5 - 0.02425,
-                    POISSON_EXACT_BELOW_E, o.read_noise_e], np.float32)
+    c32 = _sensor_constants32(float(o.read_noise_e))
     return (lin, np.float32(o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S), np.float32(o.full_well_e),
             np.float32(o.gain * 255.0 / o.full_well_e), float(o.read_noise_e), keys, int(origin[1]),
             int(origin[0]), int(frame), seed is not None, _NOISE_COEF, c32)
