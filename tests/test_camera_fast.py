@@ -163,6 +163,28 @@ def test_a_window_is_the_full_frames_pixels():
     assert np.array_equal(cov_w, cov[300:397, 700:823])
 
 
+def test_the_per_row_shortcuts_give_the_pixels_every_sample_cast_gives():
+    """The renderer decides per row which columns one surface wholly holds (shaded once, from the table of
+    front colours once filled) and which it cannot touch: every pixel must be what casting each of its four
+    samples gives (an empty depth order casts them all). Poses close in, far out, off to the side (box side
+    faces), just in front of the markers and between the marker plane and the plate; windows across the
+    markers' edges, and whole frames."""
+    fast = FastRenderer(CameraSensor().model)
+    cast = FastRenderer(fast.model)
+    cast._order = np.zeros((0, 2), np.int64)
+    rng = np.random.default_rng(2899)
+    rng_m = np.exp(rng.uniform(np.log(0.02), np.log(15.0), 40))
+    cams = np.stack([0.128 + rng_m, rng.normal(0.0, 0.25, 40) * rng_m, rng.normal(0.0, 0.2, 40) * rng_m], axis=1)
+    cams = np.vstack([cams, [[0.1300, 0.0, 0.0], [0.12775, 0.01, -0.02], [0.6, 0.35, 0.1], [0.3, -0.05, 0.25]]])
+    c0 = rng.integers(0, 1500, len(cams))
+    r0 = rng.integers(0, 800, len(cams))
+    rois = np.stack([c0, r0, rng.integers(1, 1600 - c0 + 1), rng.integers(1, 900 - r0 + 1)], axis=1)
+    rois[-4:] = [0, 0, 1600, 900]
+    for _ in range(2):  # the second time from the filled table of front colours
+        for (_, on, off, cov), (_, on_c, off_c, cov_c) in zip(fast.render_batch(cams, rois), cast.render_batch(cams, rois)):
+            assert np.array_equal(on, on_c) and np.array_equal(off, off_c) and np.array_equal(cov, cov_c)
+
+
 def test_unknown_renderer_is_refused():
     with pytest.raises(ValueError, match="renderer"):
         CameraOptions(renderer="vulkan")
