@@ -9,7 +9,7 @@ a box's +x face to a rectangle; a box's side faces are found by the slab test. P
 multisample position takes the nearest surface it hits; each surface a pixel's samples hit is shaded
 at the pixel centre's ray on that surface's plane (what a multisampling rasterizer does), with the
 reference renderer's Phong terms; each sample's colour is quantised to 8 bits and the samples averaged
-(the multisample resolve). A pixel whose footprint one surface holds entirely (`_uniform`) is shaded
+(the multisample resolve). A pixel whose footprint one surface holds entirely (`_row_labels`) is shaded
 once without casting its samples, and a front surface's colours at a pixel, which depend on the pixel
 and the material alone, are kept once computed (`_surface`).
 """
@@ -204,33 +204,8 @@ def _in_disc(u, v, disc_px, i, inner):  # pragma: no cover - compiled
     return du * du + dv * dv <= inner * inner
 
 
-@numba.njit(inline="always")
-def _uniform(u0, u1, v0, v1, order, n_disc, disc_px, box_px, inner):  # pragma: no cover - compiled
-    """The one surface every sample of the footprint [u0, u1] x [v0, v1] hits (-1: none), or -2 where it may
-    hold more than one (then each sample is cast). `order`: the surfaces nearest first, each wholly in
-    front of the next (`FastRenderer`'s check), so the first one the footprint overlaps is in front. `inner`:
-    the discs' inscribed radius over their circumradius (a footprint within it is inside the polygon)."""
-    for q in range(order.shape[0]):
-        kind, i = order[q, 0], order[q, 1]
-        if kind == 0:
-            uc, vc, ru, rv = disc_px[i, 0], disc_px[i, 1], disc_px[i, 2], disc_px[i, 3]
-            if u1 < uc - ru or u0 > uc + ru or v1 < vc - rv or v0 > vc + rv:
-                continue
-            if (_in_disc(u0, v0, disc_px, i, inner) and _in_disc(u1, v0, disc_px, i, inner)
-                    and _in_disc(u0, v1, disc_px, i, inner) and _in_disc(u1, v1, disc_px, i, inner)):
-                return i
-            return -2
-        if box_px[i, 4] > 0.0 and box_px[i, 0] <= u0 and u1 <= box_px[i, 1] and box_px[i, 2] <= v0 and v1 <= box_px[i, 3]:
-            return n_disc + 6 * i + 1
-        if u1 < box_px[i, 5] or u0 > box_px[i, 6] or v1 < box_px[i, 7] or v0 > box_px[i, 8]:
-            continue
-        return -2
-    return _NONE
-
-
 _FAR = 1 << 40
 """A column no window reaches: the edge of an interval that is unbounded on that side."""
-
 
 _REACH = 1.0 + 1e-6
 """A footprint farther than this from a disc's centre (in circumradii) has no sample on it, whatever the rounding."""
@@ -238,7 +213,8 @@ _REACH = 1.0 + 1e-6
 
 @numba.njit(inline="always")
 def _lo_edge(x, s):  # pragma: no cover - compiled
-    """The smallest column c with ``not (c + s < x)`` (the comparison `_uniform` makes, in its arithmetic)."""
+    """The smallest column c with ``not (c + s < x)`` (a footprint's edge against a surface's, in the
+    arithmetic the per-pixel test would use)."""
     if not x > -1e300:
         return -_FAR
     if not x < 1e300:
@@ -268,7 +244,8 @@ def _hi_edge(x, s):  # pragma: no cover - compiled
 
 @numba.njit(inline="always")
 def _corners_in(col, s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):  # pragma: no cover - compiled
-    """`_uniform`'s test that the footprint of column `col` (rows v0..v1) lies within disc i's inscribed circle."""
+    """Whether the footprint of column `col` (rows v0..v1) lies within disc i's inscribed circle (all four
+    corners, `_in_disc`): then every sample is on the disc's polygon."""
     u0, u1 = col + s_lo_u, col + s_hi_u
     return (_in_disc(u0, v0, disc_px, i, inner) and _in_disc(u1, v0, disc_px, i, inner)
             and _in_disc(u0, v1, disc_px, i, inner) and _in_disc(u1, v1, disc_px, i, inner))
@@ -309,8 +286,10 @@ def _inside_cols(s_lo_u, s_hi_u, v0, v1, disc_px, i, inner):  # pragma: no cover
 @numba.njit(inline="always")
 def _row_spans(s_lo_u, s_hi_u, v0, v1, order, disc_px, box_px, inner, spans):  # pragma: no cover - compiled
     """For one row (footprint rows v0..v1), spans[q] = the columns (first, last of each) where surface order[q]
-    overlaps the footprint, then where it holds it wholly: `_uniform`'s tests, row by row, as intervals
-    (`_lo_edge`, `_hi_edge`, `_inside_cols`), so that `_row_labels` gives `_uniform`'s answer per column."""
+    may reach the footprint, then where it holds it wholly, as exact intervals (`_lo_edge`, `_hi_edge`,
+    `_inside_cols`). `order`: the surfaces nearest first, each wholly in front of the next (`FastRenderer`'s
+    check), so the first one a footprint may reach decides it (`_row_labels`). `inner`: the discs' inscribed
+    radius over their circumradius (a footprint within it is inside the polygon)."""
     for q in range(order.shape[0]):
         kind, i = order[q, 0], order[q, 1]
         spans[q, 0], spans[q, 1], spans[q, 2], spans[q, 3] = 1, 0, 1, 0
@@ -344,8 +323,9 @@ def _paint(label, c0, lo, hi, value):  # pragma: no cover - compiled
 
 @numba.njit(inline="always")
 def _row_labels(c0, order, n_disc, spans, label):  # pragma: no cover - compiled
-    """label[j] = `_uniform`'s answer at column c0 + j of the row whose `_row_spans` are `spans`: the surfaces
-    painted farthest first, so that each column keeps the first surface (nearest) whose test decides it."""
+    """label[j] = the one surface every sample of column c0 + j hits (-1: none), or -2 where it may hit more
+    than one (then each sample is cast), for the row whose `_row_spans` are `spans`: the surfaces painted
+    farthest first, so that each column keeps the nearest one that may reach it."""
     label[:] = _NONE
     for q in range(order.shape[0] - 1, -1, -1):
         kind, i = order[q, 0], order[q, 1]

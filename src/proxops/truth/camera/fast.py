@@ -41,7 +41,7 @@ REFERENCE_DISC_SEGMENTS = inspect.signature(TargetModel.triangles).parameters["d
 def _depth_order(discs: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """The surfaces (kind 0 disc, 1 box; index) nearest the camera first, where each lies wholly in front of
     the next along the optical axis (-x): then a pixel whose footprint the first surface it overlaps holds
-    entirely is that surface's alone (`_raster_nb._uniform`). Empty where they do not (every sample cast)."""
+    entirely is that surface's alone (`_raster_nb._row_labels`). Empty where they do not (every sample cast)."""
     items = [(d[0], d[0], 0, i) for i, d in enumerate(discs)] + [(b[3], b[0], 1, i) for i, b in enumerate(boxes)]
     items.sort(key=lambda t: -t[0])
     if any(a[1] < b[0] for a, b in zip(items, items[1:])):
