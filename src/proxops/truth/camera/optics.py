@@ -222,7 +222,20 @@ def gaussian_kernel(sigma_px: float) -> np.ndarray:
 
 
 def blur_kernel(psf_sigma_px: float, motion_px) -> np.ndarray:
-    """The PSF convolved with the motion line (odd, centred, sums to one)."""
+    """The PSF convolved with the motion line (odd, centred, sums to one; read-only). The last few are kept:
+    a frame pair and each of its marker windows blur with the same one."""
+    d = np.asarray(motion_px, float).reshape(2)
+    return _blur_kernel(float(psf_sigma_px), float(d[0]), float(d[1]))
+
+
+@lru_cache(maxsize=8)
+def _blur_kernel(psf_sigma_px: float, dcol_px: float, drow_px: float) -> np.ndarray:
+    ker = _make_blur_kernel(psf_sigma_px, (dcol_px, drow_px))
+    ker.flags.writeable = False
+    return ker
+
+
+def _make_blur_kernel(psf_sigma_px: float, motion_px) -> np.ndarray:
     import cv2
 
     g = gaussian_kernel(psf_sigma_px)
@@ -393,6 +406,11 @@ def sun_hidden_by_earth(sun_dir_lvlh) -> bool:
 def sun_glare_level(o: Optics, k: Intrinsics, sun_dir_lvlh) -> float:
     """Veiling glare over the frame, fraction of full scale: `o.sun_glare` with the sun in the field or at
     its edge, falling tenfold per `o.sun_glare_falloff_deg` outside; 0 where the Earth background hides the sun."""
+    return _sun_glare_level(o, k, tuple(float(x) for x in np.ravel(sun_dir_lvlh)))
+
+
+@lru_cache(maxsize=16)
+def _sun_glare_level(o: Optics, k: Intrinsics, sun_dir_lvlh: tuple) -> float:
     if o.background == "earth" and sun_hidden_by_earth(sun_dir_lvlh):
         return 0.0
     off = max(sun_offfield_deg(k, sun_dir_lvlh), 0.0)
@@ -447,7 +465,13 @@ def _mix(z: np.ndarray) -> np.ndarray:
 
 
 def noise_keys(seed: int) -> np.ndarray:
-    """The four 32-bit keys (as uint64) of a frame pair's noise, from the seed drawn for it (SplitMix64)."""
+    """The four 32-bit keys (as uint64) of a frame pair's noise, from the seed drawn for it (SplitMix64;
+    the last few kept, shared: both frames and every marker window of a pair use them; not to be written)."""
+    return _noise_keys(int(seed))
+
+
+@lru_cache(maxsize=8)
+def _noise_keys(seed: int) -> np.ndarray:
     s = np.array([seed], np.uint64)
     m1, m2 = _mix(s)[0], _mix(s ^ np.uint64(0xD1B54A32D192ED03))[0]
     low = np.uint64(0xFFFFFFFF)
@@ -641,13 +665,19 @@ def draw_noise_seed(rng: np.random.Generator) -> int:
     return int(rng.integers(0, 2**63, dtype=np.int64))
 
 
+@lru_cache(maxsize=8)
+def _sensor_constants32(read_noise_e: float) -> np.ndarray:
+    """The expose kernels' float32 constants for a read noise (shared, not to be written)."""
+    return np.array([2.0**-24, read_noise_e**2, 1.0 / 6.0, 1.5, *_ACKLAM_A, *_ACKLAM_B, 0.5 - 0.02425,
+                     POISSON_EXACT_BELOW_E, read_noise_e], np.float32)
+
+
 def _expose_args(lin: np.ndarray, o: Optics, seed: int | None, origin, frame: int) -> tuple:
     """The arguments of the expose kernels (both twins) before `out`."""
     if seed is not None and int(origin[0]) + lin.shape[1] > 8192:
         raise ValueError("the noise counters cover frames up to 8192 pixels wide")
     keys = noise_keys(seed) if seed is not None else np.zeros(4, np.uint64)
-    c32 = np.array([2.0**-24, o.read_noise_e**2, 1.0 / 6.0, 1.5, *_ACKLAM_A, *_ACKLAM_B, 0.5 - 0.02425,
-                    POISSON_EXACT_BELOW_E, o.read_noise_e], np.float32)
+    c32 = _sensor_constants32(float(o.read_noise_e))
     return (lin, np.float32(o.full_well_e * o.exposure_s / REFERENCE_EXPOSURE_S), np.float32(o.full_well_e),
             np.float32(o.gain * 255.0 / o.full_well_e), float(o.read_noise_e), keys, int(origin[1]),
             int(origin[0]), int(frame), seed is not None, _NOISE_COEF, c32)
