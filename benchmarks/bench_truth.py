@@ -1,11 +1,12 @@
-"""Truth beyond CW: the cost of a trial under J2 + drag against the same trial under CW truth, on the per-step route.
+"""Truth beyond CW: the cost of a trial under J2 + drag against the same trial under CW truth, on the per-step route
+and on the default route (whole fused trials, for both truth models).
 
-Both sides run the same batch (the paper's 27 grid initial conditions, cycled) with the same controller, sensor
+Every side runs the same batch (the paper's 27 grid initial conditions, cycled) with the same controller, sensor
 and filter, one after the other in the same process (kernels compiled and warmed first), alternating for
 ``--repeat`` rounds; each side's CPU seconds are summed over the rounds. Reported: trial-steps/s of each side and
-their ratio, plus CW on its default route (fused trials or coasts, which truth beyond CW does not take yet).
+the two ratios of J2 + drag to CW, route by route.
 
-    python benchmarks/bench_truth.py [--trials 64] [--max-time 300] [--repeat 3] [--arch deliberative]
+    python benchmarks/bench_truth.py [--trials 64] [--max-time 300] [--repeat 3] [--arch deliberative] [--filter kalman]
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ def main() -> None:
         "cw, per step": (RunConfig(**base), dict(fused=False, coast_jumps=False)),
         "j2 + drag, per step": (RunConfig(**base, params=J2_DRAG), dict(fused=False, coast_jumps=False)),
         "cw, default route": (RunConfig(**base), {}),
+        "j2 + drag, default route": (RunConfig(**base, params=J2_DRAG), {}),
     }
     for cfg, kw in sides.values():  # compile and warm up
         simulate(cfg, r0, seed=1, parallel=False, **kw)
@@ -59,8 +61,10 @@ def main() -> None:
           f"{platform.processor() or platform.machine()}, one thread")
     for name in sides:
         print(f"  {name:22s} {steps[name] / cpu[name]:12,.0f} trial-steps/s  ({cpu[name]:.2f} CPU s)")
-    per_step = (cpu["j2 + drag, per step"] / steps["j2 + drag, per step"]) / (cpu["cw, per step"] / steps["cw, per step"])
-    print(f"  a trial-step under j2 + drag costs {per_step:.2f}x one under cw on the per-step route")
+    for route in ("per step", "default route"):
+        j2, cw = f"j2 + drag, {route}", f"cw, {route}"
+        ratio = (cpu[j2] / steps[j2]) / (cpu[cw] / steps[cw])
+        print(f"  {route}: a trial-step under j2 + drag costs {ratio:.2f}x one under cw")
 
 
 if __name__ == "__main__":

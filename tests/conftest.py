@@ -16,6 +16,13 @@ os.environ.setdefault("PROXOPS_AUTO_BUILD", "0")
 os.environ.setdefault("COLUMNS", "200")
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _sb3_logs_under_pytests_folder(tmp_path_factory):
+    # Stable-Baselines3 makes a log folder for every model it trains ($SB3_LOGDIR, else a new one in the system's
+    # temporary folder, left there): the tests' go under pytest's own folder, subprocesses' too
+    os.environ["SB3_LOGDIR"] = str(tmp_path_factory.mktemp("sb3-logs"))
+
+
 settings.register_profile("ci", derandomize=True, deadline=None, max_examples=60)
 settings.register_profile("dev", deadline=None, max_examples=100)
 settings.load_profile("ci" if os.environ.get("CI") else "dev")

@@ -116,12 +116,38 @@ def test_the_laser_and_lidar_noises_of_one_step_are_independent():
         assert abs(np.corrcoef(lidar_err[:, a], laser_err[:, a])[0, 1]) < 0.03
 
 
-@pytest.mark.parametrize("sensor", ["lidar", "lidar+laser"])
-def test_lidar_sensors_take_the_per_step_route(sensor):
+def test_the_handover_takes_the_per_step_route():
     """No fused part: `_fused.eligible` sends the trials to the per-step route, never to another sensor's model."""
-    model = Model.build(RunConfig(sensor=sensor, filter="cw-kalman"))
+    model = Model.build(RunConfig(sensor="lidar+laser", filter="cw-kalman"))
     assert _fused.part(model.sensor) is None
     assert not _fused.eligible(model, init_state(model, np.array([[50.0, 0.0, 0.0]])))
+
+
+@pytest.mark.parametrize("filt, truth", [
+    ("cw-kalman", (("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 2.4e-11))),
+    ("kalman", ()),
+    ("none", ()),
+])
+def test_fused_lidar_trials_give_the_step_loops_bits(monkeypatch, filt, truth):
+    """The lidar on the fused route: every filter, beyond the maximum range at first (no return, counted as
+    dropouts), a dispersed setting and a recorded trial, bit for bit the per-step route's."""
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    cfg = RunConfig(arch="lqr", sensor="lidar", filter=filt, max_time_s=400.0,
+                    params=(*truth, ("lidar_max_range_m", 70.0)))
+    r0 = np.array([[100.0, 5.0, -3.0], [60.0, -2.0, 1.0], [20.0, 0.0, 0.0]])
+    disp = {"lidar_range_sigma_m": np.array([0.005, 0.01, 0.05])}
+    record = np.array([False, True, False])
+    model = Model.build(cfg)
+    assert _fused.eligible(model, init_state(model, r0))
+    step_loop = simulate(cfg, r0, seed=6, fused=False, params=disp, record=record)
+    fused = simulate(cfg, r0, seed=6, params=disp, record=record)
+    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
+        np.testing.assert_array_equal(getattr(step_loop, name), getattr(fused, name), err_msg=name)
+    for m in step_loop.metrics:
+        np.testing.assert_array_equal(step_loop.metrics[m], fused.metrics[m], err_msg=m)
+    for c in step_loop.trajectory:
+        np.testing.assert_array_equal(step_loop.trajectory[c], fused.trajectory[c], err_msg=c)
+    assert fused.metrics["n_dropouts"][0] > 0 and fused.metrics["n_dropouts"][2] == 0
 
 
 @pytest.mark.slow

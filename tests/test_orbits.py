@@ -1,7 +1,9 @@
 """Truth beyond CW (two-body, J2, an eccentric target, drag): the engine's propagator against an independent
 DOP853 integration of both absolute orbits (`oracles.perturbed_relative`), the CW model's own error against the
-published table, its parameters, and the routes that must not run it as CW."""
+published table, its parameters, the fused trials that run it with the step loop's bits, and the coasts that must
+not run it as CW."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -115,15 +117,53 @@ def test_cw_error_table():
             assert abs(err / want - 1) < 0.05, (x, j, err, want)
 
 
-# ---- the engine: the per-step route runs it, the fast routes refuse it, the CLI sets it
-def test_fast_routes_refuse_truth_beyond_cw():
+# ---- the engine: the per-step route and fused trials run it, the coasts refuse it, the CLI sets it
+def test_coasts_refuse_truth_beyond_cw_and_fused_trials_take_only_a_declared_model():
+    r0 = np.ones((2, 3))
     for model_name in ("two-body", "j2"):
         m = Model.build(RunConfig(arch="deliberative", params=(("truth_model", model_name),)))
         assert m.propagator.kind == model_name
         assert not can_coast(m)
-        assert not _fused.eligible(m, init_state(m, np.ones((2, 3))))
+        assert _fused.eligible(m, init_state(m, r0))
     cw_model = Model.build(RunConfig(arch="deliberative"))
     assert cw_model.propagator.kind == "cw" and can_coast(cw_model) == (cw_model.navigator._predict is None)
+
+    class Other(OrbitPropagator):  # a propagator that changes the model declares no fused part of its own
+        def advance(self, r_lvlh_m, v_lvlh_mps, memory):
+            return super().advance(r_lvlh_m * 1.001, v_lvlh_mps, memory)
+
+    m = Model.build(RunConfig(arch="deliberative", params=(("truth_model", "j2"),)))
+    m = dataclasses.replace(m, propagator=Other(**vars(m.propagator)))
+    assert _fused.part(m.propagator) is None and not _fused.eligible(m, init_state(m, r0))
+
+
+@pytest.mark.parametrize("arch, sensor, filt, truth", [
+    ("deliberative", "laser", "kalman", (("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11))),
+    ("lqr", "laser", "cw-kalman", (("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11))),
+    ("hybrid", "exact", "cw-kalman", (("truth_model", "two-body"), ("eccentricity", 0.005))),
+    ("glideslope", "laser", "none", (("truth_model", "j2"), ("atmosphere_model", "exponential"), ("inclination_deg", 97.0))),
+    ("reactive", "laser", "kalman", (("truth_model", "two-body"), ("atmosphere_density_kg_per_m3", 3e-11))),
+])
+def test_fused_trials_under_truth_beyond_cw_give_the_step_loops_bits(monkeypatch, arch, sensor, filt, truth):
+    monkeypatch.setenv("PROXOPS_NUMBA", "1")
+    cfg = RunConfig(arch=arch, sensor=sensor, filter=filt, max_time_s=150.0, params=truth)
+    r0 = np.array([[12.7, 1.27, 0.94], [2.54, -1.27, 0.5], [7.62, 0.0, -0.9], [40.0, 3.0, 1.0]])
+    drag = "atmosphere_model" in dict(truth) or "atmosphere_density_kg_per_m3" in dict(truth)
+    dispersed = {"chaser_ballistic_m2_per_kg": np.array([0.0, 0.01, 0.02, 0.03])} if drag else None
+    record = np.array([False, True, False, False])
+    m = Model.build(cfg)
+    assert _fused.eligible(m, init_state(m, r0))
+    step_loop = simulate(cfg, r0, seed=4, fused=False, params=dispersed, record=record)
+    fused = simulate(cfg, r0, seed=4, params=dispersed, record=record)
+    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
+        np.testing.assert_array_equal(getattr(step_loop, name), getattr(fused, name), err_msg=name)
+    for k in step_loop.metrics:
+        np.testing.assert_array_equal(step_loop.metrics[k], fused.metrics[k], err_msg=k)
+    for k in step_loop.trajectory:
+        np.testing.assert_array_equal(step_loop.trajectory[k], fused.trajectory[k], err_msg=k)
+    # the truth model acts: the same trials under CW truth end elsewhere
+    under_cw = simulate(RunConfig(arch=arch, sensor=sensor, filter=filt, max_time_s=150.0), r0, seed=4)
+    assert not np.array_equal(under_cw.r_final_lvlh_m, fused.r_final_lvlh_m)
 
 
 def test_simulate_drifts_like_the_reference_and_finished_trials_hold():

@@ -1,8 +1,9 @@
 """Whole trials of the built-in models in one compiled loop per trial.
 
 Where every part of a configuration declares the model this loop runs for it (``fused_part``,
-`part`: the exact or laser sensor; no filter, the per-axis Kalman filter or the CW Kalman
-filter; the paper or physical thrusters; the perfect or MEMS IMU), with settings that are
+`part`: the exact, laser or lidar sensor; no filter, the per-axis Kalman filter or the CW Kalman
+filter; the paper or physical thrusters; the perfect or MEMS IMU; the CW truth or truth beyond
+it, `proxops.models.orbits`), with settings that are
 numbers or per-trial values of the dispersible ones, with any of the six built-in
 controllers or a user's controller written as a kernel (`proxops.gnc.controllers.kernel`; its
 memory in the loop either way) and navigation without the camera's velocity
@@ -35,10 +36,10 @@ import os
 import numpy as np
 
 from proxops import _aot, _jit
-from proxops._records import Controller, Recording, Scene, Trials
+from proxops._records import Controller, Recording, Scene, Trials, Truth
 from proxops.gnc.cw_kalman import CWKalman
 from proxops.gnc.estimators import RandomWalkKalman
-from proxops.models import controllers, estimators
+from proxops.models import controllers, estimators, orbits
 
 
 def part(component):
@@ -54,16 +55,15 @@ def _numbers(settings) -> bool:
 
 
 def eligible(model, state) -> bool:
-    """True where `run` can advance this model's trials and numba can run: every part declares its fused model
-    (`part`) with settings that are numbers, the truth is CW, and navigation has no velocity check (the
-    camera's)."""
-    if model.propagator.kind != "cw":  # truth beyond CW: the per-step route
-        return False
+    """True where `run` can advance this model's trials and numba can run: every part (the truth propagator
+    included) declares its fused model (`part`) with settings that are numbers, and navigation has no velocity
+    check (the camera's)."""
     ctl = part(model.controller)  # (kind, settings, memory keys)
     if ctl is None or set(state.ctrl) != set(ctl[2]) or sum(
             int(np.prod(np.shape(state.ctrl[key])[1:], dtype=np.int64)) for key in ctl[2]) > MEMORY_COLUMNS:
         return False
-    parts = [part(c) for c in (model.sensor, model.navigator.estimator, model.profile.thruster, model.profile.imu)]
+    parts = [part(c) for c in (model.sensor, model.navigator.estimator, model.profile.thruster, model.profile.imu,
+                               model.propagator)]
     if any(p is None or not _numbers(p[1]) for p in parts):
         return False
     if getattr(model.navigator, "check", None) is not None:  # navigation's velocity check (camera sensors)
@@ -106,7 +106,8 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     `jumps`: where nothing but the closest approach can be decided inside an unrecorded trial's coast between
     its controller's calls (it stays far from the port and the keep-out sphere and its distance to the port
     moves one way: `_nb.quiet`, with `Model.coast_bounds`), propagate the coast's steps without deciding
-    anything between them. The same bits either way; False checks every step."""
+    anything between them (CW truth only: the bounds are its step map's). The same bits either way; False checks
+    every step."""
     parts = model.components(state.params)  # per-trial values of dispersed settings as (n, 1) columns
     sensor, est, th, imu = parts["sensor"], model.navigator.estimator, parts["thruster"], parts["imu"]
     n = len(state)
@@ -120,11 +121,13 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     sens, thp, imup = (_table(n, float(k), *settings) for k, settings in map(part, (sensor, th, imu)))
     padded = np.zeros(SETTINGS_SIZE)
     padded[: len(values)] = values
-    sc = Scene(model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m, model.docking_axis,
-               *model.decisions)
+    truth = _truth(parts["propagator"], state)
+    sc = Scene(model.propagator._phi_t if truth.kind == orbits.CW else np.eye(6), model.navigator._phi_t,
+               model.port_lvlh_m, model.docking_axis, *model.decisions)
     rec = _recording(model, state, record)
-    rest = (tr, sc, sens, _estimator(est, cov), thp, imup, Controller(int(kind), padded), rec,
-            model.coast_bounds if jumps and kind not in _STEPPING else None)
+    quiet = jumps and kind not in _STEPPING and truth.kind == orbits.CW
+    rest = (tr, sc, truth, sens, _estimator(est, cov), thp, imup, Controller(int(kind), padded), rec,
+            model.coast_bounds if quiet else None)
     threads = _threads() if parallel and idx.size >= PARALLEL_MIN_TRIALS else 1
     if kind == controllers.USER:  # a user's kernel in place of the built-in controller (numba's JIT)
         from proxops import _nb
@@ -134,7 +137,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
             _nb.fused_kernel(user, idx, *rest)
         else:
             _nb.fused_kernel_parallel(threads * PARTS_PER_THREAD, user, idx, *rest)
-        return _finish(model, state, tr, keys, cov if cw_kalman else None, rec, recorder)
+        return _finish(model, state, tr, truth, keys, cov if cw_kalman else None, rec, recorder)
     kernel = _kernel.numba_impl()
     if threads == 1:
         kernel(idx, *rest)
@@ -144,15 +147,16 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
         _nb.fused_parallel(threads * PARTS_PER_THREAD, idx, *rest)
     else:  # the ahead-of-time build: no numba threads without numba
         _on_threads(kernel, threads, idx, rest)
-    return _finish(model, state, tr, keys, cov if cw_kalman else None, rec, recorder)
+    return _finish(model, state, tr, truth, keys, cov if cw_kalman else None, rec, recorder)
 
 
-def _finish(model, state, tr, keys, cov, rec, recorder):
+def _finish(model, state, tr, truth, keys, cov, rec, recorder):
     """The recorded trials' rows to `recorder`, and the advanced State (`cov`: the CW filter's, or None)."""
     for i in np.flatnonzero(rec.slot >= 0).tolist():
         b = rec.buf[rec.slot[i], : rec.rows[rec.slot[i]]]
         recorder.add(_Rows(b), np.full(b.shape[0], state.trial_id[i]), np.ones(b.shape[0], bool))
-    return _state(state, tr, keys, cov, type(model.navigator.estimator) is RandomWalkKalman)
+    memory = state.truth if truth.kind == orbits.CW else {"target_eci": truth.target}
+    return _state(state, tr, memory, keys, cov, type(model.navigator.estimator) is RandomWalkKalman)
 
 
 def _trials(state, keys) -> Trials:
@@ -173,8 +177,20 @@ def _trials(state, keys) -> Trials:
         state.keys["sensor"], state.keys["thruster"], state.keys["imu"], cmem)
 
 
-def _state(state, tr: Trials, keys, cov, random_walk: bool):
-    """The State of the advanced `tr` (the controller's memory back in its own shapes and types)."""
+def _truth(propagator, state) -> Truth:
+    """The truth's record for `_nb.fused` (`proxops._records.Truth`) of `propagator` (its settings per trial where
+    dispersed), with a copy of `state`'s target states, which the kernel advances in place."""
+    kind, settings = part(propagator)
+    if kind == orbits.CW:
+        return Truth(int(kind), 0.0, 0, 1.0, 1, np.zeros((0, 6)), np.zeros((1, 3)))
+    j2, atmosphere, h, n_sub, *table = settings
+    return Truth(int(kind), float(j2), int(atmosphere), float(h), int(n_sub),
+                 np.array(state.truth["target_eci"], np.float64, order="C", copy=True), _table(len(state), *table))
+
+
+def _state(state, tr: Trials, truth: dict, keys, cov, random_walk: bool):
+    """The State of the advanced `tr` and truth memory `truth` (the controller's memory back in its own shapes and
+    types)."""
     from proxops.sim.state import State
 
     nav = {**state.nav, "x_m": tr.x, "v_mps": tr.nv, "prior_m": tr.prior, "started": tr.started, "blind": tr.blind}
@@ -193,7 +209,7 @@ def _state(state, tr: Trials, keys, cov, random_walk: bool):
         keys=state.keys, next_due=tr.next_due, mode=tr.mode, fuel_l1_mps=tr.fuel1, fuel_l2_mps=tr.fuel2,
         n_burns=tr.burns, n_dropouts=tr.drops, outcome=tr.outcome, collision=tr.collision, params=state.params,
         closest_m=tr.closest, closest_step=tr.closest_step, vmax_near_mps=tr.vmax, n_cone_violations=tr.n_cone,
-        truth=state.truth,
+        truth=truth,
     )
 
 
@@ -213,9 +229,12 @@ def _estimator(est, cov) -> estimators.Estimator:
     """The estimator's record for `_nb.fused` (`proxops.models.estimators.Estimator`), with the CW filter's
     transition and covariances `cov` (n, 6, 6), which the kernel updates in place."""
     kind, (q, r, p0, reported, accel, scale_error, bias, vrw2) = part(est)
-    phi = est.phi if kind == estimators.CW_KALMAN else np.eye(6)
+    cw_kalman = kind == estimators.CW_KALMAN
+    phi = est.phi if cw_kalman else np.eye(6)
+    noise = cw_kalman and est.accel_psd_m2_per_s3 > 0.0
     return estimators.Estimator(int(kind), float(q), float(r), float(p0), bool(reported), float(accel),
-                                float(scale_error), float(bias), float(vrw2), np.ascontiguousarray(phi, np.float64), cov)
+                                float(scale_error), float(bias), float(vrw2), np.ascontiguousarray(phi, np.float64),
+                                bool(noise), np.ascontiguousarray(est.q if noise else np.zeros((6, 6)), np.float64), cov)
 
 
 def _table(n: int, *settings) -> np.ndarray:

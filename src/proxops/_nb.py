@@ -21,7 +21,7 @@ import numpy as np
 from numba.core import caching
 
 from proxops import models
-from proxops.models import batch, controllers, cw, decisions, estimators, imu, kalman, navigation, sensors, thrusters
+from proxops.models import batch, controllers, cw, decisions, estimators, imu, kalman, navigation, orbits, sensors, thrusters
 
 SOURCES = [Path(__file__)] + models.sources()
 """Every file the kernels here are compiled from."""
@@ -214,6 +214,21 @@ def _measure(laser, ab, rel, dropout_prob, reported, key, ki, r0, r1, r2):  # pr
 
 
 @numba.njit(inline="always")
+def _lidar(range_sigma, range_sigma_rel, bearing_sigma, max_range, key, ki, r0, r1, r2, dirs):  # pragma: no cover
+    # the lidar (`proxops.models.batch.lidar`'s trial): (z, its stated sigma per axis, valid, the sigmas along its
+    # error directions), the directions written to the rows of `dirs` (3, 3)
+    rho, az, el = sensors.lidar_measure(r0, r1, r2, key, ki, range_sigma, range_sigma_rel, bearing_sigma)
+    fx0, fx1, fx2 = sensors.lidar_fix(rho, az, el)
+    sg0, sg1, sg2 = sensors.lidar_sigma(rho, az, el, range_sigma, range_sigma_rel, bearing_sigma)
+    sa0, sa1, sa2 = sensors.lidar_principal_sigma(rho, el, range_sigma, range_sigma_rel, bearing_sigma)
+    (dirs[0, 0], dirs[0, 1], dirs[0, 2], dirs[1, 0], dirs[1, 1], dirs[1, 2], dirs[2, 0], dirs[2, 1],
+     dirs[2, 2]) = sensors.lidar_directions(az, el)
+    if sensors.lidar_polar(r0, r1, r2)[0] > max_range:
+        return np.nan, np.nan, np.nan, sg0, sg1, sg2, False, sa0, sa1, sa2
+    return fx0, fx1, fx2, sg0, sg1, sg2, True, sa0, sa1, sa2
+
+
+@numba.njit(inline="always")
 def _report(mems, accel, vrw, key, ki, dv0, dv1, dv2, s0, s1, s2, b0, b1, b2):  # pragma: no cover - compiled
     # the perfect IMU, or the MEMS one (thrust acceleration, random walk; the trial's scale factors s and biases
     # b): the reported change
@@ -326,15 +341,15 @@ def _thrust(th, key, ki, fire, d0, d1, d2, v0, v1, v2, n0, n1, n2):  # pragma: n
     return v0 + dv0, v1 + dv1, v2 + dv2, dv0, dv1, dv2
 
 
-def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused`, with `user` None, or a user's kernel in place of the built-in controller (numba prunes the other branch)
     (r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision,
      closest, closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, cmem) = tr
     p, q, port, axis, values, flags = sc
     slot, buf, rows = rec
     lim = decisions.limits(values, flags, port, axis)
-    frozen, cw_kalman = lim.frozen, est.kind == estimators.CW_KALMAN
-    w, fp = np.empty((3, 6)), np.empty((6, 6))  # the CW filter's scratch (this call's own: threads share nothing)
+    frozen, cw_kalman, beyond_cw = lim.frozen, est.kind == estimators.CW_KALMAN, truth.kind == orbits.ORBIT
+    w, fp, dirs = np.empty((3, 6)), np.empty((6, 6)), np.empty((3, 3))  # scratch (this call's own: threads share none)
     recs = _settings(ctl.values)
     for i in idx:
         ki, nd, out, why = k[i], next_due[i], outcome[i], collision[i]
@@ -345,11 +360,22 @@ def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: 
             due = ki == nd
             if due:  # ---- sense, estimate, command, actuate, report (each table's row: the trial's, or the one)
                 j, tj, ij = (i if sens.shape[0] > 1 else 0), (i if thp.shape[0] > 1 else 0), (i if imup.shape[0] > 1 else 0)
-                z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] != 0.0, sens[j, 1], sens[j, 2], sens[j, 3],
-                                                         est.reported, k_sensor[i], ki, r[i, 0], r[i, 1], r[i, 2])
+                is_lidar = sens[j, 0] == sensors.LIDAR
+                if is_lidar:  # (its error directions to `dirs`, the sigmas along them sd)
+                    z0, z1, z2, s0, s1, s2, valid, sd0, sd1, sd2 = _lidar(sens[j, 1], sens[j, 2], sens[j, 3],
+                                                                          sens[j, 4], k_sensor[i], ki, r[i, 0],
+                                                                          r[i, 1], r[i, 2], dirs)
+                else:
+                    z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] == sensors.LASER, sens[j, 1], sens[j, 2],
+                                                             sens[j, 3], est.reported, k_sensor[i], ki, r[i, 0],
+                                                             r[i, 1], r[i, 2])
+                    sd0 = sd1 = sd2 = 0.0
                 # estimator: none (hold the latest fix), the per-axis random-walk Kalman filter, or the CW one
                 zs, ss = (z0, z1, z2), (s0, s1, s2)
-                if cw_kalman:  # (the laser's sigma proportional to the position; 0 for the exact sensor's row)
+                if cw_kalman and is_lidar:  # the fix's full covariance
+                    started[i] = kalman.fuse_directions(x[i], nv[i], est.cov[i], started[i], valid, zs, dirs,
+                                                        (sd0, sd1, sd2), w)
+                elif cw_kalman:  # (the laser's sigma proportional to the position; 0 for the exact sensor's row)
                     rl = sensors.laser_sigma_rel(sens[j, 2])
                     started[i] = kalman.fuse(x[i], nv[i], est.cov[i], started[i], valid, zs, ss, (rl, rl, rl), w)
                 else:
@@ -390,11 +416,11 @@ def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: 
                 if span >= 2:
                     own, navigate = frozen or started[i], not frozen or blind[i]
                     m0, m1, m2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
-                    moved, truth, mean = _glide(span, (r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]),
+                    moved, coasted, mean = _glide(span, (r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]),
                                                 (m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen, navigate, port,
                                                 bnd, lim)
                     if moved:
-                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = truth
+                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = coasted
                         if navigate:
                             m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2] = mean
                             if own:
@@ -402,10 +428,13 @@ def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: 
                             else:
                                 prior[i, 0], prior[i, 1], prior[i, 2] = m0, m1, m2
                         for _ in range(span - 1 if cw_kalman else 0):
-                            kalman.cov_predict(est.phi, est.cov[i], fp)
+                            _cov_predict(est, i, fp)
                         ki += span - 1
             # ---- propagate the truth, and navigation's mean (physical) or the blind trials' position (paper)
-            r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+            if beyond_cw:
+                r0, r1, r2, v0, v1, v2 = _orbit(truth, i, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
+            else:
+                r0, r1, r2, v0, v1, v2 = cw.propagate(p, frozen, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2])
             r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = r0, r1, r2, v0, v1, v2
             if not frozen or blind[i]:
                 own = frozen or started[i]
@@ -417,7 +446,7 @@ def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: 
                 else:
                     prior[i, 0], prior[i, 1], prior[i, 2] = x0, x1, x2
                 if cw_kalman:
-                    kalman.cov_predict(est.phi, est.cov[i], fp)
+                    _cov_predict(est, i, fp)
             ki += 1
             # ---- divergence, diagnostics, capture and collision, the time limit
             out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r0, r1, r2, v0, v1, v2, cl, cls,
@@ -426,6 +455,29 @@ def _trials(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: 
                 break
         k[i], next_due[i], outcome[i], collision[i] = ki, nd, out, why
         closest[i], closest_step[i], vmax[i], n_cone[i] = cl, cls, vm, nc
+
+
+@numba.njit(inline="always")
+def _cov_predict(est, i, fp):  # pragma: no cover - compiled
+    # the CW filter's covariance of trial i over one step: ``Phi P Phi^T`` (`kalman.cov_predict`), plus the process
+    # noise where the filter has one (`kalman.cov_add`)
+    kalman.cov_predict(est.phi, est.cov[i], fp)
+    if est.noise:
+        kalman.cov_add(est.cov[i], est.q)
+
+
+@numba.njit(inline="always")
+def _orbit(truth, i, r0, r1, r2, v0, v1, v2):  # pragma: no cover - compiled
+    # trial i's truth beyond CW over one step (`orbits.propagate`, with its row of `truth.table`): its LVLH offset,
+    # its target state advanced in place
+    row = i if truth.table.shape[0] > 1 else 0
+    settings = orbits.Orbit(truth.j2, truth.atmosphere, truth.table[row, 0], truth.table[row, 1], truth.table[row, 2],
+                            truth.h, truth.n_sub)
+    tg = truth.target
+    tn, o0, o1, o2, o3, o4, o5 = orbits.propagate(settings, (tg[i, 0], tg[i, 1], tg[i, 2], tg[i, 3], tg[i, 4], tg[i, 5]),
+                                                  r0, r1, r2, v0, v1, v2)
+    tg[i, 0], tg[i, 1], tg[i, 2], tg[i, 3], tg[i, 4], tg[i, 5] = tn
+    return o0, o1, o2, o3, o4, o5
 
 
 @numba.njit(inline="always")
@@ -469,33 +521,33 @@ def user_command(compiled):
 
 
 @numba.njit(cache=True, nogil=True)
-def fused(idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+def fused(idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # whole trials of the built-in models: every part of a step in the step's order, each the per-trial function
-    # the batched step calls (`proxops._fused.run`'s records: the trials' state `tr`, the scene `sc`, each part's
-    # settings, the recorder `rec`; `bnd`: the coasts' bounds, None for no quiet coasts); a trial's steps depend
-    # only on its own values
-    _loop(None, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    # the batched step calls (`proxops._fused.run`'s records: the trials' state `tr`, the scene `sc`, the truth
+    # model `truth`, each part's settings, the recorder `rec`; `bnd`: the coasts' bounds, None for no quiet coasts);
+    # a trial's steps depend only on its own values
+    _loop(None, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd)
 
 
-def _fused_kernel(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+def _fused_kernel(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused` with a user controller's kernel `user` in place of the built-in controller
-    _loop(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    _loop(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd)
 
 
 @numba.njit(cache=True, nogil=True, parallel=True)
-def fused_parallel(parts, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
+def fused_parallel(parts, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused` on `parts` contiguous shares of the trials, on numba's threads: a trial's arithmetic is its own
     # (every array row it touches is its own), so the bits are those of `fused` over all of them
     m = idx.shape[0]
     for c in numba.prange(parts):
-        _loop(None, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+        _loop(None, idx[m * c // parts: m * (c + 1) // parts], tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd)
 
 
-def _fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
+def _fused_kernel_parallel(parts, user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover
     # `fused_parallel` with a user controller's kernel (`_fused_kernel`)
     m = idx.shape[0]
     for c in numba.prange(parts):
-        _loop(user, idx[m * c // parts: m * (c + 1) // parts], tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+        _loop(user, idx[m * c // parts: m * (c + 1) // parts], tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd)
 
 
 _entries: dict = {}
@@ -512,15 +564,15 @@ def _entry(fn, args, user_at: int, parallel: bool = False):
     return _entries[fn, sig]
 
 
-def fused_kernel(user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd) -> None:
+def fused_kernel(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd) -> None:
     """`fused` with a user controller's kernel (a `USER_FUNCTION`: `user_command`) in place of the built-in one."""
-    args = (user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    args = (user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd)
     _entry(_fused_kernel, args, 0)(*args)
 
 
-def fused_kernel_parallel(parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd) -> None:
+def fused_kernel_parallel(parts, user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd) -> None:
     """`fused_parallel` with a user controller's kernel (`fused_kernel`)."""
-    args = (parts, user, idx, tr, sc, sens, est, thp, imup, ctl, rec, bnd)
+    args = (parts, user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd)
     _entry(_fused_kernel_parallel, args, 1, parallel=True)(*args)
 
 

@@ -32,3 +32,9 @@ Controller = namedtuple("Controller", "kind values")
 
 Recording = namedtuple("Recording", "slot buf rows")
 """Each trial's row in `buf` (-1: not recorded), the telemetry buffer and the rows written."""
+
+Truth = namedtuple("Truth", "kind j2 atmosphere h n_sub target table")
+"""The truth model a fused trial propagates: `kind` (`proxops.models.orbits.CW`: the scene's step map; `ORBIT`:
+`orbits.propagate` with the J2 coefficient `j2`, the `atmosphere` code and `n_sub` substeps of `h` s), every
+trial's target state `target` (n, 6; advanced in place; (0, 6) under CW) and the per-trial settings `table`
+((1 or n, 3): the density setting and the inspector's and the target's ballistic coefficients)."""

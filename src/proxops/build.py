@@ -26,7 +26,7 @@ def _warm_up() -> None:
     """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
     both profiles, the two fused controllers with each built-in sensor and filter, fused and stepped, recorded or
     not, dispersed or not, one trial (whose broadcast arrays are read-only) and many; the other four controllers
-    stepped; `proxops.cw.targeting_velocity`; truth beyond CW; and the far-range sensors."""
+    stepped; `proxops.cw.targeting_velocity`; truth beyond CW, fused and stepped; and the far-range sensors."""
     from proxops.sim import RunConfig, simulate
 
     many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
@@ -50,10 +50,14 @@ def _warm_up() -> None:
     from proxops.cw import targeting_velocity
 
     targeting_velocity(0.0011, 1.0, many, many[0])
-    # truth beyond CW (the per-step route), its settings shared and per trial
-    cfg = RunConfig(arch="deliberative", max_time_s=10.0, params=(("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11)))
-    simulate(cfg, many, parallel=False)
-    simulate(cfg, many, parallel=False, params={"chaser_ballistic_m2_per_kg": np.linspace(0.0, 0.02, len(many))})
+    # truth beyond CW, fused and stepped, its settings shared and per trial, with the CW filter's process noise
+    j2_drag = (("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 3e-11))
+    for filt in ("kalman", "cw-kalman"):
+        cfg = RunConfig(arch="deliberative", sensor="laser", filter=filt, max_time_s=10.0, params=j2_drag)
+        for fused in (True, False):
+            simulate(cfg, many, fused=fused, parallel=False)
+            simulate(cfg, many, fused=fused, parallel=False,
+                     params={"chaser_ballistic_m2_per_kg": np.linspace(0.0, 0.02, len(many))})
     # the far-range sensors (the per-step route), with both filters, their settings shared and per trial
     for sensor, filt in (("lidar", "kalman"), ("lidar", "cw-kalman"), ("lidar+laser", "cw-kalman")):
         cfg = RunConfig(arch="lqr", sensor=sensor, filter=filt, max_time_s=10.0)

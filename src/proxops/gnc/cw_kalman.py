@@ -232,9 +232,10 @@ class CWKalman:
 
     def fused_part(self) -> tuple[int, tuple] | None:
         """This filter on the fused route (`proxops._fused`): `proxops.models.estimators.Estimator`'s kind and
-        settings (it weighs every fix by its stated sigma; its IMU model, `burn_settings`). None with process
-        noise or the bias state, which that route does not run (the per-step route does)."""
-        if self.accel_psd_m2_per_s3 > 0.0 or self.drag_bias:
+        settings (it weighs every fix by its stated sigma; its IMU model, `burn_settings`; that route adds the
+        process noise `q` at each step where `accel_psd_m2_per_s3` is not 0). None with the bias state, which that
+        route does not run (the per-step route does)."""
+        if self.drag_bias:
             return None
         return CW_KALMAN, (0.0, 0.0, 0.0, True, *self.burn_settings)
 

@@ -7,10 +7,12 @@ HOLD, RANDOM_WALK, CW_KALMAN = 0, 1, 2
 """`Estimator.kind`: no filter, the per-axis random-walk Kalman filter, the CW Kalman filter (`proxops.models.kalman`)."""
 
 Estimator = namedtuple("Estimator", ("kind", "q_m2", "r_m2", "p0_m2", "reported", "accel", "scale_error", "bias", "vrw2",
-                                     "phi", "cov"))
+                                     "phi", "noise", "q", "cov"))
 """An estimator's settings as compiled code reads them: `kind`; the random-walk filter's ``Q``, ``R``, ``P0`` and
-whether it weighs by the stated sigmas (`reported`, always for the CW filter); the CW filter's IMU model (`kalman.cov_burn`: `accel`, `scale_error`, `bias`, `vrw2`), its one-step
-transition `phi` (6, 6) and every trial's covariance `cov` (n, 6, 6; updated in place)."""
+whether it weighs by the stated sigmas (`reported`, always for the CW filter); the CW filter's IMU model
+(`kalman.cov_burn`: `accel`, `scale_error`, `bias`, `vrw2`), its one-step transition `phi` (6, 6), whether it adds
+the process noise `q` (6, 6) at each step (`noise`: `kalman.cov_add`), and every trial's covariance `cov`
+(n, 6, 6; updated in place)."""
 
 KERNELS = ("hold_axis", "random_walk_start", "random_walk_predict", "random_walk_variance", "random_walk_update")
 """The functions compiled code may call (`proxops.models.register`)."""

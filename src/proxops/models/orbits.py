@@ -44,6 +44,10 @@ W_EARTH_RADPS = 7.292115e-5
 CONSTANT, EXPONENTIAL = 0, 1
 """`Orbit.atmosphere` codes."""
 
+CW, ORBIT = 0, 1
+"""The truth's kinds on the fused route (`proxops._records.Truth.kind`): Clohessy-Wiltshire's step map, or
+`propagate`."""
+
 # The exponential atmosphere of Vallado, Fundamentals of Astrodynamics and Applications (4th ed., 2013),
 # Table 8-4 (from CIRA-72 and the U.S. Standard Atmosphere 1976): in the band whose base altitude h0 is the
 # highest below h, rho = rho0 exp(-(h - h0) / H).
@@ -76,14 +80,14 @@ def density(m, r):
     return m.density * (EXP_RHO0_KGPM3[k] * math.exp(-(h_km - EXP_BASE_KM[k]) / EXP_SCALE_KM[k]))
 
 
-def perturbation(m, b, x, y, z, vx, vy, vz):
-    """J2 and drag (ballistic coefficient `b`) on a craft at inertial (x, y, z) moving at (vx, vy, vz)."""
-    r2 = (x * x + y * y) + z * z
-    r = math.sqrt(r2)
+def perturbation(m, b, r, ir, x, y, z, vx, vy, vz):
+    """J2 and drag (ballistic coefficient `b`) on a craft at inertial (x, y, z), `r` m from the Earth's centre
+    (`ir` = 1 / r), moving at (vx, vy, vz)."""
     ax = ay = az = 0.0
     if m.j2 != 0.0:
-        k = -1.5 * m.j2 * MU_M3PS2 * R_EARTH_M * R_EARTH_M / (r2 * r2 * r)
-        s = 5.0 * z * z / r2
+        ir2 = ir * ir
+        k = (-1.5 * m.j2 * MU_M3PS2 * R_EARTH_M * R_EARTH_M) * ((ir2 * ir2) * ir)
+        s = 5.0 * (z * z) * ir2
         ax, ay, az = k * x * (1.0 - s), k * y * (1.0 - s), k * z * (3.0 - s)
     if b != 0.0 and m.density != 0.0:
         wx, wy = vx + W_EARTH_RADPS * y, vy - W_EARTH_RADPS * x  # v - w_E x r
@@ -92,28 +96,33 @@ def perturbation(m, b, x, y, z, vx, vy, vz):
     return ax, ay, az
 
 
-def gravity_difference(tx, ty, tz, dx, dy, dz):
-    """Central gravity at the target plus offset (dx, dy, dz) less that at the target, without cancellation:
-    ``-mu / |r_c|^3 (d - f(q) r_t)`` with ``|r_c|^2 = |r_t|^2 (1 + q)`` and
-    ``f(q) = (1 + q)^(3/2) - 1 = q (3 + 3q + q^2) / (1 + (1 + q)^(3/2))`` (Battin)."""
-    rt2 = (tx * tx + ty * ty) + tz * tz
-    q = ((dx * (2.0 * tx + dx) + dy * (2.0 * ty + dy)) + dz * (2.0 * tz + dz)) / rt2
+def gravity_difference(tx, ty, tz, rt, irt, dx, dy, dz):
+    """Central gravity at the target plus offset (dx, dy, dz) less that at the target (`rt` m from the Earth's
+    centre, `irt` = 1 / rt), without cancellation: ``-mu / |r_c|^3 (d - f(q) r_t)`` with
+    ``|r_c|^2 = |r_t|^2 (1 + q)`` and ``f(q) = (1 + q)^(3/2) - 1 = q (3 + 3q + q^2) / (1 + (1 + q)^(3/2))`` (Battin);
+    with the offset craft's distance from the Earth's centre and its inverse, ``(ax, ay, az, r_c, 1 / r_c)``."""
+    irt2 = irt * irt
+    q = ((dx * (2.0 * tx + dx) + dy * (2.0 * ty + dy)) + dz * (2.0 * tz + dz)) * irt2
     s = 1.0 + q
-    f = q * (3.0 + q * (3.0 + q)) / (1.0 + s * math.sqrt(s))
-    rc2 = rt2 * s
-    c = -MU_M3PS2 / (rc2 * math.sqrt(rc2))
-    return c * (dx - f * tx), c * (dy - f * ty), c * (dz - f * tz)
+    sq = math.sqrt(s)
+    ss = s * sq  # (1 + q)^(3/2) = (|r_c| / |r_t|)^3
+    f = q * (3.0 + q * (3.0 + q)) / (1.0 + ss)
+    iss = 1.0 / ss
+    c = -MU_M3PS2 * ((irt2 * irt) * iss)
+    return c * (dx - f * tx), c * (dy - f * ty), c * (dz - f * tz), rt * sq, irt * (s * iss)
 
 
 def accelerations(m, t, d):
     """The target's acceleration and the offset's (the inspector's less the target's), for the target state `t`
     and the inertial offset `d` (6-tuples: position, velocity)."""
     tx, ty, tz, tvx, tvy, tvz = t
-    rt2 = (tx * tx + ty * ty) + tz * tz
-    g = -MU_M3PS2 / (rt2 * math.sqrt(rt2))
-    px, py, pz = perturbation(m, m.target_b, tx, ty, tz, tvx, tvy, tvz)
-    cx, cy, cz = perturbation(m, m.chaser_b, tx + d[0], ty + d[1], tz + d[2], tvx + d[3], tvy + d[4], tvz + d[5])
-    ex, ey, ez = gravity_difference(tx, ty, tz, d[0], d[1], d[2])
+    rt = math.sqrt((tx * tx + ty * ty) + tz * tz)
+    irt = 1.0 / rt
+    g = -MU_M3PS2 * ((irt * irt) * irt)
+    px, py, pz = perturbation(m, m.target_b, rt, irt, tx, ty, tz, tvx, tvy, tvz)
+    ex, ey, ez, rc, irc = gravity_difference(tx, ty, tz, rt, irt, d[0], d[1], d[2])
+    cx, cy, cz = perturbation(m, m.chaser_b, rc, irc, tx + d[0], ty + d[1], tz + d[2], tvx + d[3], tvy + d[4],
+                              tvz + d[5])
     return g * tx + px, g * ty + py, g * tz + pz, ex + (cx - px), ey + (cy - py), ez + (cz - pz)
 
 
@@ -151,12 +160,13 @@ def frame(m, t):
     r = math.sqrt((x0 * x0 + x1 * x1) + x2 * x2)
     h0, h1, h2 = x1 * v2 - x2 * v1, x2 * v0 - x0 * v2, x0 * v1 - x1 * v0
     h = math.sqrt((h0 * h0 + h1 * h1) + h2 * h2)
-    ex = (x0 / r, x1 / r, x2 / r)
-    ez = (h0 / h, h1 / h, h2 / h)
+    ir, ih = 1.0 / r, 1.0 / h
+    ex = (x0 * ir, x1 * ir, x2 * ir)
+    ez = (h0 * ih, h1 * ih, h2 * ih)
     ey = (ez[1] * ex[2] - ez[2] * ex[1], ez[2] * ex[0] - ez[0] * ex[2], ez[0] * ex[1] - ez[1] * ex[0])
-    px, py, pz = perturbation(m, m.target_b, x0, x1, x2, v0, v1, v2)
-    w_x = r * ((px * ez[0] + py * ez[1]) + pz * ez[2]) / h
-    return ex, ey, ez, w_x, h / (r * r)
+    px, py, pz = perturbation(m, m.target_b, r, ir, x0, x1, x2, v0, v1, v2)
+    w_x = (r * ih) * ((px * ez[0] + py * ez[1]) + pz * ez[2])
+    return ex, ey, ez, w_x, h * (ir * ir)
 
 
 def to_inertial(ex, ey, ez, w_x, w_z, r0, r1, r2, v0, v1, v2):

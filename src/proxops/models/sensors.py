@@ -10,6 +10,9 @@ import numpy as np
 
 from proxops.models.draws import MAX_DRAWS, counter, symmetric, unit
 
+EXACT, LASER, LIDAR = 0, 1, 2
+"""The sensors' kinds on the fused route (`proxops._fused.part`; the first entry of a sensor's settings row)."""
+
 SQRT3 = math.sqrt(3.0)
 """The square root of 3: a uniform error of half-width w has the standard deviation w / SQRT3."""
 

@@ -58,7 +58,7 @@ class CWPropagator:
     """
 
     kind = "cw"
-    """The truth model (`TRUTH_MODELS`): the compiled coasts and fused trials run only this one."""
+    """The truth model (`TRUTH_MODELS`): the compiled coasts run only this one."""
 
     def __init__(self, n_radps: float, dt_s: float, frozen_velocity: bool):
         self.n_radps = n_radps
@@ -78,6 +78,10 @@ class CWPropagator:
     def advance(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, memory: dict) -> tuple[np.ndarray, np.ndarray, dict]:
         """`step`, with the (empty) truth memory passed through."""
         return (*self.step(r_lvlh_m, v_lvlh_mps), memory)
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """This truth on the fused route (`proxops._fused`): the scene's step map (`proxops._records.Truth`)."""
+        return orbits.CW, ()
 
 
 @dataclass(frozen=True)
@@ -133,6 +137,14 @@ class OrbitPropagator:
         return orbits.Orbit(orbits.J2_EARTH if self.kind == "j2" else 0.0,
                             orbits.EXPONENTIAL if self.atmosphere == "exponential" else orbits.CONSTANT,
                             density, chaser_b, target_b, self.dt_s / n_sub, n_sub)
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """This truth on the fused route (`proxops._fused`, `proxops._records.Truth`): ``orbits.propagate`` with
+        `orbit`'s J2 coefficient, atmosphere code, substep and substeps, then the density setting and the two
+        ballistic coefficients (per-trial columns where dispersed)."""
+        m = self.orbit()
+        return orbits.ORBIT, (m.j2, m.atmosphere, m.h, m.n_sub, self.density_setting(), self.chaser_ballistic_m2_per_kg,
+                              self.target_ballistic_m2_per_kg)
 
     def advance(self, r_lvlh_m: np.ndarray, v_lvlh_mps: np.ndarray, memory: dict) -> tuple[np.ndarray, np.ndarray, dict]:
         """Advance (n_trials, 3) position and velocity and the target's state (`init_memory`) by one dt; new arrays."""

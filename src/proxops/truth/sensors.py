@@ -15,6 +15,7 @@ import numpy as np
 
 from proxops._jit import loop, per_trial
 from proxops.models import sensors as models_sensors
+from proxops.models.sensors import EXACT, LASER, LIDAR
 from proxops.truth.measurements import Dropout as Dropout  # re-exported: where sensors' users look for it
 from proxops.truth.measurements import MeasurementBatch as MeasurementBatch
 from proxops.truth.measurements import Sensor as Sensor
@@ -34,8 +35,8 @@ class ExactSensor:
         return _batch(r_lvlh_m.copy(), np.zeros_like(r_lvlh_m))
 
     def fused_part(self) -> tuple[int, tuple]:
-        """This sensor on the fused route (`proxops._fused`): kind 0, no settings (the laser's as zeros)."""
-        return 0, (0.0, 0.0, 0.0)
+        """This sensor on the fused route (`proxops._fused`): `EXACT`, no settings (the laser's as zeros)."""
+        return EXACT, (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -64,9 +65,9 @@ class LaserSensor:
         return cls(abs_error_m=error * IN_M, rel_error=error, dropout_prob=dropout_prob)
 
     def fused_part(self) -> tuple[int, tuple]:
-        """This sensor on the fused route (`proxops._fused`): kind 1, its additive and relative errors and dropout
+        """This sensor on the fused route (`proxops._fused`): `LASER`, its additive and relative errors and dropout
         probability (numbers, or per-trial columns of dispersed ones)."""
-        return 1, (self.abs_error_m, self.rel_error, self.dropout_prob)
+        return LASER, (self.abs_error_m, self.rel_error, self.dropout_prob)
 
     def measure(self, r_lvlh_m, v_lvlh_mps, stream, step):
         """Noisy positions, m, each with its stated sigma from the measured value (see `Sensor.measure`)."""
@@ -94,8 +95,8 @@ class LidarSensor:
     (`proxops.models.sensors`). The batch carries the Cartesian fix of that reading, its error directions
     (`MeasurementBatch.axes_lvlh`: the line of sight and the two across it) with the 1-sigma along each (the
     range's, ``bearing_sigma_rad rho cos(el)``, ``bearing_sigma_rad rho``) and, per LVLH axis, the 1-sigma of
-    the fix's covariance diagonal, all evaluated at the reading. Beyond `max_range_m` (of the true range) nothing returns (`Dropout.TOO_FAR`).
-    It declares no fused part: its trials take the per-step route.
+    the fix's covariance diagonal, all evaluated at the reading. Beyond `max_range_m` (of the true range) nothing
+    returns (`Dropout.TOO_FAR`).
     """
 
     range_sigma_m: float = 0.01
@@ -119,6 +120,11 @@ class LidarSensor:
                       *per_trial(n, self.range_sigma_m, self.range_sigma_rel, self.bearing_sigma_rad,
                                  self.max_range_m), r, sigma, axes, sigma_axes, dropped)
         return replace(_batch(r, sigma, dropped, reason=Dropout.TOO_FAR), axes_lvlh=axes, sigma_axes_m=sigma_axes)
+
+    def fused_part(self) -> tuple[int, tuple]:
+        """This sensor on the fused route (`proxops._fused`): `LIDAR`, the range's constant and relative sigmas,
+        the bearing's sigma and the maximum range (numbers, or per-trial columns of dispersed ones)."""
+        return LIDAR, (self.range_sigma_m, self.range_sigma_rel, self.bearing_sigma_rad, self.max_range_m)
 
 
 _lidar_kernel = loop("lidar")
