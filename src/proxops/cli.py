@@ -258,6 +258,8 @@ def study(
     scheduler: str | None = typer.Option(None, help="Dask scheduler address, e.g. tcp://HOST:8786."),
     scheduler_file: Path | None = typer.Option(None, help="Dask scheduler file (e.g. from dask-jobqueue or dask-mpi)."),
     chunk_trials: int | None = typer.Option(None, min=1, help="Trials per chunk (results do not depend on it)."),
+    trials: int | None = typer.Option(None, min=1, max=10_000_000, help="Trials per initial state in every sensor cell "
+                                      "(default: the study's); a different number makes a different study."),
     report: bool = typer.Option(True, help="Write the report when the study is complete."),
     stall_timeout: float = typer.Option(STALL_S, min=0.0, help="Stop the study when a chunk's trials make no progress "
                                         "for this many seconds (a controller that hangs); 0: never."),
@@ -265,7 +267,7 @@ def study(
     """Run a Monte Carlo study into a results folder (resumable), then write its report."""
     import time
 
-    spec = _study_spec(name, out, profile, workers, scheduler, scheduler_file, chunk_trials)
+    spec = _study_spec(name, out, profile, workers, scheduler, scheduler_file, chunk_trials, trials)
     _auto_build()  # before the workers start, so that they load it
     from proxops import _jit
 
@@ -285,13 +287,16 @@ def study(
 
 
 def _study_spec(name: str, out: Path, profile: str | None, workers: int | None, scheduler: str | None,
-                scheduler_file: Path | None, chunk_trials: int | None):
+                scheduler_file: Path | None, chunk_trials: int | None, trials: int | None = None):
     """`study`'s options checked: the study spec to run into `out` (prepared, nothing run yet); exit 2 on bad input."""
     from proxops.study import runner
-    from proxops.study.spec import SpecError, resolve
+    from proxops.study.spec import SpecError, from_dict, resolve
 
     try:
         spec = resolve(name)
+        if trials is not None:  # validated again: the sizes' caps hold for the new count
+            d = spec.model_dump(mode="json")
+            spec = from_dict({**d, "sensors": [{**c, "trials": trials} for c in d["sensors"]]}, f"{name} with --trials {trials}")
         if profile is not None:
             names = [p.strip() for p in profile.split(",") if p.strip()]
             from proxops.profiles import PROFILES

@@ -14,7 +14,7 @@ import numpy as np
 
 from proxops.io import write_atomic
 from proxops.paper_data import TABLE_COLUMNS, TABLES_IC_CM
-from proxops.report import dispersion, figures, sweep
+from proxops.report import dispersion, figures, starts, sweep
 from proxops.report.stats import wilson_interval
 from proxops.report.tables import (
     METRIC_BY_KEY,
@@ -456,6 +456,10 @@ class _Study:
     paired: dict
     sens: dict
     camera_fig: Path | None
+    starts: list[dict]
+    """`starts.start_stats`: per label and start group ([] without `[[starts]]`)."""
+    start_figs: list[tuple[str, figures.PNG]]
+    """The approach figure of each (profile, sensor, filter) of a study with start groups."""
 
     @property
     def st(self) -> dict:
@@ -514,6 +518,8 @@ def _analyse(root: Path, manifest: dict) -> _Study:
     comp_figs = {g: comparison_figures(con, gc, dispersed, *(_of_group(x, g) for x in (fronts, effects, swept)))
                  for g, gc in groups.items()}
     nav_errors, nav_figs = _navigation(con, cells)
+    start_rows = starts.start_stats(con, st)
+    start_figs = _start_figures(con, manifest, start_rows)
     # after the figures: computed while the pool draws them
     paired = paired_differences(con, st)
     sens = dispersion.sensitivity(con, st, inputs)
@@ -523,7 +529,35 @@ def _analyse(root: Path, manifest: dict) -> _Study:
     return _Study(root=root, manifest=manifest, dispersed=dispersed, cells=cells, ranking=ranking, tables=tables,
                   n_rows=n_rows, parameters=parameters, outcome_totals=outcome_totals, fronts=fronts, inputs=inputs,
                   effects=effects, swept=swept, groups=groups, paper_figs=paper_figs, comp_figs=comp_figs,
-                  nav_errors=nav_errors, nav_figs=nav_figs, paired=paired, sens=sens, camera_fig=camera_fig)
+                  nav_errors=nav_errors, nav_figs=nav_figs, paired=paired, sens=sens, camera_fig=camera_fig,
+                  starts=start_rows, start_figs=start_figs)
+
+
+def _start_figures(con, manifest: dict, start_rows: list[dict]) -> list[tuple[str, figures.PNG]]:
+    """The approach figure of each (profile, sensor, filter) of the start groups' rows: each group's first stored
+    trial per label, its hold point and box, the corridor and the keep-out sphere the profile ran with."""
+    from proxops.profiles import APPROACH_PORTS_M
+
+    groups = {g["name"]: g for g in manifest["study"].get("starts") or []}
+    out = []
+    for profile, sensor, filt in dict.fromkeys((r["profile"], r["sensor"], r["filter"]) for r in start_rows):
+        drawn = []
+        for name in dict.fromkeys(r["start"] for r in start_rows if (r["profile"], r["sensor"], r["filter"]) == (profile, sensor, filt)):
+            g = groups.get(name)
+            if g is None:
+                continue
+            approach = g.get("approach") or manifest["study"].get("approach", "rbar")
+            width = g.get("half_width_cm") or g.get("sigma_cm")
+            drawn.append({"name": name, "approach": approach, "hold_point_m": np.asarray(g["center_cm"]) / 100.0,
+                          "half_width_m": None if width is None else np.asarray(width) / 100.0,
+                          "port_m": APPROACH_PORTS_M[approach],
+                          "paths": starts.start_trajectories(con, profile, sensor, filt, name)})
+        where = f"{profile}, {row_label(sensor, filt)}"
+        png = figures.approach_figure(drawn, starts.safety_geometry(manifest, profile),
+                                      f"the approach from each start group, first stored trial per label ({where})")
+        if png is not None:
+            out.append((f"The approach from each start group: LVLH planes, hold points, corridor, keep-out sphere ({where})", png))
+    return out
 
 
 def _paper_figures(con, cells: list[dict], st: dict) -> dict[str, list[tuple[str, figures.PNG]]]:
@@ -555,6 +589,8 @@ def _report_json(s: _Study) -> dict:
     """report.json's content."""
     figure_titles = {p: [t for t, _ in s.paper_figs.get(p, [])] + [t for g, f in s.comp_figs.items() if g[0] == p for t, _ in f]
                      + [t for _, t, _, _ in s.nav_figs.get(p, [])] for p in s.profiles}
+    if s.start_figs:
+        figure_titles["starts"] = [t for t, _ in s.start_figs]
     return {
         "study": s.st["name"],
         "digest": s.manifest["digest"],
@@ -577,6 +613,7 @@ def _report_json(s: _Study) -> dict:
         "environment": s.manifest["environment"],
         "figures": figure_titles,
         "camera_characterisation": None if s.camera_fig is None else str(s.camera_fig.relative_to(s.root)),
+        "starts": s.starts,
         "generated_unix_s": time.time(),
     }
 
@@ -598,7 +635,7 @@ def _report_html(s: _Study) -> str:
     """report.html's text: the study's heading and table of contents, the summary, each profile's section, and
     the sections over the whole study."""
     toc = _Toc()
-    body = _summary_section(s, toc)
+    body = _summary_section(s, toc) + _starts_section(s, toc)
     for profile in s.profiles:
         body += _profile_section(s, toc, profile)
     body += _study_sections(s, toc)
@@ -609,7 +646,8 @@ def _page_head(s: _Study, toc: _Toc) -> list[str]:
     """The page's head, title, what the study ran and the table of contents."""
     st, manifest, cells, env = s.st, s.manifest, s.cells, s.manifest["environment"]
     approaches = ", ".join(dict.fromkeys(c["approach"] for c in cells))
-    ic_desc = (f"initial states drawn by the {_esc(st['ics']['sampler'])} sampler" if s.dispersed
+    ic_desc = (f"initial states drawn about {len(st['starts'])} hold points ({_esc(', '.join(g['name'] for g in st['starts']))})"
+               if st.get("starts") else f"initial states drawn by the {_esc(st['ics']['sampler'])} sampler" if s.dispersed
                else f"{len({c['ic_group'] for c in cells})} grid initial condition(s)")
     return [
         f"<!doctype html><html><head><meta charset='utf-8'><title>proxops report: {_esc(st['name'])}</title><style>{CSS}</style></head><body>",
@@ -638,6 +676,44 @@ def _summary_section(s: _Study, toc: _Toc) -> list[str]:
     if strongest:
         body.append("<p>The drawn input each metric depends on most (first-order sensitivity index S1, "
                     "<a href='#sensitivity'>below</a>):</p><ul>" + "".join(strongest) + "</ul>")
+    return body
+
+
+def _starts_section(s: _Study, toc: _Toc) -> list[str]:
+    """Per label and start group: capture, delta-v, propellant, time, keep-out and corridor counts; the figures."""
+    if not s.starts:
+        return []
+    head = ("<tr><th class='l'>start group</th><th class='l'>label</th><th class='l'>profile</th><th class='l'>sensor</th>"
+            "<th>trials</th><th>captured</th><th>95 % interval</th><th>delta-v (m/s)</th><th>propellant (g)</th>"
+            "<th>time (s)</th><th>longest (s)</th><th>keep-out entries</th><th>hard contacts</th><th>timeouts</th>"
+            "<th>left the corridor</th><th>steps outside the cone</th></tr>")
+    rows = []
+    def mse(r: dict, key: str, nd: int, scale: float = 1.0) -> str:
+        v, se = r[key], r[key + "__se"]
+        return "&ndash;" if v is None else f"{v * scale:.{nd}f}" + ("" if se is None else f"{PM}{se * scale:.{nd}f}")
+
+    for r in s.starts:
+        bad = " class='bad'" if r["n_keepout"] else ""
+        rows.append(f"<tr><td class='l'>{_esc(r['start'])} ({_esc(r['approach'])})</td><td class='l'>{_esc(r['label'])}</td>"
+                    f"<td class='l'>{_esc(r['profile'])}</td><td class='l'>{_esc(row_label(r['sensor'], r['filter']))}</td>"
+                    f"<td>{r['n_trials']}</td><td>{r['capture_rate']:.0%} ({r['n_docked']})</td><td>{_ci(r['capture_rate_ci95'])}</td>"
+                    f"<td>{mse(r, 'dv_l1_mps', 3)}</td><td>{mse(r, 'propellant_kg', 1, 1000.0)}</td>"
+                    f"<td>{mse(r, 'time_s', 0)}</td><td>{_fmt(r['time_s__max'], 0)}</td>"
+                    f"<td{bad}>{r['n_keepout']}</td><td>{r['n_hard_contact']}</td><td>{r['n_timeout']}</td>"
+                    f"<td>{r['n_corridor']}</td><td>{_fmt(r['cone_steps'], 1)}</td></tr>")
+    geo = {p: starts.safety_geometry(s.manifest, p) for p in s.profiles}
+    corridor = "; ".join(f"{_esc(p)}: cone {_fmt(g['cone_deg'], 0)}&deg; about the docking axis within "
+                         f"{_fmt(g['cone_range_m'], 1)} m of the port, keep-out sphere {_fmt((g['keepout_radius_m'] or 0) * 100, 2)} cm"
+                         for p, g in geo.items())
+    body = [toc.heading(2, "Start groups", "starts"),
+            "<p>Each start group's trials per label: capture rate (Wilson 95 % interval); over the docked trials the mean "
+            "delta-v (sum of per-axis |dv|), propellant (rocket equation) and time, &plusmn; one standard error, and the "
+            "longest time; over all trials the collisions inside the keep-out sphere, the hard contacts and the timeouts, "
+            "the trials with a step inside the corridor's range but outside its cone, and the mean number of such steps "
+            f"per trial ({corridor}).</p>",
+            _table(head, rows)]
+    for title, png in s.start_figs:
+        body.append(_img(title, png))
     return body
 
 

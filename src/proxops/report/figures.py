@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 import os
 import pickle
 import zlib
@@ -644,3 +645,87 @@ def sweep_figure(entries: list[dict], title: str) -> PNG | None:
 
 _SWEEP_TITLES = {"fuel_l1_cm_s": "mean fuel, L1 (cm/s), docked", "time_s": "mean time (s), docked",
                  "contact_speed_l2_cm_s": "mean contact speed (cm/s), docked"}
+
+
+_AXIS_NAMES = ("x, radial (m)", "y, along-track (m)", "z, cross-track (m)")
+
+
+def _cone_outline(port_m: np.ndarray, axis: np.ndarray, side: np.ndarray, cone_deg: float, range_m: float) -> np.ndarray:
+    """(k, 3) points of the corridor's outline in the plane of `axis` and `side`: the two edges from the port out to
+    `range_m` and the arc between them."""
+    half = math.radians(cone_deg)
+    arc = np.linspace(-half, half, 41)
+    rim = port_m + range_m * (np.cos(arc)[:, None] * axis + np.sin(arc)[:, None] * side)
+    return np.vstack([port_m, rim, port_m])
+
+
+def approach_figure(groups: list[dict], geometry: dict, title: str) -> PNG | None:
+    """The trajectories of each start group in the LVLH planes, with the hold point, the drawn states' box, the
+    approach corridor and the keep-out sphere; one row per group: in-plane (y, x), cross-track (docking axis, z) and a
+    close-up of the port (in-plane, equal scales).
+
+    `groups`: [{"name", "approach", "hold_point_m" (3,), "half_width_m" (3,) or None, "port_m" (3,),
+    "paths": {label: (k, 3) m}}]; `geometry`: `proxops.report.starts.safety_geometry`'s dict.
+    """
+    groups = [g for g in groups if g["paths"]]
+    if not groups:
+        return None
+    labels = list(dict.fromkeys(lab for g in groups for lab in g["paths"]))
+    colours = label_colours(labels)
+    fig, axes = plt.subplots(len(groups), 3, figsize=(13.0, 3.6 * len(groups)), squeeze=False)
+    for row, g in zip(axes, groups):
+        port = np.asarray(g["port_m"], dtype=np.float64)
+        axis = port / np.linalg.norm(port)
+        along = int(np.argmax(np.abs(axis)))
+        panels = ((row[0], 1, 0, 1 - along if along < 2 else 0, "in-plane"),
+                  (row[1], along, 2, 2, "cross-track"),
+                  (row[2], 1, 0, 1 - along if along < 2 else 0, "near the port"))
+        for ax, h, v, side_k, kind in panels:
+            side = np.zeros(3)
+            side[side_k] = 1.0
+            _approach_panel(ax, g, geometry, port, axis, side, (h, v), colours, close=kind == "near the port")
+            ax.set_xlabel(_AXIS_NAMES[h])
+            ax.set_ylabel(_AXIS_NAMES[v])
+            ax.set_title(f"{g['name']} ({g['approach']}): {kind}", fontsize=9)
+            ax.grid(alpha=0.3)
+    handles = [plt.Line2D([], [], color=colours[lab], lw=1.5) for lab in labels]
+    extra = [plt.Line2D([], [], color="k", marker="*", ls="", ms=9), plt.Line2D([], [], color="#2a9d4b", lw=1.2, ls="--"),
+             plt.Line2D([], [], color="#c0392b", lw=1.2)]
+    fig.legend(handles + extra, labels + ["hold point (drawn states' box)", "approach corridor", "keep-out sphere"],
+               loc="lower center", ncol=min(6, len(labels) + 3), fontsize=8, frameon=False)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout(rect=(0, 0.06, 1, 0.97))
+    return _png(fig)
+
+
+def _approach_panel(ax, g: dict, geometry: dict, port: np.ndarray, axis: np.ndarray, side: np.ndarray,
+                    hv: tuple[int, int], colours: dict[str, str], close: bool) -> None:
+    """One panel of `approach_figure`: the paths, the hold point and its box, the corridor, the keep-out sphere."""
+    h, v = hv
+    for lab, path in g["paths"].items():
+        pts = path[np.linalg.norm(path - port, axis=1) < NEAR_PORT_VIEW_M] if close else path
+        if len(pts):
+            ax.plot(pts[:, h], pts[:, v], color=colours[lab], lw=1.2)
+            ax.plot(pts[:1, h], pts[:1, v], "o", color=colours[lab], ms=3)
+    if geometry.get("cone_deg") and geometry.get("cone_range_m"):
+        reach = min(geometry["cone_range_m"], NEAR_PORT_VIEW_M) if close else geometry["cone_range_m"]
+        cone = _cone_outline(port, axis, side, geometry["cone_deg"], reach)
+        ax.plot(cone[:, h], cone[:, v], color="#2a9d4b", lw=1.2, ls="--")
+    r = geometry.get("keepout_radius_m")
+    if r:
+        ax.add_patch(plt.Circle((0.0, 0.0), r, fill=True, alpha=0.25, color="#c0392b", lw=1.2))
+    if close:
+        ax.plot(port[h], port[v], "+", color="k", ms=8)
+        ax.set_xlim(-NEAR_PORT_VIEW_M, NEAR_PORT_VIEW_M)
+        ax.set_ylim(-NEAR_PORT_VIEW_M, NEAR_PORT_VIEW_M)
+        ax.set_aspect("equal")
+        return
+    c = np.asarray(g["hold_point_m"], dtype=np.float64)
+    ax.plot(c[h], c[v], "*", color="k", ms=10)
+    if g.get("half_width_m") is not None:
+        w = np.asarray(g["half_width_m"], dtype=np.float64)
+        ax.add_patch(plt.Rectangle((c[h] - w[h], c[v] - w[v]), 2 * w[h], 2 * w[v], fill=False, ec="k", lw=0.8, ls=":"))
+
+
+NEAR_PORT_VIEW_M = 1.5
+"""The half-width of the approach figure's close-up of the port, m."""

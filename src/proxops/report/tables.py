@@ -84,9 +84,9 @@ def cm(x_m: float) -> float:
 
 
 def is_dispersed(study: dict) -> bool:
-    """Whether the study draws its initial states (a sampler other than the grid)."""
+    """Whether the study draws its initial states (a sampler other than the grid, or start groups)."""
     ics = study.get("ics")
-    return isinstance(ics, dict) and ics.get("sampler", "grid") != "grid"
+    return bool(study.get("starts")) or isinstance(ics, dict) and ics.get("sampler", "grid") != "grid"
 
 
 def study_labels(study: dict) -> list[str]:

@@ -38,6 +38,8 @@ class ChunkTask:
     plugin_source: str | None = None
     stall_s: float | None = None
     """Stop the chunk when its trials make no progress for this long (`proxops.study.watchdog`); None: never."""
+    start: str | None = None
+    """The start group of the chunk's trials (their `start` column, after `approach`); None: no such column."""
 
 
 def describe(task: ChunkTask) -> str:
@@ -58,8 +60,20 @@ def run_chunk(task: ChunkTask) -> tuple[str, dict, dict | None]:
                        progress=beat if task.stall_s else None)
     rows = result_rows(res, cfg, task.label, task.seed, task.trial_ids, task.draw_ids, task.ic_index, task.rep,
                        task.r0_m, task.v0_mps, task.params)
+    if task.start is not None:  # a study with start groups: each row names its group, beside its approach
+        rows = _with_start(rows, task.start)
     traj = res.trajectory if task.record.any() else None
     return task.name, rows, traj
+
+
+def _with_start(rows: dict[str, np.ndarray], start: str) -> dict[str, np.ndarray]:
+    """The rows with a `start` column (the start group's name) after `approach`."""
+    out = {}
+    for k, v in rows.items():
+        out[k] = v
+        if k == "approach":
+            out["start"] = np.full(len(v), start)
+    return out
 
 
 def result_rows(res, cfg: RunConfig, label: str, seed: int, trial_ids, draw_ids, ic_index, rep, r0_m, v0_mps,

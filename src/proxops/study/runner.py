@@ -45,6 +45,10 @@ class Group:
     v0_mps: np.ndarray  # (n_states, 3)
     trials_per_ic: int
     first_trial: int
+    ic_first: int = 0
+    """The study's index of this group's first initial state (a start group's place among the study's states)."""
+    start: str | None = None
+    """The start group its trials come from (None without `[[starts]]`)."""
 
     @property
     def n_trials(self) -> int:
@@ -58,33 +62,44 @@ def groups(spec: StudySpec) -> list[Group]:
         for arch_cell, source in spec.arch_configs():
             arch, model = arch_cell.entry, tuple(sorted(arch_cell.model.items()))
             for cell in spec.sensors:
-                approach = spec.cell_approach(cell)
-                ics_m = spec.initial_conditions_cm(approach) / 100.0
-                cfg = RunConfig(profile=profile, arch=arch.name, sensor=cell.sensor, filter=cell.filter,
-                                dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=approach,
-                                camera_target=spec.camera_target, params=model,
-                                arch_params=controllers.freeze_params(arch.params), plugin=arch.plugin)
-                g = Group(len(out), cfg, arch_cell.key, source, ics_m, v0, cell.trials, first)
-                out.append(g)
-                first += g.n_trials
+                for approach, ics_m, v0_mps, ic_first, start in _state_sets(spec, cell, v0):
+                    cfg = RunConfig(profile=profile, arch=arch.name, sensor=cell.sensor, filter=cell.filter,
+                                    dt_s=spec.dt_s, max_time_s=spec.max_time_s, approach=approach,
+                                    camera_target=spec.camera_target, params=model,
+                                    arch_params=controllers.freeze_params(arch.params), plugin=arch.plugin)
+                    g = Group(len(out), cfg, arch_cell.key, source, ics_m, v0_mps, cell.trials, first, ic_first, start)
+                    out.append(g)
+                    first += g.n_trials
     return out
+
+
+def _state_sets(spec: StudySpec, cell, v0_mps: np.ndarray) -> list[tuple]:
+    """A sensor cell's initial states, as (approach, positions m, velocities m/s, index of the first, start group):
+    the whole grid or drawn states on the cell's approach, or each start group's states on the group's."""
+    if not spec.starts:
+        approach = spec.cell_approach(cell)
+        return [(approach, spec.initial_conditions_cm(approach) / 100.0, v0_mps, 0, None)]
+    ics_m = spec.initial_conditions_cm() / 100.0
+    return [(spec.start_approach(g), ics_m[first:first + g.n], v0_mps[first:first + g.n], first, g.name)
+            for g, first in zip(spec.starts, spec.start_firsts())]
 
 
 def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
     """Every chunk of the study, in order."""
     size = chunk_trials or spec.chunk_trials
     record_ics = {tuple(ic) for ic in spec.trajectory_ics_cm}
-    drawn = spec.ics.sampler != "grid"
+    drawn = spec.ics.sampler != "grid" or bool(spec.starts)
     every_id = spec.all_draw_ids()
     every_value = spec.trial_params(every_id)  # drawn once for all cells (they share draw ids)
     tasks = []
     for g in groups(spec):
-        ic_index = np.repeat(np.arange(len(g.ics_m)), g.trials_per_ic)
+        local = np.repeat(np.arange(len(g.ics_m)), g.trials_per_ic)  # the state's place in the group
+        ic_index = g.ic_first + local
         rep = np.tile(np.arange(g.trials_per_ic), len(g.ics_m))
         ids = g.first_trial + np.arange(g.n_trials)
         draw_ids = ic_index * REPS_STRIDE + rep
-        if drawn:  # the first states' first repetitions
-            record = (ic_index < spec.trajectories_per_cell) & (rep == 0)
+        if drawn:  # the first states' (of each start group) first repetitions
+            record = (local < spec.trajectories_per_cell) & (rep == 0)
         else:
             is_rec_ic = np.array([tuple(ic) in record_ics for ic in spec.initial_conditions_cm(g.cfg.approach).tolist()])
             record = is_rec_ic[ic_index] & (rep < spec.trajectories_per_cell)
@@ -94,7 +109,8 @@ def plan(spec: StudySpec, chunk_trials: int | None = None) -> list[ChunkTask]:
             name = f"chunk-{ids[sl][0]:09d}-{ids[sl][-1]:09d}"
             values = {k: v[at[sl]] for k, v in every_value.items()}
             tasks.append(ChunkTask(name, g.cfg, g.label, spec.seed, ids[sl], draw_ids[sl], ic_index[sl], rep[sl],
-                                   g.ics_m[ic_index[sl]], g.v0_mps[ic_index[sl]], values, record[sl], g.plugin_source))
+                                   g.ics_m[local[sl]], g.v0_mps[local[sl]], values, record[sl], g.plugin_source,
+                                   start=g.start))
     return tasks
 
 
@@ -318,7 +334,7 @@ def trial_task(row: dict, group: Group, record: bool = False) -> ChunkTask:
     params = {k[len(PARAM_PREFIX):]: np.array([v]) for k, v in row.items() if k.startswith(PARAM_PREFIX)}
     return ChunkTask("rerun", group.cfg, group.label, int(row["seed"]), np.array([row["trial_id"]]), np.array([row["draw_id"]]),
                      np.array([row["ic_index"]]), np.array([row["rep"]]), r0, v0, params, np.array([record]),
-                     group.plugin_source)
+                     group.plugin_source, start=group.start)
 
 
 def rerun_trial(out: Path, trial_id: int) -> tuple[dict, dict]:

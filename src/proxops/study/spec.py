@@ -216,6 +216,24 @@ class Ics(_Frozen):
         return self
 
 
+class StartGroup(Ics):
+    """One `[[starts]]` entry: initial states drawn around a hold point, flown on the group's own approach.
+
+    The keys of `[ics]` (a drawing sampler, `n`, `center_cm` the hold point, `half_width_cm` or `sigma_cm`,
+    `velocity_sigma_cm_s`), a `name` and an `approach`."""
+
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+    """The group's name (its trials' `start` column and the report's rows): letters, digits and ``_ . + -``."""
+    approach: Literal["rbar", "vbar"] | None = None
+    """The docking axis its trials fly (None: the study's)."""
+    sampler: Literal["uniform", "normal", "lhs", "sobol"]
+    """How the states are drawn around the hold point (as in `[ics]`; the grid sampler has no hold point)."""
+    n: int = Field(gt=0)
+    """The number of states drawn."""
+    center_cm: list[float]
+    """The hold point the states are dispersed about, LVLH (x, y, z) cm."""
+
+
 class ArchEntry(_Frozen):
     """One architecture of a study: a registered controller (or one from a plugin file) at a parameter setting."""
 
@@ -267,6 +285,7 @@ class Dispersion(_Frozen):
 
 
 _DISPERSION_TAG, _VELOCITY_TAG, _QMC_TAG = 0x50415241, 0x56454C4F, 0x514D4331  # fixed stream tags ("PARA", "VELO", "QMC1")
+_STARTS_TAG = 0x53545254  # "STRT": a start group's joint design (lhs, sobol)
 
 
 MAX_SWEEP_CELLS = 1000
@@ -369,6 +388,9 @@ class StudySpec(_Frozen):
     sweep: dict[str, list[float | bool | str]] = {}
     """Model or controller parameters, each with a list of values: every value (every combination, with several)
     is a cell of each architecture, on the same initial states and draws (`arch_cells`)."""
+    starts: list[StartGroup] = []
+    """Start groups (`[[starts]]`): initial states drawn around each group's hold point and flown on its approach,
+    instead of `[grid]` or `[ics]`; the study's states are the groups' states, group after group."""
     sensors: list[SensorCell] = Field(min_length=1)
     """The sensor cells, each with its own trial count."""
     dt_s: float | None = Field(default=None, ge=1e-6, le=10.0)  # the same limits as `--dt` (cli_options.MIN_DT_S, MAX_DT_S)
@@ -494,7 +516,9 @@ class StudySpec(_Frozen):
                 raise ValueError(f"{what} lists {', '.join(dup)} more than once (its trials would be pooled)")
         from proxops import params
 
-        if self.ics.sampler == "grid" and self.grid is None:
+        if self.starts:
+            self._check_starts()
+        elif self.ics.sampler == "grid" and self.grid is None:
             raise ValueError("grid: a study needs a [grid] table, or an [ics] table with a drawing sampler (uniform, normal, lhs, sobol)")
         if self.ics.sampler != "grid" and self.grid is not None:
             raise ValueError(f"grid: the [ics] sampler {self.ics.sampler!r} draws the initial states; remove the [grid] table")
@@ -517,9 +541,12 @@ class StudySpec(_Frozen):
                 self._check_profile(name, variant, normal_draws)
         self.check_chunks(self.chunk_trials)
         for i, c in enumerate(self.sensors):
+            if "camera" in c.sensor and self.starts and self.approaches() != ["rbar"]:
+                raise ValueError(f"sensors.{i}: the {c.sensor} sensor supports the R-bar approach only (its camera looks "
+                                 "along -x), and a start group flies the V-bar")
             if "camera" in c.sensor and self.cell_approach(c) != "rbar":
                 raise ValueError(f"sensors.{i}: the {c.sensor} sensor supports the R-bar approach only (its camera looks along -x)")
-        if self.ics.sampler != "grid" and self.trajectory_ics_cm:
+        if (self.ics.sampler != "grid" or self.starts) and self.trajectory_ics_cm:
             raise ValueError("trajectory_ics_cm: drawn initial states store the trajectories of the first "
                              "trajectories_per_cell states; remove trajectory_ics_cm")
         cells = set()
@@ -532,6 +559,20 @@ class StudySpec(_Frozen):
             if tuple(float(x) for x in ic) not in cells:
                 raise ValueError(f"trajectory_ics_cm: {ic} is not an initial condition of the grid, so nothing would be stored")
         return self
+
+    def _check_starts(self) -> None:
+        """Start groups replace `[grid]` and `[ics]` and name the approach of their trials; their names differ."""
+        if self.grid is not None or self.ics != Ics():
+            raise ValueError(f"starts: the [[starts]] groups make the initial states; remove the "
+                             f"{'[grid]' if self.grid is not None else '[ics]'} table")
+        for i, c in enumerate(self.sensors):
+            if c.approach is not None:
+                raise ValueError(f"sensors.{i}.approach: each start group names the approach its trials fly "
+                                 "(starts.N.approach); remove it here")
+        names = [g.name for g in self.starts]
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"starts: the name {dup[0]!r} is given to more than one start group (its trials would be pooled)")
 
     def _check_profile(self, name: str, variant: dict, normal_draws: dict) -> None:
         """The study's settings with the swept model values `variant` in profile `name`: dispersions, filters,
@@ -594,10 +635,10 @@ class StudySpec(_Frozen):
             ics = self.initial_conditions_cm()
             inside = ics[np.linalg.norm(ics, axis=1) / 100.0 < prof.keepout_radius_m].tolist()
             if inside:
-                where = "grid" if self.ics.sampler == "grid" else "ics"
+                where = "starts" if self.starts else "grid" if self.ics.sampler == "grid" else "ics"
                 raise ValueError(f"{where}: the initial condition {[round(x, 3) for x in inside[0]]} cm is inside the target's "
                                  f"keep-out sphere ({prof.keepout_radius_m * 100:g} cm) of the {name} profile"
-                                 + ("" if where == "grid" else f" ({len(inside)} of {self.ics.n} drawn states are); "
+                                 + ("" if where == "grid" else f" ({len(inside)} of {self.n_states} drawn states are); "
                                     "move center_cm or narrow the spread"))
 
     def _check_sweep(self) -> None:
@@ -661,8 +702,9 @@ class StudySpec(_Frozen):
         """Refuse a study too large to plan, from its sizes alone (arithmetic: nothing is enumerated or drawn)."""
         n = self.n_states
         if n > MAX_STATES:
-            where = "grid" if self.ics.sampler == "grid" else "ics.n"
-            shape = " x ".join(f"{len(getattr(self.grid, k)):,}" for k in ("approach_cm", "lateral_cm", "cross_cm")) \
+            where = "starts" if self.starts else "grid" if self.ics.sampler == "grid" else "ics.n"
+            shape = " + ".join(f"{g.n:,}" for g in self.starts) if self.starts else \
+                " x ".join(f"{len(getattr(self.grid, k)):,}" for k in ("approach_cm", "lateral_cm", "cross_cm")) \
                 if self.ics.sampler == "grid" else f"{n:,}"
             raise ValueError(f"{where}: the study has {shape} = {n:,} initial states, over the cap of {MAX_STATES:,} "
                              "initial states per study; use fewer (or split the study)")
@@ -678,6 +720,9 @@ class StudySpec(_Frozen):
     def n_chunks(self, chunk_trials: int | None = None) -> int:
         """How many chunks the study plans with `chunk_trials` trials per chunk (default: its own), from its sizes."""
         size = chunk_trials or self.chunk_trials
+        if self.starts:  # a chunk never spans two start groups (they fly different approaches)
+            return sum(-(-g.n * c.trials // size) for g in self.starts for c in self.sensors) * self.n_arch_cells \
+                * len(self.profiles)
         per_state = self.n_arch_cells * self.n_states
         return sum(-(-per_state * c.trials // size) for c in self.sensors) * len(self.profiles)
 
@@ -691,7 +736,10 @@ class StudySpec(_Frozen):
     # ---- derived
     @property
     def n_states(self) -> int:
-        """The number of initial states (the grid's combinations or the drawn `n`), from the sizes alone."""
+        """The number of initial states (the grid's combinations, the drawn `n` or the start groups' `n`s), from the
+        sizes alone."""
+        if self.starts:
+            return sum(g.n for g in self.starts)
         if self.ics.sampler != "grid":
             return int(self.ics.n)
         g = self.grid
@@ -699,8 +747,8 @@ class StudySpec(_Frozen):
 
     def initial_conditions_cm(self, approach: str | None = None) -> np.ndarray:
         """(n_states, 3) initial offsets (x, y, z cm): the grid in grid order for `approach` (default: the
-        study's), or the drawn states (the same for every approach)."""
-        if self.ics.sampler != "grid":
+        study's), or the drawn states (the same for every approach; with start groups, group after group)."""
+        if self.ics.sampler != "grid" or self.starts:
             return self._drawn_cm.copy()
         g, approach = self.grid, approach or self.approach
         rows = []
@@ -710,23 +758,39 @@ class StudySpec(_Frozen):
 
     @cached_property
     def _drawn_cm(self) -> np.ndarray:  # drawn once per spec (validation and planning read it often)
+        if self.starts:  # each group from its own states' indices (uniform, normal) or its own stream (lhs, sobol)
+            return np.concatenate([_draw_positions(g, self.seed, first, k) for k, (g, first)
+                                   in enumerate(zip(self.starts, self.start_firsts()))])
         return _draw_positions(self.ics, self.seed)
+
+    def start_firsts(self) -> list[int]:
+        """The index of each start group's first state among the study's states ([] without start groups)."""
+        return np.cumsum([0] + [g.n for g in self.starts])[:-1].tolist()
+
+    def start_approach(self, group: StartGroup) -> str:
+        """The approach ("rbar" or "vbar") a start group's trials fly: its own, else the study's."""
+        return group.approach or self.approach
 
     def cell_approach(self, cell: SensorCell) -> str:
         """The approach ("rbar" or "vbar") a sensor cell flies: its own, else the study's."""
         return cell.approach or self.approach
 
     def approaches(self) -> list[str]:
-        """The approaches the study's cells use."""
+        """The approaches the study's cells (or its start groups) use."""
+        if self.starts:
+            return sorted({self.start_approach(g) for g in self.starts})
         return sorted({self.cell_approach(c) for c in self.sensors})
 
     def initial_velocities_cm_s(self) -> np.ndarray:
         """(n_states, 3) initial velocities (cm/s): zero, or N(0, velocity_sigma_cm_s) per state from (seed, state index)."""
         n = self.n_states
-        sig = np.asarray(self.ics.velocity_sigma_cm_s, dtype=np.float64)
+        if self.starts:  # each state with its group's sigma
+            sig = np.repeat([g.velocity_sigma_cm_s for g in self.starts], [g.n for g in self.starts], axis=0)
+        else:
+            sig = np.broadcast_to(np.asarray(self.ics.velocity_sigma_cm_s, dtype=np.float64), (n, 3))
         if not sig.any():
             return np.zeros((n, 3))
-        return np.array([sig * np.random.default_rng([self.seed, _VELOCITY_TAG, i]).standard_normal(3) for i in range(n)])
+        return np.array([sig[i] * np.random.default_rng([self.seed, _VELOCITY_TAG, i]).standard_normal(3) for i in range(n)])
 
     def all_draw_ids(self) -> np.ndarray:
         """Every (state, repetition) draw id of the study, sorted."""
@@ -755,8 +819,9 @@ class StudySpec(_Frozen):
     def _dump(self) -> dict:
         """`model_dump` without an empty sweep (so a study without one keeps the digest it had before sweeps)."""
         d = self.model_dump(mode="json")
-        if not d["sweep"]:
-            d.pop("sweep")
+        for key in ("sweep", "starts"):  # a study without them keeps the digest it had before they existed
+            if not d[key]:
+                d.pop(key)
         return d
 
     def canonical_json(self) -> str:
@@ -821,23 +886,25 @@ def _accepts(p, value) -> bool:
     return True
 
 
-def _draw_positions(ics: Ics, seed: int) -> np.ndarray:
+def _draw_positions(ics: Ics, seed: int, first: int = 0, stream: int | None = None) -> np.ndarray:
     """The drawn initial positions (n, 3) cm: uniform and normal per state from (seed, state index); lhs and sobol
-    a joint design over the n states (scipy.stats.qmc, scrambled, seeded by the study seed)."""
+    a joint design over the n states (scipy.stats.qmc, scrambled, seeded by the study seed). A start group's states
+    are the study's states `first`, `first` + 1, ..., and its joint design has its own `stream` (its place)."""
     from scipy.stats import qmc
 
     c = np.asarray(ics.center_cm, dtype=np.float64)
+    design = [seed, _QMC_TAG] + ([] if stream is None else [_STARTS_TAG, stream])
     if ics.sampler == "normal":
         sig = np.asarray(ics.sigma_cm, dtype=np.float64)
-        return np.array([c + sig * np.random.default_rng([seed, _QMC_TAG, i]).standard_normal(3) for i in range(ics.n)])
+        return np.array([c + sig * np.random.default_rng([seed, _QMC_TAG, first + i]).standard_normal(3) for i in range(ics.n)])
     hw = np.asarray(ics.half_width_cm, dtype=np.float64)
     if ics.sampler == "uniform":
-        u = np.array([np.random.default_rng([seed, _QMC_TAG, i]).random(3) for i in range(ics.n)])
+        u = np.array([np.random.default_rng([seed, _QMC_TAG, first + i]).random(3) for i in range(ics.n)])
     elif ics.sampler == "lhs":
-        u = qmc.LatinHypercube(d=3, rng=np.random.default_rng([seed, _QMC_TAG])).random(ics.n)
+        u = qmc.LatinHypercube(d=3, rng=np.random.default_rng(design)).random(ics.n)
     else:  # sobol: the first n points of a scrambled base-2 sequence (balanced when n is a power of two)
         m = max(0, int(np.ceil(np.log2(ics.n))))
-        u = qmc.Sobol(d=3, scramble=True, rng=np.random.default_rng([seed, _QMC_TAG])).random_base2(m)[: ics.n]
+        u = qmc.Sobol(d=3, scramble=True, rng=np.random.default_rng(design)).random_base2(m)[: ics.n]
     return c + (2.0 * u - 1.0) * hw
 
 
@@ -916,6 +983,30 @@ filter; the R-bar grid also with the laser and the paper's filter, the camera al
 (so the report compares the filters and the fusion on the same initial conditions)."""
 
 
+FAR_RANGE_TRUTH = {"truth_model": "j2", "atmosphere_density_kg_per_m3": 2.4e-11, "chaser_ballistic_m2_per_kg": 0.015,
+                   "target_ballistic_m2_per_kg": 0.01}
+"""The `far-range` study's truth: J2 and differential drag (the inspector's ballistic coefficient above the target's)."""
+FAR_RANGE_CORRIDOR_M = 300.0
+"""The `far-range` study's corridor: the approach cone is checked within this range of the port (both hold points)."""
+FAR_RANGE_STARTS = (
+    StartGroup(name="vbar-1km", approach="vbar", sampler="sobol", n=4, center_cm=[0.0, 100_000.0, 0.0],
+               half_width_cm=[1000.0, 5000.0, 500.0], velocity_sigma_cm_s=[0.02, 0.02, 0.02]),
+    StartGroup(name="rbar-250m", approach="rbar", sampler="sobol", n=4, center_cm=[25_000.0, 0.0, 0.0],
+               half_width_cm=[1250.0, 1250.0, 500.0], velocity_sigma_cm_s=[0.02, 0.02, 0.02]),
+)
+"""The `far-range` study's start groups: dispersed about a 1 km V-bar hold point (+-10 m radial, +-50 m along-track,
++-5 m cross-track) and a 250 m R-bar hold point (+-12.5 m, +-12.5 m, +-5 m), with 0.2 mm/s of velocity per axis."""
+
+
+def _far_range() -> StudySpec:
+    """The `far-range` study: the four far-range controllers from both hold points, on the lidar and the 6-state
+    filter under J2 and drag; 45,000 s of simulated time per trial covers the 1 km start at 2.54 cm/s."""
+    return StudySpec(name="far-range", archs=["deliberative", "glideslope", "hybrid", "lqr"],
+                     starts=list(FAR_RANGE_STARTS), sensors=[SensorCell(sensor="lidar", filter="cw-kalman", trials=1)],
+                     model={**FAR_RANGE_TRUTH, "approach_cone_range_m": FAR_RANGE_CORRIDOR_M}, max_time_s=50_000.0,
+                     chunk_trials=4)
+
+
 def builtin(name: str) -> StudySpec:
     """The built-in studies by name (see `BUILTIN`)."""
 
@@ -940,13 +1031,14 @@ def builtin(name: str) -> StudySpec:
         "paper-full": lambda: spec(name="paper-full", sensors=_NONCAMERA + _CAMERA, chunk_trials=27),
         "architectures": lambda: StudySpec(name="architectures", archs=_ARCHITECTURES, grid=_PAPER_GRID,
                                            sensors=_ARCHITECTURE_CELLS, chunk_trials=27),
+        "far-range": _far_range,
     }
     if name not in studies:
         raise SpecError(f"unknown study {name!r}: not a file, and not a built-in study ({', '.join(studies)}).")
     return studies[name]()
 
 
-BUILTIN = ("paper", "paper-vbar", "quick", "paper-camera", "paper-full", "architectures")
+BUILTIN = ("paper", "paper-vbar", "quick", "paper-camera", "paper-full", "architectures", "far-range")
 """The built-in studies' names (`builtin`, `proxops study NAME`)."""
 
 

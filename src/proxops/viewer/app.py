@@ -53,6 +53,11 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
+def _length(m: float) -> str:
+    """A grid length as the panel writes it: 10 cm, 1 m, 100 m."""
+    return f"{m * 100:g} cm" if m < 1.0 else f"{m:g} m"
+
+
 def _srgb(linear_rgb) -> tuple[int, int, int]:
     c = np.clip(np.asarray(linear_rgb, dtype=np.float64), 0.0, 1.0)
     return tuple(int(round(255 * v)) for v in np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055))
@@ -68,6 +73,30 @@ def _decimate(k: int, n_max: int) -> np.ndarray:
 def _segments(points: np.ndarray) -> np.ndarray:
     """(n, 3) polyline -> (n - 1, 2, 3) segments for viser."""
     return np.stack([points[:-1], points[1:]], axis=1)
+
+
+def grid_cell_m(extent_m: float) -> float:
+    """The orbit-plane grid's cell, m: 10 cm for an approach within 10 m, else the power of ten that keeps about
+    a hundred cells across the path (its sections are ten cells)."""
+    if extent_m <= 10.0:
+        return 0.1
+    return float(10.0 ** math.floor(math.log10(extent_m / 10.0)))
+
+
+def corridor_segments(port_m: np.ndarray, half_angle_deg: float, range_m: float, n_sides: int = 32) -> np.ndarray:
+    """(k, 2, 3) line segments of the approach corridor: the cone of `half_angle_deg` about the docking axis (the
+    direction of `port_m` from the CW origin) with its apex at the port, out to `range_m` from it; its rim at that
+    range and at half of it, and eight of its generators."""
+    axis = port_m / np.linalg.norm(port_m)
+    u = np.cross(axis, [0.0, 0.0, 1.0])
+    u = u / np.linalg.norm(u)
+    w = np.cross(axis, u)
+    half = math.radians(half_angle_deg)
+    phi = np.linspace(0.0, 2 * math.pi, n_sides + 1)
+    ring = np.cos(half) * axis + np.sin(half) * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * w)  # unit directions
+    segs = [_segments(port_m + d * ring) for d in (range_m, 0.5 * range_m)]
+    segs.append(np.stack([np.broadcast_to(port_m, (8, 3)), port_m + range_m * ring[:-1:n_sides // 8][:8]], axis=1))
+    return np.concatenate(segs)
 
 
 def _from_rotation(rot: np.ndarray) -> np.ndarray:
@@ -128,6 +157,9 @@ class SceneViewer:
     source : a `LiveTrial`, or None. Live view: the engine steps the trial as it
         plays (pause, step and speed act on the simulation itself); `track` is
         then the source's track so far.
+    hold_points : (name, (3,) LVLH m) of the hold points to mark (a study's start
+        groups, `proxops.viewer.track.hold_points`); the approach corridor and the
+        keep-out sphere are drawn from the trial's profile.
     """
 
     def __init__(
@@ -143,6 +175,7 @@ class SceneViewer:
         state_file: str | Path | None = None,
         target_model=None,
         source=None,
+        hold_points: list[tuple[str, np.ndarray]] = (),
     ):
         import viser
 
@@ -161,6 +194,11 @@ class SceneViewer:
         self._last_heavy = 0.0
         self._heavy_k = -1
         self._handles: dict[str, object] = {}
+        self.hold_points = [(str(n), np.asarray(r, dtype=np.float64)) for n, r in hold_points]
+        self.references: dict = {}
+        """What `_add_safety_references` drew: the keep-out sphere, the approach corridor, the hold points."""
+        self.reference_handles: dict[str, object] = {}
+        """The viser scene handles of those references, by scene path."""
         if target_model is None:
             from proxops.scene.target import load_target
 
@@ -228,7 +266,8 @@ class SceneViewer:
             sc.add_label(f"/lvlh/{text.split()[0]}", text, position=tuple(pos), anchor="center-left", font_screen_scale=0.8)
         extent = float(np.max(np.abs(tr.r_lvlh_m))) if len(tr) else 1.0
         size = max(2.0, 2.0 * math.ceil(1.2 * extent))
-        sc.add_grid("/grid", width=size, height=size, plane="yz", cell_size=0.1, section_size=1.0, position=(-0.1143, 0, 0),
+        cell = grid_cell_m(extent)
+        sc.add_grid("/grid", width=size, height=size, plane="yz", cell_size=cell, section_size=10 * cell, position=(-0.1143, 0, 0),
                     cell_color=(215, 218, 224), section_color=(160, 166, 178), fade_distance=4 * size, shadow_opacity=0.0)
         sc.add_icosphere("/start", radius=0.01, color=(90, 90, 90), position=tuple(tr.r_lvlh_m[0]))
         r0_cm = tr.r_lvlh_m[0] * CM
@@ -237,6 +276,7 @@ class SceneViewer:
         prof = tr.cfg.resolved_profile()
         capture_m = prof.capture_l1_m if prof.capture_l1_m is not None else prof.capture_radius_m
         sc.add_icosphere("/target/port/capture", radius=capture_m, color=(214, 137, 16), opacity=0.35, subdivisions=3)
+        self._add_safety_references(prof)
         self._add_ruler()
         self._add_time_ticks()
         # Trajectories: the whole truth path faint, the travelled part solid, the estimate thin red.
@@ -249,6 +289,32 @@ class SceneViewer:
         if len(full) > 1:
             self.server.scene.add_line_segments("/paths/truth_full", _segments(full), colors=(175, 190, 215), thickness=1.5,
                                                 thickness_units="screen")
+
+    def _add_safety_references(self, prof) -> None:
+        """The keep-out sphere about the CW origin, the approach corridor (the cone of `approach_cone_deg` about the
+        docking axis, from the port out to `approach_cone_range_m`) and the hold points, as `references` records."""
+        sc = self.server.scene
+        port = np.asarray(self.track.port_lvlh_m, dtype=np.float64)
+        add = self.reference_handles.__setitem__
+        if prof.keepout_radius_m:
+            add("/references/keepout", sc.add_icosphere("/references/keepout", radius=float(prof.keepout_radius_m),
+                                                        color=(192, 57, 43), opacity=0.18, subdivisions=3))
+            self.references["keepout"] = {"center_m": [0.0, 0.0, 0.0], "radius_m": float(prof.keepout_radius_m)}
+        if prof.approach_cone_range_m > 0:
+            segments = corridor_segments(port, float(prof.approach_cone_deg), float(prof.approach_cone_range_m))
+            add("/references/corridor", sc.add_line_segments("/references/corridor", segments, colors=(42, 157, 75),
+                                                             thickness=1.5, thickness_units="screen"))
+            self.references["corridor"] = {"apex_m": port.tolist(), "axis": (port / np.linalg.norm(port)).tolist(),
+                                           "half_angle_deg": float(prof.approach_cone_deg),
+                                           "range_m": float(prof.approach_cone_range_m), "n_segments": len(segments)}
+        self.references["hold_points"] = []
+        for i, (name, r_m) in enumerate(self.hold_points):
+            radius = max(0.01, 0.004 * float(np.linalg.norm(r_m)))  # visible from the overview of a far approach
+            add(f"/references/hold_{i}", sc.add_icosphere(f"/references/hold_{i}", radius=radius, color=(20, 20, 20),
+                                                          position=tuple(r_m), subdivisions=2))
+            sc.add_label(f"/references/hold_{i}/label", f"hold point {name}", position=(0.0, 0.0, 1.5 * radius),
+                         anchor="bottom-center", font_screen_scale=0.9)
+            self.references["hold_points"].append({"name": name, "r_lvlh_m": r_m.tolist(), "radius_m": radius})
 
     def _add_time_ticks(self, k: int | None = None) -> None:
         """A dot on the truth path every 10 s (up to step k): speed along the path at a glance."""
@@ -302,6 +368,7 @@ class SceneViewer:
         cfg = tr.cfg
         r0 = tr.r_lvlh_m[0] * CM
         filt = {"none": "no filter", "kalman": "Kalman filter"}.get(cfg.filter, cfg.filter)
+        extent = float(np.max(np.abs(tr.r_lvlh_m))) if len(tr) else 1.0
         with gui.add_folder("Trial"):
             gui.add_markdown(
                 f"**{cfg.arch}** controller · `{cfg.profile}` profile · {cfg.sensor} sensor · {filt}  \n"
@@ -310,7 +377,9 @@ class SceneViewer:
             self._outcome_md = gui.add_markdown(self._outcome_text())
             gui.add_markdown(
                 "<small>blue: truth path, dots every 10 s · red: navigation estimate · "
-                "orange sphere at the port: capture region · ruler at the port: 10 cm, ticks 1 cm · grid: 10 cm cells, 1 m sections</small>"
+                "orange sphere at the port: capture region · red sphere: keep-out sphere · green cone: approach corridor · "
+                f"black spheres: hold points · ruler at the port: 10 cm, ticks 1 cm · grid: {_length(grid_cell_m(extent))} cells, "
+                f"{_length(10 * grid_cell_m(extent))} sections</small>"
             )
         self._error_md = None  # the live trial's error, added to the panel when there is one
         with gui.add_folder("Now"):
@@ -427,7 +496,7 @@ class SceneViewer:
         for cam in cams:
             cam.fov = math.radians(50)
             cam.near = 0.002
-            cam.far = 500.0
+            cam.far = max(500.0, 10.0 * float(np.max(np.abs(tr.r_lvlh_m))))  # a far approach stays in view
             cam.up_direction = (1.0, 0.0, 0.0)
             cam.position = tuple(eye)
             cam.look_at = tuple(look)
@@ -519,6 +588,7 @@ class SceneViewer:
             "outcome": tr.outcome,
             "error": self.error,
             "clients": len(self.server.get_clients()),
+            "references": self.references,
             "port": self.port,
             "tree": self.tree.to_dict(),
         }

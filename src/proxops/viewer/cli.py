@@ -52,7 +52,7 @@ def view(
 ) -> None:
     """Serve a 3D web view of one trial: live (run now, played in real time) or replayed from a file."""
     need_extra("viewer", "proxops view")
-    from proxops.viewer.track import LiveTrial, from_file, from_study
+    from proxops.viewer.track import LiveTrial, from_file, from_study, hold_points
 
     cfg = run_config(profile, arch, sensor, filter, dt, max_time, target, settings, approach.value, controller)
     positive_finite(speed, "--speed")
@@ -66,7 +66,7 @@ def view(
 
     if camera not in CAMERAS:
         raise typer.BadParameter(f"unknown camera {camera!r}; available: {', '.join(CAMERAS)}", param_hint="'--camera'")
-    live_trial = None
+    live_trial, holds = None, []
     if trajectory is None:
         live_trial = LiveTrial(cfg, parse_ic(ic, units.value), seed=seed, trial=trial)
         track = live_trial.track
@@ -74,6 +74,7 @@ def view(
     elif trajectory.is_dir():
         try:
             track = from_study(trajectory, trial)
+            holds = hold_points(trajectory)
         except (KeyError, ValueError) as e:
             raise typer.BadParameter(str(e).strip("'\""), param_hint="'TRAJECTORY'") from None
         live = False
@@ -89,7 +90,7 @@ def view(
 
     try:
         viewer = SceneViewer(track, host=host, port=port, live=live, speed=speed, start_step=step, camera=camera,
-                             state_file=state_file, source=live_trial)
+                             state_file=state_file, source=live_trial, hold_points=holds)
     except OSError as e:
         raise typer.BadParameter(str(e), param_hint="'--host' / '--port'") from None
     what = f"replay, {len(track)} steps, outcome {track.outcome}" if live_trial is None else f"live, up to {live_trial.max_steps} steps"

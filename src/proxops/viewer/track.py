@@ -232,3 +232,13 @@ def from_study(root: str | Path, trial: int) -> TrialTrack:
         return from_columns(stored, trial, cfg, names, row["outcome_name"], row["time_s"])
     _, rows, traj = run_chunk(trial_task(row, group, record=True))  # re-run alone, exactly as stored
     return from_columns(traj, trial, cfg, Model.build(cfg).mode_names, str(rows["outcome_name"][0]), float(rows["time_s"][0]))
+
+
+def hold_points(root: str | Path) -> list[tuple[str, np.ndarray]]:
+    """The hold points of a study folder's start groups: (name, (3,) LVLH m) each, from its manifest ([] for a study
+    without `[[starts]]`)."""
+    from proxops.study import store
+
+    manifest = store.read_manifest(Path(root)) or {}
+    return [(g["name"], np.asarray(g["center_cm"], dtype=np.float64) / 100.0)
+            for g in (manifest.get("study") or {}).get("starts") or []]
