@@ -344,3 +344,45 @@ def test_the_speed_menu_shows_the_speed_it_plays_at(speed, shown):
         assert {"1x", "5x", "10x", "25x", "100x", shown} == set(viewer._speed.options)
     finally:
         viewer.close()
+
+
+def test_the_viewer_draws_the_keep_out_sphere_the_corridor_and_the_hold_points(tmp_path):
+    """A far-range trial's scene: the keep-out sphere and the approach corridor of its profile, the hold points given
+    (a study's start groups), all in view of the overview camera."""
+    from proxops.viewer.app import SceneViewer, corridor_segments
+
+    cfg = RunConfig(approach="vbar", max_time_s=5.0, params=(("approach_cone_range_m", 300.0),))
+    holds = [("vbar-1km", np.array([0.0, 1000.0, 0.0])), ("rbar-250m", np.array([250.0, 0.0, 0.0]))]
+    prof = cfg.resolved_profile()
+    viewer = SceneViewer(run_trial(cfg, np.array([0.0, 40.0, 0.0])), state_file=tmp_path / "state.json", hold_points=holds)
+    try:
+        viewer.show(3)
+        refs = json.loads((tmp_path / "state.json").read_text())["references"]
+        h = viewer.reference_handles
+        assert refs["keepout"]["radius_m"] == prof.keepout_radius_m == h["/references/keepout"].radius
+        assert tuple(h["/references/keepout"].position) == (0.0, 0.0, 0.0)
+        port = np.asarray(prof.port_lvlh_m)
+        assert refs["corridor"]["apex_m"] == port.tolist() and refs["corridor"]["range_m"] == 300.0
+        np.testing.assert_allclose(h["/references/corridor"].points, corridor_segments(port, prof.approach_cone_deg, 300.0),
+                                   rtol=1e-6, atol=1e-6)  # sent as float32
+        assert [p["name"] for p in refs["hold_points"]] == ["vbar-1km", "rbar-250m"]
+        for i, (_, r) in enumerate(holds):
+            np.testing.assert_allclose(h[f"/references/hold_{i}"].position, r)
+        assert viewer.server.initial_camera.far > 1000.0  # the hold point 1 km out is inside the view
+    finally:
+        viewer.close()
+
+
+def test_the_corridor_is_the_approach_cone_about_the_docking_axis():
+    from proxops.viewer.app import corridor_segments
+
+    port = np.array([0.0, 0.127, 0.0])
+    segs = corridor_segments(port, 30.0, 300.0)
+    pts = segs.reshape(-1, 3)
+    rel = pts - port
+    d = np.linalg.norm(rel, axis=1)
+    far = d > 1e-9
+    angle = np.degrees(np.arccos(rel[far, 1] / d[far]))  # from the +y docking axis
+    np.testing.assert_allclose(angle, 30.0, atol=1e-9)  # every drawn point on the cone's surface
+    assert {round(x, 6) for x in d[far]} == {150.0, 300.0}
+    assert np.sum(np.all(np.isclose(segs[:, 0], port), axis=1)) == 8  # eight generators from the apex

@@ -496,10 +496,15 @@ class SceneViewer:
         for cam in cams:
             cam.fov = math.radians(50)
             cam.near = 0.002
-            cam.far = max(500.0, 10.0 * float(np.max(np.abs(tr.r_lvlh_m))))  # a far approach stays in view
+            cam.far = self._far_m()
             cam.up_direction = (1.0, 0.0, 0.0)
             cam.position = tuple(eye)
             cam.look_at = tuple(look)
+
+    def _far_m(self) -> float:
+        """The cameras' far plane, m: 500, or ten times the farthest point of the path or a hold point."""
+        pts = [self.track.r_lvlh_m] + [r[None, :] for _, r in self.hold_points]
+        return max(500.0, 10.0 * float(max(np.max(np.abs(p)) for p in pts)))
 
     # ------------------------------------------------------------------ stepping
     def show(self, k: int, *, heavy: bool | None = None) -> None:
