@@ -161,6 +161,7 @@ def _tiny_far_range() -> dict:
     return {**d, "max_time_s": 20.0, "archs": ["lqr", "glideslope"]}
 
 
+@pytest.mark.slow
 def test_far_range_at_a_tiny_size_runs_and_reports_its_start_groups(tmp_path):
     from proxops.report.build import build_report, load_report
     from proxops.viewer.track import hold_points

@@ -689,8 +689,8 @@ def approach_figure(groups: list[dict], geometry: dict, title: str) -> PNG | Non
             ax.set_title(f"{g['name']} ({g['approach']}): {kind}", fontsize=9)
             ax.grid(alpha=0.3)
     handles = [plt.Line2D([], [], color=colours[lab], lw=1.5) for lab in labels]
-    extra = [plt.Line2D([], [], color="k", marker="*", ls="", ms=9), plt.Line2D([], [], color="#2a9d4b", lw=1.2, ls="--"),
-             plt.Line2D([], [], color="#c0392b", lw=1.2)]
+    extra = [plt.Line2D([], [], color="k", marker="*", ls="", ms=9), plt.Line2D([], [], color=CORRIDOR_COLOUR, lw=1.2, ls="--"),
+             plt.Line2D([], [], color=KEEPOUT_COLOUR, lw=4, alpha=0.4)]
     fig.legend(handles + extra, labels + ["hold point (drawn states' box)", "approach corridor", "keep-out sphere"],
                loc="lower center", ncol=min(6, len(labels) + 3), fontsize=8, frameon=False)
     fig.suptitle(title, fontsize=10)
@@ -706,14 +706,15 @@ def _approach_panel(ax, g: dict, geometry: dict, port: np.ndarray, axis: np.ndar
         pts = path[np.linalg.norm(path - port, axis=1) < NEAR_PORT_VIEW_M] if close else path
         if len(pts):
             ax.plot(pts[:, h], pts[:, v], color=colours[lab], lw=1.2)
-            ax.plot(pts[:1, h], pts[:1, v], "o", color=colours[lab], ms=3)
+            if not close:  # the start (in the close-up the path only enters the view)
+                ax.plot(pts[:1, h], pts[:1, v], "o", color=colours[lab], ms=3)
     if geometry.get("cone_deg") and geometry.get("cone_range_m"):
         reach = min(geometry["cone_range_m"], NEAR_PORT_VIEW_M) if close else geometry["cone_range_m"]
         cone = _cone_outline(port, axis, side, geometry["cone_deg"], reach)
-        ax.plot(cone[:, h], cone[:, v], color="#2a9d4b", lw=1.2, ls="--")
+        ax.plot(cone[:, h], cone[:, v], color=CORRIDOR_COLOUR, lw=1.2, ls="--")
     r = geometry.get("keepout_radius_m")
     if r:
-        ax.add_patch(plt.Circle((0.0, 0.0), r, fill=True, alpha=0.25, color="#c0392b", lw=1.2))
+        ax.add_patch(plt.Circle((0.0, 0.0), r, fill=True, alpha=0.4, color=KEEPOUT_COLOUR, lw=1.2))
     if close:
         ax.plot(port[h], port[v], "+", color="k", ms=8)
         ax.set_xlim(-NEAR_PORT_VIEW_M, NEAR_PORT_VIEW_M)
@@ -729,3 +730,5 @@ def _approach_panel(ax, g: dict, geometry: dict, port: np.ndarray, axis: np.ndar
 
 NEAR_PORT_VIEW_M = 1.5
 """The half-width of the approach figure's close-up of the port, m."""
+CORRIDOR_COLOUR, KEEPOUT_COLOUR = "#444444", "#e377c2"
+"""The approach figure's corridor (dashed) and keep-out sphere (filled): colours no label takes (`PALETTE`)."""
