@@ -989,9 +989,9 @@ FAR_RANGE_TRUTH = {"truth_model": "j2", "atmosphere_density_kg_per_m3": 2.4e-11,
 FAR_RANGE_CORRIDOR_M = 300.0
 """The `far-range` study's corridor: the approach cone is checked within this range of the port (both hold points)."""
 FAR_RANGE_STARTS = (
-    StartGroup(name="vbar-1km", approach="vbar", sampler="sobol", n=16, center_cm=[0.0, 100_000.0, 0.0],
+    StartGroup(name="vbar-1km", approach="vbar", sampler="sobol", n=64, center_cm=[0.0, 100_000.0, 0.0],
                half_width_cm=[1000.0, 5000.0, 500.0], velocity_sigma_cm_s=[0.02, 0.02, 0.02]),
-    StartGroup(name="rbar-250m", approach="rbar", sampler="sobol", n=16, center_cm=[25_000.0, 0.0, 0.0],
+    StartGroup(name="rbar-250m", approach="rbar", sampler="sobol", n=64, center_cm=[25_000.0, 0.0, 0.0],
                half_width_cm=[1250.0, 1250.0, 500.0], velocity_sigma_cm_s=[0.02, 0.02, 0.02]),
 )
 """The `far-range` study's start groups: dispersed about a 1 km V-bar hold point (+-10 m radial, +-50 m along-track,
@@ -1004,7 +1004,7 @@ def _far_range() -> StudySpec:
     return StudySpec(name="far-range", archs=["deliberative", "glideslope", "hybrid", "lqr"],
                      starts=list(FAR_RANGE_STARTS), sensors=[SensorCell(sensor="lidar", filter="cw-kalman", trials=1)],
                      model={**FAR_RANGE_TRUTH, "approach_cone_range_m": FAR_RANGE_CORRIDOR_M}, max_time_s=50_000.0,
-                     chunk_trials=16)  # a group's states in one chunk: a step costs about the same for 1 or 16 trials
+                     chunk_trials=16)
 
 
 def builtin(name: str) -> StudySpec:
