@@ -20,6 +20,7 @@ from proxops.sim.model import Model
 from proxops.sim.step import init_state
 from proxops.truth.measurements import Dropout
 from proxops.truth.sensors import HandoverSensor, LaserSensor, LidarSensor
+from route_helpers import fused_against_step_loop
 
 cli = CliRunner()
 
@@ -139,14 +140,7 @@ def test_fused_lidar_trials_give_the_step_loops_bits(monkeypatch, filt, truth):
     record = np.array([False, True, False])
     model = Model.build(cfg)
     assert _fused.eligible(model, init_state(model, r0))
-    step_loop = simulate(cfg, r0, seed=6, fused=False, params=disp, record=record)
-    fused = simulate(cfg, r0, seed=6, params=disp, record=record)
-    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
-        np.testing.assert_array_equal(getattr(step_loop, name), getattr(fused, name), err_msg=name)
-    for m in step_loop.metrics:
-        np.testing.assert_array_equal(step_loop.metrics[m], fused.metrics[m], err_msg=m)
-    for c in step_loop.trajectory:
-        np.testing.assert_array_equal(step_loop.trajectory[c], fused.trajectory[c], err_msg=c)
+    fused = fused_against_step_loop(cfg, r0, 6, disp, record)
     assert fused.metrics["n_dropouts"][0] > 0 and fused.metrics["n_dropouts"][2] == 0
 
 

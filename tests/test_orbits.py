@@ -15,6 +15,7 @@ from proxops.models import orbits
 from proxops.params import ParamError
 from proxops.sim import Model, RunConfig, can_coast, init_state, simulate, step
 from proxops.truth.dynamics import OrbitPropagator, TruthSettings
+from route_helpers import fused_against_step_loop
 
 A_M = profiles.PAPER_TARGET_SMA_M
 N = cw.mean_motion(A_M)
@@ -153,14 +154,7 @@ def test_fused_trials_under_truth_beyond_cw_give_the_step_loops_bits(monkeypatch
     record = np.array([False, True, False, False])
     m = Model.build(cfg)
     assert _fused.eligible(m, init_state(m, r0))
-    step_loop = simulate(cfg, r0, seed=4, fused=False, params=dispersed, record=record)
-    fused = simulate(cfg, r0, seed=4, params=dispersed, record=record)
-    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
-        np.testing.assert_array_equal(getattr(step_loop, name), getattr(fused, name), err_msg=name)
-    for k in step_loop.metrics:
-        np.testing.assert_array_equal(step_loop.metrics[k], fused.metrics[k], err_msg=k)
-    for k in step_loop.trajectory:
-        np.testing.assert_array_equal(step_loop.trajectory[k], fused.trajectory[k], err_msg=k)
+    fused = fused_against_step_loop(cfg, r0, 4, dispersed, record)
     # the truth model acts: the same trials under CW truth end elsewhere
     under_cw = simulate(RunConfig(arch=arch, sensor=sensor, filter=filt, max_time_s=150.0), r0, seed=4)
     assert not np.array_equal(under_cw.r_final_lvlh_m, fused.r_final_lvlh_m)
