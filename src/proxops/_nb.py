@@ -214,6 +214,17 @@ def _measure(laser, ab, rel, dropout_prob, reported, key, ki, r0, r1, r2):  # pr
 
 
 @numba.njit(inline="always")
+def _sense(row, reported, key, ki, r0, r1, r2, dirs):  # pragma: no cover - compiled
+    # the sensor of settings row `row` (`_measure`'s exact sensor or laser, or `_lidar`): (z, its stated sigma per
+    # axis, valid, the lidar's sigmas along its error directions, zeros for the others)
+    if row[0] == sensors.LIDAR:
+        return _lidar(row[1], row[2], row[3], row[4], key, ki, r0, r1, r2, dirs)
+    mz0, mz1, mz2, ms0, ms1, ms2, ok = _measure(row[0] == sensors.LASER, row[1], row[2], row[3], reported, key, ki, r0,
+                                                r1, r2)
+    return mz0, mz1, mz2, ms0, ms1, ms2, ok, 0.0, 0.0, 0.0
+
+
+@numba.njit(inline="always")
 def _lidar(range_sigma, range_sigma_rel, bearing_sigma, max_range, key, ki, r0, r1, r2, dirs):  # pragma: no cover
     # the lidar (`proxops.models.batch.lidar`'s trial): (z, its stated sigma per axis, valid, the sigmas along its
     # error directions), the directions written to the rows of `dirs` (3, 3)
@@ -360,18 +371,10 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
             due = ki == nd
             if due:  # ---- sense, estimate, command, actuate, report (each table's row: the trial's, or the one)
                 j, tj, ij = (i if sens.shape[0] > 1 else 0), (i if thp.shape[0] > 1 else 0), (i if imup.shape[0] > 1 else 0)
-                is_lidar = sens[j, 0] == sensors.LIDAR
-                if is_lidar:  # (its error directions to `dirs`, the sigmas along them sd)
-                    z0, z1, z2, s0, s1, s2, valid, sd0, sd1, sd2 = _lidar(sens[j, 1], sens[j, 2], sens[j, 3],
-                                                                          sens[j, 4], k_sensor[i], ki, r[i, 0],
-                                                                          r[i, 1], r[i, 2], dirs)
-                else:
-                    z0, z1, z2, s0, s1, s2, valid = _measure(sens[j, 0] == sensors.LASER, sens[j, 1], sens[j, 2],
-                                                             sens[j, 3], est.reported, k_sensor[i], ki, r[i, 0],
-                                                             r[i, 1], r[i, 2])
-                    sd0 = sd1 = sd2 = 0.0
-                # estimator: none (hold the latest fix), the per-axis random-walk Kalman filter, or the CW one
-                zs, ss = (z0, z1, z2), (s0, s1, s2)
+                is_lidar = sens[j, 0] == sensors.LIDAR  # (its error directions to `dirs`, the sigmas along them sd)
+                z0, z1, z2, s0, s1, s2, valid, sd0, sd1, sd2 = _sense(sens[j], est.reported, k_sensor[i], ki, r[i, 0],
+                                                                      r[i, 1], r[i, 2], dirs)
+                zs, ss = (z0, z1, z2), (s0, s1, s2)  # the estimator: none (the latest fix), the random-walk or CW filter
                 if cw_kalman and is_lidar:  # the fix's full covariance
                     started[i] = kalman.fuse_directions(x[i], nv[i], est.cov[i], started[i], valid, zs, dirs,
                                                         (sd0, sd1, sd2), w)
@@ -381,9 +384,8 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
                 else:
                     first, started[i] = valid and not started[i], started[i] or valid
                     for a in range(3):
-                        x[i, a], p_m2[i, a] = _axis(est.kind == estimators.HOLD, x[i, a], p_m2[i, a], zs[a], ss[a],
-                                                    valid, first, started[i], est.q_m2, est.r_m2, est.p0_m2,
-                                                    est.reported)
+                        x[i, a], p_m2[i, a] = _axis(est.kind == estimators.HOLD, x[i, a], p_m2[i, a], zs[a], ss[a], valid,
+                                                    first, started[i], est.q_m2, est.r_m2, est.p0_m2, est.reported)
                 blind[i] = started[i] and not valid
                 mem = (cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4])
                 if user is None:
@@ -393,17 +395,15 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
                     d0, d1, d2, md, fire, hold, mem = user(ctl.values, ki, started[i], x[i, 0], x[i, 1], x[i, 2],
                                                            nv[i, 0], nv[i, 1], nv[i, 2], mem)
                 cmem[i, 0], cmem[i, 1], cmem[i, 2], cmem[i, 3], cmem[i, 4] = mem
-                v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust(
-                    (thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]), k_thruster[i], ki, fire, d0, d1, d2,
-                    v[i, 0], v[i, 1], v[i, 2], nv[i, 0], nv[i, 1], nv[i, 2])
-                q0, q1, q2 = _report(imup[ij, 0] != 0.0, imup[ij, 1], imup[ij, 2], k_imu[i], ki, dv0, dv1, dv2,
-                                     imu_scale[i, 0], imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1],
-                                     imu_bias[i, 2])
+                v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust((thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]),
+                                                                   k_thruster[i], ki, fire, d0, d1, d2, v[i, 0], v[i, 1], v[i, 2],
+                                                                   nv[i, 0], nv[i, 1], nv[i, 2])
+                q0, q1, q2 = _report(imup[ij, 0] != 0.0, imup[ij, 1], imup[ij, 2], k_imu[i], ki, dv0, dv1, dv2, imu_scale[i, 0],
+                                     imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1], imu_bias[i, 2])
                 nv[i, 0], nv[i, 1], nv[i, 2] = nv[i, 0] + q0, nv[i, 1] + q1, nv[i, 2] + q2
                 if cw_kalman:
                     kalman.cov_burn(est.cov[i], q0, q1, q2, est.accel, est.scale_error, est.bias, est.vrw2)
-                fuel1[i], fuel2[i], burns[i], drops[i] = _count(fuel1[i], fuel2[i], burns[i], drops[i], dv0, dv1, dv2,
-                                                                valid)
+                fuel1[i], fuel2[i], burns[i], drops[i] = _count(fuel1[i], fuel2[i], burns[i], drops[i], dv0, dv1, dv2, valid)
                 mode[i] = md
                 nd = ki + max(hold, 1)
                 fresh = True
@@ -417,8 +417,7 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
                     own, navigate = frozen or started[i], not frozen or blind[i]
                     m0, m1, m2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
                     moved, coasted, mean = _glide(span, (r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]),
-                                                (m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen, navigate, port,
-                                                bnd, lim)
+                                                  (m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen, navigate, port, bnd, lim)
                     if moved:
                         r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = coasted
                         if navigate:
@@ -439,8 +438,7 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
             if not frozen or blind[i]:
                 own = frozen or started[i]
                 x0, x1, x2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
-                x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2] = cw.propagate(q, frozen, x0, x1, x2, nv[i, 0], nv[i, 1],
-                                                                        nv[i, 2])
+                x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2] = cw.propagate(q, frozen, x0, x1, x2, nv[i, 0], nv[i, 1], nv[i, 2])
                 if own:
                     x[i, 0], x[i, 1], x[i, 2] = x0, x1, x2
                 else:
@@ -449,8 +447,7 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
                     _cov_predict(est, i, fp)
             ki += 1
             # ---- divergence, diagnostics, capture and collision, the time limit
-            out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r0, r1, r2, v0, v1, v2, cl, cls,
-                                                             vm, nc)
+            out, why, cl, cls, vm, nc = decisions.after_step(lim, ki, nd == ki, True, r0, r1, r2, v0, v1, v2, cl, cls, vm, nc)
             if out != 0:
                 break
         k[i], next_due[i], outcome[i], collision[i] = ki, nd, out, why
