@@ -140,7 +140,7 @@ def test_fused_lidar_trials_give_the_step_loops_bits(monkeypatch, filt, truth):
     record = np.array([False, True, False])
     model = Model.build(cfg)
     assert _fused.eligible(model, init_state(model, r0))
-    fused = fused_against_step_loop(cfg, r0, 6, disp, record)
+    _, fused = fused_against_step_loop(cfg, r0, 6, disp, record)
     assert fused.metrics["n_dropouts"][0] > 0 and fused.metrics["n_dropouts"][2] == 0
 
 

@@ -11,6 +11,7 @@ import pytest
 import oracles
 from proxops import rng
 from proxops.cw import stm
+from route_helpers import fused_against_step_loop
 
 numba = pytest.importorskip("numba")
 
@@ -255,19 +256,6 @@ def test_targeting_kernel_equals_numpy():
 GRID_M = np.array([[x, y, z] for x in (2.54, 7.62, 12.70) for y in (-1.27, 0.0, 1.27) for z in (-0.94, 0.0, 0.94)])
 
 
-def _fused_against_step_loop(cfg, r0):
-    """Both runs of `cfg` from `r0` (the step loop throughout, and the default routes), checked equal bit for bit."""
-    from proxops.sim import simulate
-
-    ref = simulate(cfg, r0, seed=9, coast_jumps=False, fused=False)
-    fused = simulate(cfg, r0, seed=9)
-    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
-        np.testing.assert_array_equal(getattr(ref, name), getattr(fused, name), err_msg=name)
-    for m in ref.metrics:
-        np.testing.assert_array_equal(ref.metrics[m], fused.metrics[m], err_msg=m)
-    return ref, fused
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("arch", ["deliberative", "reactive"])
 @pytest.mark.parametrize("approach", ["rbar", "vbar"])
@@ -286,7 +274,7 @@ def test_fused_whole_trials_equal_the_step_loop(monkeypatch, profile, sensor, fi
     r0 = np.repeat(GRID_M if approach == "rbar" else GRID_M[:, [1, 0, 2]], 2, axis=0)
     model = Model.build(cfg)
     assert _fused.eligible(model, init_state(model, r0))
-    ref, fused = _fused_against_step_loop(cfg, r0)
+    ref, fused = fused_against_step_loop(cfg, r0, 9, coast_jumps=False)
     assert (ref.metrics["n_burns"] > 3).all()  # every trial steers
     if params:
         assert ref.metrics["n_dropouts"].sum() > 0
@@ -309,7 +297,7 @@ def test_fused_controllers_with_memory_equal_the_step_loop(monkeypatch, arch, pr
     r0 = GRID_M[::3]
     model = Model.build(cfg)
     assert _fused.eligible(model, init_state(model, r0))
-    ref, _ = _fused_against_step_loop(cfg, r0)
+    ref, _ = fused_against_step_loop(cfg, r0, 9, coast_jumps=False)
     assert (ref.metrics["n_burns"] > 3).all()
 
 

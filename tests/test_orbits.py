@@ -154,7 +154,7 @@ def test_fused_trials_under_truth_beyond_cw_give_the_step_loops_bits(monkeypatch
     record = np.array([False, True, False, False])
     m = Model.build(cfg)
     assert _fused.eligible(m, init_state(m, r0))
-    fused = fused_against_step_loop(cfg, r0, 4, dispersed, record)
+    _, fused = fused_against_step_loop(cfg, r0, 4, dispersed, record)
     # the truth model acts: the same trials under CW truth end elsewhere
     under_cw = simulate(RunConfig(arch=arch, sensor=sensor, filter=filt, max_time_s=150.0), r0, seed=4)
     assert not np.array_equal(under_cw.r_final_lvlh_m, fused.r_final_lvlh_m)
