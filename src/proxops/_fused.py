@@ -123,7 +123,7 @@ def run(model, state, record=None, recorder=None, parallel: bool = False, jumps:
     padded[: len(values)] = values
     truth = _truth(parts["propagator"], state)
     sc = Scene(model.propagator._phi_t if truth.kind == orbits.CW else np.eye(6), model.navigator._phi_t,
-               model.port_lvlh_m, model.docking_axis, *model.decisions)
+               model.port_lvlh_m, model.docking_axis, *model.decisions, model.drift_map)
     rec = _recording(model, state, record)
     quiet = jumps and kind not in _STEPPING and truth.kind == orbits.CW
     rest = (tr, sc, truth, sens, _estimator(est, cov), thp, imup, Controller(int(kind), padded), rec,
@@ -174,7 +174,7 @@ def _trials(state, keys) -> Trials:
         state.n_burns.copy(), state.n_dropouts.copy(), state.outcome.copy(), state.collision.copy(),
         state.closest_m.copy(), state.closest_step.copy(), state.vmax_near_mps.copy(), state.n_cone_violations.copy(),
         state.imu["imu_scale"] if mems else np.zeros((n, 3)), state.imu["imu_bias_mps2"] if mems else np.zeros((n, 3)),
-        state.keys["sensor"], state.keys["thruster"], state.keys["imu"], cmem)
+        state.keys["sensor"], state.keys["thruster"], state.keys["imu"], cmem, state.passive_safety.copy())
 
 
 def _truth(propagator, state) -> Truth:
@@ -209,7 +209,7 @@ def _state(state, tr: Trials, truth: dict, keys, cov, random_walk: bool):
         keys=state.keys, next_due=tr.next_due, mode=tr.mode, fuel_l1_mps=tr.fuel1, fuel_l2_mps=tr.fuel2,
         n_burns=tr.burns, n_dropouts=tr.drops, outcome=tr.outcome, collision=tr.collision, params=state.params,
         closest_m=tr.closest, closest_step=tr.closest_step, vmax_near_mps=tr.vmax, n_cone_violations=tr.n_cone,
-        truth=truth,
+        passive_safety=tr.safety, truth=truth,
     )
 
 

@@ -53,7 +53,7 @@ _stamp()
 models.register(numba)
 
 
-AOT_KERNELS = ("uniform", "symmetric", "after_step", "cw_step", "orbit_step", "paper_thruster", "physical_thruster",
+AOT_KERNELS = ("uniform", "symmetric", "after_step", "passive_check", "cw_step", "orbit_step", "paper_thruster", "physical_thruster",
                "mems_report", "laser", "lidar", "hold", "random_walk", "cw_kalman_predict", "cw_kalman_burn",
                "cw_kalman_fuse", "cw_kalman_fuse_directions",
                "velocity_check_fix", "velocity_check_propagate", "blind_position", "cw_targeting", "reactive",
@@ -69,6 +69,7 @@ def _kernel(fn):
 uniform = _kernel(batch.uniform)
 symmetric = _kernel(batch.symmetric)
 after_step = _kernel(batch.after_step)
+passive_check = _kernel(batch.passive_check)
 cw_step = _kernel(batch.cw_step)
 orbit_step = _kernel(batch.orbit_step)
 paper_thruster = _kernel(batch.paper_thruster)
@@ -99,7 +100,7 @@ lqr = _kernel(batch.lqr)
 @numba.njit(cache=True, nogil=True)
 def coast(idx, tr, sc, chk, bnd):  # pragma: no cover - compiled: the records of `proxops._records`
     r, v, x, nv, prior, started, blind, k, next_due, outcome, collision, closest, closest_step, vmax, n_cone = tr
-    p, q, port, axis, values, flags = sc
+    p, q, port, axis, values, flags, _ = sc  # (passive safety is checked where the controller is due, never here)
     checked, fix_dr, fix_age, v_err, v_err_p, q_check = chk
     lim = decisions.limits(values, flags, port, axis)
     frozen = lim.frozen
@@ -355,8 +356,8 @@ def _thrust(th, key, ki, fire, d0, d1, d2, v0, v1, v2, n0, n1, n2):  # pragma: n
 def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # pragma: no cover - compiled
     # `fused`, with `user` None, or a user's kernel in place of the built-in controller (numba prunes the other branch)
     (r, v, x, nv, prior, started, blind, p_m2, k, next_due, mode, fuel1, fuel2, burns, drops, outcome, collision,
-     closest, closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, cmem) = tr
-    p, q, port, axis, values, flags = sc
+     closest, closest_step, vmax, n_cone, imu_scale, imu_bias, k_sensor, k_thruster, k_imu, cmem, safety) = tr
+    p, q, port, axis, values, flags, drift = sc
     slot, buf, rows = rec
     lim = decisions.limits(values, flags, port, axis)
     frozen, cw_kalman, beyond_cw = lim.frozen, est.kind == estimators.CW_KALMAN, truth.kind == orbits.ORBIT
@@ -398,15 +399,15 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
                 v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust((thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]),
                                                                    k_thruster[i], ki, fire, d0, d1, d2, v[i, 0], v[i, 1], v[i, 2],
                                                                    nv[i, 0], nv[i, 1], nv[i, 2])
+                if lim.safe_steps > 0 and ki >= safety[i, 3]:  # passive safety, from the true state after the burn
+                    _passive(lim, truth, i, ki, r, v, drift, safety)
                 q0, q1, q2 = _report(imup[ij, 0] != 0.0, imup[ij, 1], imup[ij, 2], k_imu[i], ki, dv0, dv1, dv2, imu_scale[i, 0],
                                      imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1], imu_bias[i, 2])
                 nv[i, 0], nv[i, 1], nv[i, 2] = nv[i, 0] + q0, nv[i, 1] + q1, nv[i, 2] + q2
                 if cw_kalman:
                     kalman.cov_burn(est.cov[i], q0, q1, q2, est.accel, est.scale_error, est.bias, est.vrw2)
                 fuel1[i], fuel2[i], burns[i], drops[i] = _count(fuel1[i], fuel2[i], burns[i], drops[i], dv0, dv1, dv2, valid)
-                mode[i] = md
-                nd = ki + max(hold, 1)
-                fresh = True
+                mode[i], nd, fresh = md, ki + max(hold, 1), True
             if slot[i] >= 0:  # a recorded trial: this step's telemetry row
                 _record(buf, rows, slot[i], ki, r, v, x, nv, i, mode[i], due, (dv0, dv1, dv2), (z0, z1, z2), valid)
             # `bnd` None: never a quiet coast (compiled without this code); a coast is tried once, at its first step
@@ -461,6 +462,19 @@ def _cov_predict(est, i, fp):  # pragma: no cover - compiled
     kalman.cov_predict(est.phi, est.cov[i], fp)
     if est.noise:
         kalman.cov_add(est.cov[i], est.q)
+
+
+@numba.njit(inline="always")
+def _passive(lim, truth, i, ki, r, v, drift, safety):  # pragma: no cover - compiled
+    # trial i's passive-safety check at step ki (`proxops.models.batch.passive_check`'s trial), its record in place
+    row, orbit, tg = (i if truth.table.shape[0] > 1 else 0), truth.kind == orbits.ORBIT, truth.target
+    m = orbits.Orbit(truth.j2, truth.atmosphere, truth.table[row, 0], truth.table[row, 1], truth.table[row, 2],
+                     lim.safe_h, 1)
+    t = (tg[i, 0], tg[i, 1], tg[i, 2], tg[i, 3], tg[i, 4], tg[i, 5]) if orbit else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    safety[i, 0], safety[i, 1], safety[i, 2] = decisions.passive_check(
+        lim, ki, orbit, m, t, drift, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], safety[i, 0], safety[i, 1],
+        safety[i, 2])
+    safety[i, 3] = ki + lim.safe_every
 
 
 @numba.njit(inline="always")

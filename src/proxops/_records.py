@@ -9,9 +9,10 @@ from collections import namedtuple
 
 Trials = namedtuple("Trials", ("r v x nv prior started blind p_m2 k next_due mode fuel1 fuel2 burns drops outcome "
                                "collision closest closest_step vmax n_cone imu_scale imu_bias k_sensor k_thruster k_imu "
-                               "cmem"))
+                               "cmem safety"))
 """Every trial's state as a fused trial advances it in place: truth, navigation, counters, diagnostics, the IMU's
-per-trial errors, the random streams' keys and the controller's memory (`cmem`, float columns)."""
+per-trial errors, the random streams' keys, the controller's memory (`cmem`, float columns) and passive safety's
+record (`safety`, `proxops.sim.State.passive_safety`)."""
 
 Coasting = namedtuple("Coasting", ("r v x nv prior started blind k next_due outcome collision closest closest_step vmax "
                                    "n_cone"))
@@ -22,9 +23,9 @@ Check = namedtuple("Check", "on fix_dr fix_age v_err v_err_p q_dt")
 """Navigation's velocity check in a coast (`on`: there is one): its last fixes, their ages, the velocity error
 and its variance (advanced in place), and the variance's growth per step."""
 
-Scene = namedtuple("Scene", "p q port axis values flags")
-"""The truth's and navigation's step maps, the port and docking axis and the decisions' limits
-(`proxops.models.decisions.limits`). (The coasts' bounds, which may be None, go beside it: numba prunes a
+Scene = namedtuple("Scene", "p q port axis values flags drift")
+"""The truth's and navigation's step maps, the port and docking axis, the decisions' limits
+(`proxops.models.decisions.limits`) and the CW map over passive safety's prediction step (`drift`). (The coasts' bounds, which may be None, go beside it: numba prunes a
 branch on None only for an argument.)"""
 
 Controller = namedtuple("Controller", "kind values")

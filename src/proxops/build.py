@@ -26,7 +26,8 @@ def _warm_up() -> None:
     """Run every kernel in `AOT_KERNELS` through numba's JIT with the argument types proxops passes it:
     both profiles, the two fused controllers with each built-in sensor and filter, fused and stepped, recorded or
     not, dispersed or not, one trial (whose broadcast arrays are read-only) and many; the other four controllers
-    stepped; `proxops.cw.targeting_velocity`; truth beyond CW, fused and stepped; and the far-range sensors."""
+    stepped; `proxops.cw.targeting_velocity`; truth beyond CW, fused and stepped; the far-range sensors; and passive
+    safety's check."""
     from proxops.sim import RunConfig, simulate
 
     many = np.tile([[12.70, 1.27, 0.9398], [1.27, 0.127, 0.094]], (_jit.MIN_BATCH // 2, 1))  # far, and near the port
@@ -63,6 +64,10 @@ def _warm_up() -> None:
         cfg = RunConfig(arch="lqr", sensor=sensor, filter=filt, max_time_s=10.0)
         simulate(cfg, many, parallel=False)
         simulate(cfg, many, parallel=False, params={"lidar_range_sigma_m": np.linspace(0.005, 0.02, len(many))})
+    # passive safety's check on the per-step route, under CW truth and truth beyond CW
+    for truth in ((), (("truth_model", "j2"),)):
+        cfg = RunConfig(arch="lqr", sensor="laser", max_time_s=10.0, params=(("passive_safety_orbits", 0.1), *truth))
+        simulate(cfg, many, fused=False, parallel=False)
 
 
 def _signatures() -> dict[str, list]:

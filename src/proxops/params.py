@@ -483,6 +483,15 @@ _add("lidar_max_range_m", "m", "lidar: no return beyond this range", _field("lid
      lo_open=True, per_trial=_lidar_parts("max_range_m"))
 _add("lidar_handover_range_m", "m", "lidar+laser: the laser's fixes join the lidar's once the lidar reads a range "
      "inside this", _top("lidar_handover_range_m"), 0.0, 1e6)
+_add("passive_safety_orbits", "orbits", "passive safety: a state is unsafe when its free drift (no further burn, the "
+     "truth model) enters the keep-out sphere within this many orbits (0: not checked)", _top("passive_safety_orbits"),
+     0.0, 10.0)
+_add("passive_safety_check_s", "s", "passive safety: checked at the controller's steps, at most once in this time",
+     _top("passive_safety_check_s"), 0.0, 1e5, lo_open=True)
+_add("passive_safety_range_m", "m", "passive safety: not checked within this distance of the port (the final approach)",
+     _top("passive_safety_range_m"), 0.0, 1e6)
+_add("passive_safety_radius_m", "m", "passive safety: the sphere about the target the free drift must stay out of (0: "
+     "the keep-out sphere; operations use tens to hundreds of metres)", _top("passive_safety_radius_m"), 0.0, 1e5)
 
 TRUTH_PARAMS = ("eccentricity", "inclination_deg", "atmosphere_model", "atmosphere_density_kg_per_m3",
                 "chaser_ballistic_m2_per_kg", "target_ballistic_m2_per_kg")
@@ -554,6 +563,10 @@ def apply(profile, settings: dict):
         raise ParamError(f"keepout_radius_m = {profile.keepout_radius_m:g} m reaches the docking port ({port_m:g} m from the "
                          "CW origin): no trial could dock", "keepout_radius_m")
     _check_truth(profile, settings)
+    if profile.passive_safety_orbits > 0.0 and (profile.keepout_radius_m is None or profile.frozen_velocity):
+        raise ParamError(f"passive_safety_orbits = {profile.passive_safety_orbits:g} needs a keep-out sphere and free "
+                         f"dynamics, and the {profile.name} profile has neither (no keepout_radius_m, velocities held "
+                         "between burns)", "passive_safety_orbits")
     given = [n for n in ("lidar_handover_range_m", "lidar_max_range_m") if n in settings]
     if given and profile.lidar_handover_range_m > profile.lidar.max_range_m:
         raise ParamError(f"lidar_handover_range_m = {profile.lidar_handover_range_m:g} m exceeds lidar_max_range_m = "

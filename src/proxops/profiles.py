@@ -57,6 +57,16 @@ class Profile:
     """Half-angle of the approach cone about the docking axis (a diagnostic: violations are counted, not enforced)."""
     approach_cone_range_m: float = 1.0
     """The cone is checked within this distance of the port."""
+    passive_safety_orbits: float = 0.0
+    """Passive safety: a state is unsafe when its free drift (no further burn) enters the keep-out sphere (or the
+    sphere of `passive_safety_radius_m`) within
+    this many orbits (0: not checked; `proxops.models.decisions.passive_check`)."""
+    passive_safety_check_s: float = 60.0
+    """Passive safety is checked at the controller's steps, at most once in this time."""
+    passive_safety_range_m: float = 1.0
+    """Within this distance of the port passive safety is not checked (the final approach)."""
+    passive_safety_radius_m: float = 0.0
+    """The sphere about the CW origin the free drift must stay out of (0: the keep-out sphere)."""
     camera: tuple[tuple[str, float], ...] = ()
     """Camera sensor settings that differ from `CameraOptions`' defaults, as sorted (name, value) pairs."""
     camera_pipeline: str = "camera-centroids"

@@ -1,4 +1,5 @@
-"""What a step decides for one trial: divergence, the running diagnostics, capture, collision, the time limit.
+"""What a step decides for one trial: divergence, the running diagnostics, capture, collision, the time limit,
+and passive safety (whether the free drift from a state enters the keep-out sphere).
 
 Outcome and collision codes are `proxops.sim.Outcome` and `Collision`'s: 0 running, 1 docked,
 2 collision, 3 timeout, 4 diverged; collision 1 keep-out, 2 hard contact.
@@ -8,29 +9,36 @@ from collections import namedtuple
 
 import numpy as np
 
-KERNELS = ("limits", "diverged", "track", "contact", "decide", "after_step")
+from proxops.models import cw, orbits
+
+KERNELS = ("limits", "diverged", "track", "contact", "decide", "after_step", "chord_within", "drift_enters",
+           "account", "passive_check")
 """The functions compiled code may call (`proxops.models.register`)."""
 
 Limits = namedtuple("Limits", "cone_cos cone_range near_m capture_l1 capture_radius contact_max keepout max_steps "
                               "frozen every_step paper_capture port0 port1 port2 axis0 axis1 axis2 reach2 capture2 "
-                              "keepout2 event_m")
+                              "keepout2 event_m safe_steps safe_every safe_range safe_h safe_r2")
 """A configuration's decisions (`limits` builds it): the approach cone's cosine and range, the `near_m` of
 the speed diagnostic, the paper's L1 capture distance (< 0: none), the capture radius, the contact speed
 limit, the keep-out radius (< 0: none), the time limit in steps; whether velocities are frozen (paper),
 capture is tested at every step (physical) and by the L1 distance (paper); the port's and the docking
 axis' components (numbers, not arrays: compiled code passes a record of numbers for free); and what follows: the square of the diagnostics' reach, the widened squares of the capture and
-keep-out radii, and `event_m`, the distance beyond which nothing but the closest approach is decided."""
+keep-out radii, and `event_m`, the distance beyond which nothing but the closest approach is decided; then passive
+safety's: the free drift's length in prediction steps (0: not checked), the steps between checks, the distance
+from the port within which nothing is checked, the prediction step, s, and the square of the radius of the sphere
+about the CW origin the free drift must stay out of."""
 
 def limits(values, flags, port, axis):
-    """`Limits` from its first eight fields (`values`, floats, in order), the next three (`flags`), the port
-    and the axis (`proxops.sim.Model.decisions` builds `values` and `flags`)."""
+    """`Limits` from its first eight fields and passive safety's five (`values`, floats, in order), the next three
+    (`flags`), the port and the axis (`proxops.sim.Model.decisions` builds `values` and `flags`)."""
     cone_cos, cone_range, near_m, capture_l1 = values[0], values[1], values[2], values[3]
     capture_radius, contact_max, keepout, max_steps = values[4], values[5], values[6], int(values[7])
     reach = max(near_m, cone_range)
     keepout2 = keepout * keepout * (1.0 + 1e-6) if keepout > 0.0 else -1.0
     return Limits(cone_cos, cone_range, near_m, capture_l1, capture_radius, contact_max, keepout, max_steps,
                   flags[0], flags[1], flags[2], port[0], port[1], port[2], axis[0], axis[1], axis[2], reach * reach,
-                  capture_radius * capture_radius * (1.0 + 1e-6), keepout2, max(reach, capture_radius, capture_l1))
+                  capture_radius * capture_radius * (1.0 + 1e-6), keepout2, max(reach, capture_radius, capture_l1),
+                  int(values[8]), int(values[9]), values[10], values[11], values[12] * values[12])
 
 
 def diverged(r0, r1, r2, v0, v1, v2):
@@ -99,3 +107,57 @@ def after_step(lim, k, due, finite_check, r0, r1, r2, v0, v1, v2, closest, close
                                                 n_cone)
     out, why = decide(lim, k, due, r0, r1, r2, v0, v1, v2)
     return out, why, closest, closest_step, vmax, n_cone
+
+
+def chord_within(a0, a1, a2, b0, b1, b2, radius2):
+    """True when the segment from a to b comes within the sphere about the CW origin of squared radius `radius2`."""
+    d0, d1, d2 = b0 - a0, b1 - a1, b2 - a2
+    dd = (d0 * d0 + d1 * d1) + d2 * d2
+    s = 0.0
+    if dd > 0.0:
+        s = min(max(-((a0 * d0 + a1 * d1) + a2 * d2) / dd, 0.0), 1.0)
+    c0, c1, c2 = a0 + s * d0, a1 + s * d1, a2 + s * d2
+    return (c0 * c0 + c1 * c1) + c2 * c2 < radius2
+
+
+def drift_enters(lim, orbit, m, t, p, r0, r1, r2, v0, v1, v2):
+    """True when the free drift from (r, v), with no further burn, enters the sphere of passive safety within
+    `lim.safe_steps` prediction steps: of the truth beyond CW where `orbit` (`orbits.propagate` with `m`, the
+    truth's settings at the prediction step, from the target's state `t`), else of the CW map `p` over the
+    prediction step. Each step's chord is tested (`chord_within`): between the steps' ends the path is taken as
+    straight."""
+    for _ in range(lim.safe_steps):
+        if orbit:
+            t, n0, n1, n2, u0, u1, u2 = orbits.propagate(m, t, r0, r1, r2, v0, v1, v2)
+        else:
+            n0, n1, n2, u0, u1, u2 = cw.propagate(p, False, r0, r1, r2, v0, v1, v2)
+        if chord_within(r0, r1, r2, n0, n1, n2, lim.safe_r2):
+            return True
+        r0, r1, r2, v0, v1, v2 = n0, n1, n2, u0, u1, u2
+    return False
+
+
+def account(k, unsafe, since, count, first):
+    """A trial's passive-safety record after a check at step `k` found its state `unsafe` or not: (the step its
+    unsafe run began, -1 while safe; the steps of its closed unsafe runs; its first unsafe step, -1 before)."""
+    if since >= 0:
+        count += k - since
+    if unsafe and first < 0:
+        first = k
+    return (k if unsafe else -1), count, first
+
+
+def unsafe_steps(k, since, count):
+    """The steps not passively safe of a trial at step `k` (numbers or whole columns): its closed runs, and the
+    run under way."""
+    return count + np.where(since >= 0, k - since, 0)
+
+
+def passive_check(lim, k, orbit, m, t, p, r0, r1, r2, v0, v1, v2, since, count, first):
+    """The passive-safety check of a state at step `k` (`drift_enters`; within `lim.safe_range` of the port nothing
+    is unsafe: the final approach), `account`ed in a trial's record (since, count, first)."""
+    a0, a1, a2 = r0 - lim.port0, r1 - lim.port1, r2 - lim.port2
+    unsafe = False
+    if (a0 * a0 + a1 * a1) + a2 * a2 > lim.safe_range * lim.safe_range:
+        unsafe = drift_enters(lim, orbit, m, t, p, r0, r1, r2, v0, v1, v2)
+    return account(k, unsafe, since, count, first)

@@ -686,31 +686,39 @@ def _starts_section(s: _Study, toc: _Toc) -> list[str]:
     head = ("<tr><th class='l'>start group</th><th class='l'>label</th><th class='l'>profile</th><th class='l'>sensor</th>"
             "<th>trials</th><th>captured</th><th>95 % interval</th><th>delta-v (m/s)</th><th>propellant (g)</th>"
             "<th>time (s)</th><th>longest (s)</th><th>keep-out entries</th><th>hard contacts</th><th>timeouts</th>"
-            "<th>left the corridor</th><th>steps outside the cone</th></tr>")
+            "<th>left the corridor</th><th>steps outside the cone</th><th>not passively safe</th>"
+            "<th>time not passively safe (s)</th></tr>")
     rows = []
     def mse(r: dict, key: str, nd: int, scale: float = 1.0) -> str:
         v, se = r[key], r[key + "__se"]
         return "&ndash;" if v is None else f"{v * scale:.{nd}f}" + ("" if se is None else f"{PM}{se * scale:.{nd}f}")
 
+    geo = {p: starts.safety_geometry(s.manifest, p) for p in s.profiles}
     for r in s.starts:
         bad = " class='bad'" if r["n_keepout"] else ""
+        checked = geo[r["profile"]]["passive_safety_orbits"] > 0
+        unsafe = f"<td>{r['n_unsafe']}</td><td>{_fmt(r['unsafe_s'], 0)}</td>" if checked else "<td>&ndash;</td>" * 2
         rows.append(f"<tr><td class='l'>{_esc(r['start'])} ({_esc(r['approach'])})</td><td class='l'>{_esc(r['label'])}</td>"
                     f"<td class='l'>{_esc(r['profile'])}</td><td class='l'>{_esc(row_label(r['sensor'], r['filter']))}</td>"
                     f"<td>{r['n_trials']}</td><td>{r['capture_rate']:.0%} ({r['n_docked']})</td><td>{_ci(r['capture_rate_ci95'])}</td>"
                     f"<td>{mse(r, 'dv_l1_mps', 3)}</td><td>{mse(r, 'propellant_kg', 1, 1000.0)}</td>"
                     f"<td>{mse(r, 'time_s', 0)}</td><td>{_fmt(r['time_s__max'], 0)}</td>"
                     f"<td{bad}>{r['n_keepout']}</td><td>{r['n_hard_contact']}</td><td>{r['n_timeout']}</td>"
-                    f"<td>{r['n_corridor']}</td><td>{_fmt(r['cone_steps'], 1)}</td></tr>")
-    geo = {p: starts.safety_geometry(s.manifest, p) for p in s.profiles}
+                    f"<td>{r['n_corridor']}</td><td>{_fmt(r['cone_steps'], 1)}</td>{unsafe}</tr>")
     corridor = "; ".join(f"{_esc(p)}: cone {_fmt(g['cone_deg'], 0)}&deg; about the docking axis within "
                          f"{_fmt(g['cone_range_m'], 1)} m of the port, keep-out sphere {_fmt((g['keepout_radius_m'] or 0) * 100, 2)} cm"
                          for p, g in geo.items())
+    passive = "; ".join(f"{_esc(p)}: free drift over {_fmt(g['passive_safety_orbits'], 1)} orbits, not checked within "
+                        f"{_fmt(g['passive_safety_range_m'], 1)} m of the port" for p, g in geo.items()
+                        if g["passive_safety_orbits"] > 0)
     body = [toc.heading(2, "Start groups", "starts"),
             "<p>Each start group's trials per label: capture rate (Wilson 95 % interval); over the docked trials the mean "
             "delta-v (sum of per-axis |dv|), propellant (rocket equation) and time, &plusmn; one standard error, and the "
             "longest time; over all trials the collisions inside the keep-out sphere, the hard contacts and the timeouts, "
             "the trials with a step inside the corridor's range but outside its cone, and the mean number of such steps "
-            f"per trial ({corridor}).</p>",
+            f"per trial ({corridor}); the trials with a step not passively safe (its free drift, no further burn, would "
+            "enter the keep-out sphere) and the mean time per trial spent so"
+            + (f" ({passive})" if passive else " (&ndash;: not checked; see the passive_safety_orbits parameter)") + ".</p>",
             _table(head, rows)]
     for title, png in s.start_figs:
         body.append(_img(title, png))

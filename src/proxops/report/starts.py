@@ -1,5 +1,6 @@
 """The start groups of a study (`[[starts]]`): per label and start group, capture rate with its interval, delta-v,
-propellant, time and the corridor and keep-out counts the trials table records; the approach's figure data.
+propellant, time and the corridor, keep-out and passive-safety counts the trials table records; the approach's figure
+data.
 
 Every number is read from the trials table (its `start` column names each trial's group) and the stored
 trajectories; nothing is simulated again.
@@ -32,7 +33,8 @@ def start_stats(con, study: dict) -> list[dict]:
     `n_diverged`), `capture_rate` with `capture_rate_ci95` (Wilson), over the docked trials the means (and
     standard errors, `__se`) of `dv_l1_mps` (delta-v, sum of per-axis |dv|), `propellant_kg` and `time_s` with
     `time_s__max`; over all trials `n_corridor` (trials with a step in the corridor's range outside its cone) and
-    `cone_steps` (the mean number of such steps per trial), and `closest_approach_m__min`.
+    `cone_steps` (the mean number of such steps per trial), `n_unsafe` (trials with a step not passively safe) and
+    `unsafe_s` (the mean time not passively safe per trial, s), and `closest_approach_m__min`.
     """
     names = start_names(study)
     if not names:
@@ -50,6 +52,8 @@ def start_stats(con, study: dict) -> list[dict]:
                {means}, max(time_s) FILTER (WHERE {docked}) AS time_s__max,
                count(*) FILTER (WHERE n_cone_violations > 0) AS n_corridor,
                avg(CAST(n_cone_violations AS DOUBLE)) AS cone_steps,
+               count(*) FILTER (WHERE n_unsafe_steps > 0) AS n_unsafe,
+               avg(n_unsafe_steps * time_s / greatest(n_steps, 1)) AS unsafe_s,
                min(closest_approach_m) AS closest_approach_m__min
         FROM trials GROUP BY ALL""")
     cols = [d[0] for d in rel.description]
@@ -103,7 +107,9 @@ def start_trajectories(con, profile: str, sensor: str, filt: str, start: str) ->
 
 def safety_geometry(manifest: dict, profile: str) -> dict:
     """The corridor and the keep-out sphere a profile's trials ran with (the manifest's recorded parameters):
-    ``{"cone_deg", "cone_range_m", "keepout_radius_m"}`` (None where the profile has no keep-out sphere)."""
+    ``{"cone_deg", "cone_range_m", "keepout_radius_m", "passive_safety_orbits", "passive_safety_range_m"}`` (None
+    where the profile has no keep-out sphere; 0 orbits where passive safety was not checked)."""
     p = ((manifest.get("model") or {}).get(profile) or {}).get("params") or {}
     return {"cone_deg": p.get("approach_cone_deg"), "cone_range_m": p.get("approach_cone_range_m"),
-            "keepout_radius_m": p.get("keepout_radius_m")}
+            "keepout_radius_m": p.get("keepout_radius_m"), "passive_safety_orbits": p.get("passive_safety_orbits") or 0.0,
+            "passive_safety_range_m": p.get("passive_safety_range_m")}

@@ -18,6 +18,10 @@ from proxops.truth.dynamics import CWPropagator, OrbitPropagator, propagator
 GLIDE_STEPS = 128
 """The longest coast the compiled loops clear in one piece (a longer one is cleared piece by piece)."""
 
+PASSIVE_STEP_S = 10.0
+"""Passive safety's prediction step, s: the CW map over it, or one Runge-Kutta step of truth beyond CW
+(`proxops.models.decisions.drift_enters`)."""
+
 
 @dataclass(frozen=True)
 class Model:
@@ -114,9 +118,35 @@ class Model:
         values = np.array([self.cone_cos, float(prof.approach_cone_range_m), NEAR_PORT_M,
                            -1.0 if prof.capture_l1_m is None else prof.capture_l1_m, float(prof.capture_radius_m),
                            float(prof.contact_speed_max_mps), -1.0 if prof.keepout_radius_m is None else prof.keepout_radius_m,
-                           float(self.max_steps)])
+                           float(self.max_steps), *self.passive_safety])
         flags = np.array([prof.frozen_velocity, prof.capture_every_step, prof.capture_l1_m is not None], np.bool_)
         return values, flags
+
+    @cached_property
+    def passive_safety(self) -> tuple[float, float, float, float, float]:
+        """Passive safety's limits (`proxops.models.decisions.Limits`): the free drift's length in prediction steps
+        (0: not checked), the steps between checks, the range of the port within which nothing is checked, the
+        prediction step, s (`PASSIVE_STEP_S`), and the radius of the sphere the drift must stay out of (the keep-out
+        sphere's, or `Profile.passive_safety_radius_m`)."""
+        prof = self.profile
+        radius = prof.passive_safety_radius_m or prof.keepout_radius_m or 0.0
+        horizon_s = prof.passive_safety_orbits * 2.0 * math.pi / prof.n_radps
+        steps = math.ceil(horizon_s / PASSIVE_STEP_S - 1e-9) if prof.passive_safety_orbits > 0.0 else 0
+        every = max(1, round(prof.passive_safety_check_s / prof.dt_s))
+        return float(steps), float(every), float(prof.passive_safety_range_m), PASSIVE_STEP_S, float(radius)
+
+    @property
+    def passive_safety_on(self) -> bool:
+        """Whether passive safety is checked (`Profile.passive_safety_orbits` > 0)."""
+        return self.passive_safety[0] > 0
+
+    @cached_property
+    def drift_map(self) -> np.ndarray:
+        """The CW state transition over `PASSIVE_STEP_S`, transposed for row vectors (`proxops.cw.stm`): passive
+        safety's free drift under CW truth."""
+        from proxops.cw import stm
+
+        return stm(self.profile.n_radps, PASSIVE_STEP_S).T.copy()
 
     @cached_property
     def cone_cos(self) -> float:

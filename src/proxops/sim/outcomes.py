@@ -58,15 +58,20 @@ METRICS = (
     "t_closest_s",
     "max_speed_within_1m_mps",
     "n_cone_violations",
+    "n_unsafe_steps",
+    "t_first_unsafe_s",
 )
 """Per-trial metrics, all evaluated at the end of the trial (capture for docked trials).
-The last four are diagnostics over the whole trial: the closest approach to the port
-and when, the highest speed within 1 m of it (0 if never that close), and the
-steps spent inside the approach-cone range but outside the cone.
+The last six are diagnostics over the whole trial: the closest approach to the port
+and when, the highest speed within 1 m of it (0 if never that close), the
+steps spent inside the approach-cone range but outside the cone, and passive safety's:
+the steps whose free drift would enter the keep-out sphere within the profile's
+``passive_safety_orbits`` and the first such step's time (NaN if none; both only where
+passive safety is checked, else 0 and NaN).
 ``propellant_kg`` is the propellant the L1 delta-v costs by the rocket equation (the profile's ``isp_s`` and
 ``chaser_mass_kg``; `proxops.truth.thrusters.propellant_kg`).
 ``miss_yz_l1_m`` is the paper's "distance": the L1 miss across the approach axis
 (|y|+|z| for the R-bar approach, |x|+|z| for V-bar)."""
 
-COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps", "n_cone_violations")
+COUNT_METRICS = ("n_burns", "n_dropouts", "n_steps", "n_cone_violations", "n_unsafe_steps")
 """The integer-valued metrics."""

@@ -62,7 +62,7 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
         n = len(state)
         chk = Check(False, np.zeros((n, 3)), np.zeros(n, np.int64), np.zeros((n, 3)), np.zeros((n, 3)), 0.0)
     sc = Scene(model.propagator._phi_t, model.navigator._phi_t, model.port_lvlh_m, model.docking_axis,
-               *model.decisions)
+               *model.decisions, model.drift_map)
     _coast_kernel.numba_impl()(np.flatnonzero(wait), tr, sc, chk, model.coast_bounds)
     r, v, x, nv, prior, k, outcome, collision = tr.r, tr.v, tr.x, tr.nv, tr.prior, tr.k, tr.outcome, tr.collision
     closest, closest_step, vmax, n_cone = tr.closest, tr.closest_step, tr.vmax, tr.n_cone
@@ -74,7 +74,7 @@ def coast(model: Model, state: State, only: np.ndarray | None = None) -> State:
         keys=state.keys, next_due=state.next_due, mode=state.mode, fuel_l1_mps=state.fuel_l1_mps,
         fuel_l2_mps=state.fuel_l2_mps, n_burns=state.n_burns, n_dropouts=state.n_dropouts, outcome=outcome,
         collision=collision, params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax,
-        n_cone_violations=n_cone, truth=state.truth,
+        n_cone_violations=n_cone, passive_safety=state.passive_safety, truth=state.truth,
     )
 
 

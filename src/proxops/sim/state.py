@@ -128,6 +128,10 @@ class State:
     """Highest truth speed within `NEAR_PORT_M` of the port so far (0 until the first such step)."""
     n_cone_violations: np.ndarray
     """Steps taken within the profile's approach-cone range of the port but outside the cone."""
+    passive_safety: np.ndarray
+    """(n, 4) int: passive safety's record (`proxops.models.decisions.account`): the step the trial's unsafe run
+    began (-1 while safe), the steps of its closed unsafe runs, its first unsafe step (-1 before), and the step
+    from which the next check is due."""
     truth: dict[str, np.ndarray] = field(default_factory=dict)
     """The truth propagator's per-trial state besides the relative one (its ``init_memory``: none for CW; the
     target's inertial state for truth beyond CW)."""

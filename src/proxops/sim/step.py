@@ -6,6 +6,7 @@ import numpy as np
 
 from proxops import _jit
 from proxops._rows import l1, l2
+from proxops.models.decisions import unsafe_steps
 from proxops.rng import Stream, trial_keys
 from proxops.sim import commands
 from proxops.sim.config import MAX_SEED
@@ -99,6 +100,7 @@ def init_state(model: Model, r0_lvlh_m, v0_lvlh_mps=None, *, seed: int = 0, tria
         closest_step=closest_step,
         vmax_near_mps=vmax_near,
         n_cone_violations=n_cone,
+        passive_safety=np.tile(np.array([-1, 0, -1, 0], np.int64), (n, 1)),
         truth=model.propagator.init_memory(n),
     )
 
@@ -121,6 +123,29 @@ def _after_step(model: Model, steps, next_due, r, v, running, outcome, collision
 
 
 _after_step_kernel = _jit.loop("after_step")
+
+
+def _passive_check(model: Model, state: State, sel, k, r, v) -> np.ndarray:
+    """The passive-safety records (`State.passive_safety`) of the trials `sel` (at steps `k`, true states (r, v) after
+    their burns), new rows, checked where due (`proxops.models.decisions.passive_check`)."""
+    rows = np.array(state.passive_safety[sel], np.int64, order="C", copy=True)
+    prop, n = model.propagator, rows.shape[0]
+    if prop.kind == "cw":
+        target, j2, atmosphere, table = np.zeros((0, 6)), 0.0, 0, np.zeros((n, 3))
+    else:
+        if state.params:
+            prop = model.components(_take(state.params, sel))["propagator"]
+        m = prop.orbit()
+        target, j2, atmosphere = np.ascontiguousarray(state.truth["target_eci"][sel]), m.j2, m.atmosphere
+        table = np.column_stack(_jit.per_trial(n, prop.density_setting(), prop.chaser_ballistic_m2_per_kg,
+                                               prop.target_ballistic_m2_per_kg))
+    values, flags = model.decisions
+    _passive_kernel(np.ascontiguousarray(k), np.ascontiguousarray(r), np.ascontiguousarray(v), rows, target, j2,
+                    atmosphere, table, model.drift_map, values, flags, model.port_lvlh_m, model.docking_axis)
+    return rows
+
+
+_passive_kernel = _jit.loop("passive_check")
 
 
 def _scatter(full: np.ndarray, sel, part: np.ndarray) -> np.ndarray:
@@ -160,7 +185,7 @@ def step(model: Model, state: State, controller=None) -> State:
     due = state.next_due == k if running is None else running & (state.next_due == k)
     n = len(state)
     r, v, nav, cmem = state.r_lvlh_m, state.v_lvlh_mps, state.nav, state.ctrl
-    mode, next_due = state.mode, state.next_due
+    mode, next_due, safety = state.mode, state.next_due, state.passive_safety
     fuel_l1, fuel_l2, n_burns, n_dropouts = state.fuel_l1_mps, state.fuel_l2_mps, state.n_burns, state.n_dropouts
     sel = None
     if due.any():
@@ -195,6 +220,8 @@ def step(model: Model, state: State, controller=None) -> State:
         fuel_l2 = _scatter(fuel_l2, sel, fuel_l2[sel] + l2(dv_d))
         n_burns = _scatter(n_burns, sel, n_burns[sel] + (dv_l1 > 0.0))
         n_dropouts = _scatter(n_dropouts, sel, n_dropouts[sel] + ~meas.valid)
+        if model.passive_safety_on:  # from the true state after the burn
+            safety = _scatter(safety, sel, _passive_check(model, state, sel, k_d, r_d, v_new))
         tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], mode, n, sel, dv_d, meas)
     else:
         tel = Telemetry(k, r, v, nav["x_m"], nav["v_mps"], mode, n)
@@ -222,13 +249,14 @@ def step(model: Model, state: State, controller=None) -> State:
         ctrl=cmem, imu=state.imu, keys=state.keys, next_due=next_due, mode=mode, fuel_l1_mps=fuel_l1,
         fuel_l2_mps=fuel_l2, n_burns=n_burns, n_dropouts=n_dropouts, outcome=outcome, collision=collision,
         params=state.params, closest_m=closest, closest_step=closest_step, vmax_near_mps=vmax_near,
-        n_cone_violations=n_cone, truth=truth_next, telemetry=tel,
+        n_cone_violations=n_cone, passive_safety=safety, truth=truth_next, telemetry=tel,
     )
 
 
 def metrics(model: Model, state: State) -> dict[str, np.ndarray]:
     """The per-trial metrics (`METRICS`) of a state, evaluated on its current truth."""
     d = state.r_lvlh_m - model.port_lvlh_m
+    safety = state.passive_safety
     lat = [i for i in range(3) if i != int(np.argmax(np.abs(model.port_lvlh_m)))]  # the paper's "distance": lateral miss
     return {
         "time_s": state.step * model.dt_s,
@@ -246,4 +274,6 @@ def metrics(model: Model, state: State) -> dict[str, np.ndarray]:
         "t_closest_s": state.closest_step * model.dt_s,
         "max_speed_within_1m_mps": state.vmax_near_mps,
         "n_cone_violations": state.n_cone_violations,
+        "n_unsafe_steps": unsafe_steps(state.step, safety[:, 0], safety[:, 1]),
+        "t_first_unsafe_s": np.where(safety[:, 2] >= 0, safety[:, 2] * model.dt_s, np.nan),
     }
