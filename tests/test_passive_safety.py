@@ -149,7 +149,7 @@ def test_the_trials_unsafe_steps_and_first_unsafe_time():
     assert res.metrics["n_unsafe_steps"][0] == res.metrics["n_steps"][0]
     # at rest on V-bar: no drift at all, never unsafe
     res = free_drift(r0, np.zeros((1, 3)), 3000.0)
-    assert res.metrics["n_unsafe_steps"][0] == 0 and np.isnan(res.metrics["t_first_unsafe_s"][0])
+    assert res.metrics["n_unsafe_steps"][0] == 0 and res.metrics["t_first_unsafe_s"][0] == -1.0
     # entering the sphere 1.4 orbits on: unsafe from the first check within one orbit of the hit (60 s apart)
     v_late = cw.targeting_velocity(N, 1.4 * ORBIT_S, r0, np.zeros(3))
     t_hit = hit_time(np.concatenate([r0[0], v_late[0]]))

@@ -66,8 +66,8 @@ The last six are diagnostics over the whole trial: the closest approach to the p
 and when, the highest speed within 1 m of it (0 if never that close), the
 steps spent inside the approach-cone range but outside the cone, and passive safety's:
 the steps whose free drift would enter the keep-out sphere within the profile's
-``passive_safety_orbits`` and the first such step's time (NaN if none; both only where
-passive safety is checked, else 0 and NaN).
+``passive_safety_orbits`` and the first such step's time (-1 if none; both only where
+passive safety is checked, else 0 and -1).
 ``propellant_kg`` is the propellant the L1 delta-v costs by the rocket equation (the profile's ``isp_s`` and
 ``chaser_mass_kg``; `proxops.truth.thrusters.propellant_kg`).
 ``miss_yz_l1_m`` is the paper's "distance": the L1 miss across the approach axis

@@ -275,5 +275,5 @@ def metrics(model: Model, state: State) -> dict[str, np.ndarray]:
         "max_speed_within_1m_mps": state.vmax_near_mps,
         "n_cone_violations": state.n_cone_violations,
         "n_unsafe_steps": unsafe_steps(state.step, safety[:, 0], safety[:, 1]),
-        "t_first_unsafe_s": np.where(safety[:, 2] >= 0, safety[:, 2] * model.dt_s, np.nan),
+        "t_first_unsafe_s": np.where(safety[:, 2] >= 0, safety[:, 2] * model.dt_s, -1.0),
     }

@@ -988,6 +988,9 @@ FAR_RANGE_TRUTH = {"truth_model": "j2", "atmosphere_density_kg_per_m3": 2.4e-11,
 """The `far-range` study's truth: J2 and differential drag (the inspector's ballistic coefficient above the target's)."""
 FAR_RANGE_CORRIDOR_M = 300.0
 """The `far-range` study's corridor: the approach cone is checked within this range of the port (both hold points)."""
+FAR_RANGE_PASSIVE_SAFETY = {"passive_safety_orbits": 1.0, "passive_safety_radius_m": 50.0, "passive_safety_range_m": 50.0}
+"""The `far-range` study's passive safety: each checked state's free drift must stay out of a 50 m keep-out sphere for
+an orbit, until the final approach inside it."""
 FAR_RANGE_STARTS = (
     StartGroup(name="vbar-1km", approach="vbar", sampler="sobol", n=64, center_cm=[0.0, 100_000.0, 0.0],
                half_width_cm=[1000.0, 5000.0, 500.0], velocity_sigma_cm_s=[0.02, 0.02, 0.02]),
@@ -1003,7 +1006,8 @@ def _far_range() -> StudySpec:
     filter under J2 and drag; 45,000 s of simulated time per trial covers the 1 km start at 2.54 cm/s."""
     return StudySpec(name="far-range", archs=["deliberative", "glideslope", "hybrid", "lqr"],
                      starts=list(FAR_RANGE_STARTS), sensors=[SensorCell(sensor="lidar", filter="cw-kalman", trials=1)],
-                     model={**FAR_RANGE_TRUTH, "approach_cone_range_m": FAR_RANGE_CORRIDOR_M}, max_time_s=50_000.0,
+                     model={**FAR_RANGE_TRUTH, "approach_cone_range_m": FAR_RANGE_CORRIDOR_M, **FAR_RANGE_PASSIVE_SAFETY},
+                     max_time_s=50_000.0,
                      chunk_trials=16)
 
 
