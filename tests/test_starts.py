@@ -180,9 +180,11 @@ def test_far_range_at_a_tiny_size_runs_and_reports_its_start_groups(tmp_path):
         c = got[(r["label"], r["start"])]
         assert c["n_trials"] == 1 and c["n_timeout"] == (r["outcome_name"] == "timeout")
         assert c["n_corridor"] == (r["n_cone_violations"] > 0) and c["capture_rate_ci95"][0] <= c["capture_rate"]
+        assert c["n_unsafe"] == (r["n_unsafe_steps"] > 0)
     assert len(rep["figures"]["starts"]) == 1 and "corridor" in rep["figures"]["starts"][0]
     html = (out / "report.html").read_text()
     assert "id='starts'" in html and "rbar-250m (rbar)" in html and "keep-out entries" in html
+    assert "free drift over 1.0 orbits out of a 50.0 m sphere" in html  # the study's passive-safety settings named
     assert [(n, r.tolist()) for n, r in hold_points(out)] == [("vbar-1km", [0.0, 1000.0, 0.0]), ("rbar-250m", [250.0, 0.0, 0.0])]
 
 

@@ -708,16 +708,18 @@ def _starts_section(s: _Study, toc: _Toc) -> list[str]:
     corridor = "; ".join(f"{_esc(p)}: cone {_fmt(g['cone_deg'], 0)}&deg; about the docking axis within "
                          f"{_fmt(g['cone_range_m'], 1)} m of the port, keep-out sphere {_fmt((g['keepout_radius_m'] or 0) * 100, 2)} cm"
                          for p, g in geo.items())
-    passive = "; ".join(f"{_esc(p)}: free drift over {_fmt(g['passive_safety_orbits'], 1)} orbits, not checked within "
-                        f"{_fmt(g['passive_safety_range_m'], 1)} m of the port" for p, g in geo.items()
-                        if g["passive_safety_orbits"] > 0)
+    passive = "; ".join(f"{_esc(p)}: free drift over {_fmt(g['passive_safety_orbits'], 1)} orbits out of "
+                        + (f"a {_fmt(g['passive_safety_radius_m'], 1)} m sphere" if g["passive_safety_radius_m"] > 0
+                           else "the keep-out sphere")
+                        + f", not checked within {_fmt(g['passive_safety_range_m'], 1)} m of the port"
+                        for p, g in geo.items() if g["passive_safety_orbits"] > 0)
     body = [toc.heading(2, "Start groups", "starts"),
             "<p>Each start group's trials per label: capture rate (Wilson 95 % interval); over the docked trials the mean "
             "delta-v (sum of per-axis |dv|), propellant (rocket equation) and time, &plusmn; one standard error, and the "
             "longest time; over all trials the collisions inside the keep-out sphere, the hard contacts and the timeouts, "
             "the trials with a step inside the corridor's range but outside its cone, and the mean number of such steps "
             f"per trial ({corridor}); the trials with a step not passively safe (its free drift, no further burn, would "
-            "enter the keep-out sphere) and the mean time per trial spent so"
+            "enter the keep-out sphere, or a larger one) and the mean time per trial spent so"
             + (f" ({passive})" if passive else " (&ndash;: not checked; see the passive_safety_orbits parameter)") + ".</p>",
             _table(head, rows)]
     for title, png in s.start_figs:

@@ -107,9 +107,11 @@ def start_trajectories(con, profile: str, sensor: str, filt: str, start: str) ->
 
 def safety_geometry(manifest: dict, profile: str) -> dict:
     """The corridor and the keep-out sphere a profile's trials ran with (the manifest's recorded parameters):
-    ``{"cone_deg", "cone_range_m", "keepout_radius_m", "passive_safety_orbits", "passive_safety_range_m"}`` (None
-    where the profile has no keep-out sphere; 0 orbits where passive safety was not checked)."""
+    ``{"cone_deg", "cone_range_m", "keepout_radius_m", "passive_safety_orbits", "passive_safety_radius_m",
+    "passive_safety_range_m"}`` (None where the profile has no keep-out sphere; 0 orbits where passive safety was not
+    checked; a radius of 0: the keep-out sphere's)."""
     p = ((manifest.get("model") or {}).get(profile) or {}).get("params") or {}
     return {"cone_deg": p.get("approach_cone_deg"), "cone_range_m": p.get("approach_cone_range_m"),
             "keepout_radius_m": p.get("keepout_radius_m"), "passive_safety_orbits": p.get("passive_safety_orbits") or 0.0,
+            "passive_safety_radius_m": p.get("passive_safety_radius_m") or 0.0,
             "passive_safety_range_m": p.get("passive_safety_range_m")}
