@@ -183,7 +183,10 @@ def test_fused_trials_give_the_step_loops_passive_safety_bits(arch, truth):
         params += (("truth_model", "j2"), ("atmosphere_density_kg_per_m3", 2.4e-11))
     cfg = RunConfig(profile="physical", arch=arch, sensor="laser", filter="kalman", max_time_s=400.0, params=params)
     r0 = np.array([[12.7, 1.27, 0.94], [6.35, -3.81, 1.27], [1.27, 12.7, -2.54], [-8.89, 6.35, 0.0]])
-    step_loop, _ = fused_against_step_loop(cfg, r0, 5)
+    # hybrid: a dispersed ballistic coefficient (the check drifts each trial with its own) and a recorded trial
+    dispersed = {"chaser_ballistic_m2_per_kg": np.linspace(0.005, 0.03, 4)} if arch == "hybrid" else None
+    record = np.array([False, True, False, False]) if arch == "hybrid" else None
+    step_loop, _ = fused_against_step_loop(cfg, r0, 5, dispersed, record)
     assert step_loop.metrics["n_unsafe_steps"].any()  # (something to compare)
 
 
