@@ -413,19 +413,19 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
             elif bnd is not None and fresh and not due:
                 fresh = False
                 span = min(min(nd, lim.max_steps) - ki, bnd.shape[0] - 1)
-                if span >= 2:
-                    own, navigate = frozen or started[i], not frozen or blind[i]
-                    m0, m1, m2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
-                    moved, coasted, mean = _glide(span, (r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]),
-                                                  (m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen, navigate, port, bnd, lim)
-                    if moved:
-                        r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2] = coasted
-                        if navigate:
-                            m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2] = mean
-                            if own:
-                                x[i, 0], x[i, 1], x[i, 2] = m0, m1, m2
-                            else:
-                                prior[i, 0], prior[i, 1], prior[i, 2] = m0, m1, m2
+                if span >= 2:  # (`quiet` and `glide` called here, not from a helper: arrays passed on through a
+                    # nested inlined call cost reference counting at every coast)
+                    r0, r1, r2, v0, v1, v2 = r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2]
+                    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
+                    if quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
+                        own, navigate = frozen or started[i], not frozen or blind[i]
+                        m0, m1, m2 = (x[i, 0], x[i, 1], x[i, 2]) if own else (prior[i, 0], prior[i, 1], prior[i, 2])
+                        (r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]) = glide(
+                            span - 1, (r0, r1, r2, v0, v1, v2), (m0, m1, m2, nv[i, 0], nv[i, 1], nv[i, 2]), p, q, frozen, navigate)
+                        if own:  # (the mean as it was where not `navigate`)
+                            x[i, 0], x[i, 1], x[i, 2] = m0, m1, m2
+                        else:
+                            prior[i, 0], prior[i, 1], prior[i, 2] = m0, m1, m2
                         for _ in range(span - 1 if cw_kalman else 0):
                             _cov_predict(est, i, fp)
                         ki += span - 1
@@ -475,19 +475,6 @@ def _orbit(truth, i, r0, r1, r2, v0, v1, v2):  # pragma: no cover - compiled
                                                   r0, r1, r2, v0, v1, v2)
     tg[i, 0], tg[i, 1], tg[i, 2], tg[i, 3], tg[i, 4], tg[i, 5] = tn
     return o0, o1, o2, o3, o4, o5
-
-
-@numba.njit(inline="always")
-def _glide(span, truth, mean, p, q, frozen, navigate, port, bnd, lim):  # pragma: no cover - compiled
-    # a quiet coast (`quiet`) from the truth (r, v) and navigation's mean (x, w): its `span` steps but the last
-    # propagated with nothing decided between them; (whether it was quiet, the new truth, the new mean). Numbers
-    # in and out (the step maps and bounds aside): an array argument costs reference counting at every call
-    r0, r1, r2, v0, v1, v2 = truth
-    n0, n1, n2 = cw.position(p, r0, r1, r2, v0, v1, v2)
-    if not quiet(r0, r1, r2, v0, v1, v2, n0, n1, n2, port, bnd, span, lim.event_m, lim.keepout):
-        return False, truth, mean
-    r0, r1, r2, v0, v1, v2, x0, x1, x2, w0, w1, w2 = glide(span - 1, truth, mean, p, q, frozen, navigate)
-    return True, (r0, r1, r2, v0, v1, v2), (x0, x1, x2, w0, w1, w2)
 
 
 _loop = numba.njit(cache=True, nogil=True)(_trials)
