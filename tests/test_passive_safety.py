@@ -164,6 +164,35 @@ def test_the_trials_unsafe_steps_and_first_unsafe_time():
     assert res.metrics["t_first_unsafe_s"][0] % 600.0 == 0.0
 
 
+def test_nothing_is_unsafe_near_the_port():
+    # the collision course again, with the final 5 m exempt: its unsafe run ends at the first step within 5 m of
+    # the port (the controller is due every step), when the reference's drift first comes that close
+    r0 = np.array([[0.0, -30.0, 5.0]])
+    v_hit = cw.targeting_velocity(N, 900.0, r0, np.zeros(3))
+    sol = solve_ivp(cw_rhs, (0.0, 900.0), np.concatenate([r0[0], v_hit[0]]), method="DOP853", rtol=1e-12, atol=1e-12,
+                    dense_output=True)
+    t = np.arange(0.0, 900.0, 1.0)
+    port = profiles.PHYSICAL.port_lvlh_m
+    near = int(np.argmax(np.linalg.norm(sol.sol(t)[:3].T - port, axis=1) <= 5.0))
+    res = free_drift(r0, v_hit, 3000.0, passive_safety_range_m=5.0)
+    assert res.collision[0] == 1 and res.metrics["t_first_unsafe_s"][0] == 0.0
+    assert res.metrics["n_unsafe_steps"][0] == near < res.metrics["n_steps"][0]
+
+
+@pytest.mark.parametrize("arch, truth", [("deliberative", "cw"), ("hybrid", "j2")])
+def test_the_check_changes_nothing_but_its_own_columns(arch, truth):
+    params = (("truth_model", "j2"),) if truth == "j2" else ()
+    base = dict(profile="physical", arch=arch, sensor="laser", filter="kalman", max_time_s=400.0)
+    r0 = np.array([[12.7, 1.27, 0.94], [6.35, -3.81, 1.27], [1.27, 12.7, -2.54]])
+    off = simulate(RunConfig(**base, params=params), r0, seed=3)
+    on = simulate(RunConfig(**base, params=params + (("passive_safety_orbits", 1.0),)), r0, seed=3)
+    assert on.metrics["n_unsafe_steps"].any() and not off.metrics["n_unsafe_steps"].any()
+    for name in ("outcome", "collision", "r_final_lvlh_m", "v_final_lvlh_mps"):
+        np.testing.assert_array_equal(getattr(on, name), getattr(off, name), err_msg=name)
+    for m in set(off.metrics) - {"n_unsafe_steps", "t_first_unsafe_s"}:
+        np.testing.assert_array_equal(on.metrics[m], off.metrics[m], err_msg=m)
+
+
 def test_a_larger_sphere_for_the_check_alone():
     # a V-bar approach at 2.54 cm/s from 60 m: its free drift passes the target at a distance the reference finds
     s = np.array([0.0, 60.0, 0.0, 0.0, -0.0254, 0.0])
@@ -171,8 +200,7 @@ def test_a_larger_sphere_for_the_check_alone():
     assert 1.0 < closest < 59.0  # (it comes closer than it starts)
     for radius, unsafe in ((closest - 0.1, False), (closest + 0.1, True)):
         res = free_drift(s[:3], s[3:], 30.0, passive_safety_radius_m=radius)
-        assert res.outcome[0] == 3 and (res.metrics["n_unsafe_steps"][0] == 30) == unsafe
-        assert res.metrics["n_unsafe_steps"][0] == (30 if unsafe else 0)
+        assert res.outcome[0] == 3 and res.metrics["n_unsafe_steps"][0] == (30 if unsafe else 0)
 
 
 @pytest.mark.parametrize("arch, truth", [("deliberative", "cw"), ("glideslope", "cw"), ("lqr", "j2"),
@@ -190,6 +218,13 @@ def test_fused_trials_give_the_step_loops_passive_safety_bits(arch, truth):
     assert step_loop.metrics["n_unsafe_steps"].any()  # (something to compare)
 
 
-def test_passive_safety_needs_a_keep_out_sphere():
-    with pytest.raises(ParamError, match="passive_safety_orbits.*keep-out"):
-        Model.build(RunConfig(profile="paper", params=(("passive_safety_orbits", 1.0),)))
+@pytest.mark.parametrize("profile, params, field", [
+    ("paper", {"passive_safety_orbits": 1.0}, "passive_safety_orbits"),  # no keep-out sphere, velocities held
+    ("physical", {"passive_safety_radius_m": 50.0}, "passive_safety_radius_m"),  # without passive_safety_orbits
+    ("physical", {"passive_safety_orbits": 1.0, "passive_safety_radius_m": 0.05}, "passive_safety_radius_m"),  # inside
+    ("physical", {"passive_safety_orbits": 1.0, "keepout_radius_m": 0.0}, "passive_safety_orbits"),  # no sphere at all
+])
+def test_passive_safety_is_refused_where_it_cannot_be_checked(profile, params, field):
+    with pytest.raises(ParamError, match=field) as e:
+        Model.build(RunConfig(profile=profile, params=tuple(params.items())))
+    assert e.value.name == field

@@ -185,6 +185,15 @@ def test_far_range_at_a_tiny_size_runs_and_reports_its_start_groups(tmp_path):
     html = (out / "report.html").read_text()
     assert "id='starts'" in html and "rbar-250m (rbar)" in html and "keep-out entries" in html
     assert "free drift over 1.0 orbits out of a 50.0 m sphere" in html  # the study's passive-safety settings named
+    # a folder written before passive safety was recorded: no counts, no error
+    import duckdb
+
+    from proxops.report.starts import start_stats
+
+    old = duckdb.connect()
+    old.register("trials", store.read_trials(out).drop(["n_unsafe_steps", "t_first_unsafe_s"]))
+    cells = start_stats(old, store.read_manifest(out)["study"])
+    assert len(cells) == len(rep["starts"]) and all(c["n_unsafe"] is None and c["unsafe_s"] is None for c in cells)
     assert [(n, r.tolist()) for n, r in hold_points(out)] == [("vbar-1km", [0.0, 1000.0, 0.0]), ("rbar-250m", [250.0, 0.0, 0.0])]
 
 

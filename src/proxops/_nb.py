@@ -399,7 +399,7 @@ def _trials(user, idx, tr, sc, truth, sens, est, thp, imup, ctl, rec, bnd):  # p
                 v[i, 0], v[i, 1], v[i, 2], dv0, dv1, dv2 = _thrust((thp[tj, 0], thp[tj, 1], thp[tj, 2], thp[tj, 3], thp[tj, 4]),
                                                                    k_thruster[i], ki, fire, d0, d1, d2, v[i, 0], v[i, 1], v[i, 2],
                                                                    nv[i, 0], nv[i, 1], nv[i, 2])
-                if lim.safe_steps > 0 and ki >= safety[i, 3]:  # passive safety, from the true state after the burn
+                if lim.safe_steps > 0:  # passive safety, from the true state after the burn
                     _passive(lim, truth, i, ki, r, v, drift, safety)
                 q0, q1, q2 = _report(imup[ij, 0] != 0.0, imup[ij, 1], imup[ij, 2], k_imu[i], ki, dv0, dv1, dv2, imu_scale[i, 0],
                                      imu_scale[i, 1], imu_scale[i, 2], imu_bias[i, 0], imu_bias[i, 1], imu_bias[i, 2])
@@ -466,15 +466,15 @@ def _cov_predict(est, i, fp):  # pragma: no cover - compiled
 
 @numba.njit(inline="always")
 def _passive(lim, truth, i, ki, r, v, drift, safety):  # pragma: no cover - compiled
-    # trial i's passive-safety check at step ki (`proxops.models.batch.passive_check`'s trial), its record in place
+    # trial i's passive safety at its controller's step ki (`proxops.models.batch.passive_check`'s trial), its
+    # record in place
     row, orbit, tg = (i if truth.table.shape[0] > 1 else 0), truth.kind == orbits.ORBIT, truth.target
     m = orbits.Orbit(truth.j2, truth.atmosphere, truth.table[row, 0], truth.table[row, 1], truth.table[row, 2],
                      lim.safe_h, 1)
     t = (tg[i, 0], tg[i, 1], tg[i, 2], tg[i, 3], tg[i, 4], tg[i, 5]) if orbit else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    safety[i, 0], safety[i, 1], safety[i, 2] = decisions.passive_check(
+    safety[i, 0], safety[i, 1], safety[i, 2], safety[i, 3] = decisions.passive_check(
         lim, ki, orbit, m, t, drift, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], safety[i, 0], safety[i, 1],
-        safety[i, 2])
-    safety[i, 3] = ki + lim.safe_every
+        safety[i, 2], safety[i, 3])
 
 
 @numba.njit(inline="always")

@@ -484,7 +484,8 @@ _add("lidar_max_range_m", "m", "lidar: no return beyond this range", _field("lid
 _add("lidar_handover_range_m", "m", "lidar+laser: the laser's fixes join the lidar's once the lidar reads a range "
      "inside this", _top("lidar_handover_range_m"), 0.0, 1e6)
 _add("passive_safety_orbits", "orbits", "passive safety: a state is unsafe when its free drift (no further burn, the "
-     "truth model) enters the keep-out sphere within this many orbits (0: not checked)", _top("passive_safety_orbits"),
+     "truth model) enters the keep-out sphere (or passive_safety_radius_m's) within this many orbits (0: not checked)",
+     _top("passive_safety_orbits"),
      0.0, 10.0)
 _add("passive_safety_check_s", "s", "passive safety: checked at the controller's steps, at most once in this time",
      _top("passive_safety_check_s"), 0.0, 1e5, lo_open=True)
@@ -563,10 +564,7 @@ def apply(profile, settings: dict):
         raise ParamError(f"keepout_radius_m = {profile.keepout_radius_m:g} m reaches the docking port ({port_m:g} m from the "
                          "CW origin): no trial could dock", "keepout_radius_m")
     _check_truth(profile, settings)
-    if profile.passive_safety_orbits > 0.0 and (profile.keepout_radius_m is None or profile.frozen_velocity):
-        raise ParamError(f"passive_safety_orbits = {profile.passive_safety_orbits:g} needs a keep-out sphere and free "
-                         f"dynamics, and the {profile.name} profile has neither (no keepout_radius_m, velocities held "
-                         "between burns)", "passive_safety_orbits")
+    _check_passive_safety(profile, settings)
     given = [n for n in ("lidar_handover_range_m", "lidar_max_range_m") if n in settings]
     if given and profile.lidar_handover_range_m > profile.lidar.max_range_m:
         raise ParamError(f"lidar_handover_range_m = {profile.lidar_handover_range_m:g} m exceeds lidar_max_range_m = "
@@ -577,6 +575,29 @@ def apply(profile, settings: dict):
         raise ParamError(f"min_impulse_mps = {_min_impulse_get(profile):g} m/s exceeds the largest burn ({top:g} m/s): "
                          "the thrusters could never fire", "min_impulse_mps")
     return profile
+
+
+def _check_passive_safety(profile, settings) -> None:
+    """Refuse passive safety where it cannot be checked (no keep-out sphere or free dynamics, a sphere of radius 0),
+    its settings without it, and a sphere smaller than the keep-out sphere."""
+    given = [n for n in ("passive_safety_check_s", "passive_safety_range_m", "passive_safety_radius_m") if n in settings]
+    if profile.passive_safety_orbits <= 0.0:
+        if given:
+            raise ParamError(f"{given[0]} is set but passive_safety_orbits is 0, so passive safety is not checked; set "
+                             "passive_safety_orbits as well", given[0])
+        return
+    if profile.keepout_radius_m is None or profile.frozen_velocity:
+        raise ParamError(f"passive_safety_orbits = {profile.passive_safety_orbits:g} needs a keep-out sphere and free "
+                         f"dynamics, and the {profile.name} profile has neither (no keepout_radius_m, velocities held "
+                         "between burns)", "passive_safety_orbits")
+    radius = profile.passive_safety_radius_m
+    if 0.0 < radius < profile.keepout_radius_m:
+        raise ParamError(f"passive_safety_radius_m = {radius:g} m is inside the keep-out sphere "
+                         f"({profile.keepout_radius_m:g} m), which every trial must stay out of anyway; give a larger "
+                         "sphere, or 0 for the keep-out sphere", "passive_safety_radius_m")
+    if radius == 0.0 and profile.keepout_radius_m <= 0.0:
+        raise ParamError("passive_safety_orbits is set but the keep-out sphere has radius 0 and passive_safety_radius_m "
+                         "is 0: there is no sphere to keep the drift out of", "passive_safety_orbits")
 
 
 def _check_truth(profile, settings) -> None:

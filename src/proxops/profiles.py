@@ -62,7 +62,8 @@ class Profile:
     sphere of `passive_safety_radius_m`) within
     this many orbits (0: not checked; `proxops.models.decisions.passive_check`)."""
     passive_safety_check_s: float = 60.0
-    """Passive safety is checked at the controller's steps, at most once in this time."""
+    """Passive safety is checked at the controller's steps, at most once in this time (between checks a step counts
+    as the last check found it)."""
     passive_safety_range_m: float = 1.0
     """Within this distance of the port passive safety is not checked (the final approach)."""
     passive_safety_radius_m: float = 0.0

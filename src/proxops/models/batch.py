@@ -65,21 +65,19 @@ def after_step(k, next_due, r, v, running, outcome, collision, closest, closest_
 
 
 def passive_check(k, r, v, safety, target, j2, atmosphere, table, p, values, flags, port, axis):
-    """`decisions.passive_check` of every trial whose next check is due by its step `k`, in place: `safety` (n, 4),
-    the trials' records (since, count, first) and the step of each one's next check. Under truth beyond CW `target`
+    """`decisions.passive_check` of every trial at its controller's step `k`, in place: `safety` (n, 4), the trials'
+    records (since, count, first) and the step of each one's next check. Under truth beyond CW `target`
     (n, 6) holds the targets' states and `j2`, `atmosphere` and `table` ((n, 3): the density setting and the
     ballistic coefficients) its settings; under CW `target` is (0, 6) and the CW map `p` drifts."""
     lim = decisions.limits(values, flags, port, axis)
     orbit = target.shape[0] > 0
     for i in range(r.shape[0]):
-        if k[i] >= safety[i, 3]:
-            m = orbits.Orbit(j2, atmosphere, table[i, 0], table[i, 1], table[i, 2], lim.safe_h, 1)
-            t = ((target[i, 0], target[i, 1], target[i, 2], target[i, 3], target[i, 4], target[i, 5]) if orbit
-                 else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-            safety[i, 0], safety[i, 1], safety[i, 2] = decisions.passive_check(
-                lim, k[i], orbit, m, t, p, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], safety[i, 0],
-                safety[i, 1], safety[i, 2])
-            safety[i, 3] = k[i] + lim.safe_every
+        m = orbits.Orbit(j2, atmosphere, table[i, 0], table[i, 1], table[i, 2], lim.safe_h, 1)
+        t = ((target[i, 0], target[i, 1], target[i, 2], target[i, 3], target[i, 4], target[i, 5]) if orbit
+             else (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+        safety[i, 0], safety[i, 1], safety[i, 2], safety[i, 3] = decisions.passive_check(
+            lim, k[i], orbit, m, t, p, r[i, 0], r[i, 1], r[i, 2], v[i, 0], v[i, 1], v[i, 2], safety[i, 0],
+            safety[i, 1], safety[i, 2], safety[i, 3])
 
 
 def paper_thruster(v, v_known, v_des, fire, keys, steps, min_speed, rel_error, abs_error, max_speed_l1, v_new, dv):

@@ -153,11 +153,16 @@ def unsafe_steps(k, since, count):
     return count + np.where(since >= 0, k - since, 0)
 
 
-def passive_check(lim, k, orbit, m, t, p, r0, r1, r2, v0, v1, v2, since, count, first):
-    """The passive-safety check of a state at step `k` (`drift_enters`; within `lim.safe_range` of the port nothing
-    is unsafe: the final approach), `account`ed in a trial's record (since, count, first)."""
+def passive_check(lim, k, orbit, m, t, p, r0, r1, r2, v0, v1, v2, since, count, first, due):
+    """A trial's passive-safety record (since, count, first, the step its next check is due) after a controller's
+    step `k`: within `lim.safe_range` of the port nothing is unsafe (the final approach: an unsafe run under way
+    ends there); elsewhere, from step `due` on, the state's drift is checked (`drift_enters`), `account`ed, and
+    the next check falls `lim.safe_every` steps later."""
     a0, a1, a2 = r0 - lim.port0, r1 - lim.port1, r2 - lim.port2
-    unsafe = False
-    if (a0 * a0 + a1 * a1) + a2 * a2 > lim.safe_range * lim.safe_range:
-        unsafe = drift_enters(lim, orbit, m, t, p, r0, r1, r2, v0, v1, v2)
-    return account(k, unsafe, since, count, first)
+    near = (a0 * a0 + a1 * a1) + a2 * a2 <= lim.safe_range * lim.safe_range
+    if not near and k < due:
+        return since, count, first, due
+    # (one call of `account`: numba's inliner mis-scopes a function inlined twice into one caller's branches)
+    unsafe = False if near else drift_enters(lim, orbit, m, t, p, r0, r1, r2, v0, v1, v2)
+    since, count, first = account(k, unsafe, since, count, first)
+    return since, count, first, (due if near else k + lim.safe_every)

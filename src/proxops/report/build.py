@@ -696,7 +696,7 @@ def _starts_section(s: _Study, toc: _Toc) -> list[str]:
     geo = {p: starts.safety_geometry(s.manifest, p) for p in s.profiles}
     for r in s.starts:
         bad = " class='bad'" if r["n_keepout"] else ""
-        checked = geo[r["profile"]]["passive_safety_orbits"] > 0
+        checked = geo[r["profile"]]["passive_safety_orbits"] > 0 and r["n_unsafe"] is not None
         unsafe = f"<td>{r['n_unsafe']}</td><td>{_fmt(r['unsafe_s'], 0)}</td>" if checked else "<td>&ndash;</td>" * 2
         rows.append(f"<tr><td class='l'>{_esc(r['start'])} ({_esc(r['approach'])})</td><td class='l'>{_esc(r['label'])}</td>"
                     f"<td class='l'>{_esc(r['profile'])}</td><td class='l'>{_esc(row_label(r['sensor'], r['filter']))}</td>"

@@ -34,12 +34,17 @@ def start_stats(con, study: dict) -> list[dict]:
     standard errors, `__se`) of `dv_l1_mps` (delta-v, sum of per-axis |dv|), `propellant_kg` and `time_s` with
     `time_s__max`; over all trials `n_corridor` (trials with a step in the corridor's range outside its cone) and
     `cone_steps` (the mean number of such steps per trial), `n_unsafe` (trials with a step not passively safe) and
-    `unsafe_s` (the mean time not passively safe per trial, s), and `closest_approach_m__min`.
+    `unsafe_s` (the mean time not passively safe per trial, s; both None for a folder written before these were
+    recorded), and `closest_approach_m__min`.
     """
     names = start_names(study)
     if not names:
         return []
     docked = "outcome_name = 'docked'"
+    columns = {d[0] for d in con.execute("SELECT * FROM trials LIMIT 0").description}
+    unsafe = ("count(*) FILTER (WHERE n_unsafe_steps > 0) AS n_unsafe, "
+              "avg(n_unsafe_steps * time_s / greatest(n_steps, 1)) AS unsafe_s" if "n_unsafe_steps" in columns
+              else "NULL AS n_unsafe, NULL AS unsafe_s")  # (a folder written before passive safety was recorded)
     means = ", ".join(f"avg({c}) FILTER (WHERE {docked}) AS {k}, stddev_samp({c}) FILTER (WHERE {docked}) AS {k}__sd"
                       for k, c in (("dv_l1_mps", "fuel_l1_mps"), ("propellant_kg", "propellant_kg"), ("time_s", "time_s")))
     rel = con.execute(f"""
@@ -52,8 +57,7 @@ def start_stats(con, study: dict) -> list[dict]:
                {means}, max(time_s) FILTER (WHERE {docked}) AS time_s__max,
                count(*) FILTER (WHERE n_cone_violations > 0) AS n_corridor,
                avg(CAST(n_cone_violations AS DOUBLE)) AS cone_steps,
-               count(*) FILTER (WHERE n_unsafe_steps > 0) AS n_unsafe,
-               avg(n_unsafe_steps * time_s / greatest(n_steps, 1)) AS unsafe_s,
+               {unsafe},
                min(closest_approach_m) AS closest_approach_m__min
         FROM trials GROUP BY ALL""")
     cols = [d[0] for d in rel.description]

@@ -132,7 +132,7 @@ class Model:
         radius = prof.passive_safety_radius_m or prof.keepout_radius_m or 0.0
         horizon_s = prof.passive_safety_orbits * 2.0 * math.pi / prof.n_radps
         steps = math.ceil(horizon_s / PASSIVE_STEP_S - 1e-9) if prof.passive_safety_orbits > 0.0 else 0
-        every = max(1, round(prof.passive_safety_check_s / prof.dt_s))
+        every = max(1, math.ceil(prof.passive_safety_check_s / prof.dt_s - 1e-9))
         return float(steps), float(every), float(prof.passive_safety_range_m), PASSIVE_STEP_S, float(radius)
 
     @property

@@ -65,9 +65,11 @@ METRICS = (
 The last six are diagnostics over the whole trial: the closest approach to the port
 and when, the highest speed within 1 m of it (0 if never that close), the
 steps spent inside the approach-cone range but outside the cone, and passive safety's:
-the steps whose free drift would enter the keep-out sphere within the profile's
-``passive_safety_orbits`` and the first such step's time (-1 if none; both only where
-passive safety is checked, else 0 and -1).
+the steps not passively safe (`proxops.models.decisions.passive_check`: the free drift of the
+last check's state would enter the keep-out sphere, or the larger one of
+``passive_safety_radius_m``, within ``passive_safety_orbits``; nothing within
+``passive_safety_range_m`` of the port) and the first such step's time (-1 if none; both only
+where passive safety is checked, else 0 and -1).
 ``propellant_kg`` is the propellant the L1 delta-v costs by the rocket equation (the profile's ``isp_s`` and
 ``chaser_mass_kg``; `proxops.truth.thrusters.propellant_kg`).
 ``miss_yz_l1_m`` is the paper's "distance": the L1 miss across the approach axis
