@@ -489,7 +489,7 @@ _add("passive_safety_orbits", "orbits", "passive safety: a state is unsafe when 
      0.0, 10.0)
 _add("passive_safety_check_s", "s", "passive safety: checked at the controller's steps, at most once in this time",
      _top("passive_safety_check_s"), 0.0, 1e5, lo_open=True)
-_add("passive_safety_range_m", "m", "passive safety: not checked within this distance of the port (the final approach)",
+_add("passive_safety_range_m", "m", "passive safety: nothing is unsafe within this distance of the port (the final approach)",
      _top("passive_safety_range_m"), 0.0, 1e6)
 _add("passive_safety_radius_m", "m", "passive safety: the sphere about the target the free drift must stay out of (0: "
      "the keep-out sphere; operations use tens to hundreds of metres)", _top("passive_safety_radius_m"), 0.0, 1e5)

@@ -65,7 +65,7 @@ class Profile:
     """Passive safety is checked at the controller's steps, at most once in this time (between checks a step counts
     as the last check found it)."""
     passive_safety_range_m: float = 1.0
-    """Within this distance of the port passive safety is not checked (the final approach)."""
+    """Within this distance of the port nothing is unsafe (the final approach): passive safety is not checked there."""
     passive_safety_radius_m: float = 0.0
     """The sphere about the CW origin the free drift must stay out of (0: the keep-out sphere)."""
     camera: tuple[tuple[str, float], ...] = ()

@@ -125,7 +125,7 @@ class Model:
     @cached_property
     def passive_safety(self) -> tuple[float, float, float, float, float]:
         """Passive safety's limits (`proxops.models.decisions.Limits`): the free drift's length in prediction steps
-        (0: not checked), the steps between checks, the range of the port within which nothing is checked, the
+        (0: not checked), the steps between checks, the range of the port within which nothing is unsafe, the
         prediction step, s (`PASSIVE_STEP_S`), and the radius of the sphere the drift must stay out of (the keep-out
         sphere's, or `Profile.passive_safety_radius_m`)."""
         prof = self.profile
