@@ -71,17 +71,20 @@ def test_registered_and_built_from_the_profile():
 
 SIGMA_M = st.one_of(st.just(0.0), st.floats(1e-6, 0.5))
 SIGMA_REL = st.one_of(st.just(0.0), st.floats(1e-6, 0.1))
+DV_MPS = st.one_of(st.just(0.0), st.floats(1e-9, 0.03), st.floats(-0.03, -1e-9))
 OPS = st.lists(
     st.one_of(
         st.tuples(st.just("predict"), st.integers(1, 60)),
-        st.tuples(st.just("burn"), st.lists(st.floats(-0.03, 0.03), min_size=9, max_size=9)),
+        st.tuples(st.just("burn"), st.lists(DV_MPS, min_size=9, max_size=9)),
         st.tuples(st.just("update"), st.lists(st.floats(-10.0, 10.0), min_size=9, max_size=9),
                   st.lists(st.booleans(), min_size=3, max_size=3), SIGMA_M, SIGMA_REL),
     ),
     min_size=1, max_size=25,
 )
 """Filter operations in any order. A fix's sigma is exact (0) or a sensor's, a micrometre up: between the two the
-Kalman gain of a fix after an exact one is rounding over rounding (a sigma of 1e-38 m is no sensor)."""
+Kalman gain of a fix after an exact one is rounding over rounding (a sigma of 1e-38 m is no sensor). A burn's
+components are 0 or from a nanometre per second up: a burn of 1e-306 m/s (no thruster) leaves variances in the
+subnormal range, where the rounding bound relative to the largest entry underflows to 0."""
 
 
 @pytest.mark.slow
